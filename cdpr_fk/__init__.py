@@ -1,0 +1,11 @@
+"""cdpr_fk: forward kinematics of suspended under-constrained CDPRs with elastic cables.
+
+Implements Mishra et al., "Forward Kinematics for Suspended Under-Actuated Cable-Driven
+Parallel Robots with Elastic Cables: A Neural Network Approach" (UFKNN), and a batched
+Levenberg–Marquardt baseline, on one differentiable torch model.
+"""
+
+from .model import CableRobot, ElasticCable, RigidCable
+
+__all__ = ["CableRobot", "ElasticCable", "RigidCable"]
+__version__ = "0.1.0"

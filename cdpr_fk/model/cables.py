@@ -1,0 +1,153 @@
+"""Cable models: how the unstrained (encoder) length follows from the elongated length.
+
+Massless cables, paper §3. ``RigidCable`` is the limit ``E0 A0 -> inf`` of ``ElasticCable``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+
+__all__ = ["CableModel", "RigidCable", "ElasticCable"]
+
+ArrayLike = float | Sequence[float] | torch.Tensor
+
+
+class CableModel:
+    """Interface of a cable model, used by :class:`cdpr_fk.CableRobot`.
+
+    A model maps elongated lengths ``l_e`` (..., m) [m] and tensions ``t`` (..., m) [N] to the
+    unstrained lengths ``l_a`` (..., m) [m] and gives the two partial derivatives of that map.
+    """
+
+    def bind(self, num_cables: int, dtype: torch.dtype, device: torch.device) -> CableModel:
+        """Return a copy whose parameters are ``(m,)`` tensors of ``dtype`` on ``device``."""
+        raise NotImplementedError
+
+    def unstrained(self, elongated: torch.Tensor, tensions: torch.Tensor) -> torch.Tensor:
+        """Unstrained lengths ``l_a`` (..., m) [m] (eq. 3 / eq. 23)."""
+        raise NotImplementedError
+
+    def derivatives(
+        self, elongated: torch.Tensor, tensions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(d l_a / d l_e, d l_a / d t)``, each (..., m) (the map is diagonal per cable)."""
+        raise NotImplementedError
+
+    def stiffness(self) -> torch.Tensor | None:
+        """Axial stiffness ``E0 A0`` (m,) [N], or ``None`` for an inextensible cable."""
+        raise NotImplementedError
+
+
+class RigidCable(CableModel):
+    """Inextensible massless cable: ``l_a = l_e`` (the limit ``E0 A0 -> inf`` of eq. 3)."""
+
+    def bind(self, num_cables: int, dtype: torch.dtype, device: torch.device) -> RigidCable:
+        return self
+
+    def unstrained(self, elongated: torch.Tensor, tensions: torch.Tensor) -> torch.Tensor:
+        return elongated + 0.0 * tensions
+
+    def derivatives(self, elongated, tensions):
+        shape = torch.broadcast_shapes(elongated.shape, tensions.shape)
+        one = torch.ones(shape, dtype=elongated.dtype, device=elongated.device)
+        return one, torch.zeros_like(one)
+
+    def stiffness(self) -> None:
+        return None
+
+    def __repr__(self) -> str:
+        return "RigidCable()"
+
+
+def _as_positive(name: str, value: ArrayLike, allow_zero: bool = False) -> torch.Tensor:
+    t = torch.as_tensor(value, dtype=torch.float64)
+    if t.ndim > 1:
+        raise ValueError(
+            f"{name} must be a scalar or a per-cable vector, got shape {tuple(t.shape)}"
+        )
+    if not torch.isfinite(t).all():
+        raise ValueError(f"{name} must be finite, got {t.tolist()}")
+    bad = (t < 0) if allow_zero else (t <= 0)
+    if bad.any():
+        sign = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be {sign}, got {t.tolist()}")
+    return t
+
+
+class ElasticCable(CableModel):
+    """Massless linear-elastic cable (Hooke's law), paper eq. 2, 3 and 23.
+
+    .. math::
+        \\Delta\\ell = t \\ell_a / (E_0 A_0), \\qquad
+        \\ell_a = \\frac{\\ell_e - t H / (E_0 A_0)}{1 + t / (E_0 A_0)}
+
+    with ``A0 = pi d0^2 / 4`` and ``H`` the drum-to-exit length of eq. 23 (``H = 0`` gives eq. 3).
+
+    Args:
+        youngs_modulus: ``E0`` [Pa], scalar or per cable ``(m,)``; > 0.
+        diameter: ``d0`` [m], scalar or ``(m,)``; > 0.
+        drum_length: ``H`` [m], scalar or ``(m,)``; >= 0 (default 0).
+
+    Example:
+        >>> ElasticCable(45e9, 0.7e-3)   # the paper's cables, E0 A0 ≈ 17.3 kN
+    """
+
+    def __init__(
+        self, youngs_modulus: ArrayLike, diameter: ArrayLike, drum_length: ArrayLike = 0.0
+    ):
+        self.youngs_modulus = _as_positive("youngs_modulus", youngs_modulus)
+        self.diameter = _as_positive("diameter", diameter)
+        self.drum_length = _as_positive("drum_length", drum_length, allow_zero=True)
+        self._compliance: torch.Tensor | None = None
+        self._drum: torch.Tensor | None = None
+
+    def bind(self, num_cables: int, dtype: torch.dtype, device: torch.device) -> ElasticCable:
+        for name in ("youngs_modulus", "diameter", "drum_length"):
+            value = getattr(self, name)
+            if value.ndim == 1 and value.shape[0] != num_cables:
+                raise ValueError(
+                    f"{name} has {value.shape[0]} values but the robot has {num_cables} cables"
+                )
+        bound = ElasticCable.__new__(ElasticCable)
+        bound.youngs_modulus = self.youngs_modulus
+        bound.diameter = self.diameter
+        bound.drum_length = self.drum_length
+        ea = self.youngs_modulus * math.pi * self.diameter**2 / 4.0
+        bound._compliance = (1.0 / ea).expand(num_cables).to(dtype=dtype, device=device).clone()
+        bound._drum = self.drum_length.expand(num_cables).to(dtype=dtype, device=device).clone()
+        return bound
+
+    def _bound(self) -> tuple[torch.Tensor, torch.Tensor]:
+        if self._compliance is None:
+            raise RuntimeError("ElasticCable is used before CableRobot bound it to its cables")
+        return self._compliance, self._drum
+
+    @property
+    def cross_section(self) -> torch.Tensor:
+        """``A0 = pi d0^2 / 4`` [m^2], scalar or ``(m,)``."""
+        return math.pi * self.diameter**2 / 4.0
+
+    def stiffness(self) -> torch.Tensor:
+        k, _ = self._bound()
+        return 1.0 / k
+
+    def unstrained(self, elongated: torch.Tensor, tensions: torch.Tensor) -> torch.Tensor:
+        k, h = self._bound()
+        kt = k * tensions
+        return (elongated - kt * h) / (1.0 + kt)
+
+    def derivatives(self, elongated, tensions):
+        k, h = self._bound()
+        inv = 1.0 / (1.0 + k * tensions)
+        d_l = inv.expand(torch.broadcast_shapes(elongated.shape, tensions.shape))
+        d_t = -k * (h + elongated) * inv * inv
+        return d_l, d_t
+
+    def __repr__(self) -> str:
+        return (
+            f"ElasticCable(youngs_modulus={self.youngs_modulus.tolist()}, "
+            f"diameter={self.diameter.tolist()}, drum_length={self.drum_length.tolist()})"
+        )

@@ -1,0 +1,84 @@
+"""Platform orientation: ``R = Rz(psi) @ Ry(theta) @ Rx(phi)`` (paper §4.2) and its derivatives.
+
+The three elementary rotations are assembled from constant 3x3 patterns so that the rotation
+and its three partial derivatives come out of a handful of batched kernels (this matters for
+latency at batch size 1, see ``SOLVER_NOTES.md``).
+"""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["rotation_matrix", "rotation_and_derivatives"]
+
+# Elementary rotation about axis k: R_k(a) = P0[k] + cos(a) P1[k] + sin(a) P2[k].
+_P0 = (
+    ((1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),  # Rx: the fixed x axis
+    ((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 0.0)),  # Ry
+    ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)),  # Rz
+)
+_P1 = (
+    ((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+    ((1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+    ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 0.0)),
+)
+_P2 = (
+    ((0.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)),
+    ((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (-1.0, 0.0, 0.0)),
+    ((0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+)
+_PATTERN_CACHE: dict[tuple[torch.dtype, torch.device], tuple[torch.Tensor, ...]] = {}
+
+
+def _patterns(dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, ...]:
+    key = (dtype, device)
+    if key not in _PATTERN_CACHE:
+        _PATTERN_CACHE[key] = tuple(
+            torch.tensor(p, dtype=dtype, device=device) for p in (_P0, _P1, _P2)
+        )
+    return _PATTERN_CACHE[key]
+
+
+def _elementary(angles: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Elementary rotations (..., 3, 3, 3) ordered (Rx, Ry, Rz) and their derivatives."""
+    p0, p1, p2 = _patterns(angles.dtype, angles.device)
+    c = torch.cos(angles)[..., None, None]
+    s = torch.sin(angles)[..., None, None]
+    return p0 + c * p1 + s * p2, c * p2 - s * p1
+
+
+def rotation_matrix(angles: torch.Tensor) -> torch.Tensor:
+    """Rotation matrix of the platform, platform frame to base frame.
+
+    .. math:: R = R_z(\\psi) R_y(\\theta) R_x(\\phi)   (paper §4.2)
+
+    Args:
+        angles: ``(..., 3)`` tensor ``(phi, theta, psi)`` [rad].
+
+    Returns:
+        ``(..., 3, 3)`` rotation matrices.
+    """
+    e, _ = _elementary(angles)
+    return e[..., 2, :, :] @ e[..., 1, :, :] @ e[..., 0, :, :]
+
+
+_LEFT = (2, 2, 2, 5)  # Rz, Rz, Rz, dRz
+_MID = (1, 1, 4, 1)  # Ry, Ry, dRy, Ry
+_RIGHT = (0, 3, 0, 0)  # Rx, dRx, Rx, Rx
+
+
+def rotation_and_derivatives(angles: torch.Tensor) -> torch.Tensor:
+    """The rotation and its partial derivatives with respect to (phi, theta, psi), stacked.
+
+    Args:
+        angles: ``(..., 3)`` tensor ``(phi, theta, psi)`` [rad].
+
+    Returns:
+        ``(..., 4, 3, 3)``: ``[R, dR/dphi, dR/dtheta, dR/dpsi]``.
+    """
+    e, de = _elementary(angles)
+    both = torch.cat([e, de], dim=-3)  # (..., 6, 3, 3): Rx, Ry, Rz, dRx, dRy, dRz
+    idx = torch.tensor(_LEFT + _MID + _RIGHT, device=angles.device)
+    picked = both.index_select(-3, idx)
+    left, mid, right = picked.split(4, dim=-3)
+    return left @ mid @ right

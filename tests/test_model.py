@@ -1,0 +1,408 @@
+"""The differentiable model: hand-computed cases, conventions, derivatives, validation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from conftest import ROBOT_CONFIGS, load_robot
+
+from cdpr_fk import CableRobot, ElasticCable, RigidCable
+from cdpr_fk.model import rotation_and_derivatives, rotation_matrix
+
+D = torch.float64
+
+
+def _rx(a):
+    c, s = math.cos(a), math.sin(a)
+    return torch.tensor([[1, 0, 0], [0, c, -s], [0, s, c]], dtype=D)
+
+
+def _ry(a):
+    c, s = math.cos(a), math.sin(a)
+    return torch.tensor([[c, 0, s], [0, 1, 0], [-s, 0, c]], dtype=D)
+
+
+def _rz(a):
+    c, s = math.cos(a), math.sin(a)
+    return torch.tensor([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=D)
+
+
+def random_poses(gen, n, centre=(0.0, 0.0, 1.2), spread=0.4, tilt=0.3):
+    pos = torch.tensor(centre, dtype=D) + spread * (
+        2 * torch.rand(n, 3, generator=gen, dtype=D) - 1
+    )
+    ang = tilt * (2 * torch.rand(n, 3, generator=gen, dtype=D) - 1)
+    return torch.cat([pos, ang], -1)
+
+
+def three_cable_robot(mass=3.0, rigid=True):
+    """Three vertical cables at 120 degrees around a hanging platform (anchors right below exits)."""
+    ang = torch.tensor([0.0, 2 * math.pi / 3, 4 * math.pi / 3], dtype=D)
+    b = torch.stack([0.2 * torch.cos(ang), 0.2 * torch.sin(ang), torch.zeros(3, dtype=D)], -1)
+    a = b + torch.tensor([0.0, 0.0, 3.0], dtype=D)
+    cable = RigidCable() if rigid else ElasticCable(45e9, 0.7e-3)
+    return CableRobot(a, b, mass, cable)
+
+
+# ---------------------------------------------------------------- hand-computed cases
+def test_vertical_cable_above_anchor_at_p_has_unit_downward_column():
+    robot = CableRobot(
+        [[0, 0, 3], [2, 0, 3], [0, 2, 3]], [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]], 1.0, RigidCable()
+    )
+    w = robot.wrench_matrix(torch.tensor([0, 0, 1.0, 0, 0, 0], dtype=D))
+    torch.testing.assert_close(
+        w[:, 0], torch.tensor([0, 0, -1.0, 0, 0, 0], dtype=D), atol=1e-15, rtol=0
+    )
+
+
+@pytest.mark.parametrize("rigid", [True, False])
+def test_three_cables_share_weight_equally(rigid):
+    robot = three_cable_robot(mass=3.0, rigid=rigid)
+    pose = torch.tensor([0, 0, 1.0, 0, 0, 0], dtype=D)
+    w = robot.wrench_matrix(pose)
+    we = robot.homogenize(robot.gravity_wrench(pose))
+    t = torch.linalg.lstsq(w, we[:, None]).solution[:, 0]
+    torch.testing.assert_close(t, torch.full((3,), 3.0 * 9.81 / 3, dtype=D), atol=1e-12, rtol=0)
+    torch.testing.assert_close(w @ t, we, atol=1e-12, rtol=0)
+
+
+def test_symmetric_craft4_hangs_level_with_equal_tensions(craft4):
+    pose = torch.tensor([0, 0, 1.0, 0, 0, 0], dtype=D)
+    w = craft4.wrench_matrix(pose)
+    we = craft4.homogenize(craft4.gravity_wrench(pose))
+    t = torch.linalg.lstsq(w, we[:, None]).solution[:, 0]
+    assert torch.linalg.vector_norm(w @ t - we) < 1e-12  # level pose is an exact equilibrium
+    torch.testing.assert_close(t, t.mean().expand(4), atol=1e-12, rtol=0)
+    # vertical components carry the weight: 4 t cos(alpha) = m g
+    vec = craft4.cable_vectors(pose)
+    cos_a = -vec[:, 2] / vec.norm(dim=-1)
+    torch.testing.assert_close(
+        (t * cos_a).sum(), torch.tensor(7.515 * 9.81, dtype=D), atol=1e-10, rtol=0
+    )
+
+
+def test_characteristic_length_default_and_paper_value(craft4):
+    assert craft4.characteristic_length == pytest.approx(math.sqrt(0.14**2 * 2 + 0.1**2), abs=1e-15)
+    paper = load_robot("craft4", "robot.characteristic_length=0.396")
+    assert paper.characteristic_length == 0.396
+
+
+# ---------------------------------------------------------------- rotation convention
+def test_rotation_is_rz_ry_rx_and_not_rx_ry_rz(craft4):
+    phi, theta, psi = 0.3, -0.2, 0.7
+    pose = torch.tensor([0, 0, 1, phi, theta, psi], dtype=D)
+    got = craft4.rotation(pose)
+    torch.testing.assert_close(got, _rz(psi) @ _ry(theta) @ _rx(phi), atol=1e-15, rtol=0)
+    swapped = _rx(phi) @ _ry(theta) @ _rz(psi)
+    assert (got - swapped).abs().max() > 1e-2
+
+
+def test_rotation_derivatives_match_autograd(gen):
+    ang = 0.5 * torch.randn(7, 3, generator=gen, dtype=D)
+    stacked = rotation_and_derivatives(ang)
+    torch.testing.assert_close(stacked[:, 0], rotation_matrix(ang), atol=1e-15, rtol=0)
+    jac = torch.func.vmap(torch.func.jacrev(rotation_matrix))(ang)  # (7, 3, 3, 3 angles)
+    torch.testing.assert_close(stacked[:, 1:], jac.permute(0, 3, 1, 2), atol=1e-14, rtol=0)
+    eye = torch.eye(3, dtype=D).expand(7, 3, 3)
+    r = stacked[:, 0]
+    torch.testing.assert_close(r @ r.transpose(-1, -2), eye, atol=1e-14, rtol=0)
+
+
+def test_anchor_uses_r_times_b(craft4):
+    pose = torch.tensor([0.1, -0.2, 1.3, 0.2, 0.1, -0.4], dtype=D)
+    r = craft4.rotation(pose)
+    expected = pose[:3] + craft4.anchor_points @ r.T
+    torch.testing.assert_close(craft4.anchors_in_base(pose), expected, atol=1e-15, rtol=0)
+    lengths = (expected - craft4.exit_points).norm(dim=-1)
+    torch.testing.assert_close(craft4.cable_lengths(pose), lengths, atol=1e-15, rtol=0)
+
+
+# ---------------------------------------------------------------- cable models
+def test_elastic_elongation_eq2(craft4, gen):
+    pose = random_poses(gen, 16)
+    t = 1 + 85 * torch.rand(16, 4, generator=gen, dtype=D)
+    le = craft4.cable_lengths(pose)
+    la = craft4.unstrained_lengths(pose, t)
+    ea = 45e9 * math.pi * 0.7e-3**2 / 4
+    torch.testing.assert_close(le - la, t * la / ea, atol=1e-12, rtol=0)  # eq. 2: dl = t l_a / EA
+
+
+def test_eq23_reduces_to_eq3_when_h_is_zero_and_matches_formula(gen):
+    a = [[2, -2, 3], [2, 2, 3], [-2, 2, 3], [-2, -2, 3]]
+    b = [[0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0], [-0.1, -0.1, 0]]
+    h = torch.tensor([0.5, 1.0, 1.5, 2.0], dtype=D)
+    r0 = CableRobot(a, b, 5.0, ElasticCable(45e9, 0.7e-3))
+    r0h = CableRobot(a, b, 5.0, ElasticCable(45e9, 0.7e-3, drum_length=0.0))
+    rh = CableRobot(a, b, 5.0, ElasticCable(45e9, 0.7e-3, drum_length=h))
+    pose = random_poses(gen, 8, spread=0.5)
+    t = 1 + 85 * torch.rand(8, 4, generator=gen, dtype=D)
+    le = r0.cable_lengths(pose)
+    ea = 45e9 * math.pi * 0.7e-3**2 / 4
+    torch.testing.assert_close(
+        r0h.unstrained_lengths(pose, t), le / (1 + t / ea), atol=1e-15, rtol=0
+    )
+    torch.testing.assert_close(
+        r0.unstrained_lengths(pose, t), le / (1 + t / ea), atol=1e-15, rtol=0
+    )
+    expected = (le - t * h / ea) / (1 + t / ea)
+    torch.testing.assert_close(rh.unstrained_lengths(pose, t), expected, atol=1e-15, rtol=0)
+
+
+def test_rigid_cable_and_per_cable_values(gen):
+    a = [[2, -2, 3], [2, 2, 3], [-2, 2, 3], [-2, -2, 3]]
+    b = [[0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0], [-0.1, -0.1, 0]]
+    rigid = CableRobot(a, b, 5.0, RigidCable())
+    pose = random_poses(gen, 4)
+    t = 10 + torch.rand(4, 4, generator=gen, dtype=D)
+    torch.testing.assert_close(
+        rigid.unstrained_lengths(pose, t), rigid.cable_lengths(pose), atol=0, rtol=0
+    )
+    per = CableRobot(a, b, 5.0, ElasticCable([45e9, 90e9, 45e9, 90e9], 0.7e-3))
+    ea = torch.tensor([45e9, 90e9, 45e9, 90e9], dtype=D) * math.pi * 0.7e-3**2 / 4
+    torch.testing.assert_close(
+        per.unstrained_lengths(pose, t), per.cable_lengths(pose) / (1 + t / ea), atol=1e-15, rtol=0
+    )
+
+
+# ---------------------------------------------------------------- objective and derivatives
+def test_residual_norm_is_eq10_term_by_term(craft4, gen):
+    pose = random_poses(gen, 5)
+    t = 5 + 30 * torch.rand(5, 4, generator=gen, dtype=D)
+    lhat = craft4.unstrained_lengths(random_poses(gen, 5), t)
+    wrench = torch.randn(5, 6, generator=gen, dtype=D) * 10
+    mu, r, mg = 50.0, craft4.characteristic_length, 7.515 * 9.81
+    xi = craft4.unstrained_lengths(pose, t)
+    w = craft4.wrench_matrix(pose)
+    we = torch.cat([wrench[:, :3], wrench[:, 3:] / r], -1)
+    term1 = ((lhat - xi) ** 2).sum(-1) / r**2
+    term2 = mu * (torch.linalg.vector_norm((w @ t[..., None])[..., 0] - we, dim=-1) / mg) ** 2
+    rho = craft4.residuals(pose, t, lhat, wrench, mu=mu)
+    torch.testing.assert_close((rho[:, :4] ** 2).sum(-1), term1, atol=1e-14, rtol=1e-12)
+    torch.testing.assert_close((rho[:, 4:] ** 2).sum(-1), term2, atol=1e-14, rtol=1e-12)
+    torch.testing.assert_close(
+        craft4.loss(pose, t, lhat, wrench, mu=mu), term1 + term2, atol=1e-14, rtol=1e-12
+    )
+    # wrench=None is gravity
+    torch.testing.assert_close(
+        craft4.loss(pose, t, lhat),
+        craft4.loss(pose, t, lhat, craft4.gravity_wrench(pose)),
+        atol=0,
+        rtol=0,
+    )
+
+
+def test_gravity_wrench_with_offset_com():
+    robot = CableRobot(
+        [[2, -2, 3], [2, 2, 3], [-2, 2, 3], [-2, -2, 3]],
+        [[0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0], [-0.1, -0.1, 0]],
+        2.0,
+        RigidCable(),
+        com=[0.0, 0.0, -0.1],
+    )
+    pose = torch.tensor([0, 0, 1.0, 0.2, 0, 0], dtype=D)
+    w = robot.gravity_wrench(pose)
+    rc = _rx(0.2) @ torch.tensor([0, 0, -0.1], dtype=D)
+    f = torch.tensor([0, 0, -2 * 9.81], dtype=D)
+    torch.testing.assert_close(w, torch.cat([f, torch.linalg.cross(rc, f)]), atol=1e-15, rtol=0)
+
+
+def _robots_for_jacobian():
+    a = [[2, -2, 3], [2, 2, 3], [-2, 2, 3], [-2, -2, 3], [0, 2.5, 3.1]]
+    b = [[0.1, -0.1, 0.05], [0.1, 0.1, -0.05], [-0.1, 0.1, 0.05], [-0.1, -0.1, -0.05], [0, 0.12, 0]]
+    return {
+        "elastic_h_com": CableRobot(
+            a,
+            b,
+            6.0,
+            ElasticCable(45e9, 0.7e-3, [0.3, 0.5, 0.7, 0.9, 1.1]),
+            com=[0.01, -0.02, -0.05],
+        ),
+        "rigid": CableRobot(a[:4], b[:4], 6.0, RigidCable()),
+    }
+
+
+@pytest.mark.parametrize("batch", [1, 32])
+@pytest.mark.parametrize("name", ["elastic_h_com", "rigid"])
+@pytest.mark.parametrize("with_wrench", [False, True])
+def test_analytic_jacobian_matches_jacrev(batch, name, with_wrench, gen):
+    robot = _robots_for_jacobian()[name]
+    m = robot.num_cables
+    pose = random_poses(gen, batch)
+    t = 5 + 30 * torch.rand(batch, m, generator=gen, dtype=D)
+    lhat = robot.unstrained_lengths(random_poses(gen, batch), t) + 0.01
+    wrench = 10 * torch.randn(batch, 6, generator=gen, dtype=D) if with_wrench else None
+
+    def rho(y, lh, w):
+        return robot.residuals(y[:6], y[6:], lh, w)
+
+    y = torch.cat([pose, t], -1)
+    if with_wrench:
+        ref = torch.func.vmap(torch.func.jacrev(rho))(y, lhat, wrench)
+    else:
+        ref = torch.func.vmap(torch.func.jacrev(lambda yy, lh: rho(yy, lh, None)))(y, lhat)
+    res, jac = robot.residuals_and_jacobian(pose, t, lhat, wrench)
+    assert jac.shape == (batch, m + 6, m + 6)
+    torch.testing.assert_close(jac, ref, atol=1e-10, rtol=0)
+    torch.testing.assert_close(res, robot.residuals(pose, t, lhat, wrench), atol=0, rtol=0)
+    torch.testing.assert_close(robot.jacobian(pose, t, lhat, wrench), jac, atol=0, rtol=0)
+
+
+def test_gradcheck_loss(craft4, gen):
+    pose = random_poses(gen, 3).requires_grad_()
+    t = (5 + 30 * torch.rand(3, 4, generator=gen, dtype=D)).requires_grad_()
+    lhat = craft4.unstrained_lengths(random_poses(gen, 3), t.detach())
+    assert torch.autograd.gradcheck(lambda s, tt: craft4.loss(s, tt, lhat), (pose, t))
+    assert torch.autograd.gradcheck(lambda s: craft4.wrench_matrix(s), (pose,))
+
+
+def test_batch_shapes_broadcast(craft4, gen):
+    pose = random_poses(gen, 6).reshape(2, 3, 6)
+    t = torch.full((4,), 20.0, dtype=D)
+    lhat = torch.full((4,), 3.0, dtype=D)
+    assert craft4.rotation(pose).shape == (2, 3, 3, 3)
+    assert craft4.cable_lengths(pose).shape == (2, 3, 4)
+    assert craft4.wrench_matrix(pose).shape == (2, 3, 6, 4)
+    assert craft4.gravity_wrench(pose).shape == (2, 3, 6)
+    assert craft4.residuals(pose, t, lhat).shape == (2, 3, 10)
+    assert craft4.jacobian(pose, t, lhat).shape == (2, 3, 10, 10)
+    assert craft4.loss(pose, t, lhat).shape == (2, 3)
+    # batched equals one-by-one
+    flat = pose.reshape(6, 6)
+    one = torch.stack([craft4.residuals(p, t, lhat) for p in flat])
+    torch.testing.assert_close(craft4.residuals(flat, t, lhat), one, atol=1e-15, rtol=0)
+
+
+def test_accepts_lists_numpy_tensors(craft4):
+    pose = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+    ref = craft4.cable_lengths(torch.tensor(pose, dtype=D))
+    torch.testing.assert_close(craft4.cable_lengths(pose), ref, atol=0, rtol=0)
+    torch.testing.assert_close(craft4.cable_lengths(np.array(pose)), ref, atol=0, rtol=0)
+    assert ref.dtype == torch.float64
+    robot = CableRobot(
+        np.asarray(craft4.exit_points), craft4.anchor_points.tolist(), 7.515, RigidCable()
+    )
+    assert robot.num_cables == 4
+
+
+# ---------------------------------------------------------------- configs
+@pytest.mark.parametrize("name", ROBOT_CONFIGS)
+def test_every_robot_config_composes_and_instantiates(name):
+    robot = load_robot(name)
+    assert isinstance(robot, CableRobot)
+    assert robot.num_cables >= 3
+    assert robot.exit_points.dtype == torch.float64
+    pose = torch.cat([robot.exit_points[:, :2].mean(0), torch.tensor([1.0, 0, 0, 0], dtype=D)])
+    assert torch.isfinite(robot.wrench_matrix(pose)).all()
+
+
+def test_craft_configs_have_expected_sizes():
+    assert ROBOT_CONFIGS == ["craft4", "craft4_measured", "craft8_measured"]
+    assert load_robot("craft8_measured").num_cables == 8
+    r4 = load_robot("craft4_measured")
+    r8 = load_robot("craft8_measured")
+    torch.testing.assert_close(r4.exit_points, r8.exit_points[[0, 3, 4, 7]], atol=0, rtol=0)
+
+
+def test_craft4_measured_equilibrium_tensions_near_31_33_n():
+    robot = load_robot("craft4_measured")
+    # fixed roll/pitch found by solving W t = gravity at (1.8, 2.13, 1.0), yaw 0
+    from scipy.optimize import least_squares
+
+    def res(v):
+        s = torch.tensor([1.8, 2.13, 1.0, v[0], v[1], 0.0], dtype=D)
+        w = robot.wrench_matrix(s) @ torch.tensor(v[2:], dtype=D)
+        return (w - robot.homogenize(robot.gravity_wrench(s))).numpy()
+
+    sol = least_squares(res, [0, 0, 30, 30, 30, 30], xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    assert np.abs(sol.fun).max() < 1e-9
+    assert np.all((sol.x[2:] > 30.5) & (sol.x[2:] < 33.5))
+
+
+# ---------------------------------------------------------------- validation
+A4 = [[2, -2, 3], [2, 2, 3], [-2, 2, 3], [-2, -2, 3]]
+B4 = [[0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0], [-0.1, -0.1, 0]]
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (
+            dict(exit_points=[[0, 0, 3]] * 2 + [[1, 1, 1], [2, 2, 2]]),
+            "exit_points: points 0 and 1 coincide",
+        ),
+        (dict(anchor_points=[[0, 0, 0]] * 4), "anchor_points: points 0 and 1 coincide"),
+        (
+            dict(exit_points=[[2, -2, 3], [2, 2, 3]], anchor_points=[[0.1, 0, 0], [0, 0.1, 0]]),
+            "m >= 3",
+        ),
+        (
+            dict(exit_points=[[2, -2], [2, 2], [-2, 2], [-2, -2]]),
+            r"exit_points must have shape \(m, 3\)",
+        ),
+        (
+            dict(anchor_points=B4[:3]),
+            r"anchor_points has shape \(3, 3\) but exit_points has \(4, 3\)",
+        ),
+        (dict(exit_points=[[2, -2, float("nan")]] + A4[1:]), "exit_points must be finite, row 0"),
+        (
+            dict(anchor_points=B4[:3] + [[0, 0, float("inf")]]),
+            "anchor_points must be finite, row 3",
+        ),
+        (dict(mass=0.0), "mass must be a finite number > 0"),
+        (dict(mass=-1.0), "mass must be a finite number > 0"),
+        (dict(mass=float("nan")), "mass must be a finite number > 0"),
+        (dict(tension_bounds=(5.0, 1.0)), "tension_bounds must satisfy 0 <= t_min < t_max"),
+        (dict(tension_bounds=(-1.0, 10.0)), "tension_bounds must satisfy 0 <= t_min < t_max"),
+        (dict(tension_bounds=(1.0,)), "tension_bounds must be"),
+        (dict(characteristic_length=0.0), "characteristic_length must be a finite number > 0"),
+        (dict(gravity=0.0), "gravity must be a finite number > 0"),
+        (dict(com=[0.0, 0.0]), "com must be 3 finite numbers"),
+        (dict(cable="steel"), "cable must be a CableModel"),
+        (dict(exit_points="abc"), "exit_points must be an"),
+    ],
+)
+def test_cable_robot_validation(kwargs, match):
+    args = dict(exit_points=A4, anchor_points=B4, mass=5.0, cable=RigidCable())
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        CableRobot(**args)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(youngs_modulus=0.0, diameter=1e-3), r"youngs_modulus must be > 0"),
+        (dict(youngs_modulus=45e9, diameter=-1e-3), r"diameter must be > 0"),
+        (dict(youngs_modulus=45e9, diameter=1e-3, drum_length=-0.1), r"drum_length must be >= 0"),
+        (dict(youngs_modulus=float("inf"), diameter=1e-3), r"youngs_modulus must be finite"),
+        (
+            dict(youngs_modulus=[[1.0]], diameter=1e-3),
+            r"youngs_modulus must be a scalar or a per-cable vector",
+        ),
+    ],
+)
+def test_elastic_cable_validation(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ElasticCable(**kwargs)
+
+
+def test_per_cable_count_mismatch():
+    with pytest.raises(ValueError, match="diameter has 3 values but the robot has 4 cables"):
+        CableRobot(A4, B4, 5.0, ElasticCable(45e9, [1e-3, 1e-3, 1e-3]))
+
+
+def test_method_input_shapes_are_checked(craft4):
+    with pytest.raises(ValueError, match=r"pose must have shape \(\.\.\., 6\), got \(5,\)"):
+        craft4.cable_lengths([0, 0, 1, 0, 0])
+    with pytest.raises(
+        ValueError,
+        match=r"tensions must have shape \(\.\.\., 4\) for this 4-cable robot, got \(3,\)",
+    ):
+        craft4.unstrained_lengths([0, 0, 1, 0, 0, 0], [1, 2, 3])
+    with pytest.raises(ValueError, match=r"lengths must have shape \(\.\.\., 4\)"):
+        craft4.residuals([0, 0, 1, 0, 0, 0], [1, 2, 3, 4], [3.0] * 5)
+    with pytest.raises(ValueError, match=r"wrench must have shape \(\.\.\., 6\)"):
+        craft4.residuals([0, 0, 1, 0, 0, 0], [1, 2, 3, 4], [3.0] * 4, wrench=[0, 0, -1])
