@@ -1,5 +1,29 @@
 """Evaluation: accuracy metrics, reports and figures (all computed with the one model)."""
 
+from .figures import make_figures, save_figures
 from .metrics import orientation_error, waypoint_metrics
+from .report import (
+    PAPER_FIGURES,
+    RunTables,
+    cable_table,
+    format_summary,
+    load_run,
+    summary_table,
+    waypoint_table,
+    write_tables,
+)
 
-__all__ = ["orientation_error", "waypoint_metrics"]
+__all__ = [
+    "PAPER_FIGURES",
+    "RunTables",
+    "cable_table",
+    "format_summary",
+    "load_run",
+    "make_figures",
+    "orientation_error",
+    "save_figures",
+    "summary_table",
+    "waypoint_metrics",
+    "waypoint_table",
+    "write_tables",
+]

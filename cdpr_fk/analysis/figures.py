@@ -1,0 +1,151 @@
+"""Figures of a tracking run, the analogues of the paper's Fig. 5–7 plus pose errors and the path.
+
+Drawn from the run's tables (:mod:`cdpr_fk.analysis.report`), so a run directory read back with
+:func:`cdpr_fk.analysis.load_run` gives the same figures. Figures are
+:class:`matplotlib.figure.Figure` objects on an Agg canvas, made without pyplot: nothing here
+changes matplotlib's global backend, so it works headless, in worker processes and in notebooks.
+Lengths are shown in mm, angles in degrees.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+__all__ = ["make_figures", "save_figures"]
+
+
+def _figure(ncols: int = 1, nrows: int = 1, width: float = 6.4, height: float = 4.0, **kw):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width * ncols, height * nrows), layout="constrained")
+    FigureCanvasAgg(fig)  # the Agg canvas, attached to this figure only
+    axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
+    return fig, axes
+
+
+def _solvers(waypoints: pd.DataFrame) -> list[str]:
+    return list(dict.fromkeys(waypoints["solver"]))
+
+
+def fig_time_and_objective(waypoints: pd.DataFrame):
+    """Fig. 5 analogue: (a) wall time per waypoint [ms] (waypoint 0 = warm-up), (b) objective L_hat."""
+    fig, ax = _figure(2)
+    for solver in _solvers(waypoints):
+        w = waypoints[waypoints["solver"] == solver]
+        ax[0, 0].semilogy(w["waypoint"], w["time_s"] * 1e3, "o-", ms=3, label=solver)
+        ax[0, 1].semilogy(w["waypoint"], w["loss"].clip(lower=1e-300), "o-", ms=3, label=solver)
+    ax[0, 0].set(xlabel="waypoint", ylabel="time [ms]", title="(a) time per waypoint")
+    ax[0, 1].set(xlabel="waypoint", ylabel=r"$\hat{\mathcal{L}}$ (eq. 10)", title="(b) objective")
+    for a in ax[0]:
+        a.grid(True, which="both", alpha=0.3)
+        a.legend()
+    return fig
+
+
+def _per_cable(cables: pd.DataFrame, column: str, scale: float, ylabel: str, title: str):
+    solvers = list(dict.fromkeys(cables["solver"]))
+    fig, ax = _figure(len(solvers), 1, width=5.0, sharey=True)
+    for j, solver in enumerate(solvers):
+        c = cables[cables["solver"] == solver]
+        a = ax[0, j]
+        for cable, cc in c.groupby("cable"):
+            a.plot(cc["waypoint"], cc[column] * scale, "o-", ms=2, label=f"cable {cable}")
+        a.set(xlabel="waypoint", title=f"{title}: {solver}")
+        a.grid(True, alpha=0.3)
+        a.legend(fontsize="small", ncols=2)
+    ax[0, 0].set_ylabel(ylabel)
+    return fig
+
+
+def fig_length_errors(cables: pd.DataFrame):
+    """Fig. 6 analogue: cable-length error ``xi_i(s, t) - l_hat_i`` per cable [mm], per solver."""
+    return _per_cable(cables, "length_error_m", 1e3, "length error [mm]", "cable-length error")
+
+
+def fig_tension_errors(cables: pd.DataFrame):
+    """Fig. 7 analogue: tension error ``t_i - t_true_i`` per cable [N], per solver."""
+    return _per_cable(cables, "tension_error_n", 1.0, "tension error [N]", "tension error")
+
+
+def fig_pose_errors(waypoints: pd.DataFrame):
+    """Position error |p - p_true| [mm] and orientation error [deg] per waypoint, both solvers."""
+    fig, ax = _figure(2)
+    for solver in _solvers(waypoints):
+        w = waypoints[waypoints["solver"] == solver]
+        ax[0, 0].plot(w["waypoint"], w["position_error_m"] * 1e3, "o-", ms=3, label=solver)
+        ax[0, 1].plot(w["waypoint"], w["orientation_error_deg"], "o-", ms=3, label=solver)
+    ax[0, 0].set(xlabel="waypoint", ylabel="position error [mm]", title="position error")
+    ax[0, 1].set(xlabel="waypoint", ylabel="orientation error [deg]", title="orientation error")
+    for a in ax[0]:
+        a.grid(True, alpha=0.3)
+        a.legend()
+    return fig
+
+
+def fig_path_3d(waypoints: pd.DataFrame):
+    """The 3-D path: the reference positions (if known) and each solver's positions [m]."""
+    fig, ax = _figure(1, 1, width=6.4, height=5.6, subplot_kw={"projection": "3d"})
+    a = ax[0, 0]
+    solvers = _solvers(waypoints)
+    first = waypoints[waypoints["solver"] == solvers[0]]
+    if "x_true" in first:
+        a.plot(first["x_true"], first["y_true"], first["z_true"], "k-", lw=1, label="reference")
+    markers = "o^sdv<>"
+    for j, solver in enumerate(solvers):
+        w = waypoints[waypoints["solver"] == solver]
+        style = {"color": f"C{j}"} if j == 0 else {"facecolors": "none", "edgecolors": f"C{j}"}
+        a.scatter(
+            w["x"],
+            w["y"],
+            w["z"],
+            s=12 + 20 * j,
+            marker=markers[j % len(markers)],
+            label=solver,
+            **style,
+        )
+    a.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]", title="path")
+    a.legend()
+    return fig
+
+
+def make_figures(waypoints: pd.DataFrame, cables: pd.DataFrame) -> dict:
+    """All figures of a run, by name (the PNG file stem and TensorBoard tag).
+
+    ``time_objective`` (Fig. 5), ``length_errors`` (Fig. 6), ``path_3d``, and with ground truth
+    ``tension_errors`` (Fig. 7) and ``pose_errors``.
+
+    Args:
+        waypoints: ``waypoints.csv`` rows; cables: ``cables.csv`` rows (one or more solvers).
+
+    Returns:
+        dict name → :class:`matplotlib.figure.Figure`.
+    """
+    figs = {
+        "time_objective": fig_time_and_objective(waypoints),
+        "length_errors": fig_length_errors(cables),
+    }
+    if cables["tension_error_n"].notna().any():
+        figs["tension_errors"] = fig_tension_errors(cables)
+    if "position_error_m" in waypoints:
+        figs["pose_errors"] = fig_pose_errors(waypoints)
+    figs["path_3d"] = fig_path_3d(waypoints)
+    return figs
+
+
+def save_figures(figures: dict, directory: str | Path, dpi: int = 110) -> dict[str, Path]:
+    """Save each figure as ``directory/<name>.png``.
+
+    Returns:
+        ``"figures/<name>.png"`` → path.
+    """
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    files = {}
+    for name, fig in figures.items():
+        path = d / f"{name}.png"
+        fig.savefig(path, dpi=dpi)
+        files[f"figures/{name}.png"] = path
+    return files

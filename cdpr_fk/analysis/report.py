@@ -1,0 +1,377 @@
+"""Tables of a tracking run (paper §6): per waypoint, per cable, the summary and its printed form.
+
+Files in a run directory (SI units; millimetres and degrees only where a column name says so):
+
+* ``waypoints.csv`` — one row per solver × waypoint: ``solver, waypoint, time_s, iterations,
+  loss, converged, status, x, y, z, phi, theta, psi, t_1..t_m``; where ground truth exists
+  ``x_true..psi_true, t_true_1..t_true_m, position_error_m, orientation_error_deg``, and
+  ``tension_error_max_n``; always ``length_error_max_m, wrench_residual`` (eq. 4, homogenized
+  newtons); the flags ``in_bounds`` (ground-truth tensions within the bounds), and ``slack,
+  over_tension, stable`` when the solver filled them.
+* ``cables.csv`` — one row per solver × waypoint × cable: ``length_error_m`` (``xi_i(s, t) -
+  l_hat_i``), ``tension_n`` and ``tension_error_n`` (``t_i - t_true_i``).
+* ``summary.csv`` — one row per solver (see :func:`summary_table`).
+
+Waypoint 0 is the warm-up (the first pose's ground truth is fed to the solvers); per-waypoint
+times are taken over waypoints ``k >= 1``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+import torch
+
+from ..model import CableRobot
+from ..solvers.result import PathResult
+from .metrics import waypoint_metrics
+
+__all__ = [
+    "PAPER_FIGURES",
+    "RunTables",
+    "cable_table",
+    "format_summary",
+    "load_run",
+    "summary_table",
+    "waypoint_table",
+    "write_tables",
+]
+
+POSE_COLUMNS = ("x", "y", "z", "phi", "theta", "psi")
+
+# The paper's §6 figures (craft4-like simulated robot, fixed-tension spiral, MATLAB on an
+# i7-7500U), keyed like summary.csv; "lm" is MATLAB's lsqnonlin. The per-waypoint times are read
+# off Fig. 5a (about 1 s for lsqnonlin, UFKNN about half of it: "twice on average", §6.1); the
+# 5 mm length error is the maximum over both solvers (§6.2.1); the wrench residual
+# |-W t + w_e| ≈ 1e-3 is stated for both (§6.2.2).
+PAPER_FIGURES: dict[str, dict[str, float]] = {
+    "lm": {
+        "warmup_time_s": 10.0,
+        "time_mean_s": 1.0,
+        "length_error_max_m": 5e-3,
+        "tension_error_mean_n": 0.17,
+        "tension_error_max_n": 0.25,
+        "position_error_mean_m": 6.7e-3,
+        "wrench_residual_mean": 1e-3,
+    },
+    "ufknn": {
+        "warmup_time_s": 60.0,
+        "time_mean_s": 0.5,
+        "length_error_max_m": 5e-3,
+        "tension_error_mean_n": 0.10,
+        "tension_error_max_n": 0.20,
+        "position_error_mean_m": 5.7e-3,
+        "wrench_residual_mean": 1e-3,
+    },
+}
+
+# (summary column, printed label, scale to the printed unit, number format)
+_ROWS = (
+    ("warmup_time_s", "warm-up time [s]", 1.0, "{:.3g}"),
+    ("warmup_steps", "warm-up steps / iterations", 1.0, "{:.0f}"),
+    ("time_median_s", "time per waypoint, median [ms]", 1e3, "{:.4g}"),
+    ("time_mean_s", "time per waypoint, mean [ms]", 1e3, "{:.4g}"),
+    ("iterations_mean", "steps per waypoint, mean", 1.0, "{:.3g}"),
+    ("loss_mean", "objective L_hat (eq. 10), mean", 1.0, "{:.2e}"),
+    ("length_error_mean_m", "cable-length error, mean [mm]", 1e3, "{:.3g}"),
+    ("length_error_max_m", "cable-length error, max [mm]", 1e3, "{:.3g}"),
+    ("tension_error_mean_n", "tension error, mean [N]", 1.0, "{:.3g}"),
+    ("tension_error_max_n", "tension error, max [N]", 1.0, "{:.3g}"),
+    ("position_error_mean_m", "position error, mean [mm]", 1e3, "{:.3g}"),
+    ("position_error_max_m", "position error, max [mm]", 1e3, "{:.3g}"),
+    ("orientation_error_mean_deg", "orientation error, mean [deg]", 1.0, "{:.3g}"),
+    ("wrench_residual_mean", "wrench residual |W t - w_e|, mean", 1.0, "{:.2e}"),
+    ("converged", "converged waypoints", 1.0, "{:.0f}"),
+    ("num_waypoints", "waypoints", 1.0, "{:.0f}"),
+    ("out_of_bounds", "ground truth out of tension bounds", 1.0, "{:.0f}"),
+    ("slack", "slack answers", 1.0, "{:.0f}"),
+    ("over_tension", "over-tension answers", 1.0, "{:.0f}"),
+    ("unstable", "unstable answers", 1.0, "{:.0f}"),
+)
+
+
+def _np(x: torch.Tensor):
+    return x.detach().cpu().numpy()
+
+
+def waypoint_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd.DataFrame:
+    """One row per waypoint of one solver's path (the ``waypoints.csv`` rows).
+
+    Accuracy measures come from :func:`cdpr_fk.analysis.waypoint_metrics` (the model, once):
+    ``length_error_max_m`` = max_i |xi_i(s, t) - l_hat_i| [m], ``wrench_residual`` =
+    |W(s) t - w_e| (eq. 4, homogenized N), and with ground truth ``position_error_m`` [m],
+    ``orientation_error_deg`` [deg], ``tension_error_max_n`` [N].
+
+    Args:
+        robot: the robot.
+        data: a :class:`cdpr_fk.experiment.TrackingInput` (``lengths``, ``wrenches``, optional
+            ``poses``, ``tensions``, ``in_bounds``).
+        solver: the solver's name (the ``solver`` column).
+        path: its :class:`~cdpr_fk.PathResult` (``N`` rows).
+
+    Returns:
+        DataFrame with ``N`` rows.
+    """
+    res = path.result
+    m = robot.num_cables
+    n = len(path)
+    metrics = waypoint_metrics(
+        robot,
+        res.pose,
+        res.tensions,
+        data.lengths,
+        data.wrenches,
+        true_pose=data.poses,
+        true_tensions=data.tensions,
+    )
+    cols: dict[str, object] = {
+        "solver": [solver] * n,
+        "waypoint": range(n),
+        "time_s": _np(path.time_s.to(torch.float64)),
+        "iterations": _np(res.iterations.to(torch.int64)),
+        "loss": _np(res.loss),
+        "converged": _np(res.converged.to(torch.bool)),
+        "status": res.status_names,
+    }
+    pose = _np(res.pose)
+    for j, name in enumerate(POSE_COLUMNS):
+        cols[name] = pose[:, j]
+    t = _np(res.tensions)
+    for i in range(m):
+        cols[f"t_{i + 1}"] = t[:, i]
+    if data.poses is not None:
+        tp = _np(torch.as_tensor(data.poses))
+        for j, name in enumerate(POSE_COLUMNS):
+            cols[f"{name}_true"] = tp[:, j]
+    if data.tensions is not None:
+        tt = _np(torch.as_tensor(data.tensions))
+        for i in range(m):
+            cols[f"t_true_{i + 1}"] = tt[:, i]
+    for key in (
+        "position_error_m",
+        "orientation_error_deg",
+        "length_error_max_m",
+        "tension_error_max_n",
+        "wrench_residual",
+    ):
+        if key in metrics:
+            cols[key] = _np(metrics[key])
+    if data.in_bounds is not None:
+        cols["in_bounds"] = _np(torch.as_tensor(data.in_bounds).to(torch.bool))
+    for flag in ("slack", "over_tension", "stable"):
+        value = getattr(res, flag)
+        if value is not None:
+            cols[flag] = _np(value.to(torch.bool))
+    return pd.DataFrame(cols)
+
+
+def cable_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd.DataFrame:
+    """One row per waypoint × cable of one solver's path (``cables.csv``; Fig. 6 and 7).
+
+    ``length_error_m`` = ``xi_i(s, t) - l_hat_i`` [m] (eq. 7 + 3, signed), ``tension_n`` the
+    answer's ``t_i`` [N], ``tension_error_n`` = ``t_i - t_true_i`` [N] (NaN without ground truth).
+
+    Returns:
+        DataFrame with ``N * m`` rows: ``solver, waypoint, cable`` (1-based) and the three values.
+    """
+    res = path.result
+    n, m = res.tensions.shape
+    lengths = robot.as_tensor(data.lengths, "lengths")
+    length_err = robot.unstrained_lengths(res.pose, res.tensions) - lengths
+    if data.tensions is not None:
+        tension_err = res.tensions - robot.as_tensor(data.tensions, "tensions")
+    else:
+        tension_err = torch.full_like(res.tensions, math.nan)
+    return pd.DataFrame(
+        {
+            "solver": [solver] * (n * m),
+            "waypoint": torch.arange(n).repeat_interleave(m).numpy(),
+            "cable": torch.arange(1, m + 1).repeat(n).numpy(),
+            "length_error_m": _np(length_err).reshape(-1),
+            "tension_n": _np(res.tensions).reshape(-1),
+            "tension_error_n": _np(tension_err).reshape(-1),
+        }
+    )
+
+
+def _stat(series: pd.Series, how: str) -> float:
+    s = series.dropna()
+    if s.empty:
+        return math.nan
+    return float(getattr(s, how)())
+
+
+def _count(frame: pd.DataFrame, name: str, negate: bool = False) -> float:
+    if name not in frame:
+        return math.nan
+    v = frame[name].astype(bool)
+    return float((~v if negate else v).sum())
+
+
+def summary_table(waypoints: pd.DataFrame, cables: pd.DataFrame) -> pd.DataFrame:
+    """The §6 measures per solver, from the per-waypoint and per-cable tables.
+
+    Columns (SI): ``warmup_time_s`` / ``warmup_steps`` (waypoint 0), ``time_median_s``,
+    ``time_mean_s``, ``iterations_mean`` (waypoints ``k >= 1``), ``loss_mean``,
+    ``length_error_mean_m`` / ``length_error_max_m`` (|xi - l_hat| over all cables and
+    waypoints), ``tension_error_mean_n`` / ``tension_error_max_n`` (|t - t_true| over all
+    cables and waypoints), ``position_error_mean_m`` / ``position_error_max_m``,
+    ``orientation_error_mean_deg``, ``wrench_residual_mean`` / ``wrench_residual_max``,
+    counts ``converged``, ``num_waypoints``, ``out_of_bounds`` (ground truth), ``slack``,
+    ``over_tension``, ``unstable`` (NaN where not evaluated). Measures that need ground truth
+    are NaN without it.
+
+    Returns:
+        DataFrame indexed by ``solver``, in the order the solvers appear.
+    """
+    rows = {}
+    for solver, w in waypoints.groupby("solver", sort=False):
+        c = cables[cables["solver"] == solver]
+        first = w[w["waypoint"] == 0]
+        later = w[w["waypoint"] >= 1]
+        if later.empty:
+            later = w
+
+        def col(name, how, frame=w):
+            return _stat(frame[name], how) if name in frame else math.nan
+
+        rows[solver] = {
+            "warmup_time_s": col("time_s", "sum", first),
+            "warmup_steps": col("iterations", "sum", first),
+            "time_median_s": col("time_s", "median", later),
+            "time_mean_s": col("time_s", "mean", later),
+            "iterations_mean": col("iterations", "mean", later),
+            "loss_mean": col("loss", "mean"),
+            "length_error_mean_m": _stat(c["length_error_m"].abs(), "mean"),
+            "length_error_max_m": _stat(c["length_error_m"].abs(), "max"),
+            "tension_error_mean_n": _stat(c["tension_error_n"].abs(), "mean"),
+            "tension_error_max_n": _stat(c["tension_error_n"].abs(), "max"),
+            "position_error_mean_m": col("position_error_m", "mean"),
+            "position_error_max_m": col("position_error_m", "max"),
+            "orientation_error_mean_deg": col("orientation_error_deg", "mean"),
+            "wrench_residual_mean": col("wrench_residual", "mean"),
+            "wrench_residual_max": col("wrench_residual", "max"),
+            "converged": _count(w, "converged"),
+            "num_waypoints": float(len(w)),
+            "out_of_bounds": _count(w, "in_bounds", negate=True),
+            "slack": _count(w, "slack"),
+            "over_tension": _count(w, "over_tension"),
+            "unstable": _count(w, "stable", negate=True),
+        }
+    summary = pd.DataFrame.from_dict(rows, orient="index")
+    summary.index.name = "solver"
+    return summary
+
+
+def format_summary(summary: pd.DataFrame, paper: dict | None = None) -> str:
+    """The summary as a text table in the layout of the paper's §6, the paper's figures beside ours.
+
+    One row per measure, for each solver a column ``ours`` and a column ``paper`` (from
+    :data:`PAPER_FIGURES`; ``lm`` is compared with the paper's ``lsqnonlin``). Lengths in mm,
+    times of a waypoint in ms. Measures nobody has (all NaN) are left out.
+
+    Args:
+        summary: :func:`summary_table` output.
+        paper: figures to put beside ours; default :data:`PAPER_FIGURES`.
+
+    Returns:
+        The table (no trailing newline).
+    """
+    paper = PAPER_FIGURES if paper is None else paper
+    solvers = list(summary.index)
+    header = ["measure"]
+    for s in solvers:
+        header.append(f"{s} (ours)")
+        if s in paper:
+            header.append(f"{'lsqnonlin' if s == 'lm' else s} (paper)")
+
+    def fmt(value, scale, spec):
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            return "-"
+        return spec.format(value * scale)
+
+    lines = []
+    for key, label, scale, spec in _ROWS:
+        if key not in summary.columns or summary[key].isna().all():
+            continue
+        row = [label]
+        for s in solvers:
+            row.append(fmt(float(summary.loc[s, key]), scale, spec))
+            if s in paper:
+                ref = paper[s].get(key)
+                row.append("-" if ref is None else "≈ " + fmt(ref, scale, spec))
+        lines.append(row)
+    widths = [max(len(r[j]) for r in [header, *lines]) for j in range(len(header))]
+
+    def render(r):
+        return "  ".join(
+            c.ljust(w) if j == 0 else c.rjust(w)
+            for j, (c, w) in enumerate(zip(r, widths, strict=True))
+        )
+
+    rule = "-" * len(render(header))
+    return "\n".join([render(header), rule, *(render(r) for r in lines)])
+
+
+def write_tables(
+    output_dir: str | Path, waypoints: pd.DataFrame, cables: pd.DataFrame, summary: pd.DataFrame
+) -> dict[str, Path]:
+    """Write ``waypoints.csv``, ``cables.csv``, ``summary.csv`` and ``summary.txt`` (the table).
+
+    Returns:
+        file name → path.
+    """
+    out = Path(output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {
+        "waypoints.csv": out / "waypoints.csv",
+        "cables.csv": out / "cables.csv",
+        "summary.csv": out / "summary.csv",
+        "summary.txt": out / "summary.txt",
+    }
+    waypoints.to_csv(files["waypoints.csv"], index=False)
+    cables.to_csv(files["cables.csv"], index=False)
+    summary.to_csv(files["summary.csv"])
+    files["summary.txt"].write_text(format_summary(summary) + "\n")
+    return files
+
+
+@dataclass
+class RunTables:
+    """The tables of a run directory, read back (:func:`load_run`)."""
+
+    run_dir: Path
+    waypoints: pd.DataFrame
+    cables: pd.DataFrame
+    summary: pd.DataFrame
+
+    @property
+    def table(self) -> str:
+        """The §6-layout text table (:func:`format_summary`)."""
+        return format_summary(self.summary)
+
+    @property
+    def figure_files(self) -> list[Path]:
+        """The PNG files under ``figures/``, sorted."""
+        return sorted((self.run_dir / "figures").glob("*.png"))
+
+
+def load_run(run_dir: str | Path) -> RunTables:
+    """Read ``waypoints.csv``, ``cables.csv`` and ``summary.csv`` of a tracking run directory.
+
+    Raises:
+        ValueError: the directory or one of the files is missing.
+    """
+    d = Path(run_dir)
+    missing = [f for f in ("waypoints.csv", "cables.csv", "summary.csv") if not (d / f).is_file()]
+    if missing:
+        raise ValueError(f"{d} is not a tracking run directory: missing {', '.join(missing)}")
+    return RunTables(
+        d,
+        pd.read_csv(d / "waypoints.csv"),
+        pd.read_csv(d / "cables.csv"),
+        pd.read_csv(d / "summary.csv", index_col="solver"),
+    )
