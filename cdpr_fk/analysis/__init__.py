@@ -12,15 +12,19 @@ from .report import (
     waypoint_table,
     write_tables,
 )
+from .validity import PhysicalFlags, flag_result, physical_flags
 
 __all__ = [
     "PAPER_FIGURES",
+    "PhysicalFlags",
     "RunTables",
     "cable_table",
+    "flag_result",
     "format_summary",
     "load_run",
     "make_figures",
     "orientation_error",
+    "physical_flags",
     "save_figures",
     "summary_table",
     "waypoint_metrics",
