@@ -1,4 +1,37 @@
-# Top-level config of scripts/track.py (grown by the tracking issue).
+# scripts/track.py: the paper's tracking experiment (§6). `make track` runs it with these defaults.
+# Override anything on the command line, e.g.
+#   python scripts/track.py robot=craft8_measured path.mode=gravity solvers=[lm]
+#   python scripts/track.py ufknn.hidden=40 lm.tol=1e-12 path=line
+#   python scripts/track.py -m ufknn.hidden=40,160                  (a sweep; add hydra/launcher=joblib)
+#   python scripts/track.py hparams_search=ufknn_optuna             (Optuna over UFKNN hyperparameters)
 defaults:
-  - robot: craft4
   - _self_
+  - robot: craft4
+  - path: spiral            # the reference path and its ground truth (conf/path/)
+  - optional lm: default             # the Levenberg-Marquardt baseline (lsqnonlin in the paper)
+  - optional ufknn: default          # the unsupervised FK network (Algorithm 1)
+  - dataset: null           # dataset=hardware dataset.path=FILE tracks a recording instead of path
+  - experiment: null        # experiment=paper: Table 1 of the paper exactly (adds r = 0.396 m)
+  - hparams_search: null    # hparams_search=ufknn_optuna: an Optuna sweep
+
+seed: 1234                  # UFKNN initialisation (read by ufknn.seed)
+mu: 50.0                    # weight of the wrench term in the objective (eq. 10), both solvers
+solvers: [lm, ufknn]        # which configs above to run, in order; e.g. solvers=[lm]
+init_pose: null             # (6,) [m, rad] first initial guess; null = first ground-truth pose (the paper), else the cold start
+torch_threads: null         # torch.set_num_threads for this run; null = torch's default
+figures: true               # draw figures/*.png (and log them to TensorBoard)
+tensorboard: true           # write tensorboard/ event files in the run dir
+# The value main() returns (for sweepers): a summary.csv column of one solver's row
+# (solver null = the last solver run).
+optimized_metric:
+  name: position_error_mean_m
+  solver: null
+
+hydra:
+  run:
+    dir: outputs/track/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: outputs/track/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

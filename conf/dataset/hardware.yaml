@@ -1,0 +1,7 @@
+# A recording of the real robot (paper §7), tracked instead of `path`:
+#   python scripts/track.py dataset=hardware dataset.path=recording.csv robot=craft8_measured
+# Columns: l_1..l_m [m] (required); optional f_x..tau_z [N, N·m], x..psi [m, rad] or markers,
+# t_1..t_m [N], time [s] (see cdpr_fk.data.load_recording). Ground truth is optional: without it
+# the report has the length errors and wrench residuals only.
+_target_: cdpr_fk.data.load_recording
+path: ???

@@ -1,0 +1,95 @@
+"""Track the paper's reference path with the LM baseline and UFKNN, and report (paper §6).
+
+    python scripts/track.py                                   # make track: craft4, spiral, both solvers
+    python scripts/track.py experiment=paper                  # Table 1 exactly
+    python scripts/track.py robot=craft8_measured path.mode=gravity
+    python scripts/track.py solvers=[lm] lm.tol=1e-12
+    python scripts/track.py -m ufknn.hidden=40,160            # a sweep (hydra/launcher=local: joblib)
+    python scripts/track.py hparams_search=ufknn_optuna       # Optuna over UFKNN hyperparameters
+
+Writes to the Hydra run dir (outputs/track/<date_time>/): waypoints.csv, cables.csv, summary.csv,
+summary.txt, figures/*.png, tensorboard/, .hydra/; prints the summary table. Returns the
+configured metric (``optimized_metric``) for sweepers. Bad input exits with status 1 and a
+one-line reason.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import sys
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import HydraException
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+from omegaconf.errors import OmegaConfBaseException
+
+from cdpr_fk.experiment import as_tracking_input, run_tracking
+
+log = logging.getLogger("track")
+
+
+def _one_line(exc: BaseException) -> str:
+    """The innermost message of an exception chain, on one line."""
+    while exc.__cause__ is not None:
+        exc = exc.__cause__
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if not isinstance(exc, ValueError) else text
+
+
+def run(cfg: DictConfig, output_dir: str | Path) -> float | None:
+    """Compose → instantiate → :func:`cdpr_fk.experiment.run_tracking` → print → the metric."""
+    if cfg.get("torch_threads"):
+        torch.set_num_threads(int(cfg.torch_threads))
+    torch.manual_seed(int(cfg.seed))
+    out = Path(output_dir)
+    solvers = list(cfg.solvers)
+    unknown = [
+        s for s in solvers if not isinstance(cfg.get(s), DictConfig) or "_target_" not in cfg[s]
+    ]
+    if not solvers or unknown:
+        raise ValueError(f"solvers must name solver configs (lm, ufknn), got {solvers}")
+
+    robot = instantiate(cfg.robot)
+    source = cfg.dataset if cfg.get("dataset") is not None else cfg.path
+    data = as_tracking_input(instantiate(source, robot=robot))
+    if cfg.get("init_pose") is not None:
+        init_pose = robot.as_tensor(list(cfg.init_pose), "init_pose")
+        data = dataclasses.replace(data, init_pose=init_pose)
+    trackers = {name: instantiate(cfg[name], robot=robot) for name in solvers}
+    loggers = []
+    if cfg.get("tensorboard"):
+        from cdpr_fk.loops.loggers import TensorBoardLogger
+
+        loggers.append(TensorBoardLogger(out / "tensorboard"))
+    try:
+        result = run_tracking(robot, data, trackers, out, loggers=loggers, figures=cfg.figures)
+    finally:
+        for logger in loggers:
+            logger.close()
+    print(f"{robot!r}, {len(data)} waypoints ({data.source}); run dir {out}")
+    print(result.table)
+    metric = result.metric(cfg.optimized_metric.name, cfg.optimized_metric.solver)
+    if metric is None:
+        log.warning(
+            "optimized_metric %s is not available (no ground truth?)", cfg.optimized_metric.name
+        )
+    return metric
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="track")
+def main(cfg: DictConfig) -> float | None:
+    """Hydra entry point: :func:`run` in the run dir, bad input → exit 1 with a one-line reason."""
+    try:
+        return run(cfg, HydraConfig.get().runtime.output_dir)
+    except (ValueError, HydraException, OmegaConfBaseException) as exc:
+        log.debug("bad input", exc_info=True)
+        sys.exit(f"track.py: error: {_one_line(exc)}")
+
+
+if __name__ == "__main__":
+    main()
