@@ -52,7 +52,10 @@ def run(cfg: DictConfig, output_dir: str | Path) -> float | None:
         s for s in solvers if not isinstance(cfg.get(s), DictConfig) or "_target_" not in cfg[s]
     ]
     if not solvers or unknown:
-        raise ValueError(f"solvers must name solver configs (lm, ufknn), got {solvers}")
+        raise ValueError(
+            f"solvers must be a non-empty list of solver configs (lm, ufknn); "
+            f"no solver config for {unknown or solvers}"
+        )
 
     robot = instantiate(cfg.robot)
     source = cfg.dataset if cfg.get("dataset") is not None else cfg.path

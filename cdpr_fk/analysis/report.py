@@ -34,6 +34,7 @@ __all__ = [
     "RunTables",
     "cable_table",
     "format_summary",
+    "latest_run",
     "load_run",
     "summary_table",
     "waypoint_table",
@@ -375,3 +376,15 @@ def load_run(run_dir: str | Path) -> RunTables:
         pd.read_csv(d / "cables.csv"),
         pd.read_csv(d / "summary.csv", index_col="solver"),
     )
+
+
+def latest_run(root: str | Path) -> Path:
+    """The most recently written tracking run directory under ``root`` (searched recursively).
+
+    Raises:
+        ValueError: no ``summary.csv`` under ``root``.
+    """
+    runs = sorted(Path(root).glob("**/summary.csv"), key=lambda p: p.stat().st_mtime)
+    if not runs:
+        raise ValueError(f"no tracking run (summary.csv) under {Path(root).resolve()}")
+    return runs[-1].parent
