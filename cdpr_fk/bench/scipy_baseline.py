@@ -49,17 +49,18 @@ class NumpyResidual:
         \\rho = \\left[ \\frac{\\hat\\ell_a - \\xi(s, t)}{r} ;\\;
                  \\sqrt{\\mu} \\frac{W(s) t - w_e}{m_E g} \\right], \\qquad y = (s, t)
 
+    The robot is copied to numpy once (as a scipy user would set up their model); the
+    measurements of each problem come in per call (``least_squares(..., args=(lengths, wrench))``).
+
     Args:
         robot: the robot (its geometry, mass, cable model and ``r`` are copied to numpy).
-        lengths: ``(m,)`` measured unstrained lengths [m].
-        wrench: ``(6,)`` physical external wrench [N, N·m], base frame, about P.
         mu: equilibrium weight (Table 1: 50).
 
     Raises:
-        ValueError: for a cable model other than rigid / elastic, or bad shapes.
+        ValueError: for a cable model other than rigid / elastic.
     """
 
-    def __init__(self, robot: CableRobot, lengths, wrench, mu: float = 50.0) -> None:
+    def __init__(self, robot: CableRobot, mu: float = 50.0) -> None:
         m = robot.num_cables
         self.a = robot.exit_points.detach().cpu().double().numpy()
         self.b = robot.anchor_points.detach().cpu().double().numpy()
@@ -76,15 +77,18 @@ class NumpyResidual:
             raise ValueError(
                 f"cable: the numpy baseline knows RigidCable and ElasticCable, got {cable!r}"
             )
-        self.lhat = np.asarray(lengths, dtype=np.float64).reshape(-1)
-        w = np.asarray(wrench, dtype=np.float64).reshape(-1)
-        if self.lhat.shape != (m,):
-            raise ValueError(f"lengths must have {m} values, got shape {self.lhat.shape}")
-        if w.shape != (6,):
-            raise ValueError(f"wrench must have 6 values [N, N·m], got shape {w.shape}")
-        self.f_ext, self.tau_ext = w[:3], w[3:]
         self.m = m
         self._eye = np.eye(3)
+
+    def problem(self, lengths, wrench) -> tuple[np.ndarray, np.ndarray]:
+        """Check and convert one problem's ``(lengths (m,) [m], wrench (6,) [N, N·m])``."""
+        lhat = np.asarray(lengths, dtype=np.float64).reshape(-1)
+        w = np.asarray(wrench, dtype=np.float64).reshape(-1)
+        if lhat.shape != (self.m,):
+            raise ValueError(f"lengths must have {self.m} values, got shape {lhat.shape}")
+        if w.shape != (6,):
+            raise ValueError(f"wrench must have 6 values [N, N·m], got shape {w.shape}")
+        return lhat, w
 
     def _geometry(self, y: np.ndarray):
         rots = _rotation_and_derivatives(y[3:6])
@@ -95,19 +99,22 @@ class NumpyResidual:
         u = vec / length[:, None]
         return rb_all, rb, length, u
 
-    def residuals(self, y: np.ndarray) -> np.ndarray:
-        """``rho(y)`` (m + 6,) for ``y = (x, y, z, phi, theta, psi, t_1..t_m)``."""
+    def residuals(self, y: np.ndarray, lhat: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+        """``rho(y)`` (m + 6,) for ``y = (x, y, z, phi, theta, psi, t_1..t_m)``.
+
+        ``lhat`` (m,) [m] and ``wrench`` (6,) [N, N·m] as returned by :meth:`problem`.
+        """
         _, rb, length, u = self._geometry(y)
         t = y[6:]
         kt = self.k * t
         xi = (length - kt * self.h) / (1.0 + kt)
         moment = np.cross(rb, u)
-        rho_f = self.cw * (t @ u - self.f_ext)
-        rho_tau = (self.cw / self.r) * (t @ moment - self.tau_ext)
-        return np.concatenate([(self.lhat - xi) / self.r, rho_f, rho_tau])
+        rho_f = self.cw * (t @ u - wrench[:3])
+        rho_tau = (self.cw / self.r) * (t @ moment - wrench[3:])
+        return np.concatenate([(lhat - xi) / self.r, rho_f, rho_tau])
 
-    def jacobian(self, y: np.ndarray) -> np.ndarray:
-        """``d rho / d y`` (m + 6, m + 6)."""
+    def jacobian(self, y: np.ndarray, lhat=None, wrench=None) -> np.ndarray:
+        """``d rho / d y`` (m + 6, m + 6) (independent of the measurements)."""
         rb_all, rb, length, u = self._geometry(y)
         t = y[6:]
         m, r = self.m, self.r
@@ -157,12 +164,13 @@ def check_against_model(
     w = torch.as_tensor(wrenches, dtype=torch.float64).reshape(s.shape[0], 6)
     rho, jac = model.residuals_and_jacobian(s, t, lhat, w, mu)
     worst = 0.0
+    f = NumpyResidual(model, mu)
     for k in range(s.shape[0]):
-        f = NumpyResidual(model, lhat[k].numpy(), w[k].numpy(), mu)
+        lk, wk = f.problem(lhat[k].numpy(), w[k].numpy())
         y = torch.cat([s[k], t[k]]).numpy()
         worst = max(
             worst,
-            float(np.abs(f.residuals(y) - rho[k].numpy()).max()),
+            float(np.abs(f.residuals(y, lk, wk) - rho[k].numpy()).max()),
             float(np.abs(f.jacobian(y) - jac[k].numpy()).max()),
         )
     return worst
@@ -187,21 +195,21 @@ class ScipySolve:
 
 
 def scipy_solve(
-    robot: CableRobot,
+    model: NumpyResidual,
     lengths,
     wrench,
     init_pose,
     init_tensions,
     method: str = "lm",
     tol: float = 1e-12,
-    mu: float = 50.0,
     max_nfev: int | None = None,
 ) -> ScipySolve:
     """Solve one FK problem with ``scipy.optimize.least_squares`` (eq. 10), numpy residual.
 
-    The residual object is built inside the timed region: a scipy user pays for it per call.
+    Timed: the conversion of this problem's inputs to numpy and the ``least_squares`` call.
 
     Args:
+        model: the :class:`NumpyResidual` of the robot (built once).
         lengths: ``(m,)`` [m]; wrench: ``(6,)`` [N, N·m]; init_pose ``(6,)``; init_tensions
             ``(m,)``.
         method: ``"lm"`` (MINPACK) or ``"trf"``.
@@ -212,20 +220,21 @@ def scipy_solve(
     """
     from scipy.optimize import least_squares
 
+    start = time.perf_counter()
+    lhat, w = model.problem(lengths, wrench)
     y0 = np.concatenate(
         [np.asarray(init_pose, dtype=np.float64), np.asarray(init_tensions, dtype=np.float64)]
     )
-    start = time.perf_counter()
-    f = NumpyResidual(robot, lengths, wrench, mu)
     sol = least_squares(
-        f.residuals,
+        model.residuals,
         y0,
-        jac=f.jacobian,
+        jac=model.jacobian,
         method=method,
         ftol=tol,
         xtol=tol,
         gtol=tol,
         max_nfev=max_nfev,
+        args=(lhat, w),
     )
     elapsed = time.perf_counter() - start
     return ScipySolve(

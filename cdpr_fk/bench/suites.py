@@ -18,7 +18,7 @@ import torch
 from ..data.paths import GroundTruthPath, frame_centre, least_squares_tensions
 from ..model import CableRobot
 from ..solvers.result import FKResult
-from .scipy_baseline import check_against_model, scipy_solve
+from .scipy_baseline import NumpyResidual, check_against_model, scipy_solve
 from .system import machine_info, peak_rss_mib
 from .table import BenchRow
 from .timing import best_of, latency_summary, timed
@@ -113,13 +113,15 @@ def latency_b1(
         res = lm.solve(lengths[k], wrenches[k], init_pose=pose[None], init_tensions=tens[None])
         return res.pose[0], res.tensions[0], res.loss[0], res.iterations[0], res.converged[0]
 
+    model = NumpyResidual(robot, mu)
+    lengths_np, wrenches_np = path.lengths.numpy(), path.wrenches.numpy()
+
     def solve_scipy(method):
         def run(k, pose, tens):
             sol = scipy_solve(
-                robot, path.lengths[k], path.wrenches[k], pose, tens, method, tol, mu, max_nfev
+                model, lengths_np[k], wrenches_np[k], pose, tens, method, tol, max_nfev
             )
-            y = torch.from_numpy(sol.y)
-            return y[:6], y[6:], sol.loss, sol.iterations, sol.converged
+            return sol.y[:6], sol.y[6:], sol.loss, sol.iterations, sol.converged
 
         return run
 
@@ -136,7 +138,12 @@ def latency_b1(
     loss = {s: [0.0] * n for s in names}
     for rep in range(repeats):
         order = names[rep % len(names) :] + names[: rep % len(names)]
-        prev = {s: (path.poses[0], path.tensions[0]) for s in names}
+        prev = {
+            s: (path.poses[0], path.tensions[0])
+            if s == "lm"
+            else (path.poses[0].numpy(), path.tensions[0].numpy())
+            for s in names
+        }
         for k in range(1, n):
             for s in order:
                 elapsed, (pose, tens, lk, it, ok) = timed(
@@ -145,9 +152,9 @@ def latency_b1(
                 times[s][rep][k] = elapsed
                 if rep == 0:
                     iters[s][k], conv[s][k], loss[s][k] = int(it), bool(ok), float(lk)
-                    err[s][k] = float(_position_error(pose, path.poses[k]))
+                    err[s][k] = float(_position_error(torch.as_tensor(pose), path.poses[k]))
                 if bool(ok):
-                    prev[s] = (pose.detach(), tens.detach())
+                    prev[s] = (pose, tens)
 
     per_wp = {
         s: [statistics.median(times[s][r][k] for r in range(repeats)) for k in range(1, n)]
@@ -374,28 +381,25 @@ def scipy_throughput(
     method: str = "lm",
 ) -> list[BenchRow]:
     """Part 2's baseline: ``B`` problems solved one after the other with scipy (one pass)."""
+    baseline = NumpyResidual(robot, mu)
     rows = []
     for b in batch_sizes:
         if b > len(problems):
             raise ValueError(f"batch size {b} exceeds the {len(problems)} problems generated")
         poses, tens, losses, its, convs = [], [], [], [], []
 
-        def loop(b=b):
-            out = []
-            for i in range(b):
-                out.append(
-                    scipy_solve(
-                        robot,
-                        problems.lengths[i],
-                        problems.wrenches[i],
-                        init_pose[i],
-                        init_tensions[i],
-                        method,
-                        tol,
-                        mu,
-                    )
-                )
-            return out
+        args = [
+            (
+                problems.lengths[i].numpy(),
+                problems.wrenches[i].numpy(),
+                init_pose[i].numpy(),
+                init_tensions[i].numpy(),
+            )
+            for i in range(b)
+        ]
+
+        def loop(args=args):
+            return [scipy_solve(baseline, *a, method, tol) for a in args]
 
         elapsed, sols = timed(loop)
         for sol in sols:

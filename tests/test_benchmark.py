@@ -1,0 +1,164 @@
+"""The benchmark harness: the scipy baseline solves the model's problem, the tables, a tiny run."""
+
+from __future__ import annotations
+
+import csv
+import math
+import subprocess
+import sys
+
+import pytest
+import torch
+from conftest import ROOT, load_robot
+
+from cdpr_fk import CableRobot, ElasticCable, RigidCable
+from cdpr_fk.bench import COLUMNS, BenchRow, to_markdown, write_report
+from cdpr_fk.bench.scipy_baseline import (
+    NumpyResidual,
+    _rotation_and_derivatives,
+    check_against_model,
+    scipy_solve,
+)
+from cdpr_fk.bench.suites import BASELINE_AGREEMENT, random_feasible_problems
+from cdpr_fk.data import fixed_tension_ground_truth, frame_centre, spiral
+from cdpr_fk.model.rotation import rotation_matrix
+
+TINY = [
+    "path.num_waypoints=4",
+    "latency.repeats=1",
+    "batched.batch_sizes=[1,8]",
+    "batched.repeats=1",
+    "batched.scipy_batch_sizes=[2]",
+    "bench_ufknn.optimizers=[adam]",
+    "bench_ufknn.thresholds=[0.0015]",
+    "cuda.batch_sizes=[8]",
+    "cuda.repeats=1",
+]
+
+
+def _perturbed_path(robot, gen, n=6):
+    gt = fixed_tension_ground_truth(robot, spiral(n, centre=frame_centre(robot)))
+    s = gt.poses + 0.02 * torch.randn(gt.poses.shape, generator=gen, dtype=torch.float64)
+    t = gt.tensions + torch.randn(gt.tensions.shape, generator=gen, dtype=torch.float64)
+    return gt, s, t
+
+
+@pytest.mark.parametrize("name", ["craft4", "craft8_measured"])
+def test_baseline_matches_torch_model(name, gen):
+    robot = load_robot(name)
+    gt, s, t = _perturbed_path(robot, gen)
+    assert check_against_model(robot, s, t, gt.lengths, gt.wrenches) <= BASELINE_AGREEMENT
+
+
+@pytest.mark.parametrize(
+    "cable",
+    [RigidCable(), ElasticCable(45e9, [0.7e-3, 0.8e-3, 0.6e-3, 0.7e-3], [1.0, 2.0, 0.5, 0.0])],
+)
+def test_baseline_matches_torch_model_other_cables(craft4, cable, gen):
+    robot = CableRobot(
+        craft4.exit_points, craft4.anchor_points, craft4.mass, cable, com=[0.01, -0.02, 0.03]
+    )
+    gt, s, t = _perturbed_path(robot, gen)
+    assert check_against_model(robot, s, t, gt.lengths, gt.wrenches, mu=7.0) <= BASELINE_AGREEMENT
+
+
+def test_baseline_rotation_convention(craft4):
+    # R = Rz(psi) Ry(theta) Rx(phi); the swapped product Rx Ry Rz must not be what we produce.
+    ang = torch.tensor([0.3, -0.2, 0.4], dtype=torch.float64)
+    r_np = torch.from_numpy(_rotation_and_derivatives(ang.numpy())[0])
+    torch.testing.assert_close(
+        r_np, craft4.rotation(torch.cat([torch.zeros(3), ang])), atol=1e-15, rtol=0
+    )
+    elem = [rotation_matrix(ang * torch.eye(3, dtype=torch.float64)[i]) for i in range(3)]
+    swapped = elem[0] @ elem[1] @ elem[2]
+    assert float((r_np - swapped).abs().max()) > 1e-2
+
+
+def test_baseline_rejects_bad_shapes(craft4):
+    f = NumpyResidual(craft4)
+    with pytest.raises(ValueError, match="lengths must have 4 values"):
+        f.problem([1.0, 2.0], [0.0] * 6)
+    with pytest.raises(ValueError, match="wrench must have 6 values"):
+        f.problem([1.0] * 4, [0.0] * 3)
+
+
+@pytest.mark.parametrize("method", ["lm", "trf"])
+def test_scipy_solve_recovers_the_ground_truth(craft4, method):
+    gt = fixed_tension_ground_truth(craft4, spiral(20))
+    model = NumpyResidual(craft4)
+    sol = scipy_solve(
+        model, gt.lengths[5], gt.wrenches[5], gt.poses[4], gt.tensions[4], method, 1e-10
+    )
+    assert sol.converged
+    assert abs(sol.y[:6] - gt.poses[5].numpy()).max() < 1e-9
+    assert abs(sol.y[6:] - gt.tensions[5].numpy()).max() < 1e-6
+    assert sol.iterations >= 1 and sol.time_s > 0
+
+
+def test_random_feasible_problems_are_exact_and_in_bounds(craft4, gen):
+    probs, s0, t0 = random_feasible_problems(craft4, 50, gen, perturb_m=0.03, perturb_deg=3.0)
+    assert probs.poses.shape == (50, 6) and s0.shape == (50, 6) and t0.shape == (50, 4)
+    lo, hi = craft4.tension_bounds
+    assert bool(((probs.tensions >= lo) & (probs.tensions <= hi)).all())
+    loss = craft4.loss(probs.poses, probs.tensions, probs.lengths, probs.wrenches)
+    assert float(loss.max()) < 1e-24
+    d = (s0 - probs.poses).abs()
+    assert float(d[:, :3].max()) <= 0.03 and float(d[:, 3:].max()) <= math.radians(3.0) + 1e-15
+    assert float(d[:, :3].max()) > 0.0
+
+
+def test_table_files_and_markdown(tmp_path):
+    rows = [
+        BenchRow(part="latency", case="c", solver="lm", batch=1, n=3, median_us=12.0),
+        BenchRow(part="batched", case="B=8", solver="lm", batch=8, solves_per_s=1e5),
+        BenchRow(part="cuda", case="skipped", note="CUDA not available"),
+        BenchRow(part="system", case="cpu", note="a | b"),
+    ]
+    csv_path, md_path = write_report(rows, tmp_path)
+    with csv_path.open() as fh:
+        got = list(csv.DictReader(fh))
+    assert list(got[0]) == COLUMNS and len(got) == 4
+    assert got[0]["median_us"] == "12.0" and got[0]["p90_us"] == ""
+    md = md_path.read_text()
+    assert md == to_markdown(rows)
+    assert "| lm | 3 | 12 |" in md and "1e+05" in md and "- **cpu**: a | b" in md
+
+
+def test_benchmark_script_tiny_run(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, str(ROOT / "scripts" / "benchmark.py"), f"hydra.run.dir={out}", *TINY]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (out / "benchmark.csv").is_file() and (out / "benchmark.md").is_file()
+    with (out / "benchmark.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == COLUMNS
+    by_part = {}
+    for r in rows:
+        by_part.setdefault(r["part"], []).append(r)
+    lat = {r["solver"]: r for r in by_part["latency"]}
+    assert {"lm", "scipy-lm", "scipy-trf", "lm (track loop)"} <= set(lat)
+    assert float(lat["scipy-lm"]["ratio_vs_scipy_lm"]) == 1.0
+    for s in ("lm", "scipy-lm", "scipy-trf"):
+        assert int(lat[s]["n"]) == 3
+        assert float(lat[s]["converged_frac"]) == 1.0
+        assert float(lat[s]["max_pos_err_m"]) < 1e-8
+        assert float(lat[s]["median_us"]) > 0
+    batched = {(r["solver"], int(r["batch"])) for r in by_part["batched"]}
+    assert batched == {("lm", 1), ("lm", 8), ("scipy-lm", 2)}
+    for r in by_part["batched"]:
+        assert float(r["solves_per_s"]) > 0 and 0.0 <= float(r["converged_frac"]) <= 1.0
+    (uf,) = by_part["ufknn"]
+    assert uf["solver"] == "ufknn-adam" and uf["case"] == "threshold=0.0015"
+    assert float(uf["warmup_s"]) > 0 and int(uf["warmup_steps"]) >= 0
+    if torch.cuda.is_available():
+        assert {r["dtype"] for r in by_part["cuda"]} == {"float64", "float32"}
+    else:
+        assert [r["case"] for r in by_part["cuda"]] == ["skipped"]
+    system = {r["case"]: r["note"] for r in by_part["system"]}
+    for key in ("peak_rss_mib", "cpu", "logical_cores", "torch_threads", "torch", "scipy"):
+        assert system[key]
+    assert float(system["peak_rss_mib"]) > 0
+    md = (out / "benchmark.md").read_text()
+    assert "## 1. Per-waypoint latency" in md and "scipy-trf" in md
+    assert "## 1. Per-waypoint latency" in proc.stdout
