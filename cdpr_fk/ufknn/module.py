@@ -1,0 +1,175 @@
+"""Lightning-style module of UFKNN: the network, its loss (eq. 10) and its optimizer hooks.
+
+The trainer (:class:`cdpr_fk.loops.trainer.Trainer`) drives it through four hooks, in the
+spirit of Lightning's "build your own trainer": :meth:`UFKNNModule.configure_optimizers`,
+:meth:`~UFKNNModule.fit_output` (the supervised warm-up fit), :meth:`~UFKNNModule.training_step`
+(``L_hat`` at ``NN(x)``) and :meth:`~UFKNNModule.optimizer_step` (one weight update).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from ..model import CableRobot
+from .network import UFKNN
+
+__all__ = ["UFKNNModule", "Batch"]
+
+OptimizerFactory = Callable[[Iterable[torch.nn.Parameter]], torch.optim.Optimizer]
+
+
+@dataclass
+class Batch:
+    """One waypoint as the module sees it.
+
+    Attributes:
+        x: network input ``(m+6,)`` ``(l_hat_a [m], w_e [N])``.
+        lengths: ``(m,)`` unstrained lengths [m] (the loss's ``l_hat_a``).
+        wrench: ``(6,)`` physical wrench [N, N·m], or ``None`` (gravity from the pose).
+    """
+
+    x: torch.Tensor
+    lengths: torch.Tensor
+    wrench: torch.Tensor | None
+
+
+def _default_optimizer(params):
+    return torch.optim.SGD(params, lr=1e-4)
+
+
+class UFKNNModule(nn.Module):
+    """The UFKNN network plus its objective: ``L_hat(NN(x))`` of eq. 10 via ``robot.loss``.
+
+    Args:
+        robot: the :class:`~cdpr_fk.CableRobot` whose ``loss`` is minimised.
+        net: the :class:`~cdpr_fk.UFKNN` network.
+        optimizer: a factory ``params -> torch.optim.Optimizer`` (a Hydra ``_partial_``), e.g.
+            ``functools.partial(torch.optim.SGD, lr=1e-4)`` (the paper, the default), Adam,
+            LBFGS, or :class:`~cdpr_fk.ufknn.optim.GaussNewton` (given ``[net.V]`` only).
+        mu: penalty weight ``mu`` of eq. 10 (Table 1: 50).
+
+    Attributes:
+        last_output: ``(6+m,)`` detached ``y = NN(x)`` of the last :meth:`training_step`.
+    """
+
+    def __init__(
+        self,
+        robot: CableRobot,
+        net: UFKNN,
+        optimizer: OptimizerFactory | None = None,
+        mu: float = 50.0,
+    ) -> None:
+        super().__init__()
+        if net.num_cables != robot.num_cables:
+            raise ValueError(
+                f"net has {net.num_cables} cables but the robot has {robot.num_cables}"
+            )
+        self.robot = robot
+        self.net = net
+        self.optimizer_factory = optimizer if optimizer is not None else _default_optimizer
+        self.mu = float(mu)
+        self.last_output: torch.Tensor | None = None
+        self._second_order = False
+        self._closure_based = False
+
+    # ------------------------------------------------------------------ hooks
+    def configure_optimizers(self) -> torch.optim.Optimizer:
+        """Build the optimizer: over ``[net.V]`` for an output-layer (second-order) optimizer,
+        over all of ``W, B, V`` otherwise."""
+        factory = self.optimizer_factory
+        cls = getattr(factory, "func", factory)
+        if getattr(cls, "output_layer_only", False):
+            opt = factory([self.net.V])
+        else:
+            opt = factory(self.net.parameters())
+        if not isinstance(opt, torch.optim.Optimizer):
+            raise ValueError(f"optimizer factory must build a torch.optim.Optimizer, got {opt!r}")
+        self._second_order = bool(getattr(opt, "output_layer_only", False))
+        self._closure_based = isinstance(opt, torch.optim.LBFGS)
+        return opt
+
+    def make_batch(self, x: torch.Tensor, lengths: torch.Tensor, wrench) -> Batch:
+        """Wrap one waypoint's tensors (see :class:`Batch`)."""
+        return Batch(x, lengths, wrench)
+
+    def training_step(self, batch: Batch) -> torch.Tensor:
+        """``L_hat(NN(x))`` (eq. 10), a 0-dim tensor; with an autograd graph unless the
+        optimizer is second-order (which linearises through :meth:`linearize` instead)."""
+        with torch.set_grad_enabled(not self._second_order):
+            y = self.net(batch.x)
+            loss = self.robot.loss(y[:6], y[6:], batch.lengths, batch.wrench, self.mu)
+        self.last_output = y.detach()
+        return loss
+
+    def optimizer_step(
+        self, optimizer: torch.optim.Optimizer, batch: Batch, loss: torch.Tensor
+    ) -> torch.Tensor:
+        """One weight update from ``loss`` (the last :meth:`training_step`); returns ``L_hat``
+        at the updated weights (and refreshes :attr:`last_output`)."""
+        if self._second_order:
+
+            def closure(jacobian: bool):
+                return self.linearize(batch) if jacobian else self.residuals(batch)
+
+            new_loss = optimizer.step(closure)
+            with torch.no_grad():
+                self.last_output = self.net(batch.x)
+            return new_loss
+        if self._closure_based:
+
+            def closure():
+                optimizer.zero_grad(set_to_none=True)
+                value = self.training_step(batch)
+                value.backward()
+                return value
+
+            optimizer.step(closure)
+            return self.training_step(batch)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        return self.training_step(batch)
+
+    # ------------------------------------------------------------------ warm-up fit
+    @torch.no_grad()
+    def fit_output(self, x: torch.Tensor, pose, tensions) -> None:
+        """Supervised warm-up: make ``NN(x) = (pose, tensions)`` exactly.
+
+        The output is linear in ``V`` (eq. 18), so the least-squares fit is closed-form: the
+        minimum-norm change ``dV = (v* - V h) h^T / |h|^2`` with ``h`` the hidden features at
+        ``x`` and ``v*`` the de-scaled target.
+
+        Args:
+            x: ``(m+6,)`` input; pose: ``(6,)`` [m, rad]; tensions: ``(m,)`` [N].
+        """
+        net = self.net
+        target = torch.cat(
+            [self.robot.as_tensor(pose, "pose"), self.robot.as_tensor(tensions, "tensions")]
+        )
+        h = net.hidden_features(x)
+        v_target = (target - net.out_offset) / net.out_scale
+        net.V.add_(torch.outer(v_target - net.V @ h, h / (h @ h)))
+
+    # ------------------------------------------------------------------ second order
+    @torch.no_grad()
+    def residuals(self, batch: Batch) -> torch.Tensor:
+        """Residual vector ``rho`` (m+6,) of eq. 10 at ``NN(x)`` (``|rho|^2 = L_hat``)."""
+        y = self.net(batch.x)
+        return self.robot.residuals(y[:6], y[6:], batch.lengths, batch.wrench, self.mu)
+
+    @torch.no_grad()
+    def linearize(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(rho, d rho / d v, h)`` at ``NN(x)``: residuals (n,), their Jacobian with respect to
+        the raw output ``v = V h`` (n, 6+m) — the model's analytic Jacobian times the output
+        scale — and the hidden features (h,)."""
+        net = self.net
+        h = net.hidden_features(batch.x)
+        y = net.out_offset + net.out_scale * (net.V @ h)
+        rho, jac = self.robot.residuals_and_jacobian(
+            y[:6], y[6:], batch.lengths, batch.wrench, self.mu
+        )
+        return rho, jac * net.out_scale, h

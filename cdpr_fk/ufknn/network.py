@@ -1,0 +1,168 @@
+"""The UFKNN network (paper §5.1, eq. 18): one sigmoid hidden layer, a bias-free output layer.
+
+.. math::
+    y = V \\, \\sigma(W x + B), \\qquad x = (\\hat\\ell_a, w_e) \\in R^{m+6},
+    \\quad y = (s, t) \\in R^{6+m}
+
+The only departure from eq. 18 is an optional fixed (non-trainable) affine scaling around it,
+``x -> x * in_scale`` and ``y = out_offset + out_scale * (V sigma(W x_n + B))``, so that the
+trainable weights see numbers of order one whatever the robot's units: lengths in units of the
+characteristic length ``r``, forces in units of the platform weight ``m_E g``, positions in
+units of ``r`` around a reference pose, tensions in units of ``m_E g / sqrt(mu)`` (the scale at
+which the equilibrium term of eq. 10 weighs as much as the length term) around reference
+tensions. ``normalize=False`` gives the literal network of eq. 18.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from ..model import CableRobot
+
+__all__ = ["UFKNN"]
+
+
+class UFKNN(nn.Module):
+    """Unsupervised forward-kinematics network, eq. 18: ``y = V sigma(W x + B)``.
+
+    Args:
+        robot: the :class:`~cdpr_fk.CableRobot` (gives ``m``, ``r``, ``m_E g``, dtype, device).
+        hidden: number of sigmoid hidden units ``h`` (Table 1: 160).
+        normalize: ``True`` wraps eq. 18 in the fixed input scaling and output de-scaling of
+            the module docstring; ``False`` is the literal eq. 18 (all scales 1, offsets 0).
+        mu: penalty weight of eq. 10, used only to set the tension scale ``m_E g / sqrt(mu)``.
+        seed: seed of the weight initialisation (a private ``torch.Generator``; the global
+            RNG is not touched).
+        init_scale: the entries of ``W``, ``B`` and ``V`` are drawn uniformly from
+            ``±init_scale / sqrt(fan_in)`` (PyTorch's ``nn.Linear`` rule for ``init_scale=1``).
+
+    Attributes (trainable): ``W`` (h, m+6), ``B`` (h,), ``V`` (m+6, h).
+    Buffers (fixed): ``in_scale`` (m+6,), ``out_offset`` (6+m,), ``out_scale`` (6+m,).
+
+    Shapes: :meth:`forward` maps ``x`` (..., m+6) to ``y`` (..., 6+m); the input is
+    ``(l_hat_a [m], w_e [N])`` with ``w_e`` the *homogenized* wrench ``(f, tau / r)`` of
+    eq. 5 (:meth:`inputs` builds it from a physical wrench); the output is
+    ``(x, y, z [m], phi, theta, psi [rad], t_1..t_m [N])``.
+
+    Example:
+        >>> net = UFKNN(robot, hidden=160, seed=0)            # doctest: +SKIP
+        >>> pose, tensions = net.split(net(net.inputs(lengths, wrench)))  # doctest: +SKIP
+    """
+
+    def __init__(
+        self,
+        robot: CableRobot,
+        hidden: int = 160,
+        normalize: bool = True,
+        mu: float = 50.0,
+        seed: int = 0,
+        init_scale: float = 1.0,
+    ) -> None:
+        super().__init__()
+        if int(hidden) != hidden or hidden < 1:
+            raise ValueError(f"hidden must be a positive integer, got {hidden!r}")
+        if not (math.isfinite(mu) and mu > 0):
+            raise ValueError(f"mu must be a finite number > 0, got {mu!r}")
+        if not (math.isfinite(init_scale) and init_scale >= 0):
+            raise ValueError(f"init_scale must be finite and >= 0, got {init_scale!r}")
+        m = robot.num_cables
+        n_in = n_out = m + 6
+        self.robot = robot
+        self.num_cables = m
+        self.hidden = int(hidden)
+        self.normalize = bool(normalize)
+        dt, dev = robot.dtype, robot.device
+        gen = torch.Generator(device="cpu").manual_seed(int(seed))
+
+        def uniform(shape, fan_in):
+            bound = init_scale / math.sqrt(fan_in)
+            return ((torch.rand(shape, generator=gen, dtype=dt) * 2 - 1) * bound).to(dev)
+
+        self.W = nn.Parameter(uniform((self.hidden, n_in), n_in))
+        self.B = nn.Parameter(uniform((self.hidden,), n_in))
+        self.V = nn.Parameter(uniform((n_out, self.hidden), self.hidden))
+
+        r, weight = robot.characteristic_length, robot.weight
+        if self.normalize:
+            in_scale = torch.cat([torch.full((m,), 1.0 / r), torch.full((6,), 1.0 / weight)])
+            out_scale = torch.cat(
+                [
+                    torch.full((3,), r),
+                    torch.ones(3),
+                    torch.full((m,), weight / math.sqrt(mu)),
+                ]
+            )
+        else:
+            in_scale = torch.ones(n_in)
+            out_scale = torch.ones(n_out)
+        self.register_buffer("in_scale", in_scale.to(dtype=dt, device=dev))
+        self.register_buffer("out_scale", out_scale.to(dtype=dt, device=dev))
+        self.register_buffer("out_offset", torch.zeros(n_out, dtype=dt, device=dev))
+
+    # ------------------------------------------------------------------ io helpers
+    def inputs(self, lengths, wrench=None) -> torch.Tensor:
+        """Network input ``x = (l_hat_a, w_e)`` (..., m+6) from lengths and a physical wrench.
+
+        Args:
+            lengths: unstrained cable lengths ``(..., m)`` [m].
+            wrench: physical external wrench ``(..., 6)`` [N, N·m]; ``None`` is gravity at the
+                reference pose (``out_offset``; exact when the centre of mass is at ``P``).
+        """
+        robot = self.robot
+        lhat = robot.as_tensor(lengths, "lengths")
+        if lhat.ndim == 0 or lhat.shape[-1] != self.num_cables:
+            raise ValueError(
+                f"lengths must have shape (..., {self.num_cables}), got {tuple(lhat.shape)}"
+            )
+        if wrench is None:
+            wrench = robot.gravity_wrench(self.out_offset[:6])
+        w_e = robot.homogenize(wrench)
+        batch = torch.broadcast_shapes(lhat.shape[:-1], w_e.shape[:-1])
+        return torch.cat([lhat.expand(batch + lhat.shape[-1:]), w_e.expand(batch + (6,))], -1)
+
+    def split(self, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(pose (..., 6) [m, rad], tensions (..., m) [N])`` from an output ``y``."""
+        return y[..., :6], y[..., 6:]
+
+    def set_reference(self, pose=None, tensions=None) -> None:
+        """Set the output offset to a reference pose / tensions (no effect if not normalized).
+
+        The paper feeds the first waypoint's pose and tensions to the algorithm; centring the
+        output de-scaling on them keeps the trainable part of ``y`` of order one.
+        """
+        if not self.normalize:
+            return
+        with torch.no_grad():
+            if pose is not None:
+                self.out_offset[:6] = self.robot.as_tensor(pose, "pose").reshape(6)
+            if tensions is not None:
+                self.out_offset[6:] = self.robot.as_tensor(tensions, "tensions").reshape(
+                    self.num_cables
+                )
+
+    # ------------------------------------------------------------------ eq. 18
+    def hidden_features(self, x: torch.Tensor) -> torch.Tensor:
+        """Hidden layer ``sigma(W x_n + B)`` (..., h), ``x_n = x * in_scale`` (eq. 18)."""
+        return torch.sigmoid((x * self.in_scale) @ self.W.t() + self.B)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``y = out_offset + out_scale * (V sigma(W x_n + B))`` (eq. 18 when not normalized).
+
+        Args:
+            x: ``(..., m+6)`` input ``(l_hat_a [m], w_e [N])``.
+
+        Returns:
+            ``(..., 6+m)`` output ``(s, t)`` [m, rad, N].
+        """
+        if x.shape[-1] != self.num_cables + 6:
+            raise ValueError(
+                f"x must have shape (..., {self.num_cables + 6}) = (lengths, homogenized wrench),"
+                f" got {tuple(x.shape)}"
+            )
+        return self.out_offset + self.out_scale * (self.hidden_features(x) @ self.V.t())
+
+    def extra_repr(self) -> str:
+        return f"m={self.num_cables}, hidden={self.hidden}, normalize={self.normalize}"
