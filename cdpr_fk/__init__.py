@@ -6,6 +6,15 @@ Levenberg–Marquardt baseline, on one differentiable torch model.
 """
 
 from .model import CableRobot, ElasticCable, RigidCable
+from .solvers import FKResult, LevenbergMarquardt, PathResult, Status
 
-__all__ = ["CableRobot", "ElasticCable", "RigidCable"]
+__all__ = [
+    "CableRobot",
+    "ElasticCable",
+    "FKResult",
+    "LevenbergMarquardt",
+    "PathResult",
+    "RigidCable",
+    "Status",
+]
 __version__ = "0.1.0"

@@ -1,0 +1,110 @@
+"""Per-instance stopping rule of the Levenberg–Marquardt solver (MNT 2004, eq. 3.2 and §3.2)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from .result import Status
+
+__all__ = ["StoppingRule"]
+
+
+@dataclass(frozen=True)
+class StoppingRule:
+    """When one instance of the batch is done, and why (its :class:`Status`).
+
+    Tests (Madsen, Nielsen & Tingleff 2004, eq. 3.2), in this order of precedence:
+
+    1. ``L_hat <= residual_tol`` → ``RESIDUAL_TOLERANCE`` (``L_hat = |rho|^2``, eq. 10).
+    2. An *accepted* step with ``|h| <= step_tol (|y| + step_tol)`` (eq. 3.2b; MATLAB's
+       ``StepTolerance``, Table 1's ``tol``) → ``STEP_TOLERANCE``; tested only on accepted
+       steps (a rejected trial says nothing about convergence, ``SOLVER_NOTES.md``).
+    3. ``|J^T rho|_inf <= gradient_tol`` (eq. 3.2a) → ``GRADIENT_TOLERANCE``.
+    4. An accepted step that lowers ``L_hat`` by less than ``loss_rtol`` of itself while
+       ``L_hat > unreachable_loss`` (MINPACK's ``ftol`` test) → ``UNREACHABLE``: the loss has
+       levelled off at a value that does not fit (e.g. lengths no pose of a rigid-cable robot
+       can reach, where the minimiser runs off to infinite tensions and never becomes
+       stationary).
+    5. Damping at its upper bound (no decrease possible) → ``STALLED``.
+    6. ``max_iters`` trial steps → ``MAX_ITERATIONS``.
+
+    A stop by 2, 3 or 5 at a point whose loss is still above ``unreachable_loss`` is a stationary
+    point that does not fit the measurements: ``UNREACHABLE`` (not converged) for 2 and 3,
+    ``STALLED`` for 4; below it, 4 counts as ``STEP_TOLERANCE`` (no step can reduce a loss that
+    is at roundoff). A non-finite residual or Jacobian at the start is ``NOT_FINITE``.
+
+    Default semantics: the step test is what ends a warm-started solve. Newton convergence is
+    quadratic, so when the last accepted step is ``|h| ≈ 5e-9`` (``tol = 1e-10`` and ``|y| ≈ 50``
+    with tensions in newtons) the returned point is ``O(|h|^2)`` from the solution: poses to
+    ~1e-15 m, ``L_hat`` at roundoff (~1e-28). ``residual_tol = 1e-24`` only short-cuts solves
+    that start at roundoff; a residual test at Table 1's ``1e-10`` would stop with length errors of
+    ~1e-6 m, far from the 1e-9 m the solver reaches.
+
+    Args:
+        step_tol: relative accepted-step tolerance (Table 1: 1e-10).
+        residual_tol: absolute tolerance on ``L_hat`` (dimensionless).
+        gradient_tol: absolute tolerance on ``|J^T rho|_inf``.
+        max_iters: cap on trial steps (Table 1: 2e5).
+        loss_rtol: relative decrease of ``L_hat`` below which a loss that does not fit is
+            declared ``UNREACHABLE``.
+        unreachable_loss: ``L_hat`` above which a stationary point is ``UNREACHABLE``
+            (1e-8 ↔ length residuals of ~1e-4 r).
+    """
+
+    step_tol: float = 1e-10
+    residual_tol: float = 1e-24
+    gradient_tol: float = 1e-14
+    max_iters: int = 200_000
+    unreachable_loss: float = 1e-8
+    loss_rtol: float = 1e-6
+
+    def __post_init__(self) -> None:
+        for name in ("step_tol", "residual_tol", "gradient_tol", "unreachable_loss", "loss_rtol"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        if int(self.max_iters) != self.max_iters or self.max_iters < 1:
+            raise ValueError(f"max_iters must be an integer >= 1, got {self.max_iters!r}")
+
+    def initial(self, loss: torch.Tensor, grad_inf: torch.Tensor, finite: torch.Tensor):
+        """Status codes ``(B,)`` at the starting point (0 = keep going)."""
+        return self._classify(loss, grad_inf, finite, None, None, None)
+
+    def check(self, loss, grad_inf, step_stop, plateau, stall):
+        """Status codes ``(B,)`` after one trial step (0 = keep going).
+
+        Args:
+            loss: ``(B,)`` ``L_hat`` of the current iterate; grad_inf: ``(B,)`` ``|J^T rho|_inf``.
+            step_stop: ``(B,)`` bool, the step was accepted and passed the step test.
+            plateau: ``(B,)`` bool, the step was accepted and lowered the loss by at most
+                ``loss_rtol`` of it.
+            stall: ``(B,)`` bool, the damping reached its upper bound.
+        """
+        return self._classify(loss, grad_inf, None, step_stop, plateau, stall)
+
+    def cap(self, status: torch.Tensor, iteration: int) -> torch.Tensor:
+        """``MAX_ITERATIONS`` for the rows still running after ``iteration`` trial steps."""
+        if iteration < self.max_iters:
+            return status
+        return torch.where(status == 0, int(Status.MAX_ITERATIONS), status)
+
+    def _classify(self, loss, grad_inf, finite, step_stop, plateau, stall):
+        unfit = loss > self.unreachable_loss
+        # A stationary point (small step or gradient) that does not fit is UNREACHABLE.
+        stationary = torch.where(unfit, int(Status.UNREACHABLE), int(Status.GRADIENT_TOLERANCE))
+        status = torch.where(grad_inf <= self.gradient_tol, stationary, 0)
+        if stall is not None:
+            stalled = torch.where(unfit, int(Status.STALLED), int(Status.STEP_TOLERANCE))
+            status = torch.where(stall & (status == 0), stalled, status)
+        if plateau is not None:
+            status = torch.where(plateau & unfit, int(Status.UNREACHABLE), status)
+        if step_stop is not None:
+            stationary = torch.where(unfit, int(Status.UNREACHABLE), int(Status.STEP_TOLERANCE))
+            status = torch.where(step_stop, stationary, status)
+        status = torch.where(loss <= self.residual_tol, int(Status.RESIDUAL_TOLERANCE), status)
+        if finite is not None:
+            status = torch.where(finite, status, int(Status.NOT_FINITE))
+        return status

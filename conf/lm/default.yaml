@@ -1,0 +1,19 @@
+# The Levenberg-Marquardt baseline (the paper's lsqnonlin, Table 1), cdpr_fk.LevenbergMarquardt.
+# The robot is passed at instantiate time: instantiate(cfg.lm, robot=robot).
+#   python scripts/track.py lm.tol=1e-12 lm.max_iters=50 lm.compile=true
+_target_: cdpr_fk.LevenbergMarquardt
+mu: ${mu}                 # eq. 10 weight of the wrench term (Table 1: 50), shared with UFKNN
+max_iters: 200000         # Table 1: itr_max^lsq (cap on trial steps per waypoint)
+tol: 1.0e-10              # Table 1: tol^lsq, relative accepted-step tolerance |h| <= tol (|y| + tol)
+flags: true               # fill slack / over_tension / stable (cdpr_fk.analysis.validity)
+compile: false            # torch.compile each iteration (faster at B = 1 after ~30-60 s of compiling)
+damping:
+  _target_: cdpr_fk.solvers.NielsenDamping   # or cdpr_fk.solvers.FactorDamping (x10 / /10)
+  initial: 1.0e-8         # lambda_0 of warm starts (previous waypoint), Marquardt-scaled
+  cold_initial: 1.0e-3    # lambda_0 of cold starts (no initial pose)
+stopping:
+  _target_: cdpr_fk.solvers.StoppingRule
+  residual_tol: 1.0e-24   # L_hat at which a solve stops at once (roundoff is ~1e-28)
+  gradient_tol: 1.0e-14   # |J^T rho|_inf
+  unreachable_loss: 1.0e-8  # a stationary point (or plateau) above this L_hat is UNREACHABLE
+  loss_rtol: 1.0e-6       # plateau: an accepted step lowers L_hat by less than this fraction
