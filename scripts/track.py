@@ -68,7 +68,34 @@ def run(cfg: DictConfig, output_dir: str | Path) -> float | None:
     if cfg.get("tensorboard"):
         from cdpr_fk.loops.loggers import TensorBoardLogger
 
-        loggers.append(TensorBoardLogger(out / "tensorboard"))
+        hparams = {
+            "robot": robot.name or "robot",
+            "source": data.source,
+            "num_waypoints": len(data),
+            "mu": cfg.mu,
+            "seed": cfg.seed,
+            "solvers": ",".join(solvers),
+        }
+        for name in solvers:  # the scalar knobs of each solver, e.g. ufknn.hidden, lm.tol
+            for key, value in cfg[name].items():
+                if isinstance(value, (int, float, str, bool)) and not key.startswith("_"):
+                    hparams[f"{name}.{key}"] = value
+            opt = cfg[name].get("optimizer")
+            if isinstance(opt, DictConfig) and "_target_" in opt:
+                hparams[f"{name}.optimizer"] = opt._target_.rsplit(".", 1)[-1]
+                if "lr" in opt:
+                    hparams[f"{name}.optimizer.lr"] = opt.lr
+        loggers.append(
+            TensorBoardLogger(
+                out / "tensorboard",
+                robot,
+                data.lengths,
+                data.wrenches,
+                data.poses,
+                data.tensions,
+                hparams=hparams,
+            )
+        )
     try:
         result = run_tracking(robot, data, trackers, out, loggers=loggers, figures=cfg.figures)
     finally:

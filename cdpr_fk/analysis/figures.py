@@ -38,7 +38,7 @@ def fig_time_and_objective(waypoints: pd.DataFrame):
         ax[0, 0].semilogy(w["waypoint"], w["time_s"] * 1e3, "o-", ms=3, label=solver)
         ax[0, 1].semilogy(w["waypoint"], w["loss"].clip(lower=1e-300), "o-", ms=3, label=solver)
     ax[0, 0].set(xlabel="waypoint", ylabel="time [ms]", title="(a) time per waypoint")
-    ax[0, 1].set(xlabel="waypoint", ylabel=r"$\hat{\mathcal{L}}$ (eq. 10)", title="(b) objective")
+    ax[0, 1].set(xlabel="waypoint", ylabel="objective L_hat (eq. 10)", title="(b) objective")
     for a in ax[0]:
         a.grid(True, which="both", alpha=0.3)
         a.legend()

@@ -1,0 +1,327 @@
+"""scripts/track.py and cdpr_fk.experiment: configs, a tiny end-to-end run, files and columns, sweeps."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+import torch
+from conftest import CONF, ROOT
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+
+from cdpr_fk.analysis import PAPER_FIGURES, format_summary, load_run, summary_table
+from cdpr_fk.analysis.report import cable_table, waypoint_table
+from cdpr_fk.data import frame_centre
+from cdpr_fk.experiment import (
+    TrackingInput,
+    as_tracking_input,
+    line_ground_truth,
+    spiral_ground_truth,
+)
+from cdpr_fk.solvers.result import FKResult, PathResult, Status
+
+SCRIPT = ROOT / "scripts" / "track.py"
+# A run small enough for the test suite: 5 waypoints, a small network, low caps.
+TINY = [
+    "path.num_waypoints=5",
+    "ufknn.hidden=16",
+    "ufknn.max_steps=200",
+    "ufknn.warmup_max_steps=500",
+    "tensorboard=true",
+]
+BASE_COLUMNS = ["solver", "waypoint", "time_s", "iterations", "loss", "converged"]
+POSE = ["x", "y", "z", "phi", "theta", "psi"]
+TRUTH_METRICS = [
+    "position_error_m",
+    "orientation_error_deg",
+    "length_error_max_m",
+    "tension_error_max_n",
+    "wrench_residual",
+]
+
+
+def _compose(*overrides: str, hydra_cfg: bool = False):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose("track", overrides=list(overrides), return_hydra_config=hydra_cfg)
+
+
+def _track_module():
+    spec = importlib.util.spec_from_file_location("track_script", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _expected_columns(m: int) -> list[str]:
+    return (
+        BASE_COLUMNS
+        + POSE
+        + [f"t_{i}" for i in range(1, m + 1)]
+        + [f"{p}_true" for p in POSE]
+        + [f"t_true_{i}" for i in range(1, m + 1)]
+        + TRUTH_METRICS
+        + ["in_bounds"]
+    )
+
+
+# ---------------------------------------------------------------------------- configs
+def _group(name: str) -> list[str]:
+    return sorted(p.stem for p in (CONF / name).glob("*.yaml"))
+
+
+@pytest.mark.parametrize("experiment", _group("experiment"))
+def test_every_experiment_config_composes_and_instantiates(experiment):
+    cfg = _compose(f"experiment={experiment}")
+    robot = instantiate(cfg.robot)
+    gt = instantiate(cfg.path, robot=robot)
+    for solver in cfg.solvers:
+        instantiate(cfg[solver], robot=robot)
+    if experiment == "paper":
+        assert robot.characteristic_length == 0.396
+        assert (cfg.mu, cfg.ufknn.hidden, cfg.ufknn.threshold) == (50.0, 160, 0.0015)
+        assert (cfg.lm.max_iters, cfg.lm.tol, cfg.ufknn.optimizer.lr) == (200000, 1e-10, 1e-4)
+        assert len(gt) == 50 and gt.mode == "fixed_tension"
+
+
+@pytest.mark.parametrize("search", _group("hparams_search"))
+def test_every_hparams_search_config_composes(search):
+    cfg = _compose(f"hparams_search={search}", hydra_cfg=True)
+    assert cfg.hydra.sweeper._target_.endswith("OptunaSweeper")
+    assert cfg.hydra.sweeper.direction == "minimize"
+    for key in cfg.hydra.sweeper.params:  # every searched key exists in the config
+        assert OmegaConf.select(cfg, key) is not None, key
+
+
+@pytest.mark.parametrize("launcher", _group("hydra/launcher"))
+def test_every_launcher_config_composes(launcher):
+    cfg = _compose(f"hydra/launcher={launcher}", hydra_cfg=True)
+    assert "_target_" in cfg.hydra.launcher
+
+
+@pytest.mark.parametrize("path", _group("path"))
+@pytest.mark.parametrize("robot", ["craft4", "craft8_measured"])
+def test_every_path_config_instantiates_for_every_cable_count(path, robot):
+    cfg = _compose(f"robot={robot}", f"path={path}", "path.num_waypoints=4")
+    r = instantiate(cfg.robot)
+    gt = instantiate(cfg.path, robot=r)
+    assert gt.lengths.shape == (4, r.num_cables) and gt.tensions.shape == (4, r.num_cables)
+    # the fixed-tension ground truth balances its wrench: W(s) t = w_e exactly
+    w = (r.wrench_matrix(gt.poses) @ gt.tensions[..., None])[..., 0]
+    torch.testing.assert_close(w, r.homogenize(gt.wrenches), atol=1e-12, rtol=0)
+
+
+def test_dataset_config_composes():
+    cfg = _compose("dataset=hardware", "dataset.path=rec.csv")
+    assert cfg.dataset._target_ == "cdpr_fk.data.load_recording" and cfg.dataset.path == "rec.csv"
+
+
+# ---------------------------------------------------------------------------- paths
+def test_spiral_is_centred_on_the_frame(craft8):
+    gt = spiral_ground_truth(craft8, num_waypoints=9, radius=0.5, turns=2.0)
+    cx, cy = frame_centre(craft8)
+    # 9 waypoints over 2 turns: angles 0, pi/2, ..., 4 pi -> positions repeat every 4
+    p = gt.poses[:, :2]
+    torch.testing.assert_close(
+        p[:8].mean(0), torch.tensor([cx, cy], dtype=p.dtype), atol=1e-12, rtol=0
+    )
+    torch.testing.assert_close(
+        p[0], torch.tensor([cx + 0.5, cy], dtype=p.dtype), atol=1e-12, rtol=0
+    )
+    torch.testing.assert_close(gt.poses[[0, -1], 2], torch.tensor([0.8, 1.6], dtype=p.dtype))
+
+
+def test_line_is_relative_to_the_frame_centre(craft8):
+    gt = line_ground_truth(craft8, start=(0.1, 0.2, 0.9), end=(0.3, -0.2, 1.1), num_waypoints=3)
+    cx, cy = frame_centre(craft8)
+    expected = torch.tensor(
+        [[cx + 0.1, cy + 0.2, 0.9], [cx + 0.2, cy, 1.0], [cx + 0.3, cy - 0.2, 1.1]],
+        dtype=torch.float64,
+    )
+    torch.testing.assert_close(gt.poses[:, :3], expected, atol=1e-12, rtol=0)
+
+
+def test_path_bad_input_names_the_culprit(craft4):
+    with pytest.raises(ValueError, match="path.mode"):
+        spiral_ground_truth(craft4, num_waypoints=3, mode="magic")
+    with pytest.raises(ValueError, match="path.centre"):
+        spiral_ground_truth(craft4, num_waypoints=3, centre="middle")
+    with pytest.raises(ValueError, match="4 values"):
+        spiral_ground_truth(craft4, num_waypoints=3, tensions=[10.0, 10.0])
+    with pytest.raises(ValueError, match="TrackingInput.poses"):
+        TrackingInput(lengths=torch.ones(3, 4), poses=torch.zeros(2, 6))
+
+
+# ---------------------------------------------------------------------------- report numerics
+def _path_result(gt, dpos, dtension):
+    n, m = gt.tensions.shape
+    pose = gt.poses.clone()
+    pose[:, 0] += dpos
+    res = FKResult(
+        pose=pose,
+        tensions=gt.tensions + dtension,
+        loss=torch.full((n,), 1e-3, dtype=torch.float64),
+        iterations=torch.arange(n) + 1,
+        converged=torch.tensor([True] * (n - 1) + [False]),
+        status=torch.tensor([int(Status.STEP_TOLERANCE)] * (n - 1) + [int(Status.MAX_ITERATIONS)]),
+    )
+    return PathResult("x", res, time_s=torch.tensor([5.0] + [1.0, 2.0, 3.0][: n - 1]))
+
+
+def test_summary_matches_hand_computed_errors(craft4):
+    gt = spiral_ground_truth(craft4, num_waypoints=4)
+    data = as_tracking_input(gt)
+    path = _path_result(gt, 2e-3, torch.tensor([0.1, -0.2, 0.3, -0.4], dtype=torch.float64))
+    w = waypoint_table(craft4, data, "a", path)
+    c = cable_table(craft4, data, "a", path)
+    s = summary_table(w, c).loc["a"]
+    assert list(w.columns[:13]) == BASE_COLUMNS + ["status"] + POSE
+    assert w["status"].tolist()[-1] == "MAX_ITERATIONS"
+    assert s["warmup_time_s"] == 5.0 and s["time_median_s"] == 2.0 and s["time_mean_s"] == 2.0
+    assert s["iterations_mean"] == 3.0 and s["converged"] == 3 and s["num_waypoints"] == 4
+    assert s["position_error_mean_m"] == pytest.approx(2e-3, abs=1e-15)
+    assert s["tension_error_mean_n"] == pytest.approx(0.25, abs=1e-12)
+    assert s["tension_error_max_n"] == pytest.approx(0.4, abs=1e-12)
+    assert s["orientation_error_mean_deg"] == pytest.approx(0.0, abs=1e-5)
+    # length error: xi(s', t') - l_hat computed independently with the model
+    lerr = craft4.unstrained_lengths(path.result.pose, path.result.tensions) - gt.lengths
+    assert s["length_error_max_m"] == pytest.approx(float(lerr.abs().max()), rel=1e-12)
+    assert s["length_error_mean_m"] == pytest.approx(float(lerr.abs().mean()), rel=1e-12)
+    assert c.shape == (16, 6) and c["cable"].tolist()[:4] == [1, 2, 3, 4]
+    assert math.isnan(s["slack"])  # flags not filled by this result -> not counted
+
+
+def test_table_puts_the_paper_beside_ours(craft4):
+    gt = spiral_ground_truth(craft4, num_waypoints=4)
+    data = as_tracking_input(gt)
+    z = torch.zeros(4, dtype=torch.float64)
+    tables = [
+        (waypoint_table(craft4, data, name, _path_result(gt, 1e-3, z)), name)
+        for name in ("lm", "ufknn")
+    ]
+    w = pd.concat([t for t, _ in tables], ignore_index=True)
+    c = pd.concat(
+        [cable_table(craft4, data, n, _path_result(gt, 1e-3, z)) for n in ("lm", "ufknn")],
+        ignore_index=True,
+    )
+    text = format_summary(summary_table(w, c))
+    header, _, *rows = text.splitlines()
+    assert header.split("  ")[0] == "measure"
+    assert "lsqnonlin (paper)" in header and "ufknn (paper)" in header
+    pos = next(r for r in rows if r.startswith("position error, mean [mm]"))
+    cells = [x for x in pos.split("  ") if x.strip()]
+    assert [x.strip() for x in cells[1:]] == ["1", "≈ 6.7", "1", "≈ 5.7"]
+    assert PAPER_FIGURES["ufknn"]["position_error_mean_m"] == 5.7e-3
+
+
+def test_no_ground_truth_gives_nan_truth_measures(craft4):
+    gt = spiral_ground_truth(craft4, num_waypoints=3)
+    data = TrackingInput(lengths=gt.lengths, wrenches=gt.wrenches)
+    path = _path_result(gt, 0.0, torch.zeros(4, dtype=torch.float64))
+    w = waypoint_table(craft4, data, "lm", path)
+    assert "x_true" not in w and "position_error_m" not in w and "length_error_max_m" in w
+    s = summary_table(w, cable_table(craft4, data, "lm", path))
+    assert math.isnan(s.loc["lm", "position_error_mean_m"])
+    assert s.loc["lm", "length_error_max_m"] < 1e-12
+
+
+# ---------------------------------------------------------------------------- end to end
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("track")
+    cfg = _compose(*TINY)
+    metric = _track_module().run(cfg, out)
+    return out, metric
+
+
+def test_tiny_run_writes_every_file_and_column(tiny_run):
+    out, metric = tiny_run
+    for name in ("waypoints.csv", "cables.csv", "summary.csv", "summary.txt"):
+        assert (out / name).is_file(), name
+    figures = sorted(p.stem for p in (out / "figures").glob("*.png"))
+    assert figures == [
+        "length_errors",
+        "path_3d",
+        "pose_errors",
+        "tension_errors",
+        "time_objective",
+    ]
+    assert list((out / "tensorboard").glob("**/events.out.tfevents.*"))
+    run = load_run(out)
+    w = run.waypoints
+    missing = [c for c in _expected_columns(4) if c not in w]
+    assert not missing
+    assert w["solver"].tolist() == ["lm"] * 5 + ["ufknn"] * 5
+    assert w["waypoint"].tolist() == list(range(5)) * 2
+    for flag in ("slack", "over_tension", "stable"):
+        assert flag in w and w[flag].dtype == bool
+    assert list(run.summary.index) == ["lm", "ufknn"]
+    lm = w[w["solver"] == "lm"]
+    assert lm["converged"].all() and lm["position_error_m"].max() <= 1e-9
+    assert lm["tension_error_max_n"].max() <= 1e-7
+    assert metric == pytest.approx(run.summary.loc["ufknn", "position_error_mean_m"], rel=1e-12)
+    assert "lsqnonlin (paper)" in (out / "summary.txt").read_text()
+
+
+@pytest.mark.parametrize("mode", ["fixed_tension", "gravity"])
+def test_eight_cables_run(tmp_path, mode):
+    cfg = _compose(
+        "robot=craft8_measured", f"path.mode={mode}", "path.num_waypoints=4", "solvers=[lm]"
+    )
+    cfg.figures = False
+    cfg.tensorboard = False
+    metric = _track_module().run(cfg, tmp_path)
+    w = pd.read_csv(tmp_path / "waypoints.csv")
+    assert not [c for c in _expected_columns(8) if c not in w]
+    assert "t_9" not in w
+    assert w["converged"].all() and w["position_error_m"].max() <= 1e-9
+    assert metric == pytest.approx(w["position_error_m"].mean(), rel=1e-12, abs=1e-18)
+
+
+def _script(*args, cwd):
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    env["PYTHONPATH"] = str(ROOT)
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+
+
+def test_bad_input_exits_nonzero_with_one_line(tmp_path):
+    proc = _script(
+        "path.num_waypoints=1", "solvers=[lm]", f"hydra.run.dir={tmp_path}", cwd=tmp_path
+    )
+    assert proc.returncode != 0
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert lines == ["track.py: error: num_waypoints must be an integer >= 2, got 1"], proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_two_job_multirun(tmp_path):
+    proc = _script(
+        "-m",
+        "ufknn.hidden=4,8",
+        "solvers=[ufknn]",
+        "path.num_waypoints=3",
+        "ufknn.max_steps=50",
+        "ufknn.warmup_max_steps=100",
+        "figures=false",
+        f"hydra.sweep.dir={tmp_path}",
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for job, hidden in ((0, 4), (1, 8)):
+        run = load_run(tmp_path / str(job))
+        assert run.summary.index.tolist() == ["ufknn"] and len(run.waypoints) == 3
+        overrides = (tmp_path / str(job) / ".hydra" / "overrides.yaml").read_text()
+        assert f"ufknn.hidden={hidden}" in overrides
