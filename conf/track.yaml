@@ -8,8 +8,8 @@ defaults:
   - _self_
   - robot: craft4
   - path: spiral            # the reference path and its ground truth (conf/path/)
-  - optional lm: default             # the Levenberg-Marquardt baseline (lsqnonlin in the paper)
-  - optional ufknn: default          # the unsupervised FK network (Algorithm 1)
+  - lm: default             # the Levenberg-Marquardt baseline (lsqnonlin in the paper)
+  - ufknn: default          # the unsupervised FK network (Algorithm 1)
   - dataset: null           # dataset=hardware dataset.path=FILE tracks a recording instead of path
   - experiment: null        # experiment=paper: Table 1 of the paper exactly (adds r = 0.396 m)
   - hparams_search: null    # hparams_search=ufknn_optuna: an Optuna sweep
