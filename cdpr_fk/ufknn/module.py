@@ -75,6 +75,8 @@ class UFKNNModule(nn.Module):
         self.last_output: torch.Tensor | None = None
         self._second_order = False
         self._closure_based = False
+        self._y: torch.Tensor | None = None
+        self._grad_y: torch.Tensor | None = None
 
     # ------------------------------------------------------------------ hooks
     def configure_optimizers(self) -> torch.optim.Optimizer:
@@ -97,13 +99,38 @@ class UFKNNModule(nn.Module):
         return Batch(x, lengths, wrench)
 
     def training_step(self, batch: Batch) -> torch.Tensor:
-        """``L_hat(NN(x))`` (eq. 10), a 0-dim tensor; with an autograd graph unless the
-        optimizer is second-order (which linearises through :meth:`linearize` instead)."""
-        with torch.set_grad_enabled(not self._second_order):
-            y = self.net(batch.x)
-            loss = self.robot.loss(y[:6], y[6:], batch.lengths, batch.wrench, self.mu)
+        """``L_hat(NN(x))`` (eq. 10) as a detached 0-dim tensor, ready for :meth:`backward`.
+
+        The objective is the model's: ``|rho|^2`` with ``rho, J = robot.residuals_and_jacobian``
+        (equal to ``robot.loss``). For first-order optimizers the autograd graph covers only the
+        network; the model's analytic Jacobian gives ``dL/dy = 2 J^T rho``, and
+        :meth:`backward` pushes it through the network (``y.backward(dL/dy)``) — the same
+        gradient as autograd through ``robot.loss``, without rebuilding the physics graph at
+        every step. A second-order optimizer gets no graph at all.
+        """
+        if self._second_order:
+            with torch.no_grad():
+                y = self.net(batch.x)
+                rho = self.robot.residuals(y[:6], y[6:], batch.lengths, batch.wrench, self.mu)
+            self._y = self._grad_y = None
+        else:
+            with torch.enable_grad():
+                y = self.net(batch.x)
+            yd = y.detach()
+            with torch.no_grad():
+                rho, jac = self.robot.residuals_and_jacobian(
+                    yd[:6], yd[6:], batch.lengths, batch.wrench, self.mu
+                )
+            self._y, self._grad_y = y, 2.0 * (rho @ jac)
         self.last_output = y.detach()
-        return loss
+        return rho @ rho
+
+    def backward(self) -> None:
+        """Accumulate ``dL_hat / d(W, B, V)`` of the last :meth:`training_step` into ``.grad``."""
+        if self._y is None:
+            raise RuntimeError("backward() needs a first-order training_step() before it")
+        self._y.backward(self._grad_y)
+        self._y = None
 
     def optimizer_step(
         self, optimizer: torch.optim.Optimizer, batch: Batch, loss: torch.Tensor
@@ -124,13 +151,13 @@ class UFKNNModule(nn.Module):
             def closure():
                 optimizer.zero_grad(set_to_none=True)
                 value = self.training_step(batch)
-                value.backward()
+                self.backward()
                 return value
 
             optimizer.step(closure)
             return self.training_step(batch)
         optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        self.backward()
         optimizer.step()
         return self.training_step(batch)
 

@@ -86,20 +86,15 @@ class UFKNN(nn.Module):
         self.V = nn.Parameter(uniform((n_out, self.hidden), self.hidden))
 
         r, weight = robot.characteristic_length, robot.weight
+        f64 = dict(dtype=dt, device=dev)
         if self.normalize:
-            in_scale = torch.cat([torch.full((m,), 1.0 / r), torch.full((6,), 1.0 / weight)])
-            out_scale = torch.cat(
-                [
-                    torch.full((3,), r),
-                    torch.ones(3),
-                    torch.full((m,), weight / math.sqrt(mu)),
-                ]
-            )
+            in_scale = torch.tensor([1.0 / r] * m + [1.0 / weight] * 6, **f64)
+            out_scale = torch.tensor([r] * 3 + [1.0] * 3 + [weight / math.sqrt(mu)] * m, **f64)
         else:
-            in_scale = torch.ones(n_in)
-            out_scale = torch.ones(n_out)
-        self.register_buffer("in_scale", in_scale.to(dtype=dt, device=dev))
-        self.register_buffer("out_scale", out_scale.to(dtype=dt, device=dev))
+            in_scale = torch.ones(n_in, **f64)
+            out_scale = torch.ones(n_out, **f64)
+        self.register_buffer("in_scale", in_scale)
+        self.register_buffer("out_scale", out_scale)
         self.register_buffer("out_offset", torch.zeros(n_out, dtype=dt, device=dev))
 
     # ------------------------------------------------------------------ io helpers
