@@ -1,0 +1,415 @@
+"""Inverse geometrico-static problem (IGSP) of a suspended CDPR, and gravity ground truth.
+
+Given the platform position ``p`` and yaw ``psi``, find the roll ``phi``, the pitch ``theta``
+and the cable tensions ``t`` that put the platform in static equilibrium (paper eq. 4):
+
+.. math::
+    W(s)\\, t = w_e(s), \\qquad s = (p, \\phi, \\theta, \\psi),
+
+with ``W`` the homogenized wrench matrix (eq. 5) and ``w_e`` the homogenized external wrench
+(gravity by default, which depends on ``s`` when the centre of mass is off ``P``). The physics is
+the :class:`~cdpr_fk.model.CableRobot` model: the residual and its Jacobian are the equilibrium
+rows of :meth:`CableRobot.residuals_and_jacobian` (eq. 10 with ``mu = 1``), nothing is copied.
+
+Unknowns and equations (6 equations, ``m`` tensions):
+
+* ``m = 4``: ``(phi, theta, t_1..t_4)``, 6 unknowns, a square system; Newton's method.
+* ``m > 4``: ``2 + m`` unknowns, under-determined (a family of tension distributions). Each step
+  is the minimum-norm Newton step (least squares, SVD) in scaled variables
+  ``z = (phi, theta, t / (m_E g))``, started from the level pose and mid-range tensions
+  ``(t_min + t_max) / 2``. Minimum-norm steps converge to a solution close (in ``z``) to the
+  start, i.e. a tension distribution near the middle of the admissible range and a small tilt;
+  it is *a* solution, not a distinguished one (pass ``init_tensions`` to pick another).
+* ``m = 3``: with the yaw fixed the system (5 unknowns, 6 equations) has no solution in general,
+  so the yaw is solved too: ``(phi, theta, psi, t_1..t_3)``, square again. The ``yaw`` argument is
+  then only the starting value, and the returned poses carry the equilibrium yaw.
+
+All steps use a backtracking line search on ``|W t - w_e|``. Rows where Newton from the level
+pose stalls or ends with ``|roll|`` or ``|pitch| >= 90 deg`` (far from the frame centre the
+equilibrium tilt is large) are restarted from the 6 lowest local minima of the angle-only
+residual ``|(I - W W^+) w_e|`` on a 25 x 25 grid of roll and pitch in [-1.2, 1.2] rad (and a yaw
+grid for ``m = 3``); the least tilted hanging solution wins. A row converges when
+``|W t - w_e| <= tol * m_E g`` (homogenized newtons) with ``|roll|, |pitch| < 90 deg``. Rows that
+do not converge are returned flagged (``converged = False``), never dropped. Tensions are not
+constrained: equilibria that need a negative tension are returned (and flagged by
+:func:`gravity_ground_truth`).
+
+Measured (random positions filling 80 % of the frame footprint, z in [0.3, 2.3] m, zero yaw):
+craft4 2000/2000 converged, craft8_measured 2000/2000; craft4_measured 1837/2000, where the
+163 others (near the frame edges, low) have no hanging equilibrium at zero yaw (checked with
+multi-start scipy on a sample: only ``|angle| > 90 deg`` solutions).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import torch
+
+from ..model import CableRobot
+from .paths import GroundTruthPath, _bounds_flags
+
+__all__ = ["IGSPResult", "inverse_geometrico_static", "gravity_ground_truth"]
+
+log = logging.getLogger(__name__)
+
+_MAX_HALVINGS = 12  # backtracking line search: step lengths 1, 1/2, ..., 2^-12
+_GRID_TILT = 1.2  # restart grid: roll and pitch in [-1.2, 1.2] rad ...
+_GRID_NODES = 25  # ... with 25 nodes per angle (and 49 yaw nodes when m = 3);
+_GRID_STARTS = 6  # Newton restarts from the 6 lowest local minima of the grid residual
+_MAX_TILT = 0.5 * math.pi  # |roll|, |pitch| beyond this are not a hanging platform
+
+
+@dataclass
+class IGSPResult:
+    """Answer of :func:`inverse_geometrico_static` for ``N`` positions.
+
+    Attributes:
+        poses: ``(N, 6)`` equilibrium poses ``(x, y, z, phi, theta, psi)`` [m, rad].
+        tensions: ``(N, m)`` cable tensions [N] (not clipped to the bounds).
+        residual: ``(N,)`` equilibrium residual ``|W(s) t - w_e|`` [N, homogenized].
+        converged: ``(N,)`` bool.
+        iterations: ``(N,)`` Newton iterations used.
+        message: one line on how the system was solved and how many rows converged.
+    """
+
+    poses: torch.Tensor
+    tensions: torch.Tensor
+    residual: torch.Tensor
+    converged: torch.Tensor
+    iterations: torch.Tensor
+    message: str
+
+    def __len__(self) -> int:
+        return int(self.poses.shape[0])
+
+
+def _positions(robot: CableRobot, positions) -> torch.Tensor:
+    p = robot.as_tensor(positions, "positions")
+    if p.ndim == 1 and p.shape[0] == 3:
+        p = p[None]
+    if p.ndim != 2 or p.shape[-1] != 3:
+        raise ValueError(
+            f"positions must have shape (N, 3) [m], got {tuple(p.shape)}"
+            " (for (N, 6) poses pass poses[:, :3] and yaw=poses[:, 5])"
+        )
+    if p.shape[0] == 0:
+        raise ValueError("positions is empty: need at least one position")
+    if not torch.isfinite(p).all():
+        row = int((~torch.isfinite(p)).any(-1).nonzero()[0])
+        raise ValueError(f"positions must be finite, row {row} is {p[row].tolist()}")
+    return p
+
+
+def _per_row(robot: CableRobot, value, n: int, name: str) -> torch.Tensor:
+    v = robot.as_tensor(value, name)
+    if v.ndim == 0:
+        v = v.expand(n)
+    if v.shape != (n,):
+        raise ValueError(f"{name} must be a float or have shape ({n},), got {tuple(v.shape)}")
+    if not torch.isfinite(v).all():
+        raise ValueError(f"{name} must be finite, got {v.tolist()}")
+    return v.clone()
+
+
+class _Context:
+    """The fixed data of one IGSP batch and its equilibrium residual ``W t - w_e`` [N]."""
+
+    def __init__(self, robot: CableRobot, p, psi, w, solve_yaw: bool) -> None:
+        m = robot.num_cables
+        self.robot, self.p, self.psi, self.w, self.solve_yaw = robot, p, psi, w, solve_yaw
+        self.k = 3 if solve_yaw else 2
+        cols = ([3, 4, 5] if solve_yaw else [3, 4]) + list(range(6, 6 + m))
+        self.cols = torch.tensor(cols, device=robot.device)
+        # Scaled unknowns z = (angles [rad], t / (m_E g)): x = z * scale.
+        self.scale = torch.cat(
+            [
+                torch.ones(self.k, dtype=robot.dtype, device=robot.device),
+                torch.full((m,), robot.weight, dtype=robot.dtype, device=robot.device),
+            ]
+        )
+        self.dummy_lengths = torch.zeros(m, dtype=robot.dtype, device=robot.device)
+        self.driver = "gelsd" if robot.device.type == "cpu" else None
+
+    def pose(self, ang: torch.Tensor) -> torch.Tensor:
+        lead = ang.shape[:-1]
+        yaw = ang[..., 2:3] if self.solve_yaw else self.psi.expand(lead)[..., None]
+        return torch.cat([self.p.expand(lead + (3,)), ang[..., :2], yaw], dim=-1)
+
+    def equilibrium(self, ang: torch.Tensor, ten: torch.Tensor, jac: bool):
+        """``(W t - w_e, d/d(angles, t))`` [N]: rows ``m:`` of eq. 10 with ``mu = 1``, times m_E g.
+
+        The length rows of the eq. 10 residual (fed dummy lengths) are discarded.
+        """
+        robot, m, weight = self.robot, self.robot.num_cables, self.robot.weight
+        if jac:
+            rho, jmat = robot.residuals_and_jacobian(
+                self.pose(ang), ten, self.dummy_lengths, self.w, mu=1.0
+            )
+            return rho[..., m:] * weight, jmat[..., m:, :][..., self.cols] * weight
+        rho = robot.residuals(self.pose(ang), ten, self.dummy_lengths, self.w, mu=1.0)
+        return rho[..., m:] * weight, None
+
+
+def _newton(ctx: _Context, angles, t, threshold: float, max_iters: int):
+    """Damped (backtracking) minimum-norm Newton iterations on ``W t - w_e = 0``, batched."""
+    k = ctx.k
+    n = angles.shape[0]
+    iterations = torch.zeros(n, dtype=torch.long, device=angles.device)
+    f, jac = ctx.equilibrium(angles, t, jac=True)
+    res = torch.linalg.vector_norm(f, dim=-1)
+    active = torch.isfinite(res) & (res > threshold)
+    for _ in range(max_iters):
+        if not bool(active.any()):
+            break
+        # Minimum-norm least-squares step in scaled variables; for a square, regular system
+        # this is exactly the Newton step.
+        dz = -torch.linalg.lstsq(jac * ctx.scale, f[..., None], driver=ctx.driver).solution
+        dx = dz[..., 0] * ctx.scale
+        alpha = torch.ones(n, dtype=angles.dtype, device=angles.device)
+        pending = active.clone()
+        new_a, new_t, new_res = angles.clone(), t.clone(), res.clone()
+        for _ in range(_MAX_HALVINGS + 1):
+            trial_a = angles + alpha[:, None] * dx[:, :k]
+            trial_t = t + alpha[:, None] * dx[:, k:]
+            f_trial, _ = ctx.equilibrium(trial_a, trial_t, jac=False)
+            r_trial = torch.linalg.vector_norm(f_trial, dim=-1)
+            ok = pending & torch.isfinite(r_trial) & (r_trial < res)
+            new_a = torch.where(ok[:, None], trial_a, new_a)
+            new_t = torch.where(ok[:, None], trial_t, new_t)
+            new_res = torch.where(ok, r_trial, new_res)
+            pending = pending & ~ok
+            if not bool(pending.any()):
+                break
+            alpha = torch.where(pending, 0.5 * alpha, alpha)
+        iterations = iterations + active.long()
+        stalled = pending  # no decrease along the step: a stationary point of |W t - w_e|
+        angles, t = new_a, new_t
+        f, jac = ctx.equilibrium(angles, t, jac=True)
+        res = torch.linalg.vector_norm(f, dim=-1)
+        active = active & ~stalled & torch.isfinite(res) & (res > threshold)
+    return angles, t, res, iterations
+
+
+def _grid_starts(ctx: _Context, angles):
+    """Starts from an angle grid (variable projection): ``t`` by least squares at each node.
+
+    For ``m = 4`` (and ``m = 3``) the tensions enter eq. 4 linearly, so at fixed angles the best
+    tensions are ``t = W^+ w_e`` and the residual ``|(I - W W^+) w_e|`` measures the angles
+    alone. The ``_GRID_STARTS`` lowest local minima of that residual on the grid seed Newton.
+
+    Returns:
+        ``(n, K, k)`` angles and ``(n, K, m)`` tensions.
+    """
+    robot = ctx.robot
+    axes = [torch.linspace(-_GRID_TILT, _GRID_TILT, _GRID_NODES, dtype=robot.dtype)] * 2
+    if ctx.solve_yaw:
+        axes.append(torch.linspace(-math.pi, math.pi, 2 * _GRID_NODES, dtype=robot.dtype)[:-1])
+    grid = torch.cartesian_prod(*axes).to(robot.device)  # (G, k)
+    n = angles.shape[0]
+    if ctx.solve_yaw:
+        cand = grid[None] + torch.cat([torch.zeros_like(angles[:, :2]), angles[:, 2:]], -1)[:, None]
+    else:
+        cand = grid[None].expand(n, -1, -1)
+    ctx_g = _Context(
+        robot,
+        ctx.p[:, None],
+        ctx.psi[:, None],
+        None if ctx.w is None else ctx.w[:, None],
+        ctx.solve_yaw,
+    )
+    pose = ctx_g.pose(cand)  # (n, G, 6)
+    wrench = robot.gravity_wrench(pose) if ctx.w is None else ctx.w[:, None].expand_as(pose)
+    wmat = robot.wrench_matrix(pose)
+    t = torch.linalg.lstsq(wmat, robot.homogenize(wrench)[..., None], driver=ctx.driver).solution
+    t = t[..., 0]
+    f, _ = ctx_g.equilibrium(cand, t, jac=False)
+    # The tilt term only breaks (near-)ties, e.g. for m > 4 where W^+ w_e balances almost any
+    # orientation: then the least tilted node wins.
+    score = torch.linalg.vector_norm(f, dim=-1) / robot.weight + 1e-3 * (cand[..., :2] ** 2).sum(-1)
+    score = score.nan_to_num(math.inf)
+    shape = (n, 1) + tuple(len(ax) for ax in axes)
+    pool = torch.nn.functional.max_pool3d if ctx.solve_yaw else torch.nn.functional.max_pool2d
+    local_min = -pool(-score.reshape(shape), 3, stride=1, padding=1)
+    is_min = (score.reshape(shape) <= local_min).reshape(n, -1)
+    ranked = torch.where(is_min, score, score + 1e6)  # local minima first, then any node
+    best = ranked.topk(min(_GRID_STARTS, ranked.shape[-1]), dim=-1, largest=False).indices
+    rows = torch.arange(n, device=robot.device)[:, None]
+    return cand[rows, best], t[rows, best]
+
+
+def inverse_geometrico_static(
+    robot: CableRobot,
+    positions,
+    yaw=0.0,
+    wrench=None,
+    tol: float = 1e-12,
+    max_iters: int = 50,
+    init_tensions=None,
+) -> IGSPResult:
+    """Roll, pitch and tensions in static equilibrium at given positions and yaw (eq. 4).
+
+    .. math::
+        \\text{find } \\phi, \\theta, t \\text{ such that } W(p, \\phi, \\theta, \\psi)\\, t
+        = w_e \\quad (\\text{homogenized, eq. 4-5})
+
+    See the module docstring for the treatment of ``m = 3``, ``m = 4`` and ``m > 4``.
+
+    Args:
+        robot: the :class:`~cdpr_fk.model.CableRobot`.
+        positions: ``(N, 3)`` platform positions ``p`` [m] (``(3,)`` is one position).
+        yaw: ``psi`` [rad], a float or ``(N,)``; for ``m = 3`` only the starting value.
+        wrench: physical external wrench ``(6,)`` or ``(N, 6)`` [N, N·m], base frame, about
+            ``P``, constant in the pose; ``None`` (default) is gravity, pose-dependent through
+            the centre of mass.
+        tol: convergence when ``|W t - w_e| <= tol * m_E g`` (dimensionless, default 1e-12).
+        max_iters: Newton iteration cap (default 50; typical use needs 4-8).
+        init_tensions: starting tensions ``(m,)`` or ``(N, m)`` [N]; default the mid-range
+            ``(t_min + t_max) / 2`` for every cable.
+
+    Returns:
+        :class:`IGSPResult` with ``(N, ...)`` tensors.
+
+    Example:
+        >>> res = inverse_geometrico_static(robot, [[0.0, 0.0, 1.0]])   # doctest: +SKIP
+        >>> res.tensions                                                 # 4 equal tensions
+    """
+    if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
+        raise ValueError(f"tol must be a finite number > 0, got {tol!r}")
+    if int(max_iters) != max_iters or max_iters < 1:
+        raise ValueError(f"max_iters must be an integer >= 1, got {max_iters!r}")
+    p = _positions(robot, positions)
+    n, m = p.shape[0], robot.num_cables
+    psi = _per_row(robot, yaw, n, "yaw")
+    if wrench is not None:
+        w = robot.as_tensor(wrench, "wrench")
+        if w.shape not in ((6,), (n, 6)):
+            raise ValueError(
+                f"wrench must have shape (6,) or ({n}, 6) [N, N·m], got {tuple(w.shape)}"
+            )
+        if not torch.isfinite(w).all():
+            raise ValueError("wrench must be finite")
+        w = w.expand(n, 6)
+    else:
+        w = None
+    t_min, t_max = robot.tension_bounds
+    if init_tensions is None:
+        t = torch.full((n, m), 0.5 * (t_min + t_max), dtype=robot.dtype, device=robot.device)
+    else:
+        t0 = robot.as_tensor(init_tensions, "init_tensions")
+        if t0.shape not in ((m,), (n, m)) or not torch.isfinite(t0).all():
+            raise ValueError(
+                f"init_tensions must be finite with shape ({m},) or ({n}, {m}), got {tuple(t0.shape)}"
+            )
+        t = t0.expand(n, m).clone()
+
+    weight = robot.weight
+    solve_yaw = m == 3
+    k = 3 if solve_yaw else 2
+    angles = torch.zeros(n, k, dtype=robot.dtype, device=robot.device)
+    if solve_yaw:
+        angles[:, 2] = psi
+    ctx = _Context(robot, p, psi, w, solve_yaw)
+    threshold = tol * weight
+    angles, t, res, iterations = _newton(ctx, angles, t, threshold, int(max_iters))
+    failed = ~((res <= threshold) & (angles[:, :2].abs() < _MAX_TILT).all(-1))
+    if bool(failed.any()):
+        # Newton from the level pose stalled or flipped the platform (far from the centre the
+        # equilibrium tilt is large): restart those rows from the lowest local minima of an angle
+        # grid, tensions by least squares.
+        idx = failed.nonzero().flatten()
+        sub = _Context(robot, p[idx], psi[idx], None if w is None else w[idx], solve_yaw)
+        a0, t0 = _grid_starts(sub, angles[idx])  # (f, K, k), (f, K, m)
+        nf, kk = a0.shape[:2]
+        rep = _Context(
+            robot,
+            sub.p.repeat_interleave(kk, 0),
+            sub.psi.repeat_interleave(kk, 0),
+            None if sub.w is None else sub.w.repeat_interleave(kk, 0),
+            solve_yaw,
+        )
+        a1, t1, r1, it1 = _newton(
+            rep, a0.flatten(0, 1), t0.flatten(0, 1), threshold, int(max_iters)
+        )
+        a1, t1, r1 = a1.unflatten(0, (nf, kk)), t1.unflatten(0, (nf, kk)), r1.unflatten(0, (nf, kk))
+        # Among the restarts: a converged, hanging (tilt < 90 deg) one with the least tilt, else
+        # the smallest residual.
+        tilt = (a1[..., :2] ** 2).sum(-1)
+        good = (r1 <= threshold) & (a1[..., :2].abs() < _MAX_TILT).all(-1)
+        pick = torch.where(good, tilt, math.inf).argmin(-1)
+        pick = torch.where(good.any(-1), pick, r1.nan_to_num(math.inf).argmin(-1))
+        rows = torch.arange(nf, device=robot.device)
+        a1, t1, r1 = a1[rows, pick], t1[rows, pick], r1[rows, pick]
+        better = good.any(-1) | (r1 < res[idx])
+        keep = idx[better]
+        angles[keep], t[keep], res[keep] = a1[better], t1[better], r1[better]
+        iterations[idx] = iterations[idx] + it1.unflatten(0, (nf, kk)).amax(-1)
+
+    poses = ctx.pose(angles)
+    converged = (
+        torch.isfinite(res)
+        & (res <= threshold)
+        & (poses[:, 3:5].abs() < _MAX_TILT).all(-1)
+        & torch.isfinite(t).all(-1)
+    )
+    if solve_yaw:
+        how = "m = 3: roll, pitch and yaw solved (the yaw argument is the start)"
+    elif m == 4:
+        how = "m = 4: square Newton"
+    else:
+        how = f"m = {m}: minimum-norm Newton (under-determined)"
+    message = f"{how}; {int(converged.sum())}/{n} converged to |W t - w_e| <= {threshold:.3g} N"
+    flipped = int(((res <= threshold) & ~converged).sum())
+    if flipped:
+        message += f"; {flipped} balanced only with |roll| or |pitch| >= 90 deg (rejected)"
+    if not bool(converged.all()):
+        bad = (~converged).nonzero().flatten().tolist()
+        log.warning("IGSP did not converge at rows %s: %s", bad, message)
+    return IGSPResult(
+        poses=poses,
+        tensions=t,
+        residual=res,
+        converged=converged,
+        iterations=iterations,
+        message=message,
+    )
+
+
+def gravity_ground_truth(robot: CableRobot, positions, yaw=0.0, **igsp_options) -> GroundTruthPath:
+    """Physical ground truth: gravity equilibrium at each position and yaw (IGSP, eq. 4).
+
+    Roll, pitch and tensions come from :func:`inverse_geometrico_static`; the solver input is
+    ``l_a = xi(s, t)`` (eq. 7 + 3/23, :meth:`CableRobot.unstrained_lengths`) and the wrench is
+    the physical gravity wrench (:meth:`CableRobot.gravity_wrench`). Waypoints whose tensions
+    leave ``robot.tension_bounds`` are kept, flagged in ``in_bounds`` and logged as a warning.
+
+    Args:
+        robot: the robot.
+        positions: ``(N, 3)`` [m].
+        yaw: ``psi`` [rad], float or ``(N,)`` (for ``m = 3`` only the starting value).
+        **igsp_options: ``tol``, ``max_iters``, ``init_tensions`` of the IGSP solver.
+
+    Returns:
+        :class:`~cdpr_fk.data.GroundTruthPath` with ``mode="gravity"``.
+
+    Raises:
+        ValueError: when the equilibrium cannot be found at some waypoint (named in the
+            message): no lengths are made up for a pose that is not in equilibrium.
+    """
+    sol = inverse_geometrico_static(robot, positions, yaw, **igsp_options)
+    if not bool(sol.converged.all()):
+        bad = (~sol.converged).nonzero().flatten().tolist()
+        raise ValueError(
+            f"gravity ground truth: no static equilibrium found at waypoints {bad} "
+            f"(positions {sol.poses[bad, :3].tolist()}); {sol.message}"
+        )
+    return GroundTruthPath(
+        poses=sol.poses,
+        tensions=sol.tensions,
+        lengths=robot.unstrained_lengths(sol.poses, sol.tensions),
+        wrenches=robot.gravity_wrench(sol.poses),
+        in_bounds=_bounds_flags(robot, sol.tensions, "gravity"),
+        mode="gravity",
+    )
