@@ -31,6 +31,7 @@ TINY = [
     "batched.scipy_batch_sizes=[2]",
     "bench_ufknn.optimizers=[adam]",
     "bench_ufknn.thresholds=[0.0015]",
+    "bench_ufknn.max_steps=[null]",
     "cuda.batch_sizes=[8]",
     "cuda.repeats=1",
 ]

@@ -32,7 +32,7 @@ def run_benchmark(
     robot: CableRobot,
     path: GroundTruthPath,
     make_lm: Callable[[CableRobot], object],
-    make_ufknn: Callable[[str, float], object] | None = None,
+    make_ufknn: Callable[[str, float, int | None], object] | None = None,
     *,
     tol: float,
     mu: float = 50.0,
@@ -50,7 +50,8 @@ def run_benchmark(
         robot: float64 CPU robot; path: the B = 1 tracking path (its ground truth).
         make_lm: ``robot -> LevenbergMarquardt`` (called for the CPU robot and, in part 5, for
             the GPU robots).
-        make_ufknn: ``(optimizer name, threshold) -> tracker``; required for part ``ufknn``.
+        make_ufknn: ``(optimizer name, threshold, max_steps or None) -> tracker``; required
+            for part ``ufknn``.
         tol: the LM step tolerance, also scipy's ``ftol = xtol = gtol``.
         mu: eq. 10 weight; seed: seed of the random problems of parts 2 and 5.
         parts: which of :data:`PARTS` to run.
@@ -58,7 +59,8 @@ def run_benchmark(
             ``scipy_methods``).
         problems: keyword arguments of :func:`~cdpr_fk.bench.suites.random_feasible_problems`.
         batched: ``batch_sizes``, ``repeats``, ``scipy_batch_sizes``.
-        ufknn: ``optimizers``, ``thresholds``.
+        ufknn: ``optimizers``, ``thresholds``, ``max_steps`` (per threshold, ``None`` entries
+            keep the tracker's cap).
         cuda: ``dtypes``, ``batch_sizes``, ``repeats``.
 
     Returns:
@@ -116,6 +118,7 @@ def run_benchmark(
                 ufknn.get("thresholds", [0.0015]),
                 robot,
                 path,
+                ufknn.get("max_steps"),
             )
         elif part == "cuda":
             probs, s0, t0 = random_set

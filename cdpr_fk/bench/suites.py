@@ -444,25 +444,37 @@ def scipy_throughput(
 
 
 def ufknn_tracking(
-    make_tracker: Callable[[str, float], object],
+    make_tracker: Callable[[str, float, int | None], object],
     optimizers: Sequence[str],
     thresholds: Sequence[float],
     robot: CableRobot,
     path: GroundTruthPath,
+    max_steps: Sequence[int | None] | None = None,
 ) -> list[BenchRow]:
     """Part 3: UFKNN along a path, for each optimizer and threshold.
 
-    ``make_tracker(optimizer_name, threshold)`` builds a fresh tracker (new network, same
-    seed); its ``track`` follows the team's tracker protocol: waypoint 0 is the warm-up from the
-    ground truth of waypoint 0, then one adaptation per waypoint. Statistics over ``k >= 1``.
+    ``make_tracker(optimizer_name, threshold, max_steps)`` builds a fresh tracker (new network,
+    same seed; ``max_steps=None`` keeps the tracker's own cap); its ``track`` follows the team's
+    tracker protocol: waypoint 0 is the warm-up from the ground truth of waypoint 0, then one
+    adaptation per waypoint. Statistics over ``k >= 1``.
+
+    Args:
+        max_steps: per threshold, the step cap per waypoint (``None``: the tracker's), so that
+            a threshold first-order optimizers cannot reach does not run for minutes; the rows
+            say how many waypoints reached the threshold.
 
     Returns:
         One row per (optimizer, threshold).
     """
+    caps = [None] * len(thresholds) if max_steps is None else list(max_steps)
+    if len(caps) != len(thresholds):
+        raise ValueError(
+            f"max_steps has {len(caps)} entries but there are {len(thresholds)} thresholds"
+        )
     rows = []
     for opt in optimizers:
-        for thr in thresholds:
-            tracker = make_tracker(opt, float(thr))
+        for thr, cap in zip(thresholds, caps, strict=True):
+            tracker = make_tracker(opt, float(thr), None if cap is None else int(cap))
             pr = tracker.track(
                 path.lengths,
                 path.wrenches,
@@ -492,7 +504,8 @@ def ufknn_tracking(
                     max_loss=float(res.loss[1:].max()),
                     warmup_s=float(pr.warmup_time_s),
                     warmup_steps=int(pr.warmup_steps),
-                    note="" if bool(res.converged.all()) else "some waypoints not converged",
+                    note=("" if cap is None else f"step cap {cap} per waypoint")
+                    + ("" if bool(res.converged[1:].all()) else "; not all reached the threshold"),
                 )
             )
     return rows

@@ -1,0 +1,60 @@
+# scripts/benchmark.py: speed and accuracy of the solvers beside scipy, in one process.
+# Writes benchmark.csv and benchmark.md to the run dir and prints the table. The defaults
+# finish in about 3 minutes on a quiet 2-core machine. Examples:
+#   python scripts/benchmark.py
+#   python scripts/benchmark.py parts=[latency,batched] batched.batch_sizes=[1,100,10000]
+#   python scripts/benchmark.py torch_threads=1
+# A tiny run (the test uses these overrides; a few seconds of benchmarking):
+#   python scripts/benchmark.py path.num_waypoints=4 latency.repeats=1 \
+#     batched.batch_sizes=[1,8] batched.repeats=1 batched.scipy_batch_sizes=[2] \
+#     bench_ufknn.optimizers=[adam] bench_ufknn.thresholds=[0.0015] \
+#     bench_ufknn.max_steps=[null] cuda.batch_sizes=[8] cuda.repeats=1
+defaults:
+  - _self_
+  - robot: craft4
+  - path: spiral            # part 1 and 3 path: the paper's spiral, fixed-tension ground truth
+  - lm: default
+  - ufknn: default
+
+seed: 1234                  # UFKNN initialisation and the random problems of parts 2 and 5
+mu: 50.0                    # eq. 10 weight, both solvers and scipy
+torch_threads: null         # null: torch's default (all cores); an int sets torch.set_num_threads
+parts: [latency, batched, ufknn, cuda]
+
+latency:                    # part 1: B = 1 along the path, project LM vs scipy least_squares
+  repeats: 5                # passes over the path; a waypoint's time is its median over passes
+  scipy_methods: [lm, trf]
+scipy_tol: ${lm.tol}        # scipy ftol = xtol = gtol (xtol has the meaning of the LM's step tol)
+
+problems:                   # parts 2 and 5: random feasible poses about the frame centre
+  half_extent_xy: [1.0, 0.8]  # [m]
+  z_range: [0.6, 1.8]         # [m]
+  max_angle_deg: 10.0
+  perturb_m: 0.03             # initial guess: +- 3 cm per coordinate
+  perturb_deg: 3.0            # and +- 3 deg per angle
+
+batched:                    # part 2
+  batch_sizes: [1, 10, 100, 1000, 10000]
+  repeats: 3                # best of
+  scipy_batch_sizes: [1, 10, 100]   # scipy lm, a Python loop over the problems (one pass)
+
+bench_ufknn:                # part 3 (the tracker itself is configured by ufknn above)
+  optimizers: [sgd, adam, lbfgs, gauss_newton]   # conf/ufknn/optimizer/*.yaml
+  thresholds: [0.0015, 1.0e-12]                  # the paper's, and roundoff
+  # step cap per waypoint for each threshold (null: ufknn.max_steps). SGD / Adam / L-BFGS
+  # stall far above 1e-12; the cap keeps the default run short, the rows show who got there.
+  max_steps: [null, 200]
+
+cuda:                       # part 5, when torch.cuda.is_available() (else one note row)
+  dtypes: [float64, float32]
+  batch_sizes: ${batched.batch_sizes}
+  repeats: 3
+
+hydra:
+  run:
+    dir: outputs/benchmark/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: outputs/benchmark/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

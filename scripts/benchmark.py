@@ -1,0 +1,68 @@
+"""Benchmark: the project's LM and UFKNN beside scipy least_squares (issue 7).
+
+Compose ``conf/benchmark.yaml``, build the robot, the path and the solvers, run
+:func:`cdpr_fk.bench.run_benchmark`, write ``benchmark.csv`` / ``benchmark.md`` to the run dir and
+print the table. See the config for the parts and a tiny configuration.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import hydra
+import torch
+from hydra import compose
+from hydra.core.hydra_config import HydraConfig
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from cdpr_fk.bench import run_benchmark, to_markdown, write_report
+
+log = logging.getLogger("benchmark")
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="benchmark")
+def main(cfg: DictConfig) -> float:
+    if cfg.torch_threads is not None:
+        torch.set_num_threads(int(cfg.torch_threads))
+    out_dir = Path(HydraConfig.get().runtime.output_dir)
+    task_overrides = list(HydraConfig.get().overrides.task)
+    robot = instantiate(cfg.robot)
+    path = instantiate(cfg.path, robot=robot)
+
+    def make_lm(rob):
+        return instantiate(cfg.lm, robot=rob)
+
+    def make_ufknn(optimizer: str, threshold: float, max_steps: int | None):
+        # Re-compose so the optimizer group's defaults and interpolations resolve as usual.
+        extra = [f"ufknn/optimizer={optimizer}", f"ufknn.threshold={threshold}"]
+        if max_steps is not None:
+            extra.append(f"ufknn.max_steps={max_steps}")
+        sub = compose(config_name="benchmark", overrides=[*task_overrides, *extra])
+        return instantiate(sub.ufknn, robot=robot)
+
+    rows = run_benchmark(
+        robot,
+        path,
+        make_lm,
+        make_ufknn,
+        tol=float(cfg.scipy_tol),
+        mu=float(cfg.mu),
+        seed=int(cfg.seed),
+        parts=list(cfg.parts),
+        latency=OmegaConf.to_container(cfg.latency),
+        problems=OmegaConf.to_container(cfg.problems),
+        batched=OmegaConf.to_container(cfg.batched),
+        ufknn=OmegaConf.to_container(cfg.bench_ufknn),
+        cuda=OmegaConf.to_container(cfg.cuda),
+    )
+    csv_path, md_path = write_report(rows, out_dir)
+    print(to_markdown(rows))
+    log.info("wrote %s and %s", csv_path, md_path)
+    lm_rows = [r for r in rows if r.part == "latency" and r.solver == "lm"]
+    return float(lm_rows[0].median_us) if lm_rows else float("nan")
+
+
+if __name__ == "__main__":
+    main()
