@@ -15,7 +15,8 @@ Per path of ``N`` waypoints::
 A waypoint that reaches the step cap above the threshold (or whose loss is not finite) is kept
 and flagged (``converged=False``, ``Status.MAX_ITERATIONS`` / ``Status.NOT_FINITE``), and the
 weights are restored to those saved after the last converged waypoint, so the next waypoint
-restarts from the last good state (optimizer state, e.g. Adam's moments, is reset then).
+restarts from the last good state (optimizer state, e.g. Adam's moments, is reset then; before
+any waypoint has converged there is no good state and the weights are kept).
 """
 
 from __future__ import annotations

@@ -1,0 +1,260 @@
+"""The Lightning-style trainer (warm-up, online adaptation, callbacks) and the TensorBoard logger."""
+
+from __future__ import annotations
+
+import functools
+
+import pytest
+import torch
+from conftest import CONF, load_robot
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+
+from cdpr_fk.analysis.metrics import waypoint_metrics
+from cdpr_fk.data import fixed_tension_ground_truth, spiral
+from cdpr_fk.loops import Callback, TensorBoardLogger, Trainer, WaypointRecord
+from cdpr_fk.solvers.result import Status
+from cdpr_fk.ufknn import GaussNewton, UFKNNTracker
+
+SGD = functools.partial(torch.optim.SGD, lr=1e-4)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("craft4", "robot.characteristic_length=0.396")
+
+
+@pytest.fixture(scope="module")
+def path(robot):
+    return fixed_tension_ground_truth(robot, spiral())[:5]
+
+
+class Recorder(Callback):
+    """Records every hook call as a tuple."""
+
+    def __init__(self):
+        self.events = []
+        self.params_at_start = []
+
+    def on_fit_start(self, loop, solver, num_waypoints):
+        self.events.append(("fit_start", solver, num_waypoints))
+
+    def on_waypoint_start(self, loop, solver, index):
+        self.events.append(("waypoint_start", index))
+
+    def on_step_end(self, loop, solver, index, step, loss):
+        self.events.append(("step", index, step, loss))
+
+    def on_waypoint_end(self, loop, record):
+        self.events.append(("waypoint_end", record.index, record))
+
+    def on_fit_end(self, loop, result):
+        self.events.append(("fit_end", result))
+
+
+def _track(robot, path, callbacks=(), **kwargs):
+    kwargs.setdefault("optimizer", SGD)
+    tracker = UFKNNTracker(robot, **kwargs)
+    res = tracker.track(path.lengths, path.wrenches, path.poses[0], path.tensions[0], callbacks)
+    return tracker, res
+
+
+def test_callbacks_fire_in_fixed_order(robot, path):
+    rec = Recorder()
+    _, res = _track(robot, path, [rec], threshold=0.0015, max_steps=300)
+    ev = rec.events
+    assert ev[0] == ("fit_start", "ufknn", 5)
+    assert ev[-1][0] == "fit_end" and ev[-1][1] is res
+    k_expected, i = 0, 1
+    while i < len(ev) - 1:
+        assert ev[i] == ("waypoint_start", k_expected)
+        i += 1
+        steps = []
+        while ev[i][0] == "step":
+            steps.append(ev[i])
+            i += 1
+        assert ev[i][0] == "waypoint_end" and ev[i][1] == k_expected
+        record = ev[i][2]
+        assert isinstance(record, WaypointRecord)
+        hook_index = -1 if k_expected == 0 else k_expected
+        assert all(s[1] == hook_index for s in steps)
+        first = 0 if k_expected == 0 else 1  # the warm-up's closed-form fit is step 0
+        assert [s[2] for s in steps] == list(range(first, first + len(steps)))
+        if steps:
+            assert steps[-1][3] == pytest.approx(record.loss, rel=1e-12)
+        assert record.iterations == len(steps) - (1 if k_expected == 0 else 0)
+        i += 1
+        k_expected += 1
+    assert k_expected == 5
+    assert res.result.iterations.tolist() == [e[2].iterations for e in ev if e[0] == "waypoint_end"]
+
+
+def test_stops_at_the_threshold(robot, path):
+    _, res = _track(robot, path, threshold=1e9, max_steps=10)
+    r = res.result
+    assert r.iterations.tolist() == [0] * 5
+    assert bool(r.converged.all()) and set(r.status.tolist()) == {int(Status.THRESHOLD)}
+    _, res = _track(robot, path, threshold=0.0015, max_steps=5000)
+    r = res.result
+    assert float(r.loss.max()) <= 0.0015 and bool(r.converged.all())
+    assert int(r.iterations[1:].min()) >= 1
+
+
+def test_stops_at_the_cap_and_restarts_from_the_last_good_weights(robot, path):
+    snapshots = []
+
+    class Snap(Callback):
+        def on_waypoint_start(self, loop, solver, index):
+            snapshots.append([p.detach().clone() for p in tracker.module.net.parameters()])
+
+    tracker = UFKNNTracker(robot, SGD, threshold=1e-20, max_steps=3, warmup_max_steps=0)
+    # warm-up with cap 0: the closed-form fit alone (L_hat ~ 1e-31 at the exact first pose);
+    # then every waypoint hits the cap of 3 steps far above the threshold.
+    res = tracker.track(path.lengths, path.wrenches, path.poses[0], path.tensions[0], [Snap()])
+    r = res.result
+    assert r.iterations[1:].tolist() == [3] * 4
+    assert not bool(r.converged[1:].any())
+    assert set(r.status[1:].tolist()) == {int(Status.MAX_ITERATIONS)}
+    # each failed waypoint restores the weights saved after the last converged one
+    assert bool(r.converged[0])
+    good = snapshots[1]
+    for snap in snapshots[2:]:
+        for a, b in zip(snap, good, strict=True):
+            assert torch.equal(a, b)
+    assert not torch.equal(r.pose[1], r.pose[2])
+
+
+def test_diverging_steps_are_flagged_not_finite_or_capped(robot, path):
+    huge = functools.partial(torch.optim.SGD, lr=1e6)
+    _, res = _track(robot, path, optimizer=huge, threshold=1e-12, max_steps=20)
+    r = res.result
+    assert not bool(r.converged[1:].any())
+    bad = set(r.status[1:].tolist())
+    assert bad <= {int(Status.NOT_FINITE), int(Status.MAX_ITERATIONS)}
+
+
+def test_trainer_validates_its_settings():
+    with pytest.raises(ValueError, match="threshold"):
+        Trainer(threshold=-1.0)
+    with pytest.raises(ValueError, match="max_steps"):
+        Trainer(max_steps=1.5)
+
+
+def test_progress_bar_is_off_when_not_a_tty(robot, path, capsys):
+    _track(robot, path, optimizer=GaussNewton, threshold=1e-10)
+    assert capsys.readouterr().err == ""
+
+
+def test_path_result_fields(robot, path):
+    _, res = _track(robot, path, optimizer=GaussNewton, threshold=1e-10)
+    assert res.solver == "ufknn" and len(res) == 5
+    assert res.time_s.shape == (5,) and float(res.time_s.min()) > 0
+    assert res.warmup_time_s == float(res.time_s[0])
+    assert res.warmup_steps == int(res.result.iterations[0])
+
+
+# ---------------------------------------------------------------------------- TensorBoard
+def _scalars(log_dir):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ea = EventAccumulator(str(log_dir))
+    ea.Reload()
+    return ea
+
+
+TAGS = [
+    "time_ms",
+    "iterations",
+    "loss",
+    "position_error_mm",
+    "orientation_error_deg",
+    "length_error_max_mm",
+    "tension_error_max_n",
+    "wrench_residual",
+]
+
+
+def test_tensorboard_event_file_holds_the_tags(robot, path, tmp_path):
+    logger = TensorBoardLogger(
+        tmp_path,
+        robot,
+        path.lengths,
+        path.wrenches,
+        path.poses,
+        path.tensions,
+        hparams={"optimizer": "sgd", "lr": 1e-4, "cfg": [1, 2]},
+    )
+    _, res = _track(robot, path, [logger], threshold=0.0015, max_steps=300)
+    logger.close()
+    logger.close()  # idempotent
+    ea = _scalars(tmp_path)
+    tags = set(ea.Tags()["scalars"])
+    assert "warmup/loss" in tags
+    for tag in TAGS:
+        assert f"ufknn/{tag}" in tags
+        assert [e.step for e in ea.Scalars(f"ufknn/{tag}")] == list(range(5))
+    r = res.result
+    met = waypoint_metrics(
+        robot, r.pose, r.tensions, path.lengths, path.wrenches, path.poses, path.tensions
+    )
+    logged = torch.tensor([e.value for e in ea.Scalars("ufknn/position_error_mm")])
+    torch.testing.assert_close(
+        logged, (met["position_error_m"] * 1e3).float(), atol=1e-4, rtol=1e-5, check_dtype=False
+    )
+    iters = [e.value for e in ea.Scalars("ufknn/iterations")]
+    assert iters == [float(v) for v in r.iterations.tolist()]
+    assert "hparam/ufknn/mean_position_error_mm" in tags
+    (mean_pos,) = [e.value for e in ea.Scalars("hparam/ufknn/mean_position_error_mm")]
+    assert mean_pos == pytest.approx(float(met["position_error_m"][1:].mean()) * 1e3, rel=1e-5)
+    assert "_hparams_/session_start_info" in ea.PluginTagToContent("hparams")
+
+
+def test_tensorboard_without_ground_truth_logs_what_it_can(robot, path, tmp_path):
+    with TensorBoardLogger(tmp_path, robot, path.lengths, path.wrenches) as logger:
+        logger.on_fit_start(None, "lm", 2)
+        for k in range(2):
+            logger.on_waypoint_end(
+                None,
+                WaypointRecord("lm", k, path.poses[k], path.tensions[k], 0.0, 3, True, 1, 1e-3),
+            )
+    tags = set(_scalars(tmp_path).Tags()["scalars"])
+    assert {"lm/time_ms", "lm/iterations", "lm/loss", "lm/length_error_max_mm"} <= tags
+    assert "lm/wrench_residual" in tags
+    assert "lm/position_error_mm" not in tags and "lm/tension_error_max_n" not in tags
+    assert "warmup/loss" not in tags
+
+
+def test_tensorboard_add_figure(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1])
+    with TensorBoardLogger(tmp_path) as logger:
+        logger.add_figure("figures/test", fig, step=0)
+    assert "figures/test" in _scalars(tmp_path).Tags()["images"]
+
+
+# ---------------------------------------------------------------------------- configs
+@pytest.mark.parametrize("name", ["sgd", "adam", "lbfgs", "gauss_newton"])
+def test_optimizer_configs_instantiate_and_track(robot, path, name):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(
+            config_name="track",
+            overrides=[f"ufknn/optimizer={name}", "ufknn.max_steps=3", "ufknn.hidden=20"],
+        )
+    tracker = instantiate(cfg.ufknn, robot=robot)
+    assert isinstance(tracker, UFKNNTracker)
+    assert tracker.hidden == 20 and tracker.mu == cfg.mu and tracker.seed == cfg.seed
+    res = tracker.track(path.lengths[:3], path.wrenches[:3], path.poses[0], path.tensions[0])
+    assert res.result.pose.shape == (3, 6)
+    assert int(res.result.iterations[1:].max()) <= 3
+    expected = {
+        "sgd": torch.optim.SGD,
+        "adam": torch.optim.Adam,
+        "lbfgs": torch.optim.LBFGS,
+        "gauss_newton": GaussNewton,
+    }[name]
+    assert tracker.optimizer.func is expected
