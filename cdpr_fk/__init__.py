@@ -7,6 +7,7 @@ Levenberg–Marquardt baseline, on one differentiable torch model.
 
 from .model import CableRobot, ElasticCable, RigidCable
 from .solvers import FKResult, LevenbergMarquardt, PathResult, Status
+from .ufknn import UFKNN, UFKNNTracker
 
 __all__ = [
     "CableRobot",
@@ -16,5 +17,7 @@ __all__ = [
     "PathResult",
     "RigidCable",
     "Status",
+    "UFKNN",
+    "UFKNNTracker",
 ]
 __version__ = "0.1.0"
