@@ -32,8 +32,8 @@ SCRIPT = ROOT / "scripts" / "track.py"
 TINY = [
     "path.num_waypoints=5",
     "ufknn.hidden=16",
-    "ufknn.max_steps=200",
-    "ufknn.warmup_max_steps=500",
+    "ufknn.max_steps=50",
+    "ufknn.warmup_max_steps=100",
     "tensorboard=true",
 ]
 BASE_COLUMNS = ["solver", "waypoint", "time_s", "iterations", "loss", "converged"]
@@ -325,3 +325,24 @@ def test_two_job_multirun(tmp_path):
         assert run.summary.index.tolist() == ["ufknn"] and len(run.waypoints) == 3
         overrides = (tmp_path / str(job) / ".hydra" / "overrides.yaml").read_text()
         assert f"ufknn.hidden={hidden}" in overrides
+
+
+def test_optuna_sweep_minimises_the_returned_metric(tmp_path):
+    proc = _script(
+        "hparams_search=ufknn_optuna",
+        "hydra.sweeper.n_trials=2",
+        "hydra.sweeper.sampler.n_startup_trials=1",
+        "path.num_waypoints=3",
+        "ufknn.max_steps=50",
+        "ufknn.warmup_max_steps=50",
+        "tensorboard=false",
+        f"hydra.sweep.dir={tmp_path}",
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    values = [
+        load_run(tmp_path / str(j)).summary.loc["ufknn", "position_error_mean_m"] for j in (0, 1)
+    ]
+    best = OmegaConf.load(tmp_path / "optimization_results.yaml")
+    assert best.best_value == pytest.approx(min(values), rel=1e-12)
+    assert set(best.best_params) == {"ufknn.hidden", "ufknn.optimizer.lr", "ufknn.threshold"}
