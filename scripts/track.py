@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import re
 import sys
 from pathlib import Path
 
@@ -35,10 +36,13 @@ log = logging.getLogger("track")
 
 def _one_line(exc: BaseException) -> str:
     """The innermost message of an exception chain, on one line."""
+    key = re.search(r"full_key: (\S+)", str(exc))
     while exc.__cause__ is not None:
         exc = exc.__cause__
     text = " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {text}" if not isinstance(exc, ValueError) else text
+    if not isinstance(exc, ValueError):
+        text = f"{type(exc).__name__}: {text}"
+    return f"{text} (config: {key.group(1)})" if key and key.group(1) not in text else text
 
 
 def run(cfg: DictConfig, output_dir: str | Path) -> float | None:
