@@ -346,3 +346,19 @@ def test_optuna_sweep_minimises_the_returned_metric(tmp_path):
     best = OmegaConf.load(tmp_path / "optimization_results.yaml")
     assert best.best_value == pytest.approx(min(values), rel=1e-12)
     assert set(best.best_params) == {"ufknn.hidden", "ufknn.optimizer.lr", "ufknn.threshold"}
+
+
+def test_a_recording_without_ground_truth_is_tracked(tmp_path, craft4):
+    from cdpr_fk import LevenbergMarquardt
+    from cdpr_fk.experiment import run_tracking
+
+    gt = spiral_ground_truth(craft4, num_waypoints=3)
+    data = TrackingInput(lengths=gt.lengths, wrenches=gt.wrenches, init_pose=gt.poses[0])
+    run = run_tracking(craft4, data, {"lm": LevenbergMarquardt(craft4)}, tmp_path, figures=True)
+    w = pd.read_csv(tmp_path / "waypoints.csv")
+    assert "x_true" not in w and "position_error_m" not in w
+    assert w["converged"].all() and w["length_error_max_m"].max() < 1e-9
+    assert run.metric("position_error_mean_m") is None
+    assert run.metric("length_error_max_m") < 1e-9
+    figures = sorted(p.stem for p in (tmp_path / "figures").glob("*.png"))
+    assert figures == ["length_errors", "path_3d", "time_objective"]
