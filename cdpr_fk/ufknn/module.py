@@ -155,7 +155,12 @@ class UFKNNModule(nn.Module):
                 return value
 
             optimizer.step(closure)
-            return self.training_step(batch)
+            new_loss = self.training_step(batch)
+            if not bool(new_loss < loss):
+                # L-BFGS keeps curvature pairs across waypoints (a different objective each
+                # time); when a step makes no progress, drop them and restart from the gradient.
+                optimizer.state.clear()
+            return new_loss
         optimizer.zero_grad(set_to_none=True)
         self.backward()
         optimizer.step()
