@@ -252,7 +252,11 @@ def test_tiny_run_writes_every_file_and_column(tiny_run):
         "tension_errors",
         "time_objective",
     ]
-    assert list((out / "tensorboard").glob("**/events.out.tfevents.*"))
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(out / "tensorboard")).Reload()
+    assert {f"figures/{name}" for name in figures} <= set(events.Tags()["images"])
+    assert {"lm/position_error_mm", "ufknn/loss"} <= set(events.Tags()["scalars"])
     run = load_run(out)
     w = run.waypoints
     missing = [c for c in _expected_columns(4) if c not in w]
