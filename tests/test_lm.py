@@ -172,6 +172,8 @@ def test_unbatched_list_numpy_and_leading_dims(craft4, spiral_gt):
     # one initial pose broadcast to every row; gravity alone when wrench is None
     hang = lm.solve(gt.lengths[:2], None, gt.poses[0])
     assert hang.pose.shape == (2, 6) and bool(hang.converged.all())
+    empty = lm.solve(torch.ones(0, 4, dtype=D))
+    assert empty.pose.shape == (0, 6) and empty.status.shape == (0,)
 
 
 @pytest.mark.parametrize(

@@ -372,7 +372,8 @@ class LevenbergMarquardt:
         # Cholesky factorisation (info != 0) makes the trial a rejected one, so the damping
         # strategy raises lambda for that row and the next iteration retries with more damping.
         lam_d = lam[:, None] * self.damping.scaling(jtj)
-        chol, info = torch.linalg.cholesky_ex(jtj + torch.diag_embed(lam_d))
+        eye = torch.eye(jtj.shape[-1], dtype=jtj.dtype, device=jtj.device)
+        chol, info = torch.linalg.cholesky_ex(jtj + lam_d[..., None] * eye)
         h = torch.cholesky_solve(-grad[..., None], chol)[..., 0]
         y_new = y + h
         rho_new, jac_new = self._evaluate(y_new, lhat, wrench)
@@ -419,15 +420,16 @@ class LevenbergMarquardt:
             done = status != 0
             # The one host synchronisation of the iteration: how many rows are done (and,
             # for a single problem, its loss for the callbacks).
-            n_done, loss_first = torch.stack([done.sum().to(loss.dtype), loss[0]]).tolist()
+            n_done, loss_first = torch.stack([done.sum().to(loss.dtype), loss[:1].sum()]).tolist()
             if on_iteration is not None and iteration > 0:
                 on_iteration(iteration, loss_first)
             if n_done > 0:
                 idx = rows[done]
                 out_y[idx], out_loss[idx], out_status[idx] = y[done], loss[done], status[done]
                 out_iters[idx] = iteration
-                if n_done == rows.shape[0]:
-                    break
+            if n_done == rows.shape[0]:
+                break
+            if n_done > 0:
                 keep = ~done
                 rows, y, lhat, jtj, grad, loss, lam, nu = (
                     v[keep] for v in (rows, y, lhat, jtj, grad, loss, lam, nu)
