@@ -1,5 +1,6 @@
 """Paths, ground truth (fixed-tension and gravity/IGSP) and recorded data."""
 
+from .hardware import DatasetError, Recording, load_recording, register_markers
 from .igsp import IGSPResult, gravity_ground_truth, inverse_geometrico_static
 from .paths import (
     GroundTruthPath,
@@ -9,8 +10,12 @@ from .paths import (
     line,
     spiral,
 )
+from .simulate import SimulatedRecording, simulate_recording
 
 __all__ = [
+    "DatasetError",
+    "Recording",
+    "SimulatedRecording",
     "GroundTruthPath",
     "IGSPResult",
     "fixed_tension_ground_truth",
@@ -19,5 +24,8 @@ __all__ = [
     "inverse_geometrico_static",
     "least_squares_tensions",
     "line",
+    "load_recording",
+    "register_markers",
+    "simulate_recording",
     "spiral",
 ]

@@ -28,4 +28,10 @@ cable:
 tension_bounds: [1.0, 86.0]
 characteristic_length: null
 gravity: 9.81
-markers: null
+# Laser-tracker markers (paper §7, Fig. 8: three markers on one face of the platform), platform
+# frame [m]. ASSUMED positions on the top face (z = 0.095 m): the paper does not give them; replace
+# them with your calibrated ones. Used by cdpr_fk.data.load_recording (marker_<k>_x/y/z columns).
+markers:
+  - [0.10, 0.00, 0.095]
+  - [-0.08, 0.10, 0.095]
+  - [-0.08, -0.10, 0.095]

@@ -1,0 +1,376 @@
+"""Hardware recordings (paper §7): loader, validation and laser-tracker marker registration.
+
+A recording is a table (CSV or parquet), one row per sample, with columns
+
+* ``l_1..l_m`` [m], required: unstrained cable lengths from the encoders (eq. 3 / 23 input);
+* ``f_x, f_y, f_z, tau_x, tau_y, tau_z`` [N, N·m], optional: external wrench, base frame, about
+  ``P``; absent means gravity alone;
+* optional ground truth: the pose ``x, y, z, phi, theta, psi`` [m, rad], or laser-tracker markers
+  ``marker_<k>_x, marker_<k>_y, marker_<k>_z`` (k = 1..K, K >= 3, base frame [m]) whose
+  platform-frame positions are the robot's ``markers`` (config key ``markers:``); the pose then
+  comes from a least-squares rigid registration (Kabsch / SVD) with its fit residual. When both
+  are given the pose columns win (the marker fit residual is still reported);
+* optional ``t_1..t_m`` [N] measured tensions (load cells), optional ``time`` [s].
+
+Every problem raises :class:`DatasetError` naming the file, the data row (1-based, the first row
+after the header is row 1) and the column.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from ..model import CableRobot
+
+__all__ = [
+    "DatasetError",
+    "Recording",
+    "load_recording",
+    "register_markers",
+    "euler_from_rotation",
+    "POSE_COLUMNS",
+    "WRENCH_COLUMNS",
+]
+
+log = logging.getLogger(__name__)
+
+POSE_COLUMNS = ("x", "y", "z", "phi", "theta", "psi")
+WRENCH_COLUMNS = ("f_x", "f_y", "f_z", "tau_x", "tau_y", "tau_z")
+_MM_MEDIAN = 100.0  # a median length above this many "metres" is a recording in millimetres
+_LENGTH = re.compile(r"^l_(\d+)$")
+_TENSION = re.compile(r"^t_(\d+)$")
+_MARKER = re.compile(r"^marker_(\d+)_([xyz])$")
+_ROW = "data row {row} (1-based, the first row after the header)"
+
+
+class DatasetError(ValueError):
+    """A recording that cannot be used as it is; the message names file, row and column."""
+
+
+@dataclass
+class Recording:
+    """A hardware recording, validated, as float64 tensors of the robot's dtype and device.
+
+    Attributes:
+        lengths: ``(N, m)`` unstrained cable lengths [m] (solver input).
+        wrenches: ``(N, 6)`` physical external wrench [N, N·m] or ``None`` (gravity alone).
+        poses: ``(N, 6)`` ground-truth poses [m, rad] or ``None``.
+        tensions: ``(N, m)`` measured tensions [N] or ``None``.
+        time: ``(N,)`` [s] or ``None``.
+        marker_residual: ``(N,)`` RMS distance [m] between the measured markers and the
+            registered rigid marker set, or ``None`` without markers.
+        pose_source: ``"pose"`` (pose columns), ``"markers"`` (registration) or ``None``.
+        path: the file it was read from.
+        init_pose: ``(6,)`` first initial guess for the solvers: the ``init_pose`` argument, else
+            the first ground-truth pose, else ``None`` (the solver's cold start).
+        init_tensions: ``(m,)`` the first measured tensions, or ``None``.
+    """
+
+    lengths: torch.Tensor
+    wrenches: torch.Tensor | None
+    poses: torch.Tensor | None
+    tensions: torch.Tensor | None
+    time: torch.Tensor | None
+    marker_residual: torch.Tensor | None
+    pose_source: str | None
+    path: str
+    init_pose: torch.Tensor | None = None
+    init_tensions: torch.Tensor | None = None
+
+    def __len__(self) -> int:
+        return int(self.lengths.shape[0])
+
+    @property
+    def source(self) -> str:
+        """A short label of where the data came from (``hardware:<file name>``)."""
+        return f"hardware:{Path(self.path).name}"
+
+
+# ------------------------------------------------------------------------- registration
+def euler_from_rotation(rot: torch.Tensor) -> torch.Tensor:
+    """Angles ``(phi, theta, psi)`` of ``R = Rz(psi) Ry(theta) Rx(phi)`` (§4.2), ``|theta| <= pi/2``.
+
+    Args:
+        rot: ``(..., 3, 3)`` rotation matrices.
+
+    Returns:
+        ``(..., 3)`` [rad].
+    """
+    phi = torch.atan2(rot[..., 2, 1], rot[..., 2, 2])
+    theta = torch.asin((-rot[..., 2, 0]).clamp(-1.0, 1.0))
+    psi = torch.atan2(rot[..., 1, 0], rot[..., 0, 0])
+    return torch.stack([phi, theta, psi], dim=-1)
+
+
+def register_markers(body_points, measured) -> tuple[torch.Tensor, torch.Tensor]:
+    """Least-squares rigid registration of markers (Kabsch / SVD): the platform pose.
+
+    Finds ``R, p`` minimising ``sum_k |p + R m_k - q_k|^2`` over the marker positions ``m_k``
+    (platform frame) and their measurements ``q_k`` (base frame), with ``det R = +1``:
+    ``H = sum_k (m_k - m_bar)(q_k - q_bar)^T = U S V^T``, ``R = V diag(1, 1, det(V U^T)) U^T``,
+    ``p = q_bar - R m_bar``.
+
+    Args:
+        body_points: ``(K, 3)`` marker positions in the platform frame [m], K >= 3, not collinear.
+        measured: ``(..., K, 3)`` measured marker positions in the base frame [m].
+
+    Returns:
+        ``(pose (..., 6) [m, rad], residual (...,) [m])``: the pose ``(x, y, z, phi, theta, psi)``
+        of the platform frame and the RMS fit residual ``sqrt(mean_k |p + R m_k - q_k|^2)``.
+    """
+    q = torch.as_tensor(measured)
+    m = torch.as_tensor(body_points, dtype=q.dtype, device=q.device)
+    if m.ndim != 2 or m.shape[-1] != 3 or m.shape[0] < 3:
+        raise ValueError(f"body_points must have shape (K, 3) with K >= 3, got {tuple(m.shape)}")
+    if q.shape[-2:] != m.shape:
+        raise ValueError(
+            f"measured must have shape (..., {m.shape[0]}, 3) to match the {m.shape[0]} markers,"
+            f" got {tuple(q.shape)}"
+        )
+    mc = m - m.mean(0)
+    if torch.linalg.matrix_rank(mc) < 2:
+        raise ValueError("body_points: the markers are collinear, the orientation is undefined")
+    q_bar = q.mean(-2, keepdim=True)
+    h = mc.transpose(-1, -2) @ (q - q_bar)  # (..., 3, 3)
+    u, _, vh = torch.linalg.svd(h)
+    v = vh.transpose(-1, -2)
+    d = torch.linalg.det(v @ u.transpose(-1, -2))
+    ones = torch.ones_like(d)
+    rot = v @ torch.diag_embed(torch.stack([ones, ones, d], -1)) @ u.transpose(-1, -2)
+    p = q_bar[..., 0, :] - (rot @ m.mean(0)[:, None])[..., 0]
+    fitted = p[..., None, :] + m @ rot.transpose(-1, -2)
+    residual = torch.sqrt(((fitted - q) ** 2).sum(-1).mean(-1))
+    return torch.cat([p, euler_from_rotation(rot)], dim=-1), residual
+
+
+# ------------------------------------------------------------------------- loading
+def _read_table(path: Path) -> tuple[list[str], dict[str, pd.Series]]:
+    """Column names (as in the file, duplicates kept) and the columns as pandas Series."""
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
+        with path.open(newline="") as fh:
+            rows = list(csv.reader(fh))
+        rows = [r for r in rows if any(cell.strip() for cell in r)]
+        if not rows:
+            raise DatasetError(f"{path}: the file is empty (no header, no data rows)")
+        names = [c.strip() for c in rows[0]]
+        data = rows[1:]
+        for i, r in enumerate(data, start=1):
+            if len(r) != len(names):
+                raise DatasetError(
+                    f"{path}: {_ROW.format(row=i)} has {len(r)} cells but the header has "
+                    f"{len(names)} columns"
+                )
+        _check_duplicates(path, names)
+        columns = {
+            name: pd.Series([r[j].strip() for r in data], dtype=object)
+            for j, name in enumerate(names)
+        }
+        return names, columns
+    if suffix in (".parquet", ".pq"):
+        import pyarrow.parquet as pq
+
+        try:
+            table = pq.read_table(path)
+        except Exception as exc:  # pyarrow raises many types for a bad file
+            raise DatasetError(f"{path}: cannot read as parquet: {exc}") from None
+        names = [str(c).strip() for c in table.column_names]
+        _check_duplicates(path, names)
+        columns = {
+            name: pd.Series(table.column(j).to_pylist(), dtype=object)
+            for j, name in enumerate(names)
+        }
+        return names, columns
+    raise DatasetError(f"{path}: unsupported format {suffix!r} (use .csv or .parquet)")
+
+
+def _check_duplicates(path: Path, names: list[str]) -> None:
+    seen: dict[str, int] = {}
+    for j, name in enumerate(names, start=1):
+        if name in seen:
+            raise DatasetError(
+                f"{path}: duplicate column {name!r} (columns {seen[name]} and {j} of the header)"
+            )
+        seen[name] = j
+
+
+def _numeric(path: Path, name: str, series: pd.Series) -> np.ndarray:
+    """A column as float64, or a DatasetError at its first non-numeric / NaN / inf cell."""
+    values = pd.to_numeric(series, errors="coerce").astype(float).to_numpy(copy=True)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raw = series.iloc[i]
+        where = f"{path}: {_ROW.format(row=i + 1)}, column {name!r}"
+        if raw is None or (isinstance(raw, str) and raw == ""):
+            raise DatasetError(f"{where}: empty cell (NaN)")
+        try:
+            number = float(raw)
+        except (TypeError, ValueError):
+            raise DatasetError(f"{where}: non-numeric value {raw!r}") from None
+        kind = "NaN" if math.isnan(number) else "infinite value"
+        raise DatasetError(f"{where}: {kind} {raw!r}")
+    return values
+
+
+def _indexed(path: Path, names: list[str], pattern: re.Pattern, prefix: str, what: str):
+    idx = sorted(int(mt.group(1)) for n in names if (mt := pattern.match(n)))
+    if idx and idx != list(range(1, len(idx) + 1)):
+        missing = [f"{prefix}{i}" for i in sorted(set(range(1, max(idx) + 1)) - set(idx))]
+        raise DatasetError(
+            f"{path}: missing column(s) {missing} ({what} columns are numbered "
+            f"{prefix}1..{prefix}n without gaps)"
+        )
+    return idx
+
+
+def _group(path: Path, names: list[str], group: tuple[str, ...], what: str) -> bool:
+    present = [c for c in group if c in names]
+    if present and len(present) != len(group):
+        missing = [c for c in group if c not in names]
+        raise DatasetError(
+            f"{path}: {what} columns are incomplete: have {present}, missing column(s) {missing}"
+        )
+    return bool(present)
+
+
+def load_recording(path, robot: CableRobot, init_pose=None) -> Recording:
+    """Read and validate a hardware recording (paper §7) for ``robot``.
+
+    Args:
+        path: a ``.csv`` or ``.parquet`` file (columns in the module docstring).
+        robot: the robot the recording was made on (its cable count, its ``markers``).
+        init_pose: optional ``(6,)`` first initial guess [m, rad] for the solvers.
+
+    Returns:
+        :class:`Recording`.
+
+    Raises:
+        DatasetError: missing file, empty file, missing or duplicate columns, more or fewer
+            cables than the robot, non-numeric / NaN / infinite cells, non-positive lengths,
+            lengths that look like millimetres (median above 100), markers without the robot's
+            ``markers`` or with another count, degenerate marker sets.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise DatasetError(f"{p}: no such file")
+    names, columns = _read_table(p)
+    n_rows = len(next(iter(columns.values()))) if columns else 0
+    if n_rows == 0:
+        raise DatasetError(f"{p}: the file is empty (a header but no data rows)")
+    m = robot.num_cables
+
+    lengths_idx = _indexed(p, names, _LENGTH, "l_", "cable length")
+    if not lengths_idx:
+        raise DatasetError(
+            f"{p}: missing column(s) {[f'l_{i}' for i in range(1, m + 1)]} (cable lengths [m])"
+        )
+    if len(lengths_idx) != m:
+        more = "more" if len(lengths_idx) > m else "fewer"
+        raise DatasetError(
+            f"{p}: {len(lengths_idx)} length columns l_1..l_{len(lengths_idx)}: {more} cables than"
+            f" the robot ({robot.name or 'robot'} has m = {m})"
+        )
+    tension_idx = _indexed(p, names, _TENSION, "t_", "tension")
+    if tension_idx and len(tension_idx) != m:
+        raise DatasetError(
+            f"{p}: {len(tension_idx)} tension columns t_1..t_{len(tension_idx)} but the robot has "
+            f"m = {m} cables"
+        )
+    has_wrench = _group(p, names, WRENCH_COLUMNS, "wrench")
+    has_pose = _group(p, names, POSE_COLUMNS, "pose")
+    markers: dict[int, set[str]] = {}
+    for n in names:
+        if mt := _MARKER.match(n):
+            markers.setdefault(int(mt.group(1)), set()).add(mt.group(2))
+    for k, axes in sorted(markers.items()):
+        if axes != {"x", "y", "z"}:
+            missing = [f"marker_{k}_{a}" for a in "xyz" if a not in axes]
+            raise DatasetError(f"{p}: marker {k} is incomplete, missing column(s) {missing}")
+    known = set(POSE_COLUMNS) | set(WRENCH_COLUMNS) | {"time"}
+    unknown = [
+        n
+        for n in names
+        if n not in known and not (_LENGTH.match(n) or _TENSION.match(n) or _MARKER.match(n))
+    ]
+    if unknown:
+        log.warning("%s: ignoring unknown column(s) %s", p, unknown)
+
+    num = {n: _numeric(p, n, columns[n]) for n in names if n not in unknown}
+
+    def tensor(cols) -> torch.Tensor:
+        return robot.as_tensor(np.stack([num[c] for c in cols], axis=-1))
+
+    lengths = tensor([f"l_{i}" for i in range(1, m + 1)])
+    nonpos = (lengths <= 0).nonzero()
+    if len(nonpos):
+        i, j = nonpos[0].tolist()
+        raise DatasetError(
+            f"{p}: {_ROW.format(row=i + 1)}, column 'l_{j + 1}': non-positive length "
+            f"{float(lengths[i, j])!r} m"
+        )
+    median = float(lengths.median())
+    if median > _MM_MEDIAN:
+        raise DatasetError(
+            f"{p}: columns l_1..l_{m}: median length {median:g} looks like millimetres; "
+            "the lengths must be in metres (divide by 1000)"
+        )
+
+    poses = tensor(POSE_COLUMNS) if has_pose else None
+    marker_residual = None
+    if markers:
+        kk = sorted(markers)
+        if len(kk) < 3 or kk != list(range(1, len(kk) + 1)):
+            raise DatasetError(
+                f"{p}: markers must be numbered marker_1..marker_K with K >= 3, got {kk}"
+            )
+        if robot.markers is None:
+            raise DatasetError(
+                f"{p}: columns marker_1_x..marker_{len(kk)}_z are given but the robot config has no"
+                " 'markers:' (their platform-frame positions)"
+            )
+        if robot.markers.shape[0] != len(kk):
+            raise DatasetError(
+                f"{p}: {len(kk)} markers in the file but the robot config lists "
+                f"{robot.markers.shape[0]}"
+            )
+        cols = [f"marker_{k}_{a}" for k in kk for a in "xyz"]
+        measured = tensor(cols).reshape(n_rows, len(kk), 3)
+        try:
+            marker_poses, marker_residual = register_markers(robot.markers, measured)
+        except ValueError as exc:
+            raise DatasetError(f"{p}: robot markers: {exc}") from None
+        if poses is None:
+            poses = marker_poses
+        else:
+            log.info("%s: both pose and marker columns; the pose columns are used", p)
+    pose_source = "pose" if has_pose else ("markers" if markers else None)
+
+    tensions = tensor([f"t_{i}" for i in range(1, m + 1)]) if tension_idx else None
+    if init_pose is not None:
+        guess = robot.as_tensor(init_pose, "init_pose")
+        if guess.shape != (6,) or not torch.isfinite(guess).all():
+            raise DatasetError(f"init_pose must be 6 finite numbers [m, rad], got {guess.tolist()}")
+    else:
+        guess = None if poses is None else poses[0]
+    return Recording(
+        lengths=lengths,
+        wrenches=tensor(WRENCH_COLUMNS) if has_wrench else None,
+        poses=poses,
+        tensions=tensions,
+        time=robot.as_tensor(num["time"]) if "time" in num else None,
+        marker_residual=marker_residual,
+        pose_source=pose_source,
+        path=str(p),
+        init_pose=guess,
+        init_tensions=None if tensions is None else tensions[0],
+    )

@@ -1,0 +1,234 @@
+"""A realistic hardware recording, simulated (paper §7 set-up): what ``load_recording`` reads.
+
+The "true" robot is the nominal one with its exit points perturbed (calibration error) and a
+drum-to-exit length ``H`` in its cables (eq. 23). At random positions near the frame centre the
+platform hangs in gravity equilibrium (IGSP, eq. 4, on the true robot); the encoders report the
+unstrained lengths ``xi(s, t)`` of the true robot (optionally quantized), the laser tracker the
+marker positions with noise ``sigma = a + b d`` (``d`` the distance to the tracker), the load
+cells the tensions with noise. Every random draw comes from one seeded generator.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+import torch
+
+from ..model import CableRobot, ElasticCable, RigidCable
+from .igsp import inverse_geometrico_static
+from .paths import frame_centre
+
+__all__ = ["SimulatedRecording", "simulate_recording", "perturbed_robot"]
+
+log = logging.getLogger(__name__)
+
+# The paper's instruments (§7): Leica AT901-MR laser tracker +-(10 um + 5 um/m), FUTEK LSB205
+# load cells +-2 N. The "+-" figures are used as one standard deviation per coordinate.
+TRACKER_NOISE = (10e-6, 5e-6)  # (a [m], b [m/m])
+TENSION_NOISE = 2.0  # [N]
+
+
+@dataclass
+class SimulatedRecording:
+    """What :func:`simulate_recording` made.
+
+    Attributes:
+        table: the recording as written (one row per pose).
+        path: where it was written (``None`` if not written).
+        poses: ``(N, 6)`` true poses [m, rad]; tensions: ``(N, m)`` true tensions [N].
+        true_robot: the robot that made the data (perturbed exit points, drum length).
+    """
+
+    table: pd.DataFrame
+    path: Path | None
+    poses: torch.Tensor
+    tensions: torch.Tensor
+    true_robot: CableRobot
+
+
+def perturbed_robot(
+    robot: CableRobot,
+    calibration_error: float = 0.0,
+    drum_length: float | Sequence[float] = 0.0,
+    generator: torch.Generator | None = None,
+) -> CableRobot:
+    """The robot with exit points moved by ``N(0, calibration_error^2)`` per coordinate [m] and
+    cables with drum-to-exit length ``H = drum_length`` [m] (eq. 23)."""
+    if not (math.isfinite(calibration_error) and calibration_error >= 0):
+        raise ValueError(f"calibration_error must be >= 0 [m], got {calibration_error!r}")
+    a = robot.exit_points.cpu()
+    if calibration_error > 0:
+        a = a + calibration_error * torch.randn(a.shape, generator=generator, dtype=a.dtype)
+    cable = robot.cable
+    if isinstance(cable, ElasticCable):
+        cable = ElasticCable(cable.youngs_modulus, cable.diameter, drum_length)
+    elif isinstance(cable, RigidCable):
+        if torch.as_tensor(drum_length).abs().max() > 0:
+            raise ValueError("drum_length needs an elastic cable (eq. 23); the robot's is rigid")
+    return CableRobot(
+        a,
+        robot.anchor_points.cpu(),
+        robot.mass,
+        cable,
+        com=robot.com.cpu(),
+        tension_bounds=robot.tension_bounds,
+        characteristic_length=robot.characteristic_length,
+        gravity=robot.gravity,
+        markers=None if robot.markers is None else robot.markers.cpu(),
+        name=f"{robot.name or 'robot'} (true)",
+        dtype=robot.dtype,
+    )
+
+
+def _sample_poses(true_robot, num_poses, region, z_range, yaw_range, gen, max_tries=50):
+    """``num_poses`` gravity-equilibrium poses with tensions inside the bounds."""
+    cx, cy = frame_centre(true_robot)
+    ext = true_robot.exit_points.amax(0) - true_robot.exit_points.amin(0)
+    t_min, t_max = true_robot.tension_bounds
+    poses, tensions = [], []
+    have = 0
+    for _ in range(max_tries):
+        k = 4 * num_poses
+        u = torch.rand(k, 4, generator=gen, dtype=torch.float64)
+        pos = torch.stack(
+            [
+                cx + region * float(ext[0]) * (u[:, 0] - 0.5),
+                cy + region * float(ext[1]) * (u[:, 1] - 0.5),
+                z_range[0] + (z_range[1] - z_range[0]) * u[:, 2],
+            ],
+            -1,
+        )
+        yaw = yaw_range * (2 * u[:, 3] - 1)
+        sol = inverse_geometrico_static(true_robot, pos, yaw=yaw)
+        ok = sol.converged & ((sol.tensions >= t_min) & (sol.tensions <= t_max)).all(-1)
+        poses.append(sol.poses[ok])
+        tensions.append(sol.tensions[ok])
+        have += int(ok.sum())
+        if have >= num_poses:
+            return torch.cat(poses)[:num_poses], torch.cat(tensions)[:num_poses]
+    raise ValueError(
+        f"found only {have} of {num_poses} equilibrium poses with tensions in [{t_min}, {t_max}] N"
+        f" in region={region}, z_range={tuple(z_range)}: shrink the region or change z_range"
+    )
+
+
+def simulate_recording(
+    robot: CableRobot,
+    output: str | Path | None = None,
+    num_poses: int = 10,
+    positions=None,
+    yaw: float = 0.0,
+    region: float = 0.3,
+    z_range: Sequence[float] = (0.7, 1.5),
+    yaw_range: float = 0.0,
+    calibration_error: float = 0.0,
+    drum_length: float | Sequence[float] = 0.0,
+    tracker_noise: Sequence[float] = TRACKER_NOISE,
+    tracker_position: Sequence[float] = (0.0, 0.0, 0.0),
+    tension_noise: float = TENSION_NOISE,
+    encoder_resolution: float = 0.0,
+    ground_truth: str = "markers",
+    sample_period: float = 1.0,
+    seed: int = 0,
+) -> SimulatedRecording:
+    """Simulate a hardware recording of ``robot`` (paper §7) and write it as CSV.
+
+    Args:
+        robot: the nominal robot (what the solvers will be given).
+        output: file to write (``.csv`` or ``.parquet``); ``None`` writes nothing.
+        num_poses: number of samples (the paper: 10).
+        positions: ``(N, 3)`` positions [m] instead of random ones (with ``yaw`` [rad]); they
+            must have an equilibrium (``ValueError`` otherwise).
+        region: random positions fill this fraction of the frame's x / y extent about its centre.
+        z_range: ``(z_min, z_max)`` [m] of the random positions.
+        yaw_range: random yaw in ``[-yaw_range, yaw_range]`` [rad].
+        calibration_error: std of the exit-point error of the true robot [m] (e.g. 0.003).
+        drum_length: drum-to-exit length ``H`` [m] of the true robot's cables (eq. 23); give the
+            solvers ``robot.cable.drum_length=H`` to model it.
+        tracker_noise: ``(a, b)``: marker noise std ``a + b d`` [m], ``d`` the distance [m] to
+            ``tracker_position``; ``(0, 0)`` for none. Default the paper's +-(10 um + 5 um/m).
+        tension_noise: load-cell noise std [N] (default the paper's 2 N); 0 for none.
+        encoder_resolution: lengths are rounded to multiples of this [m]; 0 for none.
+        ground_truth: ``"markers"`` (marker columns; needs ``robot.markers``), ``"pose"`` (the
+            exact pose columns) or ``"none"``.
+        sample_period: the ``time`` column step [s].
+        seed: seed of the one generator all draws use.
+
+    Returns:
+        :class:`SimulatedRecording`.
+    """
+    if int(num_poses) != num_poses or num_poses < 1:
+        raise ValueError(f"num_poses must be an integer >= 1, got {num_poses!r}")
+    if ground_truth not in ("markers", "pose", "none"):
+        raise ValueError(f"ground_truth must be 'markers', 'pose' or 'none', got {ground_truth!r}")
+    if ground_truth == "markers" and robot.markers is None:
+        raise ValueError(
+            "ground_truth='markers' needs the robot's marker positions (config key 'markers:');"
+            " set them or use ground_truth='pose'"
+        )
+    a_noise, b_noise = (float(v) for v in tracker_noise)
+    for name, v in (
+        ("tracker_noise", a_noise),
+        ("tracker_noise", b_noise),
+        ("tension_noise", tension_noise),
+        ("encoder_resolution", encoder_resolution),
+    ):
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"{name} must be >= 0, got {v!r}")
+    gen = torch.Generator().manual_seed(int(seed))
+    true_robot = perturbed_robot(robot, calibration_error, drum_length, gen)
+    if positions is None:
+        poses, tensions = _sample_poses(true_robot, int(num_poses), region, z_range, yaw_range, gen)
+    else:
+        sol = inverse_geometrico_static(true_robot, positions, yaw=yaw)
+        if not bool(sol.converged.all()):
+            raise ValueError(
+                f"positions: no equilibrium at rows "
+                f"{(~sol.converged).nonzero().flatten().tolist()}: {sol.message}"
+            )
+        poses, tensions = sol.poses, sol.tensions
+    n, m = poses.shape[0], robot.num_cables
+
+    lengths = true_robot.unstrained_lengths(poses, tensions)
+    if encoder_resolution > 0:
+        lengths = torch.round(lengths / encoder_resolution) * encoder_resolution
+    columns: dict[str, torch.Tensor] = {
+        "time": sample_period * torch.arange(n, dtype=torch.float64)
+    }
+    for i in range(m):
+        columns[f"l_{i + 1}"] = lengths[:, i]
+    if ground_truth == "markers":
+        mk = true_robot.markers
+        q = poses[:, None, :3] + mk @ true_robot.rotation(poses).transpose(-1, -2)  # (N, K, 3)
+        tracker = torch.as_tensor(tracker_position, dtype=q.dtype)
+        sigma = a_noise + b_noise * torch.linalg.vector_norm(q - tracker, dim=-1, keepdim=True)
+        q = q + sigma * torch.randn(q.shape, generator=gen, dtype=q.dtype)
+        for k in range(mk.shape[0]):
+            for j, axis in enumerate("xyz"):
+                columns[f"marker_{k + 1}_{axis}"] = q[:, k, j]
+    elif ground_truth == "pose":
+        for j, name in enumerate(("x", "y", "z", "phi", "theta", "psi")):
+            columns[name] = poses[:, j]
+    measured_t = tensions + tension_noise * torch.randn(
+        tensions.shape, generator=gen, dtype=tensions.dtype
+    )
+    for i in range(m):
+        columns[f"t_{i + 1}"] = measured_t[:, i]
+    table = pd.DataFrame({k: v.cpu().numpy() for k, v in columns.items()})
+    path = None
+    if output is not None:
+        path = Path(output)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.suffix.lower() in (".parquet", ".pq"):
+            table.to_parquet(path, index=False)
+        else:
+            table.to_csv(path, index=False)  # pandas writes round-trip (repr) floats
+        log.info("wrote %d samples of %s to %s", n, robot.name or "robot", path)
+    return SimulatedRecording(
+        table=table, path=path, poses=poses, tensions=tensions, true_robot=true_robot
+    )
