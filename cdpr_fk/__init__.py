@@ -5,6 +5,8 @@ Parallel Robots with Elastic Cables: A Neural Network Approach" (UFKNN), and a b
 Levenberg–Marquardt baseline, on one differentiable torch model.
 """
 
+from .analysis.equilibria import Equilibria, enumerate_equilibria
+from .analysis.validity import flag_result, physical_flags
 from .model import CableRobot, ElasticCable, RigidCable
 from .solvers import FKResult, LevenbergMarquardt, PathResult, Status
 from .ufknn import UFKNN, UFKNNTracker
@@ -12,6 +14,7 @@ from .ufknn import UFKNN, UFKNNTracker
 __all__ = [
     "CableRobot",
     "ElasticCable",
+    "Equilibria",
     "FKResult",
     "LevenbergMarquardt",
     "PathResult",
@@ -19,5 +22,8 @@ __all__ = [
     "Status",
     "UFKNN",
     "UFKNNTracker",
+    "enumerate_equilibria",
+    "flag_result",
+    "physical_flags",
 ]
 __version__ = "0.1.0"

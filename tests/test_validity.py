@@ -348,6 +348,17 @@ def test_flag_result_fills_the_three_flags_batched_and_unbatched():
             assert getattr(flagged, f.name) is getattr(result, f.name)
 
 
+def test_flag_result_claims_stability_only_for_converged_rows():
+    robot = robot_from_yaml("craft4")
+    t, lengths = equilibrium(robot, LEVEL)
+    result = _result(LEVEL.expand(2, 6), t.expand(2, 4), lengths, robot)
+    result.converged = torch.tensor([True, False])
+    result.status = torch.tensor([int(Status.RESIDUAL_TOLERANCE), int(Status.MAX_ITERATIONS)])
+    flagged = flag_result(robot, result, lengths)
+    assert flagged.stable.tolist() == [True, False]
+    assert flagged.slack.tolist() == [False, False]  # tensions are judged whatever the status
+
+
 def test_flag_result_rejects_lengths_of_another_batch():
     robot = robot_from_yaml("craft4")
     t, lengths = equilibrium(robot, LEVEL)

@@ -1,5 +1,6 @@
 """Evaluation: accuracy metrics, reports and figures (all computed with the one model)."""
 
+from .equilibria import Equilibria, enumerate_equilibria
 from .figures import make_figures, save_figures
 from .metrics import orientation_error, waypoint_metrics
 from .report import (
@@ -16,11 +17,13 @@ from .report import (
 from .validity import PhysicalFlags, flag_result, physical_flags
 
 __all__ = [
+    "Equilibria",
     "PAPER_FIGURES",
     "PhysicalFlags",
     "RunTables",
     "cable_table",
     "flag_result",
+    "enumerate_equilibria",
     "format_summary",
     "latest_run",
     "load_run",

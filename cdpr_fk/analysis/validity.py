@@ -293,8 +293,11 @@ def flag_result(robot: CableRobot, result: FKResult, lengths, wrench=None) -> FK
 
     The flags are :func:`physical_flags` at ``(result.pose, result.tensions)`` and the given
     lengths and wrench (the solver's inputs); their shape is the batch shape of the result
-    (``(B,)``, or ``()`` for an unbatched result). ``converged`` is left as the solver set it;
-    a trustworthy answer is ``converged & ~slack & ~over_tension & stable``.
+    (``(B,)``, or ``()`` for an unbatched result). ``converged`` is left as the solver set it.
+    ``stable`` is only claimed for a converged row: a point the solver did not converge to is
+    not an equilibrium, so it cannot be a stable one (``stable = converged & physical``).
+    ``slack`` and ``over_tension`` describe the returned tensions whatever the status.
+    A trustworthy answer is ``converged & ~slack & ~over_tension & stable``.
 
     Args:
         robot: the model the solver used.
@@ -312,6 +315,10 @@ def flag_result(robot: CableRobot, result: FKResult, lengths, wrench=None) -> FK
             f"lengths / wrench broadcast to batch {tuple(flags.stable.shape)} but the result has"
             f" batch {tuple(shape)}"
         )
+    converged = torch.as_tensor(result.converged, dtype=torch.bool, device=flags.stable.device)
     return dataclasses.replace(
-        result, slack=flags.slack, over_tension=flags.over_tension, stable=flags.stable
+        result,
+        slack=flags.slack,
+        over_tension=flags.over_tension,
+        stable=flags.stable & converged,
     )
