@@ -307,7 +307,9 @@ def test_bad_input_exits_nonzero_with_one_line(tmp_path):
     )
     assert proc.returncode != 0
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
-    assert lines == ["track.py: error: num_waypoints must be an integer >= 2, got 1"], proc.stderr
+    assert lines == [
+        "track.py: error: num_waypoints must be an integer >= 2, got 1 (config: path)"
+    ], proc.stderr
     assert "Traceback" not in proc.stderr
 
 

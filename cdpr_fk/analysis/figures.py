@@ -20,9 +20,15 @@ def _figure(ncols: int = 1, nrows: int = 1, width: float = 6.4, height: float = 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(width * ncols, height * nrows), layout="constrained")
+    fig = Figure(figsize=(width * ncols, height * nrows))
     FigureCanvasAgg(fig)  # the Agg canvas, attached to this figure only
     axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
+    # fixed margins (in inches, whatever the number of panels): constrained layout would
+    # triple the drawing time, and the figures are drawn twice (PNG and TensorBoard)
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(
+        left=0.9 / w, right=1 - 0.2 / w, bottom=0.6 / h, top=1 - 0.4 / h, wspace=0.25
+    )
     return fig, axes
 
 
