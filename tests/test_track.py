@@ -213,7 +213,7 @@ def test_table_puts_the_paper_beside_ours(craft4):
     text = format_summary(summary_table(w, c))
     header, _, *rows = text.splitlines()
     assert header.split("  ")[0] == "measure"
-    assert "lsqnonlin (paper)" in header and "ufknn (paper)" in header
+    assert "lsqnonlin (paper §6)" in header and "ufknn (paper §6)" in header
     pos = next(r for r in rows if r.startswith("position error, mean [mm]"))
     cells = [x for x in pos.split("  ") if x.strip()]
     assert [x.strip() for x in cells[1:]] == ["1", "≈ 6.7", "1", "≈ 5.7"]
@@ -246,6 +246,7 @@ def test_tiny_run_writes_every_file_and_column(tiny_run):
         assert (out / name).is_file(), name
     figures = sorted(p.stem for p in (out / "figures").glob("*.png"))
     assert figures == [
+        "axis_errors",
         "length_errors",
         "path_3d",
         "pose_errors",
@@ -270,7 +271,7 @@ def test_tiny_run_writes_every_file_and_column(tiny_run):
     assert lm["converged"].all() and lm["position_error_m"].max() <= 1e-9
     assert lm["tension_error_max_n"].max() <= 1e-7
     assert metric == pytest.approx(run.summary.loc["ufknn", "position_error_mean_m"], rel=1e-12)
-    assert "lsqnonlin (paper)" in (out / "summary.txt").read_text()
+    assert "lsqnonlin (paper §6)" in (out / "summary.txt").read_text()
 
 
 @pytest.mark.parametrize("mode", ["fixed_tension", "gravity"])

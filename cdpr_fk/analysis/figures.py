@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 __all__ = ["make_figures", "save_figures"]
@@ -91,6 +92,29 @@ def fig_pose_errors(waypoints: pd.DataFrame):
     return fig
 
 
+def fig_axis_errors(waypoints: pd.DataFrame):
+    """Fig. 11 analogue: position error per axis ``p - p_true`` [mm] and orientation error per
+    angle ``(phi, theta, psi) - true`` wrapped to (-180, 180] [deg], per waypoint, per solver."""
+    solvers = _solvers(waypoints)
+    fig, ax = _figure(2, len(solvers), height=3.2, sharex=True)
+    for i, solver in enumerate(solvers):
+        w = waypoints[waypoints["solver"] == solver]
+        for axis in ("x", "y", "z"):
+            err = (w[axis] - w[f"{axis}_true"]) * 1e3
+            ax[i, 0].plot(w["waypoint"], err, "o-", ms=2, label=axis)
+        for angle in ("phi", "theta", "psi"):
+            d = np.degrees(np.angle(np.exp(1j * (w[angle] - w[f"{angle}_true"]))))
+            ax[i, 1].plot(w["waypoint"], d, "o-", ms=2, label=angle)
+        ax[i, 0].set(ylabel="position error [mm]", title=f"position error per axis: {solver}")
+        ax[i, 1].set(ylabel="orientation error [deg]", title=f"orientation error: {solver}")
+        for a in ax[i]:
+            a.grid(True, alpha=0.3)
+            a.legend(fontsize="small", ncols=3)
+    for a in ax[-1]:
+        a.set_xlabel("waypoint")
+    return fig
+
+
 def fig_path_3d(waypoints: pd.DataFrame):
     """The 3-D path: the reference positions (if known) and each solver's positions [m]."""
     fig, ax = _figure(1, 1, width=6.4, height=5.6, subplot_kw={"projection": "3d"})
@@ -121,7 +145,8 @@ def make_figures(waypoints: pd.DataFrame, cables: pd.DataFrame) -> dict:
     """All figures of a run, by name (the PNG file stem and TensorBoard tag).
 
     ``time_objective`` (Fig. 5), ``length_errors`` (Fig. 6), ``path_3d``, and with ground truth
-    ``tension_errors`` (Fig. 7) and ``pose_errors``.
+    ``tension_errors`` (Fig. 7), ``pose_errors`` and ``axis_errors`` (Fig. 11: errors per axis,
+    for recordings).
 
     Args:
         waypoints: ``waypoints.csv`` rows; cables: ``cables.csv`` rows (one or more solvers).
@@ -137,6 +162,7 @@ def make_figures(waypoints: pd.DataFrame, cables: pd.DataFrame) -> dict:
         figs["tension_errors"] = fig_tension_errors(cables)
     if "position_error_m" in waypoints:
         figs["pose_errors"] = fig_pose_errors(waypoints)
+        figs["axis_errors"] = fig_axis_errors(waypoints)
     figs["path_3d"] = fig_path_3d(waypoints)
     return figs
 

@@ -287,7 +287,7 @@ def format_summary(summary: pd.DataFrame, paper: dict | None = None) -> str:
     for s in solvers:
         header.append(f"{s} (ours)")
         if s in paper:
-            header.append(f"{'lsqnonlin' if s == 'lm' else s} (paper)")
+            header.append(f"{'lsqnonlin' if s == 'lm' else s} (paper §6)")
 
     def fmt(value, scale, spec):
         if value is None or (isinstance(value, float) and math.isnan(value)):
