@@ -1,0 +1,353 @@
+"""The bad-input catalogue (issue 8): every case raises the exact error naming the culprit, or
+returns a flagged (not converged / not valid) result — never a silent wrong answer.
+
+Sections: robot description, configs (YAML, Hydra), solver inputs, physically impossible
+inputs (flagged results), hardware recordings.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException, InstantiationException
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+
+from cdpr_fk import CableRobot, ElasticCable, LevenbergMarquardt, RigidCable, Status
+from cdpr_fk.analysis.validity import physical_flags
+from cdpr_fk.data.hardware import DatasetError, load_recording
+from cdpr_fk.data.paths import least_squares_tensions
+from cdpr_fk.ufknn import UFKNNTracker
+
+D = torch.float64
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+LEVEL = torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], dtype=D)
+EXITS = [[2.12, -1.835, 2.76], [2.12, 1.835, 2.76], [-2.12, 1.835, 2.76], [-2.12, -1.835, 2.76]]
+ANCHORS = [[0.14, -0.14, 0.1], [0.14, 0.14, 0.1], [-0.14, 0.14, 0.1], [-0.14, -0.14, 0.1]]
+
+
+def raises_exactly(exc_type, match):
+    """``pytest.raises`` that also rejects subclasses (the catalogue asserts the exact type)."""
+
+    class _Ctx:
+        def __enter__(self):
+            self._cm = pytest.raises(exc_type, match=match)
+            self.info = self._cm.__enter__()
+            return self.info
+
+        def __exit__(self, *exc):
+            out = self._cm.__exit__(*exc)
+            assert type(self.info.value) is exc_type, type(self.info.value)
+            return out
+
+    return _Ctx()
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return instantiate(OmegaConf.load(CONF / "robot" / "craft4.yaml"))
+
+
+@pytest.fixture(scope="module")
+def rigid(robot):
+    return CableRobot(robot.exit_points, robot.anchor_points, robot.mass, RigidCable())
+
+
+@pytest.fixture(scope="module")
+def level(robot):
+    t = least_squares_tensions(robot, LEVEL)
+    return t, robot.unstrained_lengths(LEVEL, t)
+
+
+# ---------------------------------------------------------------- robot description
+ROBOT_CASES = {
+    "coincident anchors": (
+        dict(anchor_points=[ANCHORS[0], ANCHORS[1], ANCHORS[1], ANCHORS[3]]),
+        r"anchor_points: points 1 and 2 coincide",
+    ),
+    "coincident exit points": (
+        dict(exit_points=[EXITS[0], EXITS[0], EXITS[2], EXITS[3]]),
+        r"exit_points: points 0 and 1 coincide",
+    ),
+    "negative mass": (dict(mass=-7.5), r"mass must be a finite number > 0 \[kg\], got -7.5"),
+    "zero mass": (dict(mass=0.0), r"mass must be a finite number > 0"),
+    "nan mass": (dict(mass=float("nan")), r"mass must be a finite number > 0 \[kg\], got nan"),
+    "two cables": (
+        dict(exit_points=EXITS[:2], anchor_points=ANCHORS[:2]),
+        r"exit_points: a suspended robot needs m >= 3 cables, got 2",
+    ),
+    "anchor count": (
+        dict(anchor_points=ANCHORS[:3]),
+        r"anchor_points has shape \(3, 3\) but exit_points has \(4, 3\)",
+    ),
+    "2-d exit points": (
+        dict(exit_points=[e[:2] for e in EXITS]),
+        r"exit_points must have shape \(m, 3\), got \(4, 2\)",
+    ),
+    "non-finite anchor": (
+        dict(anchor_points=[ANCHORS[0], [0.1, float("inf"), 0.0], ANCHORS[2], ANCHORS[3]]),
+        r"anchor_points must be finite, row 1",
+    ),
+    "inverted tension bounds": (
+        dict(tension_bounds=(86.0, 1.0)),
+        r"tension_bounds must satisfy 0 <= t_min < t_max, got \(86.0, 1.0\)",
+    ),
+    "negative gravity": (dict(gravity=-9.81), r"gravity must be a finite number > 0"),
+    "com of two numbers": (dict(com=[0.0, 0.1]), r"com must be 3 finite numbers"),
+    "per-cable stiffness count": (
+        dict(cable=ElasticCable([45e9, 45e9, 45e9], 0.7e-3)),
+        r"youngs_modulus has 3 values but the robot has 4 cables",
+    ),
+    "not a cable model": (dict(cable="steel"), r"cable must be a CableModel"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(ROBOT_CASES))
+def test_bad_robot_description_names_the_argument(case):
+    changes, match = ROBOT_CASES[case]
+    kwargs = dict(exit_points=EXITS, anchor_points=ANCHORS, mass=7.515, cable=RigidCable())
+    kwargs.update(changes)
+    with raises_exactly(ValueError, match):
+        CableRobot(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(youngs_modulus=0.0, diameter=0.7e-3), r"youngs_modulus must be > 0, got 0.0"),
+        (dict(youngs_modulus=45e9, diameter=0.0), r"diameter must be > 0, got 0.0"),
+        (dict(youngs_modulus=-1.0, diameter=0.7e-3), r"youngs_modulus must be > 0"),
+        (dict(youngs_modulus=45e9, diameter=0.7e-3, drum_length=-0.1), r"drum_length must be >= 0"),
+        (
+            dict(youngs_modulus=float("nan"), diameter=0.7e-3),
+            r"youngs_modulus must be finite, got nan",
+        ),
+    ],
+    ids=["zero stiffness", "zero diameter", "negative stiffness", "negative drum", "nan stiffness"],
+)
+def test_bad_cable_parameters_name_the_parameter(kwargs, match):
+    with raises_exactly(ValueError, match):
+        ElasticCable(**kwargs)
+
+
+# ---------------------------------------------------------------- configs
+@pytest.fixture
+def conf_copy(tmp_path):
+    dst = tmp_path / "conf"
+    shutil.copytree(CONF, dst)
+    return dst
+
+
+def _compose(conf_dir: Path, overrides):
+    with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):
+        return compose(config_name="track", overrides=overrides)
+
+
+def test_malformed_yaml_robot_names_the_file_and_line(conf_copy):
+    broken = conf_copy / "robot" / "broken.yaml"
+    broken.write_text("_target_: cdpr_fk.CableRobot\nexit_points: [[0, 0, 3], [1, 0\nmass: 2\n")
+    with raises_exactly(yaml.parser.ParserError, r"expected ',' or '\]'") as err:
+        _compose(conf_copy, ["robot=broken"])
+    assert "broken.yaml" in str(err.value) and "line 2" in str(err.value)
+
+
+def test_yaml_robot_with_a_short_row_names_the_field(conf_copy):
+    (conf_copy / "robot" / "short.yaml").write_text(
+        "_target_: cdpr_fk.CableRobot\n"
+        "exit_points: [[0, 0, 3], [1, 0, 3], [0, 1]]\n"
+        "anchor_points: [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]]\n"
+        "mass: 2.0\n"
+    )
+    cfg = _compose(conf_copy, ["robot=short"])
+    with raises_exactly(InstantiationException, r"exit_points must be an \(m, 3\) array"):
+        instantiate(cfg.robot)
+
+
+def test_yaml_robot_with_a_misspelt_key_names_the_key(conf_copy):
+    text = (conf_copy / "robot" / "craft4.yaml").read_text().replace("mass:", "mas:")
+    (conf_copy / "robot" / "typo.yaml").write_text(text)
+    cfg = _compose(conf_copy, ["robot=typo"])
+    with raises_exactly(InstantiationException, r"unexpected keyword argument 'mas'"):
+        instantiate(cfg.robot)
+
+
+@pytest.mark.parametrize("key", ["robot.foo", "lm.mu_typo", "ufknn.hiden", "sed"])
+def test_unknown_config_key_is_a_composition_error_naming_it(key):
+    with raises_exactly(ConfigCompositionException, rf"Could not override '{key}'"):
+        _compose(CONF, [f"{key}=1"])
+
+
+def test_appended_unknown_robot_key_fails_at_instantiation_naming_it():
+    cfg = _compose(CONF, ["+robot.foo=1"])
+    with raises_exactly(InstantiationException, r"unexpected keyword argument 'foo'"):
+        instantiate(cfg.robot)
+
+
+def test_zero_stiffness_from_the_command_line_names_the_parameter():
+    cfg = _compose(CONF, ["robot.cable.youngs_modulus=0"])
+    with raises_exactly(InstantiationException, r"youngs_modulus must be > 0"):
+        instantiate(cfg.robot)
+
+
+# ---------------------------------------------------------------- solver inputs
+@pytest.mark.parametrize(
+    "value, match",
+    [
+        (float("nan"), r"lengths must be finite, found nan at \[2\]"),
+        (float("inf"), r"lengths must be finite, found inf at \[2\]"),
+        (-1.0, r"lengths must be > 0 \[m\], found -1.0 at \[2\]"),
+        (0.0, r"lengths must be > 0 \[m\], found 0.0 at \[2\]"),
+    ],
+    ids=["nan", "inf", "negative", "zero"],
+)
+def test_lm_rejects_bad_lengths_naming_the_cable(robot, level, value, match):
+    lengths = level[1].clone()
+    lengths[2] = value
+    with raises_exactly(ValueError, match):
+        LevenbergMarquardt(robot).solve(lengths)
+    path = level[1].expand(5, 4).clone()
+    path[3, 1] = value
+    with raises_exactly(ValueError, r"lengths must be .* at \[3, 1\]"):
+        LevenbergMarquardt(robot).track(path)
+
+
+def test_lm_rejects_the_wrong_cable_count_and_shapes(robot, level):
+    lengths = level[1]
+    lm = LevenbergMarquardt(robot)
+    with raises_exactly(ValueError, r"lengths must have shape \(\.\.\., 4\) \(4 cables"):
+        lm.solve(lengths[:3])
+    with raises_exactly(ValueError, r"lengths must have shape \(\.\.\., 4\)"):
+        lm.solve(torch.ones(8, dtype=D))
+    with raises_exactly(ValueError, r"wrench must have shape \(\.\.\., 6\)"):
+        lm.solve(lengths, torch.zeros(3, dtype=D))
+    with raises_exactly(ValueError, r"wrench must be finite, found nan"):
+        lm.solve(lengths, torch.tensor([0, 0, float("nan"), 0, 0, 0], dtype=D))
+    with raises_exactly(ValueError, r"init_pose must have shape \(\.\.\., 6\)"):
+        lm.solve(lengths, init_pose=torch.zeros(5, dtype=D))
+    with raises_exactly(ValueError, r"init_tensions has batch shape \(3,\)"):
+        lm.solve(lengths.expand(2, 4), init_tensions=torch.ones(3, 4, dtype=D))
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (lambda x: x.__setitem__((1, 0), float("nan")), r"lengths must be finite and > 0"),
+        (lambda x: x.__setitem__((1, 0), -2.0), r"lengths must be finite and > 0"),
+    ],
+    ids=["nan", "negative"],
+)
+def test_ufknn_rejects_bad_lengths(robot, level, edit, match):
+    path = level[1].expand(3, 4).clone()
+    edit(path)
+    with raises_exactly(ValueError, match):
+        UFKNNTracker(robot, hidden=8, max_steps=5, warmup_max_steps=5).track(path)
+    with raises_exactly(ValueError, r"lengths must have shape \(N, 4\), got \(3, 3\)"):
+        UFKNNTracker(robot, hidden=8).track(level[1].expand(3, 4)[:, :3])
+
+
+def test_physical_flags_reject_the_wrong_cable_count(robot, level):
+    t, lengths = level
+    with raises_exactly(ValueError, r"tensions must have shape \(\.\.\., 4\) for this 4-cable"):
+        physical_flags(robot, LEVEL, torch.ones(3, dtype=D), lengths)
+
+
+# ---------------------------------------------------------------- impossible inputs: flagged
+def test_lengths_beyond_reach_rigid_is_not_converged(rigid):
+    # cable 1 is 1 m long but its exit point is >= 2.6 m from any point its anchor can reach
+    lengths = torch.tensor([1.0, 3.0, 3.0, 3.0], dtype=D)
+    res = LevenbergMarquardt(rigid, max_iters=300).solve(lengths)
+    assert not bool(res.converged)
+    assert Status(int(res.status)) in (Status.UNREACHABLE, Status.STALLED, Status.MAX_ITERATIONS)
+    assert float(res.loss) > 1e-2
+    assert not bool(res.stable)  # not an equilibrium, so not a stable one
+
+
+def test_lengths_beyond_reach_elastic_is_flagged_over_tension(robot):
+    """Hooke's law fits any strain: 0.5 m cables stretched to 2.6 m (420 %) need ~73 kN."""
+    res = LevenbergMarquardt(robot, max_iters=300).solve(torch.full((4,), 0.5, dtype=D))
+    assert bool(res.over_tension) and not bool(res.slack)
+    assert float(res.tensions.min()) > 86.0 * 100
+
+
+def test_infeasible_wrench_needs_pushing_cables_and_is_flagged(robot, level):
+    """An upward force: W t = w_e is solved, but only with negative tensions."""
+    _, lengths = level
+    up = torch.tensor([0.0, 0.0, 50.0, 0.0, 0.0, 0.0], dtype=D)
+    res = LevenbergMarquardt(robot).solve(lengths, up, init_pose=LEVEL)
+    assert bool(res.converged)  # the equations have a solution ...
+    assert float(res.tensions.max()) < 0  # ... that no cable can realise
+    assert bool(res.slack) and not bool(res.stable)
+
+
+def test_sideways_wrench_beyond_what_cables_can_balance_is_flagged(robot, level):
+    _, lengths = level
+    push = torch.tensor([300.0, 0.0, -70.0, 0.0, 0.0, 0.0], dtype=D)
+    res = LevenbergMarquardt(robot).solve(lengths, push, init_pose=LEVEL)
+    assert bool(res.slack) and bool(res.over_tension) and not bool(res.stable)
+
+
+def test_non_finite_answer_rows_are_flagged_not_trusted(robot, level):
+    t, lengths = level
+    pose = torch.stack([LEVEL, LEVEL * float("nan")])
+    flags = physical_flags(robot, pose, t, lengths)
+    assert flags.stable.tolist() == [True, False]
+    assert flags.slack.tolist() == [False, False] and math.isnan(float(flags.min_eigenvalue[1]))
+
+
+# ---------------------------------------------------------------- hardware recordings
+GOOD = "l_1,l_2,l_3,l_4\n2.5,2.5,2.5,2.5\n2.6,2.6,2.6,2.6\n2.7,2.7,2.7,2.7\n"
+DATASET_CASES = {
+    "missing column": ("l_1,l_3,l_4\n2.5,2.5,2.5\n", r"missing column\(s\) \['l_2'\]"),
+    "duplicate column": (
+        "l_1,l_2,l_3,l_4,l_3\n2.5,2.5,2.5,2.5,2.5\n",
+        r"duplicate column 'l_3' \(columns 3 and 5",
+    ),
+    "non-numeric cell": (
+        GOOD.replace("2.6,2.6,2.6,2.6", "2.6,2.6,two,2.6"),
+        r"data row 2 .*column 'l_3': non-numeric value 'two'",
+    ),
+    "nan cell": (
+        GOOD.replace("2.7,2.7,2.7,2.7", "2.7,nan,2.7,2.7"),
+        r"data row 3 .*column 'l_2': NaN",
+    ),
+    "empty cell": (
+        GOOD.replace("2.5,2.5,2.5,2.5", "2.5,2.5,,2.5"),
+        r"data row 1 .*column 'l_3': empty cell",
+    ),
+    "non-positive length": (
+        GOOD.replace("2.6,2.6,2.6,2.6", "2.6,2.6,2.6,-0.1"),
+        r"data row 2 .*column 'l_4': non-positive length -0.1",
+    ),
+    "more cables": ("l_1,l_2,l_3,l_4,l_5\n1,1,1,1,1\n", r"5 length columns .* more cables .*m = 4"),
+    "fewer cables": ("l_1,l_2,l_3\n1,1,1\n", r"3 length columns .* fewer cables .*m = 4"),
+    "empty file": ("", r"the file is empty"),
+    "header only": ("l_1,l_2,l_3,l_4\n", r"no data rows"),
+    "millimetres": (
+        "l_1,l_2,l_3,l_4\n2500,2500,2500,2500\n2600,2600,2600,2600\n",
+        r"median length 2500 looks like millimetres",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(DATASET_CASES))
+def test_bad_recording_names_file_row_and_column(robot, tmp_path, case):
+    text, match = DATASET_CASES[case]
+    path = tmp_path / "recording.csv"
+    path.write_text(text)
+    with raises_exactly(DatasetError, match) as err:
+        load_recording(path, robot)
+    assert str(path) in str(err.value)
+
+
+def test_good_recording_loads(robot, tmp_path):
+    path = tmp_path / "recording.csv"
+    path.write_text(GOOD)
+    rec = load_recording(path, robot)
+    assert rec.lengths.shape == (3, 4) and rec.wrenches is None
