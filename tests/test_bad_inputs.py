@@ -351,3 +351,31 @@ def test_good_recording_loads(robot, tmp_path):
     path.write_text(GOOD)
     rec = load_recording(path, robot)
     assert rec.lengths.shape == (3, 4) and rec.wrenches is None
+
+
+# ---------------------------------------------------------------- tracking past a bad waypoint
+def test_lm_tracking_keeps_going_past_a_corrupted_waypoint(rigid):
+    """Waypoint 3's lengths are impossible: it is kept and flagged, and waypoint 4 restarts
+    from the last converged waypoint (2), exactly as a fresh warm-started solve from there."""
+    from cdpr_fk.data.paths import fixed_tension_ground_truth, line
+
+    poses = line([-0.3, -0.2, 1.0], [0.3, 0.2, 1.2], num_waypoints=7)
+    gt = fixed_tension_ground_truth(rigid, poses)
+    lengths = gt.lengths.clone()
+    lengths[3] = torch.tensor([1.0, 3.0, 3.0, 3.0], dtype=D)  # cable 1 cannot reach
+    lm = LevenbergMarquardt(rigid, max_iters=300)
+    path = lm.track(lengths, gt.wrenches, init_pose=gt.poses[0], init_tensions=gt.tensions[0])
+    res = path.result
+    assert len(path) == 7 and res.pose.shape == (7, 6)
+    assert res.converged.tolist() == [True, True, True, False, True, True, True]
+    assert not Status(int(res.status[3])).converged and not bool(res.stable[3])
+    good = torch.tensor([0, 1, 2, 4, 5, 6])
+    err = torch.linalg.vector_norm(res.pose[good, :3] - gt.poses[good, :3], dim=-1)
+    assert float(err.max()) < 1e-9
+    assert bool(res.stable[good].all()) and not bool(res.slack[good].any())
+    fresh = lm.solve(
+        lengths[4], gt.wrenches[4], init_pose=res.pose[2], init_tensions=res.tensions[2]
+    )
+    torch.testing.assert_close(res.pose[4], fresh.pose, atol=1e-12, rtol=0)
+    assert int(res.iterations[4]) == int(fresh.iterations)
+    assert bool(torch.isfinite(path.time_s).all())
