@@ -15,11 +15,20 @@ defaults:
   - path: spiral            # part 1 and 3 path: the paper's spiral, fixed-tension ground truth
   - lm: default
   - ufknn: default
+  - experiment: null        # experiment=paper: Table 1 exactly (r = 0.396 m, SGD, lr 1e-4)
 
 seed: 1234                  # UFKNN initialisation and the random problems of parts 2 and 5
 mu: 50.0                    # eq. 10 weight, both solvers and scipy
 torch_threads: null         # null: torch's default (all cores); an int sets torch.set_num_threads
+b1_threads: 1               # torch threads in the B = 1 parts (1 and 3); null: as above
 parts: [latency, batched, ufknn, cuda]
+
+# The project's LM variants timed in part 1: name -> overrides of the lm config below.
+# flags: the physical validity flags (slack, over-tension, stability) of every answer.
+lm_variants:
+  lm: {flags: false}
+  lm+flags: {flags: true}
+  # lm-compiled: {flags: false, compile: true}   # torch.compile; adds 30-60 s of compiling
 
 latency:                    # part 1: B = 1 along the path, project LM vs scipy least_squares
   repeats: 5                # passes over the path; a waypoint's time is its median over passes
@@ -37,13 +46,14 @@ batched:                    # part 2
   batch_sizes: [1, 10, 100, 1000, 10000]
   repeats: 3                # best of
   scipy_batch_sizes: [1, 10, 100]   # scipy lm, a Python loop over the problems (one pass)
+  lm_variant: lm            # which of lm_variants solves the batches (also part 5)
 
 bench_ufknn:                # part 3 (the tracker itself is configured by ufknn above)
   optimizers: [sgd, adam, lbfgs, gauss_newton]   # conf/ufknn/optimizer/*.yaml
   thresholds: [0.0015, 1.0e-12]                  # the paper's, and roundoff
   # step cap per waypoint for each threshold (null: ufknn.max_steps). SGD / Adam / L-BFGS
   # stall far above 1e-12; the cap keeps the default run short, the rows show who got there.
-  max_steps: [null, 200]
+  max_steps: [null, 100]
 
 cuda:                       # part 5, when torch.cuda.is_available() (else one note row)
   dtypes: [float64, float32]

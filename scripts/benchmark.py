@@ -31,8 +31,8 @@ def main(cfg: DictConfig) -> float:
     robot = instantiate(cfg.robot)
     path = instantiate(cfg.path, robot=robot)
 
-    def make_lm(rob):
-        return instantiate(cfg.lm, robot=rob)
+    def make_lm(rob, **overrides):
+        return instantiate(cfg.lm, robot=rob, **overrides)
 
     def make_ufknn(optimizer: str, threshold: float, max_steps: int | None):
         # Re-compose so the optimizer group's defaults and interpolations resolve as usual.
@@ -51,11 +51,13 @@ def main(cfg: DictConfig) -> float:
         mu=float(cfg.mu),
         seed=int(cfg.seed),
         parts=list(cfg.parts),
-        latency=OmegaConf.to_container(cfg.latency),
-        problems=OmegaConf.to_container(cfg.problems),
-        batched=OmegaConf.to_container(cfg.batched),
-        ufknn=OmegaConf.to_container(cfg.bench_ufknn),
-        cuda=OmegaConf.to_container(cfg.cuda),
+        lm_variants=OmegaConf.to_container(cfg.lm_variants, resolve=True),
+        b1_threads=cfg.b1_threads,
+        latency=OmegaConf.to_container(cfg.latency, resolve=True),
+        problems=OmegaConf.to_container(cfg.problems, resolve=True),
+        batched=OmegaConf.to_container(cfg.batched, resolve=True),
+        ufknn=OmegaConf.to_container(cfg.bench_ufknn, resolve=True),
+        cuda=OmegaConf.to_container(cfg.cuda, resolve=True),
     )
     csv_path, md_path = write_report(rows, out_dir)
     print(to_markdown(rows))

@@ -20,6 +20,7 @@ from .suites import (
     ufknn_tracking,
 )
 from .table import BenchRow
+from .timing import torch_threads
 
 __all__ = ["PARTS", "run_benchmark"]
 
@@ -31,13 +32,15 @@ PARTS = ("latency", "batched", "ufknn", "cuda")
 def run_benchmark(
     robot: CableRobot,
     path: GroundTruthPath,
-    make_lm: Callable[[CableRobot], object],
+    make_lm: Callable[..., object],
     make_ufknn: Callable[[str, float, int | None], object] | None = None,
     *,
     tol: float,
     mu: float = 50.0,
     seed: int = 0,
     parts: Sequence[str] = PARTS,
+    lm_variants: dict[str, dict] | None = None,
+    b1_threads: int | None = 1,
     latency: dict | None = None,
     problems: dict | None = None,
     batched: dict | None = None,
@@ -48,17 +51,20 @@ def run_benchmark(
 
     Args:
         robot: float64 CPU robot; path: the B = 1 tracking path (its ground truth).
-        make_lm: ``robot -> LevenbergMarquardt`` (called for the CPU robot and, in part 5, for
-            the GPU robots).
+        make_lm: ``(robot, **overrides) -> LevenbergMarquardt`` (called for the CPU robot and,
+            in part 5, for the GPU robots).
         make_ufknn: ``(optimizer name, threshold, max_steps or None) -> tracker``; required
             for part ``ufknn``.
         tol: the LM step tolerance, also scipy's ``ftol = xtol = gtol``.
         mu: eq. 10 weight; seed: seed of the random problems of parts 2 and 5.
         parts: which of :data:`PARTS` to run.
+        lm_variants: LM variants timed in part 1, ``{name: make_lm overrides}`` (default
+            ``{"lm": {}}``); parts 2 and 5 use ``batched["lm_variant"]`` (default the first).
+        b1_threads: torch threads for the ``B = 1`` parts (1 and 3); ``None`` leaves them.
         latency: keyword arguments of :func:`~cdpr_fk.bench.suites.latency_b1` (``repeats``,
             ``scipy_methods``).
         problems: keyword arguments of :func:`~cdpr_fk.bench.suites.random_feasible_problems`.
-        batched: ``batch_sizes``, ``repeats``, ``scipy_batch_sizes``.
+        batched: ``batch_sizes``, ``repeats``, ``scipy_batch_sizes``, ``lm_variant``.
         ufknn: ``optimizers``, ``thresholds``, ``max_steps`` (per threshold, ``None`` entries
             keep the tracker's cap).
         cuda: ``dtypes``, ``batch_sizes``, ``repeats``.
@@ -73,7 +79,15 @@ def run_benchmark(
     batched, ufknn, cuda = dict(batched or {}), dict(ufknn or {}), dict(cuda or {})
     rows: list[BenchRow] = []
     part_times: dict[str, str] = {}
-    lm = make_lm(robot)
+    variants = dict(lm_variants or {"lm": {}})
+    if not variants:
+        raise ValueError("lm_variants: give at least one variant")
+    lms = {name: make_lm(robot, **dict(ov or {})) for name, ov in variants.items()}
+    batch_name = batched.pop("lm_variant", None) or next(iter(variants))
+    if batch_name not in variants:
+        raise ValueError(f"batched.lm_variant {batch_name!r} is not one of {sorted(variants)}")
+    batch_overrides = dict(variants[batch_name] or {})
+    threads_note = f"torch threads {b1_threads}" if b1_threads is not None else ""
 
     need = max(
         [*batched.get("batch_sizes", [1]), *batched.get("scipy_batch_sizes", [])]
@@ -93,17 +107,22 @@ def run_benchmark(
         start = time.perf_counter()
         log.info("benchmark part %s", part)
         if part == "latency":
-            rows += latency_b1(robot, lm, path, tol, mu, **latency)
+            with torch_threads(b1_threads):
+                part_rows = latency_b1(robot, lms, path, tol, mu, **latency)
+            for r in part_rows:
+                r.note = "; ".join(x for x in (r.note, threads_note) if x)
+            rows += part_rows
         elif part == "batched":
             probs, s0, t0 = random_set
             rows += batched_throughput(
                 robot,
-                lm,
+                lms[batch_name],
                 probs,
                 s0,
                 t0,
                 batched.get("batch_sizes", [1]),
                 batched.get("repeats", 3),
+                name=batch_name,
             )
             if batched.get("scipy_batch_sizes"):
                 rows += scipy_throughput(
@@ -112,18 +131,22 @@ def run_benchmark(
         elif part == "ufknn":
             if make_ufknn is None:
                 raise ValueError("parts includes 'ufknn' but make_ufknn is None")
-            rows += ufknn_tracking(
-                make_ufknn,
-                ufknn.get("optimizers", ["adam"]),
-                ufknn.get("thresholds", [0.0015]),
-                robot,
-                path,
-                ufknn.get("max_steps"),
-            )
+            with torch_threads(b1_threads):
+                part_rows = ufknn_tracking(
+                    make_ufknn,
+                    ufknn.get("optimizers", ["adam"]),
+                    ufknn.get("thresholds", [0.0015]),
+                    robot,
+                    path,
+                    ufknn.get("max_steps"),
+                )
+            for r in part_rows:
+                r.note = "; ".join(x for x in (r.note, threads_note) if x)
+            rows += part_rows
         elif part == "cuda":
             probs, s0, t0 = random_set
             rows += cuda_throughput(
-                make_lm,
+                lambda rob: make_lm(rob, **batch_overrides),
                 robot,
                 probs,
                 s0,

@@ -60,7 +60,7 @@ def _angle_error_deg(robot: CableRobot, pose: torch.Tensor, true_pose: torch.Ten
 
 def latency_b1(
     robot: CableRobot,
-    lm,
+    lms: dict[str, object],
     path: GroundTruthPath,
     tol: float,
     mu: float = 50.0,
@@ -78,8 +78,9 @@ def latency_b1(
 
     Args:
         robot: the robot, float64 on the CPU.
-        lm: the project's LM (``solve(lengths, wrench, init_pose, init_tensions)``); its
-            ``track`` is timed too (the tracker loop's own per-waypoint time).
+        lms: the project's LM variants by name (each with ``solve(lengths, wrench, init_pose,
+            init_tensions)``); the first one's ``track`` is timed too (the tracker loop's own
+            per-waypoint time).
         path: ground truth with ``N >= 2`` waypoints.
         tol: scipy's ``ftol = xtol = gtol`` (the LM's step tolerance, same meaning as ``xtol``).
         mu: eq. 10 weight, the LM's.
@@ -87,12 +88,14 @@ def latency_b1(
         scipy_methods: ``least_squares`` methods to compare.
 
     Returns:
-        One row per solver (``lm``, ``scipy-<method>``, ``lm (track loop)``).
+        One row per solver (the LM variants, ``scipy-<method>``, ``<first> (track loop)``).
 
     Raises:
         RuntimeError: when the numpy baseline disagrees with the torch model by more than
             :data:`BASELINE_AGREEMENT` (nothing is timed then).
     """
+    if not lms:
+        raise ValueError("lms: give at least one LM")
     n = len(path)
     if n < 2:
         raise ValueError(f"path must have >= 2 waypoints, got {n}")
@@ -109,9 +112,12 @@ def latency_b1(
     lengths = path.lengths.reshape(n, 1, m)
     wrenches = path.wrenches.reshape(n, 1, 6)
 
-    def solve_lm(k, pose, tens):
-        res = lm.solve(lengths[k], wrenches[k], init_pose=pose[None], init_tensions=tens[None])
-        return res.pose[0], res.tensions[0], res.loss[0], res.iterations[0], res.converged[0]
+    def lm_solver(lm):
+        def run(k, pose, tens):
+            res = lm.solve(lengths[k], wrenches[k], init_pose=pose[None], init_tensions=tens[None])
+            return res.pose[0], res.tensions[0], res.loss[0], res.iterations[0], res.converged[0]
+
+        return run
 
     model = NumpyResidual(robot, mu)
     lengths_np, wrenches_np = path.lengths.numpy(), path.wrenches.numpy()
@@ -125,11 +131,14 @@ def latency_b1(
 
         return run
 
-    solvers: dict[str, Callable] = {"lm": solve_lm}
+    solvers: dict[str, Callable] = {name: lm_solver(lm) for name, lm in lms.items()}
     for method in scipy_methods:
         solvers[f"scipy-{method}"] = solve_scipy(method)
+    if set(lms) & {f"scipy-{m}" for m in scipy_methods}:
+        raise ValueError(f"lms: names {sorted(lms)} clash with the scipy solvers")
     names = list(solvers)
-    solve_lm(1, path.poses[0], path.tensions[0])  # first-call costs (allocator, dispatch) untimed
+    for name in lms:  # first-call costs (allocator, dispatch, compilation) untimed
+        solvers[name](1, path.poses[0], path.tensions[0])
 
     times = {s: [[math.nan] * n for _ in range(repeats)] for s in names}
     iters = {s: [0] * n for s in names}
@@ -140,7 +149,7 @@ def latency_b1(
         order = names[rep % len(names) :] + names[: rep % len(names)]
         prev = {
             s: (path.poses[0], path.tensions[0])
-            if s == "lm"
+            if s in lms
             else (path.poses[0].numpy(), path.tensions[0].numpy())
             for s in names
         }
@@ -191,6 +200,7 @@ def latency_b1(
             )
         )
 
+    first, lm = next(iter(lms.items()))
     track_times = []
     for _ in range(repeats):
         pr = lm.track(
@@ -203,7 +213,7 @@ def latency_b1(
         BenchRow(
             part="latency",
             case=f"spiral, {n - 1} waypoints, B=1",
-            solver="lm (track loop)",
+            solver=f"{first} (track loop)",
             device="cpu",
             dtype="float64",
             batch=1,
@@ -315,6 +325,7 @@ def batched_throughput(
     batch_sizes: Sequence[int],
     repeats: int = 3,
     part: str = "batched",
+    name: str = "lm",
 ) -> list[BenchRow]:
     """Part 2 (and 5): one batched ``lm.solve`` per batch size ``B``, best of ``repeats``.
 
@@ -352,7 +363,7 @@ def batched_throughput(
             BenchRow(
                 part=part,
                 case=f"B={b}",
-                solver="lm",
+                solver=name,
                 device=str(dev),
                 dtype=str(dt).replace("torch.", ""),
                 batch=b,
@@ -504,8 +515,14 @@ def ufknn_tracking(
                     max_loss=float(res.loss[1:].max()),
                     warmup_s=float(pr.warmup_time_s),
                     warmup_steps=int(pr.warmup_steps),
-                    note=("" if cap is None else f"step cap {cap} per waypoint")
-                    + ("" if bool(res.converged[1:].all()) else "; not all reached the threshold"),
+                    note="; ".join(
+                        x
+                        for x in (
+                            "" if cap is None else f"step cap {cap} per waypoint",
+                            "" if bool(res.converged[1:].all()) else "not all converged",
+                        )
+                        if x
+                    ),
                 )
             )
     return rows
@@ -532,8 +549,8 @@ def cuda_throughput(
             )
         ]
     rows = []
-    for name in dtypes:
-        dt = getattr(torch, name)
+    for dtype_name in dtypes:
+        dt = getattr(torch, dtype_name)
         gpu_robot = robot.to(device="cuda", dtype=dt)
         rows += batched_throughput(
             gpu_robot,

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import TypeVar
 
 import torch
 
-__all__ = ["percentile", "latency_summary", "timed", "best_of"]
+__all__ = ["percentile", "latency_summary", "timed", "best_of", "torch_threads"]
 
 T = TypeVar("T")
 
@@ -56,3 +57,21 @@ def best_of(
         elapsed, out = timed(fn, device)
         best = min(best, elapsed)
     return best, out
+
+
+@contextlib.contextmanager
+def torch_threads(num: int | None) -> Iterator[int]:
+    """Run the block with ``torch.set_num_threads(num)`` (``None``: unchanged), then restore.
+
+    At ``B = 1`` the tensors are tiny and intra-op threads only add synchronisation; batched
+    work wants all cores.
+    """
+    before = torch.get_num_threads()
+    if num is not None:
+        if int(num) < 1:
+            raise ValueError(f"threads must be >= 1, got {num}")
+        torch.set_num_threads(int(num))
+    try:
+        yield torch.get_num_threads()
+    finally:
+        torch.set_num_threads(before)
