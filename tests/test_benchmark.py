@@ -9,10 +9,13 @@ import sys
 
 import pytest
 import torch
-from conftest import ROOT, load_robot
+from conftest import CONF, ROOT, load_robot
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
 
 from cdpr_fk import CableRobot, ElasticCable, RigidCable
-from cdpr_fk.bench import COLUMNS, BenchRow, to_markdown, write_report
+from cdpr_fk.bench import COLUMNS, BenchRow, run_benchmark, to_markdown, write_report
 from cdpr_fk.bench.scipy_baseline import (
     NumpyResidual,
     _rotation_and_derivatives,
@@ -20,6 +23,7 @@ from cdpr_fk.bench.scipy_baseline import (
     scipy_solve,
 )
 from cdpr_fk.bench.suites import BASELINE_AGREEMENT, random_feasible_problems
+from cdpr_fk.bench.timing import latency_summary, torch_threads
 from cdpr_fk.data import fixed_tension_ground_truth, frame_centre, spiral
 from cdpr_fk.model.rotation import rotation_matrix
 
@@ -125,6 +129,49 @@ def test_table_files_and_markdown(tmp_path):
     assert "| lm | 3 | 12 |" in md and "1e+05" in md and "- **cpu**: a | b" in md
 
 
+@pytest.mark.parametrize("overrides", [[], ["experiment=paper"]])
+def test_default_config_composes_and_instantiates(overrides):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="benchmark", overrides=overrides)
+        for key in ("latency", "problems", "batched", "bench_ufknn", "cuda", "lm_variants"):
+            OmegaConf.to_container(cfg[key], resolve=True)
+        assert list(cfg.cuda.batch_sizes) == [1, 10, 100, 1000, 10000]
+        assert cfg.scipy_tol == cfg.lm.tol
+        robot = instantiate(cfg.robot)
+        for ov in cfg.lm_variants.values():
+            instantiate(cfg.lm, robot=robot, **ov)
+        for opt in cfg.bench_ufknn.optimizers:
+            sub = compose(config_name="benchmark", overrides=[*overrides, f"ufknn/optimizer={opt}"])
+            instantiate(sub.ufknn, robot=robot)
+    assert len(cfg.bench_ufknn.max_steps) == len(cfg.bench_ufknn.thresholds)
+
+
+def test_run_benchmark_rejects_bad_arguments(craft4):
+    path = fixed_tension_ground_truth(craft4, spiral(3))
+    with pytest.raises(ValueError, match="unknown"):
+        run_benchmark(craft4, path, lambda r: None, tol=1e-10, parts=["latency", "speed"])
+    with pytest.raises(ValueError, match="lm_variant 'nope'"):
+        run_benchmark(
+            craft4,
+            path,
+            lambda r: None,
+            tol=1e-10,
+            parts=["batched"],
+            batched={"lm_variant": "nope"},
+        )
+
+
+def test_timing_helpers():
+    before = torch.get_num_threads()
+    with torch_threads(1) as n:
+        assert n == 1 == torch.get_num_threads()
+    assert torch.get_num_threads() == before
+    summary = latency_summary([1e-3, 2e-3, 3e-3, 4e-3, 5e-3])
+    assert summary["median_us"] == pytest.approx(3000.0)
+    assert summary["p90_us"] == pytest.approx(4600.0)
+    assert summary["max_us"] == pytest.approx(5000.0)
+
+
 def test_benchmark_script_tiny_run(tmp_path):
     out = tmp_path / "run"
     cmd = [sys.executable, str(ROOT / "scripts" / "benchmark.py"), f"hydra.run.dir={out}", *TINY]
@@ -138,9 +185,9 @@ def test_benchmark_script_tiny_run(tmp_path):
     for r in rows:
         by_part.setdefault(r["part"], []).append(r)
     lat = {r["solver"]: r for r in by_part["latency"]}
-    assert {"lm", "scipy-lm", "scipy-trf", "lm (track loop)"} <= set(lat)
+    assert {"lm", "lm+flags", "scipy-lm", "scipy-trf", "lm (track loop)"} <= set(lat)
     assert float(lat["scipy-lm"]["ratio_vs_scipy_lm"]) == 1.0
-    for s in ("lm", "scipy-lm", "scipy-trf"):
+    for s in ("lm", "lm+flags", "scipy-lm", "scipy-trf"):
         assert int(lat[s]["n"]) == 3
         assert float(lat[s]["converged_frac"]) == 1.0
         assert float(lat[s]["max_pos_err_m"]) < 1e-8
