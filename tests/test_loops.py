@@ -258,3 +258,22 @@ def test_optimizer_configs_instantiate_and_track(robot, path, name):
         "gauss_newton": GaussNewton,
     }[name]
     assert tracker.optimizer.func is expected
+
+
+def test_lm_tracker_logs_through_the_same_logger(robot, path, tmp_path):
+    from cdpr_fk import LevenbergMarquardt
+
+    with TensorBoardLogger(
+        tmp_path, robot, path.lengths, path.wrenches, path.poses, path.tensions
+    ) as logger:
+        LevenbergMarquardt(robot).track(
+            path.lengths, path.wrenches, path.poses[0], path.tensions[0], callbacks=[logger]
+        )
+        _track(robot, path, [logger], optimizer=GaussNewton, threshold=1e-10)
+    ea = _scalars(tmp_path)
+    tags = set(ea.Tags()["scalars"])
+    for solver in ("lm", "ufknn"):
+        for tag in TAGS:
+            assert f"{solver}/{tag}" in tags
+        assert f"hparam/{solver}/mean_position_error_mm" in tags
+    assert max(e.value for e in ea.Scalars("lm/position_error_mm")) < 1e-3
