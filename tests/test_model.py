@@ -86,8 +86,9 @@ def test_symmetric_craft4_hangs_level_with_equal_tensions(craft4):
 
 def test_characteristic_length_default_and_paper_value(craft4):
     assert craft4.characteristic_length == pytest.approx(math.sqrt(0.14**2 * 2 + 0.1**2), abs=1e-15)
-    paper = load_robot("craft4", "robot.characteristic_length=0.396")
+    paper = load_robot("craft4_paper")
     assert paper.characteristic_length == 0.396
+    torch.testing.assert_close(paper.exit_points, craft4.exit_points, atol=0, rtol=0)
 
 
 # ---------------------------------------------------------------- rotation convention
@@ -299,7 +300,7 @@ def test_every_robot_config_composes_and_instantiates(name):
 
 
 def test_craft_configs_have_expected_sizes():
-    assert ROBOT_CONFIGS == ["craft4", "craft4_measured", "craft8_measured"]
+    assert ROBOT_CONFIGS == ["craft4", "craft4_measured", "craft4_paper", "craft8_measured"]
     assert load_robot("craft8_measured").num_cables == 8
     r4 = load_robot("craft4_measured")
     r8 = load_robot("craft8_measured")

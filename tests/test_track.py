@@ -84,7 +84,7 @@ def test_every_experiment_config_composes_and_instantiates(experiment):
     for solver in cfg.solvers:
         instantiate(cfg[solver], robot=robot)
     if experiment == "paper":
-        assert robot.characteristic_length == 0.396
+        assert robot.name == "craft4_paper" and robot.characteristic_length == 0.396
         assert (cfg.mu, cfg.ufknn.hidden, cfg.ufknn.threshold) == (50.0, 160, 0.0015)
         assert (cfg.lm.max_iters, cfg.lm.tol, cfg.ufknn.optimizer.lr) == (200000, 1e-10, 1e-4)
         assert len(gt) == 50 and gt.mode == "fixed_tension"
@@ -369,3 +369,14 @@ def test_a_recording_without_ground_truth_is_tracked(tmp_path, craft4):
     assert run.metric("length_error_max_m") < 1e-9
     figures = sorted(p.stem for p in (tmp_path / "figures").glob("*.png"))
     assert figures == ["length_errors", "path_3d", "time_objective"]
+
+
+def test_paper_is_the_default_experiment_and_yields_to_the_command_line():
+    cfg = _compose()
+    assert cfg.robot.name == "craft4_paper" and cfg.robot.characteristic_length == 0.396
+    other = _compose("robot=craft8_measured")
+    assert other.robot.name == "craft8_measured" and other.robot.characteristic_length is None
+    adam = _compose("ufknn/optimizer=adam")
+    assert adam.ufknn.optimizer._target_ == "torch.optim.Adam" and adam.ufknn.optimizer.lr == 1e-3
+    plain = _compose("~experiment", "robot=craft4")
+    assert plain.robot.characteristic_length is None
