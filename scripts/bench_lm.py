@@ -8,6 +8,7 @@ best (throughput) over repeats, and the load average is written beside it.
 
     .venv/bin/python scripts/bench_lm.py                  # eager only, ~1 min
     .venv/bin/python scripts/bench_lm.py --compile        # adds torch.compile (+ compile time)
+    .venv/bin/python scripts/bench_lm.py --compile --threads 1 2
 """
 
 from __future__ import annotations
@@ -81,6 +82,13 @@ def main() -> None:
     parser.add_argument("--compile", action="store_true", help="also time compile=True")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 100, 1000, 10000])
+    parser.add_argument(
+        "--threads",
+        type=int,
+        nargs="+",
+        default=None,
+        help="torch threads for the batched part (default: torch's default)",
+    )
     parser.add_argument("--out", default=str(ROOT / "outputs" / "bench_lm"))
     args = parser.parse_args()
     out = Path(args.out)
@@ -113,34 +121,40 @@ def main() -> None:
         w.writeheader()
         w.writerows(rows)
 
-    # ---- batched throughput, default threads: spiral waypoint k from waypoint k - 1
-    torch.set_num_threads(default_threads)
+    # ---- batched throughput: spiral waypoint k from waypoint k - 1
     trows = []
     gen = torch.Generator().manual_seed(0)
     solvers = [("lm_eager", lm)] + ([("lm_compiled", compiled)] if compiled else [])
+    problems = []
     for batch in args.batch_sizes:
         k = torch.randint(1, len(gt), (batch,), generator=gen)
-        inputs = (gt.lengths[k], gt.wrenches[k], gt.poses[k - 1], gt.tensions[k - 1])
-        for name, solver in solvers:
-            solver.solve(*inputs)  # warm-up (and, compiled, a possible recompile)
-            best, res = float("inf"), None
-            for _ in range(3):
-                start = time.perf_counter()
-                res = solver.solve(*inputs)
-                best = min(best, time.perf_counter() - start)
-            trows.append(
-                {
-                    "solver": name,
-                    "batch": batch,
-                    "best_s": f"{best:.4g}",
-                    "solves_per_s": round(batch / best),
-                    "max_iterations": int(res.iterations.max()),
-                    "all_converged": bool(res.converged.all()),
-                    "max_pose_error": f"{float((res.pose - gt.poses[k]).abs().max()):.2e}",
-                    "torch_threads": torch.get_num_threads(),
-                    "load_avg_1min": round(os.getloadavg()[0], 2),
-                }
-            )
+        problems.append(
+            (batch, k, (gt.lengths[k], gt.wrenches[k], gt.poses[k - 1], gt.tensions[k - 1]))
+        )
+    for threads in args.threads or [default_threads]:
+        torch.set_num_threads(threads)
+        for batch, k, inputs in problems:
+            for name, solver in solvers:
+                solver.solve(*inputs)  # warm-up (and, compiled, a possible recompile)
+                best, res = float("inf"), None
+                for _ in range(3):
+                    start = time.perf_counter()
+                    res = solver.solve(*inputs)
+                    best = min(best, time.perf_counter() - start)
+                trows.append(
+                    {
+                        "solver": name,
+                        "batch": batch,
+                        "best_s": f"{best:.4g}",
+                        "solves_per_s": round(batch / best),
+                        "us_per_solve": round(best / batch * 1e6, 1),
+                        "max_iterations": int(res.iterations.max()),
+                        "all_converged": bool(res.converged.all()),
+                        "max_pose_error": f"{float((res.pose - gt.poses[k]).abs().max()):.2e}",
+                        "torch_threads": torch.get_num_threads(),
+                        "load_avg_1min": round(os.getloadavg()[0], 2),
+                    }
+                )
     with open(out / "throughput.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(trows[0]))
         w.writeheader()

@@ -84,10 +84,10 @@ class LevenbergMarquardt:
         stopping: a :class:`~cdpr_fk.solvers.stopping.StoppingRule`.
         flags: fill the physical flags of the result (slack, over-tension, stability) when
             :mod:`cdpr_fk.analysis.validity` provides them; ``False`` for raw throughput.
-        compile: run each LM iteration through ``torch.compile`` (inductor, dynamic batch
-            size). Eager torch at B = 1 is bound by ~130 kernel launches per iteration; the
-            compiled iteration is several times faster but the first call compiles for
-            ~30–60 s (cached on disk afterwards). Same results to roundoff.
+        compile: run each LM iteration through ``torch.compile`` (inductor). Eager torch at
+            B = 1 is bound by kernel launches (~170 aten calls per model evaluation, ~75 more
+            per iteration); the compiled iteration is 3–5x faster, but the first call (and the
+            first call at a second batch size) compiles for ~40–60 s. Same results to roundoff.
 
     Example:
         >>> lm = LevenbergMarquardt(robot)                      # doctest: +SKIP
@@ -132,9 +132,10 @@ class LevenbergMarquardt:
         self.flags = bool(flags)
         self.compile = bool(compile)
         if self.compile:
-            # Compiled once per solver; dynamic=True keeps one graph for every batch size.
-            self._begin = torch.compile(self._begin, dynamic=True)
-            self._iterate = torch.compile(self._iterate, dynamic=True)
+            # torch's default shape policy: the first batch size gets a specialised graph
+            # (fastest for B = 1 tracking), a second one a dynamic graph for every size.
+            self._begin = torch.compile(self._begin)
+            self._iterate = torch.compile(self._iterate)
 
     def __repr__(self) -> str:
         return (

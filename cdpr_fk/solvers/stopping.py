@@ -36,12 +36,12 @@ class StoppingRule:
     ``STALLED`` for 4; below it, 4 counts as ``STEP_TOLERANCE`` (no step can reduce a loss that
     is at roundoff). A non-finite residual or Jacobian at the start is ``NOT_FINITE``.
 
-    Default semantics: the step test is what ends a warm-started solve. Newton convergence is
-    quadratic, so when the last accepted step is ``|h| ≈ 5e-9`` (``tol = 1e-10`` and ``|y| ≈ 50``
-    with tensions in newtons) the returned point is ``O(|h|^2)`` from the solution: poses to
-    ~1e-15 m, ``L_hat`` at roundoff (~1e-28). ``residual_tol = 1e-24`` only short-cuts solves
-    that start at roundoff; a residual test at Table 1's ``1e-10`` would stop with length errors of
-    ~1e-6 m, far from the 1e-9 m the solver reaches.
+    Default semantics: both defaults stop at roundoff. Newton convergence is quadratic, so after
+    an accepted step ``|h| <= 5e-9`` (``tol = 1e-10`` with ``|y| ≈ 50``, tensions in newtons) the
+    point is ``O(|h|^2)`` from the solution, and ``L_hat <= 1e-24`` (``|rho| <= 1e-12``) is one
+    iteration short of the floor (~1e-28). On the craft4 spiral warm starts end by the residual
+    test after 4 iterations with pose errors ~6e-14 m. A residual test at Table 1's ``1e-10``
+    instead ends one iteration earlier with 5e-9 m / 2e-8 rad / 7e-6 N errors (measured).
 
     Args:
         step_tol: relative accepted-step tolerance (Table 1: 1e-10).
