@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import time
 from collections.abc import Callable, Sequence
 
@@ -78,7 +79,7 @@ def run_benchmark(
     latency, problems = dict(latency or {}), dict(problems or {})
     batched, ufknn, cuda = dict(batched or {}), dict(ufknn or {}), dict(cuda or {})
     rows: list[BenchRow] = []
-    part_times: dict[str, str] = {}
+    part_times: dict[str, str] = {"load_avg_1m_at_start": _load_average()}
     variants = dict(lm_variants or {"lm": {}})
     if not variants:
         raise ValueError("lm_variants: give at least one variant")
@@ -157,3 +158,10 @@ def run_benchmark(
             )
         part_times[f"time_part_{part}_s"] = f"{time.perf_counter() - start:.1f}"
     return rows + system_rows(part_times)
+
+
+def _load_average() -> str:
+    try:
+        return f"{os.getloadavg()[0]:.2f}"
+    except OSError:
+        return "unknown"

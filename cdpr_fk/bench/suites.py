@@ -356,7 +356,7 @@ def batched_throughput(
         call()  # untimed first call (allocations, CUDA kernels)
         best, result = best_of(call, repeats, dev)
         acc = _accuracy(robot, result, sub)
-        note = f"best of {repeats}"
+        note = f"best of {repeats}; torch threads {torch.get_num_threads()}"
         if acc["other_solutions"]:
             note += f"; {acc['other_solutions']} converged to another equilibrium (> 1 mm)"
         rows.append(

@@ -43,7 +43,7 @@ def machine_info() -> dict[str, str]:
     """Machine and library description of the run, as strings.
 
     Keys: ``cpu``, ``logical_cores``, ``usable_cores`` (CPU affinity), ``torch_threads``,
-    ``torch_interop_threads``, ``load_avg_1m`` (other work on the machine when it was read),
+    ``torch_interop_threads``, ``load_avg_1m_at_end`` (other work on the machine now),
     ``platform``, ``python``, ``torch``, ``numpy``, ``scipy``, ``cdpr_fk``, ``cuda`` (device name
     or ``"not available"``).
     """
@@ -62,7 +62,7 @@ def machine_info() -> dict[str, str]:
         "usable_cores": str(usable),
         "torch_threads": str(torch.get_num_threads()),
         "torch_interop_threads": str(torch.get_num_interop_threads()),
-        "load_avg_1m": load,
+        "load_avg_1m_at_end": load,
         "platform": platform.platform(),
         "python": platform.python_version(),
         "torch": torch.__version__,
