@@ -137,8 +137,11 @@ def latency_b1(
     if set(lms) & {f"scipy-{m}" for m in scipy_methods}:
         raise ValueError(f"lms: names {sorted(lms)} clash with the scipy solvers")
     names = list(solvers)
-    for name in lms:  # first-call costs (allocator, dispatch, compilation) untimed
-        solvers[name](1, path.poses[0], path.tensions[0])
+    first_call = {}
+    for name in lms:  # first-call costs (allocator, dispatch, compilation) kept out of the stats
+        first_call[name], _ = timed(
+            functools.partial(solvers[name], 1, path.poses[0], path.tensions[0])
+        )
 
     times = {s: [[math.nan] * n for _ in range(repeats)] for s in names}
     iters = {s: [0] * n for s in names}
@@ -194,6 +197,7 @@ def latency_b1(
                 max_pos_err_m=max(err[s][1:]),
                 max_loss=max(loss[s][1:]),
                 note=f"median of {repeats} passes per waypoint"
+                + (f"; first call {first_call[s]:.3g} s (untimed)" if s in first_call else "")
                 + (
                     f"; baseline checked vs torch model: {gap:.1e}" if s.startswith("scipy") else ""
                 ),
