@@ -12,12 +12,18 @@ __all__ = ["waypoint_metrics", "orientation_error"]
 
 
 def orientation_error(robot: CableRobot, pose, true_pose) -> torch.Tensor:
-    """Angle of the relative rotation ``R_true^T R`` [rad], shape ``(...)``."""
+    """Angle of the relative rotation ``R_true^T R`` [rad], shape ``(...)``.
+
+    Computed as ``atan2(|axial(rel)|, (tr(rel) - 1) / 2)``, exact down to roundoff (``arccos`` of
+    the trace alone bottoms out near 1e-8 rad).
+    """
     r = robot.rotation(pose)
     rt = robot.rotation(true_pose)
     rel = rt.transpose(-1, -2) @ r
-    cos = ((rel.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0) / 2.0).clamp(-1.0, 1.0)
-    return torch.arccos(cos)
+    skew = rel - rel.transpose(-1, -2)
+    sin = 0.5 * torch.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]], -1).norm(dim=-1)
+    cos = 0.5 * (rel.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0)
+    return torch.atan2(sin, cos)
 
 
 def waypoint_metrics(
