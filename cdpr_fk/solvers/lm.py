@@ -27,6 +27,7 @@ from collections.abc import Sequence
 
 import torch
 
+from ..data.paths import least_squares_tensions
 from ..loops.callbacks import CallbackList, WaypointRecord
 from ..model import CableRobot
 from .damping import LAMBDA_MAX, DampingStrategy, NielsenDamping
@@ -195,8 +196,6 @@ class LevenbergMarquardt:
         """Initial ``y = (s, t)`` (B, 6 + m): given pose or the cold start, given or LS tensions."""
         pose = cold_start_pose(self.robot, lhat) if init_pose is None else init_pose
         if init_tensions is None:
-            from ..data.paths import least_squares_tensions
-
             tensions = least_squares_tensions(self.robot, pose, wrench)
         else:
             tensions = init_tensions
