@@ -21,11 +21,11 @@ import time
 from pathlib import Path
 
 import torch
+from cdpr_bench.scipy_baseline import NumpyResidual, scipy_solve
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from cdpr_fk import LevenbergMarquardt
-from cdpr_fk.bench.scipy_baseline import NumpyResidual, scipy_solve
 from cdpr_fk.data import fixed_tension_ground_truth, spiral
 
 ROOT = Path(__file__).resolve().parents[1]

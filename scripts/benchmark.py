@@ -1,7 +1,7 @@
 """Benchmark: the project's LM and UFKNN beside scipy least_squares (issue 7).
 
 Compose ``conf/benchmark.yaml``, build the robot, the path and the solvers, run
-:func:`cdpr_fk.bench.run_benchmark`, write ``benchmark.csv`` / ``benchmark.md`` to the run dir and
+:func:`cdpr_bench.run_benchmark`, write ``benchmark.csv`` / ``benchmark.md`` to the run dir and
 print the table. See the config for the parts and a tiny configuration.
 """
 
@@ -12,12 +12,11 @@ from pathlib import Path
 
 import hydra
 import torch
+from cdpr_bench import run_benchmark, to_markdown, write_report
 from hydra import compose
 from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
-
-from cdpr_fk.bench import run_benchmark, to_markdown, write_report
 
 log = logging.getLogger("benchmark")
 

@@ -15,15 +15,20 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from cdpr_fk import CableRobot, ElasticCable, RigidCable
-from cdpr_fk.bench import COLUMNS, BenchRow, run_benchmark, to_markdown, write_report
-from cdpr_fk.bench.scipy_baseline import (
+
+# The benchmark harness (and its numpy/scipy baseline) lives beside scripts/benchmark.py, outside
+# the package: no solver can import it.
+sys.path.insert(0, str(ROOT / "scripts"))
+from cdpr_bench import COLUMNS, BenchRow, run_benchmark, to_markdown, write_report
+from cdpr_bench.scipy_baseline import (
     NumpyResidual,
     _rotation_and_derivatives,
     check_against_model,
     scipy_solve,
 )
-from cdpr_fk.bench.suites import BASELINE_AGREEMENT, random_feasible_problems
-from cdpr_fk.bench.timing import latency_summary, torch_threads
+from cdpr_bench.suites import BASELINE_AGREEMENT, random_feasible_problems
+from cdpr_bench.timing import latency_summary, torch_threads
+
 from cdpr_fk.data import fixed_tension_ground_truth, frame_centre, spiral
 from cdpr_fk.model.rotation import rotation_matrix
 

@@ -9,8 +9,9 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-from ..data.paths import GroundTruthPath
-from ..model import CableRobot
+from cdpr_fk.data.paths import GroundTruthPath
+from cdpr_fk.model import CableRobot
+
 from .suites import (
     batched_throughput,
     cuda_throughput,
@@ -62,16 +63,16 @@ def run_benchmark(
         lm_variants: LM variants timed in part 1, ``{name: make_lm overrides}`` (default
             ``{"lm": {}}``); parts 2 and 5 use ``batched["lm_variant"]`` (default the first).
         b1_threads: torch threads for the ``B = 1`` parts (1 and 3); ``None`` leaves them.
-        latency: keyword arguments of :func:`~cdpr_fk.bench.suites.latency_b1` (``repeats``,
+        latency: keyword arguments of :func:`~cdpr_bench.suites.latency_b1` (``repeats``,
             ``scipy_methods``).
-        problems: keyword arguments of :func:`~cdpr_fk.bench.suites.random_feasible_problems`.
+        problems: keyword arguments of :func:`~cdpr_bench.suites.random_feasible_problems`.
         batched: ``batch_sizes``, ``repeats``, ``scipy_batch_sizes``, ``lm_variant``.
         ufknn: ``optimizers``, ``thresholds``, ``max_steps`` (per threshold, ``None`` entries
             keep the tracker's cap).
         cuda: ``dtypes``, ``batch_sizes``, ``repeats``.
 
     Returns:
-        All rows, ready for :func:`~cdpr_fk.bench.table.write_report`.
+        All rows, ready for :func:`~cdpr_bench.table.write_report`.
     """
     unknown = set(parts) - set(PARTS)
     if unknown:

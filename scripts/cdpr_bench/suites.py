@@ -1,6 +1,6 @@
 """The benchmark's parts: latency at B = 1, batched throughput, UFKNN tracking, GPU, system.
 
-Every part returns :class:`~cdpr_fk.bench.table.BenchRow` rows. Solvers come in as objects
+Every part returns :class:`~cdpr_bench.table.BenchRow` rows. Solvers come in as objects
 (the LM: ``solve(lengths, wrench, init_pose, init_tensions) -> FKResult`` and the tracker protocol
 ``track(...) -> PathResult``) or as factories, never as configs.
 """
@@ -15,9 +15,10 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-from ..data.paths import GroundTruthPath, frame_centre, least_squares_tensions
-from ..model import CableRobot
-from ..solvers.result import FKResult
+from cdpr_fk.data.paths import GroundTruthPath, frame_centre, least_squares_tensions
+from cdpr_fk.model import CableRobot
+from cdpr_fk.solvers.result import FKResult
+
 from .scipy_baseline import NumpyResidual, check_against_model, scipy_solve
 from .system import machine_info, peak_rss_mib
 from .table import BenchRow

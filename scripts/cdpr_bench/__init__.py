@@ -1,7 +1,7 @@
 """Benchmark harness (``scripts/benchmark.py``): timing, machine facts, the table, the parts.
 
-Library code for measuring the solvers, not used by them. :mod:`cdpr_fk.bench.scipy_baseline`
-re-states the residual in numpy only to time what a scipy user would write; it is checked
+It lives beside the script, outside the package, so no solver can import it.
+:mod:`cdpr_bench.scipy_baseline` re-states the residual in numpy only to time what a scipy user would write; it is checked
 against the torch model before every benchmark run.
 """
 

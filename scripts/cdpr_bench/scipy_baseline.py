@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..model import CableRobot, ElasticCable, RigidCable
+from cdpr_fk.model import CableRobot, ElasticCable, RigidCable
 
 __all__ = ["NumpyResidual", "ScipySolve", "check_against_model", "scipy_solve"]
 
