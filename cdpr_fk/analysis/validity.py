@@ -147,15 +147,15 @@ def stiffness_matrix(
         dt_ds = -j_ls / j_lt[..., None]
         dt_ds = torch.where(taut[..., None], dt_ds, torch.zeros_like(dt_ds))
         k_full = k_fixed + wmat @ dt_ds
-    e = _angular_velocity_map(s[..., 3:])
-    batch = k_full.shape[:-2]
-    left = torch.zeros(batch + (6, 6), dtype=s.dtype, device=s.device)
-    left[..., :3, :3] = torch.eye(3, dtype=s.dtype, device=s.device)
-    left[..., 3:, 3:] = e.transpose(-1, -2).expand(batch + (3, 3))
+    e_t = _angular_velocity_map(s[..., 3:]).transpose(-1, -2)
     d = torch.tensor([1.0, 1.0, 1.0, 1.0 / r, 1.0 / r, 1.0 / r], dtype=s.dtype, device=s.device)
-    # D G^T diag(1, r) K_h D = blockdiag(I, E^T) K_h D (the homogenized rows carry the 1/r)
-    k_fixed_s = (left @ k_fixed) * d
-    k_full_s = k_fixed_s if rigid else (left @ k_full) * d
+
+    def congruence(k):
+        # D G^T diag(1, r) K_h D = blockdiag(I, E^T) K_h D (the homogenized rows carry the 1/r)
+        return torch.cat([k[..., :3, :], e_t @ k[..., 3:, :]], dim=-2) * d
+
+    k_fixed_s = congruence(k_fixed)
+    k_full_s = k_fixed_s if rigid else congruence(k_full)
     a = None
     if rigid:
         grad_l = -r * j_ls  # d xi / d l = 1 for a rigid cable
@@ -252,30 +252,36 @@ def physical_flags(
     slack = (t < t_min).any(-1) | ~t_ok
     over = (t > t_max).any(-1) | ~t_ok
 
-    # Evaluate the stiffness on sanitized rows (a benign pose for non-finite ones, masked after).
-    safe_pose = torch.zeros(6, dtype=s.dtype, device=s.device)
-    safe_pose[:3] = robot.exit_points.mean(0) - torch.tensor(
-        [0.0, 0.0, 1.0], dtype=s.dtype, device=s.device
-    )
-    s_e = torch.where(ok[..., None], s, safe_pose)
-    t_e = torch.where(ok[..., None], t, torch.ones_like(t))
-    l_e = torch.where(ok[..., None], lhat, torch.ones_like(lhat))
-    w_e = None if w is None else torch.where(ok[..., None], w, torch.zeros_like(w))
-    k_fixed, k_full, a = stiffness_matrix(robot, s_e, t_e, l_e, w_e)
+    t_in = t
+    all_ok = bool(ok.all())
+    if not all_ok:
+        # Evaluate on sanitized rows (a benign pose for the non-finite ones, masked after).
+        safe_pose = torch.zeros(6, dtype=s.dtype, device=s.device)
+        safe_pose[:3] = robot.exit_points.mean(0)
+        safe_pose[2] -= 1.0
+        s = torch.where(ok[..., None], s, safe_pose)
+        t = torch.where(ok[..., None], t, torch.ones_like(t))
+        lhat = torch.where(ok[..., None], lhat, torch.ones_like(lhat))
+        w = None if w is None else torch.where(ok[..., None], w, torch.zeros_like(w))
+    k_fixed, k_full, a = stiffness_matrix(robot, s, t, lhat, w)
     finite_k = torch.isfinite(k_full).all(-1).all(-1) & torch.isfinite(k_fixed).all(-1).all(-1)
     ok = ok & finite_k
+    all_ok = all_ok and bool(finite_k.all())
     eye = torch.eye(6, dtype=s.dtype, device=s.device)
-    k_full = torch.where(ok[..., None, None], _sym(k_full), eye)
-    eig = torch.linalg.eigvalsh(k_full)
+
+    def clean(k):
+        return _sym(k) if all_ok else torch.where(ok[..., None, None], _sym(k), eye)
+
+    eig = torch.linalg.eigvalsh(clean(k_full))
     scale = eig.abs().amax(-1).clamp_min(robot.weight / robot.characteristic_length)
     if a is None:
         min_eig = eig[..., 0]
     else:
-        k_fixed = torch.where(ok[..., None, None], _sym(k_fixed), eye)
-        a = torch.where(ok[..., None, None], a, torch.zeros_like(a))
-        min_eig = _reduced_min_eigenvalue(k_fixed, a)
+        if not all_ok:
+            a = torch.where(ok[..., None, None], a, torch.zeros_like(a))
+        min_eig = _reduced_min_eigenvalue(clean(k_fixed), a)
     tol = rtol * scale
-    pulls = (t >= -tension_atol * robot.weight).all(-1)
+    pulls = (t_in >= -tension_atol * robot.weight).all(-1)
     stable = ok & pulls & (min_eig > tol)
     nan = torch.full_like(min_eig, float("nan"))
     return PhysicalFlags(
@@ -284,7 +290,7 @@ def physical_flags(
         stable=stable,
         min_eigenvalue=torch.where(ok, min_eig, nan),
         tolerance=tol,
-        taut=t > 0,
+        taut=t_in > 0,
     )
 
 
