@@ -9,6 +9,8 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
+from cdpr_fk.loops import Callback
+
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 ROBOT_CONFIGS = sorted(p.stem for p in (CONF / "robot").glob("*.yaml"))
@@ -37,3 +39,25 @@ def craft8():
 @pytest.fixture
 def gen():
     return torch.Generator().manual_seed(1234)
+
+
+class Recorder(Callback):
+    """Records every loop hook call as a tuple, in order (shared by the solver tests)."""
+
+    def __init__(self):
+        self.events = []
+
+    def on_fit_start(self, loop, solver, num_waypoints):
+        self.events.append(("fit_start", solver, num_waypoints))
+
+    def on_waypoint_start(self, loop, solver, index):
+        self.events.append(("waypoint_start", index))
+
+    def on_step_end(self, loop, solver, index, step, loss):
+        self.events.append(("step", index, step, loss))
+
+    def on_waypoint_end(self, loop, record):
+        self.events.append(("waypoint_end", record.index, record))
+
+    def on_fit_end(self, loop, result):
+        self.events.append(("fit_end", result))

@@ -8,14 +8,13 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import CONF, load_robot
+from conftest import CONF, Recorder, load_robot
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from cdpr_fk import CableRobot, ElasticCable, FKResult, LevenbergMarquardt, RigidCable, Status
 from cdpr_fk.analysis.metrics import orientation_error
 from cdpr_fk.data import fixed_tension_ground_truth, frame_centre, least_squares_tensions, spiral
-from cdpr_fk.loops.callbacks import Callback
 from cdpr_fk.solvers import FactorDamping, NielsenDamping, StoppingRule
 
 D = torch.float64
@@ -286,26 +285,6 @@ def test_status_values(craft4, spiral_gt):
 
 
 # ---------------------------------------------------------------------------- tracker
-class Recorder(Callback):
-    def __init__(self):
-        self.events = []
-
-    def on_fit_start(self, loop, solver, num_waypoints):
-        self.events.append(("fit_start", solver, num_waypoints))
-
-    def on_waypoint_start(self, loop, solver, index):
-        self.events.append(("waypoint_start", index))
-
-    def on_step_end(self, loop, solver, index, step, loss):
-        self.events.append(("step", index, step, loss))
-
-    def on_waypoint_end(self, loop, record):
-        self.events.append(("waypoint_end", record.index, record.iterations, record.loss))
-
-    def on_fit_end(self, loop, result):
-        self.events.append(("fit_end", len(result)))
-
-
 def test_track_callbacks_fire_in_order(craft4, spiral_gt):
     gt = spiral_gt[:4]
     rec = Recorder()
@@ -313,7 +292,7 @@ def test_track_callbacks_fire_in_order(craft4, spiral_gt):
         gt.lengths, gt.wrenches, gt.poses[0] + 0.01, None, callbacks=[rec]
     )
     ev = rec.events
-    assert ev[0] == ("fit_start", "lm", 4) and ev[-1] == ("fit_end", 4)
+    assert ev[0] == ("fit_start", "lm", 4) and ev[-1] == ("fit_end", path)
     pos = 1
     for k in range(4):
         assert ev[pos] == ("waypoint_start", k)
@@ -322,8 +301,8 @@ def test_track_callbacks_fire_in_order(craft4, spiral_gt):
         assert [e[:3] for e in steps] == [("step", k, j) for j in range(1, n + 1)]
         assert [e[3] for e in steps] == path.extra["loss_history"][k]
         end = ev[pos + 1 + n]
-        assert end[:3] == ("waypoint_end", k, n)
-        assert end[3] == pytest.approx(float(path.result.loss[k]), rel=0, abs=0)
+        assert end[:2] == ("waypoint_end", k) and end[2].iterations == n
+        assert end[2].loss == pytest.approx(float(path.result.loss[k]), rel=0, abs=0)
         pos += n + 2
     assert pos == len(ev) - 1
     assert path.time_s.shape == (4,) and bool((path.time_s > 0).all())

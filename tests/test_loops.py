@@ -6,7 +6,7 @@ import functools
 
 import pytest
 import torch
-from conftest import CONF, load_robot
+from conftest import CONF, Recorder, load_robot
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
@@ -27,29 +27,6 @@ def robot():
 @pytest.fixture(scope="module")
 def path(robot):
     return fixed_tension_ground_truth(robot, spiral())[:5]
-
-
-class Recorder(Callback):
-    """Records every hook call as a tuple."""
-
-    def __init__(self):
-        self.events = []
-        self.params_at_start = []
-
-    def on_fit_start(self, loop, solver, num_waypoints):
-        self.events.append(("fit_start", solver, num_waypoints))
-
-    def on_waypoint_start(self, loop, solver, index):
-        self.events.append(("waypoint_start", index))
-
-    def on_step_end(self, loop, solver, index, step, loss):
-        self.events.append(("step", index, step, loss))
-
-    def on_waypoint_end(self, loop, record):
-        self.events.append(("waypoint_end", record.index, record))
-
-    def on_fit_end(self, loop, result):
-        self.events.append(("fit_end", result))
 
 
 def _track(robot, path, callbacks=(), **kwargs):
