@@ -18,7 +18,7 @@ from collections.abc import Sequence
 import torch
 
 from .cables import CableModel, RigidCable
-from .rotation import rotation_and_derivatives, rotation_matrix
+from .rotation import rotation_matrix
 
 __all__ = ["CableRobot"]
 
@@ -371,73 +371,211 @@ class CableRobot:
         """``(rho, d rho / d y)`` in one pass: shapes ``(..., m + 6)`` and ``(..., m + 6, m + 6)``."""
         return self._evaluate(pose, tensions, lengths, wrench, mu, jacobian=True)
 
-    def _evaluate(self, pose, tensions, lengths, wrench, mu, jacobian: bool):
+    def _constants(self, gravity: bool) -> tuple[torch.Tensor, ...]:
+        """Constants of :meth:`_evaluate`, built once per robot (and per ``gravity``).
+
+        * ``C`` (108, K): every pose derivative of the per-cable quantities (the cable vector
+          ``L_i`` and the moment ``R b_i x L_i``) is multilinear in the per-angle vectors
+          ``(1, cos, sin)`` and affine in the position, so all of them are ``F(s) @ C`` with
+          ``F`` the 108 products of those (:func:`_features`). ``C`` is exact: the homogeneous
+          form of the model (:func:`_multilinear_blocks`) evaluated on the 108 basis inputs.
+          ``gravity=True`` appends the derivatives of the gravity wrench of a centre of mass
+          off P as a pseudo-cable of weight 1.
+        * the index and sign pattern of ``R = Rz Ry Rx`` in the 27 angle monomials (each entry
+          is a sum of at most two of them; an element-wise sum, so batch-invariant);
+        * the gravity force ``(0, 0, -m_E g)``.
+        """
+        cache = self.__dict__.setdefault("_constants_cache", {})
+        if gravity not in cache:
+            kw = {"dtype": torch.float64}
+            eye, eye4 = torch.eye(3, **kw), torch.eye(4, **kw)
+            idx = torch.cartesian_prod(*(torch.arange(k) for k in (3, 3, 3, 4)))
+            blocks = _multilinear_blocks(
+                eye[idx[:, 0]],
+                eye[idx[:, 1]],
+                eye[idx[:, 2]],
+                eye4[idx[:, 3]],
+                self.exit_points.to("cpu", torch.float64),
+                self.anchor_points.to("cpu", torch.float64),
+                self.com.to("cpu", torch.float64) if gravity else None,
+                self.weight,
+                self._r,
+            )
+            coef = blocks.flatten(1)
+            # R in the monomials: the coefficients of the constant-position features.
+            rot = _multilinear_rotation(eye[idx[:, 0]], eye[idx[:, 1]], eye[idx[:, 2]])
+            rot = rot.flatten(1)[idx[:, 3] == 0]  # (27, 9)
+            nz = rot != 0
+            if int(nz.sum(0).max()) > 2:
+                raise AssertionError("rotation entries are sums of at most two monomials")
+            order = torch.sort(nz.to(torch.int8), dim=0, descending=True, stable=True).indices
+            pick = order[:2]  # (2, 9) monomial indices, the second may be a zero coefficient
+            sign = torch.gather(rot, 0, pick)
+            force = torch.tensor([0.0, 0.0, -self.weight], **kw)
+            cache[gravity] = tuple(
+                x.to(device=self.device, dtype=dt).contiguous()
+                for x, dt in (
+                    (coef, self.dtype),
+                    (pick.flatten(), torch.int64),
+                    (sign, self.dtype),
+                    (force, self.dtype),
+                )
+            )
+        return cache[gravity]
+
+    def _evaluate(self, pose, tensions, lengths, wrench, mu, jacobian: bool, augmented=False):
+        """Residuals (eq. 10) and, when asked, their Jacobian, in few large kernels.
+
+        Latency at B = 1 is the number of kernels (``SOLVER_NOTES.md``). The residuals are
+        computed element-wise from ``R`` (batch-invariant to the last bit); every pose
+        derivative of the cable vectors and moments comes out of one matrix product
+        ``F(s) @ C`` (:meth:`_constants`) and their tension-weighted sum out of one batched
+        product. ``augmented=True`` returns the ``(..., n, n + 1)`` matrix ``[J | rho]``
+        (its Gram matrix holds ``J^T J``, ``J^T rho`` and ``|rho|^2``).
+        """
         s = self._pose(pose)
         t = self._per_cable(tensions, "tensions")
         lhat = self._per_cable(lengths, "lengths")
         m, r = self.num_cables, self._r
-        batch = torch.broadcast_shapes(s.shape[:-1], t.shape[:-1], lhat.shape[:-1])
         if wrench is not None:
             w = self._wrench(wrench)
-            batch = torch.broadcast_shapes(batch, w.shape[:-1])
-
-        rots = rotation_and_derivatives(s[..., 3:])  # (..., 4, 3, 3)
-        # R b_i and (dR/dangle_j) b_i for every cable: (..., 4, m, 3)
-        rb_all = self.anchor_points @ rots.transpose(-1, -2)
-        rb = rb_all[..., 0, :, :]
+        gravity = wrench is None and not self._com_is_p
+        coef, pick, sign, f_ext = self._constants(gravity)
+        mono, feats = _features(s)
+        rot = (mono.index_select(-1, pick).unflatten(-1, (2, 9)) * sign).sum(-2)
+        rot = rot.unflatten(-1, (3, 3))  # R (..., 3, 3)
+        rb = self.anchor_points @ rot.transpose(-1, -2)  # R b_i (..., m, 3)
         vec = s[..., None, :3] + rb - self.exit_points  # L_i (..., m, 3)
         length = torch.linalg.vector_norm(vec, dim=-1)  # l_i (..., m)
         u = vec / length[..., None]
         xi = self.cable.unstrained(length, t)
-        moment = torch.linalg.cross(rb, u, dim=-1)  # R b_i x u_i (..., m, 3)
-        force_sum = (t[..., None] * u).sum(-2)  # (..., 3)
-        moment_sum = (t[..., None] * moment).sum(-2)
+        # Columns of W (eq. 5) as rows, [u_i ; (R b_i x u_i) / r] (..., m, 6)
+        wcols = torch.cat([u, torch.linalg.cross(rb, u, dim=-1) / r], dim=-1)
         cw = math.sqrt(mu) / self.weight
-        if wrench is None:
-            f_ext = torch.zeros(3, dtype=s.dtype, device=s.device)
-            f_ext[2] = -self.weight
-            if self._com_is_p:
-                tau_ext = torch.zeros(3, dtype=s.dtype, device=s.device)
-            else:
-                rc_all = rots @ self.com  # (..., 4, 3): R c and dR_j c
-                tau_ext = torch.linalg.cross(rc_all[..., 0, :], f_ext.expand_as(rc_all[..., 0, :]))
+        wt = (t[..., None] * wcols).sum(-2)  # W t (..., 6)
+        if wrench is not None:
+            w_h = self._homogenized(w)
+        elif self._com_is_p:
+            w_h = self._homogenized(torch.cat([f_ext, torch.zeros_like(f_ext)]))
         else:
-            f_ext, tau_ext = w[..., :3], w[..., 3:]
-        rho_len = (lhat - xi) / r
-        rho_f = cw * (force_sum - f_ext)
-        rho_tau = (cw / r) * (moment_sum - tau_ext)
-        rho = torch.cat(
-            [
-                rho_len.expand(batch + (m,)),
-                rho_f.expand(batch + (3,)),
-                rho_tau.expand(batch + (3,)),
-            ],
-            dim=-1,
-        )
+            rc = rot @ self.com
+            w_h = torch.cat(
+                [f_ext.expand_as(rc), torch.linalg.cross(rc, f_ext.expand_as(rc)) / r], -1
+            )
+        rho_w = cw * (wt - w_h)
+        batch = torch.broadcast_shapes(rho_w.shape[:-1], xi.shape[:-1], lhat.shape[:-1])
+        rho_len = _expand((lhat - xi) / r, batch + (m,))
+        rho_w = _expand(rho_w, batch + (6,))
         if not jacobian:
-            return rho, None
+            return torch.cat([rho_len, rho_w], dim=-1), None
 
-        # d L_i / d q: translation part is the identity, rotation part is dR_j b_i.
-        drb = rb_all[..., 1:, :, :].movedim(-3, -1)  # (..., m, 3, 3): [i, xyz, angle j]
-        eye = torch.eye(3, dtype=s.dtype, device=s.device).expand(drb.shape)
-        g = torch.cat([eye, drb], dim=-1)  # (..., m, 3, 6)
-        dl = (u[..., :, None] * g).sum(-2)  # dl_i/dq (..., m, 6)
-        du = (g - u[..., :, None] * dl[..., None, :]) / length[..., None, None]  # (..., m, 3, 6)
-        drb6 = torch.cat([torch.zeros_like(drb), drb], dim=-1)  # d(R b_i)/dq (..., m, 3, 6)
-        dmoment = torch.linalg.cross(drb6, u[..., None].expand_as(du), dim=-2) + torch.linalg.cross(
-            rb[..., None].expand_as(du), du, dim=-2
-        )
-        tw = t[..., :, None, None]
-        dforce = (tw * du).sum(-3)  # (..., 3, 6)
-        dmom = (tw * dmoment).sum(-3)
-        if wrench is None and not self._com_is_p:
-            drc = rc_all[..., 1:, :]  # (..., 3 angles, 3)
-            dtau_ext = torch.linalg.cross(drc, f_ext.expand_as(drc), dim=-1).transpose(-1, -2)
-            dmom = dmom - torch.cat([torch.zeros_like(dtau_ext), dtau_ext], dim=-1)
+        dv = (feats @ coef).unflatten(-1, (-1, 36))  # dV_i/dq (..., m (+1), 36), V = l wcol
+        k = t / length
+        kp = torch.nn.functional.pad(k, (0, 1), value=1.0) if gravity else k
+        # d(W t)/dq = sum_i k_i dV_i/dq - wcol_i (k_i dl_i/dq)^T, k_i = t_i / l_i
+        dl = (u[..., None, :] @ dv[..., :m, :18].unflatten(-1, (3, 6)))[..., 0, :]
+        dwt = (kp[..., None, :] @ dv)[..., 0, :].unflatten(-1, (6, 6))
+        dwt = dwt - wcols.transpose(-1, -2) @ (k[..., None] * dl)
         dxi_dl, dxi_dt = self.cable.derivatives(length, t)
-        top = torch.cat([(-dxi_dl / r)[..., None] * dl, torch.diag_embed(-dxi_dt / r)], dim=-1)
-        wmat = torch.cat([u, moment / r], dim=-1).transpose(-1, -2)  # (..., 6, m)
-        bottom = cw * torch.cat([torch.cat([dforce, dmom / r], dim=-2), wmat], dim=-1)
         n = m + 6
-        jac = torch.cat([top.expand(batch + (m, n)), bottom.expand(batch + (6, n))], dim=-2)
-        return rho, jac
+        top = [
+            _expand((-dxi_dl / r)[..., None] * dl, batch + (m, 6)),
+            _expand(torch.diag_embed(-dxi_dt / r), batch + (m, m)),
+        ]
+        bottom = [
+            _expand(cw * dwt, batch + (6, 6)),
+            _expand(cw * wcols.transpose(-1, -2), batch + (6, m)),
+        ]
+        if augmented:
+            top.append(rho_len[..., None])
+            bottom.append(rho_w[..., None])
+        out = torch.cat([torch.cat(top, dim=-1), torch.cat(bottom, dim=-1)], dim=-2)
+        if augmented:
+            return out
+        return torch.cat([rho_len, rho_w], dim=-1), out[..., :n]
+
+    def _homogenized(self, w: torch.Tensor) -> torch.Tensor:
+        scale = self.__dict__.get("_homog_scale")
+        if scale is None or scale.dtype != w.dtype:
+            scale = torch.tensor([1.0] * 3 + [1.0 / self._r] * 3, dtype=w.dtype, device=w.device)
+            self.__dict__["_homog_scale"] = scale
+        return w * scale
+
+
+def _expand(x: torch.Tensor, shape) -> torch.Tensor:
+    return x if x.shape == shape else x.expand(shape)
+
+
+def _features(s: torch.Tensor) -> torch.Tensor:
+    """Angle monomials (..., 27) ``v_phi[a] v_theta[b] v_psi[c]``, ``v = (1, cos, sin)`` of each
+    angle, and the features ``F(s)`` (..., 108): those times ``w[d]``, ``w = (1, x, y, z)``."""
+    ang = s[..., 3:]
+    v = torch.nn.functional.pad(
+        torch.stack([torch.cos(ang), torch.sin(ang)], -1), (1, 0), value=1.0
+    )
+    w = torch.nn.functional.pad(s[..., :3], (1, 0), value=1.0)
+    f = (v[..., 0, :, None] * v[..., 1, None, :]).flatten(-2)
+    f = (f[..., :, None] * v[..., 2, None, :]).flatten(-2)
+    return f, (f[..., :, None] * w[..., None, :]).flatten(-2)
+
+
+def _multilinear_blocks(vx, vy, vz, w, a, b, com, weight, r):
+    """Homogeneous (degree one in each of ``vx, vy, vz, w``) form of the per-cable quantities.
+
+    With ``v = (1, cos, sin)`` of each angle and ``w = (1, p)`` it is the model itself:
+    per cable ``[V_i, dV_i/dq]`` (42 values), ``V_i = [L_i ; (R b_i x L_i) / r]`` with
+    ``L_i = p + R b_i - a_i`` (eq. 6, 5) and ``dV_i/dq`` (6 x 6, row-major, columns
+    ``(x, y, z, phi, theta, psi)``); with ``com`` a last block ``-[w_e, dw_e/dq]`` of the
+    homogenized gravity wrench ``w_e = (f, (R c x f) / r)``, ``f = (0, 0, -m_E g)``.
+    Inputs ``(N, 3)`` x3, ``(N, 4)``; output ``(N, m (+1), 42)``.
+    """
+    rots = _multilinear_rotation(vx, vy, vz, derivatives=True)
+    one = (vx[:, 0] * vy[:, 0] * vz[:, 0])[:, None, None]  # the constant monomial
+    w0, pp = w[:, 0, None, None], w[:, None, 1:]
+    rb_all = b @ rots.transpose(-1, -2)  # (N, 4, m, 3)
+    rb, drb = rb_all[:, 0], rb_all[:, 1:]  # (N, m, 3), (N, 3 angles, m, 3)
+    m = a.shape[0]
+    vec = w0 * rb + one * pp - one * w0 * a
+    mom = torch.linalg.cross(rb, pp.expand_as(rb), dim=-1) - w0 * torch.linalg.cross(
+        rb, a.expand_as(rb), dim=-1
+    )
+    eye = torch.eye(3, dtype=torch.float64)
+    dvec_dp = (one * w0)[..., None] * eye.expand(len(w), m, 3, 3)  # [i, xyz, p_j]
+    dvec_da = (w0[..., None] * drb).permute(0, 2, 3, 1)  # [i, xyz, angle j]
+    dmom_dp = w0[..., None] * torch.linalg.cross(
+        rb[:, :, None, :].expand(-1, -1, 3, -1), eye.expand(len(w), m, 3, 3), dim=-1
+    ).transpose(-1, -2)  # [i, xyz, p_j]: rb x e_j
+    lever = pp - w0 * a  # p - a_i, (N, m, 3)
+    dmom_da = torch.linalg.cross(drb, lever[:, None].expand_as(drb), dim=-1).permute(0, 2, 3, 1)
+    dv = torch.cat(
+        [torch.cat([dvec_dp, dvec_da], -1), torch.cat([dmom_dp, dmom_da], -1) / r], -2
+    )  # (N, m, 6, 6)
+    del vec, mom  # the values themselves are computed element-wise in _evaluate
+    blocks = dv.flatten(-2)  # (N, m, 36)
+    if com is None:
+        return blocks
+    f = torch.tensor([0.0, 0.0, -weight], dtype=torch.float64)
+    rc_all = rots @ com  # (N, 4, 3)
+    tau = torch.linalg.cross(rc_all, f.expand_as(rc_all), dim=-1)  # (N, 4, 3)
+    ext = torch.zeros(len(w), 6, 6, dtype=torch.float64)
+    ext[:, 3:, 3:] = w0 * tau[:, 1:].transpose(-1, -2) / r
+    return torch.cat([blocks, -ext.flatten(1)[:, None]], 1)
+
+
+def _multilinear_rotation(vx, vy, vz, derivatives: bool = False):
+    """``R = Rz Ry Rx`` (N, 3, 3) in homogeneous form, ``v = (1, cos, sin)`` of each angle
+    (paper §4.2); with ``derivatives`` (N, 4, 3, 3): ``[R, dR/dphi, dR/dtheta, dR/dpsi]``."""
+    from .rotation import _P0, _P1, _P2
+
+    p0, p1, p2 = (torch.tensor(p, dtype=torch.float64) for p in (_P0, _P1, _P2))
+
+    def elem(v, axis):
+        e = v[:, 0, None, None] * p0[axis] + v[:, 1, None, None] * p1[axis]
+        e = e + v[:, 2, None, None] * p2[axis]
+        de = v[:, 1, None, None] * p2[axis] - v[:, 2, None, None] * p1[axis]
+        return e, de
+
+    (ex, dex), (ey, dey), (ez, dez) = elem(vx, 0), elem(vy, 1), elem(vz, 2)
+    if not derivatives:
+        return ez @ ey @ ex
+    return torch.stack([ez @ ey @ ex, ez @ ey @ dex, ez @ dey @ ex, dez @ ey @ ex], 1)
