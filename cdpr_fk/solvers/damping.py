@@ -83,7 +83,7 @@ class NielsenDamping(DampingStrategy):
         # MNT 2004 eq. 2.21 (Nielsen 1999): smooth decrease on success, doubling growth on failure.
         shrink = torch.clamp(1.0 - (2.0 * gain - 1.0) ** 3, min=1.0 / 3.0)
         lam_new = torch.where(accepted, lam * shrink, lam * nu)
-        nu_new = torch.where(accepted, torch.full_like(nu, 2.0), 2.0 * nu)
+        nu_new = torch.where(accepted, 2.0, 2.0 * nu)
         return lam_new.clamp(LAMBDA_MIN, LAMBDA_MAX), nu_new
 
 

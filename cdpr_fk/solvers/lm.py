@@ -372,19 +372,19 @@ class LevenbergMarquardt:
         # Cholesky factorisation (info != 0) makes the trial a rejected one, so the damping
         # strategy raises lambda for that row and the next iteration retries with more damping.
         lam_d = lam[:, None] * self.damping.scaling(jtj)
-        eye = torch.eye(jtj.shape[-1], dtype=jtj.dtype, device=jtj.device)
-        chol, info = torch.linalg.cholesky_ex(jtj + lam_d[..., None] * eye)
-        h = torch.cholesky_solve(-grad[..., None], chol)[..., 0]
-        y_new = y + h
+        chol, info = torch.linalg.cholesky_ex(jtj + torch.diag_embed(lam_d))
+        step = torch.cholesky_solve(grad[..., None], chol)[..., 0]  # the step is h = -step
+        y_new = y - step
         rho_new, jac_new = self._evaluate(y_new, lhat, wrench)
         loss_new = (rho_new * rho_new).sum(-1)
+        decrease = loss - loss_new
         # Gain ratio (MNT 2004 eq. 2.18) for L_hat = |rho|^2: the predicted decrease is
         # L(0) - L(h) = h^T (lambda D h - g). NaN / inf trials give gain <= 0 or NaN: rejected.
-        predicted = (h * (lam_d * h - grad)).sum(-1)
-        gain = (loss - loss_new) / predicted
+        predicted = (step * (lam_d * step + grad)).sum(-1)
+        gain = decrease / predicted
         accepted = (info == 0) & (predicted > 0) & (gain > 0)
         lam, nu = self.damping.update(lam, nu, accepted, gain)
-        plateau = accepted & (loss - loss_new <= self.stopping.loss_rtol * loss)
+        plateau = accepted & (decrease <= self.stopping.loss_rtol * loss)
         jt_new = jac_new.transpose(-1, -2)
         acc = accepted[:, None]
         y = torch.where(acc, y_new, y)
@@ -393,7 +393,7 @@ class LevenbergMarquardt:
         grad = torch.where(acc, (jt_new @ rho_new[..., None])[..., 0], grad)
         # Step test on accepted steps only: |h| <= tol (|y| + tol) (MNT 2004 eq. 3.2b).
         tol = self.stopping.step_tol
-        small = torch.linalg.vector_norm(h, dim=-1) <= tol * (
+        small = torch.linalg.vector_norm(step, dim=-1) <= tol * (
             torch.linalg.vector_norm(y, dim=-1) + tol
         )
         status = self.stopping.check(

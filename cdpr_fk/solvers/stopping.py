@@ -92,10 +92,20 @@ class StoppingRule:
         return torch.where(status == 0, int(Status.MAX_ITERATIONS), status)
 
     def _classify(self, loss, grad_inf, finite, step_stop, plateau, stall):
-        unfit = loss > self.unreachable_loss
+        # The decision depends on booleans only: it is looked up in the table of all their
+        # combinations, built once from _decide (the precedence above), in a few kernels.
+        given = {"finite": finite, "step_stop": step_stop, "plateau": plateau, "stall": stall}
+        names = tuple(name for name, value in given.items() if value is not None)
+        bits = [loss > self.unreachable_loss, grad_inf <= self.gradient_tol]
+        bits += [loss <= self.residual_tol] + [given[name] for name in names]
+        weights, table = _decision_table(names, loss.device)
+        return table[(torch.stack(bits, -1) * weights).sum(-1)]
+
+    @staticmethod
+    def _decide(unfit, grad_small, resid, finite, step_stop, plateau, stall):
         # A stationary point (small step or gradient) that does not fit is UNREACHABLE.
         stationary = torch.where(unfit, int(Status.UNREACHABLE), int(Status.GRADIENT_TOLERANCE))
-        status = torch.where(grad_inf <= self.gradient_tol, stationary, 0)
+        status = torch.where(grad_small, stationary, 0)
         if stall is not None:
             stalled = torch.where(unfit, int(Status.STALLED), int(Status.STEP_TOLERANCE))
             status = torch.where(stall & (status == 0), stalled, status)
@@ -104,7 +114,32 @@ class StoppingRule:
         if step_stop is not None:
             stationary = torch.where(unfit, int(Status.UNREACHABLE), int(Status.STEP_TOLERANCE))
             status = torch.where(step_stop, stationary, status)
-        status = torch.where(loss <= self.residual_tol, int(Status.RESIDUAL_TOLERANCE), status)
+        status = torch.where(resid, int(Status.RESIDUAL_TOLERANCE), status)
         if finite is not None:
             status = torch.where(finite, status, int(Status.NOT_FINITE))
         return status
+
+
+_TABLES: dict = {}
+
+
+def _decision_table(names: tuple[str, ...], device) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(weights, table)``: the status of every combination of ``(unfit, grad_small, resid,
+    *names)`` (bit weights ``2**j``), from :meth:`StoppingRule._decide`."""
+    key = (names, device)
+    if key not in _TABLES:
+        n_bits = 3 + len(names)
+        combos = torch.cartesian_prod(*[torch.tensor([False, True])] * n_bits).reshape(-1, n_bits)
+        bit = {name: combos[:, 3 + j] for j, name in enumerate(names)}
+        table = StoppingRule._decide(
+            combos[:, 0],
+            combos[:, 1],
+            combos[:, 2],
+            bit.get("finite"),
+            bit.get("step_stop"),
+            bit.get("plateau"),
+            bit.get("stall"),
+        )
+        weights = 2 ** torch.arange(n_bits - 1, -1, -1)  # cartesian_prod: first bit is slowest
+        _TABLES[key] = (weights.to(device), table.to(device))
+    return _TABLES[key]
