@@ -380,3 +380,25 @@ def test_paper_is_the_default_experiment_and_yields_to_the_command_line():
     assert adam.ufknn.optimizer._target_ == "torch.optim.Adam" and adam.ufknn.optimizer.lr == 1e-3
     plain = _compose("~experiment", "robot=craft4")
     assert plain.robot.characteristic_length is None
+
+
+def test_a_simulated_hardware_recording_through_track_py(tmp_path):
+    """dataset=hardware end to end: markers -> pose, Fig. 11 figures, the §7 summary measures."""
+    from cdpr_fk.data.simulate import simulate_recording
+
+    robot = instantiate(_compose("robot=craft4_measured").robot)
+    rec = tmp_path / "rec.csv"
+    simulate_recording(robot, rec, num_poses=4, seed=3)  # default noise: laser tracker, load cells
+    out = tmp_path / "run"
+    cfg = _compose(
+        "robot=craft4_measured", "dataset=hardware", f"dataset.path={rec}", "solvers=[lm]"
+    )
+    _track_module().run(cfg, out)
+    s = pd.read_csv(out / "summary.csv", index_col="solver")
+    for axis in "xyz":
+        assert 0 <= s.loc["lm", f"orientation_error_max_deg_{axis}"] < 1.0
+        assert 0 <= s.loc["lm", f"position_error_max_m_{axis}"] < 3e-3  # a few mm at most
+    assert 0 <= s.loc["lm", "position_error_rel_max_pct"] < 0.1
+    assert "position error / frame size, max [%]" in (out / "summary.txt").read_text()
+    figures = sorted(p.stem for p in (out / "figures").glob("*.png"))
+    assert {"axis_errors", "length_errors", "pose_errors"} <= set(figures)

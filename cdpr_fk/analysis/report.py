@@ -85,6 +85,11 @@ _ROWS = (
     ("position_error_max_m", "position error, max [mm]", 1e3, "{:.3g}"),
     ("orientation_error_mean_deg", "orientation error, mean [deg]", 1.0, "{:.3g}"),
     ("wrench_residual_mean", "wrench residual |W t - w_e|, mean", 1.0, "{:.2e}"),
+    # the hardware measures of §7 / Fig. 11 (whenever ground-truth poses exist)
+    ("position_error_rel_max_pct", "position error / frame size, max [%]", 1.0, "{:.3g}"),
+    ("orientation_error_max_deg_x", "orientation error about x, max [deg]", 1.0, "{:.3g}"),
+    ("orientation_error_max_deg_y", "orientation error about y, max [deg]", 1.0, "{:.3g}"),
+    ("orientation_error_max_deg_z", "orientation error about z, max [deg]", 1.0, "{:.3g}"),
     ("converged", "converged waypoints", 1.0, "{:.0f}"),
     ("num_waypoints", "waypoints", 1.0, "{:.0f}"),
     ("out_of_bounds", "ground truth out of tension bounds", 1.0, "{:.0f}"),
