@@ -383,7 +383,9 @@ class CableRobot:
           off P as a pseudo-cable of weight 1.
         * the index and sign pattern of ``R = Rz Ry Rx`` in the 27 angle monomials (each entry
           is a sum of at most two of them; an element-wise sum, so batch-invariant);
-        * the gravity force ``(0, 0, -m_E g)``.
+        * the gravity force ``(0, 0, -m_E g)`` and the homogenizing scale ``(1, 1, 1, 1/r x3)``.
+
+        Built on first use, outside any compiled region when the LM solver compiles.
         """
         cache = self.__dict__.setdefault("_constants_cache", {})
         if gravity not in cache:
@@ -412,6 +414,7 @@ class CableRobot:
             pick = order[:2]  # (2, 9) monomial indices, the second may be a zero coefficient
             sign = torch.gather(rot, 0, pick)
             force = torch.tensor([0.0, 0.0, -self.weight], **kw)
+            scale = torch.tensor([1.0] * 3 + [1.0 / self._r] * 3, **kw)
             cache[gravity] = tuple(
                 x.to(device=self.device, dtype=dt).contiguous()
                 for x, dt in (
@@ -419,6 +422,7 @@ class CableRobot:
                     (pick.flatten(), torch.int64),
                     (sign, self.dtype),
                     (force, self.dtype),
+                    (scale, self.dtype),
                 )
             )
         return cache[gravity]
@@ -440,7 +444,7 @@ class CableRobot:
         if wrench is not None:
             w = self._wrench(wrench)
         gravity = wrench is None and not self._com_is_p
-        coef, pick, sign, f_ext = self._constants(gravity)
+        coef, pick, sign, f_ext, scale = self._constants(gravity)
         mono, feats = _features(s)
         rot = (mono.index_select(-1, pick).unflatten(-1, (2, 9)) * sign).sum(-2)
         rot = rot.unflatten(-1, (3, 3))  # R (..., 3, 3)
@@ -454,9 +458,9 @@ class CableRobot:
         cw = math.sqrt(mu) / self.weight
         wt = (t[..., None] * wcols).sum(-2)  # W t (..., 6)
         if wrench is not None:
-            w_h = self._homogenized(w)
+            w_h = w * scale
         elif self._com_is_p:
-            w_h = self._homogenized(torch.cat([f_ext, torch.zeros_like(f_ext)]))
+            w_h = torch.cat([f_ext, torch.zeros_like(f_ext)])  # tau = 0, homogenized alike
         else:
             rc = rot @ self.com
             w_h = torch.cat(
@@ -469,13 +473,15 @@ class CableRobot:
         if not jacobian:
             return torch.cat([rho_len, rho_w], dim=-1), None
 
-        dv = (feats @ coef).unflatten(-1, (-1, 36))  # dV_i/dq (..., m (+1), 36), V = l wcol
+        dv = _mm(feats[..., None, :], coef)[..., 0, :].unflatten(
+            -1, (-1, 36)
+        )  # dV_i/dq (..., m (+1), 36), V = l wcol
         k = t / length
         kp = torch.nn.functional.pad(k, (0, 1), value=1.0) if gravity else k
         # d(W t)/dq = sum_i k_i dV_i/dq - wcol_i (k_i dl_i/dq)^T, k_i = t_i / l_i
-        dl = (u[..., None, :] @ dv[..., :m, :18].unflatten(-1, (3, 6)))[..., 0, :]
-        dwt = (kp[..., None, :] @ dv)[..., 0, :].unflatten(-1, (6, 6))
-        dwt = dwt - wcols.transpose(-1, -2) @ (k[..., None] * dl)
+        dl = _mm(u[..., None, :], dv[..., :m, :18].unflatten(-1, (3, 6)))[..., 0, :]
+        dwt = _mm(kp[..., None, :], dv)[..., 0, :].unflatten(-1, (6, 6))
+        dwt = dwt - _mm(wcols.transpose(-1, -2), k[..., None] * dl)
         dxi_dl, dxi_dt = self.cable.derivatives(length, t)
         n = m + 6
         top = [
@@ -494,12 +500,13 @@ class CableRobot:
             return out
         return torch.cat([rho_len, rho_w], dim=-1), out[..., :n]
 
-    def _homogenized(self, w: torch.Tensor) -> torch.Tensor:
-        scale = self.__dict__.get("_homog_scale")
-        if scale is None or scale.dtype != w.dtype:
-            scale = torch.tensor([1.0] * 3 + [1.0 / self._r] * 3, dtype=w.dtype, device=w.device)
-            self.__dict__["_homog_scale"] = scale
-        return w * scale
+
+def _mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``a @ b``; under ``torch.compile`` as a product-and-sum, which inductor fuses with its
+    neighbours instead of calling an external (per-call costly) matmul kernel."""
+    if torch.compiler.is_compiling():
+        return (a[..., :, :, None] * b[..., None, :, :]).sum(-2)
+    return a @ b
 
 
 def _expand(x: torch.Tensor, shape) -> torch.Tensor:

@@ -32,7 +32,7 @@ from ..loops.callbacks import CallbackList, WaypointRecord
 from ..model import CableRobot
 from .damping import LAMBDA_MAX, DampingStrategy, NielsenDamping
 from .result import FKResult, PathResult, Status
-from .stopping import StoppingRule
+from .stopping import StoppingRule, _decision_table
 
 __all__ = ["LevenbergMarquardt", "cold_start_pose"]
 
@@ -133,6 +133,12 @@ class LevenbergMarquardt:
         self.flags = bool(flags)
         self.compile = bool(compile)
         if self.compile:
+            # Build the model's and the stopping rule's constant tables now, eagerly, so that
+            # no compiled graph is traced while they are still being filled in.
+            for gravity in (False, True):
+                robot._constants(gravity)
+            for names in (("finite",), ("step_stop", "plateau", "stall")):
+                _decision_table(names, robot.device)
             # torch's default shape policy: the first batch size gets a specialised graph
             # (fastest for B = 1 tracking), a second one a dynamic graph for every size.
             self._begin = torch.compile(self._begin)
@@ -357,16 +363,24 @@ class LevenbergMarquardt:
     def _evaluate(self, y, lhat, wrench):
         return self.robot.residuals_and_jacobian(y[:, :6], y[:, 6:], lhat, wrench, self.mu)
 
+    @staticmethod
+    def _summary(status, loss):
+        """``(rows done, loss of row 0)``: what the loop reads back from the device."""
+        return torch.stack([(status != 0).sum().to(loss.dtype), loss[:1].sum()])
+
     def _begin(self, y, lhat, wrench):
-        """Residual, normal matrix, gradient and loss at the starting point."""
+        """Normal matrix, gradient, loss, status and summary at the starting point."""
         rho, jac = self._evaluate(y, lhat, wrench)
         jt = jac.transpose(-1, -2)
-        return jt @ jac, (jt @ rho[..., None])[..., 0], (rho * rho).sum(-1)
+        jtj, grad, loss = jt @ jac, (jt @ rho[..., None])[..., 0], (rho * rho).sum(-1)
+        finite = torch.isfinite(loss) & torch.isfinite(jtj).flatten(1).all(-1)
+        status = self.stopping.initial(loss, grad.abs().amax(-1), finite)
+        return jtj, grad, loss, status, self._summary(status, loss)
 
     def _iterate(self, y, lhat, wrench, jtj, grad, loss, lam, nu):
         """One LM trial step for every working row (MNT 2004, Algorithm 3.16).
 
-        Returns the new ``(y, jtj, grad, loss, lam, nu)`` and the status codes.
+        Returns the new ``(y, jtj, grad, loss, lam, nu)``, the status codes and the summary.
         """
         # Damped normal equations with Marquardt's scaling (MNT 2004 eq. 3.14). A failed
         # Cholesky factorisation (info != 0) makes the trial a rejected one, so the damping
@@ -399,15 +413,13 @@ class LevenbergMarquardt:
         status = self.stopping.check(
             loss, grad.abs().amax(-1), accepted & small, plateau, lam >= LAMBDA_MAX
         )
-        return y, jtj, grad, loss, lam, nu, status
+        return y, jtj, grad, loss, lam, nu, status, self._summary(status, loss)
 
     def _solve_flat(self, lhat, wrench, y, warm: bool, on_iteration=None) -> FKResult:
         """LM on flattened inputs ``lhat`` (B, m), ``wrench`` (B, 6) or None, ``y`` (B, n)."""
         batch = y.shape[0]
         device = y.device
-        jtj, grad, loss = self._begin(y, lhat, wrench)
-        finite = torch.isfinite(loss) & torch.isfinite(jtj).flatten(1).all(-1)
-        status = self.stopping.initial(loss, grad.abs().amax(-1), finite)
+        jtj, grad, loss, status, summary = self._begin(y, lhat, wrench)
         lam, nu = self.damping.start(batch, warm, y.dtype, device)
 
         # Finished rows are written to out_* and dropped; `rows` maps working to batch rows.
@@ -417,13 +429,13 @@ class LevenbergMarquardt:
         rows = torch.arange(batch, device=device)
         iteration = 0
         while True:
-            done = status != 0
             # The one host synchronisation of the iteration: how many rows are done (and,
             # for a single problem, its loss for the callbacks).
-            n_done, loss_first = torch.stack([done.sum().to(loss.dtype), loss[:1].sum()]).tolist()
+            n_done, loss_first = summary.tolist()
             if on_iteration is not None and iteration > 0:
                 on_iteration(iteration, loss_first)
             if n_done > 0:
+                done = status != 0
                 idx = rows[done]
                 out_y[idx], out_loss[idx], out_status[idx] = y[done], loss[done], status[done]
                 out_iters[idx] = iteration
@@ -437,10 +449,12 @@ class LevenbergMarquardt:
                 if wrench is not None:
                     wrench = wrench[keep]
             iteration += 1
-            y, jtj, grad, loss, lam, nu, status = self._iterate(
+            y, jtj, grad, loss, lam, nu, status, summary = self._iterate(
                 y, lhat, wrench, jtj, grad, loss, lam, nu
             )
-            status = self.stopping.cap(status, iteration)
+            if iteration >= self.stopping.max_iters:
+                status = self.stopping.cap(status, iteration)
+                summary = self._summary(status, loss)
 
         converged = torch.zeros(batch, dtype=torch.bool, device=device)
         for code in (Status.RESIDUAL_TOLERANCE, Status.STEP_TOLERANCE, Status.GRADIENT_TOLERANCE):
