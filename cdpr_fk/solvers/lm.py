@@ -86,7 +86,7 @@ class LevenbergMarquardt:
         flags: fill the physical flags of the result (slack, over-tension, stability) when
             :mod:`cdpr_fk.analysis.validity` provides them; ``False`` for raw throughput.
         compile: run each LM iteration through ``torch.compile`` (inductor). Eager torch at
-            B = 1 is bound by kernel launches (~170 aten calls per model evaluation, ~75 more
+            B = 1 is bound by kernel launches (~100 aten calls per model evaluation, ~70 more
             per iteration); the compiled iteration is 3–5x faster, but the first call (and the
             first call at a second batch size) compiles for ~40–60 s. Same results to roundoff.
 
