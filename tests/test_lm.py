@@ -266,7 +266,10 @@ def test_status_values(craft4, spiral_gt):
     lm = LevenbergMarquardt(craft4, flags=False)
     exact = lm.solve(gt.lengths[5], gt.wrenches[5], gt.poses[5], gt.tensions[5])
     assert int(exact.status) == Status.RESIDUAL_TOLERANCE and int(exact.iterations) == 0
-    step = LevenbergMarquardt(craft4, stopping=StoppingRule(residual_tol=0.0), flags=False)
+    # only the step test may stop it (the gradient sits at the roundoff floor, ~1e-14, here)
+    step = LevenbergMarquardt(
+        craft4, stopping=StoppingRule(residual_tol=0.0, gradient_tol=0.0), flags=False
+    )
     res = step.solve(gt.lengths[5], gt.wrenches[5], gt.poses[4], gt.tensions[4])
     assert int(res.status) == Status.STEP_TOLERANCE and bool(res.converged)
     assert float((res.pose - gt.poses[5]).abs().max()) <= 1e-9
