@@ -1,6 +1,6 @@
 # scripts/benchmark.py: speed and accuracy of the solvers beside scipy, in one process.
 # Writes benchmark.csv and benchmark.md to the run dir and prints the table. The defaults
-# finish in about 3 minutes on a quiet 2-core machine. Examples:
+# finish in about 2-3 minutes on a quiet 2-core machine (compiling lm_compiled: 30-60 s of it). Examples:
 #   python scripts/benchmark.py
 #   python scripts/benchmark.py parts=[latency,batched] batched.batch_sizes=[1,100,10000]
 #   python scripts/benchmark.py torch_threads=1
@@ -8,14 +8,14 @@
 #   python scripts/benchmark.py path.num_waypoints=4 latency.repeats=1 \
 #     batched.batch_sizes=[1,8] batched.repeats=1 batched.scipy_batch_sizes=[2] \
 #     bench_ufknn.optimizers=[adam] bench_ufknn.thresholds=[0.0015] \
-#     bench_ufknn.max_steps=[null] cuda.batch_sizes=[8] cuda.repeats=1
+#     bench_ufknn.max_steps=[null] cuda.batch_sizes=[8] cuda.repeats=1 '~lm_variants.lm_compiled'
 defaults:
   - _self_
   - robot: craft4
   - path: spiral            # part 1 and 3 path: the paper's spiral, fixed-tension ground truth
   - lm: default
   - ufknn: default
-  - experiment: null        # experiment=paper: Table 1 exactly (r = 0.396 m, SGD, lr 1e-4)
+  - experiment: paper       # Table 1 (robot=craft4_paper: r = 0.396 m; SGD, lr 1e-4), as make track
 
 seed: 1234                  # UFKNN initialisation and the random problems of parts 2 and 5
 mu: 50.0                    # eq. 10 weight, both solvers and scipy
@@ -28,7 +28,7 @@ parts: [latency, batched, ufknn, cuda]
 lm_variants:
   lm: {flags: false}
   lm+flags: {flags: true}
-  # lm-compiled: {flags: false, compile: true}   # torch.compile; adds 30-60 s of compiling
+  lm_compiled: {flags: false, compile: true}   # torch.compile; adds 30-60 s of compiling once
 
 latency:                    # part 1: B = 1 along the path, project LM vs scipy least_squares
   repeats: 5                # passes over the path; a waypoint's time is its median over passes

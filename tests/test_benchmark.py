@@ -43,6 +43,7 @@ TINY = [
     "bench_ufknn.max_steps=[null]",
     "cuda.batch_sizes=[8]",
     "cuda.repeats=1",
+    "~lm_variants.lm_compiled",  # compiling takes 30-60 s
 ]
 
 
