@@ -18,7 +18,7 @@ seed: 1234                  # UFKNN initialisation (read by ufknn.seed)
 mu: 50.0                    # weight of the wrench term in the objective (eq. 10), both solvers
 solvers: [lm, ufknn]        # which configs above to run, in order; e.g. solvers=[lm]
 init_pose: null             # (6,) [m, rad] first initial guess; null = first ground-truth pose (the paper), else the cold start
-torch_threads: null         # torch.set_num_threads for this run; null = torch's default
+torch_threads: 1            # torch.set_num_threads for this run (1: fastest for one waypoint at a time); null = torch's default
 figures: true               # draw figures/*.png (and log them to TensorBoard)
 tensorboard: true           # write tensorboard/ event files in the run dir
 # The value main() returns (for sweepers): a summary.csv column of one solver's row
