@@ -99,7 +99,9 @@ class CableRobot:
         _check_distinct("exit_points", a)
         _check_distinct("anchor_points", b)
         m = a.shape[0]
-        if not isinstance(mass, (int, float)) or not math.isfinite(mass) or mass <= 0:
+        if isinstance(mass, bool) or not isinstance(mass, (int, float)):
+            raise ValueError(f"mass must be a finite number > 0 [kg], got {mass!r}")
+        if not math.isfinite(mass) or mass <= 0:
             raise ValueError(f"mass must be a finite number > 0 [kg], got {mass!r}")
         if not isinstance(gravity, (int, float)) or not math.isfinite(gravity) or gravity <= 0:
             raise ValueError(f"gravity must be a finite number > 0 [m/s^2], got {gravity!r}")
@@ -240,15 +242,37 @@ class CableRobot:
         """
         return rotation_matrix(self._pose(pose)[..., 3:])
 
+    # The geometry of eqs. 1, 5–7, once: every public method and _evaluate go through these.
+    def _lever_arms(self, rot: torch.Tensor) -> torch.Tensor:
+        """``R b_i`` (..., m, 3) for rotations ``rot`` (..., 3, 3)."""
+        return self.anchor_points @ rot.transpose(-1, -2)
+
+    def _cables(self, s: torch.Tensor, rb: torch.Tensor):
+        """Cable vectors ``L_i = p + R b_i - a_i`` (eq. 6), lengths ``l_i`` (eq. 7), unit ``u_i``."""
+        vec = s[..., None, :3] + rb - self.exit_points
+        length = torch.linalg.vector_norm(vec, dim=-1)
+        return vec, length, vec / length[..., None]
+
+    def _wrench_rows(self, rb: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """Columns of ``W`` (eq. 5) as rows ``[u_i ; (R b_i x u_i) / r]`` (..., m, 6)."""
+        return torch.cat([u, torch.linalg.cross(rb, u, dim=-1) / self._r], dim=-1)
+
+    def _gravity_torque(self, rot: torch.Tensor) -> torch.Tensor:
+        """``tau = (R c) x f`` (..., 3) [N·m], ``f = (0, 0, -m g)``."""
+        rc = rot @ self.com
+        f = torch.zeros_like(rc)
+        f[..., 2] = -self.weight
+        return torch.linalg.cross(rc, f, dim=-1)
+
     def anchors_in_base(self, pose) -> torch.Tensor:
         """Anchor points in the base frame ``B_i = p + R b_i`` (..., m, 3) [m] (eq. 1)."""
         s = self._pose(pose)
-        rb = self.anchor_points @ rotation_matrix(s[..., 3:]).transpose(-1, -2)
-        return s[..., None, :3] + rb
+        return s[..., None, :3] + self._lever_arms(rotation_matrix(s[..., 3:]))
 
     def cable_vectors(self, pose) -> torch.Tensor:
         """Cable vectors from exit to anchor ``L_i = p + R b_i - a_i`` (..., m, 3) [m] (eq. 6)."""
-        return self.anchors_in_base(pose) - self.exit_points
+        s = self._pose(pose)
+        return self._cables(s, self._lever_arms(rotation_matrix(s[..., 3:])))[0]
 
     def cable_lengths(self, pose) -> torch.Tensor:
         """Elongated cable lengths ``l_i = |p + R b_i - a_i|`` (eq. 7).
@@ -259,7 +283,8 @@ class CableRobot:
         Returns:
             ``(..., m)`` [m].
         """
-        return torch.linalg.vector_norm(self.cable_vectors(pose), dim=-1)
+        s = self._pose(pose)
+        return self._cables(s, self._lever_arms(rotation_matrix(s[..., 3:])))[1]
 
     def unstrained_lengths(self, pose, tensions) -> torch.Tensor:
         """Inverse geometrico-static map ``xi(s, t)``: unstrained (encoder) lengths (eq. 7 + 3/23).
@@ -287,11 +312,8 @@ class CableRobot:
             ``(..., 6, m)`` (dimensionless).
         """
         s = self._pose(pose)
-        rb = self.anchor_points @ rotation_matrix(s[..., 3:]).transpose(-1, -2)
-        vec = s[..., None, :3] + rb - self.exit_points
-        u = vec / torch.linalg.vector_norm(vec, dim=-1, keepdim=True)
-        moment = torch.linalg.cross(rb, u, dim=-1) / self._r
-        return torch.cat([u, moment], dim=-1).transpose(-1, -2)
+        rb = self._lever_arms(rotation_matrix(s[..., 3:]))
+        return self._wrench_rows(rb, self._cables(s, rb)[2]).transpose(-1, -2)
 
     def gravity_wrench(self, pose) -> torch.Tensor:
         """Physical gravity wrench on the platform, base frame, about P.
@@ -309,8 +331,7 @@ class CableRobot:
         f[..., 2] = -self.weight
         if self._com_is_p:
             return torch.cat([f, torch.zeros_like(f)], dim=-1)
-        rc = rotation_matrix(s[..., 3:]) @ self.com
-        return torch.cat([f, torch.linalg.cross(rc, f, dim=-1)], dim=-1)
+        return torch.cat([f, self._gravity_torque(rotation_matrix(s[..., 3:]))], dim=-1)
 
     def homogenize(self, wrench) -> torch.Tensor:
         """Homogenize a physical wrench: ``w_e = (f, tau / r)`` (eq. 5 text).
@@ -427,15 +448,14 @@ class CableRobot:
             )
         return cache[gravity]
 
-    def _evaluate(self, pose, tensions, lengths, wrench, mu, jacobian: bool, augmented=False):
+    def _evaluate(self, pose, tensions, lengths, wrench, mu, jacobian: bool):
         """Residuals (eq. 10) and, when asked, their Jacobian, in few large kernels.
 
         Latency at B = 1 is the number of kernels (``SOLVER_NOTES.md``). The residuals are
         computed element-wise from ``R`` (batch-invariant to the last bit); every pose
         derivative of the cable vectors and moments comes out of one matrix product
         ``F(s) @ C`` (:meth:`_constants`) and their tension-weighted sum out of one batched
-        product. ``augmented=True`` returns the ``(..., n, n + 1)`` matrix ``[J | rho]``
-        (its Gram matrix holds ``J^T J``, ``J^T rho`` and ``|rho|^2``).
+        product.
         """
         s = self._pose(pose)
         t = self._per_cable(tensions, "tensions")
@@ -448,13 +468,10 @@ class CableRobot:
         mono, feats = _features(s)
         rot = (mono.index_select(-1, pick).unflatten(-1, (2, 9)) * sign).sum(-2)
         rot = rot.unflatten(-1, (3, 3))  # R (..., 3, 3)
-        rb = self.anchor_points @ rot.transpose(-1, -2)  # R b_i (..., m, 3)
-        vec = s[..., None, :3] + rb - self.exit_points  # L_i (..., m, 3)
-        length = torch.linalg.vector_norm(vec, dim=-1)  # l_i (..., m)
-        u = vec / length[..., None]
+        rb = self._lever_arms(rot)  # R b_i (..., m, 3)
+        _, length, u = self._cables(s, rb)  # l_i (..., m), u_i (..., m, 3)
         xi = self.cable.unstrained(length, t)
-        # Columns of W (eq. 5) as rows, [u_i ; (R b_i x u_i) / r] (..., m, 6)
-        wcols = torch.cat([u, torch.linalg.cross(rb, u, dim=-1) / r], dim=-1)
+        wcols = self._wrench_rows(rb, u)  # columns of W (eq. 5) as rows (..., m, 6)
         cw = math.sqrt(mu) / self.weight
         wt = (t[..., None] * wcols).sum(-2)  # W t (..., 6)
         if wrench is not None:
@@ -462,10 +479,8 @@ class CableRobot:
         elif self._com_is_p:
             w_h = torch.cat([f_ext, torch.zeros_like(f_ext)])  # tau = 0, homogenized alike
         else:
-            rc = rot @ self.com
-            w_h = torch.cat(
-                [f_ext.expand_as(rc), torch.linalg.cross(rc, f_ext.expand_as(rc)) / r], -1
-            )
+            tau = self._gravity_torque(rot)
+            w_h = torch.cat([f_ext.expand_as(tau), tau / r], -1)
         rho_w = cw * (wt - w_h)
         batch = torch.broadcast_shapes(rho_w.shape[:-1], xi.shape[:-1], lhat.shape[:-1])
         rho_len = _expand((lhat - xi) / r, batch + (m,))
@@ -483,7 +498,6 @@ class CableRobot:
         dwt = _mm(kp[..., None, :], dv)[..., 0, :].unflatten(-1, (6, 6))
         dwt = dwt - _mm(wcols.transpose(-1, -2), k[..., None] * dl)
         dxi_dl, dxi_dt = self.cable.derivatives(length, t)
-        n = m + 6
         top = [
             _expand((-dxi_dl / r)[..., None] * dl, batch + (m, 6)),
             _expand(torch.diag_embed(-dxi_dt / r), batch + (m, m)),
@@ -492,13 +506,8 @@ class CableRobot:
             _expand(cw * dwt, batch + (6, 6)),
             _expand(cw * wcols.transpose(-1, -2), batch + (6, m)),
         ]
-        if augmented:
-            top.append(rho_len[..., None])
-            bottom.append(rho_w[..., None])
         out = torch.cat([torch.cat(top, dim=-1), torch.cat(bottom, dim=-1)], dim=-2)
-        if augmented:
-            return out
-        return torch.cat([rho_len, rho_w], dim=-1), out[..., :n]
+        return torch.cat([rho_len, rho_w], dim=-1), out
 
 
 def _mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -542,10 +551,6 @@ def _multilinear_blocks(vx, vy, vz, w, a, b, com, weight, r):
     rb_all = b @ rots.transpose(-1, -2)  # (N, 4, m, 3)
     rb, drb = rb_all[:, 0], rb_all[:, 1:]  # (N, m, 3), (N, 3 angles, m, 3)
     m = a.shape[0]
-    vec = w0 * rb + one * pp - one * w0 * a
-    mom = torch.linalg.cross(rb, pp.expand_as(rb), dim=-1) - w0 * torch.linalg.cross(
-        rb, a.expand_as(rb), dim=-1
-    )
     eye = torch.eye(3, dtype=torch.float64)
     dvec_dp = (one * w0)[..., None] * eye.expand(len(w), m, 3, 3)  # [i, xyz, p_j]
     dvec_da = (w0[..., None] * drb).permute(0, 2, 3, 1)  # [i, xyz, angle j]
@@ -557,7 +562,6 @@ def _multilinear_blocks(vx, vy, vz, w, a, b, com, weight, r):
     dv = torch.cat(
         [torch.cat([dvec_dp, dvec_da], -1), torch.cat([dmom_dp, dmom_da], -1) / r], -2
     )  # (N, m, 6, 6)
-    del vec, mom  # the values themselves are computed element-wise in _evaluate
     blocks = dv.flatten(-2)  # (N, m, 36)
     if com is None:
         return blocks
