@@ -27,6 +27,7 @@ from collections.abc import Sequence
 
 import torch
 
+from ..analysis.validity import flag_result
 from ..data.paths import least_squares_tensions
 from ..loops.callbacks import CallbackList, WaypointRecord
 from ..model import CableRobot
@@ -353,10 +354,6 @@ class LevenbergMarquardt:
     # ------------------------------------------------------------------ internals
     def _flag(self, res: FKResult, lhat, wrench) -> FKResult:
         if not self.flags:
-            return res
-        try:
-            from ..analysis.validity import flag_result
-        except ImportError:  # the robustness module is optional until it lands
             return res
         return flag_result(self.robot, res, lhat, wrench)
 

@@ -33,7 +33,7 @@ class StoppingRule:
 
     A stop by 2, 3 or 5 at a point whose loss is still above ``unreachable_loss`` is a stationary
     point that does not fit the measurements: ``UNREACHABLE`` (not converged) for 2 and 3,
-    ``STALLED`` for 4; below it, 4 counts as ``STEP_TOLERANCE`` (no step can reduce a loss that
+    ``STALLED`` for 5; below it, 5 counts as ``STEP_TOLERANCE`` (no step can reduce a loss that
     is at roundoff). A non-finite residual or Jacobian at the start is ``NOT_FINITE``.
 
     Default semantics: both defaults stop at roundoff. Newton convergence is quadratic, so after

@@ -61,6 +61,11 @@ class UFKNNTracker:
             raise ValueError(f"robot must be a CableRobot, got {robot!r}")
         if not (math.isfinite(mu) and mu > 0):
             raise ValueError(f"mu must be a finite number > 0, got {mu!r}")
+        for name_, value in (("hidden", hidden), ("seed", seed)):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"{name_} must be an integer, got {value!r}")
+        if hidden < 1:
+            raise ValueError(f"hidden must be >= 1 (sigmoid units), got {hidden!r}")
         self.robot = robot
         self.optimizer = optimizer
         self.hidden = int(hidden)
@@ -86,18 +91,12 @@ class UFKNNTracker:
         return t
 
     def _guess(self, lengths: torch.Tensor):
-        """A starting pose when none is given: below the exit-point centroid, level, at the
-        height where the mean cable reaches; tensions balancing gravity there."""
+        """A starting pose when none is given: the LM's documented cold start
+        (:func:`cdpr_fk.solvers.lm.cold_start_pose`), tensions balancing gravity there."""
         from ..data.paths import least_squares_tensions
+        from ..solvers.lm import cold_start_pose
 
-        a = self.robot.exit_points
-        c = a.mean(0)
-        horiz = ((a[:, :2] - c[:2]) ** 2).sum(-1).mean()
-        mean_sq = (lengths**2).mean()
-        drop = torch.sqrt(mean_sq - horiz) if bool(mean_sq > horiz) else lengths.mean()
-        pose = torch.zeros(6, dtype=lengths.dtype, device=lengths.device)
-        pose[:2] = c[:2]
-        pose[2] = a[:, 2].mean() - drop
+        pose = cold_start_pose(self.robot, lengths)
         return pose, least_squares_tensions(self.robot, pose)
 
     def track(
@@ -110,7 +109,7 @@ class UFKNNTracker:
             wrenches: ``(N, 6)`` physical external wrenches [N, N·m], base frame, about P, or
                 ``None`` (gravity alone; the network input then holds gravity at the first pose).
             init_pose: ``(6,)`` first pose [m, rad] (the paper feeds the ground truth); ``None``
-                takes a level pose below the frame centre (see :meth:`_guess`).
+                takes the LM's cold start, a level pose below the frame centre (see :meth:`_guess`).
             init_tensions: ``(m,)`` [N]; ``None`` takes the least-squares tensions at the first
                 pose.
             callbacks: :class:`~cdpr_fk.loops.callbacks.Callback` objects.
