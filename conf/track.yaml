@@ -11,7 +11,7 @@ defaults:
   - lm: default             # the Levenberg-Marquardt baseline (lsqnonlin in the paper)
   - ufknn: default          # the unsupervised FK network (Algorithm 1)
   - dataset: null           # dataset=hardware dataset.path=FILE tracks a recording instead of path
-  - experiment: paper       # Table 1 of the paper (adds r = 0.396 m); experiment=null: the solvers' own defaults
+  - experiment: paper       # Table 1 of the paper (adds r = 0.396 m); ~experiment: the solvers' own defaults
   - hparams_search: null    # hparams_search=ufknn_optuna: an Optuna sweep
 
 seed: 1234                  # UFKNN initialisation (read by ufknn.seed)

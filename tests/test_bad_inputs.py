@@ -22,7 +22,7 @@ from omegaconf import OmegaConf
 from cdpr_fk import CableRobot, ElasticCable, LevenbergMarquardt, RigidCable, Status
 from cdpr_fk.analysis.validity import physical_flags
 from cdpr_fk.data.hardware import DatasetError, load_recording
-from cdpr_fk.data.paths import least_squares_tensions
+from cdpr_fk.data.paths import fixed_tension_ground_truth, least_squares_tensions, line, spiral
 from cdpr_fk.ufknn import UFKNNTracker
 
 D = torch.float64
@@ -379,3 +379,38 @@ def test_lm_tracking_keeps_going_past_a_corrupted_waypoint(rigid):
     torch.testing.assert_close(res.pose[4], fresh.pose, atol=1e-12, rtol=0)
     assert int(res.iterations[4]) == int(fresh.iterations)
     assert bool(torch.isfinite(path.time_s).all())
+
+
+# ---------------------------------------------------------------- paths and constructors
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: spiral(z_start=float("nan")), "z_start must be finite"),
+        (lambda: spiral(turns=float("inf")), "turns must be finite"),
+        (lambda: spiral(centre=(0.0, float("nan"))), r"centre must be 2 finite coordinates"),
+        (lambda: line([0, 0, 1], [0, float("inf"), 1]), "end must be finite"),
+    ],
+)
+def test_bad_path_arguments_are_named(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
+
+
+def test_bad_fixed_tensions_and_poses_are_named(craft4):
+    with pytest.raises(ValueError, match=r"tensions must be finite \[N\]"):
+        fixed_tension_ground_truth(craft4, spiral(3), [float("nan"), 1.0, 1.0, 1.0])
+    poses = spiral(3)
+    poses[1, 2] = float("nan")
+    with pytest.raises(ValueError, match="poses must be finite, waypoint 1"):
+        fixed_tension_ground_truth(craft4, poses)
+
+
+def test_boolean_mass_and_non_integer_hidden_are_refused(craft4):
+    from cdpr_fk import UFKNNTracker
+
+    with pytest.raises(ValueError, match="mass must be a finite number > 0"):
+        CableRobot(craft4.exit_points, craft4.anchor_points, True, RigidCable())
+    with pytest.raises(ValueError, match="hidden must be an integer, got 1.7"):
+        UFKNNTracker(craft4, hidden=1.7)
+    with pytest.raises(ValueError, match="hidden must be >= 1"):
+        UFKNNTracker(craft4, hidden=0)

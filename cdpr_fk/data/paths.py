@@ -97,6 +97,11 @@ def spiral(
         raise ValueError(f"num_waypoints must be an integer >= 2, got {num_waypoints!r}")
     if not (math.isfinite(radius) and radius >= 0):
         raise ValueError(f"radius must be finite and >= 0 [m], got {radius!r}")
+    for name, value in (("z_start", z_start), ("z_end", z_end), ("turns", turns)):
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value!r}")
+    if len(centre) != 2 or not all(math.isfinite(float(v)) for v in centre):
+        raise ValueError(f"centre must be 2 finite coordinates (cx, cy) [m], got {centre!r}")
     n = int(num_waypoints)
     k = torch.arange(n, dtype=dtype) / (n - 1)
     a = 2 * math.pi * turns * k
@@ -128,6 +133,9 @@ def line(
         raise ValueError(
             f"start and end must be 3 coordinates [m], got {p0.tolist()}, {p1.tolist()}"
         )
+    for name, p in (("start", p0), ("end", p1)):
+        if not torch.isfinite(p).all():
+            raise ValueError(f"{name} must be finite [m], got {p.tolist()}")
     k = torch.linspace(0.0, 1.0, int(num_waypoints), dtype=dtype)[:, None]
     pos = p0 + k * (p1 - p0)
     return torch.cat([pos, _orientation(orientation, int(num_waypoints), dtype)], -1)
@@ -181,6 +189,9 @@ def fixed_tension_ground_truth(robot: CableRobot, poses, tensions=None) -> Groun
     s = robot.as_tensor(poses, "poses")
     if s.ndim != 2 or s.shape[-1] != 6:
         raise ValueError(f"poses must have shape (N, 6), got {tuple(s.shape)}")
+    if not torch.isfinite(s).all():
+        row = int((~torch.isfinite(s)).any(-1).nonzero()[0])
+        raise ValueError(f"poses must be finite, waypoint {row} is {s[row].tolist()}")
     if tensions is None:
         t0 = least_squares_tensions(robot, s[0])
     else:
@@ -189,6 +200,8 @@ def fixed_tension_ground_truth(robot: CableRobot, poses, tensions=None) -> Groun
             raise ValueError(
                 f"tensions must have {robot.num_cables} values for this robot, got {tuple(t0.shape)}"
             )
+        if not torch.isfinite(t0).all():
+            raise ValueError(f"tensions must be finite [N], got {t0.tolist()}")
     t = t0.expand(s.shape[0], -1).clone()
     w_h = (robot.wrench_matrix(s) @ t[..., None])[..., 0]
     return GroundTruthPath(
