@@ -391,8 +391,7 @@ def run_tracking(
         output_dir: the run directory (created if missing).
         loggers: callbacks passed to every tracker (e.g.
             :class:`cdpr_fk.loops.loggers.TensorBoardLogger`); those with an
-            ``add_figure(tag, figure)`` method also receive the figures, and those with a
-            ``log_summary(summary)`` method the summary rows.
+            ``add_figure(tag, figure)`` method also receive the figures.
         figures: draw and save the figures.
 
     Returns:
@@ -451,7 +450,4 @@ def run_tracking(
             if hasattr(logger, "add_figure"):
                 for tag, fig in figs.items():
                     logger.add_figure(f"figures/{tag}", fig)
-    for logger in loggers:
-        if hasattr(logger, "log_summary"):
-            logger.log_summary(summary)
     return TrackingRun(results, waypoints, cables, summary, out, files)
