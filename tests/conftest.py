@@ -32,6 +32,12 @@ def craft4():
 
 
 @pytest.fixture(scope="session")
+def craft4_paper():
+    """craft4 with the paper's r = 0.396 m (Table 1)."""
+    return load_robot("craft4_paper")
+
+
+@pytest.fixture(scope="session")
 def craft8():
     return load_robot("craft8_measured")
 

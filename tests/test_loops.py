@@ -6,7 +6,7 @@ import functools
 
 import pytest
 import torch
-from conftest import CONF, Recorder, load_robot
+from conftest import CONF, Recorder
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
@@ -20,8 +20,8 @@ SGD = functools.partial(torch.optim.SGD, lr=1e-4)
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return load_robot("craft4", "robot.characteristic_length=0.396")
+def robot(craft4_paper):
+    return craft4_paper
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,6 @@ import math
 
 import pytest
 import torch
-from conftest import load_robot
 
 import cdpr_fk
 from cdpr_fk.analysis.metrics import waypoint_metrics
@@ -19,9 +18,8 @@ SGD = functools.partial(torch.optim.SGD, lr=1e-4)
 
 
 @pytest.fixture(scope="module")
-def paper_robot():
-    """craft4 with the paper's r = 0.396 m (Table 1)."""
-    return load_robot("craft4", "robot.characteristic_length=0.396")
+def paper_robot(craft4_paper):
+    return craft4_paper
 
 
 @pytest.fixture(scope="module")
