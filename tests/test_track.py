@@ -402,3 +402,35 @@ def test_a_simulated_hardware_recording_through_track_py(tmp_path):
     assert "position error / frame size, max [%]" in (out / "summary.txt").read_text()
     figures = sorted(p.stem for p in (out / "figures").glob("*.png"))
     assert {"axis_errors", "length_errors", "pose_errors"} <= set(figures)
+
+
+def test_a_users_own_robot_from_config_dir(tmp_path):
+    """README: `python scripts/track.py --config-dir DIR robot=NAME` with DIR/robot/NAME.yaml."""
+    robot_dir = tmp_path / "my_lab" / "robot"
+    robot_dir.mkdir(parents=True)
+    (robot_dir / "myrobot.yaml").write_text(
+        "_target_: cdpr_fk.CableRobot\n"
+        "name: myrobot\n"
+        "exit_points: [[2.0, -1.5, 3.0], [2.0, 1.5, 3.0], [-2.0, 1.5, 3.0], [-2.0, -1.5, 3.0], [0.0, 2.0, 3.1]]\n"
+        "anchor_points: [[0.1, -0.1, 0.05], [0.1, 0.1, 0.05], [-0.1, 0.1, 0.05], [-0.1, -0.1, 0.05], [0.0, 0.12, 0.0]]\n"
+        "mass: 5.0\n"
+        "cable: {_target_: cdpr_fk.ElasticCable, youngs_modulus: 45.0e+9, diameter: 1.0e-3}\n"
+    )
+    out = tmp_path / "run"
+    proc = _script(
+        "--config-dir",
+        str(tmp_path / "my_lab"),
+        "robot=myrobot",
+        "solvers=[lm]",
+        "path.num_waypoints=4",
+        "path.radius=0.3",
+        "figures=false",
+        f"hydra.run.dir={out}",
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    w = pd.read_csv(out / "waypoints.csv")
+    assert [f"t_{i}" for i in range(1, 6)] == [
+        c for c in w.columns if c.startswith("t_") and c[2:].isdigit()
+    ]
+    assert w["converged"].all() and w["position_error_m"].max() < 1e-9
