@@ -407,3 +407,20 @@ def test_method_input_shapes_are_checked(craft4):
         craft4.residuals([0, 0, 1, 0, 0, 0], [1, 2, 3, 4], [3.0] * 5)
     with pytest.raises(ValueError, match=r"wrench must have shape \(\.\.\., 6\)"):
         craft4.residuals([0, 0, 1, 0, 0, 0], [1, 2, 3, 4], [3.0] * 4, wrench=[0, 0, -1])
+
+
+@pytest.mark.parametrize(
+    "shapes",
+    [((), ()), ((3,), (3,)), ((1,), (5,)), ((2, 1), (4,)), ((4,), (3, 1), (1, 1, 4)), ((0,), (1,))],
+)
+def test_fast_broadcast_shapes_matches_torch(shapes):
+    from cdpr_fk.model.shapes import broadcast_shapes
+
+    assert broadcast_shapes(*(torch.Size(s) for s in shapes)) == torch.broadcast_shapes(*shapes)
+
+
+def test_fast_broadcast_shapes_refuses_what_torch_refuses():
+    from cdpr_fk.model.shapes import broadcast_shapes
+
+    with pytest.raises(RuntimeError, match="cannot be broadcast"):
+        broadcast_shapes(torch.Size([3]), torch.Size([4]))

@@ -54,6 +54,7 @@ import torch
 
 from ..model import CableRobot
 from ..model.rotation import rotation_and_derivatives
+from ..model.shapes import broadcast_shapes
 from ..solvers.result import FKResult
 
 __all__ = ["PhysicalFlags", "physical_flags", "flag_result", "stiffness_matrix"]
@@ -231,12 +232,12 @@ def physical_flags(
             raise ValueError(
                 f"{name} must have shape (..., {m}) for this {m}-cable robot, got {tuple(v.shape)}"
             )
-    batch = torch.broadcast_shapes(s.shape[:-1], t.shape[:-1], lhat.shape[:-1])
+    batch = broadcast_shapes(s.shape[:-1], t.shape[:-1], lhat.shape[:-1])
     if wrench is not None:
         w = robot.as_tensor(wrench, "wrench")
         if w.ndim == 0 or w.shape[-1] != 6:
             raise ValueError(f"wrench must have shape (..., 6) [N, N·m], got {tuple(w.shape)}")
-        batch = torch.broadcast_shapes(batch, w.shape[:-1])
+        batch = broadcast_shapes(batch, w.shape[:-1])
         w = w.expand(batch + (6,))
         w_ok = torch.isfinite(w).all(-1)
     else:

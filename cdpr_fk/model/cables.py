@@ -10,6 +10,8 @@ from collections.abc import Sequence
 
 import torch
 
+from .shapes import broadcast_shapes
+
 __all__ = ["CableModel", "RigidCable", "ElasticCable"]
 
 ArrayLike = float | Sequence[float] | torch.Tensor
@@ -51,7 +53,7 @@ class RigidCable(CableModel):
         return elongated + 0.0 * tensions
 
     def derivatives(self, elongated, tensions):
-        shape = torch.broadcast_shapes(elongated.shape, tensions.shape)
+        shape = broadcast_shapes(elongated.shape, tensions.shape)
         one = torch.ones(shape, dtype=elongated.dtype, device=elongated.device)
         return one, torch.zeros_like(one)
 
@@ -142,7 +144,7 @@ class ElasticCable(CableModel):
     def derivatives(self, elongated, tensions):
         k, h = self._bound()
         inv = 1.0 / (1.0 + k * tensions)
-        d_l = inv.expand(torch.broadcast_shapes(elongated.shape, tensions.shape))
+        d_l = inv.expand(broadcast_shapes(elongated.shape, tensions.shape))
         d_t = -k * (h + elongated) * inv * inv
         return d_l, d_t
 

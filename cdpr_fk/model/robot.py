@@ -19,6 +19,7 @@ import torch
 
 from .cables import CableModel, RigidCable
 from .rotation import rotation_matrix
+from .shapes import broadcast_shapes
 
 __all__ = ["CableRobot"]
 
@@ -482,7 +483,7 @@ class CableRobot:
             tau = self._gravity_torque(rot)
             w_h = torch.cat([f_ext.expand_as(tau), tau / r], -1)
         rho_w = cw * (wt - w_h)
-        batch = torch.broadcast_shapes(rho_w.shape[:-1], xi.shape[:-1], lhat.shape[:-1])
+        batch = broadcast_shapes(rho_w.shape[:-1], xi.shape[:-1], lhat.shape[:-1])
         rho_len = _expand((lhat - xi) / r, batch + (m,))
         rho_w = _expand(rho_w, batch + (6,))
         if not jacobian:

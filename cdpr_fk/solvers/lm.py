@@ -31,6 +31,7 @@ from ..analysis.validity import flag_result
 from ..data.paths import least_squares_tensions
 from ..loops.callbacks import CallbackList, WaypointRecord
 from ..model import CableRobot
+from ..model.shapes import broadcast_shapes
 from .damping import LAMBDA_MAX, DampingStrategy, NielsenDamping
 from .result import FKResult, PathResult, Status
 from .stopping import StoppingRule, _decision_table
@@ -184,7 +185,7 @@ class LevenbergMarquardt:
                 continue
             x = self._tensor(value, name, last)
             try:
-                batch = torch.broadcast_shapes(batch, x.shape[:-1])
+                batch = broadcast_shapes(batch, x.shape[:-1])
             except RuntimeError:
                 raise ValueError(
                     f"{name} has batch shape {tuple(x.shape[:-1])}, which does not match "

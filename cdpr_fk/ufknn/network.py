@@ -21,6 +21,7 @@ import torch
 from torch import nn
 
 from ..model import CableRobot
+from ..model.shapes import broadcast_shapes
 
 __all__ = ["UFKNN"]
 
@@ -115,7 +116,7 @@ class UFKNN(nn.Module):
         if wrench is None:
             wrench = robot.gravity_wrench(self.out_offset[:6])
         w_e = robot.homogenize(wrench)
-        batch = torch.broadcast_shapes(lhat.shape[:-1], w_e.shape[:-1])
+        batch = broadcast_shapes(lhat.shape[:-1], w_e.shape[:-1])
         return torch.cat([lhat.expand(batch + lhat.shape[-1:]), w_e.expand(batch + (6,))], -1)
 
     def split(self, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

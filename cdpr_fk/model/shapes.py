@@ -1,0 +1,40 @@
+"""Shape helpers for the hot paths.
+
+``torch.broadcast_shapes`` costs ≈ 170 µs per call in eager torch 2.13 (it goes through the
+symbolic-shape reference implementation); the model and the LM call it several times per
+iteration, which at batch size 1 was most of a solve. This is the same rule in plain Python.
+"""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["broadcast_shapes"]
+
+
+def broadcast_shapes(*shapes) -> torch.Size:
+    """The broadcast of ``shapes`` (NumPy / torch rules), as :func:`torch.broadcast_shapes`.
+
+    Raises:
+        RuntimeError: shapes that cannot be broadcast (the error torch raises).
+    """
+    if torch.compiler.is_compiling():
+        return torch.broadcast_shapes(*shapes)
+    first = tuple(shapes[0])
+    if all(tuple(s) == first for s in shapes[1:]):
+        return torch.Size(first)
+    ndim = max(len(s) for s in shapes)
+    out = [1] * ndim
+    for s in shapes:
+        offset = ndim - len(s)
+        for i, d in enumerate(s):
+            j = offset + i
+            if d == 1:
+                continue
+            if out[j] == 1:
+                out[j] = d
+            elif out[j] != d:
+                raise RuntimeError(
+                    f"shapes {[tuple(x) for x in shapes]} cannot be broadcast together"
+                )
+    return torch.Size(out)
