@@ -360,30 +360,34 @@ def batched_throughput(
 
         call()  # untimed first call (allocations, CUDA kernels)
         best, result = best_of(call, repeats, dev)
-        acc = _accuracy(robot, result, sub)
         note = f"best of {repeats}; torch threads {torch.get_num_threads()}"
-        if acc["other_solutions"]:
-            note += f"; {acc['other_solutions']} converged to another equilibrium (> 1 mm)"
-        rows.append(
-            BenchRow(
-                part=part,
-                case=f"B={b}",
-                solver=name,
-                device=str(dev),
-                dtype=str(dt).replace("torch.", ""),
-                batch=b,
-                n=b,
-                median_us=best * 1e6,
-                iters_max=float(result.iterations.max()),
-                solves_per_s=b / best,
-                converged_frac=acc["converged_frac"],
-                max_pos_err_m=acc["max_pos_err_m"],
-                max_orient_err_deg=acc["max_orient_err_deg"],
-                max_loss=acc["max_loss"],
-                note=note,
-            )
-        )
+        rows.append(_batched_row(robot, result, sub, part, name, best, note, str(dev), str(dt)))
     return rows
+
+
+def _batched_row(robot, result, problems, part, solver, seconds, note, device, dtype) -> BenchRow:
+    """One throughput row: ``B`` problems solved in ``seconds``, their accuracy beside it."""
+    b = int(result.pose.shape[0])
+    acc = _accuracy(robot, result, problems)
+    if acc["other_solutions"]:
+        note += f"; {acc['other_solutions']} converged to another equilibrium (> 1 mm)"
+    return BenchRow(
+        part=part,
+        case=f"B={b}",
+        solver=solver,
+        device=device,
+        dtype=dtype.replace("torch.", ""),
+        batch=b,
+        n=b,
+        median_us=seconds * 1e6,
+        iters_max=float(result.iterations.max()),
+        solves_per_s=b / seconds,
+        converged_frac=acc["converged_frac"],
+        max_pos_err_m=acc["max_pos_err_m"],
+        max_orient_err_deg=acc["max_orient_err_deg"],
+        max_loss=acc["max_loss"],
+        note=note,
+    )
 
 
 def scipy_throughput(
@@ -433,27 +437,18 @@ def scipy_throughput(
             converged=torch.tensor(convs),
             status=torch.zeros(b, dtype=torch.int64),
         )
-        acc = _accuracy(robot, result, problems[:b])
         note = "a Python loop of least_squares calls"
-        if acc["other_solutions"]:
-            note += f"; {acc['other_solutions']} converged to another equilibrium (> 1 mm)"
         rows.append(
-            BenchRow(
-                part="batched",
-                case=f"B={b}",
-                solver=f"scipy-{method}",
-                device="cpu",
-                dtype="float64",
-                batch=b,
-                n=b,
-                median_us=elapsed * 1e6,
-                iters_max=float(max(its)),
-                solves_per_s=b / elapsed,
-                converged_frac=acc["converged_frac"],
-                max_pos_err_m=acc["max_pos_err_m"],
-                max_orient_err_deg=acc["max_orient_err_deg"],
-                max_loss=acc["max_loss"],
-                note=note,
+            _batched_row(
+                robot,
+                result,
+                problems[:b],
+                "batched",
+                f"scipy-{method}",
+                elapsed,
+                note,
+                "cpu",
+                "float64",
             )
         )
     return rows
