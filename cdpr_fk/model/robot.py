@@ -466,7 +466,7 @@ class CableRobot:
             w = self._wrench(wrench)
         gravity = wrench is None and not self._com_is_p
         coef, pick, sign, f_ext, scale = self._constants(gravity)
-        mono, feats = _features(s)
+        mono, feats = _features(s, position=jacobian)
         rot = (mono.index_select(-1, pick).unflatten(-1, (2, 9)) * sign).sum(-2)
         rot = rot.unflatten(-1, (3, 3))  # R (..., 3, 3)
         rb = self._lever_arms(rot)  # R b_i (..., m, 3)
@@ -523,16 +523,19 @@ def _expand(x: torch.Tensor, shape) -> torch.Tensor:
     return x if x.shape == shape else x.expand(shape)
 
 
-def _features(s: torch.Tensor) -> torch.Tensor:
+def _features(s: torch.Tensor, position: bool = True):
     """Angle monomials (..., 27) ``v_phi[a] v_theta[b] v_psi[c]``, ``v = (1, cos, sin)`` of each
-    angle, and the features ``F(s)`` (..., 108): those times ``w[d]``, ``w = (1, x, y, z)``."""
+    angle, and (``position=True``) the features ``F(s)`` (..., 108): those times ``w[d]``,
+    ``w = (1, x, y, z)``; ``None`` in their place otherwise (the residuals need only R)."""
     ang = s[..., 3:]
     v = torch.nn.functional.pad(
         torch.stack([torch.cos(ang), torch.sin(ang)], -1), (1, 0), value=1.0
     )
-    w = torch.nn.functional.pad(s[..., :3], (1, 0), value=1.0)
     f = (v[..., 0, :, None] * v[..., 1, None, :]).flatten(-2)
     f = (f[..., :, None] * v[..., 2, None, :]).flatten(-2)
+    if not position:
+        return f, None
+    w = torch.nn.functional.pad(s[..., :3], (1, 0), value=1.0)
     return f, (f[..., :, None] * w[..., None, :]).flatten(-2)
 
 
