@@ -424,3 +424,13 @@ def test_fast_broadcast_shapes_refuses_what_torch_refuses():
 
     with pytest.raises(RuntimeError, match="cannot be broadcast"):
         broadcast_shapes(torch.Size([3]), torch.Size([4]))
+
+
+def test_wrap_angle():
+    from cdpr_fk.model import wrap_angle
+
+    a = torch.tensor([0.0, math.pi / 2, 3 * math.pi / 2, -3 * math.pi, 7.0], dtype=D)
+    w = wrap_angle(a)
+    assert bool(((w >= -math.pi) & (w < math.pi)).all())
+    torch.testing.assert_close(torch.cos(w), torch.cos(a), atol=1e-15, rtol=0)
+    torch.testing.assert_close(torch.sin(w), torch.sin(a), atol=1e-15, rtol=0)

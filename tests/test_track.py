@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pandas as pd
 import pytest
 import torch
@@ -266,6 +267,13 @@ def test_tiny_run_writes_every_file_and_column(tiny_run):
     assert w["waypoint"].tolist() == list(range(5)) * 2
     for flag in ("slack", "over_tension", "stable"):
         assert flag in w and w[flag].dtype == bool
+    # the Fig. 11 per-axis errors: p - p_true and the wrapped angle differences
+    for axis in "xyz":
+        err = w[f"position_error_{axis}_m"] - (w[axis] - w[f"{axis}_true"])
+        assert err.abs().max() < 1e-15
+    for angle in ("phi", "theta", "psi"):
+        diff = np.degrees(w[angle] - w[f"{angle}_true"])
+        assert (w[f"orientation_error_{angle}_deg"] - diff).abs().max() < 1e-9
     assert list(run.summary.index) == ["lm", "ufknn"]
     lm = w[w["solver"] == "lm"]
     assert lm["converged"].all() and lm["position_error_m"].max() <= 1e-9

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..model import CableRobot
+from ..model import CableRobot, wrap_angle
 from ..solvers.result import FKResult
 from .metrics import orientation_error
 from .validity import physical_flags
@@ -77,15 +77,11 @@ def canonical_angles(angles: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(..., 3)`` [rad].
     """
-
-    def wrap(a):
-        return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
-
-    phi, theta, psi = wrap(angles[..., 0]), wrap(angles[..., 1]), wrap(angles[..., 2])
+    phi, theta, psi = wrap_angle(angles).unbind(-1)
     flip = theta.abs() > math.pi / 2
-    theta = torch.where(flip, wrap(math.pi - theta), theta)
-    phi = torch.where(flip, wrap(phi + math.pi), phi)
-    psi = torch.where(flip, wrap(psi + math.pi), psi)
+    theta = torch.where(flip, wrap_angle(math.pi - theta), theta)
+    phi = torch.where(flip, wrap_angle(phi + math.pi), phi)
+    psi = torch.where(flip, wrap_angle(psi + math.pi), psi)
     return torch.stack([phi, theta, psi], -1)
 
 

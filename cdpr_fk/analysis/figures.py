@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 __all__ = ["make_figures", "save_figures"]
@@ -94,16 +93,18 @@ def fig_pose_errors(waypoints: pd.DataFrame):
 
 def fig_axis_errors(waypoints: pd.DataFrame):
     """Fig. 11 analogue: position error per axis ``p - p_true`` [mm] and orientation error per
-    angle ``(phi, theta, psi) - true`` wrapped to (-180, 180] [deg], per waypoint, per solver."""
+    angle ``(phi, theta, psi) - true`` wrapped to [-180, 180) [deg], per waypoint, per solver
+    (the ``position_error_<axis>_m`` / ``orientation_error_<angle>_deg`` columns of
+    ``waypoints.csv``, from :func:`cdpr_fk.analysis.hardware.hardware_errors`)."""
     solvers = _solvers(waypoints)
     fig, ax = _figure(2, len(solvers), height=3.2, sharex=True)
     for i, solver in enumerate(solvers):
         w = waypoints[waypoints["solver"] == solver]
         for axis in ("x", "y", "z"):
-            err = (w[axis] - w[f"{axis}_true"]) * 1e3
+            err = w[f"position_error_{axis}_m"] * 1e3
             ax[i, 0].plot(w["waypoint"], err, "o-", ms=2, label=axis)
         for angle in ("phi", "theta", "psi"):
-            d = np.degrees(np.angle(np.exp(1j * (w[angle] - w[f"{angle}_true"]))))
+            d = w[f"orientation_error_{angle}_deg"]
             ax[i, 1].plot(w["waypoint"], d, "o-", ms=2, label=angle)
         ax[i, 0].set(ylabel="position error [mm]", title=f"position error per axis: {solver}")
         ax[i, 1].set(ylabel="orientation error [deg]", title=f"orientation error: {solver}")
@@ -162,6 +163,7 @@ def make_figures(waypoints: pd.DataFrame, cables: pd.DataFrame) -> dict:
         figs["tension_errors"] = fig_tension_errors(cables)
     if "position_error_m" in waypoints:
         figs["pose_errors"] = fig_pose_errors(waypoints)
+    if "position_error_x_m" in waypoints:
         figs["axis_errors"] = fig_axis_errors(waypoints)
     figs["path_3d"] = fig_path_3d(waypoints)
     return figs

@@ -6,7 +6,7 @@ import math
 
 import torch
 
-from ..model import CableRobot
+from ..model import CableRobot, wrap_angle
 
 __all__ = ["frame_size", "hardware_errors", "hardware_summary"]
 
@@ -51,7 +51,7 @@ def hardware_errors(robot: CableRobot, pose, tensions, lengths, true_pose=None) 
     if true_pose is not None:
         st = robot.as_tensor(true_pose, "true_pose")
         dp = s[..., :3] - st[..., :3]
-        da = torch.remainder(s[..., 3:] - st[..., 3:] + math.pi, 2 * math.pi) - math.pi
+        da = wrap_angle(s[..., 3:] - st[..., 3:])
         out["position_error_xyz_m"] = dp
         out["position_error_rel"] = dp.abs() / frame_size(robot)
         out["orientation_error_xyz_deg"] = da * (180.0 / math.pi)

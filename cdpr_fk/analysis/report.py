@@ -27,6 +27,7 @@ import torch
 
 from ..model import CableRobot
 from ..solvers.result import PathResult
+from .hardware import hardware_errors
 from .metrics import waypoint_metrics
 
 __all__ = [
@@ -165,6 +166,13 @@ def waypoint_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd
     ):
         if key in metrics:
             cols[key] = _np(metrics[key])
+    if data.poses is not None:  # the per-axis errors of Fig. 11 (cdpr_fk.analysis.hardware)
+        errors = hardware_errors(robot, res.pose, res.tensions, data.lengths, data.poses)
+        dp, da = _np(errors["position_error_xyz_m"]), _np(errors["orientation_error_xyz_deg"])
+        for j, axis in enumerate("xyz"):
+            cols[f"position_error_{axis}_m"] = dp[:, j]
+        for j, angle in enumerate(POSE_COLUMNS[3:]):
+            cols[f"orientation_error_{angle}_deg"] = da[:, j]
     if data.in_bounds is not None:
         cols["in_bounds"] = _np(torch.as_tensor(data.in_bounds).to(torch.bool))
     for flag in ("slack", "over_tension", "stable"):

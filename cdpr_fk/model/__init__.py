@@ -2,7 +2,7 @@
 
 from .cables import CableModel, ElasticCable, RigidCable
 from .robot import CableRobot
-from .rotation import rotation_and_derivatives, rotation_matrix
+from .rotation import rotation_and_derivatives, rotation_matrix, wrap_angle
 
 __all__ = [
     "CableModel",
@@ -11,4 +11,5 @@ __all__ = [
     "RigidCable",
     "rotation_and_derivatives",
     "rotation_matrix",
+    "wrap_angle",
 ]

@@ -7,9 +7,11 @@ latency at batch size 1, see ``SOLVER_NOTES.md``).
 
 from __future__ import annotations
 
+import math
+
 import torch
 
-__all__ = ["rotation_matrix", "rotation_and_derivatives"]
+__all__ = ["rotation_matrix", "rotation_and_derivatives", "wrap_angle"]
 
 # Elementary rotation about axis k: R_k(a) = P0[k] + cos(a) P1[k] + sin(a) P2[k].
 _P0 = (
@@ -82,3 +84,8 @@ def rotation_and_derivatives(angles: torch.Tensor) -> torch.Tensor:
     picked = both.index_select(-3, idx)
     left, mid, right = picked.split(4, dim=-3)
     return left @ mid @ right
+
+
+def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
+    """Angles wrapped to ``[-pi, pi)`` [rad], any shape."""
+    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
