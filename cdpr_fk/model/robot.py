@@ -18,7 +18,7 @@ from collections.abc import Sequence
 import torch
 
 from .cables import CableModel, RigidCable
-from .rotation import rotation_matrix
+from .rotation import _compose, _elementary_homogeneous, rotation_matrix
 from .shapes import broadcast_shapes
 
 __all__ = ["CableRobot"]
@@ -580,17 +580,8 @@ def _multilinear_blocks(vx, vy, vz, w, a, b, com, weight, r):
 def _multilinear_rotation(vx, vy, vz, derivatives: bool = False):
     """``R = Rz Ry Rx`` (N, 3, 3) in homogeneous form, ``v = (1, cos, sin)`` of each angle
     (paper §4.2); with ``derivatives`` (N, 4, 3, 3): ``[R, dR/dphi, dR/dtheta, dR/dpsi]``."""
-    from .rotation import _P0, _P1, _P2
-
-    p0, p1, p2 = (torch.tensor(p, dtype=torch.float64) for p in (_P0, _P1, _P2))
-
-    def elem(v, axis):
-        e = v[:, 0, None, None] * p0[axis] + v[:, 1, None, None] * p1[axis]
-        e = e + v[:, 2, None, None] * p2[axis]
-        de = v[:, 1, None, None] * p2[axis] - v[:, 2, None, None] * p1[axis]
-        return e, de
-
-    (ex, dex), (ey, dey), (ez, dez) = elem(vx, 0), elem(vy, 1), elem(vz, 2)
+    one, c, s = torch.stack([vx, vy, vz], 1).unbind(-1)  # (N, 3 axes) each
+    e, de = _elementary_homogeneous(one, c, s)
     if not derivatives:
-        return ez @ ey @ ex
-    return torch.stack([ez @ ey @ ex, ez @ ey @ dex, ez @ dey @ ex, dez @ ey @ ex], 1)
+        return e[:, 2] @ e[:, 1] @ e[:, 0]
+    return _compose(e, de)

@@ -43,10 +43,20 @@ def _patterns(dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, .
 
 def _elementary(angles: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Elementary rotations (..., 3, 3, 3) ordered (Rx, Ry, Rz) and their derivatives."""
-    p0, p1, p2 = _patterns(angles.dtype, angles.device)
-    c = torch.cos(angles)[..., None, None]
-    s = torch.sin(angles)[..., None, None]
-    return p0 + c * p1 + s * p2, c * p2 - s * p1
+    return _elementary_homogeneous(None, torch.cos(angles), torch.sin(angles))
+
+
+def _elementary_homogeneous(one, c, s) -> tuple[torch.Tensor, torch.Tensor]:
+    """``R_k = one P0 + c P1 + s P2`` and ``dR_k = c P2 - s P1`` (..., 3, 3, 3), per axis k.
+
+    ``one``, ``c``, ``s``: ``(..., 3)`` per axis (``one=None`` is 1): with ``(1, cos, sin)``
+    these are the elementary rotations; with other values, their homogeneous (multilinear)
+    form, from which the model builds its constant derivative tables.
+    """
+    p0, p1, p2 = _patterns(c.dtype, c.device)
+    c, s = c[..., None, None], s[..., None, None]
+    base = p0 if one is None else one[..., None, None] * p0
+    return base + c * p1 + s * p2, c * p2 - s * p1
 
 
 def rotation_matrix(angles: torch.Tensor) -> torch.Tensor:
@@ -78,9 +88,13 @@ def rotation_and_derivatives(angles: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(..., 4, 3, 3)``: ``[R, dR/dphi, dR/dtheta, dR/dpsi]``.
     """
-    e, de = _elementary(angles)
+    return _compose(*_elementary(angles))
+
+
+def _compose(e: torch.Tensor, de: torch.Tensor) -> torch.Tensor:
+    """``[R, dR/dphi, dR/dtheta, dR/dpsi]`` (..., 4, 3, 3) from the elementary rotations."""
     both = torch.cat([e, de], dim=-3)  # (..., 6, 3, 3): Rx, Ry, Rz, dRx, dRy, dRz
-    idx = torch.tensor(_LEFT + _MID + _RIGHT, device=angles.device)
+    idx = torch.tensor(_LEFT + _MID + _RIGHT, device=e.device)
     picked = both.index_select(-3, idx)
     left, mid, right = picked.split(4, dim=-3)
     return left @ mid @ right
