@@ -21,7 +21,6 @@ from typing import Protocol
 import pandas as pd
 import torch
 
-from .analysis.hardware import hardware_errors, hardware_summary
 from .analysis.report import (
     cable_table,
     format_summary,
@@ -430,15 +429,6 @@ def run_tracking(
         [cable_table(robot, data, name, r) for name, r in results.items()], ignore_index=True
     )
     summary = summary_table(waypoints, cables)
-    if data.poses is not None:
-        # The paper's hardware measures (§7, Fig. 11): errors per axis, relative to the frame.
-        for name, r in results.items():
-            errors = hardware_errors(
-                robot, r.result.pose, r.result.tensions, data.lengths, data.poses
-            )
-            for key, value in hardware_summary(errors).items():
-                if not key.startswith("length_error_max_m_"):  # per cable: in cables.csv
-                    summary.loc[name, key] = value
     files = write_tables(out, waypoints, cables, summary)
 
     if figures:

@@ -407,6 +407,21 @@ def test_a_simulated_hardware_recording_through_track_py(tmp_path):
         assert 0 <= s.loc["lm", f"orientation_error_max_deg_{axis}"] < 1.0
         assert 0 <= s.loc["lm", f"position_error_max_m_{axis}"] < 3e-3  # a few mm at most
     assert 0 <= s.loc["lm", "position_error_rel_max_pct"] < 0.1
+    # the summary's hardware measures are hardware_summary's, from the same answers
+    from cdpr_fk.analysis.hardware import hardware_errors, hardware_summary
+    from cdpr_fk.data import load_recording
+
+    data = load_recording(rec, robot)
+    w = pd.read_csv(out / "waypoints.csv")
+    pose = torch.tensor(w[POSE].to_numpy())
+    tens = torch.tensor(w[[f"t_{i}" for i in range(1, 5)]].to_numpy())
+    ref = hardware_summary(hardware_errors(robot, pose, tens, data.lengths, data.poses))
+    for key in (
+        "position_error_rel_max_pct",
+        "position_error_max_m_y",
+        "orientation_error_mean_deg_z",
+    ):
+        assert s.loc["lm", key] == pytest.approx(ref[key], rel=1e-9, abs=1e-12), key
     assert "position error / frame size, max [%]" in (out / "summary.txt").read_text()
     figures = sorted(p.stem for p in (out / "figures").glob("*.png"))
     assert {"axis_errors", "length_errors", "pose_errors"} <= set(figures)

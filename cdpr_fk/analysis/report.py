@@ -173,6 +173,7 @@ def waypoint_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd
             cols[f"position_error_{axis}_m"] = dp[:, j]
         for j, angle in enumerate(POSE_COLUMNS[3:]):
             cols[f"orientation_error_{angle}_deg"] = da[:, j]
+        cols["position_error_rel_max"] = _np(errors["position_error_rel"].amax(-1))
     if data.in_bounds is not None:
         cols["in_bounds"] = _np(torch.as_tensor(data.in_bounds).to(torch.bool))
     for flag in ("slack", "over_tension", "stable"):
@@ -235,8 +236,11 @@ def summary_table(waypoints: pd.DataFrame, cables: pd.DataFrame) -> pd.DataFrame
     cables and waypoints), ``position_error_mean_m`` / ``position_error_max_m``,
     ``orientation_error_mean_deg``, ``wrench_residual_mean`` / ``wrench_residual_max``,
     counts ``converged``, ``num_waypoints``, ``out_of_bounds`` (ground truth), ``slack``,
-    ``over_tension``, ``unstable`` (NaN where not evaluated). Measures that need ground truth
-    are NaN without it.
+    ``over_tension``, ``unstable`` (NaN where not evaluated), and with ground-truth poses the
+    hardware measures of §7 / Fig. 11 (as :func:`cdpr_fk.analysis.hardware.hardware_summary`
+    names them): ``position_error_rel_max_pct``, ``position_error_{max,mean}_m_<x|y|z>``,
+    ``orientation_error_{max,mean}_deg_<x|y|z>``. Measures that need ground truth are NaN
+    without it.
 
     Returns:
         DataFrame indexed by ``solver``, in the order the solvers appear.
@@ -275,6 +279,16 @@ def summary_table(waypoints: pd.DataFrame, cables: pd.DataFrame) -> pd.DataFrame
             "over_tension": _count(w, "over_tension"),
             "unstable": _count(w, "stable", negate=True),
         }
+        if "position_error_x_m" in w:  # the hardware measures of §7 / Fig. 11
+            row = rows[solver]
+            row["position_error_rel_max_pct"] = 100.0 * col("position_error_rel_max", "max")
+            for axis, angle in zip("xyz", POSE_COLUMNS[3:], strict=True):
+                pe = w[f"position_error_{axis}_m"].abs()
+                oe = w[f"orientation_error_{angle}_deg"].abs()
+                row[f"position_error_max_m_{axis}"] = _stat(pe, "max")
+                row[f"position_error_mean_m_{axis}"] = _stat(pe, "mean")
+                row[f"orientation_error_max_deg_{axis}"] = _stat(oe, "max")
+                row[f"orientation_error_mean_deg_{axis}"] = _stat(oe, "mean")
     summary = pd.DataFrame.from_dict(rows, orient="index")
     summary.index.name = "solver"
     return summary
