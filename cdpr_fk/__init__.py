@@ -1,26 +1,36 @@
 """cdpr_fk: forward kinematics of suspended under-constrained CDPRs with elastic cables.
 
-Implements Mishra et al., "Forward Kinematics for Suspended Under-Actuated Cable-Driven
-Parallel Robots with Elastic Cables: A Neural Network Approach" (UFKNN), and a batched
+Implements Mishra et al., "Forward Kinematics for Suspended Under-Actuated Cable-Driven Parallel
+Robots with Elastic Cables: A Neural Network Approach" (UFKNN), and a batched
 Levenberg–Marquardt baseline, on one differentiable torch model.
+
+Layers, bottom up (no module imports from a layer above it):
+
+``model`` (geometry, cables, statics, the objective, the IGSP) → ``core`` (results, statuses,
+callback and solver protocols) → ``solvers`` (LM, UFKNN) → ``loops`` (the one path loop,
+loggers) → ``analysis`` (metrics, flags, equilibria, reports, figures) → ``data`` (paths,
+ground truth, recordings) → ``experiment`` (the tracking run).
 """
 
-from .analysis.equilibria import Equilibria, enumerate_equilibria
-from .analysis.validity import flag_result, physical_flags
-from .model import CableRobot, ElasticCable, RigidCable
-from .solvers import FKResult, LevenbergMarquardt, PathResult, Status
-from .ufknn import UFKNN, UFKNNTracker
+from .analysis import Equilibria, enumerate_equilibria, flag_result, physical_flags
+from .core import FKResult, PathResult, Status
+from .loops import PathTracker, UFKNNTracker
+from .model import CableRobot, ElasticCable, FKObjective, RigidCable
+from .solvers import UFKNN, LevenbergMarquardt, UFKNNSolver
 
 __all__ = [
     "CableRobot",
     "ElasticCable",
     "Equilibria",
+    "FKObjective",
     "FKResult",
     "LevenbergMarquardt",
     "PathResult",
+    "PathTracker",
     "RigidCable",
     "Status",
     "UFKNN",
+    "UFKNNSolver",
     "UFKNNTracker",
     "enumerate_equilibria",
     "flag_result",

@@ -1,333 +1,52 @@
-"""The paper's tracking experiment end to end (§6): reference path → ground truth → solvers → report.
+"""The paper's tracking experiment end to end (§6): a path, the solvers, the flags, the report.
 
-``scripts/track.py`` composes the configs, instantiates the robot, the tracking input and the
-trackers, and calls :func:`run_tracking` with those typed objects; everything after that
-(tracking each solver along the path, ``waypoints.csv`` / ``cables.csv`` / ``summary.csv``,
-figures, TensorBoard figures) happens here, without any knowledge of Hydra.
-
-The reference paths of the configs (``conf/path/*.yaml``) are :func:`spiral_ground_truth` and
-:func:`line_ground_truth`: a path of poses from :mod:`cdpr_fk.data.paths` turned into solver
-input by one of two ground-truth modes (:func:`ground_truth`).
+``scripts/track.py`` composes the configs, instantiates the robot, the :class:`PathData` and
+the waypoint solvers, and calls :func:`run_tracking` with those typed objects; everything after
+that (each solver along the path in the one path loop, the physical flags applied once, the
+tables ``waypoints.csv`` / ``cables.csv`` / ``summary.csv``, figures, TensorBoard) happens here,
+without any knowledge of Hydra.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
 
 import pandas as pd
 import torch
 
-from .analysis.report import (
+from .analysis import (
+    LoggedMetrics,
     cable_table,
+    flag_result,
     format_summary,
+    make_figures,
+    save_figures,
     summary_table,
     waypoint_table,
     write_tables,
 )
-from .data.paths import GroundTruthPath, fixed_tension_ground_truth, frame_centre, line, spiral
+from .core import PathResult, Tracker, WaypointSolver
+from .data import PathData
+from .loops import PathTracker
 from .model import CableRobot
-from .solvers.result import PathResult
 
-__all__ = [
-    "GROUND_TRUTH_MODES",
-    "Tracker",
-    "TrackingInput",
-    "TrackingRun",
-    "as_tracking_input",
-    "ground_truth",
-    "line_ground_truth",
-    "run_tracking",
-    "spiral_ground_truth",
-]
+__all__ = ["TrackingRun", "run_hparams", "run_tracking"]
 
 log = logging.getLogger(__name__)
 
-GROUND_TRUTH_MODES = ("fixed_tension", "gravity")
+LoggerFactory = Callable[..., object]
+"""``factory(log_dir=..., metrics=..., hparams=...)`` -> a callback with ``close()``."""
 
 
-class Tracker(Protocol):
-    """What :func:`run_tracking` needs of a solver (the team-wide tracker protocol)."""
-
-    def track(
-        self, lengths, wrenches=None, init_pose=None, init_tensions=None, callbacks=()
-    ) -> PathResult: ...
-
-
-# ---------------------------------------------------------------------------- tracking input
-@dataclass
-class TrackingInput:
-    """What the solvers are given along a path, and (optionally) what they should find.
-
-    Attributes:
-        lengths: ``(N, m)`` unstrained cable lengths ``l_hat_a`` [m] (solver input).
-        wrenches: ``(N, 6)`` physical external wrench [N, N·m], base frame, about ``P``, or
-            ``None`` (gravity alone; solver input).
-        poses: ``(N, 6)`` true poses [m, rad] or ``None`` (no ground truth, e.g. a recording
-            without a laser tracker).
-        tensions: ``(N, m)`` true tensions [N] or ``None``.
-        in_bounds: ``(N,)`` bool, true tensions within the robot's bounds, or ``None``.
-        init_pose: ``(6,)`` initial guess of waypoint 0 [m, rad]; ``None`` takes ``poses[0]``
-            when there is ground truth (the paper's protocol), else the tracker's cold start.
-        init_tensions: ``(m,)`` [N]; ``None`` takes ``tensions[0]`` when known, else the
-            tracker's default (least-squares tensions at the initial pose).
-        source: a short description (``"fixed_tension"``, ``"gravity"``, a file name).
-    """
-
-    lengths: torch.Tensor
-    wrenches: torch.Tensor | None = None
-    poses: torch.Tensor | None = None
-    tensions: torch.Tensor | None = None
-    in_bounds: torch.Tensor | None = None
-    init_pose: torch.Tensor | None = None
-    init_tensions: torch.Tensor | None = None
-    source: str = ""
-
-    def __post_init__(self) -> None:
-        lengths = torch.as_tensor(self.lengths)
-        if lengths.ndim != 2 or lengths.shape[0] < 1:
-            raise ValueError(
-                f"TrackingInput.lengths must have shape (N, m) with N >= 1, got {tuple(lengths.shape)}"
-            )
-        n, m = lengths.shape
-        expected = {
-            "wrenches": (n, 6),
-            "poses": (n, 6),
-            "tensions": (n, m),
-            "in_bounds": (n,),
-            "init_pose": (6,),
-            "init_tensions": (m,),
-        }
-        for name, shape in expected.items():
-            value = getattr(self, name)
-            if value is not None and tuple(torch.as_tensor(value).shape) != shape:
-                raise ValueError(
-                    f"TrackingInput.{name} must have shape {shape} for {n} waypoints of {m} "
-                    f"cables, got {tuple(torch.as_tensor(value).shape)}"
-                )
-
-    def __len__(self) -> int:
-        return int(self.lengths.shape[0])
-
-    @property
-    def num_cables(self) -> int:
-        return int(self.lengths.shape[1])
-
-    @property
-    def has_ground_truth(self) -> bool:
-        """True when the true poses are known (position and orientation errors can be measured)."""
-        return self.poses is not None
-
-    @property
-    def initial_pose(self) -> torch.Tensor | None:
-        """The initial guess of waypoint 0: ``init_pose``, else the first true pose, else None."""
-        if self.init_pose is not None:
-            return self.init_pose
-        return None if self.poses is None else self.poses[0]
-
-    @property
-    def initial_tensions(self) -> torch.Tensor | None:
-        """``init_tensions``, else the first true tensions, else None."""
-        if self.init_tensions is not None:
-            return self.init_tensions
-        return None if self.tensions is None else self.tensions[0]
-
-    @classmethod
-    def from_ground_truth(cls, gt: GroundTruthPath) -> TrackingInput:
-        """The solver input and ground truth of a :class:`~cdpr_fk.data.GroundTruthPath`."""
-        return cls(
-            lengths=gt.lengths,
-            wrenches=gt.wrenches,
-            poses=gt.poses,
-            tensions=gt.tensions,
-            in_bounds=gt.in_bounds,
-            source=gt.mode,
-        )
-
-
-def as_tracking_input(data) -> TrackingInput:
-    """Any path-like object as a :class:`TrackingInput`.
-
-    Accepts a :class:`TrackingInput`, a :class:`~cdpr_fk.data.GroundTruthPath`, or any object
-    with a ``lengths`` attribute and optionally ``wrenches`` (or ``wrench``), ``poses``,
-    ``tensions``, ``in_bounds``, ``init_pose``, ``init_tensions`` (e.g. a hardware recording,
-    whose ground truth may be missing). Missing attributes are ``None``.
-    """
-    if isinstance(data, TrackingInput):
-        return data
-    if isinstance(data, GroundTruthPath):
-        return TrackingInput.from_ground_truth(data)
-    if not hasattr(data, "lengths"):
-        raise ValueError(
-            f"tracking input must have cable lengths (a 'lengths' attribute), got {type(data).__name__}"
-        )
-
-    def get(*names):
-        for name in names:
-            value = getattr(data, name, None)
-            if value is not None:
-                return value
-        return None
-
-    return TrackingInput(
-        lengths=data.lengths,
-        wrenches=get("wrenches", "wrench"),
-        poses=get("poses"),
-        tensions=get("tensions"),
-        in_bounds=get("in_bounds"),
-        init_pose=get("init_pose"),
-        init_tensions=get("init_tensions"),
-        source=str(get("source", "mode", "path") or type(data).__name__),
-    )
-
-
-# ---------------------------------------------------------------------------- reference paths
-def ground_truth(robot: CableRobot, poses, mode: str = "fixed_tension", tensions=None):
-    """Solver input and ground truth for a path of poses, in one of two modes.
-
-    * ``"fixed_tension"`` — the paper's §6 set-up: one tension vector ``t`` for every pose, the
-      external wrench ``w_e = W(s) t`` (eq. 4) and the lengths ``xi(s, t)`` (eq. 7 + 3);
-      ``tensions=None`` takes the least-squares tensions balancing gravity at the first pose
-      (:func:`cdpr_fk.data.fixed_tension_ground_truth`).
-    * ``"gravity"`` — physical: for each position and yaw ``psi`` of ``poses``, roll, pitch and
-      tensions solve the inverse geometrico-static problem ``W(s) t = w_gravity``
-      (:func:`cdpr_fk.data.gravity_ground_truth`); the roll and pitch of ``poses`` are ignored.
-
-    Waypoints whose tensions leave the robot's bounds are kept and flagged (``in_bounds``,
-    with a warning), never dropped.
-
-    Args:
-        poses: ``(N, 6)`` [m, rad]. tensions: ``(m,)`` [N] (fixed_tension only).
-
-    Returns:
-        :class:`~cdpr_fk.data.GroundTruthPath`.
-    """
-    if mode == "fixed_tension":
-        return fixed_tension_ground_truth(robot, poses, tensions)
-    if mode == "gravity":
-        if tensions is not None:
-            raise ValueError(
-                "path.tensions: the gravity mode solves for the tensions; leave tensions null"
-            )
-        from .data import gravity_ground_truth  # the hardware issue's IGSP
-
-        s = robot.as_tensor(poses, "poses")
-        return gravity_ground_truth(robot, s[:, :3], s[:, 5])
-    raise ValueError(f"path.mode must be one of {GROUND_TRUTH_MODES}, got {mode!r}")
-
-
-def _centre(robot: CableRobot, centre) -> tuple[float, float]:
-    if centre is None:
-        return frame_centre(robot)
-    try:
-        cx, cy = (float(v) for v in centre)
-    except (TypeError, ValueError):
-        raise ValueError(f"path.centre must be null or (x, y) [m], got {centre!r}") from None
-    return cx, cy
-
-
-def _floats(value, name: str) -> tuple[float, ...] | None:
-    if value is None:
-        return None
-    try:
-        return tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a list of numbers, got {value!r}") from None
-
-
-def spiral_ground_truth(
-    robot: CableRobot,
-    num_waypoints: int = 50,
-    radius: float = 0.5,
-    z_start: float = 0.8,
-    z_end: float = 1.6,
-    turns: float = 2.0,
-    centre: Sequence[float] | None = None,
-    orientation: Sequence[float] = (0.0, 0.0, 0.0),
-    mode: str = "fixed_tension",
-    tensions: Sequence[float] | None = None,
-) -> GroundTruthPath:
-    """The paper's reference path (§6, Fig. 4a): a vertical spiral, with its ground truth.
-
-    The spiral is :func:`cdpr_fk.data.spiral` (angle ``2 pi turns k / (N - 1)``, height linear
-    from ``z_start`` to ``z_end``) about the vertical axis through ``centre``; the ground truth is
-    :func:`ground_truth` in ``mode``.
-
-    Args:
-        robot: the robot.
-        num_waypoints: ``N`` >= 2. radius, z_start, z_end [m]. turns: number of turns.
-        centre: ``(x, y)`` [m] of the axis; ``None`` is the frame centre
-            (:func:`cdpr_fk.data.frame_centre`, the centroid of the exit points).
-        orientation: ``(phi, theta, psi)`` [rad], constant (``gravity`` keeps only ``psi``).
-        mode: ``"fixed_tension"`` (the paper) or ``"gravity"``.
-        tensions: ``(m,)`` [N] fixed tensions, ``None`` = least-squares gravity tensions at the
-            first pose.
-
-    Returns:
-        :class:`~cdpr_fk.data.GroundTruthPath` with ``N`` waypoints.
-    """
-    poses = spiral(
-        num_waypoints=num_waypoints,
-        radius=float(radius),
-        z_start=float(z_start),
-        z_end=float(z_end),
-        turns=float(turns),
-        centre=_centre(robot, centre),
-        orientation=_floats(orientation, "path.orientation"),
-        dtype=robot.dtype,
-    ).to(robot.device)
-    return ground_truth(robot, poses, mode, _floats(tensions, "path.tensions"))
-
-
-def line_ground_truth(
-    robot: CableRobot,
-    start: Sequence[float] = (-0.5, 0.0, 0.8),
-    end: Sequence[float] = (0.5, 0.0, 1.6),
-    num_waypoints: int = 50,
-    centre: Sequence[float] | None = None,
-    orientation: Sequence[float] = (0.0, 0.0, 0.0),
-    mode: str = "fixed_tension",
-    tensions: Sequence[float] | None = None,
-) -> GroundTruthPath:
-    """A straight line at constant orientation (:func:`cdpr_fk.data.line`), with its ground truth.
-
-    ``start`` and ``end`` are ``(x, y, z)`` [m] relative to ``(cx, cy, 0)``, the point below
-    ``centre`` on the floor, so the same config fits every frame.
-
-    Args:
-        robot, num_waypoints, orientation, mode, tensions: as :func:`spiral_ground_truth`.
-        start, end: ``(3,)`` [m] offsets from ``(cx, cy, 0)``.
-        centre: ``(x, y)`` [m]; ``None`` is the frame centre.
-
-    Returns:
-        :class:`~cdpr_fk.data.GroundTruthPath` with ``N`` waypoints.
-    """
-    cx, cy = _centre(robot, centre)
-    offset = torch.tensor([cx, cy, 0.0], dtype=robot.dtype)
-    p0 = _floats(start, "path.start")
-    p1 = _floats(end, "path.end")
-    if len(p0) != 3 or len(p1) != 3:
-        raise ValueError(f"path.start and path.end must be 3 coordinates [m], got {p0}, {p1}")
-    poses = line(
-        torch.tensor(p0, dtype=robot.dtype) + offset,
-        torch.tensor(p1, dtype=robot.dtype) + offset,
-        num_waypoints=num_waypoints,
-        orientation=_floats(orientation, "path.orientation"),
-        dtype=robot.dtype,
-    ).to(robot.device)
-    return ground_truth(robot, poses, mode, _floats(tensions, "path.tensions"))
-
-
-# ---------------------------------------------------------------------------- the experiment
 @dataclass
 class TrackingRun:
     """Everything one tracking experiment produced.
 
     Attributes:
-        results: solver name → :class:`~cdpr_fk.PathResult`, in the order run.
+        results: solver name → :class:`~cdpr_fk.PathResult` (flagged), in the order run.
         waypoints: one row per solver × waypoint (``waypoints.csv``).
         cables: one row per solver × waypoint × cable (``cables.csv``).
         summary: one row per solver, the §6 measures (``summary.csv``).
@@ -365,63 +84,128 @@ class TrackingRun:
         return None if pd.isna(value) else float(value)
 
 
+def run_hparams(robot: CableRobot, data: PathData, settings: Mapping) -> dict:
+    """The hparams of a run for TensorBoard: robot, source, size and every scalar setting.
+
+    Args:
+        robot, data: the run's robot and path.
+        settings: plain nested mappings (e.g. ``{"mu": 50, "lm": {"tol": 1e-10}}``); scalars
+            are kept under dotted keys (``lm.tol``), a nested component (an optimizer) as its
+            class name (``ufknn.optimizer: SGD``).
+
+    Returns:
+        ``{name: number | str | bool}``.
+    """
+    out: dict = {"robot": robot.name or "robot", "source": data.source, "num_waypoints": len(data)}
+
+    def walk(prefix: str, node: Mapping) -> None:
+        for key, value in node.items():
+            name = f"{prefix}{key}"
+            if isinstance(value, Mapping):
+                if "_target_" in value and prefix:  # a nested component: its class name
+                    out[name] = str(value["_target_"]).rsplit(".", 1)[-1]
+                walk(f"{name}.", value)
+            elif isinstance(value, (int, float, str, bool)) and not key.startswith("_"):
+                out[name] = value
+
+    walk("", settings)
+    return out
+
+
+def _tracker(solver) -> Tracker:
+    if isinstance(solver, WaypointSolver):
+        return PathTracker(solver)
+    if hasattr(solver, "track"):
+        return solver
+    raise ValueError(
+        f"a solver must be a waypoint solver or a tracker, got {type(solver).__name__}"
+    )
+
+
 def run_tracking(
     robot: CableRobot,
-    data,
-    trackers: Mapping[str, Tracker],
+    data: PathData,
+    solvers: Mapping[str, WaypointSolver | Tracker],
     output_dir: str | Path,
-    loggers: Sequence = (),
+    loggers: Mapping[str, LoggerFactory] | Sequence = (),
     figures: bool = True,
+    flags: bool = True,
+    hparams: Mapping | None = None,
 ) -> TrackingRun:
     """Track one path with each solver (paper §6 protocol) and write the report.
 
-    Each tracker gets the same lengths and wrenches; waypoint 0 starts from
-    ``data.initial_pose`` / ``data.initial_tensions`` (the first pose's ground truth, as in the
-    paper), every later one from the previous good solution (the tracker's job). Then:
-    ``waypoints.csv``, ``cables.csv``, ``summary.csv`` and, with ``figures``, ``figures/*.png``
-    (Fig. 5–7 analogues, pose errors, 3-D path) in ``output_dir``.
+    Each solver runs in the one path loop (:class:`cdpr_fk.loops.PathTracker`) on the same
+    lengths and wrenches; waypoint 0 starts from ``data.initial_pose`` /
+    ``data.initial_tensions`` (the first pose's ground truth, as in the paper), every later one
+    from the previous good answer. With ``flags`` the physical flags (slack, over-tension,
+    stability; :func:`cdpr_fk.analysis.flag_result`) are applied once to each path. Then
+    ``waypoints.csv``, ``cables.csv``, ``summary.csv``, ``summary.txt`` and, with ``figures``,
+    ``figures/*.png`` in ``output_dir``.
 
     Args:
-        robot: the robot the trackers were built for.
-        data: a :class:`TrackingInput`, a :class:`~cdpr_fk.data.GroundTruthPath` or any object
-            :func:`as_tracking_input` accepts (ground truth optional).
-        trackers: solver name → object with ``track(lengths, wrenches, init_pose,
-            init_tensions, callbacks) -> PathResult``.
+        robot: the robot the solvers were built for.
+        data: the :class:`~cdpr_fk.data.PathData` (ground truth optional).
+        solvers: name → waypoint solver (or an object with ``track``, e.g. a ``PathTracker``).
         output_dir: the run directory (created if missing).
-        loggers: callbacks passed to every tracker (e.g.
-            :class:`cdpr_fk.loops.loggers.TensorBoardLogger`); those with an
-            ``add_figure(tag, figure)`` method also receive the figures.
+        loggers: name → factory ``(log_dir, metrics, hparams) -> callback`` (e.g.
+            ``TensorBoardLogger``; written to ``output_dir / name``), or ready callbacks.
+            Callbacks with ``add_figure(tag, figure)`` also receive the figures.
         figures: draw and save the figures.
+        flags: fill ``slack``, ``over_tension``, ``stable`` of every answer.
+        hparams: the run's settings for the loggers (see :func:`run_hparams`).
 
     Returns:
         :class:`TrackingRun`.
     """
-    data = as_tracking_input(data)
+    if not isinstance(data, PathData):
+        raise ValueError(f"data must be a PathData, got {type(data).__name__}")
     if data.num_cables != robot.num_cables:
         raise ValueError(
-            f"the tracking input has {data.num_cables} cables but the robot has {robot.num_cables}"
+            f"the path has {data.num_cables} cables but the robot has {robot.num_cables}"
         )
-    if not trackers:
-        raise ValueError("no solver to run: trackers is empty")
+    if not solvers:
+        raise ValueError("no solver to run: solvers is empty")
+    trackers = {name: _tracker(s) for name, s in solvers.items()}
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
+    owned = isinstance(loggers, Mapping)
+    callbacks = _callbacks(robot, data, out, loggers, hparams) if owned else list(loggers)
+    try:
+        results = {n: _track(robot, data, n, t, callbacks, flags) for n, t in trackers.items()}
+        return _report(robot, data, results, out, callbacks, figures)
+    finally:
+        for cb in callbacks if owned else ():
+            cb.close()
 
-    results: dict[str, PathResult] = {}
-    for name, tracker in trackers.items():
-        log.info("tracking %d waypoints with %s", len(data), name)
-        result = tracker.track(
-            data.lengths,
-            data.wrenches,
-            init_pose=data.initial_pose,
-            init_tensions=data.initial_tensions,
-            callbacks=tuple(loggers),
+
+def _callbacks(robot, data, out: Path, loggers: Mapping, hparams) -> list:
+    metrics = LoggedMetrics(robot, data.lengths, data.wrenches, data.poses, data.tensions)
+    return [
+        factory(log_dir=out / name, metrics=metrics, hparams=dict(hparams or {}))
+        for name, factory in loggers.items()
+    ]
+
+
+def _track(robot, data: PathData, name: str, tracker, callbacks, flags: bool) -> PathResult:
+    log.info("tracking %d waypoints with %s", len(data), name)
+    path = tracker.track(
+        data.lengths,
+        data.wrenches,
+        init_pose=data.initial_pose,
+        init_tensions=data.initial_tensions,
+        callbacks=tuple(callbacks),
+    )
+    if len(path) != len(data):
+        raise ValueError(
+            f"solver {name!r} returned {len(path)} waypoints for a path of {len(data)}"
         )
-        if len(result) != len(data):
-            raise ValueError(
-                f"solver {name!r} returned {len(result)} waypoints for a path of {len(data)}"
-            )
-        results[name] = result
+    if flags:
+        with torch.no_grad():
+            path.result = flag_result(robot, path.result, data.lengths, data.wrenches)
+    return path
 
+
+def _report(robot, data, results, out: Path, callbacks, figures: bool) -> TrackingRun:
     waypoints = pd.concat(
         [waypoint_table(robot, data, name, r) for name, r in results.items()], ignore_index=True
     )
@@ -430,14 +214,11 @@ def run_tracking(
     )
     summary = summary_table(waypoints, cables)
     files = write_tables(out, waypoints, cables, summary)
-
     if figures:
-        from .analysis.figures import make_figures, save_figures
-
         figs = make_figures(waypoints, cables)
         files.update(save_figures(figs, out / "figures"))
-        for logger in loggers:
-            if hasattr(logger, "add_figure"):
+        for cb in callbacks:
+            if hasattr(cb, "add_figure"):
                 for tag, fig in figs.items():
-                    logger.add_figure(f"figures/{tag}", fig)
+                    cb.add_figure(f"figures/{tag}", fig)
     return TrackingRun(results, waypoints, cables, summary, out, files)

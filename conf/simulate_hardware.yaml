@@ -7,6 +7,7 @@
 #     (then track with robot.cable.drum_length=1.5 to model eq. 23)
 defaults:
   - robot: craft4_measured
+  - hydra: default              # run directories (outputs/simulate_hardware/<date_time>)
   - _self_
 
 output: ${hydra:runtime.output_dir}/recording.csv   # .csv or .parquet
@@ -27,9 +28,3 @@ simulate:
   ground_truth: markers         # markers | pose | none
   sample_period: 1.0            # time column step [s]
   seed: 0
-
-hydra:
-  run:
-    dir: outputs/simulate_hardware/${now:%Y-%m-%d_%H-%M-%S}
-  job:
-    chdir: false

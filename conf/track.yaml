@@ -8,30 +8,24 @@ defaults:
   - _self_
   - robot: craft4
   - path: spiral            # the reference path and its ground truth (conf/path/)
-  - lm: default             # the Levenberg-Marquardt baseline (lsqnonlin in the paper)
-  - ufknn: default          # the unsupervised FK network (Algorithm 1)
+  - lm: default             # the Levenberg-Marquardt baseline's settings (lsqnonlin in the paper)
+  - ufknn: default          # the unsupervised FK network's settings (Algorithm 1)
+  - solvers: [lm, ufknn]    # which solvers run, in order (a mapping name -> solver); e.g. solvers=[lm]
+  - logger: tensorboard     # callbacks of the path loop, each in <run dir>/<name>
   - dataset: null           # dataset=hardware dataset.path=FILE tracks a recording instead of path
-  - experiment: paper       # Table 1 of the paper (adds r = 0.396 m); ~experiment: the solvers' own defaults
+  - experiment: paper       # Table 1 of the paper (r = 0.396 m); ~experiment: the robot's own r
   - hparams_search: null    # hparams_search=ufknn_optuna: an Optuna sweep
+  - hydra: default          # run directories (outputs/track/<date_time>)
 
 seed: 1234                  # UFKNN initialisation (read by ufknn.seed)
 mu: 50.0                    # weight of the wrench term in the objective (eq. 10), both solvers
-solvers: [lm, ufknn]        # which configs above to run, in order; e.g. solvers=[lm]
 init_pose: null             # (6,) [m, rad] first initial guess; null = first ground-truth pose (the paper), else the cold start
 torch_threads: 1            # torch.set_num_threads for this run (1: fastest for one waypoint at a time); null = torch's default
+flags: true                 # fill slack / over_tension / stable of every answer (cdpr_fk.analysis.flag_result)
 figures: true               # draw figures/*.png (and log them to TensorBoard)
-tensorboard: true           # write tensorboard/ event files in the run dir
+tensorboard: true           # run the logger callbacks (TensorBoard event files in the run dir)
 # The value main() returns (for sweepers): a summary.csv column of one solver's row
 # (solver null = the last solver run).
 optimized_metric:
   name: position_error_mean_m
   solver: null
-
-hydra:
-  run:
-    dir: outputs/track/${now:%Y-%m-%d_%H-%M-%S}
-  sweep:
-    dir: outputs/track/multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}
-  job:
-    chdir: false

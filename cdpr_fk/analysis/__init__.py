@@ -1,8 +1,13 @@
-"""Evaluation: accuracy metrics, reports and figures (all computed with the one model)."""
+"""Analysis: accuracy metrics, physical validity flags, equilibria, reports and figures.
+
+All computed with the one model; the flags are applied here, once, to what is reported
+(:func:`flag_result`), never inside a solver.
+"""
 
 from .equilibria import Equilibria, enumerate_equilibria
 from .figures import make_figures, save_figures
-from .metrics import orientation_error, waypoint_metrics
+from .hardware import frame_size, hardware_errors, hardware_summary
+from .metrics import LoggedMetrics, waypoint_metrics
 from .report import (
     PAPER_FIGURES,
     RunTables,
@@ -14,23 +19,27 @@ from .report import (
     waypoint_table,
     write_tables,
 )
-from .validity import PhysicalFlags, flag_result, physical_flags
+from .validity import PhysicalFlags, flag_result, physical_flags, stiffness_matrix
 
 __all__ = [
     "Equilibria",
+    "LoggedMetrics",
     "PAPER_FIGURES",
     "PhysicalFlags",
     "RunTables",
     "cable_table",
-    "flag_result",
     "enumerate_equilibria",
+    "flag_result",
     "format_summary",
+    "frame_size",
+    "hardware_errors",
+    "hardware_summary",
     "latest_run",
     "load_run",
     "make_figures",
-    "orientation_error",
     "physical_flags",
     "save_figures",
+    "stiffness_matrix",
     "summary_table",
     "waypoint_metrics",
     "waypoint_table",

@@ -1,4 +1,4 @@
-"""All the equilibria a suspended robot can reach at given cable lengths, by multi-start (issue 8).
+"""All the equilibria a suspended robot can reach at given cable lengths, by multi-start.
 
 An under-constrained suspended robot generally has several solutions of the geometrico-static
 problem (eq. 4 + eq. 7) for the same unstrained lengths (Carricato & Merlet, IEEE T-RO 2013;
@@ -19,17 +19,17 @@ from dataclasses import dataclass
 
 import torch
 
-from ..model import CableRobot, wrap_angle
-from ..solvers.result import FKResult
-from .metrics import orientation_error
+from ..core.results import FKResult
+from ..model import CableRobot, canonical_angles, hanging_height, orientation_error
+from ..solvers import LevenbergMarquardt, NielsenDamping
 from .validity import physical_flags
 
-__all__ = ["Equilibria", "enumerate_equilibria", "canonical_angles"]
+__all__ = ["Equilibria", "enumerate_equilibria"]
 
 log = logging.getLogger(__name__)
 
 DEFAULT_MAX_ITERS = 500  # per start: a cold start that has not converged by then is abandoned
-DEFAULT_COLD_DAMPING = 1e-3  # lambda_0 for the far starts (SOLVER_NOTES.md: cold starts)
+DEFAULT_COLD_DAMPING = 1e-3  # lambda_0 for the far starts (cold starts)
 
 
 @dataclass
@@ -65,32 +65,12 @@ class Equilibria:
         return ~r.slack & ~r.over_tension & r.stable
 
 
-def canonical_angles(angles: torch.Tensor) -> torch.Tensor:
-    """The same rotations with ``theta`` in ``[-pi/2, pi/2]`` and ``phi, psi`` in ``(-pi, pi]``.
-
-    ``Rz(psi) Ry(theta) Rx(phi) = Rz(psi + pi) Ry(pi - theta) Rx(phi + pi)``, so every rotation
-    has a representative with ``|theta| <= pi/2``.
-
-    Args:
-        angles: ``(..., 3)`` ``(phi, theta, psi)`` [rad].
-
-    Returns:
-        ``(..., 3)`` [rad].
-    """
-    phi, theta, psi = wrap_angle(angles).unbind(-1)
-    flip = theta.abs() > math.pi / 2
-    theta = torch.where(flip, wrap_angle(math.pi - theta), theta)
-    phi = torch.where(flip, wrap_angle(phi + math.pi), phi)
-    psi = torch.where(flip, wrap_angle(psi + math.pi), psi)
-    return torch.stack([phi, theta, psi], -1)
-
-
 def _starts(robot: CableRobot, lengths: torch.Tensor, n: int, gen: torch.Generator):
     """``(n, 6)`` initial poses: a level cold start, level ones of random yaw, random rotations.
 
-    Positions: ``(x, y)`` uniform in the bounding box of the exit points; ``z`` the mean over
-    cables of the height at which cable ``i`` of length ``l_i`` reaches the rotated anchor
-    (the cold-start rule of the LM, with the orientation of the start).
+    Positions: ``(x, y)`` uniform in the bounding box of the exit points; ``z`` the height the
+    lengths allow at that orientation (:func:`cdpr_fk.model.hanging_height`, the LM's cold-start
+    rule).
     """
     dtype, device = robot.dtype, robot.device
     a = robot.exit_points
@@ -111,23 +91,37 @@ def _starts(robot: CableRobot, lengths: torch.Tensor, n: int, gen: torch.Generat
         angles[n_level:, 1] = torch.asin(2 * u(k) - 1)
         angles[n_level:, 2] = math.pi * (2 * u(k) - 1)
     pose = torch.cat([xy, torch.zeros(n, 1, dtype=dtype, device=device), angles], -1)
-    rb = robot.anchors_in_base(pose)  # p + R b with p = (x, y, 0)
-    horizontal = ((a[:, :2] - rb[..., :2]) ** 2).sum(-1)  # (n, m)
-    l2 = lengths**2
-    drop = torch.sqrt(torch.maximum(l2 - horizontal, 0.01 * l2))
-    pose[:, 2] = (a[:, 2] - rb[..., 2] - drop).mean(-1)
+    pose[:, 2] = hanging_height(robot, lengths, pose)
     return pose
 
 
-def _default_solver(robot: CableRobot):
-    from ..solvers.damping import NielsenDamping
-    from ..solvers.lm import LevenbergMarquardt
-
+def _default_solver(robot: CableRobot) -> LevenbergMarquardt:
     return LevenbergMarquardt(
         robot,
         max_iters=DEFAULT_MAX_ITERS,
         damping=NielsenDamping(initial=DEFAULT_COLD_DAMPING, cold_initial=DEFAULT_COLD_DAMPING),
     )
+
+
+def _problem(robot: CableRobot, lengths, wrench, num_starts):
+    """The checked ``(lengths (m,), wrench (6,) or None)`` of one enumeration."""
+    m = robot.num_cables
+    lhat = robot.as_tensor(lengths, "lengths")
+    if lhat.shape != (m,):
+        raise ValueError(
+            f"lengths must have shape ({m},) for this {m}-cable robot (one problem), "
+            f"got {tuple(lhat.shape)}"
+        )
+    if not torch.isfinite(lhat).all() or (lhat <= 0).any():
+        raise ValueError(f"lengths must be finite and > 0 [m], got {lhat.tolist()}")
+    if int(num_starts) != num_starts or num_starts < 1:
+        raise ValueError(f"num_starts must be an integer >= 1, got {num_starts!r}")
+    w = None
+    if wrench is not None:
+        w = robot.as_tensor(wrench, "wrench")
+        if w.shape != (6,) or not torch.isfinite(w).all():
+            raise ValueError(f"wrench must be 6 finite numbers [N, N·m], got {w.tolist()}")
+    return lhat, w
 
 
 def enumerate_equilibria(
@@ -170,22 +164,8 @@ def enumerate_equilibria(
         >>> eq = enumerate_equilibria(robot, lengths, num_starts=128)   # doctest: +SKIP
         >>> eq.result.pose[eq.valid]                                   # the physical ones
     """
+    lhat, w = _problem(robot, lengths, wrench, num_starts)
     m = robot.num_cables
-    lhat = robot.as_tensor(lengths, "lengths")
-    if lhat.shape != (m,):
-        raise ValueError(
-            f"lengths must have shape ({m},) for this {m}-cable robot (one problem), "
-            f"got {tuple(lhat.shape)}"
-        )
-    if not torch.isfinite(lhat).all() or (lhat <= 0).any():
-        raise ValueError(f"lengths must be finite and > 0 [m], got {lhat.tolist()}")
-    if int(num_starts) != num_starts or num_starts < 1:
-        raise ValueError(f"num_starts must be an integer >= 1, got {num_starts!r}")
-    w = None
-    if wrench is not None:
-        w = robot.as_tensor(wrench, "wrench")
-        if w.shape != (6,) or not torch.isfinite(w).all():
-            raise ValueError(f"wrench must be 6 finite numbers [N, N·m], got {w.tolist()}")
     n = int(num_starts)
     solver = _default_solver(robot) if solver is None else solver
     gen = torch.Generator().manual_seed(int(seed))
@@ -196,28 +176,9 @@ def enumerate_equilibria(
     idx = idx[torch.argsort(res.loss[idx], stable=True)]
     pose = res.pose.clone()
     pose[:, 3:] = canonical_angles(pose[:, 3:])
-    keep: list[int] = []
-    hits: list[int] = []
-    for i in idx.tolist():
-        if keep:
-            kp = pose[keep]
-            dp = torch.linalg.vector_norm(kp[:, :3] - pose[i, :3], dim=-1)
-            da = orientation_error(robot, kp, pose[i].expand_as(kp))
-            same = ((dp <= position_tol) & (da <= angle_tol)).nonzero().flatten()
-            if len(same):
-                hits[int(same[0])] += 1
-                continue
-        keep.append(i)
-        hits.append(1)
-    sel = torch.tensor(keep, dtype=torch.long, device=pose.device)
-    found = FKResult(
-        pose=pose[sel],
-        tensions=res.tensions[sel],
-        loss=res.loss[sel],
-        iterations=res.iterations[sel],
-        converged=res.converged[sel],
-        status=res.status[sel],
-    )
+    keep, hits = _distinct(pose, idx.tolist(), position_tol, angle_tol)
+    found = res[torch.tensor(keep, dtype=torch.long, device=pose.device)]
+    found.pose = pose[keep]
     flags = physical_flags(robot, found.pose, found.tensions, lhat, w)
     height = found.pose[:, 2] + (robot.rotation(found.pose) @ robot.com)[:, 2]
     valid = ~flags.slack & ~flags.over_tension & flags.stable
@@ -241,3 +202,21 @@ def enumerate_equilibria(
         int(out.valid.sum()),
     )
     return out
+
+
+def _distinct(pose: torch.Tensor, order: list[int], position_tol: float, angle_tol: float):
+    """Rows of ``pose`` (visited in ``order``) that are distinct poses, and how often each was hit."""
+    keep: list[int] = []
+    hits: list[int] = []
+    for i in order:
+        if keep:
+            kp = pose[keep]
+            dp = torch.linalg.vector_norm(kp[:, :3] - pose[i, :3], dim=-1)
+            da = orientation_error(kp[:, 3:], pose[i, 3:].expand_as(kp[:, 3:]))
+            same = ((dp <= position_tol) & (da <= angle_tol)).nonzero().flatten()
+            if len(same):
+                hits[int(same[0])] += 1
+                continue
+        keep.append(i)
+        hits.append(1)
+    return keep, hits

@@ -61,16 +61,21 @@ def hardware_errors(robot: CableRobot, pose, tensions, lengths, true_pose=None) 
 def hardware_summary(errors: dict) -> dict[str, float]:
     """Scalar hardware measures (paper §7) from :func:`hardware_errors`.
 
+    The tracking summary (:func:`cdpr_fk.analysis.report.summary_table`) takes its hardware
+    measures from here.
+
     Returns:
-        ``length_error_max_m_<i>`` (max over samples of ``|error|``, per cable ``i``), and with
+        ``length_error_max_m_<i>`` (max over samples of ``|error|``, per cable ``i``, when the
+        errors have ``length_error_m``), and with
         ground truth ``position_error_max_m_<axis>``, ``position_error_mean_m_<axis>``,
         ``position_error_rel_max_pct`` (largest per-axis error relative to the frame, %),
         ``orientation_error_max_deg_<axis>``, ``orientation_error_mean_deg_<axis>``.
     """
     out: dict[str, float] = {}
-    le = errors["length_error_m"].abs()
-    for i in range(le.shape[-1]):
-        out[f"length_error_max_m_{i + 1}"] = float(le[:, i].amax())
+    if "length_error_m" in errors:
+        le = errors["length_error_m"].abs()
+        for i in range(le.shape[-1]):
+            out[f"length_error_max_m_{i + 1}"] = float(le[:, i].amax())
     if "position_error_xyz_m" in errors:
         pe = errors["position_error_xyz_m"].abs()
         oe = errors["orientation_error_xyz_deg"].abs()

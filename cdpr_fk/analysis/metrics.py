@@ -6,24 +6,10 @@ import math
 
 import torch
 
-from ..model import CableRobot
+from ..core.callbacks import WaypointRecord
+from ..model import CableRobot, orientation_error
 
-__all__ = ["waypoint_metrics", "orientation_error"]
-
-
-def orientation_error(robot: CableRobot, pose, true_pose) -> torch.Tensor:
-    """Angle of the relative rotation ``R_true^T R`` [rad], shape ``(...)``.
-
-    Computed as ``atan2(|axial(rel)|, (tr(rel) - 1) / 2)``, exact down to roundoff (``arccos`` of
-    the trace alone bottoms out near 1e-8 rad).
-    """
-    r = robot.rotation(pose)
-    rt = robot.rotation(true_pose)
-    rel = rt.transpose(-1, -2) @ r
-    skew = rel - rel.transpose(-1, -2)
-    sin = 0.5 * torch.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]], -1).norm(dim=-1)
-    cos = 0.5 * (rel.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0)
-    return torch.atan2(sin, cos)
+__all__ = ["LoggedMetrics", "waypoint_metrics"]
 
 
 def waypoint_metrics(
@@ -56,8 +42,64 @@ def waypoint_metrics(
     if true_pose is not None:
         st = robot.as_tensor(true_pose, "true_pose")
         out["position_error_m"] = torch.linalg.vector_norm(s[..., :3] - st[..., :3], dim=-1)
-        out["orientation_error_deg"] = orientation_error(robot, s, st) * (180.0 / math.pi)
+        out["orientation_error_deg"] = orientation_error(s[..., 3:], st[..., 3:]) * (180 / math.pi)
     if true_tensions is not None:
         tt = robot.as_tensor(true_tensions, "true_tensions")
         out["tension_error_max_n"] = (t - tt).abs().amax(-1)
     return out
+
+
+# waypoint_metrics key -> (logged tag, factor to the logged unit)
+_LOGGED = {
+    "position_error_m": ("position_error_mm", 1e3),
+    "orientation_error_deg": ("orientation_error_deg", 1.0),
+    "length_error_max_m": ("length_error_max_mm", 1e3),
+    "tension_error_max_n": ("tension_error_max_n", 1.0),
+    "wrench_residual": ("wrench_residual", 1.0),
+}
+
+
+class LoggedMetrics:
+    """The accuracy measures of a waypoint record, in logged units (mm, deg, N).
+
+    A ``metrics`` callable for :class:`cdpr_fk.loops.TensorBoardLogger`: ``metrics(record)``
+    is :func:`waypoint_metrics` of the record's answer at the path's inputs, keyed
+    ``length_error_max_mm``, ``wrench_residual`` and, with ground truth, ``position_error_mm``,
+    ``orientation_error_deg``, ``tension_error_max_n``.
+
+    Args:
+        robot: the model.
+        lengths: ``(N, m)`` solver input [m]; wrenches: ``(N, 6)`` [N, N·m] or ``None``.
+        true_poses: ``(N, 6)``, true_tensions: ``(N, m)``: ground truth, optional.
+    """
+
+    def __init__(
+        self, robot: CableRobot, lengths, wrenches=None, true_poses=None, true_tensions=None
+    ):
+        def as_t(v, name):
+            return None if v is None else robot.as_tensor(v, name)
+
+        self.robot = robot
+        self.lengths = as_t(lengths, "lengths")
+        self.wrenches = as_t(wrenches, "wrenches")
+        self.true_poses = as_t(true_poses, "true_poses")
+        self.true_tensions = as_t(true_tensions, "true_tensions")
+
+    def __call__(self, record: WaypointRecord) -> dict[str, float]:
+        k = record.index
+        if not 0 <= k < len(self.lengths):
+            return {}
+
+        def pick(v):
+            return None if v is None else v[k]
+
+        met = waypoint_metrics(
+            self.robot,
+            record.pose,
+            record.tensions,
+            self.lengths[k],
+            pick(self.wrenches),
+            pick(self.true_poses),
+            pick(self.true_tensions),
+        )
+        return {_LOGGED[key][0]: float(v) * _LOGGED[key][1] for key, v in met.items()}

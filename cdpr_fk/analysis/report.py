@@ -25,9 +25,9 @@ from pathlib import Path
 import pandas as pd
 import torch
 
+from ..core.results import PathResult
 from ..model import CableRobot
-from ..solvers.result import PathResult
-from .hardware import hardware_errors
+from .hardware import hardware_errors, hardware_summary
 from .metrics import waypoint_metrics
 
 __all__ = [
@@ -114,7 +114,7 @@ def waypoint_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd
 
     Args:
         robot: the robot.
-        data: a :class:`cdpr_fk.experiment.TrackingInput` (``lengths``, ``wrenches``, optional
+        data: a :class:`cdpr_fk.data.PathData` (``lengths``, ``wrenches``, optional
             ``poses``, ``tensions``, ``in_bounds``).
         solver: the solver's name (the ``solver`` column).
         path: its :class:`~cdpr_fk.PathResult` (``N`` rows).
@@ -226,6 +226,19 @@ def _count(frame: pd.DataFrame, name: str, negate: bool = False) -> float:
     return float((~v if negate else v).sum())
 
 
+def _axis_errors(w: pd.DataFrame) -> dict[str, torch.Tensor]:
+    """The per-axis error columns of a waypoint table as :func:`hardware_errors` returns them."""
+
+    def cols(names):
+        return torch.tensor(w[list(names)].to_numpy(dtype=float))
+
+    return {
+        "position_error_xyz_m": cols(f"position_error_{a}_m" for a in "xyz"),
+        "orientation_error_xyz_deg": cols(f"orientation_error_{a}_deg" for a in POSE_COLUMNS[3:]),
+        "position_error_rel": cols(["position_error_rel_max"]),
+    }
+
+
 def summary_table(waypoints: pd.DataFrame, cables: pd.DataFrame) -> pd.DataFrame:
     """The §6 measures per solver, from the per-waypoint and per-cable tables.
 
@@ -280,15 +293,13 @@ def summary_table(waypoints: pd.DataFrame, cables: pd.DataFrame) -> pd.DataFrame
             "unstable": _count(w, "stable", negate=True),
         }
         if "position_error_x_m" in w:  # the hardware measures of §7 / Fig. 11
-            row = rows[solver]
-            row["position_error_rel_max_pct"] = 100.0 * col("position_error_rel_max", "max")
-            for axis, angle in zip("xyz", POSE_COLUMNS[3:], strict=True):
-                pe = w[f"position_error_{axis}_m"].abs()
-                oe = w[f"orientation_error_{angle}_deg"].abs()
-                row[f"position_error_max_m_{axis}"] = _stat(pe, "max")
-                row[f"position_error_mean_m_{axis}"] = _stat(pe, "mean")
-                row[f"orientation_error_max_deg_{axis}"] = _stat(oe, "max")
-                row[f"orientation_error_mean_deg_{axis}"] = _stat(oe, "mean")
+            hw = hardware_summary(_axis_errors(w))
+            rows[solver]["position_error_rel_max_pct"] = hw["position_error_rel_max_pct"]
+            for axis in "xyz":  # summary.csv's column order
+                for key in ("position_error_max_m", "position_error_mean_m"):
+                    rows[solver][f"{key}_{axis}"] = hw[f"{key}_{axis}"]
+                for key in ("orientation_error_max_deg", "orientation_error_mean_deg"):
+                    rows[solver][f"{key}_{axis}"] = hw[f"{key}_{axis}"]
     summary = pd.DataFrame.from_dict(rows, orient="index")
     summary.index.name = "solver"
     return summary

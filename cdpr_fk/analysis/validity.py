@@ -1,9 +1,9 @@
-"""Physical validity of a forward-kinematics answer: slack, over-tension and stability (issue 8).
+"""Physical validity of a forward-kinematics answer: slack, over-tension and stability.
 
 An under-constrained suspended robot has several equilibria for the same cable lengths
 (Carricato & Merlet, IEEE T-RO 2013); some need negative tensions, some are unstable. These
-flags say which kind a solver found. Everything is computed from the one model
-(:meth:`CableRobot.residuals_and_jacobian`), batched, without Python loops over instances.
+flags say which kind a solver found. Everything is computed from the one model (the blocks of
+:class:`cdpr_fk.model.FKObjective`), batched, without Python loops over instances.
 
 Stability, at fixed unstrained lengths ``l_a``:
 
@@ -52,10 +52,9 @@ from dataclasses import dataclass
 
 import torch
 
-from ..model import CableRobot
-from ..model.rotation import rotation_and_derivatives
+from ..core.results import FKResult
+from ..model import CableRobot, FKObjective, rotation_and_derivatives, tension_bound_violations
 from ..model.shapes import broadcast_shapes
-from ..solvers.result import FKResult
 
 __all__ = ["PhysicalFlags", "physical_flags", "flag_result", "stiffness_matrix"]
 
@@ -131,15 +130,16 @@ def stiffness_matrix(
     """
     s = robot.as_tensor(pose, "pose")
     t = robot.as_tensor(tensions, "tensions")
-    m, r = robot.num_cables, robot.characteristic_length
+    r = robot.characteristic_length
     taut = t > 0
     t_used = torch.where(taut, t, torch.zeros_like(t))
-    _, jac = robot.residuals_and_jacobian(s, t_used, lengths, wrench, mu=1.0)
-    weight = robot.weight  # J_eq = (1 / (m g)) d(W t - w_e)/d(s, t) with mu = 1
-    j_ls = jac[..., :m, :6]  # d rho_len / d s = -(d xi / d l) grad l / r
-    j_lt = jac[..., :m, 6:].diagonal(dim1=-2, dim2=-1)  # d rho_len / d t_i = -(d xi/d t_i) / r
-    k_fixed = weight * jac[..., m:, :6]  # homogenized: rows (f, tau / r), columns s
-    wmat = weight * jac[..., m:, 6:]  # W(s) (..., 6, m)
+    blocks = FKObjective(robot).blocks(s, t_used, lengths, wrench)
+    j_len, j_eq = blocks["lengths"][1], blocks["equilibrium"][1]
+    weight = robot.weight  # J_eq = (1 / (m g)) d(W t - w_e)/d(s, t)
+    j_ls = j_len[..., :6]  # d rho_len / d s = -(d xi / d l) grad l / r
+    j_lt = j_len[..., 6:].diagonal(dim1=-2, dim2=-1)  # d rho_len / d t_i = -(d xi/d t_i) / r
+    k_fixed = weight * j_eq[..., :6]  # homogenized: rows (f, tau / r), columns s
+    wmat = weight * j_eq[..., 6:]  # W(s) (..., 6, m)
     rigid = robot.cable.stiffness() is None
     if rigid:
         k_full = k_fixed
@@ -190,6 +190,24 @@ def _reduced_min_eigenvalue(h: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
     return out.reshape(batch)
 
 
+def _flag_inputs(robot: CableRobot, pose, tensions, lengths, wrench):
+    """The inputs of :func:`physical_flags`, checked and broadcast to one batch shape."""
+    s = robot.check_pose(pose)
+    t = robot.check_per_cable(tensions, "tensions")
+    lhat = robot.check_per_cable(lengths, "lengths")
+    m = robot.num_cables
+    batch = broadcast_shapes(s.shape[:-1], t.shape[:-1], lhat.shape[:-1])
+    if wrench is not None:
+        w = robot.check_wrench(wrench)
+        batch = broadcast_shapes(batch, w.shape[:-1])
+        w = w.expand(batch + (6,))
+        w_ok = torch.isfinite(w).all(-1)
+    else:
+        w = None
+        w_ok = torch.ones(batch, dtype=torch.bool, device=s.device)
+    return s.expand(batch + (6,)), t.expand(batch + (m,)), lhat.expand(batch + (m,)), w, w_ok
+
+
 def physical_flags(
     robot: CableRobot,
     pose,
@@ -221,37 +239,10 @@ def physical_flags(
         >>> flags = physical_flags(robot, pose, tensions, lengths)
         >>> flags.valid  # feasible tensions and a stable equilibrium
     """
-    s = robot.as_tensor(pose, "pose")
-    t = robot.as_tensor(tensions, "tensions")
-    lhat = robot.as_tensor(lengths, "lengths")
-    m = robot.num_cables
-    if s.ndim == 0 or s.shape[-1] != 6:
-        raise ValueError(f"pose must have shape (..., 6), got {tuple(s.shape)}")
-    for name, v in (("tensions", t), ("lengths", lhat)):
-        if v.ndim == 0 or v.shape[-1] != m:
-            raise ValueError(
-                f"{name} must have shape (..., {m}) for this {m}-cable robot, got {tuple(v.shape)}"
-            )
-    batch = broadcast_shapes(s.shape[:-1], t.shape[:-1], lhat.shape[:-1])
-    if wrench is not None:
-        w = robot.as_tensor(wrench, "wrench")
-        if w.ndim == 0 or w.shape[-1] != 6:
-            raise ValueError(f"wrench must have shape (..., 6) [N, N·m], got {tuple(w.shape)}")
-        batch = broadcast_shapes(batch, w.shape[:-1])
-        w = w.expand(batch + (6,))
-        w_ok = torch.isfinite(w).all(-1)
-    else:
-        w = None
-        w_ok = torch.ones(batch, dtype=torch.bool, device=s.device)
-    s = s.expand(batch + (6,))
-    t = t.expand(batch + (m,))
-    lhat = lhat.expand(batch + (m,))
-
-    t_min, t_max = robot.tension_bounds
+    s, t, lhat, w, w_ok = _flag_inputs(robot, pose, tensions, lengths, wrench)
     t_ok = torch.isfinite(t).all(-1)
     ok = t_ok & torch.isfinite(s).all(-1) & torch.isfinite(lhat).all(-1) & w_ok
-    slack = (t < t_min).any(-1) | ~t_ok
-    over = (t > t_max).any(-1) | ~t_ok
+    slack, over = tension_bound_violations(robot, t)
 
     t_in = t
     all_ok = bool(ok.all())

@@ -1,31 +1,34 @@
-"""Paths, ground truth (fixed-tension and gravity/IGSP) and recorded data."""
+"""Data: one shape for a path (:class:`PathData`), reference paths and their ground truth,
+hardware recordings and their simulation."""
 
-from .hardware import DatasetError, Recording, load_recording, register_markers
-from .igsp import IGSPResult, gravity_ground_truth, inverse_geometrico_static
-from .paths import (
-    GroundTruthPath,
+from .dataset import PathData
+from .ground_truth import (
+    GROUND_TRUTH_MODES,
     fixed_tension_ground_truth,
-    frame_centre,
-    least_squares_tensions,
-    line,
-    spiral,
+    gravity_ground_truth,
+    ground_truth,
+    line_ground_truth,
+    spiral_ground_truth,
 )
-from .simulate import SimulatedRecording, simulate_recording
+from .hardware import DatasetError, load_recording, register_markers
+from .paths import frame_centre, line, spiral
+from .simulate import SimulatedRecording, perturbed_robot, simulate_recording
 
 __all__ = [
     "DatasetError",
-    "Recording",
+    "GROUND_TRUTH_MODES",
+    "PathData",
     "SimulatedRecording",
-    "GroundTruthPath",
-    "IGSPResult",
     "fixed_tension_ground_truth",
     "frame_centre",
     "gravity_ground_truth",
-    "inverse_geometrico_static",
-    "least_squares_tensions",
+    "ground_truth",
     "line",
+    "line_ground_truth",
     "load_recording",
+    "perturbed_robot",
     "register_markers",
     "simulate_recording",
     "spiral",
+    "spiral_ground_truth",
 ]

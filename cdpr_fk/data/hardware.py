@@ -22,21 +22,19 @@ import csv
 import logging
 import math
 import re
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import torch
 
-from ..model import CableRobot
+from ..model import CableRobot, euler_from_rotation
+from .dataset import PathData
 
 __all__ = [
     "DatasetError",
-    "Recording",
     "load_recording",
     "register_markers",
-    "euler_from_rotation",
     "POSE_COLUMNS",
     "WRENCH_COLUMNS",
 ]
@@ -56,61 +54,7 @@ class DatasetError(ValueError):
     """A recording that cannot be used as it is; the message names file, row and column."""
 
 
-@dataclass
-class Recording:
-    """A hardware recording, validated, as float64 tensors of the robot's dtype and device.
-
-    Attributes:
-        lengths: ``(N, m)`` unstrained cable lengths [m] (solver input).
-        wrenches: ``(N, 6)`` physical external wrench [N, N·m] or ``None`` (gravity alone).
-        poses: ``(N, 6)`` ground-truth poses [m, rad] or ``None``.
-        tensions: ``(N, m)`` measured tensions [N] or ``None``.
-        time: ``(N,)`` [s] or ``None``.
-        marker_residual: ``(N,)`` RMS distance [m] between the measured markers and the
-            registered rigid marker set, or ``None`` without markers.
-        pose_source: ``"pose"`` (pose columns), ``"markers"`` (registration) or ``None``.
-        path: the file it was read from.
-        init_pose: ``(6,)`` first initial guess for the solvers: the ``init_pose`` argument, else
-            the first ground-truth pose, else ``None`` (the solver's cold start).
-        init_tensions: ``(m,)`` the first measured tensions, or ``None``.
-    """
-
-    lengths: torch.Tensor
-    wrenches: torch.Tensor | None
-    poses: torch.Tensor | None
-    tensions: torch.Tensor | None
-    time: torch.Tensor | None
-    marker_residual: torch.Tensor | None
-    pose_source: str | None
-    path: str
-    init_pose: torch.Tensor | None = None
-    init_tensions: torch.Tensor | None = None
-
-    def __len__(self) -> int:
-        return int(self.lengths.shape[0])
-
-    @property
-    def source(self) -> str:
-        """A short label of where the data came from (``hardware:<file name>``)."""
-        return f"hardware:{Path(self.path).name}"
-
-
 # ------------------------------------------------------------------------- registration
-def euler_from_rotation(rot: torch.Tensor) -> torch.Tensor:
-    """Angles ``(phi, theta, psi)`` of ``R = Rz(psi) Ry(theta) Rx(phi)`` (§4.2), ``|theta| <= pi/2``.
-
-    Args:
-        rot: ``(..., 3, 3)`` rotation matrices.
-
-    Returns:
-        ``(..., 3)`` [rad].
-    """
-    phi = torch.atan2(rot[..., 2, 1], rot[..., 2, 2])
-    theta = torch.asin((-rot[..., 2, 0]).clamp(-1.0, 1.0))
-    psi = torch.atan2(rot[..., 1, 0], rot[..., 0, 0])
-    return torch.stack([phi, theta, psi], dim=-1)
-
-
 def register_markers(body_points, measured) -> tuple[torch.Tensor, torch.Tensor]:
     """Least-squares rigid registration of markers (Kabsch / SVD): the platform pose.
 
@@ -243,32 +187,10 @@ def _group(path: Path, names: list[str], group: tuple[str, ...], what: str) -> b
     return bool(present)
 
 
-def load_recording(path, robot: CableRobot, init_pose=None) -> Recording:
-    """Read and validate a hardware recording (paper §7) for ``robot``.
-
-    Args:
-        path: a ``.csv`` or ``.parquet`` file (columns in the module docstring).
-        robot: the robot the recording was made on (its cable count, its ``markers``).
-        init_pose: optional ``(6,)`` first initial guess [m, rad] for the solvers.
-
-    Returns:
-        :class:`Recording`.
-
-    Raises:
-        DatasetError: missing file, empty file, missing or duplicate columns, more or fewer
-            cables than the robot, non-numeric / NaN / infinite cells, non-positive lengths,
-            lengths that look like millimetres (median above 100), markers without the robot's
-            ``markers`` or with another count, degenerate marker sets.
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise DatasetError(f"{p}: no such file")
-    names, columns = _read_table(p)
-    n_rows = len(next(iter(columns.values()))) if columns else 0
-    if n_rows == 0:
-        raise DatasetError(f"{p}: the file is empty (a header but no data rows)")
+def _layout(p: Path, names: list[str], robot: CableRobot):
+    """Which column groups a recording has: ``(tension_idx, has_wrench, has_pose, markers,
+    unknown)``; a DatasetError for a missing, incomplete or mis-sized group."""
     m = robot.num_cables
-
     lengths_idx = _indexed(p, names, _LENGTH, "l_", "cable length")
     if not lengths_idx:
         raise DatasetError(
@@ -305,12 +227,12 @@ def load_recording(path, robot: CableRobot, init_pose=None) -> Recording:
     if unknown:
         log.warning("%s: ignoring unknown column(s) %s", p, unknown)
 
-    num = {n: _numeric(p, n, columns[n]) for n in names if n not in unknown}
+    return tension_idx, has_wrench, has_pose, markers, unknown
 
-    def tensor(cols) -> torch.Tensor:
-        return robot.as_tensor(np.stack([num[c] for c in cols], axis=-1))
 
-    lengths = tensor([f"l_{i}" for i in range(1, m + 1)])
+def _checked_lengths(p: Path, lengths: torch.Tensor) -> torch.Tensor:
+    """The ``(N, m)`` lengths, refused when not positive or in millimetres."""
+    m = lengths.shape[-1]
     nonpos = (lengths <= 0).nonzero()
     if len(nonpos):
         i, j = nonpos[0].tolist()
@@ -325,30 +247,73 @@ def load_recording(path, robot: CableRobot, init_pose=None) -> Recording:
             "the lengths must be in metres (divide by 1000)"
         )
 
+    return lengths
+
+
+def _marker_poses(p: Path, robot: CableRobot, markers: dict, tensor, n_rows: int):
+    """Poses and fit residuals from the marker columns (:func:`register_markers`)."""
+    kk = sorted(markers)
+    if len(kk) < 3 or kk != list(range(1, len(kk) + 1)):
+        raise DatasetError(
+            f"{p}: markers must be numbered marker_1..marker_K with K >= 3, got {kk}"
+        )
+    if robot.markers is None:
+        raise DatasetError(
+            f"{p}: columns marker_1_x..marker_{len(kk)}_z are given but the robot config has no"
+            " 'markers:' (their platform-frame positions)"
+        )
+    if robot.markers.shape[0] != len(kk):
+        raise DatasetError(
+            f"{p}: {len(kk)} markers in the file but the robot config lists "
+            f"{robot.markers.shape[0]}"
+        )
+    cols = [f"marker_{k}_{a}" for k in kk for a in "xyz"]
+    measured = tensor(cols).reshape(n_rows, len(kk), 3)
+    try:
+        return register_markers(robot.markers, measured)
+    except ValueError as exc:
+        raise DatasetError(f"{p}: robot markers: {exc}") from None
+
+
+def load_recording(path, robot: CableRobot, init_pose=None) -> PathData:
+    """Read and validate a hardware recording (paper §7) for ``robot``.
+
+    Args:
+        path: a ``.csv`` or ``.parquet`` file (columns in the module docstring).
+        robot: the robot the recording was made on (its cable count, its ``markers``).
+        init_pose: optional ``(6,)`` first initial guess [m, rad] for the solvers.
+
+    Returns:
+        :class:`~cdpr_fk.data.PathData` (``source = "hardware:<file name>"``; ``init_pose``
+        the argument, else the first ground-truth pose; ``init_tensions`` the first measured
+        tensions; ``time``, ``marker_residual``, ``pose_source``, ``path`` filled when known).
+
+    Raises:
+        DatasetError: missing file, empty file, missing or duplicate columns, more or fewer
+            cables than the robot, non-numeric / NaN / infinite cells, non-positive lengths,
+            lengths that look like millimetres (median above 100), markers without the robot's
+            ``markers`` or with another count, degenerate marker sets.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise DatasetError(f"{p}: no such file")
+    names, columns = _read_table(p)
+    n_rows = len(next(iter(columns.values()))) if columns else 0
+    if n_rows == 0:
+        raise DatasetError(f"{p}: the file is empty (a header but no data rows)")
+    m = robot.num_cables
+
+    tension_idx, has_wrench, has_pose, markers, unknown = _layout(p, names, robot)
+    num = {n: _numeric(p, n, columns[n]) for n in names if n not in unknown}
+
+    def tensor(cols) -> torch.Tensor:
+        return robot.as_tensor(np.stack([num[c] for c in cols], axis=-1))
+
+    lengths = _checked_lengths(p, tensor([f"l_{i}" for i in range(1, m + 1)]))
     poses = tensor(POSE_COLUMNS) if has_pose else None
     marker_residual = None
     if markers:
-        kk = sorted(markers)
-        if len(kk) < 3 or kk != list(range(1, len(kk) + 1)):
-            raise DatasetError(
-                f"{p}: markers must be numbered marker_1..marker_K with K >= 3, got {kk}"
-            )
-        if robot.markers is None:
-            raise DatasetError(
-                f"{p}: columns marker_1_x..marker_{len(kk)}_z are given but the robot config has no"
-                " 'markers:' (their platform-frame positions)"
-            )
-        if robot.markers.shape[0] != len(kk):
-            raise DatasetError(
-                f"{p}: {len(kk)} markers in the file but the robot config lists "
-                f"{robot.markers.shape[0]}"
-            )
-        cols = [f"marker_{k}_{a}" for k in kk for a in "xyz"]
-        measured = tensor(cols).reshape(n_rows, len(kk), 3)
-        try:
-            marker_poses, marker_residual = register_markers(robot.markers, measured)
-        except ValueError as exc:
-            raise DatasetError(f"{p}: robot markers: {exc}") from None
+        marker_poses, marker_residual = _marker_poses(p, robot, markers, tensor, n_rows)
         if poses is None:
             poses = marker_poses
         else:
@@ -362,7 +327,8 @@ def load_recording(path, robot: CableRobot, init_pose=None) -> Recording:
             raise DatasetError(f"init_pose must be 6 finite numbers [m, rad], got {guess.tolist()}")
     else:
         guess = None if poses is None else poses[0]
-    return Recording(
+    return PathData(
+        source=f"hardware:{p.name}",
         lengths=lengths,
         wrenches=tensor(WRENCH_COLUMNS) if has_wrench else None,
         poses=poses,

@@ -1,57 +1,19 @@
-"""Reference paths in Cartesian space (paper §6, Fig. 4a) and their ground truth.
+"""Reference paths in Cartesian space (paper §6, Fig. 4a): ``(N, 6)`` tensors of poses.
 
-A path is a ``(N, 6)`` tensor of poses. Ground truth turns it into what the solvers see
-(unstrained cable lengths and the external wrench) together with the true tensions.
+:mod:`cdpr_fk.data.ground_truth` turns a path into what the solvers see (unstrained cable
+lengths and the external wrench) together with the true tensions.
 """
 
 from __future__ import annotations
 
-import logging
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import torch
 
 from ..model import CableRobot
 
-__all__ = ["GroundTruthPath", "spiral", "line", "frame_centre", "fixed_tension_ground_truth"]
-
-log = logging.getLogger(__name__)
-
-
-@dataclass
-class GroundTruthPath:
-    """A reference path with everything a solver needs and what it should find.
-
-    Attributes:
-        poses: ``(N, 6)`` true poses [m, rad].
-        tensions: ``(N, m)`` true tensions [N].
-        lengths: ``(N, m)`` unstrained cable lengths ``xi(s, t)`` [m] (solver input).
-        wrenches: ``(N, 6)`` physical external wrench [N, N·m] (solver input), base frame, about P.
-        in_bounds: ``(N,)`` bool, tensions within the robot's bounds.
-        mode: how it was made (``"fixed_tension"``, ``"gravity"``).
-    """
-
-    poses: torch.Tensor
-    tensions: torch.Tensor
-    lengths: torch.Tensor
-    wrenches: torch.Tensor
-    in_bounds: torch.Tensor
-    mode: str
-
-    def __len__(self) -> int:
-        return int(self.poses.shape[0])
-
-    def __getitem__(self, index) -> GroundTruthPath:
-        return GroundTruthPath(
-            self.poses[index],
-            self.tensions[index],
-            self.lengths[index],
-            self.wrenches[index],
-            self.in_bounds[index],
-            self.mode,
-        )
+__all__ = ["frame_centre", "line", "spiral"]
 
 
 def frame_centre(robot: CableRobot) -> tuple[float, float]:
@@ -139,76 +101,3 @@ def line(
     k = torch.linspace(0.0, 1.0, int(num_waypoints), dtype=dtype)[:, None]
     pos = p0 + k * (p1 - p0)
     return torch.cat([pos, _orientation(orientation, int(num_waypoints), dtype)], -1)
-
-
-def _bounds_flags(robot: CableRobot, tensions: torch.Tensor, mode: str) -> torch.Tensor:
-    t_min, t_max = robot.tension_bounds
-    ok = ((tensions >= t_min) & (tensions <= t_max)).all(-1)
-    if not bool(ok.all()):
-        bad = (~ok).nonzero().flatten().tolist()
-        log.warning(
-            "%s ground truth: tensions leave the bounds [%g, %g] N at waypoints %s (kept, flagged)",
-            mode,
-            t_min,
-            t_max,
-            bad,
-        )
-    return ok
-
-
-def least_squares_tensions(robot: CableRobot, poses, wrench=None) -> torch.Tensor:
-    """Least-squares (minimum-norm) tensions of ``W(s) t = w_e`` (eq. 4) at each pose.
-
-    Args:
-        poses: ``(..., 6)`` [m, rad]; wrench: physical ``(..., 6)`` or ``None`` (gravity).
-
-    Returns:
-        ``(..., m)`` [N].
-    """
-    s = robot.as_tensor(poses, "poses")
-    w = robot.gravity_wrench(s) if wrench is None else robot.as_tensor(wrench, "wrench")
-    return torch.linalg.lstsq(robot.wrench_matrix(s), robot.homogenize(w)[..., None]).solution[
-        ..., 0
-    ]
-
-
-def fixed_tension_ground_truth(robot: CableRobot, poses, tensions=None) -> GroundTruthPath:
-    """The paper's §6 ground truth: one fixed tension vector ``t`` for every pose.
-
-    The external wrench is whatever those tensions balance, ``w_e = W(s) t`` (returned
-    de-homogenized, [N, N·m]), and the solver input is ``l_a = xi(s, t)`` (eq. 7 + 3).
-
-    Args:
-        poses: ``(N, 6)`` [m, rad].
-        tensions: ``(m,)`` [N]. The paper says its values are in Table 1 but the table omits
-            them; ``None`` takes the least-squares tensions balancing gravity at the first pose.
-
-    Returns:
-        :class:`GroundTruthPath` with ``mode="fixed_tension"``.
-    """
-    s = robot.as_tensor(poses, "poses")
-    if s.ndim != 2 or s.shape[-1] != 6:
-        raise ValueError(f"poses must have shape (N, 6), got {tuple(s.shape)}")
-    if not torch.isfinite(s).all():
-        row = int((~torch.isfinite(s)).any(-1).nonzero()[0])
-        raise ValueError(f"poses must be finite, waypoint {row} is {s[row].tolist()}")
-    if tensions is None:
-        t0 = least_squares_tensions(robot, s[0])
-    else:
-        t0 = robot.as_tensor(tensions, "tensions")
-        if t0.shape != (robot.num_cables,):
-            raise ValueError(
-                f"tensions must have {robot.num_cables} values for this robot, got {tuple(t0.shape)}"
-            )
-        if not torch.isfinite(t0).all():
-            raise ValueError(f"tensions must be finite [N], got {t0.tolist()}")
-    t = t0.expand(s.shape[0], -1).clone()
-    w_h = (robot.wrench_matrix(s) @ t[..., None])[..., 0]
-    return GroundTruthPath(
-        poses=s,
-        tensions=t,
-        lengths=robot.unstrained_lengths(s, t),
-        wrenches=robot.dehomogenize(w_h),
-        in_bounds=_bounds_flags(robot, t, "fixed_tension"),
-        mode="fixed_tension",
-    )

@@ -19,8 +19,13 @@ from pathlib import Path
 import pandas as pd
 import torch
 
-from ..model import CableRobot, ElasticCable, RigidCable
-from .igsp import inverse_geometrico_static
+from ..model import (
+    CableRobot,
+    ElasticCable,
+    RigidCable,
+    inverse_geometrico_static,
+    tension_bound_violations,
+)
 from .paths import frame_centre
 
 __all__ = ["SimulatedRecording", "simulate_recording", "perturbed_robot"]
@@ -70,26 +75,13 @@ def perturbed_robot(
     elif isinstance(cable, RigidCable):
         if torch.as_tensor(drum_length).abs().max() > 0:
             raise ValueError("drum_length needs an elastic cable (eq. 23); the robot's is rigid")
-    return CableRobot(
-        a,
-        robot.anchor_points.cpu(),
-        robot.mass,
-        cable,
-        com=robot.com.cpu(),
-        tension_bounds=robot.tension_bounds,
-        characteristic_length=robot.characteristic_length,
-        gravity=robot.gravity,
-        markers=None if robot.markers is None else robot.markers.cpu(),
-        name=f"{robot.name or 'robot'} (true)",
-        dtype=robot.dtype,
-    )
+    return robot.replace(exit_points=a, cable=cable, name=f"{robot.name or 'robot'} (true)")
 
 
 def _sample_poses(true_robot, num_poses, region, z_range, yaw_range, gen, max_tries=50):
     """``num_poses`` gravity-equilibrium poses with tensions inside the bounds."""
     cx, cy = frame_centre(true_robot)
     ext = true_robot.exit_points.amax(0) - true_robot.exit_points.amin(0)
-    t_min, t_max = true_robot.tension_bounds
     poses, tensions = [], []
     have = 0
     for _ in range(max_tries):
@@ -105,16 +97,71 @@ def _sample_poses(true_robot, num_poses, region, z_range, yaw_range, gen, max_tr
         )
         yaw = yaw_range * (2 * u[:, 3] - 1)
         sol = inverse_geometrico_static(true_robot, pos, yaw=yaw)
-        ok = sol.converged & ((sol.tensions >= t_min) & (sol.tensions <= t_max)).all(-1)
+        slack, over = tension_bound_violations(true_robot, sol.tensions)
+        ok = sol.converged & ~slack & ~over
         poses.append(sol.poses[ok])
         tensions.append(sol.tensions[ok])
         have += int(ok.sum())
         if have >= num_poses:
             return torch.cat(poses)[:num_poses], torch.cat(tensions)[:num_poses]
+    t_min, t_max = true_robot.tension_bounds
     raise ValueError(
         f"found only {have} of {num_poses} equilibrium poses with tensions in [{t_min}, {t_max}] N"
         f" in region={region}, z_range={tuple(z_range)}: shrink the region or change z_range"
     )
+
+
+def _ground_truth_columns(true_robot, poses, ground_truth, tracker_noise, tracker_position, gen):
+    """Marker columns (laser tracker noise ``a + b d``), pose columns, or none."""
+    a_noise, b_noise = (float(v) for v in tracker_noise)
+    columns: dict[str, torch.Tensor] = {}
+    if ground_truth == "markers":
+        mk = true_robot.markers
+        q = poses[:, None, :3] + mk @ true_robot.rotation(poses).transpose(-1, -2)  # (N, K, 3)
+        tracker = torch.as_tensor(tracker_position, dtype=q.dtype)
+        sigma = a_noise + b_noise * torch.linalg.vector_norm(q - tracker, dim=-1, keepdim=True)
+        q = q + sigma * torch.randn(q.shape, generator=gen, dtype=q.dtype)
+        for k in range(mk.shape[0]):
+            for j, axis in enumerate("xyz"):
+                columns[f"marker_{k + 1}_{axis}"] = q[:, k, j]
+    elif ground_truth == "pose":
+        for j, name in enumerate(("x", "y", "z", "phi", "theta", "psi")):
+            columns[name] = poses[:, j]
+    return columns
+
+
+def _write(table: pd.DataFrame, path: Path) -> Path:
+    """Write ``table`` as parquet (``.parquet``, ``.pq``) or CSV (round-trip floats)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() in (".parquet", ".pq"):
+        table.to_parquet(path, index=False)
+    else:
+        table.to_csv(path, index=False)
+    return path
+
+
+def _check_options(
+    robot, num_poses, ground_truth, tracker_noise, tension_noise, encoder_resolution
+):
+    """``ValueError`` naming the first bad option of :func:`simulate_recording`."""
+    if int(num_poses) != num_poses or num_poses < 1:
+        raise ValueError(f"num_poses must be an integer >= 1, got {num_poses!r}")
+    if ground_truth not in ("markers", "pose", "none"):
+        raise ValueError(f"ground_truth must be 'markers', 'pose' or 'none', got {ground_truth!r}")
+    if ground_truth == "markers" and robot.markers is None:
+        raise ValueError(
+            "ground_truth='markers' needs the robot's marker positions (config key 'markers:');"
+            " set them or use ground_truth='pose'"
+        )
+    a_noise, b_noise = (float(v) for v in tracker_noise)
+    for name, v in (
+        ("tracker_noise", a_noise),
+        ("tracker_noise", b_noise),
+        ("tension_noise", tension_noise),
+        ("encoder_resolution", encoder_resolution),
+    ):
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"{name} must be >= 0, got {v!r}")
 
 
 def simulate_recording(
@@ -162,24 +209,7 @@ def simulate_recording(
     Returns:
         :class:`SimulatedRecording`.
     """
-    if int(num_poses) != num_poses or num_poses < 1:
-        raise ValueError(f"num_poses must be an integer >= 1, got {num_poses!r}")
-    if ground_truth not in ("markers", "pose", "none"):
-        raise ValueError(f"ground_truth must be 'markers', 'pose' or 'none', got {ground_truth!r}")
-    if ground_truth == "markers" and robot.markers is None:
-        raise ValueError(
-            "ground_truth='markers' needs the robot's marker positions (config key 'markers:');"
-            " set them or use ground_truth='pose'"
-        )
-    a_noise, b_noise = (float(v) for v in tracker_noise)
-    for name, v in (
-        ("tracker_noise", a_noise),
-        ("tracker_noise", b_noise),
-        ("tension_noise", tension_noise),
-        ("encoder_resolution", encoder_resolution),
-    ):
-        if not (math.isfinite(v) and v >= 0):
-            raise ValueError(f"{name} must be >= 0, got {v!r}")
+    _check_options(robot, num_poses, ground_truth, tracker_noise, tension_noise, encoder_resolution)
     gen = torch.Generator().manual_seed(int(seed))
     true_robot = perturbed_robot(robot, calibration_error, drum_length, gen)
     if positions is None:
@@ -197,37 +227,16 @@ def simulate_recording(
     lengths = true_robot.unstrained_lengths(poses, tensions)
     if encoder_resolution > 0:
         lengths = torch.round(lengths / encoder_resolution) * encoder_resolution
-    columns: dict[str, torch.Tensor] = {
-        "time": sample_period * torch.arange(n, dtype=torch.float64)
-    }
-    for i in range(m):
-        columns[f"l_{i + 1}"] = lengths[:, i]
-    if ground_truth == "markers":
-        mk = true_robot.markers
-        q = poses[:, None, :3] + mk @ true_robot.rotation(poses).transpose(-1, -2)  # (N, K, 3)
-        tracker = torch.as_tensor(tracker_position, dtype=q.dtype)
-        sigma = a_noise + b_noise * torch.linalg.vector_norm(q - tracker, dim=-1, keepdim=True)
-        q = q + sigma * torch.randn(q.shape, generator=gen, dtype=q.dtype)
-        for k in range(mk.shape[0]):
-            for j, axis in enumerate("xyz"):
-                columns[f"marker_{k + 1}_{axis}"] = q[:, k, j]
-    elif ground_truth == "pose":
-        for j, name in enumerate(("x", "y", "z", "phi", "theta", "psi")):
-            columns[name] = poses[:, j]
-    measured_t = tensions + tension_noise * torch.randn(
-        tensions.shape, generator=gen, dtype=tensions.dtype
+    columns = {"time": sample_period * torch.arange(n, dtype=torch.float64)}
+    columns.update({f"l_{i + 1}": lengths[:, i] for i in range(m)})
+    columns.update(
+        _ground_truth_columns(true_robot, poses, ground_truth, tracker_noise, tracker_position, gen)
     )
-    for i in range(m):
-        columns[f"t_{i + 1}"] = measured_t[:, i]
+    noise = torch.randn(tensions.shape, generator=gen, dtype=tensions.dtype)
+    columns.update({f"t_{i + 1}": (tensions + tension_noise * noise)[:, i] for i in range(m)})
     table = pd.DataFrame({k: v.cpu().numpy() for k, v in columns.items()})
-    path = None
-    if output is not None:
-        path = Path(output)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if path.suffix.lower() in (".parquet", ".pq"):
-            table.to_parquet(path, index=False)
-        else:
-            table.to_csv(path, index=False)  # pandas writes round-trip (repr) floats
+    path = None if output is None else _write(table, Path(output))
+    if path is not None:
         log.info("wrote %d samples of %s to %s", n, robot.name or "robot", path)
     return SimulatedRecording(
         table=table, path=path, poses=poses, tensions=tensions, true_robot=true_robot

@@ -1,7 +1,16 @@
-"""Lightning-style loops: path tracking with hooks, callbacks and loggers."""
+"""The loops layer: the one path loop (any waypoint solver) and its loggers."""
 
-from .callbacks import Callback, CallbackList, WaypointRecord
-from .loggers import TensorBoardLogger
-from .trainer import Trainer
+from ..core.callbacks import Callback, CallbackList, WaypointRecord
+from .loggers import TensorBoardLogger, WaypointMetrics
+from .path import PathTracker, UFKNNTracker, path_inputs
 
-__all__ = ["Callback", "CallbackList", "TensorBoardLogger", "Trainer", "WaypointRecord"]
+__all__ = [
+    "Callback",
+    "CallbackList",
+    "PathTracker",
+    "TensorBoardLogger",
+    "UFKNNTracker",
+    "WaypointMetrics",
+    "WaypointRecord",
+    "path_inputs",
+]

@@ -1,30 +1,23 @@
-"""Loggers: callbacks that record a tracked path (used by both solvers, LM and UFKNN)."""
+"""Loggers: callbacks that record a tracked path (any solver of the path loop)."""
 
 from __future__ import annotations
 
 import logging
 import math
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
 
-from ..analysis.metrics import waypoint_metrics
-from ..model import CableRobot
-from .callbacks import Callback, WaypointRecord
+from ..core.callbacks import Callback, WaypointRecord
 
-__all__ = ["TensorBoardLogger"]
+__all__ = ["TensorBoardLogger", "WaypointMetrics"]
 
 log = logging.getLogger(__name__)
 
-# waypoint_metrics key -> (TensorBoard tag suffix, factor to the logged unit)
-_METRICS = {
-    "position_error_m": ("position_error_mm", 1e3),
-    "orientation_error_deg": ("orientation_error_deg", 1.0),
-    "length_error_max_m": ("length_error_max_mm", 1e3),
-    "tension_error_max_n": ("tension_error_max_n", 1.0),
-    "wrench_residual": ("wrench_residual", 1.0),
-}
+WaypointMetrics = Callable[[WaypointRecord], dict]
+"""``metrics(record) -> {tag: value}``: accuracy measures of one waypoint, in logged units."""
 
 
 class TensorBoardLogger(Callback):
@@ -35,10 +28,10 @@ class TensorBoardLogger(Callback):
     - ``warmup/loss``: ``L_hat`` after each warm-up step of UFKNN (``on_step_end`` with
       ``index = -1``);
     - per waypoint, per solver: ``<solver>/time_ms``, ``<solver>/iterations``,
-      ``<solver>/loss`` and, when the logger knows the robot and the inputs,
-      ``<solver>/length_error_max_mm``, ``<solver>/wrench_residual`` (homogenized N), plus with
-      ground truth ``<solver>/position_error_mm``, ``<solver>/orientation_error_deg``,
-      ``<solver>/tension_error_max_n`` (all from :func:`cdpr_fk.analysis.metrics.waypoint_metrics`);
+      ``<solver>/loss`` and, with a ``metrics`` callable, one ``<solver>/<tag>`` per value it
+      returns (e.g. :class:`cdpr_fk.analysis.LoggedMetrics`: ``length_error_max_mm``,
+      ``wrench_residual`` and, with ground truth, ``position_error_mm``,
+      ``orientation_error_deg``, ``tension_error_max_n``);
     - on :meth:`close`: hparams (``add_hparams(..., run_name=".")``, in the same run folder)
       with the final metrics of every solver seen: ``hparam/<solver>/mean_<metric>``,
       ``hparam/<solver>/max_<metric>`` over waypoints ``k >= 1``, ``.../median_time_ms``,
@@ -46,29 +39,21 @@ class TensorBoardLogger(Callback):
 
     Args:
         log_dir: run folder.
-        robot: the model (needed for the accuracy metrics; without it only time, iterations
-            and loss are logged).
-        lengths: ``(N, m)`` solver input lengths [m]; wrenches: ``(N, 6)`` physical wrenches or
-            ``None`` (gravity).
-        true_poses: ``(N, 6)``; true_tensions: ``(N, m)``: ground truth, optional (absent on
-            recorded data: those metrics are then skipped).
+        metrics: ``record -> {tag: value}`` for the accuracy measures of each waypoint
+            (:data:`WaypointMetrics`); ``None`` logs time, iterations and loss only.
         hparams: run settings for the hparams table (numbers, strings, bools; others are
             stringified).
 
     Example:
-        >>> logger = TensorBoardLogger(tmp, robot, gt.lengths, gt.wrenches, gt.poses, gt.tensions)
-        >>> tracker.track(gt.lengths, gt.wrenches, gt.poses[0], gt.tensions[0], callbacks=[logger])
-        >>> logger.close()                               # doctest: +SKIP
+        >>> metrics = LoggedMetrics(robot, gt.lengths, gt.wrenches, gt.poses, gt.tensions)
+        >>> with TensorBoardLogger(tmp, metrics) as logger:          # doctest: +SKIP
+        ...     tracker.track(gt.lengths, gt.wrenches, callbacks=[logger])
     """
 
     def __init__(
         self,
         log_dir: str | Path,
-        robot: CableRobot | None = None,
-        lengths=None,
-        wrenches=None,
-        true_poses=None,
-        true_tensions=None,
+        metrics: WaypointMetrics | None = None,
         hparams: dict | None = None,
     ) -> None:
         from torch.utils.tensorboard import SummaryWriter
@@ -76,24 +61,10 @@ class TensorBoardLogger(Callback):
         self.log_dir = Path(log_dir)
         self.writer = SummaryWriter(log_dir=str(self.log_dir))
         self.hparams = dict(hparams or {})
-        self.set_data(robot, lengths, wrenches, true_poses, true_tensions)
+        self.metrics = metrics
         self._rows: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
         self._warmup: dict[str, float] = {}
         self._closed = False
-
-    def set_data(
-        self, robot=None, lengths=None, wrenches=None, true_poses=None, true_tensions=None
-    ):
-        """Set (or replace) the robot, the inputs and the optional ground truth of the path."""
-        self.robot = robot
-        as_t = (lambda v, n: None if v is None else robot.as_tensor(v, n)) if robot else None
-        if robot is None:
-            self.lengths = self.wrenches = self.true_poses = self.true_tensions = None
-            return
-        self.lengths = as_t(lengths, "lengths")
-        self.wrenches = as_t(wrenches, "wrenches")
-        self.true_poses = as_t(true_poses, "true_poses")
-        self.true_tensions = as_t(true_tensions, "true_tensions")
 
     # ------------------------------------------------------------------ hooks
     def on_step_end(self, loop, solver: str, index: int, step: int, loss: float) -> None:
@@ -109,21 +80,9 @@ class TensorBoardLogger(Callback):
             "loss": float(record.loss),
             "converged": float(record.converged),
         }
-        if self.robot is not None and self.lengths is not None and k < len(self.lengths):
-            pick = lambda v: None if v is None else v[k]  # noqa: E731
+        if self.metrics is not None:
             with torch.no_grad():
-                met = waypoint_metrics(
-                    self.robot,
-                    record.pose,
-                    record.tensions,
-                    self.lengths[k],
-                    pick(self.wrenches),
-                    pick(self.true_poses),
-                    pick(self.true_tensions),
-                )
-            for key, value in met.items():
-                tag, factor = _METRICS[key]
-                values[tag] = float(value) * factor
+                values.update(self.metrics(record))
         for tag, value in values.items():
             if tag != "converged":
                 self.writer.add_scalar(f"{name}/{tag}", value, k)

@@ -1,15 +1,52 @@
-"""The differentiable CDPR model: geometry, cable models, statics and the FK objective."""
+"""The model layer: geometry, cable laws, statics, the FK objective and the IGSP, in torch, once.
+
+Modules, bottom up: :mod:`~cdpr_fk.model.shapes`, :mod:`~cdpr_fk.model.rotation` (angle
+conventions), :mod:`~cdpr_fk.model.cables` (cable laws, eq. 2–3 / 23),
+:mod:`~cdpr_fk.model.geometry` (eqs. 1, 5–7), :mod:`~cdpr_fk.model.evaluation` (the fast
+residual + Jacobian of eq. 10), :mod:`~cdpr_fk.model.robot` (the immutable
+:class:`CableRobot`), :mod:`~cdpr_fk.model.statics` (least-squares tensions, bounds, cold
+start), :mod:`~cdpr_fk.model.objective` (:class:`FKObjective`, named residual blocks) and
+:mod:`~cdpr_fk.model.igsp` (inverse geometrico-static problem).
+"""
 
 from .cables import CableModel, ElasticCable, RigidCable
+from .evaluation import DEFAULT_MU
+from .igsp import IGSPResult, inverse_geometrico_static
+from .objective import FKObjective, ResidualBlock
 from .robot import CableRobot
-from .rotation import rotation_and_derivatives, rotation_matrix, wrap_angle
+from .rotation import (
+    canonical_angles,
+    euler_from_rotation,
+    orientation_error,
+    rotation_and_derivatives,
+    rotation_matrix,
+    wrap_angle,
+)
+from .statics import (
+    cold_start_pose,
+    hanging_height,
+    least_squares_tensions,
+    tension_bound_violations,
+)
 
 __all__ = [
+    "DEFAULT_MU",
     "CableModel",
     "CableRobot",
     "ElasticCable",
+    "FKObjective",
+    "IGSPResult",
+    "ResidualBlock",
     "RigidCable",
+    "canonical_angles",
+    "cold_start_pose",
+    "euler_from_rotation",
+    "hanging_height",
+    "inverse_geometrico_static",
+    "least_squares_tensions",
+    "orientation_error",
     "rotation_and_derivatives",
     "rotation_matrix",
+    "tension_bound_violations",
     "wrap_angle",
 ]

@@ -1,13 +1,14 @@
 """The CDPR description and its differentiable geometrico-static model (paper §2–§4).
 
-Everything a solver needs lives here, in torch, once: inverse kinematics (eq. 7 + eq. 3/23),
-the homogenized wrench matrix (eq. 5), the gravity wrench, the residual vector whose squared
-norm is the homogenized objective (eq. 10) and its analytic Jacobian.
+:class:`CableRobot` is an immutable description (change it with :meth:`CableRobot.replace`)
+with the model's maps: inverse kinematics (eq. 7 + eq. 3/23), the homogenized wrench matrix
+(eq. 5), the gravity wrench and the residuals of the homogenized objective (eq. 10) with their
+analytic Jacobian (computed by :mod:`cdpr_fk.model.evaluation`).
 
-Frames (``DESIGN.md``): exit points ``a_i`` in the base frame, anchors ``b_i`` in the platform
-frame, ``R = Rz(psi) Ry(theta) Rx(phi)`` maps platform to base, anchor in the base frame
-``B_i = p + R b_i``. The paper prints ``R^T b_i`` in eqs. 5–7; with ``R`` mapping platform to base
-(as its §2 defines ``bR_p``), ``R b_i`` is the consistent form and is what is used here.
+Frames: exit points ``a_i`` in the base frame, anchors ``b_i`` in the platform frame,
+``R = Rz(psi) Ry(theta) Rx(phi)`` maps platform to base, anchor in the base frame
+``B_i = p + R b_i`` (see :mod:`cdpr_fk.model.geometry` for why ``R b_i`` and not the paper's
+printed ``R^T b_i``).
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ from collections.abc import Sequence
 import torch
 
 from .cables import CableModel, RigidCable
-from .rotation import _compose, _elementary_homogeneous, rotation_matrix
-from .shapes import broadcast_shapes
+from .evaluation import DEFAULT_MU, evaluate
+from .geometry import cable_geometry, gravity_torque, lever_arms, wrench_rows
+from .rotation import rotation_matrix
 
 __all__ = ["CableRobot"]
 
@@ -45,6 +47,37 @@ def _check_distinct(name: str, points: torch.Tensor, tol: float = 1e-9) -> None:
     if (d <= tol).any():
         i, j = (d <= tol).nonzero()[0].tolist()
         raise ValueError(f"{name}: points {i} and {j} coincide ({points[i].tolist()})")
+
+
+def _positive(name: str, value, unit: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a finite number > 0 [{unit}], got {value!r}")
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be a finite number > 0 [{unit}], got {value!r}")
+    return float(value)
+
+
+def _tension_bounds(bounds) -> tuple[float, float]:
+    try:
+        t_min, t_max = (float(v) for v in bounds)
+    except (TypeError, ValueError):
+        raise ValueError(f"tension_bounds must be (t_min, t_max), got {bounds!r}") from None
+    if not (math.isfinite(t_min) and math.isfinite(t_max) and 0.0 <= t_min < t_max):
+        raise ValueError(f"tension_bounds must satisfy 0 <= t_min < t_max, got {(t_min, t_max)}")
+    return t_min, t_max
+
+
+def _characteristic_length(anchors: torch.Tensor, value) -> float:
+    """``r``: the given value, else ``r^2 = (1/m) sum |b_i|^2`` (eq. 5 text)."""
+    if value is None:
+        r = float(torch.sqrt((anchors**2).sum() / anchors.shape[0]))
+        if r <= 0:
+            raise ValueError(
+                "characteristic_length: all anchors are at P, so r cannot be derived from them;"
+                " set characteristic_length explicitly"
+            )
+        return r
+    return _positive("characteristic_length", value, "m")
 
 
 class CableRobot:
@@ -100,12 +133,8 @@ class CableRobot:
         _check_distinct("exit_points", a)
         _check_distinct("anchor_points", b)
         m = a.shape[0]
-        if isinstance(mass, bool) or not isinstance(mass, (int, float)):
-            raise ValueError(f"mass must be a finite number > 0 [kg], got {mass!r}")
-        if not math.isfinite(mass) or mass <= 0:
-            raise ValueError(f"mass must be a finite number > 0 [kg], got {mass!r}")
-        if not isinstance(gravity, (int, float)) or not math.isfinite(gravity) or gravity <= 0:
-            raise ValueError(f"gravity must be a finite number > 0 [m/s^2], got {gravity!r}")
+        mass = _positive("mass", mass, "kg")
+        gravity = _positive("gravity", gravity, "m/s^2")
         cable = RigidCable() if cable is None else cable
         if not isinstance(cable, CableModel):
             raise ValueError(
@@ -117,29 +146,8 @@ class CableRobot:
             c = torch.as_tensor(com, dtype=dtype, device=device)
             if c.shape != (3,) or not torch.isfinite(c).all():
                 raise ValueError(f"com must be 3 finite numbers [m], got {c.tolist()}")
-        try:
-            t_min, t_max = (float(v) for v in tension_bounds)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"tension_bounds must be (t_min, t_max), got {tension_bounds!r}"
-            ) from None
-        if not (math.isfinite(t_min) and math.isfinite(t_max) and 0.0 <= t_min < t_max):
-            raise ValueError(
-                f"tension_bounds must satisfy 0 <= t_min < t_max, got {(t_min, t_max)}"
-            )
-        if characteristic_length is None:
-            r = float(torch.sqrt((b**2).sum() / m))
-            if r <= 0:
-                raise ValueError(
-                    "characteristic_length: all anchors are at P, so r cannot be derived from them;"
-                    " set characteristic_length explicitly"
-                )
-        else:
-            r = characteristic_length
-            if not isinstance(r, (int, float)) or not math.isfinite(r) or r <= 0:
-                raise ValueError(
-                    f"characteristic_length must be a finite number > 0 [m], got {r!r}"
-                )
+        t_min, t_max = _tension_bounds(tension_bounds)
+        r = _characteristic_length(b, characteristic_length)
         if markers is not None:
             mk = _as_matrix("markers", markers, dtype, device)
             if mk.shape[0] < 3:
@@ -147,20 +155,31 @@ class CableRobot:
         else:
             mk = None
 
-        self.exit_points = a
-        self.anchor_points = b
-        self.mass = float(mass)
-        self.gravity = float(gravity)
-        self.com = c
-        self.tension_bounds = (t_min, t_max)
-        self.markers = mk
-        self.name = name
-        self._r = float(r)
-        self._cable_spec = cable
-        self.cable = cable.bind(m, dtype, device)
-        self.dtype = dtype
-        self.device = device
-        self._com_is_p = bool((c == 0).all())
+        fields = {
+            "exit_points": a,
+            "anchor_points": b,
+            "mass": float(mass),
+            "gravity": float(gravity),
+            "com": c,
+            "tension_bounds": (t_min, t_max),
+            "markers": mk,
+            "name": name,
+            "cable_spec": cable,
+            "cable": cable.bind(m, dtype, device),
+            "dtype": dtype,
+            "device": device,
+            "com_at_origin": bool((c == 0).all()),
+            "evaluation_cache": {},  # constant tables of the fast evaluation, built on first use
+            "_r": float(r),
+            "_explicit_r": characteristic_length is not None,
+        }
+        for key, value in fields.items():
+            object.__setattr__(self, key, value)
+
+    def __setattr__(self, name, value):
+        raise AttributeError(
+            f"CableRobot is immutable: use robot.replace({name}=...) for a changed copy"
+        )
 
     # ------------------------------------------------------------------ properties
     @property
@@ -178,31 +197,53 @@ class CableRobot:
         """Platform weight ``m_E g`` [N] (the force scale of eq. 10)."""
         return self.mass * self.gravity
 
+    def replace(self, **changes) -> CableRobot:
+        """A copy with some constructor arguments changed, validated like a new robot.
+
+        Args:
+            **changes: any of the constructor's arguments (``exit_points``, ``cable``,
+                ``mass``, ``dtype``, ``device``, ...). A derived ``r`` is derived again from
+                changed anchors; a ``characteristic_length`` set explicitly is kept.
+
+        Returns:
+            a new :class:`CableRobot`.
+
+        Example:
+            >>> heavier = robot.replace(mass=10.0)           # doctest: +SKIP
+        """
+        unknown = sorted(set(changes) - set(_ARGUMENTS))
+        if unknown:
+            raise ValueError(f"replace: unknown CableRobot argument(s) {unknown}")
+        keep_r = self._explicit_r or "anchor_points" not in changes
+        args = {
+            "exit_points": self.exit_points.cpu(),
+            "anchor_points": self.anchor_points.cpu(),
+            "mass": self.mass,
+            "cable": self.cable_spec,
+            "com": self.com.cpu(),
+            "tension_bounds": self.tension_bounds,
+            "characteristic_length": self._r if keep_r else None,
+            "gravity": self.gravity,
+            "markers": None if self.markers is None else self.markers.cpu(),
+            "name": self.name,
+            "dtype": self.dtype,
+            "device": self.device,
+        }
+        args.update(changes)
+        return CableRobot(**args)
+
     def to(self, device=None, dtype: torch.dtype | None = None) -> CableRobot:
         """A copy of the robot with its tensors on ``device`` / of ``dtype``."""
-        return CableRobot(
-            self.exit_points.cpu(),
-            self.anchor_points.cpu(),
-            self.mass,
-            self._cable_spec,
-            com=self.com.cpu(),
-            tension_bounds=self.tension_bounds,
-            characteristic_length=self._r,
-            gravity=self.gravity,
-            markers=None if self.markers is None else self.markers.cpu(),
-            name=self.name,
-            dtype=dtype or self.dtype,
-            device=device or self.device,
-        )
+        return self.replace(device=device or self.device, dtype=dtype or self.dtype)
 
     def __repr__(self) -> str:
         name = f"{self.name!r}, " if self.name else ""
         return (
             f"CableRobot({name}m={self.num_cables}, mass={self.mass} kg, "
-            f"r={self._r:.4g} m, cable={self._cable_spec!r})"
+            f"r={self._r:.4g} m, cable={self.cable_spec!r})"
         )
 
-    # ------------------------------------------------------------------ helpers
+    # ------------------------------------------------------------------ input checks
     def as_tensor(self, value, name: str = "value") -> torch.Tensor:
         """``value`` as a tensor of the robot's dtype and device (no copy when it already is)."""
         try:
@@ -210,13 +251,15 @@ class CableRobot:
         except (TypeError, ValueError, RuntimeError) as exc:
             raise ValueError(f"{name} must be numeric: {exc}") from None
 
-    def _pose(self, pose) -> torch.Tensor:
-        s = self.as_tensor(pose, "pose")
+    def check_pose(self, pose, name: str = "pose") -> torch.Tensor:
+        """``pose`` as a ``(..., 6)`` tensor [m, rad]; ``ValueError`` naming it otherwise."""
+        s = self.as_tensor(pose, name)
         if s.ndim == 0 or s.shape[-1] != 6:
-            raise ValueError(f"pose must have shape (..., 6), got {tuple(s.shape)}")
+            raise ValueError(f"{name} must have shape (..., 6), got {tuple(s.shape)}")
         return s
 
-    def _per_cable(self, value, name: str) -> torch.Tensor:
+    def check_per_cable(self, value, name: str) -> torch.Tensor:
+        """``value`` as a ``(..., m)`` tensor; ``ValueError`` naming it otherwise."""
         t = self.as_tensor(value, name)
         if t.ndim == 0 or t.shape[-1] != self.num_cables:
             raise ValueError(
@@ -225,10 +268,11 @@ class CableRobot:
             )
         return t
 
-    def _wrench(self, wrench) -> torch.Tensor:
-        w = self.as_tensor(wrench, "wrench")
+    def check_wrench(self, wrench, name: str = "wrench") -> torch.Tensor:
+        """``wrench`` as a ``(..., 6)`` tensor [N, N·m]; ``ValueError`` naming it otherwise."""
+        w = self.as_tensor(wrench, name)
         if w.ndim == 0 or w.shape[-1] != 6:
-            raise ValueError(f"wrench must have shape (..., 6) [N, N·m], got {tuple(w.shape)}")
+            raise ValueError(f"{name} must have shape (..., 6) [N, N·m], got {tuple(w.shape)}")
         return w
 
     # ------------------------------------------------------------------ kinematics
@@ -241,39 +285,21 @@ class CableRobot:
         Returns:
             ``(..., 3, 3)``.
         """
-        return rotation_matrix(self._pose(pose)[..., 3:])
-
-    # The geometry of eqs. 1, 5–7, once: every public method and _evaluate go through these.
-    def _lever_arms(self, rot: torch.Tensor) -> torch.Tensor:
-        """``R b_i`` (..., m, 3) for rotations ``rot`` (..., 3, 3)."""
-        return self.anchor_points @ rot.transpose(-1, -2)
-
-    def _cables(self, s: torch.Tensor, rb: torch.Tensor):
-        """Cable vectors ``L_i = p + R b_i - a_i`` (eq. 6), lengths ``l_i`` (eq. 7), unit ``u_i``."""
-        vec = s[..., None, :3] + rb - self.exit_points
-        length = torch.linalg.vector_norm(vec, dim=-1)
-        return vec, length, vec / length[..., None]
-
-    def _wrench_rows(self, rb: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        """Columns of ``W`` (eq. 5) as rows ``[u_i ; (R b_i x u_i) / r]`` (..., m, 6)."""
-        return torch.cat([u, torch.linalg.cross(rb, u, dim=-1) / self._r], dim=-1)
-
-    def _gravity_torque(self, rot: torch.Tensor) -> torch.Tensor:
-        """``tau = (R c) x f`` (..., 3) [N·m], ``f = (0, 0, -m g)``."""
-        rc = rot @ self.com
-        f = torch.zeros_like(rc)
-        f[..., 2] = -self.weight
-        return torch.linalg.cross(rc, f, dim=-1)
+        return rotation_matrix(self.check_pose(pose)[..., 3:])
 
     def anchors_in_base(self, pose) -> torch.Tensor:
         """Anchor points in the base frame ``B_i = p + R b_i`` (..., m, 3) [m] (eq. 1)."""
-        s = self._pose(pose)
-        return s[..., None, :3] + self._lever_arms(rotation_matrix(s[..., 3:]))
+        s = self.check_pose(pose)
+        return s[..., None, :3] + lever_arms(self.anchor_points, rotation_matrix(s[..., 3:]))
+
+    def _geometry(self, s: torch.Tensor):
+        rb = lever_arms(self.anchor_points, rotation_matrix(s[..., 3:]))
+        return cable_geometry(s[..., :3], rb, self.exit_points)
 
     def cable_vectors(self, pose) -> torch.Tensor:
         """Cable vectors from exit to anchor ``L_i = p + R b_i - a_i`` (..., m, 3) [m] (eq. 6)."""
-        s = self._pose(pose)
-        return self._cables(s, self._lever_arms(rotation_matrix(s[..., 3:])))[0]
+        s = self.check_pose(pose)
+        return self._geometry(s)[0]
 
     def cable_lengths(self, pose) -> torch.Tensor:
         """Elongated cable lengths ``l_i = |p + R b_i - a_i|`` (eq. 7).
@@ -284,8 +310,8 @@ class CableRobot:
         Returns:
             ``(..., m)`` [m].
         """
-        s = self._pose(pose)
-        return self._cables(s, self._lever_arms(rotation_matrix(s[..., 3:])))[1]
+        s = self.check_pose(pose)
+        return self._geometry(s)[1]
 
     def unstrained_lengths(self, pose, tensions) -> torch.Tensor:
         """Inverse geometrico-static map ``xi(s, t)``: unstrained (encoder) lengths (eq. 7 + 3/23).
@@ -297,7 +323,7 @@ class CableRobot:
         Returns:
             ``(..., m)`` unstrained lengths ``l_a`` [m].
         """
-        t = self._per_cable(tensions, "tensions")
+        t = self.check_per_cable(tensions, "tensions")
         return self.cable.unstrained(self.cable_lengths(pose), t)
 
     # ------------------------------------------------------------------ statics
@@ -312,9 +338,10 @@ class CableRobot:
         Returns:
             ``(..., 6, m)`` (dimensionless).
         """
-        s = self._pose(pose)
-        rb = self._lever_arms(rotation_matrix(s[..., 3:]))
-        return self._wrench_rows(rb, self._cables(s, rb)[2]).transpose(-1, -2)
+        s = self.check_pose(pose)
+        rb = lever_arms(self.anchor_points, rotation_matrix(s[..., 3:]))
+        u = cable_geometry(s[..., :3], rb, self.exit_points)[2]
+        return wrench_rows(rb, u, self._r).transpose(-1, -2)
 
     def gravity_wrench(self, pose) -> torch.Tensor:
         """Physical gravity wrench on the platform, base frame, about P.
@@ -327,12 +354,14 @@ class CableRobot:
         Returns:
             ``(..., 6)`` [N, N·m].
         """
-        s = self._pose(pose)
+        s = self.check_pose(pose)
         f = torch.zeros(s.shape[:-1] + (3,), dtype=s.dtype, device=s.device)
         f[..., 2] = -self.weight
-        if self._com_is_p:
+        if self.com_at_origin:
             return torch.cat([f, torch.zeros_like(f)], dim=-1)
-        return torch.cat([f, self._gravity_torque(rotation_matrix(s[..., 3:]))], dim=-1)
+        return torch.cat(
+            [f, gravity_torque(rotation_matrix(s[..., 3:]), self.com, self.weight)], dim=-1
+        )
 
     def homogenize(self, wrench) -> torch.Tensor:
         """Homogenize a physical wrench: ``w_e = (f, tau / r)`` (eq. 5 text).
@@ -343,16 +372,18 @@ class CableRobot:
         Returns:
             ``(..., 6)`` [N].
         """
-        w = self._wrench(wrench)
+        w = self.check_wrench(wrench)
         return torch.cat([w[..., :3], w[..., 3:] / self._r], dim=-1)
 
     def dehomogenize(self, wrench) -> torch.Tensor:
         """Inverse of :meth:`homogenize`: ``(f, r tau_h)`` (..., 6) [N, N·m]."""
-        w = self._wrench(wrench)
+        w = self.check_wrench(wrench)
         return torch.cat([w[..., :3], w[..., 3:] * self._r], dim=-1)
 
     # ------------------------------------------------------------------ objective
-    def residuals(self, pose, tensions, lengths, wrench=None, mu: float = 50.0) -> torch.Tensor:
+    def residuals(
+        self, pose, tensions, lengths, wrench=None, mu: float = DEFAULT_MU
+    ) -> torch.Tensor:
         """Residual vector of the homogenized objective, ``|rho|^2 = L_hat`` (eq. 10).
 
         .. math::
@@ -371,217 +402,42 @@ class CableRobot:
         Returns:
             ``(..., m + 6)`` (dimensionless).
         """
-        return self._evaluate(pose, tensions, lengths, wrench, mu, jacobian=False)[0]
+        return evaluate(self, pose, tensions, lengths, wrench, mu, jacobian=False)[0]
 
-    def loss(self, pose, tensions, lengths, wrench=None, mu: float = 50.0) -> torch.Tensor:
+    def loss(self, pose, tensions, lengths, wrench=None, mu: float = DEFAULT_MU) -> torch.Tensor:
         """Homogenized objective ``L_hat`` (eq. 10), shape ``(...)``; see :meth:`residuals`."""
         rho = self.residuals(pose, tensions, lengths, wrench, mu)
         return (rho * rho).sum(-1)
 
-    def jacobian(self, pose, tensions, lengths, wrench=None, mu: float = 50.0) -> torch.Tensor:
+    def jacobian(
+        self, pose, tensions, lengths, wrench=None, mu: float = DEFAULT_MU
+    ) -> torch.Tensor:
         """Analytic Jacobian of :meth:`residuals` with respect to ``y = (s, t)``.
 
         Returns:
             ``(..., m + 6, m + 6)``: rows the residuals, columns ``(x, y, z, phi, theta, psi,
             t_1..t_m)``.
         """
-        return self._evaluate(pose, tensions, lengths, wrench, mu, jacobian=True)[1]
+        return evaluate(self, pose, tensions, lengths, wrench, mu)[1]
 
     def residuals_and_jacobian(
-        self, pose, tensions, lengths, wrench=None, mu: float = 50.0
+        self, pose, tensions, lengths, wrench=None, mu: float = DEFAULT_MU
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``(rho, d rho / d y)`` in one pass: shapes ``(..., m + 6)`` and ``(..., m + 6, m + 6)``."""
-        return self._evaluate(pose, tensions, lengths, wrench, mu, jacobian=True)
-
-    def _constants(self, gravity: bool) -> tuple[torch.Tensor, ...]:
-        """Constants of :meth:`_evaluate`, built once per robot (and per ``gravity``).
-
-        * ``C`` (108, K): every pose derivative of the per-cable quantities (the cable vector
-          ``L_i`` and the moment ``R b_i x L_i``) is multilinear in the per-angle vectors
-          ``(1, cos, sin)`` and affine in the position, so all of them are ``F(s) @ C`` with
-          ``F`` the 108 products of those (:func:`_features`). ``C`` is exact: the homogeneous
-          form of the model (:func:`_multilinear_blocks`) evaluated on the 108 basis inputs.
-          ``gravity=True`` appends the derivatives of the gravity wrench of a centre of mass
-          off P as a pseudo-cable of weight 1.
-        * the index and sign pattern of ``R = Rz Ry Rx`` in the 27 angle monomials (each entry
-          is a sum of at most two of them; an element-wise sum, so batch-invariant);
-        * the gravity force ``(0, 0, -m_E g)`` and the homogenizing scale ``(1, 1, 1, 1/r x3)``.
-
-        Built on first use, outside any compiled region when the LM solver compiles.
-        """
-        cache = self.__dict__.setdefault("_constants_cache", {})
-        if gravity not in cache:
-            kw = {"dtype": torch.float64}
-            eye, eye4 = torch.eye(3, **kw), torch.eye(4, **kw)
-            idx = torch.cartesian_prod(*(torch.arange(k) for k in (3, 3, 3, 4)))
-            blocks = _multilinear_blocks(
-                eye[idx[:, 0]],
-                eye[idx[:, 1]],
-                eye[idx[:, 2]],
-                eye4[idx[:, 3]],
-                self.exit_points.to("cpu", torch.float64),
-                self.anchor_points.to("cpu", torch.float64),
-                self.com.to("cpu", torch.float64) if gravity else None,
-                self.weight,
-                self._r,
-            )
-            coef = blocks.flatten(1)
-            # R in the monomials: the coefficients of the constant-position features.
-            rot = _multilinear_rotation(eye[idx[:, 0]], eye[idx[:, 1]], eye[idx[:, 2]])
-            rot = rot.flatten(1)[idx[:, 3] == 0]  # (27, 9)
-            nz = rot != 0
-            if int(nz.sum(0).max()) > 2:
-                raise AssertionError("rotation entries are sums of at most two monomials")
-            order = torch.sort(nz.to(torch.int8), dim=0, descending=True, stable=True).indices
-            pick = order[:2]  # (2, 9) monomial indices, the second may be a zero coefficient
-            sign = torch.gather(rot, 0, pick)
-            force = torch.tensor([0.0, 0.0, -self.weight], **kw)
-            scale = torch.tensor([1.0] * 3 + [1.0 / self._r] * 3, **kw)
-            cache[gravity] = tuple(
-                x.to(device=self.device, dtype=dt).contiguous()
-                for x, dt in (
-                    (coef, self.dtype),
-                    (pick.flatten(), torch.int64),
-                    (sign, self.dtype),
-                    (force, self.dtype),
-                    (scale, self.dtype),
-                )
-            )
-        return cache[gravity]
-
-    def _evaluate(self, pose, tensions, lengths, wrench, mu, jacobian: bool):
-        """Residuals (eq. 10) and, when asked, their Jacobian, in few large kernels.
-
-        Latency at B = 1 is the number of kernels (``SOLVER_NOTES.md``). The residuals are
-        computed element-wise from ``R`` (batch-invariant to the last bit); every pose
-        derivative of the cable vectors and moments comes out of one matrix product
-        ``F(s) @ C`` (:meth:`_constants`) and their tension-weighted sum out of one batched
-        product.
-        """
-        s = self._pose(pose)
-        t = self._per_cable(tensions, "tensions")
-        lhat = self._per_cable(lengths, "lengths")
-        m, r = self.num_cables, self._r
-        if wrench is not None:
-            w = self._wrench(wrench)
-        gravity = wrench is None and not self._com_is_p
-        coef, pick, sign, f_ext, scale = self._constants(gravity)
-        mono, feats = _features(s, position=jacobian)
-        rot = (mono.index_select(-1, pick).unflatten(-1, (2, 9)) * sign).sum(-2)
-        rot = rot.unflatten(-1, (3, 3))  # R (..., 3, 3)
-        rb = self._lever_arms(rot)  # R b_i (..., m, 3)
-        _, length, u = self._cables(s, rb)  # l_i (..., m), u_i (..., m, 3)
-        xi = self.cable.unstrained(length, t)
-        wcols = self._wrench_rows(rb, u)  # columns of W (eq. 5) as rows (..., m, 6)
-        cw = math.sqrt(mu) / self.weight
-        wt = (t[..., None] * wcols).sum(-2)  # W t (..., 6)
-        if wrench is not None:
-            w_h = w * scale
-        elif self._com_is_p:
-            w_h = torch.cat([f_ext, torch.zeros_like(f_ext)])  # tau = 0, homogenized alike
-        else:
-            tau = self._gravity_torque(rot)
-            w_h = torch.cat([f_ext.expand_as(tau), tau / r], -1)
-        rho_w = cw * (wt - w_h)
-        batch = broadcast_shapes(rho_w.shape[:-1], xi.shape[:-1], lhat.shape[:-1])
-        rho_len = _expand((lhat - xi) / r, batch + (m,))
-        rho_w = _expand(rho_w, batch + (6,))
-        if not jacobian:
-            return torch.cat([rho_len, rho_w], dim=-1), None
-
-        dv = _mm(feats[..., None, :], coef)[..., 0, :].unflatten(
-            -1, (-1, 36)
-        )  # dV_i/dq (..., m (+1), 36), V = l wcol
-        k = t / length
-        kp = torch.nn.functional.pad(k, (0, 1), value=1.0) if gravity else k
-        # d(W t)/dq = sum_i k_i dV_i/dq - wcol_i (k_i dl_i/dq)^T, k_i = t_i / l_i
-        dl = _mm(u[..., None, :], dv[..., :m, :18].unflatten(-1, (3, 6)))[..., 0, :]
-        dwt = _mm(kp[..., None, :], dv)[..., 0, :].unflatten(-1, (6, 6))
-        dwt = dwt - _mm(wcols.transpose(-1, -2), k[..., None] * dl)
-        dxi_dl, dxi_dt = self.cable.derivatives(length, t)
-        top = [
-            _expand((-dxi_dl / r)[..., None] * dl, batch + (m, 6)),
-            _expand(torch.diag_embed(-dxi_dt / r), batch + (m, m)),
-        ]
-        bottom = [
-            _expand(cw * dwt, batch + (6, 6)),
-            _expand(cw * wcols.transpose(-1, -2), batch + (6, m)),
-        ]
-        out = torch.cat([torch.cat(top, dim=-1), torch.cat(bottom, dim=-1)], dim=-2)
-        return torch.cat([rho_len, rho_w], dim=-1), out
+        return evaluate(self, pose, tensions, lengths, wrench, mu)
 
 
-def _mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``a @ b``; under ``torch.compile`` as a product-and-sum, which inductor fuses with its
-    neighbours instead of calling an external (per-call costly) matmul kernel."""
-    if torch.compiler.is_compiling():
-        return (a[..., :, :, None] * b[..., None, :, :]).sum(-2)
-    return a @ b
-
-
-def _expand(x: torch.Tensor, shape) -> torch.Tensor:
-    return x if x.shape == shape else x.expand(shape)
-
-
-def _features(s: torch.Tensor, position: bool = True):
-    """Angle monomials (..., 27) ``v_phi[a] v_theta[b] v_psi[c]``, ``v = (1, cos, sin)`` of each
-    angle, and (``position=True``) the features ``F(s)`` (..., 108): those times ``w[d]``,
-    ``w = (1, x, y, z)``; ``None`` in their place otherwise (the residuals need only R)."""
-    ang = s[..., 3:]
-    v = torch.nn.functional.pad(
-        torch.stack([torch.cos(ang), torch.sin(ang)], -1), (1, 0), value=1.0
-    )
-    f = (v[..., 0, :, None] * v[..., 1, None, :]).flatten(-2)
-    f = (f[..., :, None] * v[..., 2, None, :]).flatten(-2)
-    if not position:
-        return f, None
-    w = torch.nn.functional.pad(s[..., :3], (1, 0), value=1.0)
-    return f, (f[..., :, None] * w[..., None, :]).flatten(-2)
-
-
-def _multilinear_blocks(vx, vy, vz, w, a, b, com, weight, r):
-    """Homogeneous (degree one in each of ``vx, vy, vz, w``) form of the per-cable quantities.
-
-    With ``v = (1, cos, sin)`` of each angle and ``w = (1, p)`` it is the model itself:
-    per cable ``[V_i, dV_i/dq]`` (42 values), ``V_i = [L_i ; (R b_i x L_i) / r]`` with
-    ``L_i = p + R b_i - a_i`` (eq. 6, 5) and ``dV_i/dq`` (6 x 6, row-major, columns
-    ``(x, y, z, phi, theta, psi)``); with ``com`` a last block ``-[w_e, dw_e/dq]`` of the
-    homogenized gravity wrench ``w_e = (f, (R c x f) / r)``, ``f = (0, 0, -m_E g)``.
-    Inputs ``(N, 3)`` x3, ``(N, 4)``; output ``(N, m (+1), 42)``.
-    """
-    rots = _multilinear_rotation(vx, vy, vz, derivatives=True)
-    one = (vx[:, 0] * vy[:, 0] * vz[:, 0])[:, None, None]  # the constant monomial
-    w0, pp = w[:, 0, None, None], w[:, None, 1:]
-    rb_all = b @ rots.transpose(-1, -2)  # (N, 4, m, 3)
-    rb, drb = rb_all[:, 0], rb_all[:, 1:]  # (N, m, 3), (N, 3 angles, m, 3)
-    m = a.shape[0]
-    eye = torch.eye(3, dtype=torch.float64)
-    dvec_dp = (one * w0)[..., None] * eye.expand(len(w), m, 3, 3)  # [i, xyz, p_j]
-    dvec_da = (w0[..., None] * drb).permute(0, 2, 3, 1)  # [i, xyz, angle j]
-    dmom_dp = w0[..., None] * torch.linalg.cross(
-        rb[:, :, None, :].expand(-1, -1, 3, -1), eye.expand(len(w), m, 3, 3), dim=-1
-    ).transpose(-1, -2)  # [i, xyz, p_j]: rb x e_j
-    lever = pp - w0 * a  # p - a_i, (N, m, 3)
-    dmom_da = torch.linalg.cross(drb, lever[:, None].expand_as(drb), dim=-1).permute(0, 2, 3, 1)
-    dv = torch.cat(
-        [torch.cat([dvec_dp, dvec_da], -1), torch.cat([dmom_dp, dmom_da], -1) / r], -2
-    )  # (N, m, 6, 6)
-    blocks = dv.flatten(-2)  # (N, m, 36)
-    if com is None:
-        return blocks
-    f = torch.tensor([0.0, 0.0, -weight], dtype=torch.float64)
-    rc_all = rots @ com  # (N, 4, 3)
-    tau = torch.linalg.cross(rc_all, f.expand_as(rc_all), dim=-1)  # (N, 4, 3)
-    ext = torch.zeros(len(w), 6, 6, dtype=torch.float64)
-    ext[:, 3:, 3:] = w0 * tau[:, 1:].transpose(-1, -2) / r
-    return torch.cat([blocks, -ext.flatten(1)[:, None]], 1)
-
-
-def _multilinear_rotation(vx, vy, vz, derivatives: bool = False):
-    """``R = Rz Ry Rx`` (N, 3, 3) in homogeneous form, ``v = (1, cos, sin)`` of each angle
-    (paper §4.2); with ``derivatives`` (N, 4, 3, 3): ``[R, dR/dphi, dR/dtheta, dR/dpsi]``."""
-    one, c, s = torch.stack([vx, vy, vz], 1).unbind(-1)  # (N, 3 axes) each
-    e, de = _elementary_homogeneous(one, c, s)
-    if not derivatives:
-        return e[:, 2] @ e[:, 1] @ e[:, 0]
-    return _compose(e, de)
+_ARGUMENTS = (
+    "exit_points",
+    "anchor_points",
+    "mass",
+    "cable",
+    "com",
+    "tension_bounds",
+    "characteristic_length",
+    "gravity",
+    "markers",
+    "name",
+    "dtype",
+    "device",
+)

@@ -1,8 +1,8 @@
 """Platform orientation: ``R = Rz(psi) @ Ry(theta) @ Rx(phi)`` (paper §4.2) and its derivatives.
 
 The three elementary rotations are assembled from constant 3x3 patterns so that the rotation
-and its three partial derivatives come out of a handful of batched kernels (this matters for
-latency at batch size 1, see ``SOLVER_NOTES.md``).
+and its three partial derivatives come out of a handful of batched kernels. The angle conventions
+live here too: wrapping, matrix to angles, the canonical range and the orientation error.
 """
 
 from __future__ import annotations
@@ -11,7 +11,14 @@ import math
 
 import torch
 
-__all__ = ["rotation_matrix", "rotation_and_derivatives", "wrap_angle"]
+__all__ = [
+    "canonical_angles",
+    "euler_from_rotation",
+    "orientation_error",
+    "rotation_and_derivatives",
+    "rotation_matrix",
+    "wrap_angle",
+]
 
 # Elementary rotation about axis k: R_k(a) = P0[k] + cos(a) P1[k] + sin(a) P2[k].
 _P0 = (
@@ -103,3 +110,59 @@ def _compose(e: torch.Tensor, de: torch.Tensor) -> torch.Tensor:
 def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
     """Angles wrapped to ``[-pi, pi)`` [rad], any shape."""
     return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
+
+
+def euler_from_rotation(rot: torch.Tensor) -> torch.Tensor:
+    """Angles ``(phi, theta, psi)`` of ``R = Rz(psi) Ry(theta) Rx(phi)`` (§4.2), ``|theta| <= pi/2``.
+
+    Args:
+        rot: ``(..., 3, 3)`` rotation matrices.
+
+    Returns:
+        ``(..., 3)`` [rad].
+    """
+    phi = torch.atan2(rot[..., 2, 1], rot[..., 2, 2])
+    theta = torch.asin((-rot[..., 2, 0]).clamp(-1.0, 1.0))
+    psi = torch.atan2(rot[..., 1, 0], rot[..., 0, 0])
+    return torch.stack([phi, theta, psi], dim=-1)
+
+
+def canonical_angles(angles: torch.Tensor) -> torch.Tensor:
+    """The same rotations with ``theta`` in ``[-pi/2, pi/2]`` and ``phi, psi`` in ``[-pi, pi)``.
+
+    ``Rz(psi) Ry(theta) Rx(phi) = Rz(psi + pi) Ry(pi - theta) Rx(phi + pi)`` (§4.2), so every
+    rotation has a representative with ``|theta| <= pi/2``.
+
+    Args:
+        angles: ``(..., 3)`` ``(phi, theta, psi)`` [rad].
+
+    Returns:
+        ``(..., 3)`` [rad].
+    """
+    phi, theta, psi = wrap_angle(angles).unbind(-1)
+    flip = theta.abs() > math.pi / 2
+    theta = torch.where(flip, wrap_angle(math.pi - theta), theta)
+    phi = torch.where(flip, wrap_angle(phi + math.pi), phi)
+    psi = torch.where(flip, wrap_angle(psi + math.pi), psi)
+    return torch.stack([phi, theta, psi], -1)
+
+
+def orientation_error(angles: torch.Tensor, true_angles: torch.Tensor) -> torch.Tensor:
+    """Angle of the relative rotation ``R_true^T R`` [rad], shape ``(...)``.
+
+    .. math:: \\alpha = \\operatorname{atan2}(|\\operatorname{axial}(R_t^T R)|,
+              (\\operatorname{tr}(R_t^T R) - 1) / 2)
+
+    exact down to roundoff (``arccos`` of the trace alone loses half the digits near zero).
+
+    Args:
+        angles, true_angles: ``(..., 3)`` ``(phi, theta, psi)`` [rad] (broadcast).
+
+    Returns:
+        ``(...)`` [rad] in ``[0, pi]``.
+    """
+    rel = rotation_matrix(true_angles).transpose(-1, -2) @ rotation_matrix(angles)
+    skew = rel - rel.transpose(-1, -2)
+    sin = 0.5 * torch.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]], -1).norm(dim=-1)
+    cos = 0.5 * (rel.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0)
+    return torch.atan2(sin, cos)

@@ -1,8 +1,8 @@
 """Shape helpers for the hot paths.
 
-``torch.broadcast_shapes`` costs ≈ 170 µs per call in eager torch 2.13 (it goes through the
-symbolic-shape reference implementation); the model and the LM call it several times per
-iteration, which at batch size 1 was most of a solve. This is the same rule in plain Python.
+``torch.broadcast_shapes`` goes through torch's symbolic-shape reference implementation, which
+is slow in eager mode; the model and the LM call it several times per iteration. This is the
+same rule in plain Python.
 """
 
 from __future__ import annotations

@@ -75,8 +75,7 @@ class NielsenDamping(DampingStrategy):
     Accepted step (gain ratio ``g > 0``): ``lambda *= max(1/3, 1 - (2 g - 1)^3)``, ``nu = 2``.
     Rejected step: ``lambda *= nu``, ``nu *= 2``. ``lambda`` is kept in
     ``[LAMBDA_MIN, LAMBDA_MAX]``. Warm starts want a small ``lambda_0`` (1e-8: then the
-    solver takes Gauss–Newton steps from the first iteration), cold starts ≈1e-3
-    (``SOLVER_NOTES.md``).
+    solver takes Gauss–Newton steps from the first iteration), cold starts ≈1e-3.
     """
 
     def update(self, lam, nu, accepted, gain):

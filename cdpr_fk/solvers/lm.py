@@ -5,8 +5,8 @@ It minimises the same homogenized objective as UFKNN,
 .. math::
     \\hat{\\mathcal L}(y) = |\\rho(y)|^2, \\qquad y = (s, t) \\in \\mathbb R^{6 + m},
 
-with the model's residual vector and analytic Jacobian
-(:meth:`cdpr_fk.CableRobot.residuals_and_jacobian`), for ``B`` independent problems at once:
+with the residual vector and analytic Jacobian of the objective
+(:class:`cdpr_fk.model.FKObjective`), for ``B`` independent problems at once:
 per-instance damping, per-instance acceptance, per-instance stopping and status. Finished rows
 are dropped from the working set, so the slowest instance alone sets the cost of late
 iterations.
@@ -16,66 +16,40 @@ Squares Problems*, 2nd ed., IMM DTU, 2004 ("MNT 2004"), Algorithm 3.16 with Marq
 scaling (§3.2): solve ``(J^T J + lambda diag(J^T J)) h = -J^T rho``, accept when the gain ratio
 (eq. 2.18) is positive, update ``lambda`` with a :class:`~cdpr_fk.solvers.damping.DampingStrategy`
 and stop per instance with a :class:`~cdpr_fk.solvers.stopping.StoppingRule`.
+
+The solver answers batches (:meth:`LevenbergMarquardt.solve`) and is a waypoint solver of the
+path loop (:class:`cdpr_fk.loops.PathTracker`): each waypoint warm-started from the last good
+one. Results are raw: the physical flags are applied by whoever reports them
+(:func:`cdpr_fk.analysis.flag_result`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
-import math
-import time
-from collections.abc import Sequence
 
 import torch
 
-from ..analysis.validity import flag_result
-from ..data.paths import least_squares_tensions
-from ..loops.callbacks import CallbackList, WaypointRecord
-from ..model import CableRobot
+from ..core.results import FKResult, Status
+from ..model import CableRobot, FKObjective, cold_start_pose, least_squares_tensions
+from ..model.evaluation import DEFAULT_MU, tables
 from ..model.shapes import broadcast_shapes
 from .damping import LAMBDA_MAX, DampingStrategy, NielsenDamping
-from .result import FKResult, PathResult, Status
-from .stopping import StoppingRule, _decision_table
+from .stopping import StoppingRule, decision_table
 
-__all__ = ["LevenbergMarquardt", "cold_start_pose"]
+__all__ = ["LevenbergMarquardt"]
 
 log = logging.getLogger(__name__)
 
 
-def cold_start_pose(robot: CableRobot, lengths: torch.Tensor) -> torch.Tensor:
-    """The documented cold start: level platform below the centroid of the exit points.
-
-    The position is ``(c_x, c_y, z)`` with ``(c_x, c_y)`` the centroid of the exit points and
-    ``z`` the mean over cables of the height at which cable ``i`` of measured length
-    ``l_hat_i`` reaches anchor ``b_i`` of a level platform centred there:
-    ``z_i = a_iz - b_iz - sqrt(max(l_hat_i^2 - |a_i,xy - c - b_i,xy|^2, (0.1 l_hat_i)^2))``.
-    Orientation ``(0, 0, 0)``.
-
-    Args:
-        lengths: ``(B, m)`` unstrained lengths [m].
-
-    Returns:
-        ``(B, 6)`` poses [m, rad].
-    """
-    a, b = robot.exit_points, robot.anchor_points
-    c = a[:, :2].mean(0)
-    horizontal = ((a[:, :2] - c - b[:, :2]) ** 2).sum(-1)  # (m,)
-    l2 = lengths**2
-    drop = torch.sqrt(torch.maximum(l2 - horizontal, 0.01 * l2))
-    z = (a[:, 2] - b[:, 2] - drop).mean(-1)
-    pose = torch.zeros(lengths.shape[:-1] + (6,), dtype=lengths.dtype, device=lengths.device)
-    pose[..., :2] = c
-    pose[..., 2] = z
-    return pose
-
-
 class LevenbergMarquardt:
-    """Batched, exact Levenberg–Marquardt FK solver and path tracker (the paper's ``lsqnonlin``).
+    """Batched, exact Levenberg–Marquardt FK solver (the paper's ``lsqnonlin``).
 
     Minimises ``L_hat = |rho|^2`` (eq. 10) over ``y = (s, t)`` with the analytic Jacobian of the
     model. ``tol`` is the relative accepted-step tolerance (MATLAB ``StepTolerance``; Table 1:
     1e-10) and ``max_iters`` the cap on trial steps (Table 1: 2e5); the other tests live in
-    ``stopping`` (see :class:`~cdpr_fk.solvers.stopping.StoppingRule` for what each means and why
-    the defaults reach roundoff: pose errors ~1e-15 m on the paper's robot).
+    ``stopping`` (:class:`~cdpr_fk.solvers.stopping.StoppingRule`: what each means and why the
+    defaults stop at roundoff).
 
     Args:
         robot: the :class:`~cdpr_fk.CableRobot`.
@@ -85,12 +59,9 @@ class LevenbergMarquardt:
         damping: a :class:`~cdpr_fk.solvers.damping.DampingStrategy`
             (default :class:`~cdpr_fk.solvers.damping.NielsenDamping`).
         stopping: a :class:`~cdpr_fk.solvers.stopping.StoppingRule`.
-        flags: fill the physical flags of the result (slack, over-tension, stability) when
-            :mod:`cdpr_fk.analysis.validity` provides them; ``False`` for raw throughput.
-        compile: run each LM iteration through ``torch.compile`` (inductor). Eager torch at
-            B = 1 is bound by kernel launches (~100 aten calls per model evaluation, ~70 more
-            per iteration); the compiled iteration is 3–5x faster, but the first call (and the
-            first call at a second batch size) compiles for ~40–60 s. Same results to roundoff.
+        compile: run each LM iteration through ``torch.compile`` (inductor): fewer kernel
+            launches per iteration at small batch sizes, after a one-time compilation on the
+            first call (and on the first call at a second batch size). Same results to roundoff.
 
     Example:
         >>> lm = LevenbergMarquardt(robot)                      # doctest: +SKIP
@@ -103,18 +74,14 @@ class LevenbergMarquardt:
     def __init__(
         self,
         robot: CableRobot,
-        mu: float = 50.0,
+        mu: float = DEFAULT_MU,
         max_iters: int | None = None,
         tol: float | None = None,
         damping: DampingStrategy | None = None,
         stopping: StoppingRule | None = None,
-        flags: bool = True,
         compile: bool = False,
     ) -> None:
-        if not isinstance(robot, CableRobot):
-            raise ValueError(f"robot must be a CableRobot, got {type(robot).__name__}")
-        if not isinstance(mu, (int, float)) or not math.isfinite(mu) or mu <= 0:
-            raise ValueError(f"mu must be a finite number > 0, got {mu!r}")
+        self.objective = FKObjective(robot, mu)
         damping = NielsenDamping() if damping is None else damping
         if not isinstance(damping, DampingStrategy):
             raise ValueError(f"damping must be a DampingStrategy, got {damping!r}")
@@ -127,20 +94,20 @@ class LevenbergMarquardt:
         if max_iters is not None:
             overrides["max_iters"] = max_iters
         if overrides:
-            stopping = StoppingRule(**{**stopping.__dict__, **overrides})
+            stopping = dataclasses.replace(stopping, **overrides)
         self.robot = robot
-        self.mu = float(mu)
+        self.mu = self.objective.mu
         self.damping = damping
         self.stopping = stopping
-        self.flags = bool(flags)
         self.compile = bool(compile)
+        self._path = None
         if self.compile:
             # Build the model's and the stopping rule's constant tables now, eagerly, so that
             # no compiled graph is traced while they are still being filled in.
             for gravity in (False, True):
-                robot._constants(gravity)
+                tables(robot, gravity)
             for names in (("finite",), ("step_stop", "plateau", "stall")):
-                _decision_table(names, robot.device)
+                decision_table(names, robot.device)
             # torch's default shape policy: the first batch size gets a specialised graph
             # (fastest for B = 1 tracking), a second one a dynamic graph for every size.
             self._begin = torch.compile(self._begin)
@@ -149,7 +116,7 @@ class LevenbergMarquardt:
     def __repr__(self) -> str:
         return (
             f"LevenbergMarquardt(mu={self.mu:g}, damping={self.damping!r}, "
-            f"stopping={self.stopping!r}, flags={self.flags}, compile={self.compile})"
+            f"stopping={self.stopping!r}, compile={self.compile})"
         )
 
     # ------------------------------------------------------------------ input checks
@@ -233,7 +200,6 @@ class LevenbergMarquardt:
         flat, batch = self._prepare(lengths, wrench, init_pose, init_tensions)
         y0 = self._start(flat["lengths"], flat["wrench"], flat["init_pose"], flat["init_tensions"])
         res = self._solve_flat(flat["lengths"], flat["wrench"], y0, warm=init_pose is not None)
-        res = self._flag(res, flat["lengths"], flat["wrench"])
         if batch != (res.pose.shape[0],):
             res = FKResult(
                 **{
@@ -243,123 +209,42 @@ class LevenbergMarquardt:
             )
         return res
 
-    def track(
-        self, lengths, wrenches=None, init_pose=None, init_tensions=None, callbacks=()
-    ) -> PathResult:
-        """Track a path waypoint by waypoint, each warm-started from the last good solution.
+    # ------------------------------------------------------------------ waypoint solver
+    def start_path(self, lengths, wrenches, init_pose, init_tensions) -> None:
+        """Start a path (see :class:`cdpr_fk.core.WaypointSolver`): ``lengths`` ``(N, m)``,
+        ``wrenches`` ``(N, 6)`` or ``None``, first guess ``(6,)`` / ``(m,)`` or ``None``."""
+        self._path = (lengths, wrenches, init_pose, init_tensions)
+        self._good = self._last = None
 
-        Waypoint 0 starts from ``init_pose`` / ``init_tensions`` (cold start when ``None``, see
-        :meth:`solve`); waypoint ``k >= 1`` from the last converged waypoint (a failed one is
-        kept, flagged, and skipped as a starting point). Callbacks receive ``on_step_end`` once
-        per LM iteration with the loss after it (see :mod:`cdpr_fk.loops.callbacks`).
-
-        Args:
-            lengths: ``(N, m)`` unstrained lengths [m].
-            wrenches: ``(N, 6)`` physical wrenches [N, N·m] or ``None`` (gravity alone).
-            init_pose: ``(6,)``; init_tensions: ``(m,)``.
-            callbacks: sequence of :class:`~cdpr_fk.loops.callbacks.Callback`.
-
-        Returns:
-            :class:`~cdpr_fk.PathResult` with ``solver="lm"``, an ``N``-row result, per-waypoint
-            wall times ``time_s`` (``time_s[0]`` is also ``warmup_time_s``), and
-            ``extra["loss_history"]``: per waypoint, the loss after each iteration.
-        """
-        m = self.robot.num_cables
-        lhat = self._tensor(lengths, "lengths", m)
-        if lhat.ndim != 2:
-            raise ValueError(f"lengths must have shape (N, {m}), got {tuple(lhat.shape)}")
-        if (lhat <= 0).any():
-            bad = (lhat <= 0).nonzero()[0].tolist()
-            raise ValueError(f"lengths must be > 0 [m], found {lhat[tuple(bad)].item()} at {bad}")
-        n_way = lhat.shape[0]
-        w_all = None
-        if wrenches is not None:
-            w_all = self._tensor(wrenches, "wrenches", 6)
-            if w_all.shape != (n_way, 6):
-                raise ValueError(f"wrenches must have shape ({n_way}, 6), got {tuple(w_all.shape)}")
-        pose0 = None if init_pose is None else self._tensor(init_pose, "init_pose", 6)
-        t0 = None if init_tensions is None else self._tensor(init_tensions, "init_tensions", m)
-        for name, x in (("init_pose", pose0), ("init_tensions", t0)):
-            if x is not None and x.ndim != 1:
-                raise ValueError(f"{name} must be one vector, got shape {tuple(x.shape)}")
-        cbs = CallbackList(callbacks)
-        cbs.on_fit_start(self, self.name, n_way)
-        rows, times, histories = [], [], []
-        y_good = None
-        for k in range(n_way):
-            cbs.on_waypoint_start(self, self.name, k)
-            history: list[float] = []
-
-            def on_iteration(step, loss, _k=k, _h=history):
-                _h.append(loss)
-                cbs.on_step_end(self, self.name, _k, step, loss)
-
-            start = time.perf_counter()
-            lk = lhat[k : k + 1]
-            wk = None if w_all is None else w_all[k : k + 1]
-            if y_good is None:
-                y0 = self._start(
-                    lk,
-                    wk,
-                    None if pose0 is None else pose0[None],
-                    None if t0 is None else t0[None],
-                )
-                warm = pose0 is not None
-            else:
-                y0, warm = y_good, True
-            res = self._solve_flat(lk, wk, y0, warm=warm, on_iteration=on_iteration)
-            elapsed = time.perf_counter() - start
-            converged = bool(res.converged[0])
-            if converged:
-                y_good = torch.cat([res.pose, res.tensions], -1)
-            else:
-                log.warning(
-                    "lm: waypoint %d not converged (%s, loss %.3g); next waypoint restarts from "
-                    "the last converged one",
-                    k,
-                    Status(int(res.status[0])).name,
-                    float(res.loss[0]),
-                )
-            rows.append(res)
-            times.append(elapsed)
-            histories.append(history)
-            cbs.on_waypoint_end(
-                self,
-                WaypointRecord(
-                    solver=self.name,
-                    index=k,
-                    pose=res.pose[0],
-                    tensions=res.tensions[0],
-                    loss=float(res.loss[0]),
-                    iterations=int(res.iterations[0]),
-                    converged=converged,
-                    status=int(res.status[0]),
-                    time_s=elapsed,
-                ),
+    def solve_waypoint(self, index: int, on_step) -> FKResult:
+        """Solve waypoint ``index``, warm-started from the last committed answer (waypoint 0, or
+        before any answer was committed: from the first guess, or the cold start)."""
+        if self._path is None:
+            raise RuntimeError("solve_waypoint() needs start_path() first")
+        lengths, wrenches, pose0, t0 = self._path
+        lk = lengths[index : index + 1]
+        wk = None if wrenches is None else wrenches[index : index + 1]
+        if self._good is None:
+            y0 = self._start(
+                lk, wk, None if pose0 is None else pose0[None], None if t0 is None else t0[None]
             )
-        result = FKResult(
-            **{k: torch.cat([getattr(r, k) for r in rows]) for k in _CORE_FIELDS},
-        )
-        result = self._flag(result, lhat, w_all)
-        path = PathResult(
-            solver=self.name,
-            result=result,
-            time_s=torch.tensor(times, dtype=torch.float64),
-            warmup_time_s=times[0],
-            warmup_steps=int(result.iterations[0]),
-            extra={"loss_history": histories},
-        )
-        cbs.on_fit_end(self, path)
-        return path
+            warm = pose0 is not None
+        else:
+            y0, warm = self._good, True
+        res = self._solve_flat(lk, wk, y0, warm=warm, on_iteration=on_step)
+        self._last = torch.cat([res.pose, res.tensions], -1)
+        return res[0]
+
+    def commit(self) -> None:
+        """The next waypoint starts from the last answer."""
+        self._good = self._last
+
+    def rollback(self) -> None:
+        """The next waypoint starts from the last committed answer (or the first guess)."""
 
     # ------------------------------------------------------------------ internals
-    def _flag(self, res: FKResult, lhat, wrench) -> FKResult:
-        if not self.flags:
-            return res
-        return flag_result(self.robot, res, lhat, wrench)
-
     def _evaluate(self, y, lhat, wrench):
-        return self.robot.residuals_and_jacobian(y[:, :6], y[:, 6:], lhat, wrench, self.mu)
+        return self.objective.residuals_and_jacobian(y[:, :6], y[:, 6:], lhat, wrench)
 
     @staticmethod
     def _summary(status, loss):
@@ -465,6 +350,3 @@ class LevenbergMarquardt:
             converged=converged,
             status=out_status,
         )
-
-
-_CORE_FIELDS: Sequence[str] = ("pose", "tensions", "loss", "iterations", "converged", "status")

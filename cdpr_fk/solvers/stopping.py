@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .result import Status
+from ..core.results import Status
 
 __all__ = ["StoppingRule"]
 
@@ -21,7 +21,7 @@ class StoppingRule:
     1. ``L_hat <= residual_tol`` → ``RESIDUAL_TOLERANCE`` (``L_hat = |rho|^2``, eq. 10).
     2. An *accepted* step with ``|h| <= step_tol (|y| + step_tol)`` (eq. 3.2b; MATLAB's
        ``StepTolerance``, Table 1's ``tol``) → ``STEP_TOLERANCE``; tested only on accepted
-       steps (a rejected trial says nothing about convergence, ``SOLVER_NOTES.md``).
+       steps (a rejected trial says nothing about convergence).
     3. ``|J^T rho|_inf <= gradient_tol`` (eq. 3.2a) → ``GRADIENT_TOLERANCE``.
     4. An accepted step that lowers ``L_hat`` by less than ``loss_rtol`` of itself while
        ``L_hat > unreachable_loss`` (MINPACK's ``ftol`` test) → ``UNREACHABLE``: the loss has
@@ -37,11 +37,8 @@ class StoppingRule:
     is at roundoff). A non-finite residual or Jacobian at the start is ``NOT_FINITE``.
 
     Default semantics: both defaults stop at roundoff. Newton convergence is quadratic, so after
-    an accepted step ``|h| <= 5e-9`` (``tol = 1e-10`` with ``|y| ≈ 50``, tensions in newtons) the
-    point is ``O(|h|^2)`` from the solution, and ``L_hat <= 1e-24`` (``|rho| <= 1e-12``) is one
-    iteration short of the floor (~1e-28). On the craft4 spiral warm starts end by the residual
-    test after 4 iterations with pose errors ~6e-14 m. A residual test at Table 1's ``1e-10``
-    instead ends one iteration earlier with 5e-9 m / 2e-8 rad / 7e-6 N errors (measured).
+    an accepted step ``|h| <= tol (|y| + tol)`` the point is ``O(|h|^2)`` from the solution, and
+    ``L_hat <= 1e-24`` (``|rho| <= 1e-12``) is about one iteration short of the float64 floor.
 
     Args:
         step_tol: relative accepted-step tolerance (Table 1: 1e-10).
@@ -98,7 +95,7 @@ class StoppingRule:
         names = tuple(name for name, value in given.items() if value is not None)
         bits = [loss > self.unreachable_loss, grad_inf <= self.gradient_tol]
         bits += [loss <= self.residual_tol] + [given[name] for name in names]
-        weights, table = _decision_table(names, loss.device)
+        weights, table = decision_table(names, loss.device)
         return table[(torch.stack(bits, -1) * weights).sum(-1)]
 
     @staticmethod
@@ -123,7 +120,7 @@ class StoppingRule:
 _TABLES: dict = {}
 
 
-def _decision_table(names: tuple[str, ...], device) -> tuple[torch.Tensor, torch.Tensor]:
+def decision_table(names: tuple[str, ...], device) -> tuple[torch.Tensor, torch.Tensor]:
     """``(weights, table)``: the status of every combination of ``(unfit, grad_small, resid,
     *names)`` (bit weights ``2**j``), from :meth:`StoppingRule._decide`."""
     key = (names, device)

@@ -7,8 +7,8 @@
 defaults:
   - override /hydra/sweeper: optuna
   - override /hydra/sweeper/sampler: tpe
+  - override /solvers: [ufknn]
 
-solvers: [ufknn]
 figures: false
 optimized_metric:
   name: position_error_mean_m

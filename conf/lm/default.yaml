@@ -5,8 +5,7 @@ _target_: cdpr_fk.LevenbergMarquardt
 mu: ${mu}                 # eq. 10 weight of the wrench term (Table 1: 50), shared with UFKNN
 max_iters: 200000         # Table 1: itr_max^lsq (cap on trial steps per waypoint)
 tol: 1.0e-10              # Table 1: tol^lsq, relative accepted-step tolerance |h| <= tol (|y| + tol)
-flags: true               # fill slack / over_tension / stable (cdpr_fk.analysis.validity)
-compile: false            # torch.compile each iteration (faster at B = 1 after ~30-60 s of compiling)
+compile: false            # torch.compile each iteration (fewer kernel launches; compiles once on the first call)
 damping:
   _target_: cdpr_fk.solvers.NielsenDamping   # or cdpr_fk.solvers.FactorDamping (x10 / /10)
   initial: 1.0e-8         # lambda_0 of warm starts (previous waypoint), Marquardt-scaled

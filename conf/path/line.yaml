@@ -1,6 +1,6 @@
 # A straight line at constant orientation. start/end are (x, y, z) [m] relative to (cx, cy, 0),
 # the floor point below `centre`, so the same config fits every frame.
-_target_: cdpr_fk.experiment.line_ground_truth
+_target_: cdpr_fk.data.line_ground_truth
 num_waypoints: 50
 start: [-0.5, 0.0, 0.8]
 end: [0.5, 0.0, 1.6]

@@ -1,5 +1,5 @@
 # The paper's reference path (§6, Fig. 4a): a vertical spiral at the frame centre.
-_target_: cdpr_fk.experiment.spiral_ground_truth
+_target_: cdpr_fk.data.spiral_ground_truth
 num_waypoints: 50
 radius: 0.5                  # [m]
 z_start: 0.8                 # [m]

@@ -19,11 +19,11 @@ from __future__ import annotations
 
 import torch
 
+from ..damping import LAMBDA_MAX, NielsenDamping
+
 __all__ = ["GaussNewton"]
 
-# Damping bounds (Madsen, Nielsen & Tingleff 2004, §3.2: mu between tiny and huge).
-_DAMPING_MIN = 1e-15
-_DAMPING_MAX = 1e12
+_NIELSEN = NielsenDamping()
 
 
 class GaussNewton(torch.optim.Optimizer):
@@ -35,10 +35,9 @@ class GaussNewton(torch.optim.Optimizer):
     (residuals ``(n,)``, ``A = d rho / d v`` ``(n, 6+m)``, hidden features ``(h,)``) and ``rho``
     otherwise, where ``v = V h`` is the raw network output.
 
-    Damping: Marquardt scaling by ``diag(A^T A)`` and Nielsen's update (Madsen, Nielsen &
-    Tingleff, "Methods for non-linear least squares problems", 2004, eq. 3.16): on an accepted
-    step ``lambda *= max(1/3, 1 - (2 g - 1)^3)`` with ``g`` the gain ratio, on a rejected step
-    ``lambda *= nu, nu *= 2``. A step is accepted when ``L_hat`` decreases.
+    Damping: the LM solver's own Marquardt scaling and Nielsen update
+    (:class:`~cdpr_fk.solvers.damping.NielsenDamping`, Madsen, Nielsen & Tingleff 2004,
+    eq. 2.21). A step is accepted when ``L_hat`` decreases.
 
     Args:
         params: ``[V]``.
@@ -72,33 +71,38 @@ class GaussNewton(torch.optim.Optimizer):
         group = self.param_groups[0]
         v_param = group["params"][0]
         state = self.state[v_param]
-        lam = state.get("damping", group["damping"])
-        nu = state.get("nu", 2.0)
         rho, a, h = closure(True)
+        kw = {"dtype": rho.dtype, "device": rho.device}
+        lam = state.get("damping", torch.tensor(group["damping"], **kw))
+        nu = state.get("nu", torch.tensor(2.0, **kw))
         loss = rho @ rho
         ata = a.T @ a
         g = a.T @ rho
-        diag = ata.diagonal().clamp_min(1e-12)
+        diag = _NIELSEN.scaling(ata)
         hh = h @ h
+        reject = torch.tensor(-1.0, **kw)
         for _ in range(group["max_tries"]):
-            # LU rather than Cholesky: MKL's threaded potrf costs ~10 ms on a (10, 10) matrix
-            # when the cores are busy, getrf ~5 us; the damped matrix is SPD either way.
+            # LU rather than Cholesky: MKL's threaded potrf is slow on a tiny matrix when the
+            # cores are busy; the damped matrix is SPD either way.
             lu, piv, info = torch.linalg.lu_factor_ex(ata + torch.diag_embed(lam * diag))
-            if int(info) != 0:
-                lam, nu = min(lam * nu, _DAMPING_MAX), 2.0 * nu
-                continue
-            z = -torch.linalg.lu_solve(lu, piv, g[:, None])[:, 0]
-            dv = torch.outer(z, h / hh)
-            v_param.add_(dv)
-            rho_new = closure(False)
-            new_loss = rho_new @ rho_new
-            predicted = z @ (lam * diag * z - g)
-            gain = float((loss - new_loss) / predicted) if float(predicted) > 0 else -1.0
-            if gain > 0 and bool(torch.isfinite(new_loss)):
-                lam = max(lam * max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3), _DAMPING_MIN)
-                state["damping"], state["nu"] = lam, 2.0
+            gain, dv = reject, None
+            if int(info) == 0:
+                z = -torch.linalg.lu_solve(lu, piv, g[:, None])[:, 0]
+                dv = torch.outer(z, h / hh)
+                v_param.add_(dv)
+                rho_new = closure(False)
+                new_loss = rho_new @ rho_new
+                predicted = z @ (lam * diag * z - g)
+                if float(predicted) > 0 and bool(torch.isfinite(new_loss)):
+                    gain = (loss - new_loss) / predicted
+            accepted = bool(gain > 0)
+            lam, nu = _NIELSEN.update(lam, nu, torch.tensor(accepted, device=rho.device), gain)
+            if accepted:
+                state["damping"], state["nu"] = lam, nu
                 return new_loss
-            v_param.sub_(dv)
-            lam, nu = min(lam * nu, _DAMPING_MAX), 2.0 * nu
+            if dv is not None:
+                v_param.sub_(dv)
+            if float(lam) >= LAMBDA_MAX:
+                break
         state["damping"], state["nu"] = lam, nu
         return loss

@@ -1,4 +1,4 @@
-"""Callback protocol shared by every path-tracking loop (UFKNN trainer and LM tracker).
+"""Callback protocol of the path loop (:class:`cdpr_fk.loops.PathTracker`), for every solver.
 
 Hooks fire in a fixed order (Lightning-style)::
 
@@ -6,7 +6,7 @@ Hooks fire in a fixed order (Lightning-style)::
       on_waypoint_start(k) -> on_step_end(k, step, loss)* -> on_waypoint_end(k, record)   (k = 0..N-1)
     on_fit_end
 
-The warm-up fit of UFKNN reports its steps with ``index = -1``.
+A solver may report warm-up steps (UFKNN at waypoint 0) with ``index = -1``.
 """
 
 from __future__ import annotations

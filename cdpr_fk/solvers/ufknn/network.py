@@ -20,8 +20,10 @@ import math
 import torch
 from torch import nn
 
-from ..model import CableRobot
-from ..model.shapes import broadcast_shapes
+from ...model import CableRobot
+from ...model.evaluation import DEFAULT_MU
+from ...model.objective import check_mu
+from ...model.shapes import broadcast_shapes
 
 __all__ = ["UFKNN"]
 
@@ -58,15 +60,14 @@ class UFKNN(nn.Module):
         robot: CableRobot,
         hidden: int = 160,
         normalize: bool = True,
-        mu: float = 50.0,
+        mu: float = DEFAULT_MU,
         seed: int = 0,
         init_scale: float = 1.0,
     ) -> None:
         super().__init__()
         if int(hidden) != hidden or hidden < 1:
             raise ValueError(f"hidden must be a positive integer, got {hidden!r}")
-        if not (math.isfinite(mu) and mu > 0):
-            raise ValueError(f"mu must be a finite number > 0, got {mu!r}")
+        mu = check_mu(mu)
         if not (math.isfinite(init_scale) and init_scale >= 0):
             raise ValueError(f"init_scale must be finite and >= 0, got {init_scale!r}")
         m = robot.num_cables

@@ -8,8 +8,8 @@ and the cable tensions ``t`` that put the platform in static equilibrium (paper 
 
 with ``W`` the homogenized wrench matrix (eq. 5) and ``w_e`` the homogenized external wrench
 (gravity by default, which depends on ``s`` when the centre of mass is off ``P``). The physics is
-the :class:`~cdpr_fk.model.CableRobot` model: the residual and its Jacobian are the equilibrium
-rows of :meth:`CableRobot.residuals_and_jacobian` (eq. 10 with ``mu = 1``), nothing is copied.
+the model's: the residual and its Jacobian are the equilibrium block of the objective
+(:meth:`cdpr_fk.model.objective.FKObjective.equilibrium`), nothing is copied.
 
 Unknowns and equations (6 equations, ``m`` tensions):
 
@@ -33,11 +33,6 @@ grid for ``m = 3``); the least tilted hanging solution wins. A row converges whe
 do not converge are returned flagged (``converged = False``), never dropped. Tensions are not
 constrained: equilibria that need a negative tension are returned (and flagged by
 :func:`gravity_ground_truth`).
-
-Measured (random positions filling 80 % of the frame footprint, z in [0.3, 2.3] m, zero yaw):
-craft4 2000/2000 converged, craft8_measured 2000/2000; craft4_measured 1837/2000, where the
-163 others (near the frame edges, low) have no hanging equilibrium at zero yaw (checked with
-multi-start scipy on a sample: only ``|angle| > 90 deg`` solutions).
 """
 
 from __future__ import annotations
@@ -48,10 +43,11 @@ from dataclasses import dataclass
 
 import torch
 
-from ..model import CableRobot
-from .paths import GroundTruthPath, _bounds_flags
+from .objective import FKObjective
+from .robot import CableRobot
+from .statics import least_squares_tensions
 
-__all__ = ["IGSPResult", "inverse_geometrico_static", "gravity_ground_truth"]
+__all__ = ["IGSPResult", "inverse_geometrico_static"]
 
 log = logging.getLogger(__name__)
 
@@ -130,7 +126,7 @@ class _Context:
                 torch.full((m,), robot.weight, dtype=robot.dtype, device=robot.device),
             ]
         )
-        self.dummy_lengths = torch.zeros(m, dtype=robot.dtype, device=robot.device)
+        self.objective = FKObjective(robot)
         self.driver = "gelsd" if robot.device.type == "cpu" else None
 
     def pose(self, ang: torch.Tensor) -> torch.Tensor:
@@ -139,18 +135,10 @@ class _Context:
         return torch.cat([self.p.expand(lead + (3,)), ang[..., :2], yaw], dim=-1)
 
     def equilibrium(self, ang: torch.Tensor, ten: torch.Tensor, jac: bool):
-        """``(W t - w_e, d/d(angles, t))`` [N]: rows ``m:`` of eq. 10 with ``mu = 1``, times m_E g.
-
-        The length rows of the eq. 10 residual (fed dummy lengths) are discarded.
-        """
-        robot, m, weight = self.robot, self.robot.num_cables, self.robot.weight
-        if jac:
-            rho, jmat = robot.residuals_and_jacobian(
-                self.pose(ang), ten, self.dummy_lengths, self.w, mu=1.0
-            )
-            return rho[..., m:] * weight, jmat[..., m:, :][..., self.cols] * weight
-        rho = robot.residuals(self.pose(ang), ten, self.dummy_lengths, self.w, mu=1.0)
-        return rho[..., m:] * weight, None
+        """``(W t - w_e, d/d(angles, t))`` [N]: the objective's equilibrium block times m_E g."""
+        weight = self.robot.weight
+        f, jmat = self.objective.equilibrium(self.pose(ang), ten, self.w, jacobian=jac)
+        return f * weight, (jmat[..., self.cols] * weight if jac else None)
 
 
 def _newton(ctx: _Context, angles, t, threshold: float, max_iters: int):
@@ -221,10 +209,7 @@ def _grid_starts(ctx: _Context, angles):
         ctx.solve_yaw,
     )
     pose = ctx_g.pose(cand)  # (n, G, 6)
-    wrench = robot.gravity_wrench(pose) if ctx.w is None else ctx.w[:, None].expand_as(pose)
-    wmat = robot.wrench_matrix(pose)
-    t = torch.linalg.lstsq(wmat, robot.homogenize(wrench)[..., None], driver=ctx.driver).solution
-    t = t[..., 0]
+    t = least_squares_tensions(robot, pose, None if ctx.w is None else ctx.w[:, None])
     f, _ = ctx_g.equilibrium(cand, t, jac=False)
     # The tilt term only breaks (near-)ties, e.g. for m > 4 where W^+ w_e balances almost any
     # orientation: then the least tilted node wins.
@@ -238,6 +223,84 @@ def _grid_starts(ctx: _Context, angles):
     best = ranked.topk(min(_GRID_STARTS, ranked.shape[-1]), dim=-1, largest=False).indices
     rows = torch.arange(n, device=robot.device)[:, None]
     return cand[rows, best], t[rows, best]
+
+
+def _restart(ctx: _Context, failed, angles, t, res, iterations, threshold: float, max_iters: int):
+    """Restart the ``failed`` rows from an angle grid; better answers are written in place.
+
+    Newton from the level pose stalls or flips the platform far from the frame centre, where
+    the equilibrium tilt is large: those rows restart from the lowest local minima of the angle
+    grid (tensions by least squares) and keep the least tilted converged hanging answer.
+    """
+    robot, p, psi, w, solve_yaw = ctx.robot, ctx.p, ctx.psi, ctx.w, ctx.solve_yaw
+    idx = failed.nonzero().flatten()
+    sub = _Context(robot, p[idx], psi[idx], None if w is None else w[idx], solve_yaw)
+    a0, t0 = _grid_starts(sub, angles[idx])  # (f, K, k), (f, K, m)
+    nf, kk = a0.shape[:2]
+    rep = _Context(
+        robot,
+        sub.p.repeat_interleave(kk, 0),
+        sub.psi.repeat_interleave(kk, 0),
+        None if sub.w is None else sub.w.repeat_interleave(kk, 0),
+        solve_yaw,
+    )
+    a1, t1, r1, it1 = _newton(rep, a0.flatten(0, 1), t0.flatten(0, 1), threshold, max_iters)
+    a1, t1, r1 = a1.unflatten(0, (nf, kk)), t1.unflatten(0, (nf, kk)), r1.unflatten(0, (nf, kk))
+    # Among the restarts: a converged, hanging (tilt < 90 deg) one with the least tilt, else
+    # the smallest residual.
+    tilt = (a1[..., :2] ** 2).sum(-1)
+    good = (r1 <= threshold) & (a1[..., :2].abs() < _MAX_TILT).all(-1)
+    pick = torch.where(good, tilt, math.inf).argmin(-1)
+    pick = torch.where(good.any(-1), pick, r1.nan_to_num(math.inf).argmin(-1))
+    rows = torch.arange(nf, device=robot.device)
+    a1, t1, r1 = a1[rows, pick], t1[rows, pick], r1[rows, pick]
+    better = good.any(-1) | (r1 < res[idx])
+    keep = idx[better]
+    angles[keep], t[keep], res[keep] = a1[better], t1[better], r1[better]
+    iterations[idx] = iterations[idx] + it1.unflatten(0, (nf, kk)).amax(-1)
+
+
+def _wrench_and_tensions(robot: CableRobot, n: int, wrench, init_tensions):
+    """The checked ``(N, 6)`` wrench (or ``None``) and ``(N, m)`` starting tensions."""
+    m = robot.num_cables
+    if wrench is not None:
+        w = robot.as_tensor(wrench, "wrench")
+        if w.shape not in ((6,), (n, 6)):
+            raise ValueError(
+                f"wrench must have shape (6,) or ({n}, 6) [N, N·m], got {tuple(w.shape)}"
+            )
+        if not torch.isfinite(w).all():
+            raise ValueError("wrench must be finite")
+        w = w.expand(n, 6)
+    else:
+        w = None
+    t_min, t_max = robot.tension_bounds
+    if init_tensions is None:
+        t = torch.full((n, m), 0.5 * (t_min + t_max), dtype=robot.dtype, device=robot.device)
+    else:
+        t0 = robot.as_tensor(init_tensions, "init_tensions")
+        if t0.shape not in ((m,), (n, m)) or not torch.isfinite(t0).all():
+            raise ValueError(
+                f"init_tensions must be finite with shape ({m},) or ({n}, {m}), got {tuple(t0.shape)}"
+            )
+        t = t0.expand(n, m).clone()
+    return w, t
+
+
+def _message(m: int, n: int, converged, res, threshold: float) -> str:
+    """One line on how the IGSP was solved and how many rows converged."""
+    solve_yaw = m == 3
+    if solve_yaw:
+        how = "m = 3: roll, pitch and yaw solved (the yaw argument is the start)"
+    elif m == 4:
+        how = "m = 4: square Newton"
+    else:
+        how = f"m = {m}: minimum-norm Newton (under-determined)"
+    message = f"{how}; {int(converged.sum())}/{n} converged to |W t - w_e| <= {threshold:.3g} N"
+    flipped = int(((res <= threshold) & ~converged).sum())
+    if flipped:
+        message += f"; {flipped} balanced only with |roll| or |pitch| >= 90 deg (rejected)"
+    return message
 
 
 def inverse_geometrico_static(
@@ -283,28 +346,7 @@ def inverse_geometrico_static(
     p = _positions(robot, positions)
     n, m = p.shape[0], robot.num_cables
     psi = _per_row(robot, yaw, n, "yaw")
-    if wrench is not None:
-        w = robot.as_tensor(wrench, "wrench")
-        if w.shape not in ((6,), (n, 6)):
-            raise ValueError(
-                f"wrench must have shape (6,) or ({n}, 6) [N, N·m], got {tuple(w.shape)}"
-            )
-        if not torch.isfinite(w).all():
-            raise ValueError("wrench must be finite")
-        w = w.expand(n, 6)
-    else:
-        w = None
-    t_min, t_max = robot.tension_bounds
-    if init_tensions is None:
-        t = torch.full((n, m), 0.5 * (t_min + t_max), dtype=robot.dtype, device=robot.device)
-    else:
-        t0 = robot.as_tensor(init_tensions, "init_tensions")
-        if t0.shape not in ((m,), (n, m)) or not torch.isfinite(t0).all():
-            raise ValueError(
-                f"init_tensions must be finite with shape ({m},) or ({n}, {m}), got {tuple(t0.shape)}"
-            )
-        t = t0.expand(n, m).clone()
-
+    w, t = _wrench_and_tensions(robot, n, wrench, init_tensions)
     weight = robot.weight
     solve_yaw = m == 3
     k = 3 if solve_yaw else 2
@@ -316,36 +358,7 @@ def inverse_geometrico_static(
     angles, t, res, iterations = _newton(ctx, angles, t, threshold, int(max_iters))
     failed = ~((res <= threshold) & (angles[:, :2].abs() < _MAX_TILT).all(-1))
     if bool(failed.any()):
-        # Newton from the level pose stalled or flipped the platform (far from the centre the
-        # equilibrium tilt is large): restart those rows from the lowest local minima of an angle
-        # grid, tensions by least squares.
-        idx = failed.nonzero().flatten()
-        sub = _Context(robot, p[idx], psi[idx], None if w is None else w[idx], solve_yaw)
-        a0, t0 = _grid_starts(sub, angles[idx])  # (f, K, k), (f, K, m)
-        nf, kk = a0.shape[:2]
-        rep = _Context(
-            robot,
-            sub.p.repeat_interleave(kk, 0),
-            sub.psi.repeat_interleave(kk, 0),
-            None if sub.w is None else sub.w.repeat_interleave(kk, 0),
-            solve_yaw,
-        )
-        a1, t1, r1, it1 = _newton(
-            rep, a0.flatten(0, 1), t0.flatten(0, 1), threshold, int(max_iters)
-        )
-        a1, t1, r1 = a1.unflatten(0, (nf, kk)), t1.unflatten(0, (nf, kk)), r1.unflatten(0, (nf, kk))
-        # Among the restarts: a converged, hanging (tilt < 90 deg) one with the least tilt, else
-        # the smallest residual.
-        tilt = (a1[..., :2] ** 2).sum(-1)
-        good = (r1 <= threshold) & (a1[..., :2].abs() < _MAX_TILT).all(-1)
-        pick = torch.where(good, tilt, math.inf).argmin(-1)
-        pick = torch.where(good.any(-1), pick, r1.nan_to_num(math.inf).argmin(-1))
-        rows = torch.arange(nf, device=robot.device)
-        a1, t1, r1 = a1[rows, pick], t1[rows, pick], r1[rows, pick]
-        better = good.any(-1) | (r1 < res[idx])
-        keep = idx[better]
-        angles[keep], t[keep], res[keep] = a1[better], t1[better], r1[better]
-        iterations[idx] = iterations[idx] + it1.unflatten(0, (nf, kk)).amax(-1)
+        _restart(ctx, failed, angles, t, res, iterations, threshold, int(max_iters))
 
     poses = ctx.pose(angles)
     converged = (
@@ -354,16 +367,7 @@ def inverse_geometrico_static(
         & (poses[:, 3:5].abs() < _MAX_TILT).all(-1)
         & torch.isfinite(t).all(-1)
     )
-    if solve_yaw:
-        how = "m = 3: roll, pitch and yaw solved (the yaw argument is the start)"
-    elif m == 4:
-        how = "m = 4: square Newton"
-    else:
-        how = f"m = {m}: minimum-norm Newton (under-determined)"
-    message = f"{how}; {int(converged.sum())}/{n} converged to |W t - w_e| <= {threshold:.3g} N"
-    flipped = int(((res <= threshold) & ~converged).sum())
-    if flipped:
-        message += f"; {flipped} balanced only with |roll| or |pitch| >= 90 deg (rejected)"
+    message = _message(m, n, converged, res, threshold)
     if not bool(converged.all()):
         bad = (~converged).nonzero().flatten().tolist()
         log.warning("IGSP did not converge at rows %s: %s", bad, message)
@@ -374,42 +378,4 @@ def inverse_geometrico_static(
         converged=converged,
         iterations=iterations,
         message=message,
-    )
-
-
-def gravity_ground_truth(robot: CableRobot, positions, yaw=0.0, **igsp_options) -> GroundTruthPath:
-    """Physical ground truth: gravity equilibrium at each position and yaw (IGSP, eq. 4).
-
-    Roll, pitch and tensions come from :func:`inverse_geometrico_static`; the solver input is
-    ``l_a = xi(s, t)`` (eq. 7 + 3/23, :meth:`CableRobot.unstrained_lengths`) and the wrench is
-    the physical gravity wrench (:meth:`CableRobot.gravity_wrench`). Waypoints whose tensions
-    leave ``robot.tension_bounds`` are kept, flagged in ``in_bounds`` and logged as a warning.
-
-    Args:
-        robot: the robot.
-        positions: ``(N, 3)`` [m].
-        yaw: ``psi`` [rad], float or ``(N,)`` (for ``m = 3`` only the starting value).
-        **igsp_options: ``tol``, ``max_iters``, ``init_tensions`` of the IGSP solver.
-
-    Returns:
-        :class:`~cdpr_fk.data.GroundTruthPath` with ``mode="gravity"``.
-
-    Raises:
-        ValueError: when the equilibrium cannot be found at some waypoint (named in the
-            message): no lengths are made up for a pose that is not in equilibrium.
-    """
-    sol = inverse_geometrico_static(robot, positions, yaw, **igsp_options)
-    if not bool(sol.converged.all()):
-        bad = (~sol.converged).nonzero().flatten().tolist()
-        raise ValueError(
-            f"gravity ground truth: no static equilibrium found at waypoints {bad} "
-            f"(positions {sol.poses[bad, :3].tolist()}); {sol.message}"
-        )
-    return GroundTruthPath(
-        poses=sol.poses,
-        tensions=sol.tensions,
-        lengths=robot.unstrained_lengths(sol.poses, sol.tensions),
-        wrenches=robot.gravity_wrench(sol.poses),
-        in_bounds=_bounds_flags(robot, sol.tensions, "gravity"),
-        mode="gravity",
     )

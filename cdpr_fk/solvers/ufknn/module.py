@@ -1,7 +1,7 @@
 """Lightning-style module of UFKNN: the network, its loss (eq. 10) and its optimizer hooks.
 
-The trainer (:class:`cdpr_fk.loops.trainer.Trainer`) drives it through four hooks, in the
-spirit of Lightning's "build your own trainer": :meth:`UFKNNModule.configure_optimizers`,
+The UFKNN solver (:class:`cdpr_fk.solvers.ufknn.solver.UFKNNSolver`) drives it through four
+hooks, in the spirit of Lightning's "build your own trainer": :meth:`UFKNNModule.configure_optimizers`,
 :meth:`~UFKNNModule.fit_output` (the supervised warm-up fit), :meth:`~UFKNNModule.training_step`
 (``L_hat`` at ``NN(x)``) and :meth:`~UFKNNModule.optimizer_step` (one weight update).
 """
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from ..model import CableRobot
+from ...model import FKObjective
 from .network import UFKNN
 
 __all__ = ["UFKNNModule", "Batch"]
@@ -42,36 +42,32 @@ def _default_optimizer(params):
 
 
 class UFKNNModule(nn.Module):
-    """The UFKNN network plus its objective: ``L_hat(NN(x))`` of eq. 10 via ``robot.loss``.
+    """The UFKNN network plus its objective: ``L_hat(NN(x))`` of eq. 10.
 
     Args:
-        robot: the :class:`~cdpr_fk.CableRobot` whose ``loss`` is minimised.
+        objective: the :class:`~cdpr_fk.model.FKObjective` minimised (robot and ``mu``).
         net: the :class:`~cdpr_fk.UFKNN` network.
         optimizer: a factory ``params -> torch.optim.Optimizer`` (a Hydra ``_partial_``), e.g.
             ``functools.partial(torch.optim.SGD, lr=1e-4)`` (the paper, the default), Adam,
-            LBFGS, or :class:`~cdpr_fk.ufknn.optim.GaussNewton` (given ``[net.V]`` only).
-        mu: penalty weight ``mu`` of eq. 10 (Table 1: 50).
+            LBFGS, or :class:`~cdpr_fk.solvers.ufknn.optim.GaussNewton` (given ``[net.V]`` only).
 
     Attributes:
         last_output: ``(6+m,)`` detached ``y = NN(x)`` of the last :meth:`training_step`.
     """
 
     def __init__(
-        self,
-        robot: CableRobot,
-        net: UFKNN,
-        optimizer: OptimizerFactory | None = None,
-        mu: float = 50.0,
+        self, objective: FKObjective, net: UFKNN, optimizer: OptimizerFactory | None = None
     ) -> None:
         super().__init__()
+        robot = objective.robot
         if net.num_cables != robot.num_cables:
             raise ValueError(
                 f"net has {net.num_cables} cables but the robot has {robot.num_cables}"
             )
+        self.objective = objective
         self.robot = robot
         self.net = net
         self.optimizer_factory = optimizer if optimizer is not None else _default_optimizer
-        self.mu = float(mu)
         self.last_output: torch.Tensor | None = None
         self._second_order = False
         self._closure_based = False
@@ -101,8 +97,8 @@ class UFKNNModule(nn.Module):
     def training_step(self, batch: Batch) -> torch.Tensor:
         """``L_hat(NN(x))`` (eq. 10) as a detached 0-dim tensor, ready for :meth:`backward`.
 
-        The objective is the model's: ``|rho|^2`` with ``rho, J = robot.residuals_and_jacobian``
-        (equal to ``robot.loss``). For first-order optimizers the autograd graph covers only the
+        The objective is the model's: ``|rho|^2`` with ``rho, J`` from
+        :meth:`FKObjective.residuals_and_jacobian`. For first-order optimizers the autograd graph covers only the
         network; the model's analytic Jacobian gives ``dL/dy = 2 J^T rho``, and
         :meth:`backward` pushes it through the network (``y.backward(dL/dy)``) — the same
         gradient as autograd through ``robot.loss``, without rebuilding the physics graph at
@@ -111,15 +107,15 @@ class UFKNNModule(nn.Module):
         if self._second_order:
             with torch.no_grad():
                 y = self.net(batch.x)
-                rho = self.robot.residuals(y[:6], y[6:], batch.lengths, batch.wrench, self.mu)
+                rho = self.objective.residuals(y[:6], y[6:], batch.lengths, batch.wrench)
             self._y = self._grad_y = None
         else:
             with torch.enable_grad():
                 y = self.net(batch.x)
             yd = y.detach()
             with torch.no_grad():
-                rho, jac = self.robot.residuals_and_jacobian(
-                    yd[:6], yd[6:], batch.lengths, batch.wrench, self.mu
+                rho, jac = self.objective.residuals_and_jacobian(
+                    yd[:6], yd[6:], batch.lengths, batch.wrench
                 )
             self._y, self._grad_y = y, 2.0 * (rho @ jac)
         self.last_output = y.detach()
@@ -191,7 +187,7 @@ class UFKNNModule(nn.Module):
     def residuals(self, batch: Batch) -> torch.Tensor:
         """Residual vector ``rho`` (m+6,) of eq. 10 at ``NN(x)`` (``|rho|^2 = L_hat``)."""
         y = self.net(batch.x)
-        return self.robot.residuals(y[:6], y[6:], batch.lengths, batch.wrench, self.mu)
+        return self.objective.residuals(y[:6], y[6:], batch.lengths, batch.wrench)
 
     @torch.no_grad()
     def linearize(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -201,7 +197,5 @@ class UFKNNModule(nn.Module):
         net = self.net
         h = net.hidden_features(batch.x)
         y = net.out_offset + net.out_scale * (net.V @ h)
-        rho, jac = self.robot.residuals_and_jacobian(
-            y[:6], y[6:], batch.lengths, batch.wrench, self.mu
-        )
+        rho, jac = self.objective.residuals_and_jacobian(y[:6], y[6:], batch.lengths, batch.wrench)
         return rho, jac * net.out_scale, h

@@ -1,0 +1,238 @@
+"""The one path loop: any waypoint solver along a path, waypoint by waypoint (paper §6).
+
+Per path of ``N`` waypoints::
+
+    on_fit_start
+      solver.start_path(...)
+      waypoint k = 0..N-1:
+        on_waypoint_start(k)
+          solver.solve_waypoint(k)                     -> on_step_end(k or -1, step, loss)*
+          converged ? solver.commit() : solver.rollback()
+        on_waypoint_end(record k)
+    on_fit_end(PathResult)
+
+Warm start from the last good waypoint and restore on failure are the solver's ``commit`` /
+``rollback`` (the LM restarts from the last converged answer, UFKNN from the last converged
+weights). A failed waypoint is kept, flagged (``converged=False`` and its status) and logged.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from collections.abc import Sequence
+
+import torch
+from tqdm.auto import tqdm
+
+from ..core.callbacks import Callback, CallbackList, WaypointRecord
+from ..core.protocols import WaypointSolver
+from ..core.results import FKResult, PathResult, Status
+from ..model import CableRobot
+from ..solvers.ufknn import UFKNNSolver
+
+__all__ = ["PathTracker", "UFKNNTracker", "path_inputs"]
+
+log = logging.getLogger(__name__)
+
+_FIELDS = ("pose", "tensions", "loss", "iterations", "converged", "status")
+
+
+def _checked(robot: CableRobot, value, name: str, shape: tuple[int, ...], what: str):
+    x = robot.as_tensor(value, name)
+    if tuple(x.shape) != shape:
+        raise ValueError(f"{name} must have shape {what}, got {tuple(x.shape)}")
+    if not torch.isfinite(x).all():
+        bad = (~torch.isfinite(x)).nonzero()[0].tolist()
+        raise ValueError(f"{name} must be finite, found {x[tuple(bad)].item()} at {bad}")
+    return x
+
+
+def path_inputs(robot: CableRobot, lengths, wrenches=None, init_pose=None, init_tensions=None):
+    """The inputs of a path, validated: tensors of the robot's dtype and device.
+
+    Args:
+        robot: the model.
+        lengths: ``(N, m)`` unstrained lengths [m], finite and > 0, ``N >= 1``.
+        wrenches: ``(N, 6)`` physical wrenches [N, N·m] or ``None`` (gravity alone).
+        init_pose: ``(6,)`` [m, rad] or ``None``; init_tensions: ``(m,)`` [N] or ``None``.
+
+    Returns:
+        ``(lengths, wrenches, init_pose, init_tensions)``.
+
+    Raises:
+        ValueError: naming the argument, and the first bad entry.
+    """
+    m = robot.num_cables
+    lhat = robot.as_tensor(lengths, "lengths")
+    if lhat.ndim != 2 or lhat.shape[-1] != m or lhat.shape[0] < 1:
+        raise ValueError(f"lengths must have shape (N, {m}), got {tuple(lhat.shape)}")
+    bad = ~torch.isfinite(lhat) | (lhat <= 0)
+    if bad.any():
+        where = bad.nonzero()[0].tolist()
+        raise ValueError(
+            f"lengths must be finite and > 0 [m], found {lhat[tuple(where)].item()} at {where}"
+        )
+    n = lhat.shape[0]
+    w = None if wrenches is None else _checked(robot, wrenches, "wrenches", (n, 6), f"({n}, 6)")
+    for name, value, size in (("init_pose", init_pose, 6), ("init_tensions", init_tensions, m)):
+        if value is not None and robot.as_tensor(value, name).ndim != 1:
+            raise ValueError(
+                f"{name} must be one vector of {size} values, got shape "
+                f"{tuple(robot.as_tensor(value, name).shape)}"
+            )
+    pose0 = None if init_pose is None else _checked(robot, init_pose, "init_pose", (6,), "(6,)")
+    t0 = (
+        None
+        if init_tensions is None
+        else _checked(robot, init_tensions, "init_tensions", (m,), f"({m},)")
+    )
+    return lhat, w, pose0, t0
+
+
+class PathTracker:
+    """Drive a waypoint solver along a path: the one path loop of cdpr_fk.
+
+    Args:
+        solver: a :class:`~cdpr_fk.core.WaypointSolver` (e.g. :class:`~cdpr_fk.LevenbergMarquardt`,
+            :class:`~cdpr_fk.solvers.UFKNNSolver`).
+        callbacks: callbacks (and loggers) called on every path, in list order, before those
+            passed to :meth:`track`.
+        progress: tqdm bar over waypoints; ``None`` shows it only on a TTY.
+
+    Example:
+        >>> path = PathTracker(LevenbergMarquardt(robot)).track(lengths, wrenches)  # doctest: +SKIP
+        >>> path.result.pose, path.time_s
+    """
+
+    def __init__(
+        self, solver: WaypointSolver, callbacks: Sequence[Callback] = (), progress=None
+    ) -> None:
+        if not isinstance(solver, WaypointSolver):
+            raise ValueError(
+                f"solver must be a waypoint solver (start_path, solve_waypoint, commit, rollback),"
+                f" got {type(solver).__name__}"
+            )
+        self.solver = solver
+        self.callbacks = list(callbacks)
+        self.progress = progress
+
+    @property
+    def name(self) -> str:
+        """The solver's name."""
+        return self.solver.name
+
+    def track(
+        self, lengths, wrenches=None, init_pose=None, init_tensions=None, callbacks=()
+    ) -> PathResult:
+        """Track a path waypoint by waypoint, each warm-started from the last good one.
+
+        Args:
+            lengths: ``(N, m)`` unstrained lengths [m].
+            wrenches: ``(N, 6)`` physical wrenches [N, N·m], base frame, about P, or ``None``
+                (gravity alone).
+            init_pose: ``(6,)`` first guess [m, rad] (the paper feeds the first true pose);
+                ``None``: the solver's cold start.
+            init_tensions: ``(m,)`` [N]; ``None``: the solver's default.
+            callbacks: more callbacks for this path.
+
+        Returns:
+            :class:`~cdpr_fk.PathResult`: ``N`` raw (unflagged) rows, per-waypoint wall times
+            ``time_s`` (``time_s[0]`` is also ``warmup_time_s``, ``warmup_steps`` the steps of
+            waypoint 0) and ``extra["loss_history"]``: per waypoint, the loss after each step.
+        """
+        solver, name = self.solver, self.solver.name
+        lhat, w_all, pose0, t0 = path_inputs(
+            solver.robot, lengths, wrenches, init_pose, init_tensions
+        )
+        n_way = lhat.shape[0]
+        cbs = CallbackList([*self.callbacks, *callbacks])
+        cbs.on_fit_start(self, name, n_way)
+        solver.start_path(lhat, w_all, pose0, t0)
+        rows, times, histories = [], [], []
+        show = sys.stderr.isatty() if self.progress is None else bool(self.progress)
+        with tqdm(total=n_way, desc=name, disable=not show, leave=False) as bar:
+            for k in range(n_way):
+                res, elapsed, history = self._waypoint(k, cbs)
+                rows.append(res)
+                times.append(elapsed)
+                histories.append(history)
+                bar.update(1)
+        result = FKResult(**{f: torch.stack([getattr(r, f) for r in rows]) for f in _FIELDS})
+        path = PathResult(
+            solver=name,
+            result=result,
+            time_s=torch.tensor(times, dtype=torch.float64),
+            warmup_time_s=times[0],
+            warmup_steps=int(result.iterations[0]),
+            extra={"loss_history": histories},
+        )
+        cbs.on_fit_end(self, path)
+        return path
+
+    def _waypoint(self, k: int, cbs: CallbackList):
+        """One waypoint: solve, commit or roll back, report; ``(result, seconds, history)``."""
+        solver, name = self.solver, self.solver.name
+        cbs.on_waypoint_start(self, name, k)
+        history: list[float] = []
+
+        def on_step(step, loss, index=None):
+            history.append(loss)
+            cbs.on_step_end(self, name, k if index is None else index, step, loss)
+
+        start = time.perf_counter()
+        res = solver.solve_waypoint(k, on_step)
+        converged = bool(res.converged)
+        if converged:
+            solver.commit()
+        else:
+            solver.rollback()
+        elapsed = time.perf_counter() - start
+        if not converged:
+            log.warning(
+                "%s: waypoint %d not converged (%s, loss %.3g after %d steps); the next waypoint "
+                "restarts from the last converged state",
+                name,
+                k,
+                Status(int(res.status)).name,
+                float(res.loss),
+                int(res.iterations),
+            )
+        record = WaypointRecord(
+            solver=name,
+            index=k,
+            pose=res.pose,
+            tensions=res.tensions,
+            loss=float(res.loss),
+            iterations=int(res.iterations),
+            converged=converged,
+            status=int(res.status),
+            time_s=elapsed,
+        )
+        cbs.on_waypoint_end(self, record)
+        return res, elapsed, history
+
+
+class UFKNNTracker(PathTracker):
+    """The UFKNN solver in the path loop: ``PathTracker(UFKNNSolver(robot, ...))``.
+
+    Args:
+        robot: the :class:`~cdpr_fk.CableRobot`.
+        optimizer: the weight update (see :class:`~cdpr_fk.solvers.UFKNNSolver`).
+        progress: tqdm bar over waypoints (``None``: only on a TTY), keyword only.
+        **options: the other :class:`~cdpr_fk.solvers.UFKNNSolver` arguments (``hidden``,
+            ``threshold``, ``max_steps``, ``warmup_max_steps``, ``mu``, ``seed``,
+            ``normalize``, ``name``), keyword only.
+
+    Attributes:
+        module: the :class:`~cdpr_fk.solvers.ufknn.UFKNNModule` of the last :meth:`track`.
+    """
+
+    def __init__(self, robot: CableRobot, optimizer=None, *, progress=None, **options) -> None:
+        super().__init__(UFKNNSolver(robot, optimizer, **options), progress=progress)
+
+    @property
+    def module(self):
+        """The module (network and objective) of the last path."""
+        return self.solver.module

@@ -1,0 +1,247 @@
+"""Fast evaluation of the objective's residuals (eq. 10) and their analytic Jacobian.
+
+The solvers' hot path. Every pose derivative of the per-cable quantities (the cable vector
+``L_i`` and the moment ``R b_i x L_i``) is multilinear in the per-angle vectors
+``v = (1, cos, sin)`` and affine in the position, so all of them are one product ``F(s) @ C``
+with ``F`` the 108 products of those and ``C`` a constant table built once per robot
+(:func:`tables`). The residuals are computed element-wise from ``R`` (batch-invariant to the
+last bit) and the tension-weighted sums of the derivatives come out of one batched product.
+
+Public interface (used by :class:`~cdpr_fk.model.objective.FKObjective`, the robot's objective
+methods and the solvers): :func:`evaluate`, :func:`tables`, :data:`DEFAULT_MU`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from .geometry import cable_geometry, gravity_torque, lever_arms, wrench_rows
+from .rotation import _compose, _elementary_homogeneous
+from .shapes import broadcast_shapes
+
+__all__ = ["DEFAULT_MU", "evaluate", "tables"]
+
+DEFAULT_MU = 50.0
+"""Penalty weight ``mu`` of the equilibrium term of eq. 10 (Table 1)."""
+
+
+def tables(robot, gravity: bool) -> tuple[torch.Tensor, ...]:
+    """The constant tables of :func:`evaluate` for ``robot``, built once and cached on it.
+
+    * ``C`` (108, K): all pose derivatives of the per-cable quantities are ``F(s) @ C``
+      (:func:`_features`); ``C`` is the homogeneous form of the model
+      (:func:`_multilinear_blocks`) evaluated on the 108 basis inputs, exact. ``gravity=True``
+      appends the derivatives of the gravity wrench of a centre of mass off ``P`` as a
+      pseudo-cable of weight 1.
+    * the index and sign pattern of ``R = Rz Ry Rx`` (paper §4.2) in the 27 angle monomials;
+    * the gravity force ``(0, 0, -m_E g)`` [N] and the homogenizing scale ``(1, 1, 1, 1/r x3)``.
+
+    Args:
+        robot: a :class:`~cdpr_fk.model.robot.CableRobot`.
+        gravity: whether the external wrench is gravity with the centre of mass off ``P``.
+
+    Returns:
+        ``(C, pick, sign, force, scale)`` in the robot's dtype and device.
+    """
+    cache = robot.evaluation_cache
+    if gravity not in cache:
+        kw = {"dtype": torch.float64}
+        eye, eye4 = torch.eye(3, **kw), torch.eye(4, **kw)
+        idx = torch.cartesian_prod(*(torch.arange(k) for k in (3, 3, 3, 4)))
+        blocks = _multilinear_blocks(
+            eye[idx[:, 0]],
+            eye[idx[:, 1]],
+            eye[idx[:, 2]],
+            eye4[idx[:, 3]],
+            robot.exit_points.to("cpu", torch.float64),
+            robot.anchor_points.to("cpu", torch.float64),
+            robot.com.to("cpu", torch.float64) if gravity else None,
+            robot.weight,
+            robot.characteristic_length,
+        )
+        coef = blocks.flatten(1)
+        # R in the monomials: the coefficients of the constant-position features.
+        rot = _multilinear_rotation(eye[idx[:, 0]], eye[idx[:, 1]], eye[idx[:, 2]])
+        rot = rot.flatten(1)[idx[:, 3] == 0]  # (27, 9)
+        nz = rot != 0
+        if int(nz.sum(0).max()) > 2:
+            raise AssertionError("rotation entries are sums of at most two monomials")
+        order = torch.sort(nz.to(torch.int8), dim=0, descending=True, stable=True).indices
+        pick = order[:2]  # (2, 9) monomial indices, the second may be a zero coefficient
+        sign = torch.gather(rot, 0, pick)
+        force = torch.tensor([0.0, 0.0, -robot.weight], **kw)
+        scale = torch.tensor([1.0] * 3 + [1.0 / robot.characteristic_length] * 3, **kw)
+        cache[gravity] = tuple(
+            x.to(device=robot.device, dtype=dt).contiguous()
+            for x, dt in (
+                (coef, robot.dtype),
+                (pick.flatten(), torch.int64),
+                (sign, robot.dtype),
+                (force, robot.dtype),
+                (scale, robot.dtype),
+            )
+        )
+    return cache[gravity]
+
+
+def evaluate(
+    robot, pose, tensions, lengths, wrench=None, mu: float = DEFAULT_MU, jacobian: bool = True
+):
+    """Residual vector of the homogenized objective (eq. 10) and its Jacobian.
+
+    .. math::
+        \\rho = \\left[ \\frac{\\hat\\ell_a - \\xi(s, t)}{r} ;\\;
+                 \\sqrt{\\mu} \\frac{W(s) t - w_e}{m_E g} \\right], \\qquad
+        J = \\frac{\\partial \\rho}{\\partial (s, t)}
+
+    Args:
+        robot: a :class:`~cdpr_fk.model.robot.CableRobot`.
+        pose: ``(..., 6)`` [m, rad]; tensions: ``(..., m)`` [N]; lengths: measured unstrained
+            lengths ``(..., m)`` [m], or ``None`` for the equilibrium rows alone; wrench: physical ``(..., 6)`` [N, N·m] or ``None``
+            (gravity, recomputed from the pose).
+        mu: penalty weight of the equilibrium rows.
+        jacobian: also return ``J``.
+
+    Returns:
+        ``(rho (..., m + 6), J (..., m + 6, 6 + m) or None)``; without lengths
+        ``(..., 6)`` and ``(..., 6, 6 + m)``.
+    """
+    s = robot.check_pose(pose)
+    t = robot.check_per_cable(tensions, "tensions")
+    lhat = None if lengths is None else robot.check_per_cable(lengths, "lengths")
+    m, r = robot.num_cables, robot.characteristic_length
+    w = None if wrench is None else robot.check_wrench(wrench)
+    gravity = wrench is None and not robot.com_at_origin
+    coef, pick, sign, f_ext, scale = tables(robot, gravity)
+    mono, feats = _features(s, position=jacobian)
+    rot = (mono.index_select(-1, pick).unflatten(-1, (2, 9)) * sign).sum(-2)
+    rot = rot.unflatten(-1, (3, 3))  # R (..., 3, 3)
+    rb = lever_arms(robot.anchor_points, rot)  # R b_i (..., m, 3)
+    _, length, u = cable_geometry(s[..., :3], rb, robot.exit_points)  # l_i, u_i
+    wcols = wrench_rows(rb, u, r)  # columns of W (eq. 5) as rows (..., m, 6)
+    cw = math.sqrt(mu) / robot.weight
+    wt = (t[..., None] * wcols).sum(-2)  # W t (..., 6)
+    if w is not None:
+        w_h = w * scale
+    elif robot.com_at_origin:
+        w_h = torch.cat([f_ext, torch.zeros_like(f_ext)])  # tau = 0, homogenized alike
+    else:
+        tau = gravity_torque(rot, robot.com, robot.weight)
+        w_h = torch.cat([f_ext.expand_as(tau), tau / r], -1)
+    rho_w = cw * (wt - w_h)
+    shapes = [rho_w.shape[:-1], length.shape[:-1], t.shape[:-1]]
+    batch = broadcast_shapes(*shapes, *([] if lhat is None else [lhat.shape[:-1]]))
+    rho_w = _expand(rho_w, batch + (6,))
+    if lhat is None:
+        rho = rho_w
+    else:
+        xi = robot.cable.unstrained(length, t)
+        rho = torch.cat([_expand((lhat - xi) / r, batch + (m,)), rho_w], dim=-1)
+    if not jacobian:
+        return rho, None
+    geometry = (feats, coef, gravity, t, length, u, wcols)
+    return rho, _jacobian(robot, geometry, cw, batch, lengths_rows=lhat is not None)
+
+
+def _jacobian(robot, geometry, cw: float, batch, lengths_rows: bool) -> torch.Tensor:
+    """The Jacobian of :func:`evaluate` from its intermediate geometry (see there)."""
+    feats, coef, gravity, t, length, u, wcols = geometry
+    m, r = robot.num_cables, robot.characteristic_length
+    # dV_i/dq (..., m (+1), 36), V_i = [L_i ; (R b_i x L_i) / r]
+    dv = _mm(feats[..., None, :], coef)[..., 0, :].unflatten(-1, (-1, 36))
+    k = t / length
+    kp = torch.nn.functional.pad(k, (0, 1), value=1.0) if gravity else k
+    # d(W t)/dq = sum_i k_i dV_i/dq - wcol_i (k_i dl_i/dq)^T, k_i = t_i / l_i
+    dl = _mm(u[..., None, :], dv[..., :m, :18].unflatten(-1, (3, 6)))[..., 0, :]
+    dwt = _mm(kp[..., None, :], dv)[..., 0, :].unflatten(-1, (6, 6))
+    dwt = dwt - _mm(wcols.transpose(-1, -2), k[..., None] * dl)
+    bottom = [
+        _expand(cw * dwt, batch + (6, 6)),
+        _expand(cw * wcols.transpose(-1, -2), batch + (6, m)),
+    ]
+    if not lengths_rows:
+        return torch.cat(bottom, dim=-1)
+    dxi_dl, dxi_dt = robot.cable.derivatives(length, t)
+    top = [
+        _expand((-dxi_dl / r)[..., None] * dl, batch + (m, 6)),
+        _expand(torch.diag_embed(-dxi_dt / r), batch + (m, m)),
+    ]
+    return torch.cat([torch.cat(top, dim=-1), torch.cat(bottom, dim=-1)], dim=-2)
+
+
+def _mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``a @ b``; under ``torch.compile`` as a product-and-sum, which inductor fuses with its
+    neighbours instead of calling an external (per-call costly) matmul kernel."""
+    if torch.compiler.is_compiling():
+        return (a[..., :, :, None] * b[..., None, :, :]).sum(-2)
+    return a @ b
+
+
+def _expand(x: torch.Tensor, shape) -> torch.Tensor:
+    return x if x.shape == shape else x.expand(shape)
+
+
+def _features(s: torch.Tensor, position: bool = True):
+    """Angle monomials (..., 27) ``v_phi[a] v_theta[b] v_psi[c]``, ``v = (1, cos, sin)`` of each
+    angle, and (``position=True``) the features ``F(s)`` (..., 108): those times ``w[d]``,
+    ``w = (1, x, y, z)``; ``None`` in their place otherwise (the residuals need only R)."""
+    ang = s[..., 3:]
+    v = torch.nn.functional.pad(
+        torch.stack([torch.cos(ang), torch.sin(ang)], -1), (1, 0), value=1.0
+    )
+    f = (v[..., 0, :, None] * v[..., 1, None, :]).flatten(-2)
+    f = (f[..., :, None] * v[..., 2, None, :]).flatten(-2)
+    if not position:
+        return f, None
+    w = torch.nn.functional.pad(s[..., :3], (1, 0), value=1.0)
+    return f, (f[..., :, None] * w[..., None, :]).flatten(-2)
+
+
+def _multilinear_blocks(vx, vy, vz, w, a, b, com, weight, r):
+    """Homogeneous (degree one in each of ``vx, vy, vz, w``) form of the per-cable quantities.
+
+    With ``v = (1, cos, sin)`` of each angle and ``w = (1, p)`` it is the model itself:
+    per cable ``[V_i, dV_i/dq]`` (42 values), ``V_i = [L_i ; (R b_i x L_i) / r]`` with
+    ``L_i = p + R b_i - a_i`` (eq. 6, 5) and ``dV_i/dq`` (6 x 6, row-major, columns
+    ``(x, y, z, phi, theta, psi)``); with ``com`` a last block ``-[w_e, dw_e/dq]`` of the
+    homogenized gravity wrench ``w_e = (f, (R c x f) / r)``, ``f = (0, 0, -m_E g)``.
+    Inputs ``(N, 3)`` x3, ``(N, 4)``; output ``(N, m (+1), 42)``.
+    """
+    rots = _multilinear_rotation(vx, vy, vz, derivatives=True)
+    one = (vx[:, 0] * vy[:, 0] * vz[:, 0])[:, None, None]  # the constant monomial
+    w0, pp = w[:, 0, None, None], w[:, None, 1:]
+    rb_all = b @ rots.transpose(-1, -2)  # (N, 4, m, 3)
+    rb, drb = rb_all[:, 0], rb_all[:, 1:]  # (N, m, 3), (N, 3 angles, m, 3)
+    m = a.shape[0]
+    eye = torch.eye(3, dtype=torch.float64)
+    dvec_dp = (one * w0)[..., None] * eye.expand(len(w), m, 3, 3)  # [i, xyz, p_j]
+    dvec_da = (w0[..., None] * drb).permute(0, 2, 3, 1)  # [i, xyz, angle j]
+    dmom_dp = w0[..., None] * torch.linalg.cross(
+        rb[:, :, None, :].expand(-1, -1, 3, -1), eye.expand(len(w), m, 3, 3), dim=-1
+    ).transpose(-1, -2)  # [i, xyz, p_j]: rb x e_j
+    lever = pp - w0 * a  # p - a_i, (N, m, 3)
+    dmom_da = torch.linalg.cross(drb, lever[:, None].expand_as(drb), dim=-1).permute(0, 2, 3, 1)
+    dv = torch.cat(
+        [torch.cat([dvec_dp, dvec_da], -1), torch.cat([dmom_dp, dmom_da], -1) / r], -2
+    )  # (N, m, 6, 6)
+    blocks = dv.flatten(-2)  # (N, m, 36)
+    if com is None:
+        return blocks
+    f = torch.tensor([0.0, 0.0, -weight], dtype=torch.float64)
+    rc_all = rots @ com  # (N, 4, 3)
+    tau = torch.linalg.cross(rc_all, f.expand_as(rc_all), dim=-1)  # (N, 4, 3)
+    ext = torch.zeros(len(w), 6, 6, dtype=torch.float64)
+    ext[:, 3:, 3:] = w0 * tau[:, 1:].transpose(-1, -2) / r
+    return torch.cat([blocks, -ext.flatten(1)[:, None]], 1)
+
+
+def _multilinear_rotation(vx, vy, vz, derivatives: bool = False):
+    """``R = Rz Ry Rx`` (N, 3, 3) in homogeneous form, ``v = (1, cos, sin)`` of each angle
+    (paper §4.2); with ``derivatives`` (N, 4, 3, 3): ``[R, dR/dphi, dR/dtheta, dR/dpsi]``."""
+    one, c, s = torch.stack([vx, vy, vz], 1).unbind(-1)  # (N, 3 axes) each
+    e, de = _elementary_homogeneous(one, c, s)
+    if not derivatives:
+        return e[:, 2] @ e[:, 1] @ e[:, 0]
+    return _compose(e, de)

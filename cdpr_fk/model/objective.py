@@ -1,0 +1,175 @@
+"""The forward-kinematics objective as an object: named residual blocks, one weight ``mu``.
+
+.. math::
+    \\hat{\\mathcal L}(s, t) = |\\rho|^2, \\qquad
+    \\rho = \\Big[\\underbrace{\\frac{\\hat\\ell_a - \\xi(s, t)}{r}}_{\\text{lengths}} ;\\;
+    \\underbrace{\\sqrt{\\mu}\\, \\frac{W(s) t - w_e}{m_E g}}_{\\text{equilibrium}} ;\\;
+    \\text{extra blocks}\\Big]   \\quad (\\text{eq. 10})
+
+Every solver minimises this one object (the LM, UFKNN); the IGSP and the validity flags read
+its blocks. The two core blocks are evaluated together by :mod:`cdpr_fk.model.evaluation`;
+more blocks (a sensor's residuals) are objects with a ``name``, a ``size`` and an
+``evaluate(robot, pose, tensions, measurement, jacobian)`` method, appended with
+``FKObjective(robot, mu, extra_blocks=[...])``; their measurements are passed by name.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Protocol
+
+import torch
+
+from .evaluation import DEFAULT_MU, evaluate
+from .robot import CableRobot
+
+__all__ = ["DEFAULT_MU", "FKObjective", "ResidualBlock", "check_mu"]
+
+CORE_BLOCKS = ("lengths", "equilibrium")
+
+
+def check_mu(mu) -> float:
+    """``mu`` (the equilibrium weight of eq. 10) as a float; ``ValueError`` unless finite and > 0."""
+    if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not math.isfinite(mu) or mu <= 0:
+        raise ValueError(f"mu must be a finite number > 0, got {mu!r}")
+    return float(mu)
+
+
+class ResidualBlock(Protocol):
+    """An extra block of residuals (e.g. a sensor), weighted by the block itself."""
+
+    name: str
+
+    def size(self, robot: CableRobot) -> int:
+        """Number of residuals ``k``."""
+        ...
+
+    def evaluate(self, robot: CableRobot, pose, tensions, measurement, jacobian: bool):
+        """``(rho (..., k), d rho / d(s, t) (..., k, 6 + m) or None)`` (dimensionless)."""
+        ...
+
+
+class FKObjective:
+    """The homogenized objective of eq. 10 for one robot, with its blocks and weight ``mu``.
+
+    Args:
+        robot: the :class:`~cdpr_fk.model.robot.CableRobot`.
+        mu: penalty weight of the equilibrium block (Table 1: 50), finite and > 0.
+        extra_blocks: more :class:`ResidualBlock` objects, appended in order.
+
+    Example:
+        >>> objective = FKObjective(robot, mu=50.0)                           # doctest: +SKIP
+        >>> rho, jac = objective.residuals_and_jacobian(pose, tensions, lengths)  # doctest: +SKIP
+        >>> objective.split(rho)["equilibrium"]                               # doctest: +SKIP
+    """
+
+    def __init__(
+        self, robot: CableRobot, mu: float = DEFAULT_MU, extra_blocks: Sequence = ()
+    ) -> None:
+        if not isinstance(robot, CableRobot):
+            raise ValueError(f"robot must be a CableRobot, got {type(robot).__name__}")
+        names = [*CORE_BLOCKS, *(b.name for b in extra_blocks)]
+        if len(set(names)) != len(names):
+            raise ValueError(f"residual block names must be distinct, got {names}")
+        self.robot = robot
+        self.mu = check_mu(mu)
+        self.extra_blocks = tuple(extra_blocks)
+
+    def __repr__(self) -> str:
+        return f"FKObjective(mu={self.mu:g}, blocks={self.block_names})"
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def block_names(self) -> tuple[str, ...]:
+        """Names of the residual blocks, in the order of the residual vector."""
+        return (*CORE_BLOCKS, *(b.name for b in self.extra_blocks))
+
+    @property
+    def block_slices(self) -> dict[str, slice]:
+        """Block name → its slice of the residual vector."""
+        m = self.robot.num_cables
+        sizes = [m, 6, *(b.size(self.robot) for b in self.extra_blocks)]
+        out, start = {}, 0
+        for name, size in zip(self.block_names, sizes, strict=True):
+            out[name] = slice(start, start + size)
+            start += size
+        return out
+
+    @property
+    def num_residuals(self) -> int:
+        """Length ``n`` of the residual vector (``m + 6`` without extra blocks)."""
+        return max(s.stop for s in self.block_slices.values())
+
+    def split(self, rho: torch.Tensor) -> dict[str, torch.Tensor]:
+        """A residual vector ``(..., n)`` (or Jacobian rows ``(..., n, q)``) cut into blocks."""
+        rows = rho.ndim - 1 if rho.shape[-1] == self.num_residuals else rho.ndim - 2
+        return {
+            k: rho.narrow(rows, s.start, s.stop - s.start) for k, s in self.block_slices.items()
+        }
+
+    # ------------------------------------------------------------------ evaluation
+    def residuals_and_jacobian(self, pose, tensions, lengths, wrench=None, jacobian=True, **meas):
+        """Residuals ``rho`` (..., n) and ``d rho / d(s, t)`` (..., n, 6 + m) (eq. 10).
+
+        Args:
+            pose: ``(..., 6)`` [m, rad]; tensions: ``(..., m)`` [N]; lengths: measured unstrained
+                lengths ``(..., m)`` [m]; wrench: physical external wrench ``(..., 6)`` [N, N·m],
+                base frame, about P, or ``None`` (gravity, recomputed from the pose).
+            jacobian: ``False`` returns ``(rho, None)``.
+            **meas: the measurement of each extra block, by block name.
+
+        Returns:
+            ``(rho, J)``; ``|rho|^2 = L_hat``.
+        """
+        rho, jac = evaluate(self.robot, pose, tensions, lengths, wrench, self.mu, jacobian)
+        if not self.extra_blocks:
+            return rho, jac
+        rhos, jacs = [rho], [jac]
+        for block in self.extra_blocks:
+            if block.name not in meas:
+                raise ValueError(
+                    f"residual block {block.name!r} needs its measurement {block.name}="
+                )
+            r_b, j_b = block.evaluate(self.robot, pose, tensions, meas[block.name], jacobian)
+            batch = torch.broadcast_shapes(rho.shape[:-1], r_b.shape[:-1])
+            rhos = [x.expand(batch + x.shape[-1:]) for x in (*rhos, r_b)]
+            if jacobian:
+                jacs = [x.expand(batch + x.shape[-2:]) for x in (*jacs, j_b)]
+        rho = torch.cat(rhos, -1)
+        return rho, (torch.cat(jacs, -2) if jacobian else None)
+
+    def residuals(self, pose, tensions, lengths, wrench=None, **meas) -> torch.Tensor:
+        """Residual vector ``rho`` (..., n), ``|rho|^2 = L_hat`` (eq. 10)."""
+        return self.residuals_and_jacobian(pose, tensions, lengths, wrench, False, **meas)[0]
+
+    def loss(self, pose, tensions, lengths, wrench=None, **meas) -> torch.Tensor:
+        """The objective ``L_hat`` (eq. 10), shape ``(...)``."""
+        rho = self.residuals(pose, tensions, lengths, wrench, **meas)
+        return (rho * rho).sum(-1)
+
+    def equilibrium(self, pose, tensions, wrench=None, jacobian: bool = True):
+        """The unweighted equilibrium block ``(W(s) t - w_e) / (m_E g)`` (eq. 4–5) and its Jacobian.
+
+        Args:
+            pose: ``(..., 6)`` [m, rad]; tensions: ``(..., m)`` [N]; wrench: physical
+                ``(..., 6)`` [N, N·m] or ``None`` (gravity).
+            jacobian: also return ``d / d(s, t)``.
+
+        Returns:
+            ``((..., 6), (..., 6, 6 + m) or None)`` (dimensionless).
+        """
+        return evaluate(self.robot, pose, tensions, None, wrench, 1.0, jacobian)
+
+    def blocks(self, pose, tensions, lengths, wrench=None, jacobian: bool = True):
+        """The core blocks unweighted, by name: ``{"lengths": (rho, J), "equilibrium": (rho, J)}``.
+
+        ``lengths``: ``(l_hat - xi) / r`` (..., m); ``equilibrium``: ``(W t - w_e) / (m_E g)``
+        (..., 6); Jacobians with respect to ``(s, t)`` (eq. 10 with ``mu = 1``).
+        """
+        rho, jac = evaluate(self.robot, pose, tensions, lengths, wrench, 1.0, jacobian)
+        m = self.robot.num_cables
+        return {
+            "lengths": (rho[..., :m], None if jac is None else jac[..., :m, :]),
+            "equilibrium": (rho[..., m:], None if jac is None else jac[..., m:, :]),
+        }

@@ -1,0 +1,179 @@
+"""UFKNN as a waypoint solver (paper §5–§6, Algorithm 1): warm-up, then online adaptation.
+
+Per path (driven by the path loop, :class:`cdpr_fk.loops.PathTracker`)::
+
+    start_path: a fresh, seeded network; input / output scaling centred on the first guess
+    waypoint 0 (warm-up): closed-form fit of NN(x_0) to the first pose / tensions
+                          -> on_step(0, L, index=-1)
+                          minimise L_hat(NN(x_0)) until L_hat <= threshold or the warm-up cap
+                          -> on_step(j, L, index=-1)*
+    waypoint k >= 1:      continue from the current weights, minimise L_hat(NN(x_k))
+                          -> on_step(j, L)*
+    commit / rollback:    keep the weights of a converged waypoint; after a failed one go back
+                          to the last kept weights (optimizer state reset; before any waypoint
+                          converged the weights are kept as they are)
+
+A waypoint that reaches the step cap above the threshold is ``Status.MAX_ITERATIONS``, one whose
+loss is not finite ``Status.NOT_FINITE``; a converged one ``Status.THRESHOLD``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from ...core.results import FKResult, Status
+from ...model import CableRobot, FKObjective, cold_start_pose, least_squares_tensions
+from ...model.evaluation import DEFAULT_MU
+from .module import OptimizerFactory, UFKNNModule
+from .network import UFKNN
+
+__all__ = ["UFKNNSolver"]
+
+
+class UFKNNSolver:
+    """Forward kinematics along a path with the unsupervised network of the paper (UFKNN).
+
+    For each path a fresh, seeded :class:`~cdpr_fk.UFKNN` is fitted to the first waypoint
+    (warm-up) and adapted online, waypoint by waypoint, minimising the objective ``L_hat``
+    (eq. 10, :class:`~cdpr_fk.model.FKObjective`) until ``L_hat <= threshold``.
+
+    Args:
+        robot: the :class:`~cdpr_fk.CableRobot`.
+        optimizer: ``params -> torch.optim.Optimizer`` factory (Hydra ``_partial_``); default
+            SGD with ``lr = 1e-4`` (the paper's alpha).
+        hidden: hidden units ``h`` (Table 1: 160).
+        threshold: ``L_hat`` threshold (Table 1: 0.0015).
+        max_steps: step cap per waypoint ``k >= 1``; warmup_max_steps: step cap at waypoint 0.
+        mu: penalty weight of eq. 10 (Table 1: 50).
+        seed: weight-initialisation seed.
+        normalize: fixed input scaling / output de-scaling around eq. 18 (see
+            :class:`~cdpr_fk.UFKNN`); ``False`` is the literal network.
+        name: solver name in results and logs.
+
+    Attributes:
+        module: the :class:`~cdpr_fk.solvers.ufknn.module.UFKNNModule` of the current path.
+    """
+
+    def __init__(
+        self,
+        robot: CableRobot,
+        optimizer: OptimizerFactory | None = None,
+        hidden: int = 160,
+        threshold: float = 0.0015,
+        max_steps: int = 5000,
+        warmup_max_steps: int = 20000,
+        mu: float = DEFAULT_MU,
+        seed: int = 0,
+        normalize: bool = True,
+        name: str = "ufknn",
+    ) -> None:
+        self.objective = FKObjective(robot, mu)
+        for name_, value in (("hidden", hidden), ("seed", seed)):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"{name_} must be an integer, got {value!r}")
+        if hidden < 1:
+            raise ValueError(f"hidden must be >= 1 (sigmoid units), got {hidden!r}")
+        if not (math.isfinite(threshold) and threshold >= 0):
+            raise ValueError(f"threshold must be finite and >= 0, got {threshold!r}")
+        for name_, v in (("max_steps", max_steps), ("warmup_max_steps", warmup_max_steps)):
+            if int(v) != v or v < 0:
+                raise ValueError(f"{name_} must be an integer >= 0, got {v!r}")
+        self.robot = robot
+        self.mu = self.objective.mu
+        self.optimizer = optimizer
+        self.hidden = int(hidden)
+        self.threshold = float(threshold)
+        self.max_steps = int(max_steps)
+        self.warmup_max_steps = int(warmup_max_steps)
+        self.seed = int(seed)
+        self.normalize = bool(normalize)
+        self.name = name
+        self.module: UFKNNModule | None = None
+
+    def __repr__(self) -> str:
+        return (
+            f"UFKNNSolver(hidden={self.hidden}, threshold={self.threshold:g}, "
+            f"mu={self.mu:g}, seed={self.seed}, normalize={self.normalize})"
+        )
+
+    # ------------------------------------------------------------------ waypoint solver
+    def start_path(self, lengths, wrenches, init_pose, init_tensions) -> None:
+        """A fresh network for a path (see :class:`cdpr_fk.core.WaypointSolver`).
+
+        ``init_pose`` ``None`` takes the LM's cold start (:func:`cdpr_fk.model.cold_start_pose`);
+        ``init_tensions`` ``None`` the least-squares tensions at the first pose. Without
+        ``wrenches`` the network input holds gravity at the first pose.
+        """
+        robot = self.robot
+        w0 = None if wrenches is None else wrenches[0]
+        pose0 = cold_start_pose(robot, lengths[0]) if init_pose is None else init_pose
+        t0 = least_squares_tensions(robot, pose0, w0) if init_tensions is None else init_tensions
+        net = UFKNN(robot, self.hidden, normalize=self.normalize, mu=self.mu, seed=self.seed)
+        net.set_reference(pose0, t0)
+        n_way = lengths.shape[0]
+        w_in = robot.gravity_wrench(pose0).expand(n_way, 6) if wrenches is None else wrenches
+        self.module = UFKNNModule(self.objective, net, self.optimizer)
+        self._optimizer = self.module.configure_optimizers()
+        self._path = (net.inputs(lengths, w_in), lengths, wrenches, pose0, t0)
+        self._params = list(net.parameters())
+        self._good: list[torch.Tensor] | None = None
+
+    def solve_waypoint(self, index: int, on_step) -> FKResult:
+        """Algorithm 1 at waypoint ``index`` (the warm-up at ``index = 0``)."""
+        if self.module is None:
+            raise RuntimeError("solve_waypoint() needs start_path() first")
+        inputs, lengths, wrenches, pose0, t0 = self._path
+        module = self.module
+        batch = module.make_batch(
+            inputs[index], lengths[index], None if wrenches is None else wrenches[index]
+        )
+        if index == 0:
+            module.fit_output(inputs[0], pose0, t0)
+            on_step(0, module.training_step(batch).item(), index=-1)
+            value, steps = self._minimise(batch, self.warmup_max_steps, -1, on_step)
+        else:
+            value, steps = self._minimise(batch, self.max_steps, index, on_step)
+        y = module.last_output
+        status = self._status(value)
+        dev = y.device
+        return FKResult(
+            pose=y[:6],
+            tensions=y[6:],
+            loss=torch.tensor(value, dtype=y.dtype, device=dev),
+            iterations=torch.tensor(steps, dtype=torch.int64, device=dev),
+            converged=torch.tensor(status is Status.THRESHOLD, device=dev),
+            status=torch.tensor(int(status), dtype=torch.int64, device=dev),
+        )
+
+    def commit(self) -> None:
+        """Keep the current weights as the last good state."""
+        self._good = [p.detach().clone() for p in self._params]
+
+    def rollback(self) -> None:
+        """Back to the last good weights (if any) with a fresh optimizer state."""
+        if self._good is not None:
+            with torch.no_grad():
+                for p, g in zip(self._params, self._good, strict=True):
+                    p.copy_(g)
+        self._optimizer.state.clear()
+
+    # ------------------------------------------------------------------ Algorithm 1
+    def _minimise(self, batch, cap: int, index: int, on_step) -> tuple[float, int]:
+        """Evaluate, stop at the threshold, else update: ``(L_hat, steps)``."""
+        module, optimizer = self.module, self._optimizer
+        loss = module.training_step(batch)
+        value = loss.item()
+        steps = 0
+        while value > self.threshold and steps < cap and math.isfinite(value):
+            loss = module.optimizer_step(optimizer, batch, loss)
+            steps += 1
+            value = loss.item()
+            on_step(steps, value, index=index)
+        return value, steps
+
+    def _status(self, value: float) -> Status:
+        if not math.isfinite(value):
+            return Status.NOT_FINITE
+        return Status.THRESHOLD if value <= self.threshold else Status.MAX_ITERATIONS
