@@ -1,4 +1,5 @@
-"""Shared fixtures: robots built from the real configs, seeded generators, tolerances."""
+"""Shared fixtures and helpers: robots built from the real configs, the one config helper, the
+tolerance table, dtype / device parameters and the callback-order harness of the path loop."""
 
 from __future__ import annotations
 
@@ -9,21 +10,37 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from cdpr_fk.loops import Callback
+from cdpr_fk.core import Callback, WaypointRecord
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 ROBOT_CONFIGS = sorted(p.stem for p in (CONF / "robot").glob("*.yaml"))
 
-# Tolerances per dtype (kornia style): one table for the whole suite.
-TOL = {torch.float64: dict(atol=1e-10, rtol=1e-10), torch.float32: dict(atol=1e-4, rtol=1e-4)}
+# Tolerances per dtype (kornia style): one table for the whole suite. "close": values that
+# should agree to roundoff (analytic vs autograd, batched vs one by one); "solve": what the LM
+# reaches on a well-posed problem [m, rad]; "tension": the same for tensions [N].
+TOL = {
+    torch.float64: dict(atol=1e-12, rtol=1e-12, solve=1e-9, tension=1e-9),
+    torch.float32: dict(atol=1e-4, rtol=1e-4, solve=2e-5, tension=1e-2),
+}
+DTYPES = [torch.float64, torch.float32]
+DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+
+
+def close(dtype: torch.dtype) -> dict:
+    """``atol`` / ``rtol`` of :data:`TOL` for ``torch.testing.assert_close``."""
+    return {"atol": TOL[dtype]["atol"], "rtol": TOL[dtype]["rtol"]}
+
+
+def compose_config(*overrides: str, config_name: str = "track", conf_dir=CONF, hydra_cfg=False):
+    """The one config helper: compose ``conf/<config_name>.yaml`` with ``overrides``."""
+    with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):
+        return compose(config_name, overrides=list(overrides), return_hydra_config=hydra_cfg)
 
 
 def load_robot(name: str, *overrides: str):
     """Compose ``conf/track.yaml`` with ``robot=name`` and instantiate the robot."""
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(config_name="track", overrides=[f"robot={name}", *overrides])
-    return instantiate(cfg.robot)
+    return instantiate(compose_config(f"robot={name}", *overrides).robot)
 
 
 @pytest.fixture(scope="session")
@@ -67,3 +84,39 @@ class Recorder(Callback):
 
     def on_fit_end(self, loop, result):
         self.events.append(("fit_end", result))
+
+
+def assert_callback_order(events, path, solver: str, warmup_index: int | None = None) -> None:
+    """The shared harness: the path loop's hooks fired in order for every waypoint.
+
+    ``fit_start(solver, N)``, then per waypoint ``k`` ``waypoint_start(k)``, its steps (index
+    ``k``, or ``warmup_index`` at waypoint 0 when the solver reports a warm-up), numbered from
+    1 (the warm-up may start at 0) with the losses of ``path.extra["loss_history"][k]``, then
+    ``waypoint_end(k, record)`` agreeing with ``path``; ``fit_end(path)`` last.
+    """
+    n = len(path)
+    assert events[0] == ("fit_start", solver, n)
+    assert events[-1][0] == "fit_end" and events[-1][1] is path
+    pos = 1
+    for k in range(n):
+        assert events[pos] == ("waypoint_start", k)
+        pos += 1
+        steps = []
+        while events[pos][0] == "step":
+            steps.append(events[pos])
+            pos += 1
+        index = warmup_index if (k == 0 and warmup_index is not None) else k
+        assert all(s[1] == index for s in steps)
+        first = steps[0][2] if steps else 1
+        assert first in (0, 1)
+        assert [s[2] for s in steps] == list(range(first, first + len(steps)))
+        assert [s[3] for s in steps] == path.extra["loss_history"][k]
+        end = events[pos]
+        assert end[:2] == ("waypoint_end", k) and isinstance(end[2], WaypointRecord)
+        record = end[2]
+        assert record.solver == solver and record.iterations == int(path.result.iterations[k])
+        assert record.loss == float(path.result.loss[k])
+        assert record.converged == bool(path.result.converged[k])
+        assert record.time_s == float(path.time_s[k])
+        pos += 1
+    assert pos == len(events) - 1

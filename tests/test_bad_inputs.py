@@ -9,25 +9,31 @@ from __future__ import annotations
 
 import math
 import shutil
-from pathlib import Path
 
 import pytest
 import torch
 import yaml
-from hydra import compose, initialize_config_dir
+from conftest import CONF, TOL, close, compose_config
 from hydra.errors import ConfigCompositionException, InstantiationException
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from cdpr_fk import CableRobot, ElasticCable, LevenbergMarquardt, RigidCable, Status
+from cdpr_fk import (
+    CableRobot,
+    ElasticCable,
+    LevenbergMarquardt,
+    PathTracker,
+    RigidCable,
+    Status,
+    UFKNNTracker,
+    flag_result,
+)
 from cdpr_fk.analysis.validity import physical_flags
+from cdpr_fk.data import fixed_tension_ground_truth, line, spiral
 from cdpr_fk.data.hardware import DatasetError, load_recording
-from cdpr_fk.data.paths import fixed_tension_ground_truth, least_squares_tensions, line, spiral
-from cdpr_fk.ufknn import UFKNNTracker
+from cdpr_fk.model import least_squares_tensions
 
 D = torch.float64
-ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
 LEVEL = torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], dtype=D)
 EXITS = [[2.12, -1.835, 2.76], [2.12, 1.835, 2.76], [-2.12, 1.835, 2.76], [-2.12, -1.835, 2.76]]
 ANCHORS = [[0.14, -0.14, 0.1], [0.14, 0.14, 0.1], [-0.14, 0.14, 0.1], [-0.14, -0.14, 0.1]]
@@ -145,16 +151,11 @@ def conf_copy(tmp_path):
     return dst
 
 
-def _compose(conf_dir: Path, overrides):
-    with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):
-        return compose(config_name="track", overrides=overrides)
-
-
 def test_malformed_yaml_robot_names_the_file_and_line(conf_copy):
     broken = conf_copy / "robot" / "broken.yaml"
     broken.write_text("_target_: cdpr_fk.CableRobot\nexit_points: [[0, 0, 3], [1, 0\nmass: 2\n")
     with raises_exactly(yaml.parser.ParserError, r"expected ',' or '\]'") as err:
-        _compose(conf_copy, ["robot=broken"])
+        compose_config("robot=broken", conf_dir=conf_copy)
     assert "broken.yaml" in str(err.value) and "line 2" in str(err.value)
 
 
@@ -165,7 +166,7 @@ def test_yaml_robot_with_a_short_row_names_the_field(conf_copy):
         "anchor_points: [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]]\n"
         "mass: 2.0\n"
     )
-    cfg = _compose(conf_copy, ["robot=short"])
+    cfg = compose_config("robot=short", conf_dir=conf_copy)
     with raises_exactly(InstantiationException, r"exit_points must be an \(m, 3\) array"):
         instantiate(cfg.robot)
 
@@ -173,7 +174,7 @@ def test_yaml_robot_with_a_short_row_names_the_field(conf_copy):
 def test_yaml_robot_with_a_misspelt_key_names_the_key(conf_copy):
     text = (conf_copy / "robot" / "craft4.yaml").read_text().replace("mass:", "mas:")
     (conf_copy / "robot" / "typo.yaml").write_text(text)
-    cfg = _compose(conf_copy, ["robot=typo"])
+    cfg = compose_config("robot=typo", conf_dir=conf_copy)
     with raises_exactly(InstantiationException, r"unexpected keyword argument 'mas'"):
         instantiate(cfg.robot)
 
@@ -181,17 +182,17 @@ def test_yaml_robot_with_a_misspelt_key_names_the_key(conf_copy):
 @pytest.mark.parametrize("key", ["robot.foo", "lm.mu_typo", "ufknn.hiden", "sed"])
 def test_unknown_config_key_is_a_composition_error_naming_it(key):
     with raises_exactly(ConfigCompositionException, rf"Could not override '{key}'"):
-        _compose(CONF, [f"{key}=1"])
+        compose_config(f"{key}=1")
 
 
 def test_appended_unknown_robot_key_fails_at_instantiation_naming_it():
-    cfg = _compose(CONF, ["+robot.foo=1"])
+    cfg = compose_config("+robot.foo=1")
     with raises_exactly(InstantiationException, r"unexpected keyword argument 'foo'"):
         instantiate(cfg.robot)
 
 
 def test_zero_stiffness_from_the_command_line_names_the_parameter():
-    cfg = _compose(CONF, ["robot.cable.youngs_modulus=0"])
+    cfg = compose_config("robot.cable.youngs_modulus=0")
     with raises_exactly(InstantiationException, r"youngs_modulus must be > 0"):
         instantiate(cfg.robot)
 
@@ -215,7 +216,7 @@ def test_lm_rejects_bad_lengths_naming_the_cable(robot, level, value, match):
     path = level[1].expand(5, 4).clone()
     path[3, 1] = value
     with raises_exactly(ValueError, r"lengths must be .* at \[3, 1\]"):
-        LevenbergMarquardt(robot).track(path)
+        PathTracker(LevenbergMarquardt(robot)).track(path)
 
 
 def test_lm_rejects_the_wrong_cable_count_and_shapes(robot, level):
@@ -262,7 +263,7 @@ def test_physical_flags_reject_the_wrong_cable_count(robot, level):
 def test_lengths_beyond_reach_rigid_is_not_converged(rigid):
     # cable 1 is 1 m long but its exit point is >= 2.6 m from any point its anchor can reach
     lengths = torch.tensor([1.0, 3.0, 3.0, 3.0], dtype=D)
-    res = LevenbergMarquardt(rigid, max_iters=300).solve(lengths)
+    res = flag_result(rigid, LevenbergMarquardt(rigid, max_iters=300).solve(lengths), lengths)
     assert not bool(res.converged)
     assert Status(int(res.status)) in (Status.UNREACHABLE, Status.STALLED, Status.MAX_ITERATIONS)
     assert float(res.loss) > 1e-2
@@ -271,7 +272,8 @@ def test_lengths_beyond_reach_rigid_is_not_converged(rigid):
 
 def test_lengths_beyond_reach_elastic_is_flagged_over_tension(robot):
     """Hooke's law fits any strain: 0.5 m cables stretched to 2.6 m (420 %) need ~73 kN."""
-    res = LevenbergMarquardt(robot, max_iters=300).solve(torch.full((4,), 0.5, dtype=D))
+    lengths = torch.full((4,), 0.5, dtype=D)
+    res = flag_result(robot, LevenbergMarquardt(robot, max_iters=300).solve(lengths), lengths)
     assert bool(res.over_tension) and not bool(res.slack)
     assert float(res.tensions.min()) > 86.0 * 100
 
@@ -280,7 +282,9 @@ def test_infeasible_wrench_needs_pushing_cables_and_is_flagged(robot, level):
     """An upward force: W t = w_e is solved, but only with negative tensions."""
     _, lengths = level
     up = torch.tensor([0.0, 0.0, 50.0, 0.0, 0.0, 0.0], dtype=D)
-    res = LevenbergMarquardt(robot).solve(lengths, up, init_pose=LEVEL)
+    res = flag_result(
+        robot, LevenbergMarquardt(robot).solve(lengths, up, init_pose=LEVEL), lengths, up
+    )
     assert bool(res.converged)  # the equations have a solution ...
     assert float(res.tensions.max()) < 0  # ... that no cable can realise
     assert bool(res.slack) and not bool(res.stable)
@@ -290,6 +294,7 @@ def test_sideways_wrench_beyond_what_cables_can_balance_is_flagged(robot, level)
     _, lengths = level
     push = torch.tensor([300.0, 0.0, -70.0, 0.0, 0.0, 0.0], dtype=D)
     res = LevenbergMarquardt(robot).solve(lengths, push, init_pose=LEVEL)
+    res = flag_result(robot, res, lengths, push)
     assert bool(res.slack) and bool(res.over_tension) and not bool(res.stable)
 
 
@@ -357,26 +362,27 @@ def test_good_recording_loads(robot, tmp_path):
 def test_lm_tracking_keeps_going_past_a_corrupted_waypoint(rigid):
     """Waypoint 3's lengths are impossible: it is kept and flagged, and waypoint 4 restarts
     from the last converged waypoint (2), exactly as a fresh warm-started solve from there."""
-    from cdpr_fk.data.paths import fixed_tension_ground_truth, line
-
     poses = line([-0.3, -0.2, 1.0], [0.3, 0.2, 1.2], num_waypoints=7)
     gt = fixed_tension_ground_truth(rigid, poses)
     lengths = gt.lengths.clone()
     lengths[3] = torch.tensor([1.0, 3.0, 3.0, 3.0], dtype=D)  # cable 1 cannot reach
     lm = LevenbergMarquardt(rigid, max_iters=300)
-    path = lm.track(lengths, gt.wrenches, init_pose=gt.poses[0], init_tensions=gt.tensions[0])
-    res = path.result
+    path = PathTracker(lm).track(
+        lengths, gt.wrenches, init_pose=gt.poses[0], init_tensions=gt.tensions[0]
+    )
+    assert path.result.stable is None  # raw: the flags are a post-step
+    res = flag_result(rigid, path.result, lengths, gt.wrenches)
     assert len(path) == 7 and res.pose.shape == (7, 6)
     assert res.converged.tolist() == [True, True, True, False, True, True, True]
     assert not Status(int(res.status[3])).converged and not bool(res.stable[3])
     good = torch.tensor([0, 1, 2, 4, 5, 6])
     err = torch.linalg.vector_norm(res.pose[good, :3] - gt.poses[good, :3], dim=-1)
-    assert float(err.max()) < 1e-9
+    assert float(err.max()) < TOL[D]["solve"]
     assert bool(res.stable[good].all()) and not bool(res.slack[good].any())
     fresh = lm.solve(
         lengths[4], gt.wrenches[4], init_pose=res.pose[2], init_tensions=res.tensions[2]
     )
-    torch.testing.assert_close(res.pose[4], fresh.pose, atol=1e-12, rtol=0)
+    torch.testing.assert_close(res.pose[4], fresh.pose, **close(D))
     assert int(res.iterations[4]) == int(fresh.iterations)
     assert bool(torch.isfinite(path.time_s).all())
 
@@ -406,8 +412,6 @@ def test_bad_fixed_tensions_and_poses_are_named(craft4):
 
 
 def test_boolean_mass_and_non_integer_hidden_are_refused(craft4):
-    from cdpr_fk import UFKNNTracker
-
     with pytest.raises(ValueError, match="mass must be a finite number > 0"):
         CableRobot(craft4.exit_points, craft4.anchor_points, True, RigidCable())
     with pytest.raises(ValueError, match="hidden must be an integer, got 1.7"):

@@ -3,28 +3,26 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import pytest
 import torch
+from conftest import CONF, TOL, close
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from cdpr_fk import CableRobot, RigidCable
-from cdpr_fk.analysis.equilibria import canonical_angles, enumerate_equilibria
-from cdpr_fk.analysis.metrics import orientation_error
+from cdpr_fk.analysis.equilibria import enumerate_equilibria
 from cdpr_fk.analysis.validity import physical_flags
-from cdpr_fk.data.paths import least_squares_tensions
+from cdpr_fk.model import canonical_angles, least_squares_tensions, orientation_error
 from cdpr_fk.model.rotation import rotation_matrix
 
 D = torch.float64
-CONF = Path(__file__).resolve().parents[1] / "conf" / "robot"
 LEVEL = torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], dtype=D)
 
 
 @pytest.fixture(scope="module")
 def robot():
-    return instantiate(OmegaConf.load(CONF / "craft4.yaml"))
+    return instantiate(OmegaConf.load(CONF / "robot" / "craft4.yaml"))
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +30,7 @@ def level(robot):
     """craft4 hanging level at the frame centre: an exact gravity equilibrium, and its search."""
     t = least_squares_tensions(robot, LEVEL)
     lengths = robot.unstrained_lengths(LEVEL, t)
-    assert float(robot.residuals(LEVEL, t, lengths).abs().max()) < 1e-12
+    assert float(robot.residuals(LEVEL, t, lengths).abs().max()) < TOL[D]["atol"]
     return lengths, enumerate_equilibria(robot, lengths, num_starts=32, seed=0)
 
 
@@ -40,8 +38,8 @@ def test_the_true_hanging_pose_is_found_first_and_is_the_only_valid_one(robot, l
     lengths, eq = level
     assert len(eq) >= 3  # upright, upside down, crossed-cable branches ...
     first = eq.result[0]
-    assert float(torch.linalg.vector_norm(first.pose[:3] - LEVEL[:3])) < 1e-9
-    assert float(orientation_error(robot, first.pose, LEVEL)) < 1e-9
+    assert float(torch.linalg.vector_norm(first.pose[:3] - LEVEL[:3])) < TOL[D]["solve"]
+    assert float(orientation_error(first.pose[3:], LEVEL[3:])) < TOL[D]["solve"]
     assert eq.valid.tolist() == [True] + [False] * (len(eq) - 1)
     # the inverted branch exists and is flagged unstable with positive tensions
     upside_down = (eq.result.pose[:, 3].abs() - math.pi).abs() < 1e-6
@@ -53,13 +51,13 @@ def test_every_row_is_an_equilibrium_with_its_own_flags(robot, level):
     lengths, eq = level
     r = eq.result
     rho = robot.residuals(r.pose, r.tensions, lengths)
-    assert float(rho.abs().max()) < 1e-10
+    assert float(rho.abs().max()) < TOL[D]["atol"]
     assert bool(r.converged.all())
     flags = physical_flags(robot, r.pose, r.tensions, lengths)
     assert r.stable.tolist() == flags.stable.tolist()
     assert r.slack.tolist() == flags.slack.tolist()
     assert r.over_tension.tolist() == flags.over_tension.tolist()
-    torch.testing.assert_close(eq.min_eigenvalue, flags.min_eigenvalue, atol=1e-9, rtol=1e-9)
+    torch.testing.assert_close(eq.min_eigenvalue, flags.min_eigenvalue, **close(D))
 
 
 def test_rows_are_distinct_poses_and_hits_count_the_converged_starts(robot, level):
@@ -68,7 +66,7 @@ def test_rows_are_distinct_poses_and_hits_count_the_converged_starts(robot, leve
     for i in range(len(eq)):
         for j in range(i):
             dp = float(torch.linalg.vector_norm(p[i, :3] - p[j, :3]))
-            da = float(orientation_error(robot, p[i], p[j]))
+            da = float(orientation_error(p[i, 3:], p[j, 3:]))
             assert dp > 1e-6 or da > 1e-6
     assert int(eq.hits.sum()) == eq.num_converged <= eq.num_starts == 32
     assert bool((eq.hits >= 1).all())
@@ -89,16 +87,16 @@ def test_same_seed_same_answer_and_a_given_wrench_is_used(robot, level):
     a = enumerate_equilibria(robot, lengths, num_starts=6, seed=3)
     b = enumerate_equilibria(robot, lengths, num_starts=6, seed=3)
     assert torch.equal(a.hits, b.hits)  # the same starts reach the same equilibria
-    torch.testing.assert_close(a.result.pose, b.result.pose, atol=1e-12, rtol=0)
+    torch.testing.assert_close(a.result.pose, b.result.pose, **close(D))
     # fixed-tension ground truth (§6): the wrench those tensions balance at a tilted pose
     pose = torch.tensor([0.3, -0.2, 1.1, 0.05, -0.08, 0.1], dtype=D)
     t = torch.tensor([30.0, 25.0, 35.0, 28.0], dtype=D)
     wrench = robot.dehomogenize(robot.wrench_matrix(pose) @ t)
     eq = enumerate_equilibria(robot, robot.unstrained_lengths(pose, t), wrench, num_starts=12)
     d = torch.linalg.vector_norm(eq.result.pose[:, :3] - pose[:3], dim=-1)
-    hit = (d < 1e-9).nonzero().flatten()
+    hit = (d < TOL[D]["solve"]).nonzero().flatten()
     assert len(hit) == 1
-    torch.testing.assert_close(eq.result.tensions[hit[0]], t, atol=1e-8, rtol=0)
+    torch.testing.assert_close(eq.result.tensions[hit[0]], t, atol=TOL[D]["tension"], rtol=0)
 
 
 def test_lengths_no_pose_can_reach_give_nothing_rigid_and_over_tension_elastic(robot):

@@ -7,19 +7,25 @@ import math
 import pandas as pd
 import pytest
 import torch
-from conftest import CONF, load_robot
-from hydra import compose, initialize_config_dir
+from conftest import TOL, close, compose_config, load_robot
 from hydra.utils import instantiate
 
-from cdpr_fk import LevenbergMarquardt
+from cdpr_fk import LevenbergMarquardt, PathTracker
 from cdpr_fk.analysis.hardware import frame_size, hardware_errors, hardware_summary
 from cdpr_fk.data import DatasetError, load_recording, register_markers, simulate_recording
 from cdpr_fk.model import rotation_matrix
+
+D = torch.float64
 
 
 @pytest.fixture(scope="module")
 def robot():
     return load_robot("craft4_measured")
+
+
+def track(robot, *args, **kwargs):
+    """A recording tracked by the one path loop with the LM."""
+    return PathTracker(LevenbergMarquardt(robot)).track(*args, **kwargs)
 
 
 def _random_poses(gen, n):
@@ -36,8 +42,8 @@ def _markers_of(robot, poses):
 def test_markers_to_pose_exact(robot, gen):
     poses = _random_poses(gen, 64)
     est, res = register_markers(robot.markers, _markers_of(robot, poses))
-    torch.testing.assert_close(est, poses, atol=1e-12, rtol=0)
-    assert float(res.max()) < 1e-12
+    torch.testing.assert_close(est, poses, **close(D))
+    assert float(res.max()) < TOL[D]["atol"]
 
 
 def test_markers_to_pose_within_noise(robot, gen):
@@ -87,7 +93,7 @@ def test_load_csv_and_parquet(robot, tmp_path):
     table, sim, _ = _table(robot)
     rec = load_recording(_csv(tmp_path, table), robot)
     assert len(rec) == 4 and rec.pose_source == "markers" and rec.wrenches is None
-    torch.testing.assert_close(rec.poses, sim.poses, atol=1e-12, rtol=0)
+    torch.testing.assert_close(rec.poses, sim.poses, **close(D))
     torch.testing.assert_close(
         rec.lengths, sim.true_robot.unstrained_lengths(sim.poses, sim.tensions)
     )
@@ -112,7 +118,7 @@ def test_pose_columns_win_and_wrench(robot, tmp_path):
     rec = load_recording(_csv(tmp_path, table), robot, init_pose=[1.8, 2.1, 1.0, 0, 0, 0])
     assert rec.pose_source == "pose"
     torch.testing.assert_close(rec.poses, sim.poses + 0.01)
-    assert rec.marker_residual is not None and float(rec.marker_residual.max()) < 1e-12
+    assert rec.marker_residual is not None and float(rec.marker_residual.max()) < TOL[D]["atol"]
     assert rec.wrenches.shape == (4, 6) and float(rec.wrenches[0, 2]) == -73.7
     assert rec.init_pose.tolist() == [1.8, 2.1, 1.0, 0, 0, 0]
 
@@ -222,15 +228,15 @@ def test_noise_free_recording_tracked_to_1e_9(tmp_path):
         seed=2,
     )
     rec = load_recording(sim.path, robot)
-    res = LevenbergMarquardt(robot).track(
-        rec.lengths, rec.wrenches, init_pose=rec.init_pose, init_tensions=rec.init_tensions
+    res = track(
+        robot, rec.lengths, rec.wrenches, init_pose=rec.init_pose, init_tensions=rec.init_tensions
     )
     assert bool(res.result.converged.all())
-    assert float((res.result.pose[:, :3] - sim.poses[:, :3]).abs().max()) <= 1e-9
-    assert float((res.result.pose[:, :3] - rec.poses[:, :3]).abs().max()) <= 1e-9
+    assert float((res.result.pose[:, :3] - sim.poses[:, :3]).abs().max()) <= TOL[D]["solve"]
+    assert float((res.result.pose[:, :3] - rec.poses[:, :3]).abs().max()) <= TOL[D]["solve"]
     # without eq. 23 in the model the same recording is off by millimetres
     plain = load_robot("craft4_measured")
-    off = LevenbergMarquardt(plain).track(rec.lengths, None, init_pose=rec.init_pose)
+    off = track(plain, rec.lengths, None, init_pose=rec.init_pose)
     assert float((off.result.pose[:, :3] - sim.poses[:, :3]).abs().max()) > 1e-4
 
 
@@ -243,7 +249,7 @@ def test_default_noise_within_millimetres(tmp_path):
     ratio = rec.lengths / 1e-5
     assert float((ratio - ratio.round()).abs().max()) < 1e-6  # encoder quantization
     assert 0.1 < float((rec.tensions - sim.tensions).std()) < 5.0  # load cell noise 2 N
-    res = LevenbergMarquardt(robot).track(rec.lengths, None, init_pose=rec.init_pose)
+    res = track(robot, rec.lengths, None, init_pose=rec.init_pose)
     assert bool(res.result.converged.all())
     err = hardware_errors(robot, res.result.pose, res.result.tensions, rec.lengths, rec.poses)
     summary = hardware_summary(err)
@@ -257,15 +263,12 @@ def test_default_noise_within_millimetres(tmp_path):
 
 
 def test_simulator_config_composes(tmp_path):
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(
-            config_name="simulate_hardware",
-            overrides=[
-                f"output={tmp_path / 'r.parquet'}",
-                "robot=craft8_measured",
-                "simulate.num_poses=3",
-            ],
-        )
+    cfg = compose_config(
+        f"output={tmp_path / 'r.parquet'}",
+        "robot=craft8_measured",
+        "simulate.num_poses=3",
+        config_name="simulate_hardware",
+    )
     robot = instantiate(cfg.robot)
     sim = instantiate(cfg.simulate)(robot, output=cfg.output)
     rec = load_recording(sim.path, robot)

@@ -7,13 +7,18 @@ import math
 
 import pytest
 import torch
-from conftest import load_robot
+from conftest import TOL, close, load_robot
 
 from cdpr_fk import CableRobot, RigidCable
-from cdpr_fk.data import frame_centre, gravity_ground_truth, inverse_geometrico_static, spiral
+from cdpr_fk.data import frame_centre, gravity_ground_truth, spiral
+from cdpr_fk.model import inverse_geometrico_static
+
+D = torch.float64
 
 
 def _equilibrium_error(robot, sol, wrench=None):
+    """``max |W t - w_e|`` [N]; the tests hold it to 1e-10 N, the IGSP's target (its default
+    ``tol = 1e-12`` times ``m_E g``), a documented threshold rather than roundoff."""
     w = (
         robot.gravity_wrench(sol.poses)
         if wrench is None
@@ -31,7 +36,7 @@ def _spiral_positions(robot, n=12):
 @pytest.mark.parametrize("name", ["craft4", "craft4_measured", "craft8_measured"])
 def test_equilibrium_to_1e_10(name):
     robot = load_robot(name)
-    yaw = torch.linspace(-0.1, 0.1, 12, dtype=torch.float64)
+    yaw = torch.linspace(-0.1, 0.1, 12, dtype=D)
     sol = inverse_geometrico_static(robot, _spiral_positions(robot), yaw=yaw)
     assert bool(sol.converged.all()), sol.message
     assert float(_equilibrium_error(robot, sol)) <= 1e-10
@@ -46,18 +51,15 @@ def test_symmetric_case_by_hand(craft4, z):
     """craft4 at (0, 0, z): level, four equal tensions m g / (4 cos alpha)."""
     sol = inverse_geometrico_static(craft4, [[0.0, 0.0, z]])
     assert bool(sol.converged.all())
-    torch.testing.assert_close(
-        sol.poses[0, 3:], torch.zeros(3, dtype=torch.float64), atol=1e-12, rtol=0
-    )
+    torch.testing.assert_close(sol.poses[0, 3:], torch.zeros(3, dtype=D), **close(D))
     # by hand from the config numbers: exit (2.12, 1.835, 2.76), anchor (0.14, 0.14, 0.10)
     dx, dy, dz = 2.12 - 0.14, 1.835 - 0.14, 2.76 - (z + 0.10)
     cos_alpha = dz / math.sqrt(dx * dx + dy * dy + dz * dz)
     expected = 7.515 * 9.81 / (4.0 * cos_alpha)
-    torch.testing.assert_close(
-        sol.tensions[0], torch.full((4,), expected, dtype=torch.float64), atol=1e-9, rtol=0
-    )
+    torch.testing.assert_close(sol.tensions[0], torch.full((4,), expected, dtype=D), **close(D))
     # a swapped sign convention (pitch for roll, or tilted) would not give equal tensions
-    assert float(sol.tensions[0].std()) < 1e-9
+    t = sol.tensions[0]
+    torch.testing.assert_close(t, t.mean().expand(4), **close(D))
 
 
 def test_craft4_measured_tensions_near_home(craft4_measured):
@@ -106,10 +108,9 @@ def test_three_cables_solve_yaw():
     assert "yaw" in sol.message
     assert float(_equilibrium_error(robot, sol)) <= 1e-10
     # symmetric position: untwisted, level, equal tensions
-    torch.testing.assert_close(
-        sol.poses[0, 3:], torch.zeros(3, dtype=torch.float64), atol=1e-10, rtol=0
-    )
-    assert float(sol.tensions[0].std()) < 1e-9
+    torch.testing.assert_close(sol.poses[0, 3:], torch.zeros(3, dtype=D), **close(D))
+    t = sol.tensions[0]
+    torch.testing.assert_close(t, t.mean().expand(3), **close(D))
 
 
 def test_off_centre_com_and_external_wrench(craft4):
@@ -124,7 +125,7 @@ def test_off_centre_com_and_external_wrench(craft4):
     sol = inverse_geometrico_static(robot, pos, yaw=0.0)
     assert bool(sol.converged.all())
     assert float(_equilibrium_error(robot, sol)) <= 1e-10
-    w = torch.tensor([1.0, -2.0, -70.0, 0.3, -0.2, 0.1], dtype=torch.float64)
+    w = torch.tensor([1.0, -2.0, -70.0, 0.3, -0.2, 0.1], dtype=D)
     sol_w = inverse_geometrico_static(craft4, pos, wrench=w)
     assert bool(sol_w.converged.all())
     assert float(_equilibrium_error(craft4, sol_w, w)) <= 1e-10
@@ -133,7 +134,7 @@ def test_off_centre_com_and_external_wrench(craft4):
 def test_unreachable_is_flagged(craft4_measured, caplog):
     # near the frame edge the only equilibria at zero yaw hang the platform upside down
     pos = [[1.8, 2.13, 1.0], [0.92, 0.81, 0.97]]
-    with caplog.at_level(logging.WARNING, logger="cdpr_fk.data.igsp"):
+    with caplog.at_level(logging.WARNING, logger="cdpr_fk.model.igsp"):
         sol = inverse_geometrico_static(craft4_measured, pos)
     assert sol.converged.tolist() == [True, False]
     assert float(sol.poses[1, 3:5].abs().max()) >= math.pi / 2
@@ -146,19 +147,19 @@ def test_unreachable_is_flagged(craft4_measured, caplog):
 
 
 def test_gravity_ground_truth(craft4, caplog):
-    pos = torch.tensor([[0.0, 0.0, 1.0], [0.3, 0.2, 1.2], [1.5, 1.2, 0.5]], dtype=torch.float64)
+    pos = torch.tensor([[0.0, 0.0, 1.0], [0.3, 0.2, 1.2], [1.5, 1.2, 0.5]], dtype=D)
     with caplog.at_level(logging.WARNING):
         gt = gravity_ground_truth(craft4, pos, yaw=0.0)
-    assert gt.mode == "gravity" and len(gt) == 3
+    assert gt.source == "gravity" and len(gt) == 3
     torch.testing.assert_close(gt.lengths, craft4.unstrained_lengths(gt.poses, gt.tensions))
     torch.testing.assert_close(gt.wrenches, craft4.gravity_wrench(gt.poses))
     # the third waypoint needs a negative tension: kept and flagged, with a warning
     assert gt.in_bounds.tolist() == [True, True, False]
     assert float(gt.tensions[2].min()) < 0
     assert "waypoints [2]" in caplog.text
-    # the lengths are consistent with the model: zero objective at the truth
+    # the lengths are consistent with the model: zero objective (to roundoff) at the truth
     loss = craft4.loss(gt.poses, gt.tensions, gt.lengths)
-    assert float(loss.max()) < 1e-20
+    assert float(loss.max()) < TOL[D]["atol"] ** 2
 
 
 @pytest.mark.parametrize(

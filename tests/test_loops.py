@@ -1,4 +1,5 @@
-"""The Lightning-style trainer (warm-up, online adaptation, callbacks) and the TensorBoard logger."""
+"""The one path loop with the UFKNN waypoint solver (warm-up, online adaptation, callbacks)
+and the TensorBoard logger."""
 
 from __future__ import annotations
 
@@ -6,15 +7,16 @@ import functools
 
 import pytest
 import torch
-from conftest import CONF, Recorder
-from hydra import compose, initialize_config_dir
+from conftest import Recorder, assert_callback_order, compose_config
 from hydra.utils import instantiate
 
+from cdpr_fk import LevenbergMarquardt, UFKNNSolver
+from cdpr_fk.analysis import LoggedMetrics
 from cdpr_fk.analysis.metrics import waypoint_metrics
+from cdpr_fk.core import Status
 from cdpr_fk.data import fixed_tension_ground_truth, spiral
-from cdpr_fk.loops import Callback, TensorBoardLogger, Trainer, WaypointRecord
-from cdpr_fk.solvers.result import Status
-from cdpr_fk.ufknn import GaussNewton, UFKNNTracker
+from cdpr_fk.loops import Callback, PathTracker, TensorBoardLogger, UFKNNTracker, WaypointRecord
+from cdpr_fk.solvers import GaussNewton
 
 SGD = functools.partial(torch.optim.SGD, lr=1e-4)
 
@@ -36,34 +38,34 @@ def _track(robot, path, callbacks=(), **kwargs):
     return tracker, res
 
 
+def _steps_per_waypoint(events) -> list[list[tuple]]:
+    """The ``step`` events between each ``waypoint_start`` and its ``waypoint_end``."""
+    out = []
+    for e in events:
+        if e[0] == "waypoint_start":
+            out.append([])
+        elif e[0] == "step":
+            out[-1].append(e)
+    return out
+
+
 def test_callbacks_fire_in_fixed_order(robot, path):
     rec = Recorder()
     _, res = _track(robot, path, [rec], threshold=0.0015, max_steps=300)
     ev = rec.events
-    assert ev[0] == ("fit_start", "ufknn", 5)
-    assert ev[-1][0] == "fit_end" and ev[-1][1] is res
-    k_expected, i = 0, 1
-    while i < len(ev) - 1:
-        assert ev[i] == ("waypoint_start", k_expected)
-        i += 1
-        steps = []
-        while ev[i][0] == "step":
-            steps.append(ev[i])
-            i += 1
-        assert ev[i][0] == "waypoint_end" and ev[i][1] == k_expected
-        record = ev[i][2]
-        assert isinstance(record, WaypointRecord)
-        hook_index = -1 if k_expected == 0 else k_expected
-        assert all(s[1] == hook_index for s in steps)
-        first = 0 if k_expected == 0 else 1  # the warm-up's closed-form fit is step 0
+    # the shared harness: fit_start / waypoint_start / steps (warm-up at index -1) /
+    # waypoint_end / fit_end, with the step losses of loss_history and records agreeing with res
+    assert_callback_order(ev, res, "ufknn", warmup_index=-1)
+    records = [e[2] for e in ev if e[0] == "waypoint_end"]
+    per_waypoint = _steps_per_waypoint(ev)
+    assert len(records) == len(per_waypoint) == 5
+    for k, (steps, record) in enumerate(zip(per_waypoint, records, strict=True)):
+        first = 0 if k == 0 else 1  # the warm-up's closed-form fit is step 0
         assert [s[2] for s in steps] == list(range(first, first + len(steps)))
         if steps:
             assert steps[-1][3] == pytest.approx(record.loss, rel=1e-12)
-        assert record.iterations == len(steps) - (1 if k_expected == 0 else 0)
-        i += 1
-        k_expected += 1
-    assert k_expected == 5
-    assert res.result.iterations.tolist() == [e[2].iterations for e in ev if e[0] == "waypoint_end"]
+        assert record.iterations == len(steps) - (1 if k == 0 else 0)
+    assert res.result.iterations.tolist() == [r.iterations for r in records]
 
 
 def test_stops_at_the_threshold(robot, path):
@@ -84,7 +86,7 @@ def test_stops_at_the_cap_and_restarts_from_the_last_good_weights(robot, path):
         def on_waypoint_start(self, loop, solver, index):
             snapshots.append([p.detach().clone() for p in tracker.module.net.parameters()])
 
-    tracker = UFKNNTracker(robot, SGD, threshold=1e-20, max_steps=3, warmup_max_steps=0)
+    tracker = UFKNNTracker(robot, optimizer=SGD, threshold=1e-20, max_steps=3, warmup_max_steps=0)
     # warm-up with cap 0: the closed-form fit alone (L_hat ~ 1e-31 at the exact first pose);
     # then every waypoint hits the cap of 3 steps far above the threshold.
     res = tracker.track(path.lengths, path.wrenches, path.poses[0], path.tensions[0], [Snap()])
@@ -110,11 +112,11 @@ def test_diverging_steps_are_flagged_not_finite_or_capped(robot, path):
     assert bad <= {int(Status.NOT_FINITE), int(Status.MAX_ITERATIONS)}
 
 
-def test_trainer_validates_its_settings():
+def test_solver_validates_its_settings(robot):
     with pytest.raises(ValueError, match="threshold"):
-        Trainer(threshold=-1.0)
+        UFKNNSolver(robot, threshold=-1.0)
     with pytest.raises(ValueError, match="max_steps"):
-        Trainer(max_steps=1.5)
+        UFKNNSolver(robot, max_steps=1.5)
 
 
 def test_progress_bar_is_off_when_not_a_tty(robot, path, capsys):
@@ -139,6 +141,10 @@ def _scalars(log_dir):
     return ea
 
 
+def _metrics(robot, path) -> LoggedMetrics:
+    return LoggedMetrics(robot, path.lengths, path.wrenches, path.poses, path.tensions)
+
+
 TAGS = [
     "time_ms",
     "iterations",
@@ -154,11 +160,7 @@ TAGS = [
 def test_tensorboard_event_file_holds_the_tags(robot, path, tmp_path):
     logger = TensorBoardLogger(
         tmp_path,
-        robot,
-        path.lengths,
-        path.wrenches,
-        path.poses,
-        path.tensions,
+        metrics=_metrics(robot, path),
         hparams={"optimizer": "sgd", "lr": 1e-4, "cfg": [1, 2]},
     )
     _, res = _track(robot, path, [logger], threshold=0.0015, max_steps=300)
@@ -187,7 +189,8 @@ def test_tensorboard_event_file_holds_the_tags(robot, path, tmp_path):
 
 
 def test_tensorboard_without_ground_truth_logs_what_it_can(robot, path, tmp_path):
-    with TensorBoardLogger(tmp_path, robot, path.lengths, path.wrenches) as logger:
+    metrics = LoggedMetrics(robot, path.lengths, path.wrenches)
+    with TensorBoardLogger(tmp_path, metrics=metrics) as logger:
         logger.on_fit_start(None, "lm", 2)
         for k in range(2):
             logger.on_waypoint_end(
@@ -217,15 +220,13 @@ def test_tensorboard_add_figure(tmp_path):
 # ---------------------------------------------------------------------------- configs
 @pytest.mark.parametrize("name", ["sgd", "adam", "lbfgs", "gauss_newton"])
 def test_optimizer_configs_instantiate_and_track(robot, path, name):
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(
-            config_name="track",
-            overrides=[f"ufknn/optimizer={name}", "ufknn.max_steps=3", "ufknn.hidden=20"],
-        )
-    tracker = instantiate(cfg.ufknn, robot=robot)
-    assert isinstance(tracker, UFKNNTracker)
-    assert tracker.hidden == 20 and tracker.mu == cfg.mu and tracker.seed == cfg.seed
-    res = tracker.track(path.lengths[:3], path.wrenches[:3], path.poses[0], path.tensions[0])
+    cfg = compose_config(f"ufknn/optimizer={name}", "ufknn.max_steps=3", "ufknn.hidden=20")
+    solver = instantiate(cfg.ufknn, robot=robot)
+    assert isinstance(solver, UFKNNSolver)
+    assert solver.hidden == 20 and solver.mu == cfg.mu and solver.seed == cfg.seed
+    res = PathTracker(solver).track(
+        path.lengths[:3], path.wrenches[:3], path.poses[0], path.tensions[0]
+    )
     assert res.result.pose.shape == (3, 6)
     assert int(res.result.iterations[1:].max()) <= 3
     expected = {
@@ -234,16 +235,12 @@ def test_optimizer_configs_instantiate_and_track(robot, path, name):
         "lbfgs": torch.optim.LBFGS,
         "gauss_newton": GaussNewton,
     }[name]
-    assert tracker.optimizer.func is expected
+    assert solver.optimizer.func is expected
 
 
 def test_lm_tracker_logs_through_the_same_logger(robot, path, tmp_path):
-    from cdpr_fk import LevenbergMarquardt
-
-    with TensorBoardLogger(
-        tmp_path, robot, path.lengths, path.wrenches, path.poses, path.tensions
-    ) as logger:
-        LevenbergMarquardt(robot).track(
+    with TensorBoardLogger(tmp_path, metrics=_metrics(robot, path)) as logger:
+        PathTracker(LevenbergMarquardt(robot)).track(
             path.lengths, path.wrenches, path.poses[0], path.tensions[0], callbacks=[logger]
         )
         _track(robot, path, [logger], optimizer=GaussNewton, threshold=1e-10)

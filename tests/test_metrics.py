@@ -5,8 +5,10 @@ from __future__ import annotations
 import math
 
 import torch
+from conftest import TOL
 
-from cdpr_fk.analysis import orientation_error, waypoint_metrics
+from cdpr_fk.analysis import waypoint_metrics
+from cdpr_fk.model import orientation_error
 
 D = torch.float64
 
@@ -24,7 +26,8 @@ def test_orientation_error_is_the_relative_rotation_angle_down_to_roundoff(craft
         phi = torch.atan2(target[2, 1], target[2, 2])
         psi = torch.atan2(target[1, 0], target[0, 0])
         pose = torch.cat([base[:3], torch.stack([phi, theta, psi])])
-        got = orientation_error(craft4, pose, base)
+        got = orientation_error(pose[3:], base[3:])
+        # the precision is the property under test (down to 1e-12 rad): not a TOL entry
         assert abs(float(got) - angle) <= 1e-15 + 1e-9 * angle
 
 
@@ -39,11 +42,12 @@ def test_waypoint_metrics_by_hand(craft4):
     out = waypoint_metrics(
         craft4, pose, t, lengths, wrench, true_pose, t + torch.tensor([0, 0, 0.25, -0.1], dtype=D)
     )
-    assert abs(float(out["length_error_max_m"]) - 0.003) < 1e-15
-    assert abs(float(out["wrench_residual"]) - 0.5) < 1e-12
-    assert abs(float(out["position_error_m"]) - 0.005) < 1e-15
+    exact = 1e-15  # one rounding of the inputs: tighter than the TOL table's roundoff
+    assert abs(float(out["length_error_max_m"]) - 0.003) < exact
+    assert abs(float(out["wrench_residual"]) - 0.5) < TOL[D]["atol"]
+    assert abs(float(out["position_error_m"]) - 0.005) < exact
     assert float(out["orientation_error_deg"]) == 0.0
-    assert abs(float(out["tension_error_max_n"]) - 0.25) < 1e-15
+    assert abs(float(out["tension_error_max_n"]) - 0.25) < exact
     # without ground truth only what can be computed
     assert set(waypoint_metrics(craft4, pose, t, lengths)) == {
         "length_error_max_m",

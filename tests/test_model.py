@@ -7,12 +7,29 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import ROBOT_CONFIGS, load_robot
+from conftest import DEVICES, DTYPES, ROBOT_CONFIGS, TOL, close, load_robot
 
 from cdpr_fk import CableRobot, ElasticCable, RigidCable
 from cdpr_fk.model import rotation_and_derivatives, rotation_matrix
 
 D = torch.float64
+# Every model computation below runs in each dtype on each device (the robot built with
+# robot.to(device, dtype)); it is compared with the float64 reference to TOL[dtype].
+dtypes = pytest.mark.parametrize("dtype", DTYPES, ids=lambda d: str(d).removeprefix("torch."))
+devices = pytest.mark.parametrize("device", DEVICES)
+
+
+def on(x, device, dtype):
+    """A float64 CPU reference input, moved to the device and dtype under test."""
+    return torch.as_tensor(x, dtype=D).to(device=device, dtype=dtype)
+
+
+def check(got, expected, dtype, device):
+    """``got`` (computed in ``dtype`` on ``device``) agrees with the float64 ``expected``."""
+    assert got.dtype == dtype and got.device.type == torch.device(device).type
+    torch.testing.assert_close(
+        got.cpu().to(D), torch.as_tensor(expected, dtype=D).cpu(), **close(dtype)
+    )
 
 
 def _rx(a):
@@ -48,166 +65,188 @@ def three_cable_robot(mass=3.0, rigid=True):
 
 
 # ---------------------------------------------------------------- hand-computed cases
-def test_vertical_cable_above_anchor_at_p_has_unit_downward_column():
+@dtypes
+@devices
+def test_vertical_cable_above_anchor_at_p_has_unit_downward_column(dtype, device):
     robot = CableRobot(
         [[0, 0, 3], [2, 0, 3], [0, 2, 3]], [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]], 1.0, RigidCable()
-    )
-    w = robot.wrench_matrix(torch.tensor([0, 0, 1.0, 0, 0, 0], dtype=D))
-    torch.testing.assert_close(
-        w[:, 0], torch.tensor([0, 0, -1.0, 0, 0, 0], dtype=D), atol=1e-15, rtol=0
-    )
+    ).to(device, dtype)
+    w = robot.wrench_matrix(on([0, 0, 1.0, 0, 0, 0], device, dtype))
+    check(w[:, 0], [0, 0, -1.0, 0, 0, 0], dtype, device)
 
 
 @pytest.mark.parametrize("rigid", [True, False])
-def test_three_cables_share_weight_equally(rigid):
-    robot = three_cable_robot(mass=3.0, rigid=rigid)
-    pose = torch.tensor([0, 0, 1.0, 0, 0, 0], dtype=D)
+@dtypes
+@devices
+def test_three_cables_share_weight_equally(rigid, dtype, device):
+    robot = three_cable_robot(mass=3.0, rigid=rigid).to(device, dtype)
+    pose = on([0, 0, 1.0, 0, 0, 0], device, dtype)
     w = robot.wrench_matrix(pose)
     we = robot.homogenize(robot.gravity_wrench(pose))
     t = torch.linalg.lstsq(w, we[:, None]).solution[:, 0]
-    torch.testing.assert_close(t, torch.full((3,), 3.0 * 9.81 / 3, dtype=D), atol=1e-12, rtol=0)
-    torch.testing.assert_close(w @ t, we, atol=1e-12, rtol=0)
+    check(t, torch.full((3,), 3.0 * 9.81 / 3, dtype=D), dtype, device)
+    check(w @ t, we.cpu(), dtype, device)
 
 
-def test_symmetric_craft4_hangs_level_with_equal_tensions(craft4):
-    pose = torch.tensor([0, 0, 1.0, 0, 0, 0], dtype=D)
-    w = craft4.wrench_matrix(pose)
-    we = craft4.homogenize(craft4.gravity_wrench(pose))
+@dtypes
+@devices
+def test_symmetric_craft4_hangs_level_with_equal_tensions(craft4, dtype, device):
+    robot = craft4.to(device, dtype)
+    pose = on([0, 0, 1.0, 0, 0, 0], device, dtype)
+    w = robot.wrench_matrix(pose)
+    we = robot.homogenize(robot.gravity_wrench(pose))
     t = torch.linalg.lstsq(w, we[:, None]).solution[:, 0]
-    assert torch.linalg.vector_norm(w @ t - we) < 1e-12  # level pose is an exact equilibrium
-    torch.testing.assert_close(t, t.mean().expand(4), atol=1e-12, rtol=0)
+    # level pose is an exact equilibrium (to roundoff relative to the weight)
+    check(w @ t, we.cpu(), dtype, device)
+    check(t, t.mean().expand(4).cpu(), dtype, device)
     # vertical components carry the weight: 4 t cos(alpha) = m g
-    vec = craft4.cable_vectors(pose)
+    vec = robot.cable_vectors(pose)
     cos_a = -vec[:, 2] / vec.norm(dim=-1)
-    torch.testing.assert_close(
-        (t * cos_a).sum(), torch.tensor(7.515 * 9.81, dtype=D), atol=1e-10, rtol=0
-    )
+    check((t * cos_a).sum(), 7.515 * 9.81, dtype, device)
 
 
 def test_characteristic_length_default_and_paper_value(craft4):
-    assert craft4.characteristic_length == pytest.approx(math.sqrt(0.14**2 * 2 + 0.1**2), abs=1e-15)
+    assert craft4.characteristic_length == pytest.approx(
+        math.sqrt(0.14**2 * 2 + 0.1**2), abs=TOL[D]["atol"], rel=TOL[D]["rtol"]
+    )
     paper = load_robot("craft4_paper")
     assert paper.characteristic_length == 0.396
     torch.testing.assert_close(paper.exit_points, craft4.exit_points, atol=0, rtol=0)
 
 
 # ---------------------------------------------------------------- rotation convention
-def test_rotation_is_rz_ry_rx_and_not_rx_ry_rz(craft4):
+@dtypes
+@devices
+def test_rotation_is_rz_ry_rx_and_not_rx_ry_rz(craft4, dtype, device):
     phi, theta, psi = 0.3, -0.2, 0.7
-    pose = torch.tensor([0, 0, 1, phi, theta, psi], dtype=D)
-    got = craft4.rotation(pose)
-    torch.testing.assert_close(got, _rz(psi) @ _ry(theta) @ _rx(phi), atol=1e-15, rtol=0)
+    pose = on([0, 0, 1, phi, theta, psi], device, dtype)
+    got = craft4.to(device, dtype).rotation(pose)
+    check(got, _rz(psi) @ _ry(theta) @ _rx(phi), dtype, device)
     swapped = _rx(phi) @ _ry(theta) @ _rz(psi)
-    assert (got - swapped).abs().max() > 1e-2
+    assert (got.cpu().to(D) - swapped).abs().max() > 1e-2
 
 
-def test_rotation_derivatives_match_autograd(gen):
-    ang = 0.5 * torch.randn(7, 3, generator=gen, dtype=D)
+@dtypes
+@devices
+def test_rotation_derivatives_match_autograd(gen, dtype, device):
+    ang = on(0.5 * torch.randn(7, 3, generator=gen, dtype=D), device, dtype)
     stacked = rotation_and_derivatives(ang)
-    torch.testing.assert_close(stacked[:, 0], rotation_matrix(ang), atol=1e-15, rtol=0)
+    torch.testing.assert_close(stacked[:, 0], rotation_matrix(ang), **close(dtype))
     jac = torch.func.vmap(torch.func.jacrev(rotation_matrix))(ang)  # (7, 3, 3, 3 angles)
-    torch.testing.assert_close(stacked[:, 1:], jac.permute(0, 3, 1, 2), atol=1e-14, rtol=0)
-    eye = torch.eye(3, dtype=D).expand(7, 3, 3)
+    torch.testing.assert_close(stacked[:, 1:], jac.permute(0, 3, 1, 2), **close(dtype))
+    eye = torch.eye(3, dtype=dtype, device=device).expand(7, 3, 3)
     r = stacked[:, 0]
-    torch.testing.assert_close(r @ r.transpose(-1, -2), eye, atol=1e-14, rtol=0)
+    torch.testing.assert_close(r @ r.transpose(-1, -2), eye, **close(dtype))
 
 
-def test_anchor_uses_r_times_b(craft4):
-    pose = torch.tensor([0.1, -0.2, 1.3, 0.2, 0.1, -0.4], dtype=D)
-    r = craft4.rotation(pose)
-    expected = pose[:3] + craft4.anchor_points @ r.T
-    torch.testing.assert_close(craft4.anchors_in_base(pose), expected, atol=1e-15, rtol=0)
+@dtypes
+@devices
+def test_anchor_uses_r_times_b(craft4, dtype, device):
+    robot = craft4.to(device, dtype)
+    pose64 = torch.tensor([0.1, -0.2, 1.3, 0.2, 0.1, -0.4], dtype=D)
+    pose = on(pose64, device, dtype)
+    r = craft4.rotation(pose64)
+    expected = pose64[:3] + craft4.anchor_points @ r.T
+    check(robot.anchors_in_base(pose), expected, dtype, device)
     lengths = (expected - craft4.exit_points).norm(dim=-1)
-    torch.testing.assert_close(craft4.cable_lengths(pose), lengths, atol=1e-15, rtol=0)
+    check(robot.cable_lengths(pose), lengths, dtype, device)
 
 
 # ---------------------------------------------------------------- cable models
-def test_elastic_elongation_eq2(craft4, gen):
-    pose = random_poses(gen, 16)
-    t = 1 + 85 * torch.rand(16, 4, generator=gen, dtype=D)
-    le = craft4.cable_lengths(pose)
-    la = craft4.unstrained_lengths(pose, t)
+@dtypes
+@devices
+def test_elastic_elongation_eq2(craft4, gen, dtype, device):
+    robot = craft4.to(device, dtype)
+    pose = on(random_poses(gen, 16), device, dtype)
+    t = on(1 + 85 * torch.rand(16, 4, generator=gen, dtype=D), device, dtype)
+    le = robot.cable_lengths(pose)
+    la = robot.unstrained_lengths(pose, t)
     ea = 45e9 * math.pi * 0.7e-3**2 / 4
-    torch.testing.assert_close(le - la, t * la / ea, atol=1e-12, rtol=0)  # eq. 2: dl = t l_a / EA
+    check(le - la, (t * la / ea).cpu(), dtype, device)  # eq. 2: dl = t l_a / EA
 
 
-def test_eq23_reduces_to_eq3_when_h_is_zero_and_matches_formula(gen):
+@dtypes
+@devices
+def test_eq23_reduces_to_eq3_when_h_is_zero_and_matches_formula(gen, dtype, device):
     a = [[2, -2, 3], [2, 2, 3], [-2, 2, 3], [-2, -2, 3]]
     b = [[0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0], [-0.1, -0.1, 0]]
     h = torch.tensor([0.5, 1.0, 1.5, 2.0], dtype=D)
     r0 = CableRobot(a, b, 5.0, ElasticCable(45e9, 0.7e-3))
     r0h = CableRobot(a, b, 5.0, ElasticCable(45e9, 0.7e-3, drum_length=0.0))
     rh = CableRobot(a, b, 5.0, ElasticCable(45e9, 0.7e-3, drum_length=h))
-    pose = random_poses(gen, 8, spread=0.5)
-    t = 1 + 85 * torch.rand(8, 4, generator=gen, dtype=D)
-    le = r0.cable_lengths(pose)
+    pose64 = random_poses(gen, 8, spread=0.5)
+    t64 = 1 + 85 * torch.rand(8, 4, generator=gen, dtype=D)
+    le = r0.cable_lengths(pose64)
     ea = 45e9 * math.pi * 0.7e-3**2 / 4
-    torch.testing.assert_close(
-        r0h.unstrained_lengths(pose, t), le / (1 + t / ea), atol=1e-15, rtol=0
-    )
-    torch.testing.assert_close(
-        r0.unstrained_lengths(pose, t), le / (1 + t / ea), atol=1e-15, rtol=0
-    )
-    expected = (le - t * h / ea) / (1 + t / ea)
-    torch.testing.assert_close(rh.unstrained_lengths(pose, t), expected, atol=1e-15, rtol=0)
+    pose, t = on(pose64, device, dtype), on(t64, device, dtype)
+    for robot in (r0h, r0):
+        check(
+            robot.to(device, dtype).unstrained_lengths(pose, t), le / (1 + t64 / ea), dtype, device
+        )
+    expected = (le - t64 * h / ea) / (1 + t64 / ea)
+    check(rh.to(device, dtype).unstrained_lengths(pose, t), expected, dtype, device)
 
 
-def test_rigid_cable_and_per_cable_values(gen):
+@dtypes
+@devices
+def test_rigid_cable_and_per_cable_values(gen, dtype, device):
     a = [[2, -2, 3], [2, 2, 3], [-2, 2, 3], [-2, -2, 3]]
     b = [[0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0], [-0.1, -0.1, 0]]
-    rigid = CableRobot(a, b, 5.0, RigidCable())
-    pose = random_poses(gen, 4)
-    t = 10 + torch.rand(4, 4, generator=gen, dtype=D)
+    rigid = CableRobot(a, b, 5.0, RigidCable()).to(device, dtype)
+    pose = on(random_poses(gen, 4), device, dtype)
+    t = on(10 + torch.rand(4, 4, generator=gen, dtype=D), device, dtype)
     torch.testing.assert_close(
         rigid.unstrained_lengths(pose, t), rigid.cable_lengths(pose), atol=0, rtol=0
     )
-    per = CableRobot(a, b, 5.0, ElasticCable([45e9, 90e9, 45e9, 90e9], 0.7e-3))
+    per = CableRobot(a, b, 5.0, ElasticCable([45e9, 90e9, 45e9, 90e9], 0.7e-3)).to(device, dtype)
     ea = torch.tensor([45e9, 90e9, 45e9, 90e9], dtype=D) * math.pi * 0.7e-3**2 / 4
-    torch.testing.assert_close(
-        per.unstrained_lengths(pose, t), per.cable_lengths(pose) / (1 + t / ea), atol=1e-15, rtol=0
-    )
+    expected = per.cable_lengths(pose).cpu().to(D) / (1 + t.cpu().to(D) / ea)
+    check(per.unstrained_lengths(pose, t), expected, dtype, device)
 
 
 # ---------------------------------------------------------------- objective and derivatives
-def test_residual_norm_is_eq10_term_by_term(craft4, gen):
-    pose = random_poses(gen, 5)
-    t = 5 + 30 * torch.rand(5, 4, generator=gen, dtype=D)
-    lhat = craft4.unstrained_lengths(random_poses(gen, 5), t)
-    wrench = torch.randn(5, 6, generator=gen, dtype=D) * 10
+@dtypes
+@devices
+def test_residual_norm_is_eq10_term_by_term(craft4, gen, dtype, device):
+    robot = craft4.to(device, dtype)
+    pose64 = random_poses(gen, 5)
+    t64 = 5 + 30 * torch.rand(5, 4, generator=gen, dtype=D)
+    lhat64 = craft4.unstrained_lengths(random_poses(gen, 5), t64)
+    wrench64 = torch.randn(5, 6, generator=gen, dtype=D) * 10
+    pose, t, lhat, wrench = (on(x, device, dtype) for x in (pose64, t64, lhat64, wrench64))
     mu, r, mg = 50.0, craft4.characteristic_length, 7.515 * 9.81
-    xi = craft4.unstrained_lengths(pose, t)
-    w = craft4.wrench_matrix(pose)
-    we = torch.cat([wrench[:, :3], wrench[:, 3:] / r], -1)
-    term1 = ((lhat - xi) ** 2).sum(-1) / r**2
-    term2 = mu * (torch.linalg.vector_norm((w @ t[..., None])[..., 0] - we, dim=-1) / mg) ** 2
-    rho = craft4.residuals(pose, t, lhat, wrench, mu=mu)
-    torch.testing.assert_close((rho[:, :4] ** 2).sum(-1), term1, atol=1e-14, rtol=1e-12)
-    torch.testing.assert_close((rho[:, 4:] ** 2).sum(-1), term2, atol=1e-14, rtol=1e-12)
-    torch.testing.assert_close(
-        craft4.loss(pose, t, lhat, wrench, mu=mu), term1 + term2, atol=1e-14, rtol=1e-12
-    )
+    xi = craft4.unstrained_lengths(pose64, t64)
+    w = craft4.wrench_matrix(pose64)
+    we = torch.cat([wrench64[:, :3], wrench64[:, 3:] / r], -1)
+    term1 = ((lhat64 - xi) ** 2).sum(-1) / r**2
+    term2 = mu * (torch.linalg.vector_norm((w @ t64[..., None])[..., 0] - we, dim=-1) / mg) ** 2
+    rho = robot.residuals(pose, t, lhat, wrench, mu=mu)
+    check((rho[:, :4] ** 2).sum(-1), term1, dtype, device)
+    check((rho[:, 4:] ** 2).sum(-1), term2, dtype, device)
+    check(robot.loss(pose, t, lhat, wrench, mu=mu), term1 + term2, dtype, device)
     # wrench=None is gravity
     torch.testing.assert_close(
-        craft4.loss(pose, t, lhat),
-        craft4.loss(pose, t, lhat, craft4.gravity_wrench(pose)),
+        robot.loss(pose, t, lhat),
+        robot.loss(pose, t, lhat, robot.gravity_wrench(pose)),
         atol=0,
         rtol=0,
     )
 
 
-def test_gravity_wrench_with_offset_com():
+@dtypes
+@devices
+def test_gravity_wrench_with_offset_com(dtype, device):
     robot = CableRobot(
         [[2, -2, 3], [2, 2, 3], [-2, 2, 3], [-2, -2, 3]],
         [[0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0], [-0.1, -0.1, 0]],
         2.0,
         RigidCable(),
         com=[0.0, 0.0, -0.1],
-    )
-    pose = torch.tensor([0, 0, 1.0, 0.2, 0, 0], dtype=D)
-    w = robot.gravity_wrench(pose)
+    ).to(device, dtype)
+    w = robot.gravity_wrench(on([0, 0, 1.0, 0.2, 0, 0], device, dtype))
     rc = _rx(0.2) @ torch.tensor([0, 0, -0.1], dtype=D)
     f = torch.tensor([0, 0, -2 * 9.81], dtype=D)
-    torch.testing.assert_close(w, torch.cat([f, torch.linalg.cross(rc, f)]), atol=1e-15, rtol=0)
+    check(w, torch.cat([f, torch.linalg.cross(rc, f)]), dtype, device)
 
 
 def _robots_for_jacobian():
@@ -228,13 +267,18 @@ def _robots_for_jacobian():
 @pytest.mark.parametrize("batch", [1, 32])
 @pytest.mark.parametrize("name", ["elastic_h_com", "rigid"])
 @pytest.mark.parametrize("with_wrench", [False, True])
-def test_analytic_jacobian_matches_jacrev(batch, name, with_wrench, gen):
+@dtypes
+@devices
+def test_analytic_jacobian_matches_jacrev(batch, name, with_wrench, gen, dtype, device):
     robot = _robots_for_jacobian()[name]
     m = robot.num_cables
-    pose = random_poses(gen, batch)
-    t = 5 + 30 * torch.rand(batch, m, generator=gen, dtype=D)
-    lhat = robot.unstrained_lengths(random_poses(gen, batch), t) + 0.01
-    wrench = 10 * torch.randn(batch, 6, generator=gen, dtype=D) if with_wrench else None
+    pose64 = random_poses(gen, batch)
+    t64 = 5 + 30 * torch.rand(batch, m, generator=gen, dtype=D)
+    lhat64 = robot.unstrained_lengths(random_poses(gen, batch), t64) + 0.01
+    wrench64 = 10 * torch.randn(batch, 6, generator=gen, dtype=D) if with_wrench else None
+    robot = robot.to(device, dtype)
+    pose, t, lhat = (on(x, device, dtype) for x in (pose64, t64, lhat64))
+    wrench = on(wrench64, device, dtype) if with_wrench else None
 
     def rho(y, lh, w):
         return robot.residuals(y[:6], y[6:], lh, w)
@@ -246,7 +290,8 @@ def test_analytic_jacobian_matches_jacrev(batch, name, with_wrench, gen):
         ref = torch.func.vmap(torch.func.jacrev(lambda yy, lh: rho(yy, lh, None)))(y, lhat)
     res, jac = robot.residuals_and_jacobian(pose, t, lhat, wrench)
     assert jac.shape == (batch, m + 6, m + 6)
-    torch.testing.assert_close(jac, ref, atol=1e-10, rtol=0)
+    assert jac.dtype == dtype and jac.device.type == torch.device(device).type
+    torch.testing.assert_close(jac, ref, **close(dtype))
     torch.testing.assert_close(res, robot.residuals(pose, t, lhat, wrench), atol=0, rtol=0)
     torch.testing.assert_close(robot.jacobian(pose, t, lhat, wrench), jac, atol=0, rtol=0)
 
@@ -259,21 +304,27 @@ def test_gradcheck_loss(craft4, gen):
     assert torch.autograd.gradcheck(lambda s: craft4.wrench_matrix(s), (pose,))
 
 
-def test_batch_shapes_broadcast(craft4, gen):
-    pose = random_poses(gen, 6).reshape(2, 3, 6)
-    t = torch.full((4,), 20.0, dtype=D)
-    lhat = torch.full((4,), 3.0, dtype=D)
-    assert craft4.rotation(pose).shape == (2, 3, 3, 3)
-    assert craft4.cable_lengths(pose).shape == (2, 3, 4)
-    assert craft4.wrench_matrix(pose).shape == (2, 3, 6, 4)
-    assert craft4.gravity_wrench(pose).shape == (2, 3, 6)
-    assert craft4.residuals(pose, t, lhat).shape == (2, 3, 10)
-    assert craft4.jacobian(pose, t, lhat).shape == (2, 3, 10, 10)
-    assert craft4.loss(pose, t, lhat).shape == (2, 3)
+@dtypes
+@devices
+def test_batch_shapes_broadcast(craft4, gen, dtype, device):
+    robot = craft4.to(device, dtype)
+    pose = on(random_poses(gen, 6).reshape(2, 3, 6), device, dtype)
+    t = torch.full((4,), 20.0, dtype=dtype, device=device)
+    lhat = torch.full((4,), 3.0, dtype=dtype, device=device)
+    assert robot.rotation(pose).shape == (2, 3, 3, 3)
+    assert robot.cable_lengths(pose).shape == (2, 3, 4)
+    assert robot.wrench_matrix(pose).shape == (2, 3, 6, 4)
+    assert robot.gravity_wrench(pose).shape == (2, 3, 6)
+    assert robot.residuals(pose, t, lhat).shape == (2, 3, 10)
+    assert robot.jacobian(pose, t, lhat).shape == (2, 3, 10, 10)
+    assert robot.loss(pose, t, lhat).shape == (2, 3)
+    assert robot.residuals(pose, t, lhat).dtype == dtype
     # batched equals one-by-one
     flat = pose.reshape(6, 6)
-    one = torch.stack([craft4.residuals(p, t, lhat) for p in flat])
-    torch.testing.assert_close(craft4.residuals(flat, t, lhat), one, atol=1e-15, rtol=0)
+    one = torch.stack([robot.residuals(p, t, lhat) for p in flat])
+    torch.testing.assert_close(robot.residuals(flat, t, lhat), one, **close(dtype))
+    one_jac = torch.stack([robot.jacobian(p, t, lhat) for p in flat])
+    torch.testing.assert_close(robot.jacobian(flat, t, lhat), one_jac, **close(dtype))
 
 
 def test_accepts_lists_numpy_tensors(craft4):
@@ -432,5 +483,5 @@ def test_wrap_angle():
     a = torch.tensor([0.0, math.pi / 2, 3 * math.pi / 2, -3 * math.pi, 7.0], dtype=D)
     w = wrap_angle(a)
     assert bool(((w >= -math.pi) & (w < math.pi)).all())
-    torch.testing.assert_close(torch.cos(w), torch.cos(a), atol=1e-15, rtol=0)
-    torch.testing.assert_close(torch.sin(w), torch.sin(a), atol=1e-15, rtol=0)
+    torch.testing.assert_close(torch.cos(w), torch.cos(a), **close(D))
+    torch.testing.assert_close(torch.sin(w), torch.sin(a), **close(D))

@@ -8,7 +8,8 @@ from conftest import ROOT, load_robot
 from nbclient import NotebookClient
 
 from cdpr_fk.analysis import latest_run
-from cdpr_fk.experiment import run_tracking, spiral_ground_truth
+from cdpr_fk.data import spiral_ground_truth
+from cdpr_fk.experiment import run_tracking
 from cdpr_fk.solvers import LevenbergMarquardt
 
 NOTEBOOK = ROOT / "notebooks" / "analysis.ipynb"
@@ -25,6 +26,7 @@ def test_latest_run_finds_the_newest_run_dir(tmp_path):
         latest_run(tmp_path)
 
 
+@pytest.mark.slow
 def test_notebook_runs_on_a_tiny_run(tmp_path, monkeypatch):
     robot = load_robot("craft4")
     gt = spiral_ground_truth(robot, num_waypoints=4)

@@ -4,7 +4,11 @@ For a random 3–8-cable suspended robot, a random pose and positive tensions, t
 ``xi(s, t)`` and the wrench ``W(s) t`` (the paper's fixed-tension ground truth, §6; for m >= 6
 also gravity alone with the least-squares tensions) are given to the LM started ≤ 5 cm / 5° away
 from the truth. It must recover the pose to 1e-8 m (and 1e-8 rad), or say ``converged=False``;
-it must never report ``converged=True`` with a loss above its tolerance.
+it must never report ``converged=True`` with a loss above its tolerance. (Gravity alone: when
+the truth is an unstable equilibrium, converging to a stable one of the same lengths is right.)
+
+Hypothesis mixes literal constants of the loaded local modules (cdpr_fk's sources) into its
+examples, so editing the package changes which examples run, ``derandomize`` or not.
 """
 
 from __future__ import annotations
@@ -15,9 +19,15 @@ import torch
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from cdpr_fk import CableRobot, ElasticCable, LevenbergMarquardt, RigidCable
-from cdpr_fk.analysis.metrics import orientation_error
-from cdpr_fk.data.igsp import inverse_geometrico_static
+from cdpr_fk import (
+    CableRobot,
+    ElasticCable,
+    LevenbergMarquardt,
+    RigidCable,
+    flag_result,
+    physical_flags,
+)
+from cdpr_fk.model import inverse_geometrico_static, orientation_error
 
 D = torch.float64
 SETTINGS = settings(
@@ -107,11 +117,19 @@ def check(lm: LevenbergMarquardt, robot, pose, tensions, wrench, start):
     if bool(res.converged):
         assert float(res.loss) <= lm.stopping.unreachable_loss, float(res.loss)
         dp = float(torch.linalg.vector_norm(res.pose[:3] - pose[:3]))
-        da = float(orientation_error(robot, res.pose, pose))
+        da = float(orientation_error(res.pose[3:], pose[3:]))
+        if wrench is None and not (dp <= POSITION_TOL and da <= ANGLE_TOL):
+            # Gravity alone: the IGSP truth may be an unstable equilibrium (near a fold, where
+            # it meets a stable one). The same lengths then have the stable one nearby, and
+            # the LM converging there is right, not a wrong answer: allowed only in that case.
+            truth = physical_flags(robot, pose, tensions, lengths)
+            found = flag_result(robot, res, lengths)
+            assert not bool(truth.stable) and bool(found.stable), (dp, da, res.status_names)
+            return res
         assert dp <= POSITION_TOL and da <= ANGLE_TOL, (dp, da, res.status_names)
     else:
         # not converged is allowed, but then it must not claim a stable equilibrium
-        assert not bool(res.stable)
+        assert not bool(flag_result(robot, res, lengths, wrench).stable)
     return res
 
 

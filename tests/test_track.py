@@ -12,21 +12,14 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from conftest import CONF, ROOT
-from hydra import compose, initialize_config_dir
+from conftest import CONF, ROOT, compose_config
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from cdpr_fk.analysis import PAPER_FIGURES, format_summary, load_run, summary_table
 from cdpr_fk.analysis.report import cable_table, waypoint_table
-from cdpr_fk.data import frame_centre
-from cdpr_fk.experiment import (
-    TrackingInput,
-    as_tracking_input,
-    line_ground_truth,
-    spiral_ground_truth,
-)
-from cdpr_fk.solvers.result import FKResult, PathResult, Status
+from cdpr_fk.core import FKResult, PathResult, Status
+from cdpr_fk.data import PathData, frame_centre, line_ground_truth, spiral_ground_truth
 
 SCRIPT = ROOT / "scripts" / "track.py"
 # A run small enough for the test suite: 5 waypoints, a small network, low caps.
@@ -46,11 +39,6 @@ TRUTH_METRICS = [
     "tension_error_max_n",
     "wrench_residual",
 ]
-
-
-def _compose(*overrides: str, hydra_cfg: bool = False):
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose("track", overrides=list(overrides), return_hydra_config=hydra_cfg)
 
 
 def _track_module():
@@ -79,21 +67,24 @@ def _group(name: str) -> list[str]:
 
 @pytest.mark.parametrize("experiment", _group("experiment"))
 def test_every_experiment_config_composes_and_instantiates(experiment):
-    cfg = _compose(f"experiment={experiment}")
+    cfg = compose_config(f"experiment={experiment}")
     robot = instantiate(cfg.robot)
     gt = instantiate(cfg.path, robot=robot)
-    for solver in cfg.solvers:
-        instantiate(cfg[solver], robot=robot)
+    assert list(cfg.solvers) == ["lm", "ufknn"]
+    for name, solver_cfg in cfg.solvers.items():
+        solver = instantiate(solver_cfg, robot=robot)
+        assert solver.name == name
     if experiment == "paper":
+        # Table 1: the experiment picks the robot (r = 0.396 m), the defaults hold the rest
         assert robot.name == "craft4_paper" and robot.characteristic_length == 0.396
         assert (cfg.mu, cfg.ufknn.hidden, cfg.ufknn.threshold) == (50.0, 160, 0.0015)
         assert (cfg.lm.max_iters, cfg.lm.tol, cfg.ufknn.optimizer.lr) == (200000, 1e-10, 1e-4)
-        assert len(gt) == 50 and gt.mode == "fixed_tension"
+        assert len(gt) == 50 and gt.source == "fixed_tension"
 
 
 @pytest.mark.parametrize("search", _group("hparams_search"))
 def test_every_hparams_search_config_composes(search):
-    cfg = _compose(f"hparams_search={search}", hydra_cfg=True)
+    cfg = compose_config(f"hparams_search={search}", hydra_cfg=True)
     assert cfg.hydra.sweeper._target_.endswith("OptunaSweeper")
     assert cfg.hydra.sweeper.direction == "minimize"
     for key in cfg.hydra.sweeper.params:  # every searched key exists in the config
@@ -102,14 +93,14 @@ def test_every_hparams_search_config_composes(search):
 
 @pytest.mark.parametrize("launcher", _group("hydra/launcher"))
 def test_every_launcher_config_composes(launcher):
-    cfg = _compose(f"hydra/launcher={launcher}", hydra_cfg=True)
+    cfg = compose_config(f"hydra/launcher={launcher}", hydra_cfg=True)
     assert "_target_" in cfg.hydra.launcher
 
 
 @pytest.mark.parametrize("path", _group("path"))
 @pytest.mark.parametrize("robot", ["craft4", "craft8_measured"])
 def test_every_path_config_instantiates_for_every_cable_count(path, robot):
-    cfg = _compose(f"robot={robot}", f"path={path}", "path.num_waypoints=4")
+    cfg = compose_config(f"robot={robot}", f"path={path}", "path.num_waypoints=4")
     r = instantiate(cfg.robot)
     gt = instantiate(cfg.path, robot=r)
     assert gt.lengths.shape == (4, r.num_cables) and gt.tensions.shape == (4, r.num_cables)
@@ -119,7 +110,7 @@ def test_every_path_config_instantiates_for_every_cable_count(path, robot):
 
 
 def test_dataset_config_composes():
-    cfg = _compose("dataset=hardware", "dataset.path=rec.csv")
+    cfg = compose_config("dataset=hardware", "dataset.path=rec.csv")
     assert cfg.dataset._target_ == "cdpr_fk.data.load_recording" and cfg.dataset.path == "rec.csv"
 
 
@@ -149,14 +140,14 @@ def test_line_is_relative_to_the_frame_centre(craft8):
 
 
 def test_path_bad_input_names_the_culprit(craft4):
-    with pytest.raises(ValueError, match="path.mode"):
+    with pytest.raises(ValueError, match="^mode must be one of"):
         spiral_ground_truth(craft4, num_waypoints=3, mode="magic")
-    with pytest.raises(ValueError, match="path.centre"):
+    with pytest.raises(ValueError, match=r"^centre must be None or \(x, y\)"):
         spiral_ground_truth(craft4, num_waypoints=3, centre="middle")
     with pytest.raises(ValueError, match="4 values"):
         spiral_ground_truth(craft4, num_waypoints=3, tensions=[10.0, 10.0])
-    with pytest.raises(ValueError, match="TrackingInput.poses"):
-        TrackingInput(lengths=torch.ones(3, 4), poses=torch.zeros(2, 6))
+    with pytest.raises(ValueError, match=r"PathData\.poses"):
+        PathData(lengths=torch.ones(3, 4), poses=torch.zeros(2, 6))
 
 
 # ---------------------------------------------------------------------------- report numerics
@@ -176,8 +167,7 @@ def _path_result(gt, dpos, dtension):
 
 
 def test_summary_matches_hand_computed_errors(craft4):
-    gt = spiral_ground_truth(craft4, num_waypoints=4)
-    data = as_tracking_input(gt)
+    data = gt = spiral_ground_truth(craft4, num_waypoints=4)
     path = _path_result(gt, 2e-3, torch.tensor([0.1, -0.2, 0.3, -0.4], dtype=torch.float64))
     w = waypoint_table(craft4, data, "a", path)
     c = cable_table(craft4, data, "a", path)
@@ -199,8 +189,7 @@ def test_summary_matches_hand_computed_errors(craft4):
 
 
 def test_table_puts_the_paper_beside_ours(craft4):
-    gt = spiral_ground_truth(craft4, num_waypoints=4)
-    data = as_tracking_input(gt)
+    data = gt = spiral_ground_truth(craft4, num_waypoints=4)
     z = torch.zeros(4, dtype=torch.float64)
     tables = [
         (waypoint_table(craft4, data, name, _path_result(gt, 1e-3, z)), name)
@@ -223,7 +212,7 @@ def test_table_puts_the_paper_beside_ours(craft4):
 
 def test_no_ground_truth_gives_nan_truth_measures(craft4):
     gt = spiral_ground_truth(craft4, num_waypoints=3)
-    data = TrackingInput(lengths=gt.lengths, wrenches=gt.wrenches)
+    data = PathData(lengths=gt.lengths, wrenches=gt.wrenches)
     path = _path_result(gt, 0.0, torch.zeros(4, dtype=torch.float64))
     w = waypoint_table(craft4, data, "lm", path)
     assert "x_true" not in w and "position_error_m" not in w and "length_error_max_m" in w
@@ -236,7 +225,7 @@ def test_no_ground_truth_gives_nan_truth_measures(craft4):
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("track")
-    cfg = _compose(*TINY)
+    cfg = compose_config(*TINY)
     metric = _track_module().run(cfg, out)
     return out, metric
 
@@ -284,9 +273,10 @@ def test_tiny_run_writes_every_file_and_column(tiny_run):
 
 @pytest.mark.parametrize("mode", ["fixed_tension", "gravity"])
 def test_eight_cables_run(tmp_path, mode):
-    cfg = _compose(
+    cfg = compose_config(
         "robot=craft8_measured", f"path.mode={mode}", "path.num_waypoints=4", "solvers=[lm]"
     )
+    assert list(cfg.solvers) == ["lm"]
     cfg.figures = False
     cfg.tensorboard = False
     metric = _track_module().run(cfg, tmp_path)
@@ -310,6 +300,7 @@ def _script(*args, cwd):
     )
 
 
+@pytest.mark.slow
 def test_bad_input_exits_nonzero_with_one_line(tmp_path):
     proc = _script(
         "path.num_waypoints=1", "solvers=[lm]", f"hydra.run.dir={tmp_path}", cwd=tmp_path
@@ -322,6 +313,7 @@ def test_bad_input_exits_nonzero_with_one_line(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_two_job_multirun(tmp_path):
     proc = _script(
         "-m",
@@ -342,6 +334,7 @@ def test_two_job_multirun(tmp_path):
         assert f"ufknn.hidden={hidden}" in overrides
 
 
+@pytest.mark.slow
 def test_optuna_sweep_minimises_the_returned_metric(tmp_path):
     proc = _script(
         "hparams_search=ufknn_optuna",
@@ -368,7 +361,7 @@ def test_a_recording_without_ground_truth_is_tracked(tmp_path, craft4):
     from cdpr_fk.experiment import run_tracking
 
     gt = spiral_ground_truth(craft4, num_waypoints=3)
-    data = TrackingInput(lengths=gt.lengths, wrenches=gt.wrenches, init_pose=gt.poses[0])
+    data = PathData(lengths=gt.lengths, wrenches=gt.wrenches, init_pose=gt.poses[0])
     run = run_tracking(craft4, data, {"lm": LevenbergMarquardt(craft4)}, tmp_path, figures=True)
     w = pd.read_csv(tmp_path / "waypoints.csv")
     assert "x_true" not in w and "position_error_m" not in w
@@ -380,25 +373,31 @@ def test_a_recording_without_ground_truth_is_tracked(tmp_path, craft4):
 
 
 def test_paper_is_the_default_experiment_and_yields_to_the_command_line():
-    cfg = _compose()
+    cfg = compose_config()
     assert cfg.robot.name == "craft4_paper" and cfg.robot.characteristic_length == 0.396
-    other = _compose("robot=craft8_measured")
+    other = compose_config("robot=craft8_measured")
     assert other.robot.name == "craft8_measured" and other.robot.characteristic_length is None
-    adam = _compose("ufknn/optimizer=adam")
+    adam = compose_config("ufknn/optimizer=adam")
     assert adam.ufknn.optimizer._target_ == "torch.optim.Adam" and adam.ufknn.optimizer.lr == 1e-3
-    plain = _compose("~experiment", "robot=craft4")
+    plain = compose_config("~experiment", "robot=craft4")
     assert plain.robot.characteristic_length is None
+    # experiment=paper only picks the robot: the Table 1 values are the defaults' own
+    assert (plain.mu, plain.ufknn.hidden, plain.ufknn.threshold) == (50.0, 160, 0.0015)
+    assert (plain.lm.max_iters, plain.lm.tol, plain.ufknn.optimizer.lr) == (200000, 1e-10, 1e-4)
+    assert plain.path.num_waypoints == 50 and plain.path.mode == "fixed_tension"
+    without = OmegaConf.to_container(compose_config("~experiment", "robot=craft4_paper"))
+    assert OmegaConf.to_container(cfg) == without
 
 
 def test_a_simulated_hardware_recording_through_track_py(tmp_path):
     """dataset=hardware end to end: markers -> pose, Fig. 11 figures, the §7 summary measures."""
     from cdpr_fk.data.simulate import simulate_recording
 
-    robot = instantiate(_compose("robot=craft4_measured").robot)
+    robot = instantiate(compose_config("robot=craft4_measured").robot)
     rec = tmp_path / "rec.csv"
     simulate_recording(robot, rec, num_poses=4, seed=3)  # default noise: laser tracker, load cells
     out = tmp_path / "run"
-    cfg = _compose(
+    cfg = compose_config(
         "robot=craft4_measured", "dataset=hardware", f"dataset.path={rec}", "solvers=[lm]"
     )
     _track_module().run(cfg, out)
@@ -427,6 +426,7 @@ def test_a_simulated_hardware_recording_through_track_py(tmp_path):
     assert {"axis_errors", "length_errors", "pose_errors"} <= set(figures)
 
 
+@pytest.mark.slow
 def test_a_users_own_robot_from_config_dir(tmp_path):
     """README: `python scripts/track.py --config-dir DIR robot=NAME` with DIR/robot/NAME.yaml."""
     robot_dir = tmp_path / "my_lab" / "robot"

@@ -9,10 +9,11 @@ import pytest
 import torch
 
 import cdpr_fk
+from cdpr_fk import FKObjective, UFKNNTracker, flag_result
 from cdpr_fk.analysis.metrics import waypoint_metrics
+from cdpr_fk.core import Status
 from cdpr_fk.data import fixed_tension_ground_truth, spiral
-from cdpr_fk.solvers.result import Status
-from cdpr_fk.ufknn import UFKNN, GaussNewton, UFKNNModule, UFKNNTracker
+from cdpr_fk.solvers import UFKNN, GaussNewton, UFKNNModule
 
 SGD = functools.partial(torch.optim.SGD, lr=1e-4)
 
@@ -31,7 +32,7 @@ def path(paper_robot):
 def _module(robot, path, optimizer=SGD, normalize=True, seed=0):
     net = UFKNN(robot, 160, normalize=normalize, seed=seed)
     net.set_reference(path.poses[0], path.tensions[0])
-    mod = UFKNNModule(robot, net, optimizer)
+    mod = UFKNNModule(FKObjective(robot, 50.0), net, optimizer)
     opt = mod.configure_optimizers()
     x = net.inputs(path.lengths, path.wrenches)
     mod.fit_output(x[0], path.poses[0], path.tensions[0])
@@ -164,7 +165,9 @@ def test_gauss_newton_takes_only_the_output_layer(paper_robot, path):
 
 # ---------------------------------------------------------------------------- tracking targets
 def test_gauss_newton_tight_threshold_exact_on_every_waypoint(paper_robot, path):
-    tracker = cdpr_fk.UFKNNTracker(paper_robot, GaussNewton, threshold=1e-12, max_steps=50)
+    tracker = cdpr_fk.UFKNNTracker(
+        paper_robot, optimizer=GaussNewton, threshold=1e-12, max_steps=50
+    )
     res = tracker.track(path.lengths, path.wrenches, path.poses[0], path.tensions[0])
     r = res.result
     assert res.solver == "ufknn" and r.pose.shape == (50, 6) and r.tensions.shape == (50, 4)
@@ -172,11 +175,14 @@ def test_gauss_newton_tight_threshold_exact_on_every_waypoint(paper_robot, path)
     assert float(r.loss.max()) <= 1e-12
     pos = torch.linalg.vector_norm(r.pose[:, :3] - path.poses[:, :3], dim=-1)
     assert float(pos.max()) <= 1e-6
+    # the tracker's results are raw; the physical flags are a post-step
+    assert r.slack is None and r.stable is None and r.over_tension is None
+    r = flag_result(paper_robot, r, path.lengths, path.wrenches)
     assert r.slack is not None and r.stable is not None and r.over_tension is not None
 
 
 def test_gauss_newton_paper_threshold_meets_paper_accuracy(paper_robot, path):
-    tracker = UFKNNTracker(paper_robot, GaussNewton, threshold=0.0015)
+    tracker = UFKNNTracker(paper_robot, optimizer=GaussNewton, threshold=0.0015)
     res = tracker.track(path.lengths, path.wrenches, path.poses[0], path.tensions[0])
     r = res.result
     met = waypoint_metrics(
@@ -195,7 +201,7 @@ def test_sgd_paper_settings_on_a_shortened_spiral(paper_robot, path):
     are not reached at this threshold with plain SGD (see the benchmark).
     """
     short = path[:6]
-    tracker = UFKNNTracker(paper_robot, SGD, threshold=0.0015, max_steps=2000)
+    tracker = UFKNNTracker(paper_robot, optimizer=SGD, threshold=0.0015, max_steps=2000)
     res = tracker.track(short.lengths, short.wrenches, short.poses[0], short.tensions[0])
     r = res.result
     assert bool(r.converged.all())
@@ -226,12 +232,14 @@ def test_tracker_rejects_bad_input(paper_robot, path):
 
 
 def test_tracker_without_init_or_wrench_uses_gravity(paper_robot):
-    from cdpr_fk.data import least_squares_tensions
+    from cdpr_fk.model import least_squares_tensions
 
     poses = spiral(5, radius=0.1, z_start=1.0, z_end=1.1)
     t = least_squares_tensions(paper_robot, poses)
     lengths = paper_robot.unstrained_lengths(poses, t)
-    tracker = UFKNNTracker(paper_robot, GaussNewton, threshold=1e-14, warmup_max_steps=200)
+    tracker = UFKNNTracker(
+        paper_robot, optimizer=GaussNewton, threshold=1e-14, warmup_max_steps=200
+    )
     r = tracker.track(lengths).result
     assert bool(r.converged.all())
     met = waypoint_metrics(paper_robot, r.pose, r.tensions, lengths, None)

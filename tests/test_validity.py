@@ -11,47 +11,34 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import pytest
 import torch
+from conftest import CONF, TOL, close
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from cdpr_fk import CableRobot, ElasticCable, RigidCable
 from cdpr_fk.analysis.validity import flag_result, physical_flags, stiffness_matrix
-from cdpr_fk.data.paths import least_squares_tensions
-from cdpr_fk.model.rotation import rotation_matrix
-from cdpr_fk.solvers.result import FKResult, Status
+from cdpr_fk.core import FKResult, Status
+from cdpr_fk.model import least_squares_tensions, rotation_matrix
 
 D = torch.float64
-CONF = Path(__file__).resolve().parents[1] / "conf" / "robot"
 LEVEL = torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], dtype=D)  # craft4: frame centre, level
 CRAFT8_HOME = torch.tensor([1.783945, 2.229656, 0.868886, -0.025, -0.05, 0.032], dtype=D)
 
 
 def robot_from_yaml(name: str, **changes) -> CableRobot:
     """The robot of ``conf/robot/<name>.yaml``, with constructor arguments replaced."""
-    cfg = OmegaConf.load(CONF / f"{name}.yaml")
-    robot = instantiate(cfg)
-    kwargs = dict(
-        exit_points=robot.exit_points,
-        anchor_points=robot.anchor_points,
-        mass=robot.mass,
-        cable=robot._cable_spec,
-        com=robot.com,
-        tension_bounds=robot.tension_bounds,
-        gravity=robot.gravity,
-    )
-    kwargs.update(changes)
-    return CableRobot(**kwargs)
+    robot = instantiate(OmegaConf.load(CONF / "robot" / f"{name}.yaml"))
+    return robot.replace(**changes)
 
 
 def equilibrium(robot: CableRobot, pose: torch.Tensor):
     """Tensions and lengths making ``pose`` an exact gravity equilibrium (checked)."""
     t = least_squares_tensions(robot, pose)
     lengths = robot.unstrained_lengths(pose, t)
-    assert float(robot.residuals(pose, t, lengths).abs().max()) < 1e-12
+    assert float(robot.residuals(pose, t, lengths).abs().max()) < TOL[D]["atol"]
     return t, lengths
 
 
@@ -132,7 +119,7 @@ def test_constant_wrench_stiffness_matches_the_generalized_force_jacobian():
     t = torch.tensor([30.0, 25.0, 35.0, 28.0], dtype=D)  # fixed-tension ground truth (§6)
     wrench = robot.dehomogenize(robot.wrench_matrix(pose) @ t)
     lengths = robot.unstrained_lengths(pose, t)
-    assert float(robot.residuals(pose, t, lengths, wrench).abs().max()) < 1e-12
+    assert float(robot.residuals(pose, t, lengths, wrench).abs().max()) < TOL[D]["atol"]
     _, k, _ = stiffness_matrix(robot, pose, t, lengths, wrench)
     oracle = generalized_stiffness(robot, pose, t, wrench)
     top = float(oracle.abs().max())
@@ -173,7 +160,7 @@ def test_rigid_reduced_hessian_by_hand_null_space():
     z = torch.linalg.svd(grads, full_matrices=True).Vh[4:].T  # 2 free motions
     expected = torch.linalg.eigvalsh(z.T @ hess @ z)[0]
     flags = physical_flags(robot, pose, t, lengths)
-    torch.testing.assert_close(flags.min_eigenvalue, expected, atol=1e-9, rtol=1e-10)
+    torch.testing.assert_close(flags.min_eigenvalue, expected, **close(D))
     assert bool(flags.stable)
 
 
