@@ -1,6 +1,6 @@
 # scripts/benchmark.py: speed and accuracy of the solvers beside scipy, in one process.
-# Writes benchmark.csv and benchmark.md to the run dir and prints the table. The defaults
-# finish in about 2-3 minutes on a quiet 2-core machine (compiling lm_compiled: 30-60 s of it). Examples:
+# Writes benchmark.csv and benchmark.md to the run dir and prints the table. The defaults take
+# minutes (a one-time compilation of lm_compiled among them). Examples:
 #   python scripts/benchmark.py
 #   python scripts/benchmark.py parts=[latency,batched] batched.batch_sizes=[1,100,10000]
 #   python scripts/benchmark.py torch_threads=1
@@ -16,6 +16,7 @@ defaults:
   - lm: default
   - ufknn: default
   - experiment: paper       # Table 1 (robot=craft4_paper: r = 0.396 m; SGD, lr 1e-4), as make track
+  - hydra: default          # run directories (outputs/benchmark/<date_time>)
 
 seed: 1234                  # UFKNN initialisation and the random problems of parts 2 and 5
 mu: 50.0                    # eq. 10 weight, both solvers and scipy
@@ -23,12 +24,13 @@ torch_threads: null         # null: torch's default (all cores); an int sets tor
 b1_threads: 1               # torch threads in the B = 1 parts (1 and 3); null: as above
 parts: [latency, batched, ufknn, cuda]
 
-# The project's LM variants timed in part 1: name -> overrides of the lm config below.
-# flags: the physical validity flags (slack, over-tension, stability) of every answer.
+# The project's LM variants timed in part 1: name -> {flags, overrides}.
+# flags: cdpr_fk.flag_result (slack, over-tension, stability) on every answer, inside the timing;
+# overrides: of the lm config above (LevenbergMarquardt arguments).
 lm_variants:
-  lm: {flags: false}
-  lm+flags: {flags: true}
-  lm_compiled: {flags: false, compile: true}   # torch.compile; adds 30-60 s of compiling once
+  lm: {flags: false, overrides: {}}
+  lm+flags: {flags: true, overrides: {}}
+  lm_compiled: {flags: false, overrides: {compile: true}}   # torch.compile; adds a one-time compilation
 
 latency:                    # part 1: B = 1 along the path, project LM vs scipy least_squares
   repeats: 5                # passes over the path; a waypoint's time is its median over passes
@@ -59,12 +61,3 @@ cuda:                       # part 5, when torch.cuda.is_available() (else one n
   dtypes: [float64, float32]
   batch_sizes: ${batched.batch_sizes}
   repeats: 3
-
-hydra:
-  run:
-    dir: outputs/benchmark/${now:%Y-%m-%d_%H-%M-%S}
-  sweep:
-    dir: outputs/benchmark/multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}
-  job:
-    chdir: false

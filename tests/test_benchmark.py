@@ -14,7 +14,7 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from cdpr_fk import CableRobot, ElasticCable, RigidCable
+from cdpr_fk import CableRobot, ElasticCable, FKObjective, LevenbergMarquardt, RigidCable
 
 # The benchmark harness (and its numpy/scipy baseline) lives beside scripts/benchmark.py, outside
 # the package: no solver can import it.
@@ -26,7 +26,7 @@ from cdpr_bench.scipy_baseline import (
     check_against_model,
     scipy_solve,
 )
-from cdpr_bench.suites import BASELINE_AGREEMENT, random_feasible_problems
+from cdpr_bench.suites import BASELINE_AGREEMENT, LMVariant, random_feasible_problems
 from cdpr_bench.timing import latency_summary, torch_threads
 
 from cdpr_fk.data import fixed_tension_ground_truth, frame_centre, spiral
@@ -43,7 +43,7 @@ TINY = [
     "bench_ufknn.max_steps=[null]",
     "cuda.batch_sizes=[8]",
     "cuda.repeats=1",
-    "~lm_variants.lm_compiled",  # compiling takes 30-60 s
+    "~lm_variants.lm_compiled",  # skips the one-time compilation
 ]
 
 
@@ -77,9 +77,7 @@ def test_baseline_rotation_convention(craft4):
     # R = Rz(psi) Ry(theta) Rx(phi); the swapped product Rx Ry Rz must not be what we produce.
     ang = torch.tensor([0.3, -0.2, 0.4], dtype=torch.float64)
     r_np = torch.from_numpy(_rotation_and_derivatives(ang.numpy())[0])
-    torch.testing.assert_close(
-        r_np, craft4.rotation(torch.cat([torch.zeros(3), ang])), atol=1e-15, rtol=0
-    )
+    torch.testing.assert_close(r_np, rotation_matrix(ang), atol=1e-15, rtol=0)
     elem = [rotation_matrix(ang * torch.eye(3, dtype=torch.float64)[i]) for i in range(3)]
     swapped = elem[0] @ elem[1] @ elem[2]
     assert float((r_np - swapped).abs().max()) > 1e-2
@@ -111,7 +109,7 @@ def test_random_feasible_problems_are_exact_and_in_bounds(craft4, gen):
     assert probs.poses.shape == (50, 6) and s0.shape == (50, 6) and t0.shape == (50, 4)
     lo, hi = craft4.tension_bounds
     assert bool(((probs.tensions >= lo) & (probs.tensions <= hi)).all())
-    loss = craft4.loss(probs.poses, probs.tensions, probs.lengths, probs.wrenches)
+    loss = FKObjective(craft4).loss(probs.poses, probs.tensions, probs.lengths, probs.wrenches)
     assert float(loss.max()) < 1e-24
     d = (s0 - probs.poses).abs()
     assert float(d[:, :3].max()) <= 0.03 and float(d[:, 3:].max()) <= math.radians(3.0) + 1e-15
@@ -144,8 +142,9 @@ def test_default_config_composes_and_instantiates(overrides):
         assert list(cfg.cuda.batch_sizes) == [1, 10, 100, 1000, 10000]
         assert cfg.scipy_tol == cfg.lm.tol
         robot = instantiate(cfg.robot)
-        for ov in cfg.lm_variants.values():
-            instantiate(cfg.lm, robot=robot, **ov)
+        for variant in cfg.lm_variants.values():
+            assert set(variant) <= {"flags", "overrides"}
+            instantiate(cfg.lm, robot=robot, **variant.get("overrides", {}))
         for opt in cfg.bench_ufknn.optimizers:
             sub = compose(config_name="benchmark", overrides=[*overrides, f"ufknn/optimizer={opt}"])
             instantiate(sub.ufknn, robot=robot)
@@ -167,6 +166,23 @@ def test_run_benchmark_rejects_bad_arguments(craft4):
         )
 
 
+def test_run_benchmark_rejects_old_style_lm_variants(craft4):
+    path = fixed_tension_ground_truth(craft4, spiral(3))
+    with pytest.raises(ValueError, match=r"lm_variants.lm_compiled: unknown keys \['compile'\]"):
+        old = {"lm_compiled": {"compile": True}}
+        run_benchmark(craft4, path, lambda r: None, tol=1e-10, parts=["latency"], lm_variants=old)
+
+
+def test_lm_variant_flags_the_answers_only_when_asked(craft4):
+    gt = fixed_tension_ground_truth(craft4, spiral(4))
+    args = (gt.lengths[1:], gt.wrenches[1:], gt.poses[:-1], gt.tensions[:-1])
+    plain = LMVariant(LevenbergMarquardt(craft4)).solve(*args)
+    flagged = LMVariant(LevenbergMarquardt(craft4), flags=True).solve(*args)
+    assert plain.stable is None and plain.slack is None
+    assert flagged.stable.shape == (3,) and bool(flagged.converged.all())
+    torch.testing.assert_close(flagged.pose, plain.pose, atol=0, rtol=0)
+
+
 def test_timing_helpers():
     before = torch.get_num_threads()
     with torch_threads(1) as n:
@@ -178,6 +194,7 @@ def test_timing_helpers():
     assert summary["max_us"] == pytest.approx(5000.0)
 
 
+@pytest.mark.slow
 def test_benchmark_script_tiny_run(tmp_path):
     out = tmp_path / "run"
     cmd = [sys.executable, str(ROOT / "scripts" / "benchmark.py"), f"hydra.run.dir={out}", *TINY]

@@ -1,22 +1,11 @@
-"""Benchmark harness (``scripts/benchmark.py``): timing, machine facts, the table, the parts.
+"""The benchmark harness of ``scripts/benchmark.py``, beside the script so no solver imports it.
 
-It lives beside the script, outside the package, so no solver can import it.
-:mod:`cdpr_bench.scipy_baseline` re-states the residual in numpy only to time what a scipy user would write; it is checked
-against the torch model before every benchmark run.
+:mod:`~cdpr_bench.scipy_baseline` re-states the objective in numpy, as a scipy user would; it is
+checked against the torch model before every run.
 """
 
-from .runner import PARTS, run_benchmark
-from .system import machine_info, peak_rss_mib
+from .runner import OPTIONS, PARTS, run_benchmark
 from .table import COLUMNS, BenchRow, to_markdown, write_csv, write_report
 
-__all__ = [
-    "PARTS",
-    "COLUMNS",
-    "BenchRow",
-    "machine_info",
-    "peak_rss_mib",
-    "run_benchmark",
-    "to_markdown",
-    "write_csv",
-    "write_report",
-]
+__all__ = ["COLUMNS", "OPTIONS", "PARTS", "BenchRow", "run_benchmark", "to_markdown"]
+__all__ += ["write_csv", "write_report"]

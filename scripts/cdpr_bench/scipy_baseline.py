@@ -1,15 +1,7 @@
-"""The benchmark's scipy baseline: what a scipy user would write for one FK problem.
+"""The scipy baseline: eq. 10's residual and analytic Jacobian in numpy, as a scipy user writes it.
 
-This module exists for ``scripts/benchmark.py`` only. It re-states the residual of eq. 10 and its
-analytic Jacobian in vectorised numpy (one problem at a time, the way
-``scipy.optimize.least_squares`` consumes them), because the baseline a user would otherwise pick
-is exactly that. **No solver of this package uses it**: the physics of the package is the torch
-model, :class:`cdpr_fk.CableRobot`. To make sure the baseline solves the same problem, the
-benchmark calls :func:`check_against_model` (and a test does too): residual and Jacobian must agree
-with :meth:`cdpr_fk.CableRobot.residuals_and_jacobian` to 1e-12 before anything is timed.
-
-Scope: massless rigid or elastic cables (eq. 3 / eq. 23), and an explicit physical external
-wrench (the ground truth of the benchmark always provides one), base frame, about ``P``.
+No solver uses it; :func:`check_against_model` compares it with :class:`cdpr_fk.FKObjective`
+before anything is timed. Scope: rigid or elastic cables, an explicit external wrench.
 """
 
 from __future__ import annotations
@@ -21,13 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from cdpr_fk.model import CableRobot, ElasticCable, RigidCable
-
-__all__ = ["NumpyResidual", "ScipySolve", "check_against_model", "scipy_solve"]
+from cdpr_fk.model import CableRobot, ElasticCable, FKObjective, RigidCable
 
 
 def _rotation_and_derivatives(angles: np.ndarray) -> np.ndarray:
-    """``[R, dR/dphi, dR/dtheta, dR/dpsi]`` (4, 3, 3) with ``R = Rz(psi) Ry(theta) Rx(phi)``."""
+    """``[R, dR/dphi, dR/dtheta, dR/dpsi]`` (4, 3, 3) of ``R = Rz(psi) Ry(theta) Rx(phi)``."""
     phi, theta, psi = angles
     cx, sx = math.cos(phi), math.sin(phi)
     cy, sy = math.cos(theta), math.sin(theta)
@@ -43,45 +33,33 @@ def _rotation_and_derivatives(angles: np.ndarray) -> np.ndarray:
 
 
 class NumpyResidual:
-    """Residual ``rho(y)`` of eq. 10 and its analytic Jacobian for one problem, in numpy.
+    """Residual ``rho(y)`` (m + 6,) of eq. 10 and its Jacobian for one problem, ``y = (s, t)``.
 
-    .. math::
-        \\rho = \\left[ \\frac{\\hat\\ell_a - \\xi(s, t)}{r} ;\\;
-                 \\sqrt{\\mu} \\frac{W(s) t - w_e}{m_E g} \\right], \\qquad y = (s, t)
-
-    The robot is copied to numpy once (as a scipy user would set up their model); the
-    measurements of each problem come in per call (``least_squares(..., args=(lengths, wrench))``).
-
-    Args:
-        robot: the robot (its geometry, mass, cable model and ``r`` are copied to numpy).
-        mu: equilibrium weight (Table 1: 50).
-
-    Raises:
-        ValueError: for a cable model other than rigid / elastic.
+    The robot (geometry, mass, cable law, ``r``) is copied to numpy once; ``mu`` is the
+    equilibrium weight. ``ValueError`` for a cable law other than rigid / elastic.
     """
 
     def __init__(self, robot: CableRobot, mu: float = 50.0) -> None:
-        m = robot.num_cables
-        self.a = robot.exit_points.detach().cpu().double().numpy()
-        self.b = robot.anchor_points.detach().cpu().double().numpy()
+        def np64(x):
+            return x.detach().cpu().double().numpy()
+
+        m, cable = robot.num_cables, robot.cable
+        self.a, self.b = np64(robot.exit_points), np64(robot.anchor_points)
         self.r = robot.characteristic_length
         self.cw = math.sqrt(mu) / robot.weight
-        cable = robot.cable
         if isinstance(cable, ElasticCable):
-            self.k = (1.0 / cable.stiffness()).detach().cpu().double().numpy()
-            self.h = cable.drum_length.expand(m).detach().cpu().double().numpy()
+            self.k, self.h = np64(1.0 / cable.stiffness()), np64(cable.drum_length.expand(m))
         elif isinstance(cable, RigidCable):
-            self.k = np.zeros(m)
-            self.h = np.zeros(m)
+            self.k, self.h = np.zeros(m), np.zeros(m)
         else:
             raise ValueError(
-                f"cable: the numpy baseline knows RigidCable and ElasticCable, got {cable!r}"
+                f"cable: the baseline knows RigidCable and ElasticCable, got {cable!r}"
             )
         self.m = m
         self._eye = np.eye(3)
 
     def problem(self, lengths, wrench) -> tuple[np.ndarray, np.ndarray]:
-        """Check and convert one problem's ``(lengths (m,) [m], wrench (6,) [N, N·m])``."""
+        """One problem's ``lengths`` (m,) [m] and ``wrench`` (6,) [N, N·m], checked, in numpy."""
         lhat = np.asarray(lengths, dtype=np.float64).reshape(-1)
         w = np.asarray(wrench, dtype=np.float64).reshape(-1)
         if lhat.shape != (self.m,):
@@ -91,33 +69,25 @@ class NumpyResidual:
         return lhat, w
 
     def _geometry(self, y: np.ndarray):
-        rots = _rotation_and_derivatives(y[3:6])
-        rb_all = np.einsum("jkl,il->jik", rots, self.b)  # (4, m, 3): R b_i, dR_j b_i
-        rb = rb_all[0]
-        vec = y[:3] + rb - self.a
+        rb_all = np.einsum("jkl,il->jik", _rotation_and_derivatives(y[3:6]), self.b)  # (4, m, 3)
+        vec = y[:3] + rb_all[0] - self.a
         length = np.sqrt((vec * vec).sum(-1))
-        u = vec / length[:, None]
-        return rb_all, rb, length, u
+        return rb_all, rb_all[0], length, vec / length[:, None]
 
     def residuals(self, y: np.ndarray, lhat: np.ndarray, wrench: np.ndarray) -> np.ndarray:
-        """``rho(y)`` (m + 6,) for ``y = (x, y, z, phi, theta, psi, t_1..t_m)``.
-
-        ``lhat`` (m,) [m] and ``wrench`` (6,) [N, N·m] as returned by :meth:`problem`.
-        """
+        """``rho`` (m + 6,) at ``y`` (6 + m,) for lengths (m,) [m] and wrench (6,) [N, N·m]."""
         _, rb, length, u = self._geometry(y)
         t = y[6:]
         kt = self.k * t
         xi = (length - kt * self.h) / (1.0 + kt)
-        moment = np.cross(rb, u)
         rho_f = self.cw * (t @ u - wrench[:3])
-        rho_tau = (self.cw / self.r) * (t @ moment - wrench[3:])
+        rho_tau = (self.cw / self.r) * (t @ np.cross(rb, u) - wrench[3:])
         return np.concatenate([(lhat - xi) / self.r, rho_f, rho_tau])
 
     def jacobian(self, y: np.ndarray, lhat=None, wrench=None) -> np.ndarray:
-        """``d rho / d y`` (m + 6, m + 6) (independent of the measurements)."""
+        """``d rho / d y`` (m + 6, m + 6); it does not depend on the measurements."""
         rb_all, rb, length, u = self._geometry(y)
-        t = y[6:]
-        m, r = self.m, self.r
+        t, m, r = y[6:], self.m, self.r
         drb = rb_all[1:].transpose(1, 2, 0)  # (m, 3, 3): [i, xyz, angle j]
         g = np.concatenate([np.broadcast_to(self._eye, drb.shape), drb], axis=-1)  # (m, 3, 6)
         dl = np.einsum("ik,ikq->iq", u, g)  # (m, 6)
@@ -126,17 +96,13 @@ class NumpyResidual:
         dmoment = np.cross(drb6, u[:, :, None], axisa=1, axisb=1, axisc=1) + np.cross(
             rb[:, :, None], du, axisa=1, axisb=1, axisc=1
         )
-        dforce = np.einsum("i,ikq->kq", t, du)
-        dmom = np.einsum("i,ikq->kq", t, dmoment)
         inv = 1.0 / (1.0 + self.k * t)
-        dxi_dl = inv
         dxi_dt = -self.k * (self.h + length) * inv * inv
-        n = m + 6
-        jac = np.empty((n, n))
-        jac[:m, :6] = (-dxi_dl / r)[:, None] * dl
+        jac = np.empty((m + 6, m + 6))
+        jac[:m, :6] = (-inv / r)[:, None] * dl
         jac[:m, 6:] = np.diag(-dxi_dt / r)
-        jac[m : m + 3, :6] = self.cw * dforce
-        jac[m + 3 :, :6] = (self.cw / r) * dmom
+        jac[m : m + 3, :6] = self.cw * np.einsum("i,ikq->kq", t, du)
+        jac[m + 3 :, :6] = (self.cw / r) * np.einsum("i,ikq->kq", t, dmoment)
         jac[m : m + 3, 6:] = self.cw * u.T
         jac[m + 3 :, 6:] = (self.cw / r) * np.cross(rb, u).T
         return jac
@@ -145,26 +111,17 @@ class NumpyResidual:
 def check_against_model(
     robot: CableRobot, poses, tensions, lengths, wrenches, mu: float = 50.0
 ) -> float:
-    """Largest absolute difference between the numpy baseline and the torch model.
+    """Largest ``|rho_np - rho|`` or ``|J_np - J|`` against :class:`FKObjective`, float64.
 
-    Compares :meth:`NumpyResidual.residuals` / :meth:`NumpyResidual.jacobian` with
-    :meth:`cdpr_fk.CableRobot.residuals_and_jacobian` at every given point (float64).
-
-    Args:
-        poses: ``(N, 6)`` [m, rad]; tensions: ``(N, m)`` [N]; lengths: ``(N, m)`` [m];
-        wrenches: ``(N, 6)`` [N, N·m].
-
-    Returns:
-        ``max |rho_np - rho_torch|`` and ``max |J_np - J_torch|`` over all points, the larger.
+    Shapes: poses (N, 6) [m, rad], tensions (N, m) [N], lengths (N, m) [m], wrenches (N, 6).
     """
     model = robot.to(dtype=torch.float64, device="cpu")
-    s = torch.as_tensor(poses, dtype=torch.float64).reshape(-1, 6)
-    t = torch.as_tensor(tensions, dtype=torch.float64).reshape(s.shape[0], -1)
-    lhat = torch.as_tensor(lengths, dtype=torch.float64).reshape(s.shape[0], -1)
-    w = torch.as_tensor(wrenches, dtype=torch.float64).reshape(s.shape[0], 6)
-    rho, jac = model.residuals_and_jacobian(s, t, lhat, w, mu)
-    worst = 0.0
-    f = NumpyResidual(model, mu)
+    s = model.as_tensor(poses).reshape(-1, 6)
+    t = model.as_tensor(tensions).reshape(s.shape[0], -1)
+    lhat = model.as_tensor(lengths).reshape(s.shape[0], -1)
+    w = model.as_tensor(wrenches).reshape(s.shape[0], 6)
+    rho, jac = FKObjective(model, mu).residuals_and_jacobian(s, t, lhat, w)
+    f, worst = NumpyResidual(model, mu), 0.0
     for k in range(s.shape[0]):
         lk, wk = f.problem(lhat[k].numpy(), w[k].numpy())
         y = torch.cat([s[k], t[k]]).numpy()
@@ -178,13 +135,8 @@ def check_against_model(
 
 @dataclass
 class ScipySolve:
-    """One ``scipy.optimize.least_squares`` call.
-
-    Attributes:
-        y: ``(m + 6,)`` solution ``(s, t)``; loss: ``|rho|^2`` (eq. 10); iterations: Jacobian
-        evaluations (``njev``, one per iteration); nfev: residual evaluations; converged:
-        ``status > 0``; time_s: wall time of the call [s].
-    """
+    """One ``least_squares`` call: ``y`` (m + 6,), ``loss`` = ``|rho|^2``, ``iterations`` (njev),
+    ``nfev``, ``converged`` (status > 0) and its wall time ``time_s`` [s]."""
 
     y: np.ndarray
     loss: float
@@ -195,47 +147,19 @@ class ScipySolve:
 
 
 def scipy_solve(
-    model: NumpyResidual,
-    lengths,
-    wrench,
-    init_pose,
-    init_tensions,
-    method: str = "lm",
-    tol: float = 1e-12,
-    max_nfev: int | None = None,
+    model: NumpyResidual, lengths, wrench, init_pose, init_tensions, method="lm", tol=1e-12
 ) -> ScipySolve:
-    """Solve one FK problem with ``scipy.optimize.least_squares`` (eq. 10), numpy residual.
+    """One FK problem with ``scipy.optimize.least_squares`` (``ftol = xtol = gtol = tol``), timed.
 
-    Timed: the conversion of this problem's inputs to numpy and the ``least_squares`` call.
-
-    Args:
-        model: the :class:`NumpyResidual` of the robot (built once).
-        lengths: ``(m,)`` [m]; wrench: ``(6,)`` [N, N·m]; init_pose ``(6,)``; init_tensions
-            ``(m,)``.
-        method: ``"lm"`` (MINPACK) or ``"trf"``.
-        tol: used for ``ftol``, ``xtol`` and ``gtol`` alike.
-
-    Returns:
-        :class:`ScipySolve`.
+    Shapes: lengths (m,) [m], wrench (6,) [N, N·m], init_pose (6,), init_tensions (m,) [N].
     """
     from scipy.optimize import least_squares
 
     start = time.perf_counter()
     lhat, w = model.problem(lengths, wrench)
-    y0 = np.concatenate(
-        [np.asarray(init_pose, dtype=np.float64), np.asarray(init_tensions, dtype=np.float64)]
-    )
-    sol = least_squares(
-        model.residuals,
-        y0,
-        jac=model.jacobian,
-        method=method,
-        ftol=tol,
-        xtol=tol,
-        gtol=tol,
-        max_nfev=max_nfev,
-        args=(lhat, w),
-    )
+    y0 = np.concatenate([np.asarray(init_pose, np.float64), np.asarray(init_tensions, np.float64)])
+    tols = dict(ftol=tol, xtol=tol, gtol=tol)
+    sol = least_squares(model.residuals, y0, model.jacobian, method=method, args=(lhat, w), **tols)
     elapsed = time.perf_counter() - start
     return ScipySolve(
         y=sol.x,

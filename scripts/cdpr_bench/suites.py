@@ -1,8 +1,7 @@
-"""The benchmark's parts: latency at B = 1, batched throughput, UFKNN tracking, GPU, system.
+"""The benchmark's parts (B = 1 latency, batched throughput, UFKNN tracking) as table rows.
 
-Every part returns :class:`~cdpr_bench.table.BenchRow` rows. Solvers come in as objects
-(the LM: ``solve(lengths, wrench, init_pose, init_tensions) -> FKResult`` and the tracker protocol
-``track(...) -> PathResult``) or as factories, never as configs.
+Solvers come in as objects or factories, never as configs; the statics, ground truth and
+accuracy measures are the package's own.
 """
 
 from __future__ import annotations
@@ -12,227 +11,183 @@ import logging
 import math
 import statistics
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 
-from cdpr_fk.data.paths import GroundTruthPath, frame_centre, least_squares_tensions
-from cdpr_fk.model import CableRobot
-from cdpr_fk.solvers.result import FKResult
+from cdpr_fk import FKResult, PathTracker, flag_result
+from cdpr_fk.analysis import waypoint_metrics
+from cdpr_fk.data import PathData, frame_centre
+from cdpr_fk.model import CableRobot, least_squares_tensions, tension_bound_violations
 
 from .scipy_baseline import NumpyResidual, check_against_model, scipy_solve
-from .system import machine_info, peak_rss_mib
 from .table import BenchRow
 from .timing import best_of, latency_summary, timed
 
-__all__ = [
-    "BASELINE_AGREEMENT",
-    "latency_b1",
-    "random_feasible_problems",
-    "batched_throughput",
-    "scipy_throughput",
-    "ufknn_tracking",
-    "cuda_throughput",
-    "system_rows",
-]
-
 log = logging.getLogger(__name__)
 
-# The numpy baseline must match the torch model this closely before anything is timed.
-BASELINE_AGREEMENT = 1e-12
-# A converged instance this far from its ground truth found another equilibrium [m].
-OTHER_SOLUTION_M = 1e-3
+BASELINE_AGREEMENT = 1e-12  # the numpy baseline must match the torch objective this closely
+OTHER_SOLUTION_M = 1e-3  # a converged answer this far from its ground truth [m] is another one
 
 
-def _position_error(pose: torch.Tensor, true_pose: torch.Tensor) -> torch.Tensor:
-    return torch.linalg.vector_norm(pose[..., :3] - true_pose[..., :3], dim=-1)
+@dataclass
+class LMVariant:
+    """A project LM, and whether :func:`cdpr_fk.flag_result` runs on its answers (timed too)."""
+
+    lm: object
+    flags: bool = False
+
+    def solve(self, lengths, wrench, init_pose, init_tensions) -> FKResult:
+        """``lm.solve`` of ``(B, m)`` lengths [m] and tensions [N], ``(B, 6)`` wrenches, poses."""
+        res = self.lm.solve(lengths, wrench, init_pose=init_pose, init_tensions=init_tensions)
+        return flag_result(self.lm.robot, res, lengths, wrench) if self.flags else res
 
 
-def _angle_error_deg(robot: CableRobot, pose: torch.Tensor, true_pose: torch.Tensor):
-    """Angle of ``R_true^T R`` [deg] via ``atan2(|vee(skew)|, (tr - 1) / 2)``.
+class Problems(NamedTuple):
+    """Independent FK problems: their ground truth and first guesses ``(B, 6)``, ``(B, m)``."""
 
-    Precise down to roundoff; the ``arccos`` form bottoms out near 1e-6 deg in float64.
+    truth: PathData
+    init_pose: torch.Tensor
+    init_tensions: torch.Tensor
+
+    def head(self, b: int) -> Problems:
+        """The first ``b`` problems."""
+        if b > len(self.truth):
+            raise ValueError(f"batch size {b} exceeds the {len(self.truth)} problems generated")
+        return Problems(self.truth[:b], self.init_pose[:b], self.init_tensions[:b])
+
+
+def _stack(answers) -> FKResult:
+    """A float64 CPU :class:`FKResult` of ``(pose, tensions, loss, iterations, converged)`` rows."""
+    cols = zip(*answers, strict=True)
+    f64 = [torch.stack([torch.as_tensor(x, dtype=torch.float64).cpu() for x in c]) for c in cols]
+    pose, tens, loss, iters, conv = f64
+    status = torch.zeros(len(loss), dtype=torch.int64)
+    return FKResult(pose, tens, loss, iters.long(), conv.bool(), status)
+
+
+def _row(robot, result: FKResult, truth: PathData, converged_only=False, **fields) -> BenchRow:
+    """A row of ``result`` against ``truth`` (same rows) in float64, worst over the converged
+    answers with ``converged_only`` (then noting those off by > :data:`OTHER_SOLUTION_M` [m])."""
+    cpu = robot.to(device="cpu", dtype=torch.float64)
+    pose, tens = result.pose.detach(), result.tensions.detach()
+    with torch.no_grad():
+        met = waypoint_metrics(cpu, pose, tens, truth.lengths, truth.wrenches, truth.poses)
+    pos, conv = met["position_error_m"], result.converged.cpu()
+    keep = conv & torch.isfinite(pos) if converged_only else torch.ones_like(conv)
+    other = int((keep & (pos > OTHER_SOLUTION_M)).sum()) if converged_only else 0
+    if other:
+        fields["note"] += f"; {other} converged to another equilibrium (> 1 mm)"
+
+    def worst(x):
+        return float(x[keep].max()) if bool(keep.any()) else None
+
+    iters = result.iterations.tolist()
+    return BenchRow(
+        device=str(robot.device),
+        dtype=str(robot.dtype).replace("torch.", ""),
+        n=len(truth),
+        iters_median=float(statistics.median(iters)),
+        iters_max=float(max(iters)),
+        converged_frac=float(conv.double().mean()),
+        max_pos_err_m=worst(pos),
+        max_orient_err_deg=worst(met["orientation_error_deg"]),
+        max_loss=worst(result.loss.detach().cpu().double()),
+        **fields,
+    )
+
+
+def _lm_runner(variant: LMVariant, path: PathData) -> Callable:
+    lengths, wrenches = path.lengths[:, None], path.wrenches[:, None]
+
+    def run(k, pose, tens):
+        res = variant.solve(lengths[k], wrenches[k], pose[None], tens[None])
+        return res.pose[0], res.tensions[0], res.loss[0], res.iterations[0], res.converged[0]
+
+    return run
+
+
+def _scipy_runner(model: NumpyResidual, path: PathData, method: str, tol: float) -> Callable:
+    lengths, wrenches = path.lengths.numpy(), path.wrenches.numpy()
+
+    def run(k, pose, tens):
+        sol = scipy_solve(model, lengths[k], wrenches[k], pose, tens, method, tol)
+        return sol.y[:6], sol.y[6:], sol.loss, sol.iterations, sol.converged
+
+    return run
+
+
+def _passes(solvers: dict[str, Callable], path: PathData, repeats: int):
+    """Times ``(repeats, N - 1)`` [s] per solver, turns rotated per pass, and pass 0's answers.
+
+    Each solver starts waypoint ``k >= 1`` from its own last converged answer.
     """
-    rel = robot.rotation(true_pose).transpose(-1, -2) @ robot.rotation(pose)
-    skew = rel - rel.transpose(-1, -2)
-    sin = 0.5 * torch.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]], -1).norm(dim=-1)
-    cos = 0.5 * (rel.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0)
-    return torch.rad2deg(torch.atan2(sin, cos))
+    names, n = list(solvers), len(path)
+    times = {s: torch.zeros(repeats, n - 1, dtype=torch.float64) for s in names}
+    answers = {s: [] for s in names}
+    start_t = (path.poses[0], path.tensions[0])
+    start_np = (path.poses[0].numpy(), path.tensions[0].numpy())
+    for rep in range(repeats):
+        order = names[rep % len(names) :] + names[: rep % len(names)]
+        prev = {s: start_np if s.startswith("scipy-") else start_t for s in names}
+        for k in range(1, n):
+            for s in order:
+                times[s][rep, k - 1], out = timed(functools.partial(solvers[s], k, *prev[s]))
+                answers[s] += [out] if rep == 0 else []
+                prev[s] = out[:2] if bool(out[4]) else prev[s]
+    return times, {s: _stack(a) for s, a in answers.items()}
 
 
-def latency_b1(
-    robot: CableRobot,
-    lms: dict[str, object],
-    path: GroundTruthPath,
-    tol: float,
-    mu: float = 50.0,
-    repeats: int = 5,
-    scipy_methods: Sequence[str] = ("lm", "trf"),
-    max_nfev: int | None = None,
-) -> list[BenchRow]:
-    """Part 1: per-waypoint latency at ``B = 1`` along a path, warm-started (paper §6 protocol).
-
-    Waypoint 0 is given (its ground truth is every solver's start); waypoint ``k >= 1`` starts
-    from the same solver's previous converged answer. On each waypoint the solvers run back to
-    back (order rotated between passes, so that none always runs on a cold cache), ``repeats``
-    passes; the time of a waypoint is its median over the passes. The ratio to scipy ``lm`` is
-    taken waypoint by waypoint (same pass), then its median over waypoints and passes.
-
-    Args:
-        robot: the robot, float64 on the CPU.
-        lms: the project's LM variants by name (each with ``solve(lengths, wrench, init_pose,
-            init_tensions)``); the first one's ``track`` is timed too (the tracker loop's own
-            per-waypoint time).
-        path: ground truth with ``N >= 2`` waypoints.
-        tol: scipy's ``ftol = xtol = gtol`` (the LM's step tolerance, same meaning as ``xtol``).
-        mu: eq. 10 weight, the LM's.
-        repeats: passes over the path.
-        scipy_methods: ``least_squares`` methods to compare.
-
-    Returns:
-        One row per solver (the LM variants, ``scipy-<method>``, ``<first> (track loop)``).
-
-    Raises:
-        RuntimeError: when the numpy baseline disagrees with the torch model by more than
-            :data:`BASELINE_AGREEMENT` (nothing is timed then).
-    """
-    if not lms:
-        raise ValueError("lms: give at least one LM")
-    n = len(path)
-    if n < 2:
-        raise ValueError(f"path must have >= 2 waypoints, got {n}")
-    if repeats < 1:
-        raise ValueError(f"repeats must be >= 1, got {repeats}")
+def _checked_baseline(robot: CableRobot, path: PathData, mu: float) -> float:
+    """The gap between the numpy baseline and the torch objective on ``path``; raises if too big."""
     gap = check_against_model(robot, path.poses, path.tensions, path.lengths, path.wrenches, mu)
     if not gap <= BASELINE_AGREEMENT:
         raise RuntimeError(
-            f"the numpy baseline differs from robot.residuals_and_jacobian by {gap:.3g}"
+            f"the numpy baseline differs from FKObjective.residuals_and_jacobian by {gap:.3g}"
             f" > {BASELINE_AGREEMENT:g}: it does not solve the same problem"
         )
     log.info("numpy baseline agrees with the torch model to %.2g", gap)
-    m = robot.num_cables
-    lengths = path.lengths.reshape(n, 1, m)
-    wrenches = path.wrenches.reshape(n, 1, 6)
+    return gap
 
-    def lm_solver(lm):
-        def run(k, pose, tens):
-            res = lm.solve(lengths[k], wrenches[k], init_pose=pose[None], init_tensions=tens[None])
-            return res.pose[0], res.tensions[0], res.loss[0], res.iterations[0], res.converged[0]
 
-        return run
+def latency_b1(robot, lms, path, tol, mu=50.0, repeats=5, scipy_methods=("lm", "trf")):
+    """Part 1: median time per waypoint over ``repeats`` passes at ``B = 1`` [µs], LMs and scipy.
 
-    model = NumpyResidual(robot, mu)
-    lengths_np, wrenches_np = path.lengths.numpy(), path.wrenches.numpy()
-
-    def solve_scipy(method):
-        def run(k, pose, tens):
-            sol = scipy_solve(
-                model, lengths_np[k], wrenches_np[k], pose, tens, method, tol, max_nfev
-            )
-            return sol.y[:6], sol.y[6:], sol.loss, sol.iterations, sol.converged
-
-        return run
-
-    solvers: dict[str, Callable] = {name: lm_solver(lm) for name, lm in lms.items()}
-    for method in scipy_methods:
-        solvers[f"scipy-{method}"] = solve_scipy(method)
+    ``lms``: name -> :class:`LMVariant` (the first also in :class:`PathTracker`); ``path``:
+    ``N >= 2`` waypoints; ``robot``: float64 on the CPU.
+    """
+    n = len(path)
+    if not lms or n < 2 or repeats < 1:
+        raise ValueError(f"need LMs, >= 2 waypoints, repeats >= 1; got {len(lms)}, {n}, {repeats}")
     if set(lms) & {f"scipy-{m}" for m in scipy_methods}:
         raise ValueError(f"lms: names {sorted(lms)} clash with the scipy solvers")
-    names = list(solvers)
-    first_call = {}
-    for name in lms:  # first-call costs (allocator, dispatch, compilation) kept out of the stats
-        first_call[name], _ = timed(
-            functools.partial(solvers[name], 1, path.poses[0], path.tensions[0])
-        )
-
-    times = {s: [[math.nan] * n for _ in range(repeats)] for s in names}
-    iters = {s: [0] * n for s in names}
-    conv = {s: [True] * n for s in names}
-    err = {s: [0.0] * n for s in names}
-    loss = {s: [0.0] * n for s in names}
-    for rep in range(repeats):
-        order = names[rep % len(names) :] + names[: rep % len(names)]
-        prev = {
-            s: (path.poses[0], path.tensions[0])
-            if s in lms
-            else (path.poses[0].numpy(), path.tensions[0].numpy())
-            for s in names
-        }
-        for k in range(1, n):
-            for s in order:
-                elapsed, (pose, tens, lk, it, ok) = timed(
-                    functools.partial(solvers[s], k, *prev[s])
-                )
-                times[s][rep][k] = elapsed
-                if rep == 0:
-                    iters[s][k], conv[s][k], loss[s][k] = int(it), bool(ok), float(lk)
-                    err[s][k] = float(_position_error(torch.as_tensor(pose), path.poses[k]))
-                if bool(ok):
-                    prev[s] = (pose, tens)
-
-    per_wp = {
-        s: [statistics.median(times[s][r][k] for r in range(repeats)) for k in range(1, n)]
-        for s in names
-    }
-    ref = "scipy-lm" if "scipy-lm" in names else None
-    rows = []
-    for s in names:
-        ratio = None
-        if ref is not None:
-            ratio = statistics.median(
-                times[s][r][k] / times[ref][r][k] for r in range(repeats) for k in range(1, n)
-            )
-        rows.append(
-            BenchRow(
-                part="latency",
-                case=f"spiral, {n - 1} waypoints, B=1",
-                solver=s,
-                device="cpu",
-                dtype="float64",
-                batch=1,
-                n=n - 1,
-                **latency_summary(per_wp[s]),
-                iters_median=statistics.median(iters[s][1:]),
-                iters_max=max(iters[s][1:]),
-                ratio_vs_scipy_lm=ratio,
-                converged_frac=sum(conv[s][1:]) / (n - 1),
-                max_pos_err_m=max(err[s][1:]),
-                max_loss=max(loss[s][1:]),
-                note=f"median of {repeats} passes per waypoint"
-                + (f"; first call {first_call[s]:.3g} s (untimed)" if s in first_call else "")
-                + (
-                    f"; baseline checked vs torch model: {gap:.1e}" if s.startswith("scipy") else ""
-                ),
-            )
-        )
-
-    first, lm = next(iter(lms.items()))
-    track_times = []
-    for _ in range(repeats):
-        pr = lm.track(
-            path.lengths, path.wrenches, init_pose=path.poses[0], init_tensions=path.tensions[0]
-        )
-        track_times.append(pr.time_s[1:].tolist())
-    per_wp_track = [statistics.median(t[k] for t in track_times) for k in range(n - 1)]
-    res = pr.result
-    rows.append(
-        BenchRow(
-            part="latency",
-            case=f"spiral, {n - 1} waypoints, B=1",
-            solver=f"{first} (track loop)",
-            device="cpu",
-            dtype="float64",
-            batch=1,
-            n=n - 1,
-            **latency_summary(per_wp_track),
-            iters_median=float(res.iterations[1:].double().median()),
-            iters_max=float(res.iterations[1:].max()),
-            converged_frac=float(res.converged[1:].double().mean()),
-            max_pos_err_m=float(_position_error(res.pose[1:], path.poses[1:]).max()),
-            max_loss=float(res.loss[1:].max()),
-            note="LevenbergMarquardt.track, its own PathResult.time_s",
-        )
-    )
-    return rows
+    gap = _checked_baseline(robot, path, mu)
+    model = NumpyResidual(robot, mu)
+    solvers = {name: _lm_runner(v, path) for name, v in lms.items()}
+    solvers.update({f"scipy-{m}": _scipy_runner(model, path, m, tol) for m in scipy_methods})
+    # first-call costs (imports, allocator, dispatch, compilation) stay out of the statistics
+    start = (1, path.poses[0], path.tensions[0])
+    first = {s: timed(functools.partial(solvers[s], *start))[0] for s in solvers}
+    times, answers = _passes(solvers, path, repeats)
+    ref, rows = times.get("scipy-lm"), []
+    same = dict(part="latency", case=f"spiral, {n - 1} waypoints, B=1", batch=1)
+    for s, t in times.items():
+        note = f"median of {repeats} passes per waypoint"
+        note += f"; first call {first[s]:.3g} s (untimed)"
+        note += f"; baseline checked vs torch model: {gap:.1e}" if s.startswith("scipy") else ""
+        ratio = None if ref is None else float((t / ref).quantile(0.5))
+        summary = latency_summary(t.quantile(0.5, dim=0).tolist())
+        fields = dict(solver=s, ratio_vs_scipy_lm=ratio, note=note, **same, **summary)
+        rows.append(_row(robot, answers[s], path[1:], **fields))
+    name, variant = next(iter(lms.items()))
+    tracker = PathTracker(variant.lm, progress=False)
+    track = functools.partial(tracker.track, path.lengths, path.wrenches, *start[1:])
+    runs = [track() for _ in range(repeats)]
+    summary = latency_summary(torch.stack([r.time_s[1:] for r in runs]).quantile(0.5, 0).tolist())
+    note = "PathTracker around the LM, its PathResult.time_s"
+    fields = dict(solver=f"{name} (track loop)", note=note, **same, **summary)
+    return [*rows, _row(robot, runs[-1].result[1:], path[1:], **fields)]
 
 
 def random_feasible_problems(
@@ -244,328 +199,100 @@ def random_feasible_problems(
     max_angle_deg: float = 10.0,
     perturb_m: float = 0.03,
     perturb_deg: float = 3.0,
-) -> tuple[GroundTruthPath, torch.Tensor, torch.Tensor]:
-    """``num`` independent FK problems at random feasible poses, with perturbed initial guesses.
+) -> Problems:
+    """``num`` exactly solvable FK problems at random feasible poses, with perturbed guesses.
 
-    Poses are uniform in a box about the frame centre (``±half_extent_xy`` [m], ``z_range``
-    [m], angles ``±max_angle_deg``); the tensions are the least-squares tensions balancing
-    gravity (eq. 4); a pose is kept when they lie within the robot's bounds. As in the paper's
-    fixed-tension ground truth, the external wrench is what those tensions balance,
-    ``w_e = W(s) t``, and the lengths are ``xi(s, t)``, so every problem has the exact solution
-    ``(s, t)``. The initial pose is the true one plus uniform noise ``±perturb_m`` per coordinate
-    and ``±perturb_deg`` per angle; the initial tensions are the least-squares tensions of the
-    given wrench at that perturbed pose (what a user without better knowledge would pass).
-
-    Returns:
-        ``(problems, init_pose (num, 6), init_tensions (num, m))``, float64 on the CPU.
+    Poses: uniform about the frame centre (``±half_extent_xy``, ``z_range`` [m], angles
+    ``±max_angle_deg``), in bounds with least-squares gravity tensions ``t``; wrench ``W(s) t``,
+    lengths ``xi(s, t)``; guesses ``±perturb_m`` [m], ``±perturb_deg`` [deg]. Float64, CPU.
     """
     if num < 1:
         raise ValueError(f"num must be >= 1, got {num}")
-    cpu = robot.to(device="cpu", dtype=torch.float64)
-    cx, cy = frame_centre(cpu)
-    lo = torch.tensor([cx - half_extent_xy[0], cy - half_extent_xy[1], z_range[0]])
-    hi = torch.tensor([cx + half_extent_xy[0], cy + half_extent_xy[1], z_range[1]])
-    amax = math.radians(max_angle_deg)
-    t_min, t_max = cpu.tension_bounds
-    kept_s, kept_t = [], []
-    count, draws = 0, 0
-    while count < num:
-        draws += 1
-        if draws > 50:
-            raise ValueError(
-                f"random_feasible_problems: fewer than {num} feasible poses in 50 draws;"
-                " shrink the box or the angles"
-            )
-        batch = max(2 * (num - count), 64)
-        u = torch.rand(batch, 6, generator=generator, dtype=torch.float64)
-        pos = lo + (hi - lo) * u[:, :3]
-        ang = (2.0 * u[:, 3:] - 1.0) * amax
-        s = torch.cat([pos, ang], -1)
+    cpu, f64 = robot.to(device="cpu", dtype=torch.float64), torch.float64
+    (cx, cy), (hx, hy) = frame_centre(cpu), half_extent_xy
+    lo = torch.tensor([cx - hx, cy - hy, z_range[0]], dtype=f64)
+    hi = torch.tensor([cx + hx, cy + hy, z_range[1]], dtype=f64)
+    kept, count = [], 0
+    for _ in range(50):
+        u = torch.rand(max(2 * (num - count), 64), 6, generator=generator, dtype=f64)
+        angles = (2 * u[:, 3:] - 1) * math.radians(max_angle_deg)
+        s = torch.cat([lo + (hi - lo) * u[:, :3], angles], -1)
         t = least_squares_tensions(cpu, s)
-        ok = ((t >= t_min) & (t <= t_max)).all(-1)
-        kept_s.append(s[ok])
-        kept_t.append(t[ok])
-        count += int(ok.sum())
-    s = torch.cat(kept_s)[:num]
-    t = torch.cat(kept_t)[:num]
+        slack, over = tension_bound_violations(cpu, t)
+        kept.append((s[~slack & ~over], t[~slack & ~over]))
+        count += int((~slack & ~over).sum())
+        if count >= num:
+            break
+    else:
+        raise ValueError(f"fewer than {num} feasible poses in 50 draws; shrink the box or angles")
+    s, t = (torch.cat(x)[:num] for x in zip(*kept, strict=True))
     w = cpu.dehomogenize((cpu.wrench_matrix(s) @ t[..., None])[..., 0])
-    problems = GroundTruthPath(
-        poses=s,
-        tensions=t,
-        lengths=cpu.unstrained_lengths(s, t),
-        wrenches=w,
-        in_bounds=torch.ones(num, dtype=torch.bool),
-        mode="random_feasible",
-    )
-    noise = 2.0 * torch.rand(num, 6, generator=generator, dtype=torch.float64) - 1.0
-    scale = torch.tensor([perturb_m] * 3 + [math.radians(perturb_deg)] * 3, dtype=torch.float64)
-    init_pose = s + noise * scale
-    init_tensions = least_squares_tensions(cpu, init_pose, w)
-    return problems, init_pose, init_tensions
+    ok = torch.ones(num, dtype=torch.bool)
+    truth = PathData(cpu.unstrained_lengths(s, t), w, s, t, ok, source="random_feasible")
+    scale = torch.tensor([perturb_m] * 3 + [math.radians(perturb_deg)] * 3, dtype=f64)
+    init_pose = s + (2.0 * torch.rand(num, 6, generator=generator, dtype=f64) - 1.0) * scale
+    return Problems(truth, init_pose, least_squares_tensions(cpu, init_pose, w))
 
 
-def _accuracy(robot, result, problems) -> dict:
-    pose = result.pose.detach().to("cpu", torch.float64)
-    conv = result.converged.detach().cpu()
-    true = problems.poses
-    pos = _position_error(pose, true)
-    ang = _angle_error_deg(robot.to(device="cpu", dtype=torch.float64), pose, true)
-    good = conv & torch.isfinite(pos)
-    other = int((good & (pos > OTHER_SOLUTION_M)).sum())
-    return {
-        "converged_frac": float(conv.double().mean()),
-        "max_pos_err_m": float(pos[good].max()) if bool(good.any()) else None,
-        "max_orient_err_deg": float(ang[good].max()) if bool(good.any()) else None,
-        "max_loss": float(result.loss.detach().cpu()[good].max()) if bool(good.any()) else None,
-        "other_solutions": other,
-    }
+def _rate(b: int, seconds: float) -> dict:
+    return dict(case=f"B={b}", batch=b, median_us=seconds * 1e6, solves_per_s=b / seconds)
 
 
-def batched_throughput(
-    robot: CableRobot,
-    lm,
-    problems: GroundTruthPath,
-    init_pose: torch.Tensor,
-    init_tensions: torch.Tensor,
-    batch_sizes: Sequence[int],
-    repeats: int = 3,
-    part: str = "batched",
-    name: str = "lm",
-) -> list[BenchRow]:
-    """Part 2 (and 5): one batched ``lm.solve`` per batch size ``B``, best of ``repeats``.
-
-    The first ``B`` problems are solved at once on ``robot``'s device and dtype (the LM must be
-    built on that robot). Errors are measured in float64 against the ground truth over the
-    instances flagged converged; those that converged more than 1 mm away (another equilibrium
-    of the under-constrained robot) are counted in the note.
-
-    Returns:
-        One row per batch size.
-    """
+def batched_throughput(robots, make_variant, problems: Problems, batch_sizes, repeats, **fields):
+    """Parts 2 and 5: best of ``repeats`` batched solves of ``B`` problems on each robot's device
+    and dtype, with the :class:`LMVariant` ``make_variant(robot)``."""
     rows = []
-    dev, dt = robot.device, robot.dtype
-    for b in batch_sizes:
-        if b > len(problems):
-            raise ValueError(f"batch size {b} exceeds the {len(problems)} problems generated")
-        sub = problems[:b]
-        args = (
-            sub.lengths.to(dev, dt),
-            sub.wrenches.to(dev, dt),
-            init_pose[:b].to(dev, dt),
-            init_tensions[:b].to(dev, dt),
-        )
-
-        def call(args=args):
-            return lm.solve(args[0], args[1], init_pose=args[2], init_tensions=args[3])
-
-        call()  # untimed first call (allocations, CUDA kernels)
-        best, result = best_of(call, repeats, dev)
-        note = f"best of {repeats}; torch threads {torch.get_num_threads()}"
-        rows.append(_batched_row(robot, result, sub, part, name, best, note, str(dev), str(dt)))
+    for robot in robots:
+        dev, dt, variant = robot.device, robot.dtype, make_variant(robot)
+        for b in batch_sizes:
+            sub = problems.head(b)
+            data = (sub.truth.lengths, sub.truth.wrenches, sub.init_pose, sub.init_tensions)
+            call = functools.partial(variant.solve, *(x.to(dev, dt) for x in data))
+            call()  # untimed first call (allocations, CUDA kernels)
+            sec, result = best_of(call, repeats, dev)
+            note = f"best of {repeats}; torch threads {torch.get_num_threads()}"
+            rows.append(_row(robot, result, sub.truth, True, note=note, **_rate(b, sec), **fields))
     return rows
 
 
-def _batched_row(robot, result, problems, part, solver, seconds, note, device, dtype) -> BenchRow:
-    """One throughput row: ``B`` problems solved in ``seconds``, their accuracy beside it."""
-    b = int(result.pose.shape[0])
-    acc = _accuracy(robot, result, problems)
-    if acc["other_solutions"]:
-        note += f"; {acc['other_solutions']} converged to another equilibrium (> 1 mm)"
-    return BenchRow(
-        part=part,
-        case=f"B={b}",
-        solver=solver,
-        device=device,
-        dtype=dtype.replace("torch.", ""),
-        batch=b,
-        n=b,
-        median_us=seconds * 1e6,
-        iters_max=float(result.iterations.max()),
-        solves_per_s=b / seconds,
-        converged_frac=acc["converged_frac"],
-        max_pos_err_m=acc["max_pos_err_m"],
-        max_orient_err_deg=acc["max_orient_err_deg"],
-        max_loss=acc["max_loss"],
-        note=note,
-    )
+def _scipy_loop(model: NumpyResidual, args, method: str, tol: float) -> list[tuple]:
+    sols = [scipy_solve(model, *a, method, tol) for a in args]
+    return [(s.y[:6], s.y[6:], s.loss, s.iterations, s.converged) for s in sols]
 
 
-def scipy_throughput(
-    robot: CableRobot,
-    problems: GroundTruthPath,
-    init_pose: torch.Tensor,
-    init_tensions: torch.Tensor,
-    batch_sizes: Sequence[int],
-    tol: float,
-    mu: float = 50.0,
-    method: str = "lm",
-) -> list[BenchRow]:
-    """Part 2's baseline: ``B`` problems solved one after the other with scipy (one pass)."""
-    baseline = NumpyResidual(robot, mu)
-    rows = []
+def scipy_throughput(robot, problems: Problems, batch_sizes, tol, mu=50.0, method="lm"):
+    """Part 2's baseline: the first ``B`` problems one after the other with scipy (one pass)."""
+    model, rows = NumpyResidual(robot, mu), []
     for b in batch_sizes:
-        if b > len(problems):
-            raise ValueError(f"batch size {b} exceeds the {len(problems)} problems generated")
-        poses, tens, losses, its, convs = [], [], [], [], []
-
-        args = [
-            (
-                problems.lengths[i].numpy(),
-                problems.wrenches[i].numpy(),
-                init_pose[i].numpy(),
-                init_tensions[i].numpy(),
-            )
-            for i in range(b)
-        ]
-
-        def loop(args=args):
-            return [scipy_solve(baseline, *a, method, tol) for a in args]
-
-        elapsed, sols = timed(loop)
-        for sol in sols:
-            y = torch.from_numpy(sol.y)
-            poses.append(y[:6])
-            tens.append(y[6:])
-            losses.append(sol.loss)
-            its.append(sol.iterations)
-            convs.append(sol.converged)
-        result = FKResult(
-            pose=torch.stack(poses),
-            tensions=torch.stack(tens),
-            loss=torch.tensor(losses, dtype=torch.float64),
-            iterations=torch.tensor(its),
-            converged=torch.tensor(convs),
-            status=torch.zeros(b, dtype=torch.int64),
-        )
+        sub = problems.head(b)
+        data = (sub.truth.lengths, sub.truth.wrenches, sub.init_pose, sub.init_tensions)
+        args = [tuple(x[i].numpy() for x in data) for i in range(b)]
+        _scipy_loop(model, args[:1], method, tol)  # untimed first call (imports)
+        sec, answers = timed(functools.partial(_scipy_loop, model, args, method, tol))
         note = "a Python loop of least_squares calls"
-        rows.append(
-            _batched_row(
-                robot,
-                result,
-                problems[:b],
-                "batched",
-                f"scipy-{method}",
-                elapsed,
-                note,
-                "cpu",
-                "float64",
-            )
-        )
+        fields = dict(part="batched", solver=f"scipy-{method}", note=note, **_rate(b, sec))
+        rows.append(_row(robot, _stack(answers), sub.truth, True, **fields))
     return rows
 
 
-def ufknn_tracking(
-    make_tracker: Callable[[str, float, int | None], object],
-    optimizers: Sequence[str],
-    thresholds: Sequence[float],
-    robot: CableRobot,
-    path: GroundTruthPath,
-    max_steps: Sequence[int | None] | None = None,
-) -> list[BenchRow]:
-    """Part 3: UFKNN along a path, for each optimizer and threshold.
-
-    ``make_tracker(optimizer_name, threshold, max_steps)`` builds a fresh tracker (new network,
-    same seed; ``max_steps=None`` keeps the tracker's own cap); its ``track`` follows the team's
-    tracker protocol: waypoint 0 is the warm-up from the ground truth of waypoint 0, then one
-    adaptation per waypoint. Statistics over ``k >= 1``.
-
-    Args:
-        max_steps: per threshold, the step cap per waypoint (``None``: the tracker's), so that
-            a threshold first-order optimizers cannot reach does not run for minutes; the rows
-            say how many waypoints reached the threshold.
-
-    Returns:
-        One row per (optimizer, threshold).
-    """
+def ufknn_tracking(make_solver, optimizers, thresholds, robot, path, max_steps=None):
+    """Part 3: UFKNN in :class:`PathTracker` per optimizer and threshold (``max_steps``: a cap
+    per threshold), with fresh solvers ``make_solver(optimizer, threshold, cap or None)``."""
     caps = [None] * len(thresholds) if max_steps is None else list(max_steps)
     if len(caps) != len(thresholds):
-        raise ValueError(
-            f"max_steps has {len(caps)} entries but there are {len(thresholds)} thresholds"
-        )
+        raise ValueError(f"max_steps has {len(caps)} entries for {len(thresholds)} thresholds")
     rows = []
     for opt in optimizers:
         for thr, cap in zip(thresholds, caps, strict=True):
-            tracker = make_tracker(opt, float(thr), None if cap is None else int(cap))
-            pr = tracker.track(
-                path.lengths,
-                path.wrenches,
-                init_pose=path.poses[0],
-                init_tensions=path.tensions[0],
-            )
-            res = pr.result
-            steps = res.iterations[1:].double()
-            pose = res.pose[1:].detach().to("cpu", torch.float64)
-            pos = _position_error(pose, path.poses[1:])
-            ang = _angle_error_deg(robot, pose, path.poses[1:])
-            rows.append(
-                BenchRow(
-                    part="ufknn",
-                    case=f"threshold={thr:g}",
-                    solver=f"ufknn-{opt}",
-                    device=str(robot.device),
-                    dtype=str(robot.dtype).replace("torch.", ""),
-                    batch=1,
-                    n=len(path) - 1,
-                    **latency_summary(pr.time_s[1:].tolist()),
-                    iters_median=float(steps.median()),
-                    iters_max=float(steps.max()),
-                    converged_frac=float(res.converged[1:].double().mean()),
-                    max_pos_err_m=float(pos.max()),
-                    max_orient_err_deg=float(ang.max()),
-                    max_loss=float(res.loss[1:].max()),
-                    warmup_s=float(pr.warmup_time_s),
-                    warmup_steps=int(pr.warmup_steps),
-                    note="; ".join(
-                        x
-                        for x in (
-                            "" if cap is None else f"step cap {cap} per waypoint",
-                            "" if bool(res.converged[1:].all()) else "not all converged",
-                        )
-                        if x
-                    ),
-                )
-            )
+            solver = make_solver(opt, float(thr), None if cap is None else int(cap))
+            tracker = PathTracker(solver, progress=False)
+            pr = tracker.track(path.lengths, path.wrenches, path.poses[0], path.tensions[0])
+            res = pr.result[1:]
+            notes = ["" if cap is None else f"step cap {cap} per waypoint"]
+            notes += ["" if bool(res.converged.all()) else "not all converged"]
+            fields = dict(part="ufknn", case=f"threshold={thr:g}", solver=f"ufknn-{opt}", batch=1)
+            fields.update(warmup_s=float(pr.warmup_time_s), warmup_steps=int(pr.warmup_steps))
+            fields.update(note="; ".join(x for x in notes if x))
+            summary = latency_summary(pr.time_s[1:].tolist())
+            rows.append(_row(robot, res, path[1:], **fields, **summary))
     return rows
-
-
-def cuda_throughput(
-    make_lm: Callable[[CableRobot], object],
-    robot: CableRobot,
-    problems: GroundTruthPath,
-    init_pose: torch.Tensor,
-    init_tensions: torch.Tensor,
-    batch_sizes: Sequence[int],
-    dtypes: Sequence[str] = ("float64", "float32"),
-    repeats: int = 3,
-) -> list[BenchRow]:
-    """Part 5: part 2 on the GPU, per dtype; a single note row when CUDA is not available."""
-    if not torch.cuda.is_available():
-        return [
-            BenchRow(
-                part="cuda",
-                case="skipped",
-                device="cuda",
-                note="CUDA not available on this machine (torch.cuda.is_available() is False)",
-            )
-        ]
-    rows = []
-    for dtype_name in dtypes:
-        dt = getattr(torch, dtype_name)
-        gpu_robot = robot.to(device="cuda", dtype=dt)
-        rows += batched_throughput(
-            gpu_robot,
-            make_lm(gpu_robot),
-            problems,
-            init_pose,
-            init_tensions,
-            batch_sizes,
-            repeats,
-            part="cuda",
-        )
-    return rows
-
-
-def system_rows(extra: dict[str, str] | None = None) -> list[BenchRow]:
-    """Part 4: peak RSS of the process so far, machine and libraries, as ``system`` rows."""
-    info = {"peak_rss_mib": f"{peak_rss_mib():.0f}", **machine_info(), **(extra or {})}
-    return [BenchRow(part="system", case=k, note=v) for k, v in info.items()]

@@ -1,71 +1,52 @@
-"""Timing helpers of the benchmark: wall clocks, percentiles in microseconds."""
+"""Wall clocks, percentiles in microseconds, torch threads and the facts of the machine."""
 
 from __future__ import annotations
 
 import contextlib
 import math
+import os
+import platform
+import resource
+import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
-from typing import TypeVar
+from importlib import metadata
 
 import torch
 
-__all__ = ["percentile", "latency_summary", "timed", "best_of", "torch_threads"]
-
-T = TypeVar("T")
-
-
-def percentile(values: Sequence[float], q: float) -> float:
-    """The ``q``-th percentile (0–100, linear interpolation) of ``values``; NaN when empty."""
-    if len(values) == 0:
-        return math.nan
-    return float(torch.quantile(torch.as_tensor(list(values), dtype=torch.float64), q / 100.0))
-
 
 def latency_summary(times_s: Sequence[float]) -> dict[str, float]:
-    """``median_us``, ``p90_us``, ``max_us`` of wall times given in seconds."""
-    us = [t * 1e6 for t in times_s]
-    return {
-        "median_us": percentile(us, 50.0),
-        "p90_us": percentile(us, 90.0),
-        "max_us": max(us) if us else math.nan,
-    }
+    """``median_us``, ``p90_us``, ``max_us`` [µs] of wall times in seconds (NaN when empty)."""
+    if len(times_s) == 0:
+        return {"median_us": math.nan, "p90_us": math.nan, "max_us": math.nan}
+    us = torch.tensor([t * 1e6 for t in times_s], dtype=torch.float64)
+    q = torch.quantile(us, torch.tensor([0.5, 0.9], dtype=torch.float64))
+    return {"median_us": float(q[0]), "p90_us": float(q[1]), "max_us": float(us.max())}
 
 
-def _sync(device: torch.device | str | None) -> None:
-    if device is not None and torch.device(device).type == "cuda":
+def timed(fn: Callable, device=None) -> tuple[float, object]:
+    """Wall time [s] of one call of ``fn`` and its result, CUDA synchronised around it."""
+    sync = device is not None and torch.device(device).type == "cuda"
+    if sync:
         torch.cuda.synchronize(device)
-
-
-def timed(fn: Callable[[], T], device: torch.device | str | None = None) -> tuple[float, T]:
-    """Wall time [s] of one call of ``fn`` and its result (CUDA is synchronised around it)."""
-    _sync(device)
     start = time.perf_counter()
     out = fn()
-    _sync(device)
+    if sync:
+        torch.cuda.synchronize(device)
     return time.perf_counter() - start, out
 
 
-def best_of(
-    fn: Callable[[], T], repeats: int, device: torch.device | str | None = None
-) -> tuple[float, T]:
-    """Shortest wall time [s] of ``repeats`` calls of ``fn`` (timeit's rule) and the last result."""
+def best_of(fn: Callable, repeats: int, device=None) -> tuple[float, object]:
+    """Shortest wall time [s] of ``repeats`` calls of ``fn`` and the last result."""
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
-    best, out = math.inf, None
-    for _ in range(repeats):
-        elapsed, out = timed(fn, device)
-        best = min(best, elapsed)
-    return best, out
+    runs = [timed(fn, device) for _ in range(repeats)]
+    return min(t for t, _ in runs), runs[-1][1]
 
 
 @contextlib.contextmanager
 def torch_threads(num: int | None) -> Iterator[int]:
-    """Run the block with ``torch.set_num_threads(num)`` (``None``: unchanged), then restore.
-
-    At ``B = 1`` the tensors are tiny and intra-op threads only add synchronisation; batched
-    work wants all cores.
-    """
+    """The block with ``torch.set_num_threads(num)`` (``None``: unchanged), restored after."""
     before = torch.get_num_threads()
     if num is not None:
         if int(num) < 1:
@@ -75,3 +56,44 @@ def torch_threads(num: int | None) -> Iterator[int]:
         yield torch.get_num_threads()
     finally:
         torch.set_num_threads(before)
+
+
+def load_average() -> str:
+    """The 1-minute load average of the machine, as text."""
+    with contextlib.suppress(OSError):
+        return f"{os.getloadavg()[0]:.2f}"
+    return "unknown"
+
+
+def _cpu_model() -> str:
+    with contextlib.suppress(OSError), open("/proc/cpuinfo", encoding="utf-8") as fh:
+        for line in fh:
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine() or "unknown"
+
+
+def _version(dist: str) -> str:
+    with contextlib.suppress(metadata.PackageNotFoundError):
+        return metadata.version(dist)
+    return "not installed"
+
+
+def machine_info() -> dict[str, str]:
+    """Peak RSS so far [MiB], machine, threads, load and library versions, as strings."""
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB (bytes on macOS)
+    return {
+        "peak_rss_mib": f"{peak / (1024.0 * 1024.0 if sys.platform == 'darwin' else 1024.0):.0f}",
+        "cpu": _cpu_model(),
+        "logical_cores": str(os.cpu_count()),
+        "usable_cores": str(usable),
+        "torch_threads": str(torch.get_num_threads()),
+        "torch_interop_threads": str(torch.get_num_interop_threads()),
+        "load_avg_1m_at_end": load_average(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        **{lib: _version(lib) for lib in ("numpy", "scipy", "cdpr_fk")},
+        "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else "not available",
+    }
