@@ -20,10 +20,16 @@ def _blocks(language: str, after: str) -> list[str]:
     return re.findall(rf"```{language}\n(.*?)```", section, flags=re.S)
 
 
+def _run(after: str, scope: dict | None = None, edit=lambda code: code) -> dict:
+    """Run the python blocks of a README section, in order, in one scope."""
+    scope = {} if scope is None else scope
+    for j, code in enumerate(_blocks("python", after)):
+        exec(compile(edit(code), f"README.md: {after} [{j}]", "exec"), scope)
+    return scope
+
+
 def test_the_model_example_runs():
-    (code,) = _blocks("python", "The model")
-    scope: dict = {}
-    exec(compile(code, "README.md: The model", "exec"), scope)
+    scope = _run("The model")
     robot, rho, jac = scope["robot"], scope["rho"], scope["jac"]
     assert isinstance(robot, CableRobot) and robot.num_cables == 4
     assert rho.shape == (10,) and jac.shape == (10, 10)
@@ -32,6 +38,32 @@ def test_the_model_example_runs():
     # the equilibrium rows: sqrt(mu) (W t - w_gravity) / (m g), 20 N per cable does not balance
     w = robot.wrench_matrix(pose) @ t - robot.homogenize(robot.gravity_wrench(pose))
     torch.testing.assert_close(rho[4:], 50.0**0.5 * w / robot.weight, atol=1e-14, rtol=0)
+    # the objective object gives the same residuals, cut into its named blocks
+    assert scope["heavier"].mass == 10.0 and robot.mass == 7.515
+    assert set(scope["parts"]) == {"lengths", "equilibrium"}
+    torch.testing.assert_close(scope["force"], w / robot.weight, atol=1e-14, rtol=0)
+    assert scope["d_force"].shape == (6, 10)
+
+
+def test_the_lm_example_runs():
+    scope = _run("The model")
+    scope = _run("The Levenberg–Marquardt baseline", {"robot": scope["robot"]})
+    res, batch, path, gt = scope["res"], scope["batch"], scope["path"], scope["gt"]
+    assert bool(res.converged) and res.stable is not None and bool(res.stable)
+    assert bool(batch.converged.all()) and len(path) == len(gt)
+    torch.testing.assert_close(path.result.pose, gt.poses, atol=1e-9, rtol=0)
+
+
+def test_the_ufknn_example_runs(tmp_path):
+    scope = _run("The model")
+    # five waypoints of the documented spiral keep the test fast; the code is otherwise as written
+    scope = _run(
+        "UFKNN: the unsupervised FK network",
+        {"robot": scope["robot"], "log_dir": tmp_path},
+        edit=lambda code: code.replace("spiral()", "spiral(5)"),
+    )
+    assert len(scope["res"]) == 5 and bool(scope["res"].result.converged.all())
+    assert list(tmp_path.glob("events.out.tfevents.*"))
 
 
 def test_the_own_robot_yaml_instantiates():
