@@ -12,6 +12,11 @@ from hydra.utils import instantiate
 
 from cdpr_fk.core import Callback, WaypointRecord
 
+# One intra-op thread per test process: the problems here are small, where more threads only add
+# synchronisation, and an idle thread pool of this process must not compete with the scripts the
+# tests start (make test runs one process per core with pytest-xdist).
+torch.set_num_threads(1)
+
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 ROBOT_CONFIGS = sorted(p.stem for p in (CONF / "robot").glob("*.yaml"))
