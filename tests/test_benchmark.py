@@ -9,8 +9,7 @@ import sys
 
 import pytest
 import torch
-from conftest import CONF, ROOT, load_robot
-from hydra import compose, initialize_config_dir
+from conftest import ROOT, compose_config, load_robot
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
@@ -135,19 +134,18 @@ def test_table_files_and_markdown(tmp_path):
 
 @pytest.mark.parametrize("overrides", [[], ["experiment=paper"]])
 def test_default_config_composes_and_instantiates(overrides):
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(config_name="benchmark", overrides=overrides)
-        for key in ("latency", "problems", "batched", "bench_ufknn", "cuda", "lm_variants"):
-            OmegaConf.to_container(cfg[key], resolve=True)
-        assert list(cfg.cuda.batch_sizes) == [1, 10, 100, 1000, 10000]
-        assert cfg.scipy_tol == cfg.lm.tol
-        robot = instantiate(cfg.robot)
-        for variant in cfg.lm_variants.values():
-            assert set(variant) <= {"flags", "overrides"}
-            instantiate(cfg.lm, robot=robot, **variant.get("overrides", {}))
-        for opt in cfg.bench_ufknn.optimizers:
-            sub = compose(config_name="benchmark", overrides=[*overrides, f"ufknn/optimizer={opt}"])
-            instantiate(sub.ufknn, robot=robot)
+    cfg = compose_config(*overrides, config_name="benchmark")
+    for key in ("latency", "problems", "batched", "bench_ufknn", "cuda", "lm_variants"):
+        OmegaConf.to_container(cfg[key], resolve=True)
+    assert list(cfg.cuda.batch_sizes) == [1, 10, 100, 1000, 10000]
+    assert cfg.scipy_tol == cfg.lm.tol
+    robot = instantiate(cfg.robot)
+    for variant in cfg.lm_variants.values():
+        assert set(variant) <= {"flags", "overrides"}
+        instantiate(cfg.lm, robot=robot, **variant.get("overrides", {}))
+    for opt in cfg.bench_ufknn.optimizers:
+        sub = compose_config(*overrides, f"ufknn/optimizer={opt}", config_name="benchmark")
+        instantiate(sub.ufknn, robot=robot)
     assert len(cfg.bench_ufknn.max_steps) == len(cfg.bench_ufknn.thresholds)
 
 

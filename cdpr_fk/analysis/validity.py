@@ -299,7 +299,7 @@ def flag_result(robot: CableRobot, result: FKResult, lengths, wrench=None) -> FK
 
     Args:
         robot: the model the solver used.
-        result: the solver's :class:`~cdpr_fk.solvers.result.FKResult`.
+        result: the solver's :class:`~cdpr_fk.core.FKResult`.
         lengths: ``(B, m)`` or ``(m,)`` unstrained lengths [m].
         wrench: physical ``(B, 6)`` / ``(6,)`` [N, N·m] or ``None`` (gravity alone).
 
