@@ -60,11 +60,13 @@ class TrackingRun:
     summary: pd.DataFrame
     output_dir: Path
     files: dict[str, Path] = field(default_factory=dict)
+    groups: dict[str, list[str]] | None = None
 
     @property
     def table(self) -> str:
-        """The summary in the layout of the paper's §6, with the paper's figures beside ours."""
-        return format_summary(self.summary)
+        """The summary in the layout of the paper's §6: the paper's figures, then our solvers
+        in their column groups (:func:`cdpr_fk.analysis.format_summary`)."""
+        return format_summary(self.summary, groups=self.groups)
 
     def metric(self, name: str, solver: str | None = None) -> float | None:
         """One summary value (``None`` when it is not available, e.g. no ground truth).
@@ -131,6 +133,7 @@ def run_tracking(
     figures: bool = True,
     flags: bool = True,
     hparams: Mapping | None = None,
+    groups: Mapping[str, Sequence[str]] | None = None,
 ) -> TrackingRun:
     """Track one path with each solver (paper §6 protocol) and write the report.
 
@@ -153,6 +156,8 @@ def run_tracking(
         figures: draw and save the figures.
         flags: fill ``slack``, ``over_tension``, ``stable`` of every answer.
         hparams: the run's settings for the loggers (see :func:`run_hparams`).
+        groups: column groups of the printed table, ``{label: [solver name, ...]}`` (e.g. the
+            faithful reproduction and our improvements); ``None``: one group.
 
     Returns:
         :class:`TrackingRun`.
@@ -166,13 +171,20 @@ def run_tracking(
     if not solvers:
         raise ValueError("no solver to run: solvers is empty")
     trackers = {name: _tracker(s) for name, s in solvers.items()}
+    for name, tracker in trackers.items():
+        if getattr(tracker, "name", name) != name:
+            raise ValueError(
+                f"solver {name!r} calls itself {tracker.name!r} (its name= setting): the results"
+                " and the logs would disagree; give it name={name!r}"
+            )
+    groups = None if groups is None else {k: list(v) for k, v in groups.items()}
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
     owned = isinstance(loggers, Mapping)
     callbacks = _callbacks(robot, data, out, loggers, hparams) if owned else list(loggers)
     try:
         results = {n: _track(robot, data, n, t, callbacks, flags) for n, t in trackers.items()}
-        return _report(robot, data, results, out, callbacks, figures)
+        return _report(robot, data, results, out, callbacks, figures, groups)
     finally:
         for cb in callbacks if owned else ():
             cb.close()
@@ -205,7 +217,7 @@ def _track(robot, data: PathData, name: str, tracker, callbacks, flags: bool) ->
     return path
 
 
-def _report(robot, data, results, out: Path, callbacks, figures: bool) -> TrackingRun:
+def _report(robot, data, results, out: Path, callbacks, figures: bool, groups) -> TrackingRun:
     waypoints = pd.concat(
         [waypoint_table(robot, data, name, r) for name, r in results.items()], ignore_index=True
     )
@@ -213,7 +225,7 @@ def _report(robot, data, results, out: Path, callbacks, figures: bool) -> Tracki
         [cable_table(robot, data, name, r) for name, r in results.items()], ignore_index=True
     )
     summary = summary_table(waypoints, cables)
-    files = write_tables(out, waypoints, cables, summary)
+    files = write_tables(out, waypoints, cables, summary, groups)
     if figures:
         figs = make_figures(waypoints, cables)
         files.update(save_figures(figs, out / "figures"))
@@ -221,4 +233,4 @@ def _report(robot, data, results, out: Path, callbacks, figures: bool) -> Tracki
             if hasattr(cb, "add_figure"):
                 for tag, fig in figs.items():
                     cb.add_figure(f"figures/{tag}", fig)
-    return TrackingRun(results, waypoints, cables, summary, out, files)
+    return TrackingRun(results, waypoints, cables, summary, out, files, groups)

@@ -15,7 +15,8 @@ defaults:
   - path: spiral            # part 1 and 3 path: the paper's spiral, fixed-tension ground truth
   - lm: default
   - ufknn: default
-  - experiment: paper       # Table 1 (robot=craft4_paper: r = 0.396 m; SGD, lr 1e-4), as make track
+  - solvers: [lm, ufknn]    # not used here; experiment=paper selects its solver rows in it
+  - experiment: paper       # as make track: robot=craft4_paper (r = 0.198 m), ufknn = Algorithm 1
   - hydra: default          # run directories (outputs/benchmark/<date_time>)
 
 seed: 1234                  # UFKNN initialisation and the random problems of parts 2 and 5

@@ -24,6 +24,7 @@ torch_threads: 1            # torch.set_num_threads for this run (1: fastest for
 flags: true                 # fill slack / over_tension / stable of every answer (cdpr_fk.analysis.flag_result)
 figures: true               # draw figures/*.png (and log them to TensorBoard)
 tensorboard: true           # run the logger callbacks (TensorBoard event files in the run dir)
+report_groups: null         # {group label: [solver, ...]}: column groups of the printed table; null = one group
 # The value main() returns (for sweepers): a summary.csv column of one solver's row
 # (solver null = the last solver run).
 optimized_metric:

@@ -32,10 +32,10 @@ def run(cfg: DictConfig, output_dir):
         data = data.replace(init_pose=robot.as_tensor(list(cfg.init_pose), "init_pose"))
     solvers = {name: instantiate(c, robot=robot) for name, c in cfg.solvers.items()}
     loggers = {k: instantiate(v) for k, v in (cfg.logger or {}).items()} if cfg.tensorboard else {}
-    settings = OmegaConf.to_container(cfg.solvers, resolve=True)
-    settings.update(mu=cfg.mu, seed=cfg.seed, solvers=",".join(solvers))
-    hp = run_hparams(robot, data, settings)
-    result = run_tracking(robot, data, solvers, output_dir, loggers, cfg.figures, cfg.flags, hp)
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    hp = run_hparams(robot, data, {**plain["solvers"], "mu": cfg.mu, "seed": cfg.seed})
+    opts = {"figures": cfg.figures, "flags": cfg.flags, "groups": plain["report_groups"]}
+    result = run_tracking(robot, data, solvers, output_dir, loggers, hparams=hp, **opts)
     print(f"{robot!r}, {len(data)} waypoints ({data.source}); run dir {output_dir}")
     print(result.table)
     return result.metric(cfg.optimized_metric.name, cfg.optimized_metric.solver)

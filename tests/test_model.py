@@ -109,9 +109,22 @@ def test_characteristic_length_default_and_paper_value(craft4):
     assert craft4.characteristic_length == pytest.approx(
         math.sqrt(0.14**2 * 2 + 0.1**2), abs=TOL[D]["atol"], rel=TOL[D]["rtol"]
     )
+    table1 = load_robot("craft4_table1")
+    assert table1.characteristic_length == 0.396
+    torch.testing.assert_close(table1.exit_points, craft4.exit_points, atol=0, rtol=0)
+
+
+def test_r_from_eq5_on_the_papers_anchor_square(craft4):
+    """Eq. 5's r^2 = (1/m) sum |b_i|^2 on the 0.28 m x 0.28 m square is 0.198 m; Table 1's
+    0.396 m is the square root of the sum instead of the mean."""
+    square = [[0.14, -0.14, 0.0], [0.14, 0.14, 0.0], [-0.14, 0.14, 0.0], [-0.14, -0.14, 0.0]]
+    derived = craft4.replace(anchor_points=square, characteristic_length=None)
+    assert derived.characteristic_length == pytest.approx(0.19799, abs=1e-5)
     paper = load_robot("craft4_paper")
-    assert paper.characteristic_length == 0.396
+    assert paper.characteristic_length == pytest.approx(derived.characteristic_length, rel=1e-15)
+    assert math.sqrt(sum(0.14**2 * 2 for _ in square)) == pytest.approx(0.396, abs=1e-3)
     torch.testing.assert_close(paper.exit_points, craft4.exit_points, atol=0, rtol=0)
+    assert paper.mass == 7.515  # Table 1 (the text says 5.6 kg)
 
 
 # ---------------------------------------------------------------- rotation convention
@@ -351,7 +364,13 @@ def test_every_robot_config_composes_and_instantiates(name):
 
 
 def test_craft_configs_have_expected_sizes():
-    assert ROBOT_CONFIGS == ["craft4", "craft4_measured", "craft4_paper", "craft8_measured"]
+    assert ROBOT_CONFIGS == [
+        "craft4",
+        "craft4_measured",
+        "craft4_paper",
+        "craft4_table1",
+        "craft8_measured",
+    ]
     assert load_robot("craft8_measured").num_cables == 8
     r4 = load_robot("craft4_measured")
     r8 = load_robot("craft8_measured")

@@ -40,6 +40,6 @@ def test_notebook_runs_on_a_tiny_run(tmp_path, monkeypatch):
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
     assert not [o for o in outputs if o.output_type == "error"]
     text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
-    assert "lsqnonlin (paper §6)" in text and "position error, mean [mm]" in text
+    assert "lsqnonlin" in text and "position error, mean [mm]" in text
     images = [o for o in outputs if "image/png" in o.get("data", {})]
     assert len(images) == 6  # the six saved figures of the run

@@ -24,6 +24,7 @@ from cdpr_fk.data import PathData, frame_centre, line_ground_truth, spiral_groun
 SCRIPT = ROOT / "scripts" / "track.py"
 # A run small enough for the test suite: 5 waypoints, a small network, low caps.
 TINY = [
+    "solvers=[lm,ufknn]",
     "path.num_waypoints=5",
     "ufknn.hidden=16",
     "ufknn.max_steps=50",
@@ -70,16 +71,29 @@ def test_every_experiment_config_composes_and_instantiates(experiment):
     cfg = compose_config(f"experiment={experiment}")
     robot = instantiate(cfg.robot)
     gt = instantiate(cfg.path, robot=robot)
-    assert list(cfg.solvers) == ["lm", "ufknn"]
+    rows = ["lm_paper_regime", "ufknn", "lm", "ufknn_closed_form", "ufknn_gn"]
+    assert list(cfg.solvers) == rows
     for name, solver_cfg in cfg.solvers.items():
         solver = instantiate(solver_cfg, robot=robot)
         assert solver.name == name
-    if experiment == "paper":
-        # Table 1: the experiment picks the robot (r = 0.396 m), the defaults hold the rest
-        assert robot.name == "craft4_paper" and robot.characteristic_length == 0.396
-        assert (cfg.mu, cfg.ufknn.hidden, cfg.ufknn.threshold) == (50.0, 160, 0.0015)
-        assert (cfg.lm.max_iters, cfg.lm.tol, cfg.ufknn.optimizer.lr) == (200000, 1e-10, 1e-4)
-        assert len(gt) == 50 and gt.source == "fixed_tension"
+    groups = OmegaConf.to_container(cfg.report_groups)
+    assert groups == {
+        "faithful reproduction": ["lm_paper_regime", "ufknn"],
+        "our improvements": ["lm", "ufknn_closed_form", "ufknn_gn"],
+    }
+    # Table 1, in the defaults; eq. 5's r on the paper's square (Table 1's 0.396 m in the other)
+    r = {"paper": 0.14 * 2**0.5, "paper_table1_r": 0.396}[experiment]
+    assert robot.characteristic_length == pytest.approx(r, rel=1e-15)
+    assert (cfg.mu, cfg.ufknn.hidden, cfg.ufknn.threshold) == (50.0, 160, 0.0015)
+    assert (cfg.lm.max_iters, cfg.lm.tol, cfg.ufknn.optimizer.lr) == (200000, 1e-10, 1e-4)
+    assert len(gt) == 50 and gt.source == "fixed_tension"
+    # the faithful rows: Algorithm 1's warm-up, the LM stopped at the paper's objective level
+    assert cfg.solvers.ufknn.warmup == "algorithm1" and cfg.solvers.ufknn.warmup_max_steps >= 1e5
+    assert cfg.solvers.lm_paper_regime.stopping.residual_tol == 1e-3
+    assert cfg.solvers.lm.stopping.residual_tol == 1e-24
+    # our improvements: the closed-form warm-up, Gauss-Newton on the output layer
+    assert cfg.solvers.ufknn_closed_form.warmup == "closed_form"
+    assert cfg.solvers.ufknn_gn.optimizer._target_ == "cdpr_fk.solvers.GaussNewton"
 
 
 @pytest.mark.parametrize("search", _group("hparams_search"))
@@ -200,14 +214,30 @@ def test_table_puts_the_paper_beside_ours(craft4):
         [cable_table(craft4, data, n, _path_result(gt, 1e-3, z)) for n in ("lm", "ufknn")],
         ignore_index=True,
     )
-    text = format_summary(summary_table(w, c))
-    header, _, *rows = text.splitlines()
-    assert header.split("  ")[0] == "measure"
-    assert "lsqnonlin (paper §6)" in header and "ufknn (paper §6)" in header
+    groups = {"faithful reproduction": ["ufknn"], "our improvements": ["lm"]}
+    text = format_summary(summary_table(w, c), groups=groups)
+    top, header, _, *rows = text.splitlines()
+    # the paper's columns first, then the groups in the given order, each under its label
+    assert [g.strip() for g in top.split("|")[1:]] == [
+        "paper §6 (MATLAB)",
+        "faithful reproduction",
+        "our improvements",
+    ]
+    assert header.split("|")[0].strip() == "measure"
+    assert [x.split() for x in header.split("|")[1:]] == [["lsqnonlin", "UFKNN"], ["ufknn"], ["lm"]]
     pos = next(r for r in rows if r.startswith("position error, mean [mm]"))
-    cells = [x for x in pos.split("  ") if x.strip()]
-    assert [x.strip() for x in cells[1:]] == ["1", "≈ 6.7", "1", "≈ 5.7"]
-    assert PAPER_FIGURES["ufknn"]["position_error_mean_m"] == 5.7e-3
+    assert _values(pos) == ["≈ 6.7", "≈ 5.7", "1", "1"]
+    wrench = next(r for r in rows if r.startswith("wrench residual / (m_E g), mean [-]"))
+    assert _values(wrench)[:2] == ["≈ 1.00e-03", "≈ 1.00e-03"]
+    assert PAPER_FIGURES["UFKNN"]["position_error_mean_m"] == 5.7e-3
+    # without groups every solver is in one group, "ours"
+    plain = format_summary(summary_table(w, c)).splitlines()[0]
+    assert [g.strip() for g in plain.split("|")[1:]] == ["paper §6 (MATLAB)", "ours"]
+
+
+def _values(row: str) -> list[str]:
+    """The cells of a table row after the measure, as printed (``≈ 6.7`` is one cell)."""
+    return [c.strip() for part in row.split("|")[1:] for c in part.split("  ") if c.strip()]
 
 
 def test_no_ground_truth_gives_nan_truth_measures(craft4):
@@ -268,7 +298,7 @@ def test_tiny_run_writes_every_file_and_column(tiny_run):
     assert lm["converged"].all() and lm["position_error_m"].max() <= 1e-9
     assert lm["tension_error_max_n"].max() <= 1e-7
     assert metric == pytest.approx(run.summary.loc["ufknn", "position_error_mean_m"], rel=1e-12)
-    assert "lsqnonlin (paper §6)" in (out / "summary.txt").read_text()
+    assert "paper §6 (MATLAB)" in (out / "summary.txt").read_text()
 
 
 @pytest.mark.parametrize("mode", ["fixed_tension", "gravity"])
@@ -374,19 +404,20 @@ def test_a_recording_without_ground_truth_is_tracked(tmp_path, craft4):
 
 def test_paper_is_the_default_experiment_and_yields_to_the_command_line():
     cfg = compose_config()
-    assert cfg.robot.name == "craft4_paper" and cfg.robot.characteristic_length == 0.396
+    assert cfg.robot.name == "craft4_paper"
+    assert cfg.robot.characteristic_length == pytest.approx(0.198, abs=1e-3)
     other = compose_config("robot=craft8_measured")
     assert other.robot.name == "craft8_measured" and other.robot.characteristic_length is None
     adam = compose_config("ufknn/optimizer=adam")
     assert adam.ufknn.optimizer._target_ == "torch.optim.Adam" and adam.ufknn.optimizer.lr == 1e-3
+    assert list(compose_config("solvers=[lm]").solvers) == ["lm"]
     plain = compose_config("~experiment", "robot=craft4")
     assert plain.robot.characteristic_length is None
-    # experiment=paper only picks the robot: the Table 1 values are the defaults' own
+    assert list(plain.solvers) == ["lm", "ufknn"] and plain.ufknn.warmup == "closed_form"
+    # the Table 1 values are the defaults' own
     assert (plain.mu, plain.ufknn.hidden, plain.ufknn.threshold) == (50.0, 160, 0.0015)
     assert (plain.lm.max_iters, plain.lm.tol, plain.ufknn.optimizer.lr) == (200000, 1e-10, 1e-4)
     assert plain.path.num_waypoints == 50 and plain.path.mode == "fixed_tension"
-    without = OmegaConf.to_container(compose_config("~experiment", "robot=craft4_paper"))
-    assert OmegaConf.to_container(cfg) == without
 
 
 def test_a_simulated_hardware_recording_through_track_py(tmp_path):

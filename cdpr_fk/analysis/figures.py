@@ -9,6 +9,7 @@ Lengths are shown in mm, angles in degrees.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pandas as pd
@@ -32,6 +33,13 @@ def _figure(ncols: int = 1, nrows: int = 1, width: float = 6.4, height: float = 
     return fig, axes
 
 
+def _clip_log_axis(axis, values: pd.Series) -> None:
+    """Limit a log axis to the positive finite ``values`` (a decade of margin each side)."""
+    v = values[(values > 0) & values.map(math.isfinite)]
+    if not v.empty:
+        axis.set_ylim(float(v.min()) / 10.0, float(v.max()) * 10.0)
+
+
 def _solvers(waypoints: pd.DataFrame) -> list[str]:
     return list(dict.fromkeys(waypoints["solver"]))
 
@@ -42,7 +50,9 @@ def fig_time_and_objective(waypoints: pd.DataFrame):
     for solver in _solvers(waypoints):
         w = waypoints[waypoints["solver"] == solver]
         ax[0, 0].semilogy(w["waypoint"], w["time_s"] * 1e3, "o-", ms=3, label=solver)
-        ax[0, 1].semilogy(w["waypoint"], w["loss"].clip(lower=1e-300), "o-", ms=3, label=solver)
+        positive = w[w["loss"] > 0]  # an exact zero (e.g. a warm-up fit) has no place on a log axis
+        ax[0, 1].semilogy(positive["waypoint"], positive["loss"], "o-", ms=3, label=solver)
+    _clip_log_axis(ax[0, 1], waypoints["loss"])
     ax[0, 0].set(xlabel="waypoint", ylabel="time [ms]", title="(a) time per waypoint")
     ax[0, 1].set(xlabel="waypoint", ylabel="objective L_hat (eq. 10)", title="(b) objective")
     for a in ax[0]:

@@ -45,30 +45,31 @@ __all__ = [
 POSE_COLUMNS = ("x", "y", "z", "phi", "theta", "psi")
 
 # The paper's §6 figures (craft4-like simulated robot, fixed-tension spiral, MATLAB on an
-# i7-7500U), keyed like summary.csv; "lm" is MATLAB's lsqnonlin. The per-waypoint times are read
-# off Fig. 5a (about 1 s for lsqnonlin, UFKNN about half of it: "twice on average", §6.1); the
-# 5 mm length error is the maximum over both solvers (§6.2.1); the wrench residual
-# |-W t + w_e| ≈ 1e-3 is stated for both (§6.2.2).
+# i7-7500U), keyed like summary.csv. The per-waypoint times are read off Fig. 5a (about 1 s for
+# lsqnonlin, UFKNN about half of it: "twice on average", §6.1); the 5 mm length error is the
+# maximum over both solvers (§6.2.1); the wrench residual |-W t + w_e| ≈ 1e-3 is stated for both
+# without a unit (§6.2.2): it matches our residual divided by m_E g, so it is compared with that.
 PAPER_FIGURES: dict[str, dict[str, float]] = {
-    "lm": {
+    "lsqnonlin": {
         "warmup_time_s": 10.0,
         "time_mean_s": 1.0,
         "length_error_max_m": 5e-3,
         "tension_error_mean_n": 0.17,
         "tension_error_max_n": 0.25,
         "position_error_mean_m": 6.7e-3,
-        "wrench_residual_mean": 1e-3,
+        "wrench_residual_normalized_mean": 1e-3,
     },
-    "ufknn": {
+    "UFKNN": {
         "warmup_time_s": 60.0,
         "time_mean_s": 0.5,
         "length_error_max_m": 5e-3,
         "tension_error_mean_n": 0.10,
         "tension_error_max_n": 0.20,
         "position_error_mean_m": 5.7e-3,
-        "wrench_residual_mean": 1e-3,
+        "wrench_residual_normalized_mean": 1e-3,
     },
 }
+PAPER_GROUP = "paper §6 (MATLAB)"
 
 # (summary column, printed label, scale to the printed unit, number format)
 _ROWS = (
@@ -85,7 +86,8 @@ _ROWS = (
     ("position_error_mean_m", "position error, mean [mm]", 1e3, "{:.3g}"),
     ("position_error_max_m", "position error, max [mm]", 1e3, "{:.3g}"),
     ("orientation_error_mean_deg", "orientation error, mean [deg]", 1.0, "{:.3g}"),
-    ("wrench_residual_mean", "wrench residual |W t - w_e|, mean", 1.0, "{:.2e}"),
+    ("wrench_residual_mean", "wrench residual |W t - w_e|, mean [N]", 1.0, "{:.2e}"),
+    ("wrench_residual_normalized_mean", "wrench residual / (m_E g), mean [-]", 1.0, "{:.2e}"),
     # the hardware measures of §7 / Fig. 11 (whenever ground-truth poses exist)
     ("position_error_rel_max_pct", "position error / frame size, max [%]", 1.0, "{:.3g}"),
     ("orientation_error_max_deg_x", "orientation error about x, max [deg]", 1.0, "{:.3g}"),
@@ -166,6 +168,7 @@ def waypoint_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd
     ):
         if key in metrics:
             cols[key] = _np(metrics[key])
+    cols["wrench_residual_normalized"] = _np(metrics["wrench_residual"] / robot.weight)
     if data.poses is not None:  # the per-axis errors of Fig. 11 (cdpr_fk.analysis.hardware)
         errors = hardware_errors(robot, res.pose, res.tensions, data.lengths, data.poses)
         dp, da = _np(errors["position_error_xyz_m"]), _np(errors["orientation_error_xyz_deg"])
@@ -247,7 +250,8 @@ def summary_table(waypoints: pd.DataFrame, cables: pd.DataFrame) -> pd.DataFrame
     ``length_error_mean_m`` / ``length_error_max_m`` (|xi - l_hat| over all cables and
     waypoints), ``tension_error_mean_n`` / ``tension_error_max_n`` (|t - t_true| over all
     cables and waypoints), ``position_error_mean_m`` / ``position_error_max_m``,
-    ``orientation_error_mean_deg``, ``wrench_residual_mean`` / ``wrench_residual_max``,
+    ``orientation_error_mean_deg``, ``wrench_residual_mean`` / ``wrench_residual_max`` [N],
+    ``wrench_residual_normalized_mean`` (``|W t - w_e| / (m_E g)``, dimensionless),
     counts ``converged``, ``num_waypoints``, ``out_of_bounds`` (ground truth), ``slack``,
     ``over_tension``, ``unstable`` (NaN where not evaluated), and with ground-truth poses the
     hardware measures of §7 / Fig. 11 (as :func:`cdpr_fk.analysis.hardware.hardware_summary`
@@ -285,6 +289,7 @@ def summary_table(waypoints: pd.DataFrame, cables: pd.DataFrame) -> pd.DataFrame
             "orientation_error_mean_deg": col("orientation_error_deg", "mean"),
             "wrench_residual_mean": col("wrench_residual", "mean"),
             "wrench_residual_max": col("wrench_residual", "max"),
+            "wrench_residual_normalized_mean": col("wrench_residual_normalized", "mean"),
             "converged": _count(w, "converged"),
             "num_waypoints": float(len(w)),
             "out_of_bounds": _count(w, "in_bounds", negate=True),
@@ -305,58 +310,81 @@ def summary_table(waypoints: pd.DataFrame, cables: pd.DataFrame) -> pd.DataFrame
     return summary
 
 
-def format_summary(summary: pd.DataFrame, paper: dict | None = None) -> str:
-    """The summary as a text table in the layout of the paper's §6, the paper's figures beside ours.
+def _groups(solvers: list[str], groups) -> dict[str, list[str]]:
+    """Column groups of the solvers that ran: the given ones in order, the rest as ``other``."""
+    if not groups:
+        return {"ours": solvers}
+    out = {label: [s for s in members if s in solvers] for label, members in groups.items()}
+    out = {label: members for label, members in out.items() if members}
+    rest = [s for s in solvers if not any(s in m for m in out.values())]
+    return {**out, **({"other": rest} if rest else {})}
 
-    One row per measure, for each solver a column ``ours`` and a column ``paper`` (from
-    :data:`PAPER_FIGURES`; ``lm`` is compared with the paper's ``lsqnonlin``). Lengths in mm,
-    times of a waypoint in ms. Measures nobody has (all NaN) are left out.
+
+def format_summary(summary: pd.DataFrame, paper: dict | None = None, groups=None) -> str:
+    """The summary as a text table: the paper's §6 figures, then our solvers in column groups.
+
+    One row per measure; the first columns are the paper's (:data:`PAPER_FIGURES`: lsqnonlin
+    and UFKNN, prefixed ``≈``), then one column per solver, grouped under a second header line
+    (``groups``: ``{label: [solver, ...]}``, e.g. the faithful reproduction and our
+    improvements; solvers in no group come last as ``other``). Lengths in mm, times of a
+    waypoint in ms. Measures nobody has (all NaN) are left out.
 
     Args:
         summary: :func:`summary_table` output.
-        paper: figures to put beside ours; default :data:`PAPER_FIGURES`.
+        paper: figures of the first columns; default :data:`PAPER_FIGURES`; ``{}`` for none.
+        groups: the column groups; ``None`` puts every solver in one group, ``ours``.
 
     Returns:
         The table (no trailing newline).
     """
     paper = PAPER_FIGURES if paper is None else paper
-    solvers = list(summary.index)
-    header = ["measure"]
-    for s in solvers:
-        header.append(f"{s} (ours)")
-        if s in paper:
-            header.append(f"{'lsqnonlin' if s == 'lm' else s} (paper §6)")
+    column_groups = {PAPER_GROUP: list(paper)} if paper else {}
+    column_groups.update(_groups(list(summary.index), groups))
 
     def fmt(value, scale, spec):
         if value is None or (isinstance(value, float) and math.isnan(value)):
             return "-"
         return spec.format(value * scale)
 
-    lines = []
+    def cell(name, key, scale, spec):
+        if paper and name in paper and name not in summary.index:
+            ref = paper[name].get(key)
+            return "-" if ref is None else "≈ " + fmt(ref, scale, spec)
+        return fmt(float(summary.loc[name, key]), scale, spec)
+
+    names = [n for members in column_groups.values() for n in members]
+    lines = [["measure", *names]]
     for key, label, scale, spec in _ROWS:
-        if key not in summary.columns or summary[key].isna().all():
-            continue
-        row = [label]
-        for s in solvers:
-            row.append(fmt(float(summary.loc[s, key]), scale, spec))
-            if s in paper:
-                ref = paper[s].get(key)
-                row.append("-" if ref is None else "≈ " + fmt(ref, scale, spec))
-        lines.append(row)
-    widths = [max(len(r[j]) for r in [header, *lines]) for j in range(len(header))]
+        if key in summary.columns and not summary[key].isna().all():
+            lines.append([label, *(cell(n, key, scale, spec) for n in names)])
+    widths = [max(len(r[j]) for r in lines) for j in range(len(names) + 1)]
+    bounds, j = [], 1
+    for members in column_groups.values():
+        bounds.append((j, j + len(members)))
+        j += len(members)
 
-    def render(r):
-        return "  ".join(
-            c.ljust(w) if j == 0 else c.rjust(w)
-            for j, (c, w) in enumerate(zip(r, widths, strict=True))
-        )
+    def render(row):
+        parts = [row[0].ljust(widths[0])]
+        for a, b in bounds:
+            parts.append("  ".join(row[k].rjust(widths[k]) for k in range(a, b)))
+        return " | ".join(parts)
 
-    rule = "-" * len(render(header))
-    return "\n".join([render(header), rule, *(render(r) for r in lines)])
+    spans = [len("  ".join(" " * widths[k] for k in range(a, b))) for a, b in bounds]
+    top = " | ".join(
+        [" " * widths[0], *(g.ljust(w) for g, w in zip(column_groups, spans, strict=True))]
+    )
+    return "\n".join(
+        [top.rstrip(), render(lines[0]), "-" * len(render(lines[0]))]
+        + [render(r) for r in lines[1:]]
+    )
 
 
 def write_tables(
-    output_dir: str | Path, waypoints: pd.DataFrame, cables: pd.DataFrame, summary: pd.DataFrame
+    output_dir: str | Path,
+    waypoints: pd.DataFrame,
+    cables: pd.DataFrame,
+    summary: pd.DataFrame,
+    groups=None,
 ) -> dict[str, Path]:
     """Write ``waypoints.csv``, ``cables.csv``, ``summary.csv`` and ``summary.txt`` (the table).
 
@@ -374,7 +402,7 @@ def write_tables(
     waypoints.to_csv(files["waypoints.csv"], index=False)
     cables.to_csv(files["cables.csv"], index=False)
     summary.to_csv(files["summary.csv"])
-    files["summary.txt"].write_text(format_summary(summary) + "\n")
+    files["summary.txt"].write_text(format_summary(summary, groups=groups) + "\n")
     return files
 
 
@@ -389,8 +417,10 @@ class RunTables:
 
     @property
     def table(self) -> str:
-        """The §6-layout text table (:func:`format_summary`)."""
-        return format_summary(self.summary)
+        """The §6-layout text table as the run printed it (``summary.txt``, with its column
+        groups), else :func:`format_summary` of the summary."""
+        text = self.run_dir / "summary.txt"
+        return text.read_text().rstrip("\n") if text.is_file() else format_summary(self.summary)
 
     @property
     def figure_files(self) -> list[Path]:

@@ -62,14 +62,13 @@ class LevenbergMarquardt:
         compile: run each LM iteration through ``torch.compile`` (inductor): fewer kernel
             launches per iteration at small batch sizes, after a one-time compilation on the
             first call (and on the first call at a second batch size). Same results to roundoff.
+        name: solver name in results and logs (e.g. ``"lm_paper_regime"`` for a variant).
 
     Example:
         >>> lm = LevenbergMarquardt(robot)                      # doctest: +SKIP
         >>> res = lm.solve(lengths, wrench, init_pose=previous)  # doctest: +SKIP
         >>> res.pose, res.tensions, res.converged, res.status_names
     """
-
-    name = "lm"
 
     def __init__(
         self,
@@ -80,8 +79,10 @@ class LevenbergMarquardt:
         damping: DampingStrategy | None = None,
         stopping: StoppingRule | None = None,
         compile: bool = False,
+        name: str = "lm",
     ) -> None:
         self.objective = FKObjective(robot, mu)
+        self.name = str(name)
         damping = NielsenDamping() if damping is None else damping
         if not isinstance(damping, DampingStrategy):
             raise ValueError(f"damping must be a DampingStrategy, got {damping!r}")

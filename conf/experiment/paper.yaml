@@ -1,8 +1,22 @@
 # @package _global_
-# The paper's §6 experiment, Table 1: craft4, the fixed-tension spiral, both solvers.
+# The paper's §6 experiment, reproduced faithfully, beside our improvements (make track):
 #   python scripts/track.py experiment=paper
-# The defaults already hold Table 1 (mu 50, h 160, alpha 1e-4 via ufknn/optimizer=sgd, threshold
-# 0.0015, itr_max 2e5, tol 1e-10, 50 waypoints, one fixed tension vector); this experiment adds
-# Table 1's r = 0.396 m (robot=craft4_paper). Another robot on the command line keeps its own r.
+# Table 1 (mu 50, h 160, alpha 1e-4, threshold 0.0015, itr_max 2e5, tol 1e-10, 50 waypoints, one
+# fixed tension vector) is the defaults. This adds:
+# - r from eq. 5's formula on the paper's anchor square, 0.198 m (robot=craft4_paper; Table 1
+#   prints 0.396 m: experiment=paper_table1_r);
+# - ufknn = Algorithm 1: the warm-up runs SGD from the random initial weights until the threshold;
+# - lm_paper_regime: the LM stopped at the objective level the paper's lsqnonlin reached (1e-3);
+# - our improvements as their own rows: lm (exact, to roundoff), ufknn_closed_form (closed-form
+#   warm-up, then Algorithm 1's SGD), ufknn_gn (Gauss-Newton on the output layer).
 defaults:
   - override /robot: craft4_paper
+  - override /solvers: [lm_paper_regime, ufknn, lm, ufknn_closed_form, ufknn_gn]
+
+ufknn:
+  warmup: algorithm1
+  warmup_max_steps: 200000   # high enough for Algorithm 1's warm-up to reach the threshold
+
+report_groups:
+  faithful reproduction: [lm_paper_regime, ufknn]
+  our improvements: [lm, ufknn_closed_form, ufknn_gn]

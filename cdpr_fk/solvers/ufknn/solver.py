@@ -3,10 +3,11 @@
 Per path (driven by the path loop, :class:`cdpr_fk.loops.PathTracker`)::
 
     start_path: a fresh, seeded network; input / output scaling centred on the first guess
-    waypoint 0 (warm-up): closed-form fit of NN(x_0) to the first pose / tensions
-                          -> on_step(0, L, index=-1)
-                          minimise L_hat(NN(x_0)) until L_hat <= threshold or the warm-up cap
-                          -> on_step(j, L, index=-1)*
+    waypoint 0 (warm-up): warmup="algorithm1": from the random initial weights, minimise
+                          L_hat(NN(x_0)) until L_hat <= threshold or the warm-up cap
+                          -> on_step(j, L, index=-1)*           (the paper's Algorithm 1)
+                          warmup="closed_form" (ours): first a closed-form fit of NN(x_0) to the
+                          first pose / tensions -> on_step(0, L, index=-1), then the same loop
     waypoint k >= 1:      continue from the current weights, minimise L_hat(NN(x_k))
                           -> on_step(j, L)*
     commit / rollback:    keep the weights of a converged waypoint; after a failed one go back
@@ -29,7 +30,9 @@ from ...model.evaluation import DEFAULT_MU
 from .module import OptimizerFactory, UFKNNModule
 from .network import UFKNN
 
-__all__ = ["UFKNNSolver"]
+__all__ = ["WARMUPS", "UFKNNSolver"]
+
+WARMUPS = ("closed_form", "algorithm1")
 
 
 class UFKNNSolver:
@@ -50,6 +53,9 @@ class UFKNNSolver:
         seed: weight-initialisation seed.
         normalize: fixed input scaling / output de-scaling around eq. 18 (see
             :class:`~cdpr_fk.UFKNN`); ``False`` is the literal network.
+        warmup: ``"closed_form"`` (ours: the output layer fitted in closed form to the first
+            pose and tensions, then Algorithm 1's loop) or ``"algorithm1"`` (the paper: the loop
+            alone, from the random initial weights).
         name: solver name in results and logs.
 
     Attributes:
@@ -67,6 +73,7 @@ class UFKNNSolver:
         mu: float = DEFAULT_MU,
         seed: int = 0,
         normalize: bool = True,
+        warmup: str = "closed_form",
         name: str = "ufknn",
     ) -> None:
         self.objective = FKObjective(robot, mu)
@@ -77,6 +84,8 @@ class UFKNNSolver:
             raise ValueError(f"hidden must be >= 1 (sigmoid units), got {hidden!r}")
         if not (math.isfinite(threshold) and threshold >= 0):
             raise ValueError(f"threshold must be finite and >= 0, got {threshold!r}")
+        if warmup not in WARMUPS:
+            raise ValueError(f"warmup must be one of {WARMUPS}, got {warmup!r}")
         for name_, v in (("max_steps", max_steps), ("warmup_max_steps", warmup_max_steps)):
             if int(v) != v or v < 0:
                 raise ValueError(f"{name_} must be an integer >= 0, got {v!r}")
@@ -89,13 +98,14 @@ class UFKNNSolver:
         self.warmup_max_steps = int(warmup_max_steps)
         self.seed = int(seed)
         self.normalize = bool(normalize)
+        self.warmup = warmup
         self.name = name
         self.module: UFKNNModule | None = None
 
     def __repr__(self) -> str:
         return (
             f"UFKNNSolver(hidden={self.hidden}, threshold={self.threshold:g}, "
-            f"mu={self.mu:g}, seed={self.seed}, normalize={self.normalize})"
+            f"mu={self.mu:g}, seed={self.seed}, normalize={self.normalize}, warmup={self.warmup!r})"
         )
 
     # ------------------------------------------------------------------ waypoint solver
@@ -130,8 +140,9 @@ class UFKNNSolver:
             inputs[index], lengths[index], None if wrenches is None else wrenches[index]
         )
         if index == 0:
-            module.fit_output(inputs[0], pose0, t0)
-            on_step(0, module.training_step(batch).item(), index=-1)
+            if self.warmup == "closed_form":
+                module.fit_output(inputs[0], pose0, t0)
+                on_step(0, module.training_step(batch).item(), index=-1)
             value, steps = self._minimise(batch, self.warmup_max_steps, -1, on_step)
         else:
             value, steps = self._minimise(batch, self.max_steps, index, on_step)
