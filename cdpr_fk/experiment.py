@@ -9,7 +9,10 @@ without any knowledge of Hydra.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import signal
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,12 +28,14 @@ from .analysis import (
     make_figures,
     save_figures,
     summary_table,
+    trustworthy,
     waypoint_table,
     write_tables,
 )
 from .core import PathResult, Tracker, WaypointSolver
 from .data import PathData
 from .loops import PathTracker
+from .loops.progress import WaypointWriter
 from .model import CableRobot
 
 __all__ = ["TrackingRun", "run_hparams", "run_tracking"]
@@ -114,9 +119,9 @@ def run_hparams(robot: CableRobot, data: PathData, settings: Mapping) -> dict:
     return out
 
 
-def _tracker(solver) -> Tracker:
+def _tracker(solver, trust) -> Tracker:
     if isinstance(solver, WaypointSolver):
-        return PathTracker(solver)
+        return PathTracker(solver, trust=trust)
     if hasattr(solver, "track"):
         return solver
     raise ValueError(
@@ -141,9 +146,17 @@ def run_tracking(
     lengths and wrenches; waypoint 0 starts from ``data.initial_pose`` /
     ``data.initial_tensions`` (the first pose's ground truth, as in the paper), every later one
     from the previous good answer. With ``flags`` the physical flags (slack, over-tension,
-    stability; :func:`cdpr_fk.analysis.flag_result`) are applied once to each path. Then
+    stability; :func:`cdpr_fk.analysis.flag_result`) are applied once to each path, and only a
+    physical answer (:func:`cdpr_fk.analysis.trustworthy`) is warm-started from: another is
+    retried from the cold start and flagged, so one bad row costs one row. Then
     ``waypoints.csv``, ``cables.csv``, ``summary.csv``, ``summary.txt`` and, with ``figures``,
     ``figures/*.png`` in ``output_dir``.
+
+    Nothing is lost: every finished waypoint is appended to ``waypoints.partial.csv`` at once
+    (flushed); a run interrupted by Ctrl-C, SIGTERM or an error in a later solver still writes
+    the tables of every finished waypoint, with ``summary.txt`` headed ``PARTIAL RUN`` and a
+    ``partial`` column in ``summary.csv``, and then re-raises. A run directory that already
+    holds a run (``waypoints.csv``) is refused, never overwritten.
 
     Args:
         robot: the robot the solvers were built for.
@@ -162,6 +175,32 @@ def run_tracking(
     Returns:
         :class:`TrackingRun`.
     """
+    trackers = _trackers(robot, data, solvers, flags)
+    groups = None if groups is None else {k: list(v) for k, v in groups.items()}
+    out = _run_dir(output_dir)
+    owned = isinstance(loggers, Mapping)
+    callbacks = _callbacks(robot, data, out, loggers, hparams) if owned else list(loggers)
+    writer = WaypointWriter(out / "waypoints.partial.csv")
+    results: dict[str, PathResult] = {}
+    try:
+        with _sigterm_as_interrupt():
+            for n, t in trackers.items():
+                results[n] = _track(robot, data, n, t, [writer, *callbacks], flags)
+        run = _report(robot, data, results, out, callbacks, figures, groups)
+        writer.close()
+        writer.path.unlink(missing_ok=True)
+        return run
+    except BaseException as exc:
+        _partial_report(robot, data, results, writer, trackers, out, groups, flags, exc)
+        raise
+    finally:
+        writer.close()
+        for cb in callbacks if owned else ():
+            cb.close()
+
+
+def _trackers(robot, data, solvers, flags: bool) -> dict:
+    """Each solver in the path loop (trusting only physical answers with ``flags``), checked."""
     if not isinstance(data, PathData):
         raise ValueError(f"data must be a PathData, got {type(data).__name__}")
     if data.num_cables != robot.num_cables:
@@ -170,24 +209,65 @@ def run_tracking(
         )
     if not solvers:
         raise ValueError("no solver to run: solvers is empty")
-    trackers = {name: _tracker(s) for name, s in solvers.items()}
+    trust = trustworthy(robot, data.lengths, data.wrenches) if flags else None
+    trackers = {name: _tracker(s, trust) for name, s in solvers.items()}
     for name, tracker in trackers.items():
         if getattr(tracker, "name", name) != name:
             raise ValueError(
                 f"solver {name!r} calls itself {tracker.name!r} (its name= setting): the results"
                 " and the logs would disagree; give it name={name!r}"
             )
-    groups = None if groups is None else {k: list(v) for k, v in groups.items()}
+    return trackers
+
+
+def _run_dir(output_dir) -> Path:
     out = Path(output_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    owned = isinstance(loggers, Mapping)
-    callbacks = _callbacks(robot, data, out, loggers, hparams) if owned else list(loggers)
+    if (out / "waypoints.csv").exists():
+        raise ValueError(
+            f"run directory {out} already holds a tracking run (waypoints.csv): pick another one"
+            " (scripts/track.py makes a new one per run)"
+        )
     try:
-        results = {n: _track(robot, data, n, t, callbacks, flags) for n, t in trackers.items()}
-        return _report(robot, data, results, out, callbacks, figures, groups)
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"run directory {out} cannot be created: {exc.strerror}") from None
+    return out
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM raises KeyboardInterrupt here (main thread only), so the run is reported."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
     finally:
-        for cb in callbacks if owned else ():
-            cb.close()
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _partial_report(robot, data, results, writer, trackers, out, groups, flags, exc) -> None:
+    """Write the tables of every finished waypoint, marked partial (the run was interrupted)."""
+    partial = dict(results)
+    for name in trackers:
+        if name not in partial and (path := writer.path_result(name)) is not None:
+            if flags:
+                rows = data[: len(path)]
+                with torch.no_grad():
+                    path.result = flag_result(robot, path.result, rows.lengths, rows.wrenches)
+            partial[name] = path
+    if not partial:
+        return
+    reason = f"{type(exc).__name__}: {exc}".rstrip(": ")
+    done = ", ".join(f"{n} {len(p)}/{len(data)}" for n, p in partial.items())
+    note = f"PARTIAL RUN ({reason}); waypoints finished: {done}"
+    log.warning("%s; the tables of the finished waypoints are in %s", note, out)
+    _report(robot, data, partial, out, [], False, groups, note)
 
 
 def _callbacks(robot, data, out: Path, loggers: Mapping, hparams) -> list:
@@ -217,15 +297,16 @@ def _track(robot, data: PathData, name: str, tracker, callbacks, flags: bool) ->
     return path
 
 
-def _report(robot, data, results, out: Path, callbacks, figures: bool, groups) -> TrackingRun:
+def _report(robot, data, results, out, callbacks, figures, groups, note=None) -> TrackingRun:
+    tables = [(name, r, data[: len(r)]) for name, r in results.items()]
     waypoints = pd.concat(
-        [waypoint_table(robot, data, name, r) for name, r in results.items()], ignore_index=True
+        [waypoint_table(robot, d, name, r) for name, r, d in tables], ignore_index=True
     )
-    cables = pd.concat(
-        [cable_table(robot, data, name, r) for name, r in results.items()], ignore_index=True
-    )
+    cables = pd.concat([cable_table(robot, d, name, r) for name, r, d in tables], ignore_index=True)
     summary = summary_table(waypoints, cables)
-    files = write_tables(out, waypoints, cables, summary, groups)
+    if note is not None:
+        summary["partial"] = True
+    files = write_tables(out, waypoints, cables, summary, groups, note)
     if figures:
         figs = make_figures(waypoints, cables)
         files.update(save_figures(figs, out / "figures"))

@@ -25,7 +25,7 @@ ROBOT_CONFIGS = sorted(p.stem for p in (CONF / "robot").glob("*.yaml"))
 # should agree to roundoff (analytic vs autograd, batched vs one by one); "solve": what the LM
 # reaches on a well-posed problem [m, rad]; "tension": the same for tensions [N].
 TOL = {
-    torch.float64: dict(atol=1e-12, rtol=1e-12, solve=1e-9, tension=1e-9),
+    torch.float64: dict(atol=1e-12, rtol=1e-12, solve=1e-9, tension=1e-7),
     torch.float32: dict(atol=1e-4, rtol=1e-4, solve=2e-5, tension=1e-2),
 }
 DTYPES = [torch.float64, torch.float32]

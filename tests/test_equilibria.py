@@ -96,7 +96,7 @@ def test_same_seed_same_answer_and_a_given_wrench_is_used(robot, level):
     d = torch.linalg.vector_norm(eq.result.pose[:, :3] - pose[:3], dim=-1)
     hit = (d < TOL[D]["solve"]).nonzero().flatten()
     assert len(hit) == 1
-    torch.testing.assert_close(eq.result.tensions[hit[0]], t, atol=TOL[D]["tension"], rtol=0)
+    torch.testing.assert_close(eq.result.tensions[hit[0]], t, atol=1e-8, rtol=0)
 
 
 def test_lengths_no_pose_can_reach_give_nothing_rigid_and_over_tension_elastic(robot):

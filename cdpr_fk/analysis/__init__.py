@@ -19,7 +19,7 @@ from .report import (
     waypoint_table,
     write_tables,
 )
-from .validity import PhysicalFlags, flag_result, physical_flags, stiffness_matrix
+from .validity import PhysicalFlags, flag_result, physical_flags, stiffness_matrix, trustworthy
 
 __all__ = [
     "Equilibria",
@@ -40,6 +40,7 @@ __all__ = [
     "physical_flags",
     "save_figures",
     "stiffness_matrix",
+    "trustworthy",
     "summary_table",
     "waypoint_metrics",
     "waypoint_table",

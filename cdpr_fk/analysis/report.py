@@ -385,8 +385,10 @@ def write_tables(
     cables: pd.DataFrame,
     summary: pd.DataFrame,
     groups=None,
+    note: str | None = None,
 ) -> dict[str, Path]:
-    """Write ``waypoints.csv``, ``cables.csv``, ``summary.csv`` and ``summary.txt`` (the table).
+    """Write ``waypoints.csv``, ``cables.csv``, ``summary.csv`` and ``summary.txt`` (the table,
+    headed by ``note`` when given, e.g. that the run was interrupted).
 
     Returns:
         file name → path.
@@ -402,7 +404,8 @@ def write_tables(
     waypoints.to_csv(files["waypoints.csv"], index=False)
     cables.to_csv(files["cables.csv"], index=False)
     summary.to_csv(files["summary.csv"])
-    files["summary.txt"].write_text(format_summary(summary, groups=groups) + "\n")
+    head = "" if note is None else note + "\n\n"
+    files["summary.txt"].write_text(head + format_summary(summary, groups=groups) + "\n")
     return files
 
 

@@ -56,7 +56,13 @@ from ..core.results import FKResult
 from ..model import CableRobot, FKObjective, rotation_and_derivatives, tension_bound_violations
 from ..model.shapes import broadcast_shapes
 
-__all__ = ["PhysicalFlags", "physical_flags", "flag_result", "stiffness_matrix"]
+__all__ = [
+    "PhysicalFlags",
+    "flag_result",
+    "physical_flags",
+    "stiffness_matrix",
+    "trustworthy",
+]
 
 DEFAULT_RTOL = 1e-9  # relative eigenvalue tolerance of the stability test (see module doc)
 DEFAULT_TENSION_ATOL = 1e-8  # tensions above -1e-8 m g count as non-negative
@@ -320,3 +326,27 @@ def flag_result(robot: CableRobot, result: FKResult, lengths, wrench=None) -> FK
         over_tension=flags.over_tension,
         stable=flags.stable & converged,
     )
+
+
+def trustworthy(robot: CableRobot, lengths, wrenches=None):
+    """A ``trust(result, k)`` test for the path loop: waypoint ``k``'s answer is physical.
+
+    True when :func:`physical_flags` at the answer and the path's lengths / wrench of waypoint
+    ``k`` say ``valid`` (tensions within the bounds, a stable equilibrium); the path loop only
+    warm-starts from such answers (:class:`cdpr_fk.loops.PathTracker`).
+
+    Args:
+        robot: the model.
+        lengths: ``(N, m)`` unstrained lengths [m]; wrenches: ``(N, 6)`` [N, N·m] or ``None``.
+
+    Returns:
+        ``trust(result, k) -> bool``.
+    """
+
+    def trust(result: FKResult, k: int) -> bool:
+        w = None if wrenches is None else wrenches[k]
+        with torch.no_grad():
+            flags = physical_flags(robot, result.pose, result.tensions, lengths[k], w)
+        return bool(flags.valid)
+
+    return trust

@@ -21,7 +21,8 @@ class Status(IntEnum):
     MAX_ITERATIONS = 5  # iteration / step cap reached above tolerance
     STALLED = 6  # no decrease possible (damping at its bound) above tolerance
     NOT_FINITE = 7  # residual or Jacobian became NaN / inf
-    UNREACHABLE = 8  # converged to a stationary point whose loss is not small: no pose fits
+    UNREACHABLE = 8  # the loss levels off far from zero: lengths no pose can reach
+    LOCAL_MINIMUM = 9  # a stationary point whose loss does not fit (another start may)
 
     @property
     def converged(self) -> bool:

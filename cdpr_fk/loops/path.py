@@ -99,7 +99,14 @@ class PathTracker:
             :class:`~cdpr_fk.solvers.UFKNNSolver`).
         callbacks: callbacks (and loggers) called on every path, in list order, before those
             passed to :meth:`track`.
-        progress: tqdm bar over waypoints; ``None`` shows it only on a TTY.
+        progress: tqdm bar over waypoints; ``None`` shows it only on a TTY (elsewhere a log
+            line every ``log_every_s`` seconds).
+        trust: ``trust(result, k) -> bool`` for a converged answer of waypoint ``k`` (e.g. not
+            slack, not over-tension, stable: :func:`cdpr_fk.analysis.trustworthy`); ``None``
+            trusts every converged answer. Only a trustworthy answer is warm-started from; an
+            untrusted one is retried from the cold start (when the solver has
+            ``retry_waypoint``), kept and flagged.
+        log_every_s: seconds between progress log lines without a progress bar.
 
     Example:
         >>> path = PathTracker(LevenbergMarquardt(robot)).track(lengths, wrenches)  # doctest: +SKIP
@@ -107,7 +114,12 @@ class PathTracker:
     """
 
     def __init__(
-        self, solver: WaypointSolver, callbacks: Sequence[Callback] = (), progress=None
+        self,
+        solver: WaypointSolver,
+        callbacks: Sequence[Callback] = (),
+        progress=None,
+        trust=None,
+        log_every_s: float = 10.0,
     ) -> None:
         if not isinstance(solver, WaypointSolver):
             raise ValueError(
@@ -117,6 +129,9 @@ class PathTracker:
         self.solver = solver
         self.callbacks = list(callbacks)
         self.progress = progress
+        self.trust = trust
+        self.log_every_s = float(log_every_s)
+        self._retried: list[int] = []
 
     @property
     def name(self) -> str:
@@ -140,7 +155,8 @@ class PathTracker:
         Returns:
             :class:`~cdpr_fk.PathResult`: ``N`` raw (unflagged) rows, per-waypoint wall times
             ``time_s`` (``time_s[0]`` is also ``warmup_time_s``, ``warmup_steps`` the steps of
-            waypoint 0) and ``extra["loss_history"]``: per waypoint, the loss after each step.
+            waypoint 0), ``extra["loss_history"]``: per waypoint, the loss after each step, and
+            ``extra["retried"]``: the waypoints retried from the cold start.
         """
         solver, name = self.solver, self.solver.name
         lhat, w_all, pose0, t0 = path_inputs(
@@ -151,7 +167,9 @@ class PathTracker:
         cbs.on_fit_start(self, name, n_way)
         solver.start_path(lhat, w_all, pose0, t0)
         rows, times, histories = [], [], []
+        self._retried = []
         show = sys.stderr.isatty() if self.progress is None else bool(self.progress)
+        last_log = time.perf_counter()
         with tqdm(total=n_way, desc=name, disable=not show, leave=False) as bar:
             for k in range(n_way):
                 res, elapsed, history = self._waypoint(k, cbs)
@@ -159,6 +177,9 @@ class PathTracker:
                 times.append(elapsed)
                 histories.append(history)
                 bar.update(1)
+                if not show and time.perf_counter() - last_log >= self.log_every_s:
+                    log.info("%s: %d/%d waypoints", name, k + 1, n_way)
+                    last_log = time.perf_counter()
         result = FKResult(**{f: torch.stack([getattr(r, f) for r in rows]) for f in _FIELDS})
         path = PathResult(
             solver=name,
@@ -166,13 +187,17 @@ class PathTracker:
             time_s=torch.tensor(times, dtype=torch.float64),
             warmup_time_s=times[0],
             warmup_steps=int(result.iterations[0]),
-            extra={"loss_history": histories},
+            extra={"loss_history": histories, "retried": list(self._retried)},
         )
         cbs.on_fit_end(self, path)
         return path
 
+    def _trusted(self, res: FKResult, k: int) -> bool:
+        return bool(res.converged) and (self.trust is None or bool(self.trust(res, k)))
+
     def _waypoint(self, k: int, cbs: CallbackList):
-        """One waypoint: solve, commit or roll back, report; ``(result, seconds, history)``."""
+        """One waypoint: solve (and retry from the cold start when the answer is not
+        trustworthy), commit or roll back, report; ``(result, seconds, history)``."""
         solver, name = self.solver, self.solver.name
         cbs.on_waypoint_start(self, name, k)
         history: list[float] = []
@@ -183,22 +208,33 @@ class PathTracker:
 
         start = time.perf_counter()
         res = solver.solve_waypoint(k, on_step)
-        converged = bool(res.converged)
-        if converged:
+        elapsed = time.perf_counter() - start
+        good = self._trusted(res, k)
+        if not good and hasattr(solver, "retry_waypoint"):
+            start = time.perf_counter()
+            retry = solver.retry_waypoint(k, on_step)
+            elapsed += time.perf_counter() - start
+            self._retried.append(k)
+            if self._trusted(retry, k) or not bool(res.converged):
+                res, good = retry, self._trusted(retry, k)
+        if good:
             solver.commit()
         else:
             solver.rollback()
-        elapsed = time.perf_counter() - start
-        if not converged:
+            why = (
+                "untrusted (slack, over-tension or unstable)" if res.converged else "not converged"
+            )
             log.warning(
-                "%s: waypoint %d not converged (%s, loss %.3g after %d steps); the next waypoint "
-                "restarts from the last converged state",
+                "%s: waypoint %d %s (%s, loss %.3g after %d steps); the next waypoint "
+                "restarts from the last trustworthy state",
                 name,
                 k,
+                why,
                 Status(int(res.status)).name,
                 float(res.loss),
                 int(res.iterations),
             )
+        converged = bool(res.converged)
         record = WaypointRecord(
             solver=name,
             index=k,

@@ -236,6 +236,18 @@ class LevenbergMarquardt:
         self._last = torch.cat([res.pose, res.tensions], -1)
         return res[0]
 
+    def retry_waypoint(self, index: int, on_step) -> FKResult:
+        """Solve waypoint ``index`` again from the documented cold start (:func:`cold_start_pose`,
+        least-squares tensions, the cold damping), when the warm-started answer failed."""
+        lengths, wrenches, _, _ = self._path
+        lk = lengths[index : index + 1]
+        wk = None if wrenches is None else wrenches[index : index + 1]
+        res = self._solve_flat(
+            lk, wk, self._start(lk, wk, None, None), warm=False, on_iteration=on_step
+        )
+        self._last = torch.cat([res.pose, res.tensions], -1)
+        return res[0]
+
     def commit(self) -> None:
         """The next waypoint starts from the last answer."""
         self._good = self._last

@@ -32,9 +32,10 @@ class StoppingRule:
     6. ``max_iters`` trial steps → ``MAX_ITERATIONS``.
 
     A stop by 2, 3 or 5 at a point whose loss is still above ``unreachable_loss`` is a stationary
-    point that does not fit the measurements: ``UNREACHABLE`` (not converged) for 2 and 3,
-    ``STALLED`` for 5; below it, 5 counts as ``STEP_TOLERANCE`` (no step can reduce a loss that
-    is at roundoff). A non-finite residual or Jacobian at the start is ``NOT_FINITE``.
+    point that does not fit the measurements: ``LOCAL_MINIMUM`` (not converged; the lengths may
+    well be reachable from another start, the path loop retries from the cold start) for 2 and
+    3, ``STALLED`` for 5; below it, 5 counts as ``STEP_TOLERANCE`` (no step can reduce a loss
+    that is at roundoff). A non-finite residual or Jacobian at the start is ``NOT_FINITE``.
 
     Default semantics: both defaults stop at roundoff. Newton convergence is quadratic, so after
     an accepted step ``|h| <= tol (|y| + tol)`` the point is ``O(|h|^2)`` from the solution, and
@@ -47,7 +48,8 @@ class StoppingRule:
         max_iters: cap on trial steps (Table 1: 2e5).
         loss_rtol: relative decrease of ``L_hat`` below which a loss that does not fit is
             declared ``UNREACHABLE``.
-        unreachable_loss: ``L_hat`` above which a stationary point is ``UNREACHABLE``
+        unreachable_loss: ``L_hat`` above which a stationary point is a ``LOCAL_MINIMUM`` and a
+            plateau ``UNREACHABLE``
             (1e-8 ↔ length residuals of ~1e-4 r).
     """
 
@@ -100,8 +102,8 @@ class StoppingRule:
 
     @staticmethod
     def _decide(unfit, grad_small, resid, finite, step_stop, plateau, stall):
-        # A stationary point (small step or gradient) that does not fit is UNREACHABLE.
-        stationary = torch.where(unfit, int(Status.UNREACHABLE), int(Status.GRADIENT_TOLERANCE))
+        # A stationary point (small step or gradient) that does not fit is a LOCAL_MINIMUM.
+        stationary = torch.where(unfit, int(Status.LOCAL_MINIMUM), int(Status.GRADIENT_TOLERANCE))
         status = torch.where(grad_small, stationary, 0)
         if stall is not None:
             stalled = torch.where(unfit, int(Status.STALLED), int(Status.STEP_TOLERANCE))
@@ -109,7 +111,7 @@ class StoppingRule:
         if plateau is not None:
             status = torch.where(plateau & unfit, int(Status.UNREACHABLE), status)
         if step_stop is not None:
-            stationary = torch.where(unfit, int(Status.UNREACHABLE), int(Status.STEP_TOLERANCE))
+            stationary = torch.where(unfit, int(Status.LOCAL_MINIMUM), int(Status.STEP_TOLERANCE))
             status = torch.where(step_stop, stationary, status)
         status = torch.where(resid, int(Status.RESIDUAL_TOLERANCE), status)
         if finite is not None:

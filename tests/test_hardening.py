@@ -1,0 +1,124 @@
+"""Never lose a run, never a silent wrong answer: interruptions, collisions, glitch rows, statuses."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+import torch
+from conftest import ROOT, TOL
+
+from cdpr_fk import LevenbergMarquardt, PathTracker, Status
+from cdpr_fk.analysis import flag_result, trustworthy
+from cdpr_fk.core import Callback
+from cdpr_fk.data import fixed_tension_ground_truth, spiral
+from cdpr_fk.experiment import run_tracking
+from cdpr_fk.solvers import StoppingRule, UFKNNSolver
+
+D = torch.float64
+
+
+@pytest.fixture(scope="module")
+def gt(craft4_paper):
+    return fixed_tension_ground_truth(craft4_paper, spiral(6))
+
+
+class Interrupt(Callback):
+    """Raises ``exc`` (or sends ``sig`` to this process) when ``solver`` finishes waypoint ``k``."""
+
+    def __init__(self, solver, k, exc=None, sig=None):
+        self.solver, self.k, self.exc, self.sig = solver, k, exc, sig
+
+    def on_waypoint_end(self, loop, record):
+        if record.solver == self.solver and record.index == self.k:
+            if self.sig is not None:
+                os.kill(os.getpid(), self.sig)
+            raise self.exc
+
+
+def _solvers(robot):
+    return {"lm": LevenbergMarquardt(robot), "ufknn": UFKNNSolver(robot, hidden=16, max_steps=20)}
+
+
+@pytest.mark.parametrize(
+    "stop",
+    [dict(exc=KeyboardInterrupt()), dict(sig=signal.SIGTERM)],
+    ids=["ctrl-c", "sigterm"],
+)
+def test_an_interrupted_run_leaves_every_finished_row(craft4_paper, gt, tmp_path, stop):
+    with pytest.raises(KeyboardInterrupt):
+        run_tracking(
+            craft4_paper, gt, _solvers(craft4_paper), tmp_path, [Interrupt("ufknn", 2, **stop)]
+        )
+    w = pd.read_csv(tmp_path / "waypoints.csv")
+    assert w["solver"].tolist() == ["lm"] * 6 + ["ufknn"] * 3  # ufknn's waypoints 0..2 finished
+    assert w.loc[w.solver == "lm", "position_error_m"].max() < 1e-9
+    summary = pd.read_csv(tmp_path / "summary.csv", index_col="solver")
+    assert summary["partial"].all() and summary.loc["ufknn", "num_waypoints"] == 3
+    text = (tmp_path / "summary.txt").read_text()
+    assert text.startswith("PARTIAL RUN (KeyboardInterrupt") and "ufknn 3/6" in text
+    rows = pd.read_csv(tmp_path / "waypoints.partial.csv")  # written as they were solved
+    assert len(rows) == 9 and {"slack", "stable"} <= set(w.columns)
+
+
+def test_a_crash_in_a_later_solver_keeps_the_earlier_ones(craft4_paper, gt, tmp_path):
+    crash = Interrupt("ufknn", 0, exc=RuntimeError("boom"))
+    with pytest.raises(RuntimeError, match="boom"):
+        run_tracking(craft4_paper, gt, _solvers(craft4_paper), tmp_path, [crash])
+    w = pd.read_csv(tmp_path / "waypoints.csv")
+    assert w["solver"].tolist() == ["lm"] * 6 + ["ufknn"]
+    assert "PARTIAL RUN (RuntimeError: boom)" in (tmp_path / "summary.txt").read_text()
+
+
+def test_a_finished_run_is_never_overwritten(craft4_paper, gt, tmp_path):
+    lm = {"lm": LevenbergMarquardt(craft4_paper)}
+    run_tracking(craft4_paper, gt, lm, tmp_path, figures=False)
+    assert not (tmp_path / "waypoints.partial.csv").exists()  # a complete run leaves no partial
+    with pytest.raises(ValueError, match=rf"run directory {tmp_path} already holds a tracking run"):
+        run_tracking(craft4_paper, gt, lm, tmp_path, figures=False)
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    with pytest.raises(ValueError, match=rf"run directory {blocked / 'run'} cannot be created"):
+        run_tracking(craft4_paper, gt, lm, blocked / "run", figures=False)
+
+
+@pytest.mark.slow
+def test_two_runs_started_in_the_same_second_get_their_own_directories(tmp_path):
+    args = ["solvers=[lm]", "path.num_waypoints=3", "figures=false", "tensorboard=false"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, str(ROOT / "scripts" / "track.py"), *args]
+    procs = [subprocess.Popen(cmd, cwd=tmp_path, env=env, stderr=subprocess.PIPE) for _ in "ab"]
+    assert [p.wait(timeout=240) for p in procs] == [0, 0], [p.stderr.read()[-800:] for p in procs]
+    runs = sorted((tmp_path / "outputs" / "track").iterdir())
+    assert len(runs) == 2 and all((r / "waypoints.csv").is_file() for r in runs)
+    assert all(len(pd.read_csv(r / "waypoints.csv")) == 3 for r in runs)
+
+
+def test_one_glitch_row_costs_one_row(craft4_paper):
+    """A length in millimetres at one waypoint converges at absurd tension; the loop does not
+    warm-start from it, so every other waypoint is recovered."""
+    data = fixed_tension_ground_truth(craft4_paper, spiral(8))
+    lengths = data.lengths.clone()
+    lengths[3, 1] *= 1000.0  # one encoder reading in mm
+    trust = trustworthy(craft4_paper, lengths, data.wrenches)
+    tracker = PathTracker(LevenbergMarquardt(craft4_paper), trust=trust)
+    path = tracker.track(lengths, data.wrenches, data.poses[0], data.tensions[0])
+    res = flag_result(craft4_paper, path.result, lengths, data.wrenches)
+    err = torch.linalg.vector_norm(res.pose[:, :3] - data.poses[:, :3], dim=-1)
+    others = [k for k in range(8) if k != 3]
+    assert float(err[others].max()) <= 1e-3  # ≤ 1 mm everywhere but the glitch
+    assert float(err[others].max()) <= TOL[D]["solve"]  # in fact to roundoff
+    assert 3 in path.extra["retried"]
+    glitch = res[3]
+    assert bool(glitch.over_tension) or not bool(glitch.converged)  # flagged, never silent
+
+
+def test_a_stationary_point_that_does_not_fit_is_a_local_minimum(craft4_paper, gt):
+    lm = LevenbergMarquardt(craft4_paper, stopping=StoppingRule(gradient_tol=1e6))
+    res = lm.solve(gt.lengths[2], gt.wrenches[2], gt.poses[0])  # stops at once, far from the fit
+    assert int(res.status) == Status.LOCAL_MINIMUM and not bool(res.converged)
+    assert float(res.loss) > lm.stopping.unreachable_loss
