@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gzip
+import io
 import os
 import signal
 import subprocess
@@ -10,12 +12,18 @@ import sys
 import pandas as pd
 import pytest
 import torch
-from conftest import ROOT, TOL
+from conftest import ROOT, TOL, load_robot
 
-from cdpr_fk import LevenbergMarquardt, PathTracker, Status
+from cdpr_fk import ElasticCable, LevenbergMarquardt, PathTracker, Status
 from cdpr_fk.analysis import flag_result, trustworthy
 from cdpr_fk.core import Callback
-from cdpr_fk.data import fixed_tension_ground_truth, spiral
+from cdpr_fk.data import (
+    DatasetError,
+    fixed_tension_ground_truth,
+    load_recording,
+    simulate_recording,
+    spiral,
+)
 from cdpr_fk.experiment import run_tracking
 from cdpr_fk.solvers import StoppingRule, UFKNNSolver
 
@@ -122,3 +130,103 @@ def test_a_stationary_point_that_does_not_fit_is_a_local_minimum(craft4_paper, g
     res = lm.solve(gt.lengths[2], gt.wrenches[2], gt.poses[0])  # stops at once, far from the fit
     assert int(res.status) == Status.LOCAL_MINIMUM and not bool(res.converged)
     assert float(res.loss) > lm.stopping.unreachable_loss
+
+
+# ---------------------------------------------------------------------------- inputs refused by name
+@pytest.mark.parametrize(
+    "value, match",
+    [
+        (
+            torch.full((4,), 2.5, dtype=torch.float16),
+            r"lengths must be real numbers .* torch.float16",
+        ),
+        (torch.full((4,), 2.5, dtype=torch.bfloat16), r"lengths .* torch.bfloat16 tensor"),
+        (torch.full((4,), 2.5, dtype=torch.complex128), r"lengths .* torch.complex128 tensor"),
+        (torch.ones(4, dtype=torch.bool), r"lengths .* torch.bool tensor"),
+        ("2.5", r"lengths must be numbers, got the string '2.5'"),
+    ],
+    ids=["float16", "bfloat16", "complex", "bool", "string"],
+)
+def test_lossy_inputs_are_refused_by_name(craft4, value, match):
+    with pytest.raises(ValueError, match=match):
+        LevenbergMarquardt(craft4).solve(value)
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (
+            dict(tension_bounds="12"),
+            r"tension_bounds must be two numbers \(t_min, t_max\) \[N\], got '12'",
+        ),
+        (dict(tension_bounds=[1, True]), r"tension_bounds must be two numbers"),
+        (dict(gravity=True), r"gravity must be a finite number > 0 \[m/s\^2\], got True"),
+        (dict(dtype=torch.int64), r"dtype must be torch.float64 \(default\) or torch.float32"),
+        (dict(dtype=torch.float16), r"dtype must be torch.float64 \(default\) or torch.float32"),
+        (dict(mass="7.5"), r"mass must be a finite number > 0 \[kg\], got '7.5'"),
+    ],
+    ids=["bounds-string", "bounds-bool", "gravity-bool", "int-robot", "half-robot", "mass-string"],
+)
+def test_robot_arguments_are_not_coerced(craft4, change, match):
+    with pytest.raises(ValueError, match=match):
+        craft4.replace(**change)
+
+
+def test_units_and_devices_are_judged_against_the_robot(craft4):
+    with pytest.raises(
+        ValueError, match=r"exit_points spread over 4240 m: are they in millimetres"
+    ):
+        craft4.replace(exit_points=craft4.exit_points * 1000)
+    with pytest.raises(ValueError, match=r"youngs_modulus must be a number .*, got '45e9'"):
+        ElasticCable("45e9", 0.7e-3)
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match=r"device 'cuda' is not available here"):
+            craft4.replace(device="cuda")
+
+
+@pytest.fixture(scope="module")
+def recording_text(tmp_path_factory):
+    robot = load_robot("craft4_measured")
+    sim = simulate_recording(robot, tmp_path_factory.mktemp("rec") / "r.csv", num_poses=3, seed=1)
+    return robot, sim.path.read_text()
+
+
+@pytest.mark.parametrize(
+    "factor, unit", [(10, "decimetres"), (100, "centimetres"), (1000, "millimetres")]
+)
+def test_lengths_in_another_unit_name_the_likely_unit(recording_text, tmp_path, factor, unit):
+    robot, text = recording_text
+    table = pd.read_csv(io.StringIO(text))
+    for i in range(1, 5):
+        table[f"l_{i}"] *= factor
+    table.to_csv(tmp_path / "r.csv", index=False)
+    with pytest.raises(DatasetError, match=rf"looks like {unit} .*\(divide by {factor}\)"):
+        load_recording(tmp_path / "r.csv", robot)
+
+
+@pytest.mark.parametrize(
+    "encode",
+    [
+        lambda t: ("\ufeff" + t).encode("utf-8"),  # a UTF-8 BOM
+        lambda t: t.encode("utf-16"),
+        lambda t: gzip.compress(t.encode()),
+        lambda t: t.replace(",", ";").encode(),
+        lambda t: t.replace(",", "\t").encode(),
+    ],
+    ids=["bom", "utf-16", "gzip", "semicolons", "tabs"],
+)
+def test_other_encodings_and_separators_are_read_correctly(recording_text, tmp_path, encode):
+    robot, text = recording_text
+    (tmp_path / "plain.csv").write_text(text)
+    (tmp_path / "other.csv").write_bytes(encode(text))
+    plain = load_recording(tmp_path / "plain.csv", robot)
+    other = load_recording(tmp_path / "other.csv", robot)
+    torch.testing.assert_close(other.lengths, plain.lengths, atol=0, rtol=0)
+    torch.testing.assert_close(other.poses, plain.poses, atol=0, rtol=0)
+
+
+def test_text_that_is_not_utf8_is_refused_saying_what_was_found(recording_text, tmp_path):
+    robot, text = recording_text
+    (tmp_path / "latin1.csv").write_bytes(("# café\n" + text).encode("latin-1"))
+    with pytest.raises(DatasetError, match=r"not UTF-8 text \(byte 0xe9 at offset 5"):
+        load_recording(tmp_path / "latin1.csv", robot)

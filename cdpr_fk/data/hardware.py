@@ -19,6 +19,7 @@ after the header is row 1) and the column.
 from __future__ import annotations
 
 import csv
+import gzip
 import logging
 import math
 import re
@@ -43,7 +44,9 @@ log = logging.getLogger(__name__)
 
 POSE_COLUMNS = ("x", "y", "z", "phi", "theta", "psi")
 WRENCH_COLUMNS = ("f_x", "f_y", "f_z", "tau_x", "tau_y", "tau_z")
-_MM_MEDIAN = 100.0  # a median length above this many "metres" is a recording in millimetres
+_UNIT_RATIO = 4.0  # a median length above this many frame sizes is in another unit than metres
+_TYPICAL_RATIO = 0.7  # median cable length / frame size of a suspended robot, in metres
+_UNITS = (("decimetres", 10), ("centimetres", 100), ("millimetres", 1000))
 _LENGTH = re.compile(r"^l_(\d+)$")
 _TENSION = re.compile(r"^t_(\d+)$")
 _MARKER = re.compile(r"^marker_(\d+)_([xyz])$")
@@ -100,9 +103,13 @@ def register_markers(body_points, measured) -> tuple[torch.Tensor, torch.Tensor]
 def _read_table(path: Path) -> tuple[list[str], dict[str, pd.Series]]:
     """Column names (as in the file, duplicates kept) and the columns as pandas Series."""
     suffix = path.suffix.lower()
-    if suffix == ".csv":
-        with path.open(newline="") as fh:
-            rows = list(csv.reader(fh))
+    if suffix in (".csv", ".gz"):
+        text = _decode(path, path.read_bytes())
+        lines = text.splitlines()
+        sep = _separator(lines[0] if lines else "")
+        if sep != ",":
+            log.info("%s: columns separated by %r", path, sep)
+        rows = list(csv.reader(lines, delimiter=sep))
         rows = [r for r in rows if any(cell.strip() for cell in r)]
         if not rows:
             raise DatasetError(f"{path}: the file is empty (no header, no data rows)")
@@ -135,6 +142,32 @@ def _read_table(path: Path) -> tuple[list[str], dict[str, pd.Series]]:
         }
         return names, columns
     raise DatasetError(f"{path}: unsupported format {suffix!r} (use .csv or .parquet)")
+
+
+def _decode(path: Path, raw: bytes) -> str:
+    """The text of a CSV file: gzip-compressed or not, UTF-8 (with or without BOM) or UTF-16
+    (with BOM); anything else is a DatasetError saying what was found."""
+    if raw[:2] == b"\x1f\x8b":
+        try:
+            raw = gzip.decompress(raw)
+        except (OSError, EOFError) as exc:
+            raise DatasetError(f"{path}: a damaged gzip file: {exc}") from None
+    if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        return raw.decode("utf-16")
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        bad = raw[exc.start]
+        raise DatasetError(
+            f"{path}: not UTF-8 text (byte 0x{bad:02x} at offset {exc.start}; e.g. latin-1 or a"
+            " spreadsheet's own format): save it as UTF-8 CSV"
+        ) from None
+
+
+def _separator(header: str) -> str:
+    """The column separator of a header line: ',' unless it has none and ';' or a tab."""
+    counts = {sep: header.count(sep) for sep in (",", ";", "\t")}
+    return "," if counts[","] else max(counts, key=counts.get) if any(counts.values()) else ","
 
 
 def _check_duplicates(path: Path, names: list[str]) -> None:
@@ -230,8 +263,9 @@ def _layout(p: Path, names: list[str], robot: CableRobot):
     return tension_idx, has_wrench, has_pose, markers, unknown
 
 
-def _checked_lengths(p: Path, lengths: torch.Tensor) -> torch.Tensor:
-    """The ``(N, m)`` lengths, refused when not positive or in millimetres."""
+def _checked_lengths(p: Path, lengths: torch.Tensor, frame: float) -> torch.Tensor:
+    """The ``(N, m)`` lengths, refused when not positive or in another unit than metres (a
+    median far above the frame size ``frame`` [m]: the hint names dm, cm or mm)."""
     m = lengths.shape[-1]
     nonpos = (lengths <= 0).nonzero()
     if len(nonpos):
@@ -241,10 +275,12 @@ def _checked_lengths(p: Path, lengths: torch.Tensor) -> torch.Tensor:
             f"{float(lengths[i, j])!r} m"
         )
     median = float(lengths.median())
-    if median > _MM_MEDIAN:
+    ratio = median / frame
+    if ratio > _UNIT_RATIO:
+        unit, factor = min(_UNITS, key=lambda u: abs(math.log10(ratio / u[1] / _TYPICAL_RATIO)))
         raise DatasetError(
-            f"{p}: columns l_1..l_{m}: median length {median:g} looks like millimetres; "
-            "the lengths must be in metres (divide by 1000)"
+            f"{p}: columns l_1..l_{m}: median length {median:g} looks like {unit} for a frame of"
+            f" {frame:.3g} m; the lengths must be in metres (divide by {factor})"
         )
 
     return lengths
@@ -291,7 +327,8 @@ def load_recording(path, robot: CableRobot, init_pose=None) -> PathData:
     Raises:
         DatasetError: missing file, empty file, missing or duplicate columns, more or fewer
             cables than the robot, non-numeric / NaN / infinite cells, non-positive lengths,
-            lengths that look like millimetres (median above 100), markers without the robot's
+            lengths in another unit (a median above 4 frame sizes: the message names dm, cm or
+            mm), text that is not UTF-8 / UTF-16, markers without the robot's
             ``markers`` or with another count, degenerate marker sets.
     """
     p = Path(path)
@@ -309,7 +346,8 @@ def load_recording(path, robot: CableRobot, init_pose=None) -> PathData:
     def tensor(cols) -> torch.Tensor:
         return robot.as_tensor(np.stack([num[c] for c in cols], axis=-1))
 
-    lengths = _checked_lengths(p, tensor([f"l_{i}" for i in range(1, m + 1)]))
+    frame = float((robot.exit_points.amax(0) - robot.exit_points.amin(0)).max().clamp_min(1.0))
+    lengths = _checked_lengths(p, tensor([f"l_{i}" for i in range(1, m + 1)]), frame)
     poses = tensor(POSE_COLUMNS) if has_pose else None
     marker_residual = None
     if markers:

@@ -65,7 +65,13 @@ class RigidCable(CableModel):
 
 
 def _as_positive(name: str, value: ArrayLike, allow_zero: bool = False) -> torch.Tensor:
-    t = torch.as_tensor(value, dtype=torch.float64)
+    flat = value if isinstance(value, (list, tuple)) else [value]
+    if any(isinstance(v, (str, bytes, bool)) for v in flat):
+        raise ValueError(f"{name} must be a number or one number per cable, got {value!r}")
+    try:
+        t = torch.as_tensor(value, dtype=torch.float64)
+    except (TypeError, ValueError, RuntimeError) as exc:
+        raise ValueError(f"{name} must be a number or one number per cable: {exc}") from None
     if t.ndim > 1:
         raise ValueError(
             f"{name} must be a scalar or a per-cable vector, got shape {tuple(t.shape)}"

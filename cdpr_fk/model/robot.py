@@ -28,7 +28,44 @@ __all__ = ["CableRobot"]
 Tensorish = torch.Tensor | Sequence | float
 
 
+_REFUSED_DTYPES = (torch.float16, torch.bfloat16, torch.bool)
+_MAX_FRAME_M = 1000.0  # exit points spread over more than this [m] are taken for millimetres
+
+
+def check_numbers(value, name: str) -> None:
+    """``ValueError`` naming ``name`` for inputs that would silently lose meaning when converted
+    to float64: strings, low-precision floats (float16, bfloat16), complex numbers, booleans."""
+    if isinstance(value, (str, bytes)):
+        raise ValueError(f"{name} must be numbers, got the string {value!r}")
+    dtype = getattr(value, "dtype", None)
+    if isinstance(dtype, torch.dtype) and (dtype in _REFUSED_DTYPES or dtype.is_complex):
+        raise ValueError(
+            f"{name} must be real numbers of float32 or float64 precision, got a {dtype} tensor"
+            " (low-precision, complex or boolean inputs would silently change the answer)"
+        )
+    kind = getattr(dtype, "kind", None)  # numpy
+    if kind in ("b", "c", "U", "S", "O") or str(dtype) == "float16":
+        raise ValueError(
+            f"{name} must be real numbers of float32 or float64 precision, got {dtype}"
+        )
+
+
+def _device(device) -> torch.device:
+    try:
+        dev = torch.device(device) if device is not None else torch.device("cpu")
+    except (RuntimeError, TypeError) as exc:
+        raise ValueError(f"device: {exc}") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(
+            f"device {str(dev)!r} is not available here (torch.cuda.is_available() is False)"
+        )
+    return dev
+
+
 def _as_matrix(name: str, value, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    if isinstance(value, (str, bytes)):
+        raise ValueError(f"{name} must be an (m, 3) array of numbers, got the string {value!r}")
+    check_numbers(value, name)
     try:
         t = torch.as_tensor(value, dtype=dtype, device=device)
     except (TypeError, ValueError, RuntimeError) as exc:
@@ -59,7 +96,13 @@ def _positive(name: str, value, unit: str) -> float:
 
 def _tension_bounds(bounds) -> tuple[float, float]:
     try:
-        t_min, t_max = (float(v) for v in bounds)
+        values = list(bounds) if not isinstance(bounds, (str, bytes)) else None
+    except TypeError:
+        values = None
+    if values is None or any(isinstance(v, (str, bytes, bool)) for v in values):
+        raise ValueError(f"tension_bounds must be two numbers (t_min, t_max) [N], got {bounds!r}")
+    try:
+        t_min, t_max = (float(v) for v in values)
     except (TypeError, ValueError):
         raise ValueError(f"tension_bounds must be (t_min, t_max), got {bounds!r}") from None
     if not (math.isfinite(t_min) and math.isfinite(t_max) and 0.0 <= t_min < t_max):
@@ -119,7 +162,9 @@ class CableRobot:
         dtype: torch.dtype = torch.float64,
         device: torch.device | str | None = None,
     ) -> None:
-        device = torch.device(device) if device is not None else torch.device("cpu")
+        device = _device(device)
+        if dtype not in (torch.float32, torch.float64):
+            raise ValueError(f"dtype must be torch.float64 (default) or torch.float32, got {dtype}")
         a = _as_matrix("exit_points", exit_points, dtype, device)
         b = _as_matrix("anchor_points", anchor_points, dtype, device)
         if a.shape[0] < 3:
@@ -129,6 +174,12 @@ class CableRobot:
         if b.shape != a.shape:
             raise ValueError(
                 f"anchor_points has shape {tuple(b.shape)} but exit_points has {tuple(a.shape)}"
+            )
+        spread = float((a.amax(0) - a.amin(0)).max())
+        if spread > _MAX_FRAME_M:
+            raise ValueError(
+                f"exit_points spread over {spread:g} m: are they in millimetres? cdpr_fk works in"
+                " metres (divide by 1000)"
             )
         _check_distinct("exit_points", a)
         _check_distinct("anchor_points", b)
@@ -245,7 +296,13 @@ class CableRobot:
 
     # ------------------------------------------------------------------ input checks
     def as_tensor(self, value, name: str = "value") -> torch.Tensor:
-        """``value`` as a tensor of the robot's dtype and device (no copy when it already is)."""
+        """``value`` as a tensor of the robot's dtype and device (no copy when it already is).
+
+        Raises:
+            ValueError: naming ``name``, for strings, low-precision floats, complex numbers or
+                booleans (:func:`check_numbers`), or anything that is not numeric.
+        """
+        check_numbers(value, name)
         try:
             return torch.as_tensor(value, dtype=self.dtype, device=self.device)
         except (TypeError, ValueError, RuntimeError) as exc:
