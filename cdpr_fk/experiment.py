@@ -38,7 +38,14 @@ from .loops import PathTracker
 from .loops.progress import WaypointWriter
 from .model import CableRobot
 
-__all__ = ["TrackingRun", "run_hparams", "run_tracking"]
+__all__ = [
+    "TrackingRun",
+    "check_overrides",
+    "checked_robot",
+    "configure_torch",
+    "run_hparams",
+    "run_tracking",
+]
 
 log = logging.getLogger(__name__)
 
@@ -89,6 +96,43 @@ class TrackingRun:
             )
         value = self.summary.loc[solver, name]
         return None if pd.isna(value) else float(value)
+
+
+def configure_torch(threads, seed) -> None:
+    """Set torch's intra-op threads (``None``: torch's default) and its global seed.
+
+    Raises:
+        ValueError: a thread count that is not an integer >= 1, a seed that is not an integer.
+    """
+    if threads is not None:
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"torch_threads must be null or an integer >= 1, got {threads!r}")
+        torch.set_num_threads(threads)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ValueError(f"seed must be an integer, got {seed!r}")
+    torch.manual_seed(seed)
+
+
+def checked_robot(robot) -> CableRobot:
+    """``robot`` if it is a :class:`~cdpr_fk.CableRobot`; else a ``ValueError`` that says why."""
+    if not isinstance(robot, CableRobot):
+        raise ValueError(
+            "the robot config must make a CableRobot (does it have '_target_: cdpr_fk.CableRobot'?)"
+            f", got {type(robot).__name__}"
+        )
+    return robot
+
+
+def check_overrides(overrides: Sequence[str]) -> None:
+    """Refuse a ``solvers=[...]`` command-line override that names a solver twice (its results
+    would silently be kept once)."""
+    for item in overrides:
+        key, _, value = item.partition("=")
+        if key.lstrip("+~") == "solvers" and value.startswith("["):
+            names = [n.strip() for n in value.strip("[]").split(",") if n.strip()]
+            twice = sorted({n for n in names if names.count(n) > 1})
+            if twice:
+                raise ValueError(f"solvers names {twice} more than once: {item}")
 
 
 def run_hparams(robot: CableRobot, data: PathData, settings: Mapping) -> dict:

@@ -11,31 +11,28 @@ import re
 import sys
 
 import hydra
-import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import HydraException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from cdpr_fk.experiment import run_hparams, run_tracking
+from cdpr_fk import experiment as ex
 
 
 def run(cfg: DictConfig, output_dir):
     """Compose → instantiate → :func:`cdpr_fk.experiment.run_tracking` → print → the metric."""
-    if cfg.torch_threads:
-        torch.set_num_threads(int(cfg.torch_threads))
-    torch.manual_seed(int(cfg.seed))
-    robot = instantiate(cfg.robot)
+    ex.configure_torch(cfg.torch_threads, cfg.seed)
+    robot = ex.checked_robot(instantiate(cfg.robot))
     data = instantiate(cfg.dataset if cfg.get("dataset") is not None else cfg.path, robot=robot)
     if cfg.init_pose is not None:
         data = data.replace(init_pose=robot.as_tensor(list(cfg.init_pose), "init_pose"))
     solvers = {name: instantiate(c, robot=robot) for name, c in cfg.solvers.items()}
     loggers = {k: instantiate(v) for k, v in (cfg.logger or {}).items()} if cfg.tensorboard else {}
     plain = OmegaConf.to_container(cfg, resolve=True)
-    hp = run_hparams(robot, data, {**plain["solvers"], "mu": cfg.mu, "seed": cfg.seed})
+    hp = ex.run_hparams(robot, data, {**plain["solvers"], "mu": cfg.mu, "seed": cfg.seed})
     opts = {"figures": cfg.figures, "flags": cfg.flags, "groups": plain["report_groups"]}
-    result = run_tracking(robot, data, solvers, output_dir, loggers, hparams=hp, **opts)
+    result = ex.run_tracking(robot, data, solvers, output_dir, loggers, hparams=hp, **opts)
     print(f"{robot!r}, {len(data)} waypoints ({data.source}); run dir {output_dir}")
     print(result.table)
     return result.metric(cfg.optimized_metric.name, cfg.optimized_metric.solver)
@@ -45,6 +42,7 @@ def run(cfg: DictConfig, output_dir):
 def main(cfg: DictConfig):
     """Hydra entry point: :func:`run` in the run dir, bad input → exit 1 with a one-line reason."""
     try:
+        ex.check_overrides(HydraConfig.get().overrides.task)
         return run(cfg, HydraConfig.get().runtime.output_dir)
     except (ValueError, HydraException, OmegaConfBaseException) as exc:
         key = re.search(r"full_key: (\S+)", str(exc))

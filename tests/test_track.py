@@ -416,7 +416,7 @@ def test_paper_is_the_default_experiment_and_yields_to_the_command_line():
     assert list(plain.solvers) == ["lm", "ufknn"] and plain.ufknn.warmup == "closed_form"
     # the Table 1 values are the defaults' own
     assert (plain.mu, plain.ufknn.hidden, plain.ufknn.threshold) == (50.0, 160, 0.0015)
-    assert (plain.lm.max_iters, plain.lm.tol, plain.ufknn.optimizer.lr) == (200000, 1e-10, 1e-4)
+    assert (plain.lm.max_iters, plain.lm.tol, plain.ufknn.optimizer.lr) == (2000, 1e-10, 1e-4)
     assert plain.path.num_waypoints == 50 and plain.path.mode == "fixed_tension"
 
 

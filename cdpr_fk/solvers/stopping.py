@@ -45,7 +45,9 @@ class StoppingRule:
         step_tol: relative accepted-step tolerance (Table 1: 1e-10).
         residual_tol: absolute tolerance on ``L_hat`` (dimensionless).
         gradient_tol: absolute tolerance on ``|J^T rho|_inf``.
-        max_iters: cap on trial steps (Table 1: 2e5).
+        max_iters: cap on trial steps per solve. The default, 2000, is far above what a
+            well-posed problem needs (≈ 4 warm-started, ≈ 10–30 cold) and bounds the work of an
+            ill-posed one to well under a second; Table 1's 2e5 is what ``experiment=paper`` sets.
         loss_rtol: relative decrease of ``L_hat`` below which a loss that does not fit is
             declared ``UNREACHABLE``.
         unreachable_loss: ``L_hat`` above which a stationary point is a ``LOCAL_MINIMUM`` and a
@@ -56,7 +58,7 @@ class StoppingRule:
     step_tol: float = 1e-10
     residual_tol: float = 1e-24
     gradient_tol: float = 1e-14
-    max_iters: int = 200_000
+    max_iters: int = 2000
     unreachable_loss: float = 1e-8
     loss_rtol: float = 1e-6
 

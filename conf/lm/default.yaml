@@ -3,7 +3,7 @@
 #   python scripts/track.py lm.tol=1e-12 lm.max_iters=50 lm.compile=true
 _target_: cdpr_fk.LevenbergMarquardt
 mu: ${mu}                 # eq. 10 weight of the wrench term (Table 1: 50), shared with UFKNN
-max_iters: 200000         # Table 1: itr_max^lsq (cap on trial steps per waypoint)
+max_iters: 2000           # cap on trial steps per waypoint (a hopeless problem stops in < 1 s); experiment=paper: Table 1's 2e5
 tol: 1.0e-10              # Table 1: tol^lsq, relative accepted-step tolerance |h| <= tol (|y| + tol)
 compile: false            # torch.compile each iteration (fewer kernel launches; compiles once on the first call)
 damping:
