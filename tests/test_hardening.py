@@ -24,7 +24,7 @@ from cdpr_fk.data import (
     simulate_recording,
     spiral,
 )
-from cdpr_fk.experiment import run_tracking
+from cdpr_fk.experiment import check_overrides, checked_robot, configure_torch, run_tracking
 from cdpr_fk.solvers import StoppingRule, UFKNNSolver
 
 D = torch.float64
@@ -230,3 +230,37 @@ def test_text_that_is_not_utf8_is_refused_saying_what_was_found(recording_text, 
     (tmp_path / "latin1.csv").write_bytes(("# café\n" + text).encode("latin-1"))
     with pytest.raises(DatasetError, match=r"not UTF-8 text \(byte 0xe9 at offset 5"):
         load_recording(tmp_path / "latin1.csv", robot)
+
+
+# ---------------------------------------------------------------------------- bounded work, settings
+def test_hopeless_lengths_stop_at_the_default_cap(craft4):
+    lm = LevenbergMarquardt(craft4)  # the library default: at most 2000 trial steps
+    res = lm.solve(torch.full((4,), 1e-30, dtype=D))
+    assert lm.stopping.max_iters == 2000 and int(res.iterations) <= 2000
+    assert not bool(res.converged) or bool(flag_result(craft4, res, [1e-30] * 4).over_tension)
+
+
+@pytest.mark.parametrize(
+    "threads, seed, match",
+    [
+        (0, 1, r"torch_threads must be null or an integer >= 1, got 0"),
+        (-1, 1, r"torch_threads must be null or an integer >= 1, got -1"),
+        (True, 1, r"torch_threads must be null or an integer >= 1, got True"),
+        (None, "1", r"seed must be an integer, got '1'"),
+    ],
+)
+def test_run_settings_are_refused_by_name(threads, seed, match):
+    before = torch.get_num_threads()
+    with pytest.raises(ValueError, match=match):
+        configure_torch(threads, seed)
+    assert torch.get_num_threads() == before
+
+
+def test_a_solver_named_twice_and_a_config_without_target_are_refused():
+    with pytest.raises(
+        ValueError, match=r"solvers names \['lm'\] more than once: solvers=\[lm,lm\]"
+    ):
+        check_overrides(["path.num_waypoints=3", "solvers=[lm,lm]"])
+    check_overrides(["solvers=[lm,ufknn]", "lm.tol=1e-12"])  # distinct names pass
+    with pytest.raises(ValueError, match=r"must make a CableRobot .*_target_: cdpr_fk.CableRobot"):
+        checked_robot({"exit_points": [[0, 0, 1]]})
