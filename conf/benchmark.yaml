@@ -4,6 +4,8 @@
 #   python scripts/benchmark.py
 #   python scripts/benchmark.py parts=[latency,batched] batched.batch_sizes=[1,100,10000]
 #   python scripts/benchmark.py torch_threads=1
+#   python scripts/benchmark.py load=true       # latency and batched again beside one busy core
+#   python scripts/benchmark.py load=true thread_policy=off   # the same without the thread rule
 # A tiny run (the test uses these overrides; a few seconds of benchmarking):
 #   python scripts/benchmark.py path.num_waypoints=4 latency.repeats=1 \
 #     batched.batch_sizes=[1,8] batched.repeats=1 batched.scipy_batch_sizes=[2] \
@@ -22,7 +24,12 @@ defaults:
 seed: 1234                  # UFKNN initialisation and the random problems of parts 2 and 5
 mu: 50.0                    # eq. 10 weight, both solvers and scipy
 torch_threads: null         # null: torch's default (all cores); an int sets torch.set_num_threads
-b1_threads: 1               # torch threads in the B = 1 parts (1 and 3); null: as above
+b1_threads: null            # torch threads in the B = 1 parts (1 and 3); null: as above
+thread_policy: auto         # the solvers' own threads (cdpr_fk.solvers.set_thread_policy): auto
+                            # (1 at small B, the free cores at large B), off (torch's), or an int
+load: false                 # true: load_parts again beside one busy process (a Python loop)
+load_parts: [latency, batched]
+load_max_s: 1800            # the busy process ends itself after this long [s]; killed after each part
 parts: [latency, batched, ufknn, cuda]
 
 # The project's LM variants timed in part 1: name -> {flags, overrides}.

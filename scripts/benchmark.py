@@ -15,12 +15,15 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from cdpr_fk.solvers import set_thread_policy
+
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="benchmark")
 def main(cfg: DictConfig) -> float:
     """Run the benchmark; returns the median B = 1 waypoint time of ``lm`` [µs] (NaN if absent)."""
     if cfg.torch_threads is not None:
         torch.set_num_threads(int(cfg.torch_threads))
+    set_thread_policy(cfg.thread_policy)
     task_overrides = list(HydraConfig.get().overrides.task)
     robot = instantiate(cfg.robot)
     path = instantiate(cfg.path, robot=robot)
@@ -45,6 +48,9 @@ def main(cfg: DictConfig) -> float:
         seed=int(cfg.seed),
         parts=list(cfg.parts),
         b1_threads=cfg.b1_threads,
+        load=bool(cfg.load),
+        load_parts=list(cfg.load_parts),
+        load_max_s=float(cfg.load_max_s),
         **{key: OmegaConf.to_container(cfg[key], resolve=True) for key in OPTIONS},
     )
     csv_path, md_path = write_report(rows, HydraConfig.get().runtime.output_dir)

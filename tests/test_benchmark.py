@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import subprocess
 import sys
 
@@ -116,8 +117,10 @@ def test_random_feasible_problems_are_exact_and_in_bounds(craft4, gen):
 
 
 def test_table_files_and_markdown(tmp_path):
+    lat = dict(part="latency", case="c", solver="lm", batch=1, n=3)
     rows = [
-        BenchRow(part="latency", case="c", solver="lm", batch=1, n=3, median_us=12.0),
+        BenchRow(**lat, median_us=12.0, condition="quiet"),
+        BenchRow(**lat, median_us=18.0, condition="load", vs_quiet=1.5),
         BenchRow(part="batched", case="B=8", solver="lm", batch=8, solves_per_s=1e5),
         BenchRow(part="cuda", case="skipped", note="CUDA not available"),
         BenchRow(part="system", case="cpu", note="a | b"),
@@ -125,11 +128,14 @@ def test_table_files_and_markdown(tmp_path):
     csv_path, md_path = write_report(rows, tmp_path)
     with csv_path.open() as fh:
         got = list(csv.DictReader(fh))
-    assert list(got[0]) == COLUMNS and len(got) == 4
+    assert list(got[0]) == COLUMNS and len(got) == 5
+    assert COLUMNS[-2:] == ["condition", "vs_quiet"]  # the columns before them as they were
     assert got[0]["median_us"] == "12.0" and got[0]["p90_us"] == ""
+    assert got[1]["condition"] == "load" and got[1]["vs_quiet"] == "1.5"
     md = md_path.read_text()
     assert md == to_markdown(rows)
-    assert "| lm | 3 | 12 |" in md and "1e+05" in md and "- **cpu**: a | b" in md
+    assert "| lm | quiet | 3 | 12 | – |" in md and "| lm | load | 3 | 18 | 1.50 |" in md
+    assert "1e+05" in md and "- **cpu**: a | b" in md
 
 
 @pytest.mark.parametrize("overrides", [[], ["experiment=paper"]])
@@ -138,6 +144,8 @@ def test_default_config_composes_and_instantiates(overrides):
     for key in ("latency", "problems", "batched", "bench_ufknn", "cuda", "lm_variants"):
         OmegaConf.to_container(cfg[key], resolve=True)
     assert list(cfg.cuda.batch_sizes) == [1, 10, 100, 1000, 10000]
+    assert cfg.load is False and list(cfg.load_parts) == ["latency", "batched"]
+    assert cfg.thread_policy == "auto" and cfg.b1_threads is None  # the solvers choose
     assert cfg.scipy_tol == cfg.lm.tol
     robot = instantiate(cfg.robot)
     for variant in cfg.lm_variants.values():
@@ -231,3 +239,25 @@ def test_benchmark_script_tiny_run(tmp_path):
     md = (out / "benchmark.md").read_text()
     assert "## 1. Per-waypoint latency" in md and "scipy-trf" in md
     assert "## 1. Per-waypoint latency" in proc.stdout
+
+
+@pytest.mark.slow
+def test_benchmark_script_load_option(tmp_path):
+    out = tmp_path / "run"
+    tiny = [a for a in TINY if not a.startswith(("bench_ufknn", "cuda"))]
+    args = [f"hydra.run.dir={out}", *tiny, "parts=[latency,batched]", "load=true"]
+    cmd = [sys.executable, str(ROOT / "scripts" / "benchmark.py"), *args]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with (out / "benchmark.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    timed = [r for r in rows if r["part"] in ("latency", "batched")]
+    assert [r["condition"] for r in timed] == ["quiet", "load"] * (len(timed) // 2)
+    assert all(float(r["vs_quiet"]) > 0 for r in timed if r["condition"] == "load")
+    system = {r["case"]: r["note"] for r in rows if r["part"] == "system"}
+    for part in ("latency", "batched"):
+        assert "stopped" in system[f"load_process_{part}"]
+        pid = int(system[f"load_process_{part}"].split("pid ")[1].split(",")[0])
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)  # gone (and reaped by the benchmark)
+    assert "| lm | load | 1 |" in (out / "benchmark.md").read_text()

@@ -2,11 +2,14 @@
 
 Both are waypoint solvers of the path loop (:class:`cdpr_fk.loops.PathTracker`); both return
 raw typed results (:class:`~cdpr_fk.core.FKResult`), flagged afterwards by the analysis layer.
+Their CPU solves choose their own intra-op threads (:mod:`~cdpr_fk.solvers.threads`: one for
+small batches, the free cores for large ones; :func:`set_thread_policy` changes the rule).
 """
 
 from .damping import DampingStrategy, FactorDamping, NielsenDamping
 from .lm import LevenbergMarquardt
 from .stopping import StoppingRule
+from .threads import get_thread_policy, set_thread_policy, thread_policy
 from .ufknn import UFKNN, GaussNewton, UFKNNModule, UFKNNSolver
 
 __all__ = [
@@ -19,4 +22,7 @@ __all__ = [
     "UFKNN",
     "UFKNNModule",
     "UFKNNSolver",
+    "get_thread_policy",
+    "set_thread_policy",
+    "thread_policy",
 ]

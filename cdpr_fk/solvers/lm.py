@@ -36,6 +36,7 @@ from ..model.evaluation import DEFAULT_MU, tables
 from ..model.shapes import broadcast_shapes
 from .damping import LAMBDA_MAX, DampingStrategy, NielsenDamping
 from .stopping import StoppingRule, decision_table
+from .threads import solver_threads
 
 __all__ = ["LevenbergMarquardt"]
 
@@ -197,10 +198,17 @@ class LevenbergMarquardt:
         Raises:
             ValueError: non-finite inputs, non-positive lengths, wrong number of cables or
                 mismatched batch shapes.
+
+        On the CPU the solve runs with the intra-op threads of
+        :func:`cdpr_fk.solvers.threads.solver_threads` (one for small batches, the free cores
+        for large ones; :func:`cdpr_fk.solvers.set_thread_policy`); the caller's
+        ``torch.get_num_threads()`` is restored afterwards.
         """
         flat, batch = self._prepare(lengths, wrench, init_pose, init_tensions)
-        y0 = self._start(flat["lengths"], flat["wrench"], flat["init_pose"], flat["init_tensions"])
-        res = self._solve_flat(flat["lengths"], flat["wrench"], y0, warm=init_pose is not None)
+        lhat = flat["lengths"]
+        with solver_threads(lhat.shape[0], lhat.device):
+            y0 = self._start(lhat, flat["wrench"], flat["init_pose"], flat["init_tensions"])
+            res = self._solve_flat(lhat, flat["wrench"], y0, warm=init_pose is not None)
         if batch != (res.pose.shape[0],):
             res = FKResult(
                 **{
@@ -312,7 +320,13 @@ class LevenbergMarquardt:
         return y, jtj, grad, loss, lam, nu, status, self._summary(status, loss)
 
     def _solve_flat(self, lhat, wrench, y, warm: bool, on_iteration=None) -> FKResult:
-        """LM on flattened inputs ``lhat`` (B, m), ``wrench`` (B, 6) or None, ``y`` (B, n)."""
+        """LM on flattened inputs ``lhat`` (B, m), ``wrench`` (B, 6) or None, ``y`` (B, n), with
+        the intra-op threads of :func:`~cdpr_fk.solvers.threads.solver_threads` for ``B`` rows."""
+        with solver_threads(y.shape[0], y.device):
+            return self._solve_rows(lhat, wrench, y, warm, on_iteration)
+
+    def _solve_rows(self, lhat, wrench, y, warm: bool, on_iteration=None) -> FKResult:
+        """The LM loop of :meth:`_solve_flat`."""
         batch = y.shape[0]
         device = y.device
         jtj, grad, loss, status, summary = self._begin(y, lhat, wrench)

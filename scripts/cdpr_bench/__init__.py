@@ -4,8 +4,9 @@
 checked against the torch model before every run.
 """
 
-from .runner import OPTIONS, PARTS, run_benchmark
+from .load import busy_process
+from .runner import LOAD_PARTS, OPTIONS, PARTS, run_benchmark
 from .table import COLUMNS, BenchRow, to_markdown, write_csv, write_report
 
 __all__ = ["COLUMNS", "OPTIONS", "PARTS", "BenchRow", "run_benchmark", "to_markdown"]
-__all__ += ["write_csv", "write_report"]
+__all__ += ["LOAD_PARTS", "busy_process", "write_csv", "write_report"]

@@ -1,4 +1,10 @@
-"""One benchmark run: the selected parts in order, one list of rows, the system facts last."""
+"""One benchmark run: the selected parts in order, one list of rows, the system facts last.
+
+With ``load=True`` each of ``load_parts`` runs twice: quiet, then beside one busy process
+(:func:`~cdpr_bench.load.busy_process`, started for that part and killed after it); each load
+row follows its quiet twin, with ``condition`` ``"load"`` and ``vs_quiet`` its time ÷ the quiet
+one.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +13,11 @@ import time
 
 import torch
 
+from cdpr_fk.solvers import get_thread_policy
+from cdpr_fk.solvers.threads import last_choice
+
 from . import suites
+from .load import busy_process
 from .table import BenchRow
 from .timing import load_average, machine_info, torch_threads
 
@@ -16,6 +26,7 @@ log = logging.getLogger(__name__)
 PARTS = ("latency", "batched", "ufknn", "cuda")
 OPTIONS = ("lm_variants", "latency", "problems", "batched", "bench_ufknn", "cuda")
 _B1_PARTS = ("latency", "ufknn")  # run with b1_threads torch threads
+LOAD_PARTS = ("latency", "batched")  # the parts that load=True repeats under load
 
 
 def _variants(lm_variants: dict | None) -> dict[str, dict]:
@@ -49,16 +60,21 @@ def run_benchmark(
     mu=50.0,
     seed=0,
     parts=PARTS,
-    b1_threads=1,
+    b1_threads=None,
+    load=False,
+    load_parts=LOAD_PARTS,
+    load_max_s=1800.0,
     **options,
 ) -> list[BenchRow]:
     """The rows of ``parts`` on a float64 CPU ``robot``, system facts last.
 
     ``make_lm(robot, **overrides)`` -> LM; ``make_ufknn(optimizer, threshold, max_steps)`` ->
-    UFKNN waypoint solver; ``options``: the :data:`OPTIONS` dicts of ``conf/benchmark.yaml``.
+    UFKNN waypoint solver; ``options``: the :data:`OPTIONS` dicts of ``conf/benchmark.yaml``;
+    ``load``: repeat ``load_parts`` beside one busy process (at most ``load_max_s`` [s] each).
     """
-    if set(parts) - set(PARTS) or set(options) - set(OPTIONS):
+    if set(parts) - set(PARTS) or set(options) - set(OPTIONS) or set(load_parts) - set(PARTS):
         bad = sorted(set(parts) - set(PARTS)) + sorted(set(options) - set(OPTIONS))
+        bad += sorted(set(load_parts) - set(PARTS))
         raise ValueError(f"unknown parts or options {bad}; parts: {PARTS}, options: {OPTIONS}")
     if "ufknn" in parts and make_ufknn is None:
         raise ValueError("parts includes 'ufknn' but make_ufknn is None")
@@ -102,13 +118,54 @@ def run_benchmark(
         )
 
     rows, facts = [], {"load_avg_1m_at_start": load_average()}
+    facts["thread_policy"] = str(get_thread_policy())
     for part in (p for p in PARTS if p in parts):
-        log.info("benchmark part %s", part)
-        start = time.perf_counter()
-        with torch_threads(b1_threads if part in _B1_PARTS else None):
-            part_rows = run(part)
-        for r in part_rows if part in _B1_PARTS and b1_threads is not None else ():
-            r.note = "; ".join(x for x in (r.note, f"torch threads {b1_threads}") if x)
-        rows += part_rows
-        facts[f"time_part_{part}_s"] = f"{time.perf_counter() - start:.1f}"
+        quiet = _part(run, part, b1_threads, "quiet", facts)
+        if not (load and part in load_parts):
+            rows += quiet
+            continue
+        with busy_process(load_max_s) as proc:
+            facts[f"load_avg_1m_at_load_{part}"] = load_average()
+            loaded = _part(run, part, b1_threads, "load", facts)
+        facts[f"load_process_{part}"] = proc.describe()
+        rows += side_by_side(quiet, loaded)
     return rows + system_rows(facts)
+
+
+def _part(run, part: str, b1_threads, condition: str, facts: dict) -> list[BenchRow]:
+    """The rows of ``run(part)``, labelled ``condition``; its wall time goes into ``facts``."""
+    log.info("benchmark part %s (%s)", part, condition)
+    start = time.perf_counter()
+    with torch_threads(b1_threads if part in _B1_PARTS else None):
+        rows = run(part)
+    choice = last_choice()
+    for r in rows:
+        r.condition = condition
+        notes = [r.note]
+        notes += [f"torch threads {b1_threads}"] if part in _B1_PARTS and b1_threads else []
+        if part in _B1_PARTS and choice is not None and not r.solver.startswith("scipy"):
+            notes.append(f"solver threads {choice.threads} (policy {choice.policy})")
+        r.note = "; ".join(x for x in notes if x)
+    suffix = "" if condition == "quiet" else f"_{condition}"
+    facts[f"time_part_{part}{suffix}_s"] = f"{time.perf_counter() - start:.1f}"
+    return rows
+
+
+def _twin_key(row: BenchRow) -> tuple:
+    return row.part, row.case, row.solver, row.batch, row.device, row.dtype
+
+
+def side_by_side(quiet: list[BenchRow], loaded: list[BenchRow]) -> list[BenchRow]:
+    """``quiet`` with each of ``loaded`` after its twin (same part, case, solver, B, device,
+    dtype), its ``vs_quiet`` = its ``median_us`` ÷ the twin's; unmatched load rows last."""
+    twins = {_twin_key(r): r for r in loaded}
+    out = []
+    for r in quiet:
+        out.append(r)
+        twin = twins.pop(_twin_key(r), None)
+        if twin is None:
+            continue
+        if r.median_us and twin.median_us is not None:
+            twin.vs_quiet = twin.median_us / r.median_us
+        out.append(twin)
+    return out + list(twins.values())

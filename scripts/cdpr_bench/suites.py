@@ -20,6 +20,7 @@ from cdpr_fk import FKResult, PathTracker, flag_result
 from cdpr_fk.analysis import waypoint_metrics
 from cdpr_fk.data import PathData, frame_centre
 from cdpr_fk.model import CableRobot, least_squares_tensions, tension_bound_violations
+from cdpr_fk.solvers.threads import last_choice
 
 from .scipy_baseline import NumpyResidual, check_against_model, scipy_solve
 from .table import BenchRow
@@ -251,6 +252,10 @@ def batched_throughput(robots, make_variant, problems: Problems, batch_sizes, re
             call()  # untimed first call (allocations, CUDA kernels)
             sec, result = best_of(call, repeats, dev)
             note = f"best of {repeats}; torch threads {torch.get_num_threads()}"
+            choice = last_choice()
+            if dev.type == "cpu" and choice is not None and choice.batch == b:
+                free = "" if choice.free_cores is None else f", free cores {choice.free_cores}"
+                note += f"; solver threads {choice.threads} (policy {choice.policy}{free})"
             rows.append(_row(robot, result, sub.truth, True, note=note, **_rate(b, sec), **fields))
     return rows
 

@@ -22,7 +22,9 @@ class BenchRow:
     """One measurement (unused fields ``None``): times [µs] per waypoint or call, errors [m, deg].
 
     ``iters_*``: LM iterations, scipy ``njev`` or UFKNN steps; ``ratio_vs_scipy_lm``: median of
-    ``time / time(scipy lm)`` per waypoint; ``warmup_*``: UFKNN's first waypoint [s, steps].
+    ``time / time(scipy lm)`` per waypoint; ``warmup_*``: UFKNN's first waypoint [s, steps];
+    ``condition``: ``"quiet"`` (no load process of the benchmark) or ``"load"`` (one busy process
+    beside it); ``vs_quiet``: a load row's ``median_us`` ÷ its quiet twin's.
     """
 
     part: str
@@ -46,6 +48,8 @@ class BenchRow:
     warmup_s: float | None = None
     warmup_steps: int | None = None
     note: str = ""
+    condition: str = ""
+    vs_quiet: float | None = None
 
 
 COLUMNS = [f.name for f in fields(BenchRow)]
@@ -54,10 +58,13 @@ COLUMNS = [f.name for f in fields(BenchRow)]
 _SOLVER, _NOTE = ("solver", "solver", "s"), ("note", "note", "s")
 _CONV, _POS = ("converged_frac", "converged", ".3f"), ("max_pos_err_m", "max pos err m", ".1e")
 _ORIENT, _LOSS = ("max_orient_err_deg", "max orient err °", ".1e"), ("max_loss", "max L̂", ".1e")
+_RUN, _VS = ("condition", "run", "s"), ("vs_quiet", "÷ quiet", ".2f")
 _BATCHED = [
     _SOLVER,
+    _RUN,
     ("batch", "B", "d"),
     ("median_us", "time per call µs", ".0f"),
+    _VS,
     ("solves_per_s", "solves/s", ".3g"),
     ("iters_max", "iters (max)", ".0f"),
     ("converged_frac", "converged", ".4f"),
@@ -68,8 +75,10 @@ _BATCHED = [
 _COLS = {
     "latency": [
         _SOLVER,
+        _RUN,
         ("n", "waypoints", "d"),
         ("median_us", "median µs", ".0f"),
+        _VS,
         ("p90_us", "p90 µs", ".0f"),
         ("max_us", "max µs", ".0f"),
         ("iters_median", "iters (median)", ".0f"),

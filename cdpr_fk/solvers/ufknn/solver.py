@@ -27,6 +27,7 @@ import torch
 from ...core.results import FKResult, Status
 from ...model import CableRobot, FKObjective, cold_start_pose, least_squares_tensions
 from ...model.evaluation import DEFAULT_MU
+from ..threads import solver_threads
 from .module import OptimizerFactory, UFKNNModule
 from .network import UFKNN
 
@@ -131,32 +132,35 @@ class UFKNNSolver:
         self._good: list[torch.Tensor] | None = None
 
     def solve_waypoint(self, index: int, on_step) -> FKResult:
-        """Algorithm 1 at waypoint ``index`` (the warm-up at ``index = 0``)."""
+        """Algorithm 1 at waypoint ``index`` (the warm-up at ``index = 0``), a ``B = 1`` problem:
+        on the CPU with the one intra-op thread of :func:`~cdpr_fk.solvers.threads.solver_threads`
+        (the caller's ``torch.get_num_threads()`` restored afterwards)."""
         if self.module is None:
             raise RuntimeError("solve_waypoint() needs start_path() first")
-        inputs, lengths, wrenches, pose0, t0 = self._path
-        module = self.module
-        batch = module.make_batch(
-            inputs[index], lengths[index], None if wrenches is None else wrenches[index]
-        )
-        if index == 0:
-            if self.warmup == "closed_form":
-                module.fit_output(inputs[0], pose0, t0)
-                on_step(0, module.training_step(batch).item(), index=-1)
-            value, steps = self._minimise(batch, self.warmup_max_steps, -1, on_step)
-        else:
-            value, steps = self._minimise(batch, self.max_steps, index, on_step)
-        y = module.last_output
-        status = self._status(value)
-        dev = y.device
-        return FKResult(
-            pose=y[:6],
-            tensions=y[6:],
-            loss=torch.tensor(value, dtype=y.dtype, device=dev),
-            iterations=torch.tensor(steps, dtype=torch.int64, device=dev),
-            converged=torch.tensor(status is Status.THRESHOLD, device=dev),
-            status=torch.tensor(int(status), dtype=torch.int64, device=dev),
-        )
+        with solver_threads(1, self.robot.device):
+            inputs, lengths, wrenches, pose0, t0 = self._path
+            module = self.module
+            batch = module.make_batch(
+                inputs[index], lengths[index], None if wrenches is None else wrenches[index]
+            )
+            if index == 0:
+                if self.warmup == "closed_form":
+                    module.fit_output(inputs[0], pose0, t0)
+                    on_step(0, module.training_step(batch).item(), index=-1)
+                value, steps = self._minimise(batch, self.warmup_max_steps, -1, on_step)
+            else:
+                value, steps = self._minimise(batch, self.max_steps, index, on_step)
+            y = module.last_output
+            status = self._status(value)
+            dev = y.device
+            return FKResult(
+                pose=y[:6],
+                tensions=y[6:],
+                loss=torch.tensor(value, dtype=y.dtype, device=dev),
+                iterations=torch.tensor(steps, dtype=torch.int64, device=dev),
+                converged=torch.tensor(status is Status.THRESHOLD, device=dev),
+                status=torch.tensor(int(status), dtype=torch.int64, device=dev),
+            )
 
     def commit(self) -> None:
         """Keep the current weights as the last good state."""
