@@ -14,7 +14,7 @@ import pytest
 import torch
 from conftest import ROOT, TOL, load_robot
 
-from cdpr_fk import ElasticCable, LevenbergMarquardt, PathTracker, Status
+from cdpr_fk import ElasticCable, LevenbergMarquardt, PathTracker, RigidCable, Status
 from cdpr_fk.analysis import flag_result, trustworthy
 from cdpr_fk.core import Callback
 from cdpr_fk.data import (
@@ -25,6 +25,7 @@ from cdpr_fk.data import (
     spiral,
 )
 from cdpr_fk.experiment import check_overrides, checked_robot, configure_torch, run_tracking
+from cdpr_fk.model import geometrically_unreachable
 from cdpr_fk.solvers import StoppingRule, UFKNNSolver
 
 D = torch.float64
@@ -264,3 +265,18 @@ def test_a_solver_named_twice_and_a_config_without_target_are_refused():
     check_overrides(["solvers=[lm,ufknn]", "lm.tol=1e-12"])  # distinct names pass
     with pytest.raises(ValueError, match=r"must make a CableRobot .*_target_: cdpr_fk.CableRobot"):
         checked_robot({"exit_points": [[0, 0, 1]]})
+
+
+def test_unreachable_lengths_are_decided_up_front_and_a_time_limit_bounds_a_solve(craft4):
+    rigid = craft4.replace(cable=RigidCable())
+    short = torch.full((4,), 0.5, dtype=D)  # 3.67 m between exit points, 0.5 m cables
+    assert bool(geometrically_unreachable(rigid, short))
+    assert not bool(geometrically_unreachable(rigid, torch.full((4,), 3.0, dtype=D)))
+    assert not bool(geometrically_unreachable(craft4, short))  # elastic cables stretch
+    res = LevenbergMarquardt(rigid).solve(short)
+    assert int(res.status) == Status.UNREACHABLE and int(res.iterations) == 0
+    timed = StoppingRule(time_limit_s=0.05, max_iters=10**7)
+    res = LevenbergMarquardt(craft4, stopping=timed).solve(torch.full((4,), 1e-30, dtype=D))
+    assert int(res.status) == Status.TIME_LIMIT and not bool(res.converged)
+    with pytest.raises(ValueError, match=r"time_limit_s must be null or a finite number > 0"):
+        StoppingRule(time_limit_s=0.0)

@@ -23,6 +23,7 @@ class Status(IntEnum):
     NOT_FINITE = 7  # residual or Jacobian became NaN / inf
     UNREACHABLE = 8  # the loss levels off far from zero: lengths no pose can reach
     LOCAL_MINIMUM = 9  # a stationary point whose loss does not fit (another start may)
+    TIME_LIMIT = 10  # the wall-time limit of the solve ran out above tolerance
 
     @property
     def converged(self) -> bool:

@@ -24,6 +24,7 @@ from .rotation import (
 )
 from .statics import (
     cold_start_pose,
+    geometrically_unreachable,
     hanging_height,
     least_squares_tensions,
     tension_bound_violations,
@@ -41,6 +42,7 @@ __all__ = [
     "canonical_angles",
     "cold_start_pose",
     "euler_from_rotation",
+    "geometrically_unreachable",
     "hanging_height",
     "inverse_geometrico_static",
     "least_squares_tensions",

@@ -12,6 +12,7 @@ from .robot import CableRobot
 
 __all__ = [
     "cold_start_pose",
+    "geometrically_unreachable",
     "hanging_height",
     "least_squares_tensions",
     "tension_bound_violations",
@@ -105,3 +106,29 @@ def cold_start_pose(robot: CableRobot, lengths: torch.Tensor) -> torch.Tensor:
     pose[..., :2] = robot.exit_points[:, :2].mean(0)
     pose[..., 2] = hanging_height(robot, lengths, pose)
     return pose
+
+
+def geometrically_unreachable(robot: CableRobot, lengths: torch.Tensor) -> torch.Tensor:
+    """Rows of lengths that no pose of a rigid-cable robot can reach, decided up front.
+
+    Two cables meet the platform at anchors ``|b_i - b_j|`` apart, so any reachable lengths satisfy
+    the triangle inequality through the platform (eqs. 6–7):
+
+    .. math:: |a_i - a_j| \\le \\ell_i + \\ell_j + |b_i - b_j| \\quad \\forall i, j
+
+    Elastic cables stretch (eq. 3), so for them nothing is decided here (all ``False``).
+
+    Args:
+        robot: the model.
+        lengths: ``(..., m)`` [m].
+
+    Returns:
+        ``(...)`` bool, ``True`` where some pair of cables cannot reach each other.
+    """
+    if robot.cable.stiffness() is not None:
+        return torch.zeros(lengths.shape[:-1], dtype=torch.bool, device=lengths.device)
+    gap = torch.cdist(robot.exit_points, robot.exit_points) - torch.cdist(
+        robot.anchor_points, robot.anchor_points
+    )
+    reach = lengths[..., :, None] + lengths[..., None, :]
+    return (reach < gap * (1.0 - 1e-12)).flatten(-2).any(-1)

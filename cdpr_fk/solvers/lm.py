@@ -27,11 +27,18 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import time
 
 import torch
 
 from ..core.results import FKResult, Status
-from ..model import CableRobot, FKObjective, cold_start_pose, least_squares_tensions
+from ..model import (
+    CableRobot,
+    FKObjective,
+    cold_start_pose,
+    geometrically_unreachable,
+    least_squares_tensions,
+)
 from ..model.evaluation import DEFAULT_MU, tables
 from ..model.shapes import broadcast_shapes
 from .damping import LAMBDA_MAX, DampingStrategy, NielsenDamping
@@ -98,6 +105,7 @@ class LevenbergMarquardt:
         if overrides:
             stopping = dataclasses.replace(stopping, **overrides)
         self.robot = robot
+        self._rigid = robot.cable.stiffness() is None
         self.mu = self.objective.mu
         self.damping = damping
         self.stopping = stopping
@@ -330,6 +338,10 @@ class LevenbergMarquardt:
         batch = y.shape[0]
         device = y.device
         jtj, grad, loss, status, summary = self._begin(y, lhat, wrench)
+        if self._rigid:  # lengths no pose can reach: decided up front, no iteration
+            far = geometrically_unreachable(self.robot, lhat) & (status == 0)
+            status = torch.where(far, int(Status.UNREACHABLE), status)
+            summary = self._summary(status, loss)
         lam, nu = self.damping.start(batch, warm, y.dtype, device)
 
         # Finished rows are written to out_* and dropped; `rows` maps working to batch rows.
@@ -338,6 +350,8 @@ class LevenbergMarquardt:
         out_iters = torch.zeros(batch, dtype=torch.int64, device=device)
         rows = torch.arange(batch, device=device)
         iteration = 0
+        t_max = self.stopping.time_limit_s
+        limit = None if t_max is None else time.perf_counter() + t_max
         while True:
             # The one host synchronisation of the iteration: how many rows are done (and,
             # for a single problem, its loss for the callbacks).
@@ -364,6 +378,9 @@ class LevenbergMarquardt:
             )
             if iteration >= self.stopping.max_iters:
                 status = self.stopping.cap(status, iteration)
+                summary = self._summary(status, loss)
+            elif limit is not None and time.perf_counter() > limit:
+                status = torch.where(status == 0, int(Status.TIME_LIMIT), status)
                 summary = self._summary(status, loss)
 
         converged = torch.zeros(batch, dtype=torch.bool, device=device)

@@ -29,7 +29,8 @@ class StoppingRule:
        can reach, where the minimiser runs off to infinite tensions and never becomes
        stationary).
     5. Damping at its upper bound (no decrease possible) → ``STALLED``.
-    6. ``max_iters`` trial steps → ``MAX_ITERATIONS``.
+    6. ``max_iters`` trial steps → ``MAX_ITERATIONS``; ``time_limit_s`` seconds of wall time
+       for the solve (optional) → ``TIME_LIMIT``, for the rows still running.
 
     A stop by 2, 3 or 5 at a point whose loss is still above ``unreachable_loss`` is a stationary
     point that does not fit the measurements: ``LOCAL_MINIMUM`` (not converged; the lengths may
@@ -45,6 +46,7 @@ class StoppingRule:
         step_tol: relative accepted-step tolerance (Table 1: 1e-10).
         residual_tol: absolute tolerance on ``L_hat`` (dimensionless).
         gradient_tol: absolute tolerance on ``|J^T rho|_inf``.
+        time_limit_s: optional wall-time limit of one solve [s] (``None``: none).
         max_iters: cap on trial steps per solve. The default, 2000, is far above what a
             well-posed problem needs (≈ 4 warm-started, ≈ 10–30 cold) and bounds the work of an
             ill-posed one to well under a second; Table 1's 2e5 is what ``experiment=paper`` sets.
@@ -59,6 +61,7 @@ class StoppingRule:
     residual_tol: float = 1e-24
     gradient_tol: float = 1e-14
     max_iters: int = 2000
+    time_limit_s: float | None = None
     unreachable_loss: float = 1e-8
     loss_rtol: float = 1e-6
 
@@ -67,6 +70,11 @@ class StoppingRule:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        t = self.time_limit_s
+        if t is not None and (
+            isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0
+        ):
+            raise ValueError(f"time_limit_s must be null or a finite number > 0 [s], got {t!r}")
         if int(self.max_iters) != self.max_iters or self.max_iters < 1:
             raise ValueError(f"max_iters must be an integer >= 1, got {self.max_iters!r}")
 

@@ -16,3 +16,4 @@ stopping:
   gradient_tol: 1.0e-14   # |J^T rho|_inf
   unreachable_loss: 1.0e-8  # a stationary point (or plateau) above this L_hat is UNREACHABLE
   loss_rtol: 1.0e-6       # plateau: an accepted step lowers L_hat by less than this fraction
+  time_limit_s: null      # optional wall-time limit of one solve [s] (then status TIME_LIMIT)
