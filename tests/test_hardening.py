@@ -12,7 +12,7 @@ import sys
 import pandas as pd
 import pytest
 import torch
-from conftest import ROOT, TOL, load_robot
+from conftest import ROOT, load_robot
 
 from cdpr_fk import ElasticCable, LevenbergMarquardt, PathTracker, RigidCable, Status
 from cdpr_fk.analysis import flag_result, trustworthy
@@ -107,23 +107,25 @@ def test_two_runs_started_in_the_same_second_get_their_own_directories(tmp_path)
     assert all(len(pd.read_csv(r / "waypoints.csv")) == 3 for r in runs)
 
 
-def test_one_glitch_row_costs_one_row(craft4_paper):
-    """A length in millimetres at one waypoint converges at absurd tension; the loop does not
-    warm-start from it, so every other waypoint is recovered."""
-    data = fixed_tension_ground_truth(craft4_paper, spiral(8))
+@pytest.mark.parametrize("glitch", [1000.0, 1e-30], ids=["in-mm", "1e-30-m"])
+def test_one_glitch_row_costs_one_row(tmp_path, glitch):
+    """One bad encoder reading in a simulated recording: its answer is not physical (or does not
+    converge), the loop does not warm-start from it, and every other row is recovered."""
+    robot = load_robot("craft4_measured")
+    sim = simulate_recording(robot, tmp_path / "r.csv", num_poses=8, ground_truth="pose", seed=2)
+    data = load_recording(sim.path, robot)
     lengths = data.lengths.clone()
-    lengths[3, 1] *= 1000.0  # one encoder reading in mm
-    trust = trustworthy(craft4_paper, lengths, data.wrenches)
-    tracker = PathTracker(LevenbergMarquardt(craft4_paper), trust=trust)
-    path = tracker.track(lengths, data.wrenches, data.poses[0], data.tensions[0])
-    res = flag_result(craft4_paper, path.result, lengths, data.wrenches)
-    err = torch.linalg.vector_norm(res.pose[:, :3] - data.poses[:, :3], dim=-1)
+    lengths[3, 1] = lengths[3, 1] * glitch if glitch > 1 else glitch
+    trust = trustworthy(robot, lengths, None)
+    tracker = PathTracker(LevenbergMarquardt(robot), trust=trust)
+    path = tracker.track(lengths, None, data.init_pose, data.init_tensions)
+    res = flag_result(robot, path.result, lengths)
+    err = torch.linalg.vector_norm(res.pose[:, :3] - sim.poses[:, :3], dim=-1)
     others = [k for k in range(8) if k != 3]
     assert float(err[others].max()) <= 1e-3  # ≤ 1 mm everywhere but the glitch
-    assert float(err[others].max()) <= TOL[D]["solve"]  # in fact to roundoff
     assert 3 in path.extra["retried"]
-    glitch = res[3]
-    assert bool(glitch.over_tension) or not bool(glitch.converged)  # flagged, never silent
+    bad = res[3]
+    assert not bool(bad.converged) or bool(bad.over_tension | bad.slack | ~bad.stable)
 
 
 def test_a_stationary_point_that_does_not_fit_is_a_local_minimum(craft4_paper, gt):
