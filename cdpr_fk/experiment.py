@@ -183,6 +183,7 @@ def run_tracking(
     flags: bool = True,
     hparams: Mapping | None = None,
     groups: Mapping[str, Sequence[str]] | None = None,
+    trust: bool | Sequence[str] = True,
 ) -> TrackingRun:
     """Track one path with each solver (paper §6 protocol) and write the report.
 
@@ -191,8 +192,8 @@ def run_tracking(
     ``data.initial_tensions`` (the first pose's ground truth, as in the paper), every later one
     from the previous good answer. With ``flags`` the physical flags (slack, over-tension,
     stability; :func:`cdpr_fk.analysis.flag_result`) are applied once to each path, and only a
-    physical answer (:func:`cdpr_fk.analysis.trustworthy`) is warm-started from: another is
-    retried from the cold start and flagged, so one bad row costs one row. Then
+    physical answer (:func:`cdpr_fk.analysis.trustworthy`) is warm-started from (``trust``):
+    another is retried from the cold start and flagged, so one bad row costs one row. Then
     ``waypoints.csv``, ``cables.csv``, ``summary.csv``, ``summary.txt`` and, with ``figures``,
     ``figures/*.png`` in ``output_dir``.
 
@@ -215,11 +216,14 @@ def run_tracking(
         hparams: the run's settings for the loggers (see :func:`run_hparams`).
         groups: column groups of the printed table, ``{label: [solver name, ...]}`` (e.g. the
             faithful reproduction and our improvements); ``None``: one group.
+        trust: which solvers warm-start only from physical answers (retrying others from the
+            cold start): ``True`` all, ``False`` none (the paper's protocol: always from the
+            previous output), or a list of solver names (names that do not run are ignored).
 
     Returns:
         :class:`TrackingRun`.
     """
-    trackers = _trackers(robot, data, solvers, flags)
+    trackers = _trackers(robot, data, solvers, trust)
     groups = None if groups is None else {k: list(v) for k, v in groups.items()}
     out = _run_dir(output_dir)
     owned = isinstance(loggers, Mapping)
@@ -235,7 +239,10 @@ def run_tracking(
         writer.path.unlink(missing_ok=True)
         return run
     except BaseException as exc:
-        _partial_report(robot, data, results, writer, trackers, out, groups, flags, exc)
+        try:
+            _partial_report(robot, data, results, writer, trackers, out, groups, flags, exc)
+        except Exception:  # never hide the original error behind one of the report's
+            log.exception("the partial report of the interrupted run failed")
         raise
     finally:
         writer.close()
@@ -243,8 +250,9 @@ def run_tracking(
             cb.close()
 
 
-def _trackers(robot, data, solvers, flags: bool) -> dict:
-    """Each solver in the path loop (trusting only physical answers with ``flags``), checked."""
+def _trackers(robot, data, solvers, trust) -> dict:
+    """Each solver in the path loop (those in ``trust`` warm-started only from physical
+    answers), checked."""
     if not isinstance(data, PathData):
         raise ValueError(f"data must be a PathData, got {type(data).__name__}")
     if data.num_cables != robot.num_cables:
@@ -253,8 +261,9 @@ def _trackers(robot, data, solvers, flags: bool) -> dict:
         )
     if not solvers:
         raise ValueError("no solver to run: solvers is empty")
-    trust = trustworthy(robot, data.lengths, data.wrenches) if flags else None
-    trackers = {name: _tracker(s, trust) for name, s in solvers.items()}
+    test = trustworthy(robot, data.lengths, data.wrenches)
+    trusted = set(solvers) if trust is True else set() if trust is False else set(trust)
+    trackers = {n: _tracker(s, test if n in trusted else None) for n, s in solvers.items()}
     for name, tracker in trackers.items():
         if getattr(tracker, "name", name) != name:
             raise ValueError(
@@ -292,7 +301,7 @@ def _sigterm_as_interrupt():
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
 
 
 def _partial_report(robot, data, results, writer, trackers, out, groups, flags, exc) -> None:

@@ -13,7 +13,7 @@ defaults:
   - solvers: [lm, ufknn]    # which solvers run, in order (a mapping name -> solver); e.g. solvers=[lm]
   - logger: tensorboard     # callbacks of the path loop, each in <run dir>/<name>
   - dataset: null           # dataset=hardware dataset.path=FILE tracks a recording instead of path
-  - experiment: paper       # Table 1 of the paper (r = 0.396 m); ~experiment: the robot's own r
+  - experiment: paper       # the faithful §6 reproduction beside our rows (r = 0.198 m, eq. 5); ~experiment: lm + ufknn, the robot's own r
   - hparams_search: null    # hparams_search=ufknn_optuna: an Optuna sweep
   - hydra: default          # run directories (outputs/track/<date_time>)
 
@@ -22,6 +22,7 @@ mu: 50.0                    # weight of the wrench term in the objective (eq. 10
 init_pose: null             # (6,) [m, rad] first initial guess; null = first ground-truth pose (the paper), else the cold start
 torch_threads: 1            # torch.set_num_threads for this run (1: fastest for one waypoint at a time); null = torch's default
 flags: true                 # fill slack / over_tension / stable of every answer (cdpr_fk.analysis.flag_result)
+trust: true                 # warm-start only from physical answers, retry others from the cold start: true | false | [solver, ...]
 figures: true               # draw figures/*.png (and log them to TensorBoard)
 tensorboard: true           # run the logger callbacks (TensorBoard event files in the run dir)
 report_groups: null         # {group label: [solver, ...]}: column groups of the printed table; null = one group

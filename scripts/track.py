@@ -31,7 +31,7 @@ def run(cfg: DictConfig, output_dir):
     loggers = {k: instantiate(v) for k, v in (cfg.logger or {}).items()} if cfg.tensorboard else {}
     plain = OmegaConf.to_container(cfg, resolve=True)
     hp = ex.run_hparams(robot, data, {**plain["solvers"], "mu": cfg.mu, "seed": cfg.seed})
-    opts = {"figures": cfg.figures, "flags": cfg.flags, "groups": plain["report_groups"]}
+    opts = {k: plain[k] for k in ("figures", "flags", "trust")} | {"groups": plain["report_groups"]}
     result = ex.run_tracking(robot, data, solvers, output_dir, loggers, hparams=hp, **opts)
     print(f"{robot!r}, {len(data)} waypoints ({data.source}); run dir {output_dir}")
     print(result.table)

@@ -55,7 +55,7 @@ def craft4():
 
 @pytest.fixture(scope="session")
 def craft4_paper():
-    """craft4 with the paper's r = 0.396 m (Table 1)."""
+    """craft4 as the paper describes it: r = 0.198 m (eq. 5 on its anchor square)."""
     return load_robot("craft4_paper")
 
 

@@ -40,7 +40,8 @@ class Interrupt(Callback):
     """Raises ``exc`` (or sends ``sig`` to this process) when ``solver`` finishes waypoint ``k``."""
 
     def __init__(self, solver, k, exc=None, sig=None):
-        self.solver, self.k, self.exc, self.sig = solver, k, exc, sig
+        self.solver, self.k, self.sig = solver, k, sig
+        self.exc = KeyboardInterrupt() if exc is None else exc
 
     def on_waypoint_end(self, loop, record):
         if record.solver == self.solver and record.index == self.k:
@@ -239,8 +240,8 @@ def test_text_that_is_not_utf8_is_refused_saying_what_was_found(recording_text, 
 def test_hopeless_lengths_stop_at_the_default_cap(craft4):
     lm = LevenbergMarquardt(craft4)  # the library default: at most 2000 trial steps
     res = lm.solve(torch.full((4,), 1e-30, dtype=D))
-    assert lm.stopping.max_iters == 2000 and int(res.iterations) <= 2000
-    assert not bool(res.converged) or bool(flag_result(craft4, res, [1e-30] * 4).over_tension)
+    assert lm.stopping.max_iters == 2000 and int(res.iterations) == 2000
+    assert int(res.status) == Status.MAX_ITERATIONS and not bool(res.converged)
 
 
 @pytest.mark.parametrize(

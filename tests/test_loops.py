@@ -168,7 +168,7 @@ def test_tensorboard_event_file_holds_the_tags(robot, path, tmp_path):
     logger.close()  # idempotent
     ea = _scalars(tmp_path)
     tags = set(ea.Tags()["scalars"])
-    assert "warmup/loss" in tags
+    assert "ufknn/warmup_loss" in tags
     for tag in TAGS:
         assert f"ufknn/{tag}" in tags
         assert [e.step for e in ea.Scalars(f"ufknn/{tag}")] == list(range(5))
@@ -201,7 +201,7 @@ def test_tensorboard_without_ground_truth_logs_what_it_can(robot, path, tmp_path
     assert {"lm/time_ms", "lm/iterations", "lm/loss", "lm/length_error_max_mm"} <= tags
     assert "lm/wrench_residual" in tags
     assert "lm/position_error_mm" not in tags and "lm/tension_error_max_n" not in tags
-    assert "warmup/loss" not in tags
+    assert not any(t.endswith("warmup_loss") for t in tags)
 
 
 def test_tensorboard_add_figure(tmp_path):

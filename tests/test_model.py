@@ -122,7 +122,8 @@ def test_r_from_eq5_on_the_papers_anchor_square(craft4):
     assert derived.characteristic_length == pytest.approx(0.19799, abs=1e-5)
     paper = load_robot("craft4_paper")
     assert paper.characteristic_length == pytest.approx(derived.characteristic_length, rel=1e-15)
-    assert math.sqrt(sum(0.14**2 * 2 for _ in square)) == pytest.approx(0.396, abs=1e-3)
+    table1 = load_robot("craft4_table1").characteristic_length  # the sum, not the mean
+    assert table1 == pytest.approx(math.sqrt(sum(0.14**2 * 2 for _ in square)), abs=1e-3)
     torch.testing.assert_close(paper.exit_points, craft4.exit_points, atol=0, rtol=0)
     assert paper.mass == 7.515  # Table 1 (the text says 5.6 kg)
 

@@ -116,14 +116,18 @@ def test_nested_and_non_cpu_blocks_keep_the_count(two_threads):
     assert torch.get_num_threads() == 2
 
 
-def test_large_batches_measure_the_free_cores(two_threads):
+def test_large_batches_measure_the_free_cores(two_threads, monkeypatch):
     free = free_cores()  # this machine's: a number of cores, or None off Linux
     assert free is None or 0 <= free <= (os.cpu_count() or 1)
-    with solver_threads(10 * BIG) as k:
-        assert 1 <= k <= 2
-    choice = last_choice()
-    assert choice.batch == 10 * BIG and choice.threads == k and choice.policy == "auto"
-    assert torch.get_num_threads() == 2
+    threads_module = sys.modules["cdpr_fk.solvers.threads"]
+    for measured, expected in ((1, 1), (2, 2), (0, 1)):  # one busy core: one thread, never 0
+        monkeypatch.setattr(threads_module, "free_cores", lambda m=measured: m)
+        with solver_threads(10 * BIG) as k:
+            assert k == expected
+        choice = last_choice()
+        assert choice.batch == 10 * BIG and choice.threads == k and choice.policy == "auto"
+        assert choice.free_cores == measured
+        assert torch.get_num_threads() == 2
 
 
 # ---------------------------------------------------------------------- the solvers

@@ -19,6 +19,7 @@ times are taken over waypoints ``k >= 1``.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -401,11 +402,17 @@ def write_tables(
         "summary.csv": out / "summary.csv",
         "summary.txt": out / "summary.txt",
     }
-    waypoints.to_csv(files["waypoints.csv"], index=False)
-    cables.to_csv(files["cables.csv"], index=False)
-    summary.to_csv(files["summary.csv"])
     head = "" if note is None else note + "\n\n"
-    files["summary.txt"].write_text(head + format_summary(summary, groups=groups) + "\n")
+    writers = {
+        "waypoints.csv": lambda f: waypoints.to_csv(f, index=False),
+        "cables.csv": lambda f: cables.to_csv(f, index=False),
+        "summary.csv": lambda f: summary.to_csv(f),
+        "summary.txt": lambda f: f.write_text(head + format_summary(summary, groups=groups) + "\n"),
+    }
+    for name, write in writers.items():  # each file complete or absent, never truncated
+        tmp = files[name].with_name(name + ".tmp")
+        write(tmp)
+        os.replace(tmp, files[name])
     return files
 
 

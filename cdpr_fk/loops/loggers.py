@@ -25,7 +25,7 @@ class TensorBoardLogger(Callback):
 
     Tags (``global_step`` = waypoint index ``k``, or the step for the warm-up):
 
-    - ``warmup/loss``: ``L_hat`` after each warm-up step of UFKNN (``on_step_end`` with
+    - ``<solver>/warmup_loss``: ``L_hat`` after each warm-up step (UFKNN; ``on_step_end`` with
       ``index = -1``);
     - per waypoint, per solver: ``<solver>/time_ms``, ``<solver>/iterations``,
       ``<solver>/loss`` and, with a ``metrics`` callable, one ``<solver>/<tag>`` per value it
@@ -69,7 +69,7 @@ class TensorBoardLogger(Callback):
     # ------------------------------------------------------------------ hooks
     def on_step_end(self, loop, solver: str, index: int, step: int, loss: float) -> None:
         if index == -1:
-            self.writer.add_scalar("warmup/loss", loss, step)
+            self.writer.add_scalar(f"{solver}/warmup_loss", loss, step)
 
     def on_waypoint_end(self, loop, record: WaypointRecord) -> None:
         k, name = record.index, record.solver

@@ -215,8 +215,9 @@ class PathTracker:
             retry = solver.retry_waypoint(k, on_step)
             elapsed += time.perf_counter() - start
             self._retried.append(k)
-            if self._trusted(retry, k) or not bool(res.converged):
-                res, good = retry, self._trusted(retry, k)
+            retry_good = self._trusted(retry, k)
+            if retry_good or not bool(res.converged):
+                res, good = retry, retry_good
         if good:
             solver.commit()
         else:

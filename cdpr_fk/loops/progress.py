@@ -25,7 +25,7 @@ class WaypointWriter(Callback):
     """Write each finished waypoint to ``path`` at once (one flushed CSV row) and keep it.
 
     Args:
-        path: the CSV file (created, or appended to; the header is written once).
+        path: the CSV file (created or truncated at the first waypoint; then one row each).
 
     Attributes:
         records: solver name → its :class:`~cdpr_fk.core.WaypointRecord` objects, in order.

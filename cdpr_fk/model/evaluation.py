@@ -203,11 +203,11 @@ def _multilinear_blocks(vx, vy, vz, w, a, b, com, weight, r):
     """Homogeneous (degree one in each of ``vx, vy, vz, w``) form of the per-cable quantities.
 
     With ``v = (1, cos, sin)`` of each angle and ``w = (1, p)`` it is the model itself:
-    per cable ``[V_i, dV_i/dq]`` (42 values), ``V_i = [L_i ; (R b_i x L_i) / r]`` with
+    per cable ``dV_i/dq`` (36 values), ``V_i = [L_i ; (R b_i x L_i) / r]`` with
     ``L_i = p + R b_i - a_i`` (eq. 6, 5) and ``dV_i/dq`` (6 x 6, row-major, columns
     ``(x, y, z, phi, theta, psi)``); with ``com`` a last block ``-[w_e, dw_e/dq]`` of the
     homogenized gravity wrench ``w_e = (f, (R c x f) / r)``, ``f = (0, 0, -m_E g)``.
-    Inputs ``(N, 3)`` x3, ``(N, 4)``; output ``(N, m (+1), 42)``.
+    Inputs ``(N, 3)`` x3, ``(N, 4)``; output ``(N, m (+1), 36)``.
     """
     rots = _multilinear_rotation(vx, vy, vz, derivatives=True)
     one = (vx[:, 0] * vy[:, 0] * vz[:, 0])[:, None, None]  # the constant monomial

@@ -101,12 +101,10 @@ class FKObjective:
         """Length ``n`` of the residual vector (``m + 6`` without extra blocks)."""
         return max(s.stop for s in self.block_slices.values())
 
-    def split(self, rho: torch.Tensor) -> dict[str, torch.Tensor]:
-        """A residual vector ``(..., n)`` (or Jacobian rows ``(..., n, q)``) cut into blocks."""
-        rows = rho.ndim - 1 if rho.shape[-1] == self.num_residuals else rho.ndim - 2
-        return {
-            k: rho.narrow(rows, s.start, s.stop - s.start) for k, s in self.block_slices.items()
-        }
+    def split(self, x: torch.Tensor, dim: int = -1) -> dict[str, torch.Tensor]:
+        """Residuals ``(..., n)`` cut into their blocks along ``dim`` (``dim=-2`` for the rows
+        of a Jacobian ``(..., n, 6 + m)``)."""
+        return {k: x.narrow(dim, s.start, s.stop - s.start) for k, s in self.block_slices.items()}
 
     # ------------------------------------------------------------------ evaluation
     def residuals_and_jacobian(self, pose, tensions, lengths, wrench=None, jacobian=True, **meas):

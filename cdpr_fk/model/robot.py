@@ -253,8 +253,8 @@ class CableRobot:
 
         Args:
             **changes: any of the constructor's arguments (``exit_points``, ``cable``,
-                ``mass``, ``dtype``, ``device``, ...). A derived ``r`` is derived again from
-                changed anchors; a ``characteristic_length`` set explicitly is kept.
+                ``mass``, ``dtype``, ``device``, ...). A derived ``r`` stays derived (from the
+                new anchors, if they change); a ``characteristic_length`` set explicitly is kept.
 
         Returns:
             a new :class:`CableRobot`.
@@ -265,7 +265,6 @@ class CableRobot:
         unknown = sorted(set(changes) - set(_ARGUMENTS))
         if unknown:
             raise ValueError(f"replace: unknown CableRobot argument(s) {unknown}")
-        keep_r = self._explicit_r or "anchor_points" not in changes
         args = {
             "exit_points": self.exit_points.cpu(),
             "anchor_points": self.anchor_points.cpu(),
@@ -273,7 +272,7 @@ class CableRobot:
             "cable": self.cable_spec,
             "com": self.com.cpu(),
             "tension_bounds": self.tension_bounds,
-            "characteristic_length": self._r if keep_r else None,
+            "characteristic_length": self._r if self._explicit_r else None,
             "gravity": self.gravity,
             "markers": None if self.markers is None else self.markers.cpu(),
             "name": self.name,

@@ -48,8 +48,8 @@ class StoppingRule:
         gradient_tol: absolute tolerance on ``|J^T rho|_inf``.
         time_limit_s: optional wall-time limit of one solve [s] (``None``: none).
         max_iters: cap on trial steps per solve. The default, 2000, is far above what a
-            well-posed problem needs (≈ 4 warm-started, ≈ 10–30 cold) and bounds the work of an
-            ill-posed one to well under a second; Table 1's 2e5 is what ``experiment=paper`` sets.
+            well-posed problem needs (a few warm-started, tens cold) and bounds the work of an
+            ill-posed one; Table 1's 2e5 is what ``experiment=paper`` sets.
         loss_rtol: relative decrease of ``L_hat`` below which a loss that does not fit is
             declared ``UNREACHABLE``.
         unreachable_loss: ``L_hat`` above which a stationary point is a ``LOCAL_MINIMUM`` and a
@@ -119,7 +119,7 @@ class StoppingRule:
             stalled = torch.where(unfit, int(Status.STALLED), int(Status.STEP_TOLERANCE))
             status = torch.where(stall & (status == 0), stalled, status)
         if plateau is not None:
-            status = torch.where(plateau & unfit, int(Status.UNREACHABLE), status)
+            status = torch.where(plateau & unfit & (status == 0), int(Status.UNREACHABLE), status)
         if step_stop is not None:
             stationary = torch.where(unfit, int(Status.LOCAL_MINIMUM), int(Status.STEP_TOLERANCE))
             status = torch.where(step_stop, stationary, status)

@@ -20,7 +20,7 @@ this module, :func:`set_thread_policy` (process-wide; :func:`thread_policy` for 
     ``BUSY_FRACTION`` of it on). So a busy core costs at most its share, never the slowdown
     above, and the caller's ``torch.set_num_threads`` stays the upper bound.
 ``"off"``
-    the caller's setting for every solve (the behaviour before this module).
+    the caller's setting for every solve (torch's own behaviour).
 an integer ``k >= 1``
     ``k`` threads for every CPU solve.
 

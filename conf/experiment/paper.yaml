@@ -20,6 +20,10 @@ ufknn:
   warmup: algorithm1
   warmup_max_steps: 200000   # high enough for Algorithm 1's warm-up to reach the threshold
 
+# The paper's protocol warm-starts from the previous output whatever it is: the faithful rows do;
+# our rows warm-start only from physical answers (retrying others from the cold start).
+trust: [lm, ufknn_closed_form, ufknn_gn]
+
 report_groups:
   faithful reproduction: [lm_paper_regime, ufknn]
   our improvements: [lm, ufknn_closed_form, ufknn_gn]

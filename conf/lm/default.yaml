@@ -3,7 +3,7 @@
 #   python scripts/track.py lm.tol=1e-12 lm.max_iters=50 lm.compile=true
 _target_: cdpr_fk.LevenbergMarquardt
 mu: ${mu}                 # eq. 10 weight of the wrench term (Table 1: 50), shared with UFKNN
-max_iters: 2000           # cap on trial steps per waypoint (a hopeless problem stops in < 1 s); experiment=paper: Table 1's 2e5
+max_iters: 2000           # cap on trial steps per waypoint (bounds a hopeless problem); experiment=paper: Table 1's 2e5
 tol: 1.0e-10              # Table 1: tol^lsq, relative accepted-step tolerance |h| <= tol (|y| + tol)
 compile: false            # torch.compile each iteration (fewer kernel launches; compiles once on the first call)
 damping:
@@ -14,6 +14,6 @@ stopping:
   _target_: cdpr_fk.solvers.StoppingRule
   residual_tol: 1.0e-24   # L_hat at which a solve stops at once (roundoff is ~1e-28)
   gradient_tol: 1.0e-14   # |J^T rho|_inf
-  unreachable_loss: 1.0e-8  # a stationary point (or plateau) above this L_hat is UNREACHABLE
+  unreachable_loss: 1.0e-8  # above this L_hat a stationary point is LOCAL_MINIMUM, a plateau UNREACHABLE
   loss_rtol: 1.0e-6       # plateau: an accepted step lowers L_hat by less than this fraction
   time_limit_s: null      # optional wall-time limit of one solve [s] (then status TIME_LIMIT)

@@ -10,5 +10,11 @@ solvers:
     name: lm_paper_regime
     max_iters: ${lm.max_iters}
     tol: ${lm.tol}
+    compile: ${lm.compile}
+    damping: ${lm.damping}
     stopping:
       residual_tol: 1.0e-3
+      gradient_tol: ${lm.stopping.gradient_tol}
+      unreachable_loss: ${lm.stopping.unreachable_loss}
+      loss_rtol: ${lm.stopping.loss_rtol}
+      time_limit_s: ${lm.stopping.time_limit_s}

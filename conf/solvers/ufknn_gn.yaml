@@ -12,4 +12,7 @@ solvers:
     hidden: ${ufknn.hidden}
     threshold: ${ufknn.threshold}
     max_steps: ${ufknn.max_steps}
+    warmup_max_steps: ${ufknn.warmup_max_steps}
+    mu: ${ufknn.mu}
+    seed: ${ufknn.seed}
     normalize: ${ufknn.normalize}

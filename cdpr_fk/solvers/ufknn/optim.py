@@ -12,7 +12,7 @@ gives ``dV = z h^T / |h|^2`` with ``(A^T A + \\lambda I) z = -A^T \\rho`` (``lam
 |h|^2``): a Levenberg–Marquardt step in output space, realised by the minimum-norm change of
 ``V``. The paper (§5) names Newton, quasi-Newton and trust-region methods as solvers of the same
 penalty problem; this is that, applied to the network's parameters. ``rho`` and ``d rho / d y``
-come from :meth:`cdpr_fk.CableRobot.residuals_and_jacobian` (the model's analytic Jacobian).
+come from :meth:`cdpr_fk.model.FKObjective.residuals_and_jacobian` (the analytic Jacobian).
 """
 
 from __future__ import annotations

@@ -1,0 +1,119 @@
+"""FKObjective: named blocks, the one mu, and a new block appended as the docs describe."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from conftest import close
+
+from cdpr_fk import FKObjective, LevenbergMarquardt, PathTracker
+from cdpr_fk.core import FKResult, Status
+
+D = torch.float64
+POSE = torch.tensor([0.1, -0.2, 1.1, 0.02, -0.03, 0.1], dtype=D)
+T = torch.tensor([20.0, 22.0, 18.0, 21.0], dtype=D)
+
+
+class PositionPrior:
+    """A toy sensor block: ``(p - p_measured) / sigma`` (3 residuals)."""
+
+    name = "position"
+
+    def __init__(self, sigma: float):
+        self.sigma = sigma
+
+    def size(self, robot) -> int:
+        return 3
+
+    def evaluate(self, robot, pose, tensions, measurement, jacobian: bool):
+        rho = (pose[..., :3] - measurement) / self.sigma
+        if not jacobian:
+            return rho, None
+        jac = torch.zeros(rho.shape + (6 + robot.num_cables,), dtype=rho.dtype)
+        jac[..., :, :3] = torch.eye(3, dtype=rho.dtype) / self.sigma
+        return rho, jac
+
+
+def test_the_blocks_split_the_residuals_and_the_jacobian_rows(craft4):
+    objective = FKObjective(craft4, mu=50.0)
+    lengths = craft4.unstrained_lengths(POSE, T) + 0.01
+    rho, jac = objective.residuals_and_jacobian(POSE, T, lengths)
+    parts = objective.split(rho)
+    rows = objective.split(jac, dim=-2)
+    assert [tuple(parts[k].shape) for k in ("lengths", "equilibrium")] == [(4,), (6,)]
+    assert [tuple(rows[k].shape) for k in ("lengths", "equilibrium")] == [(4, 10), (6, 10)]
+    blocks = objective.blocks(POSE, T, lengths)  # unweighted: mu applies to the objective only
+    torch.testing.assert_close(
+        parts["equilibrium"], 50.0**0.5 * blocks["equilibrium"][0], **close(D)
+    )
+    torch.testing.assert_close(rows["lengths"], blocks["lengths"][1], **close(D))
+    eq, d_eq = objective.equilibrium(POSE, T)
+    torch.testing.assert_close(eq, blocks["equilibrium"][0], **close(D))
+    torch.testing.assert_close(d_eq, blocks["equilibrium"][1], **close(D))
+
+
+def test_an_extra_block_is_appended_with_its_measurement(craft4):
+    prior = PositionPrior(sigma=0.01)
+    objective = FKObjective(craft4, extra_blocks=[prior])
+    assert objective.block_names == ("lengths", "equilibrium", "position")
+    assert objective.num_residuals == 13
+    lengths = craft4.unstrained_lengths(POSE, T)
+    measured = POSE[:3] + torch.tensor([0.001, 0.0, -0.002], dtype=D)
+    rho, jac = objective.residuals_and_jacobian(POSE, T, lengths, position=measured)
+    torch.testing.assert_close(objective.split(rho)["position"], (POSE[:3] - measured) / 0.01)
+
+    def residuals(y):
+        return objective.residuals(y[:6], y[6:], lengths, position=measured)
+
+    auto = torch.func.jacrev(residuals)(torch.cat([POSE, T]))
+    torch.testing.assert_close(jac, auto, **close(D))
+    with pytest.raises(ValueError, match=r"residual block 'position' needs its measurement"):
+        objective.residuals(POSE, T, lengths)
+    with pytest.raises(ValueError, match=r"residual block names must be distinct"):
+        FKObjective(craft4, extra_blocks=[prior, prior])
+    with pytest.raises(ValueError, match=r"mu must be a finite number > 0, got -1"):
+        FKObjective(craft4, mu=-1)
+
+
+class Spy:
+    """A waypoint solver that converges on a given pattern and records the loop's calls."""
+
+    name = "spy"
+
+    def __init__(self, robot, converged):
+        self.robot, self.converged, self.calls = robot, converged, []
+
+    def start_path(self, lengths, wrenches, init_pose, init_tensions):
+        self.calls.append("start")
+
+    def solve_waypoint(self, index, on_step):
+        self.calls.append(f"solve {index}")
+        ok = self.converged[index]
+        status = Status.RESIDUAL_TOLERANCE if ok else Status.MAX_ITERATIONS
+        return FKResult(
+            POSE,
+            T,
+            torch.tensor(0.0, dtype=D),
+            torch.tensor(1),
+            torch.tensor(ok),
+            torch.tensor(int(status)),
+        )
+
+    def commit(self):
+        self.calls.append("commit")
+
+    def rollback(self):
+        self.calls.append("rollback")
+
+
+def test_the_path_loop_commits_good_waypoints_and_rolls_back_the_others(craft4):
+    spy = Spy(craft4, [True, False, True])
+    lengths = craft4.unstrained_lengths(POSE, T).expand(3, 4)
+    path = PathTracker(spy).track(lengths)
+    assert spy.calls == ["start", "solve 0", "commit", "solve 1", "rollback", "solve 2", "commit"]
+    assert path.result.converged.tolist() == [True, False, True]
+    # an untrusted converged answer is rolled back too; a solver with retry_waypoint is retried
+    lm = LevenbergMarquardt(craft4)
+    untrusting = PathTracker(lm, trust=lambda res, k: k != 1)
+    path = untrusting.track(lengths, init_pose=POSE, init_tensions=T)
+    assert path.extra["retried"] == [1]
