@@ -188,7 +188,7 @@ def enumerate_equilibria(
     found.slack, found.over_tension, found.stable = flags.slack, flags.over_tension, flags.stable
     out = Equilibria(
         result=found[order],
-        hits=torch.tensor(hits, dtype=torch.long)[order],
+        hits=torch.tensor(hits, dtype=torch.long, device=order.device)[order],
         min_eigenvalue=flags.min_eigenvalue[order],
         height=height[order],
         num_starts=n,
