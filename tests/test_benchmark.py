@@ -203,13 +203,18 @@ def test_timing_helpers():
 @pytest.mark.slow
 def test_benchmark_script_tiny_run(tmp_path):
     out = tmp_path / "run"
-    cmd = [sys.executable, str(ROOT / "scripts" / "benchmark.py"), f"hydra.run.dir={out}", *TINY]
+    # one script run covers the tiny benchmark and its load option (latency and batched parts
+    # repeated beside one busy process)
+    args = [f"hydra.run.dir={out}", *TINY, "load=true"]
+    cmd = [sys.executable, str(ROOT / "scripts" / "benchmark.py"), *args]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (out / "benchmark.csv").is_file() and (out / "benchmark.md").is_file()
     with (out / "benchmark.csv").open() as fh:
-        rows = list(csv.DictReader(fh))
-    assert list(rows[0]) == COLUMNS
+        all_rows = list(csv.DictReader(fh))
+    assert list(all_rows[0]) == COLUMNS
+    _check_load_rows(all_rows, out)
+    rows = [r for r in all_rows if r["condition"] != "load"]
     by_part = {}
     for r in rows:
         by_part.setdefault(r["part"], []).append(r)
@@ -241,16 +246,8 @@ def test_benchmark_script_tiny_run(tmp_path):
     assert "## 1. Per-waypoint latency" in proc.stdout
 
 
-@pytest.mark.slow
-def test_benchmark_script_load_option(tmp_path):
-    out = tmp_path / "run"
-    tiny = [a for a in TINY if not a.startswith(("bench_ufknn", "cuda"))]
-    args = [f"hydra.run.dir={out}", *tiny, "parts=[latency,batched]", "load=true"]
-    cmd = [sys.executable, str(ROOT / "scripts" / "benchmark.py"), *args]
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    with (out / "benchmark.csv").open() as fh:
-        rows = list(csv.DictReader(fh))
+def _check_load_rows(rows, out):
+    """The load option: every timed row has its quiet and load twins; the busy processes are gone."""
     timed = [r for r in rows if r["part"] in ("latency", "batched")]
     assert [r["condition"] for r in timed] == ["quiet", "load"] * (len(timed) // 2)
     assert all(float(r["vs_quiet"]) > 0 for r in timed if r["condition"] == "load")

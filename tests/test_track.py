@@ -374,6 +374,7 @@ def test_optuna_sweep_minimises_the_returned_metric(tmp_path):
         "ufknn.max_steps=50",
         "ufknn.warmup_max_steps=50",
         "tensorboard=false",
+        "figures=false",
         f"hydra.sweep.dir={tmp_path}",
         cwd=tmp_path,
     )
