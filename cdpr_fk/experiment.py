@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import re
 import signal
 import threading
 from collections.abc import Callable, Mapping, Sequence
@@ -19,6 +20,7 @@ from pathlib import Path
 
 import pandas as pd
 import torch
+import yaml
 
 from .analysis import (
     LoggedMetrics,
@@ -40,9 +42,11 @@ from .model import CableRobot
 
 __all__ = [
     "TrackingRun",
+    "check_config_files",
     "check_overrides",
     "checked_robot",
     "configure_torch",
+    "one_line",
     "run_hparams",
     "run_tracking",
 ]
@@ -133,6 +137,59 @@ def check_overrides(overrides: Sequence[str]) -> None:
             twice = sorted({n for n in names if names.count(n) > 1})
             if twice:
                 raise ValueError(f"solvers names {twice} more than once: {item}")
+
+
+def one_line(exc: BaseException) -> str:
+    """The innermost message of an exception chain on one line, with the config key a
+    composition or instantiation error names (``full_key: ...``) as ``(config: key)``."""
+    key = re.search(r"full_key: (\S+)", str(exc))
+    while exc.__cause__ is not None:
+        exc = exc.__cause__
+    text = " ".join(str(exc).split())
+    text = text if isinstance(exc, ValueError) else f"{type(exc).__name__}: {text}"
+    return f"{text} (config: {key.group(1)})" if key and key.group(1) not in text else text
+
+
+class _UniqueKeys(yaml.SafeLoader):
+    """A YAML loader that refuses a key given twice in one mapping (plain YAML keeps the last)."""
+
+
+def _mapping(loader: _UniqueKeys, node, deep: bool = False):
+    seen: dict = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        line = key_node.start_mark.line + 1
+        if key in seen:
+            raise ValueError(f"key {key!r} appears twice (lines {seen[key]} and {line})")
+        seen[key] = line
+    return loader.construct_mapping(node, deep)
+
+
+_UniqueKeys.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
+
+
+def check_config_files(argv: Sequence[str], conf_dir: str | Path) -> None:
+    """Refuse a config file with a key given twice, naming the file and the lines.
+
+    Checks every ``*.yaml`` under ``conf_dir`` and under the ``--config-dir`` / ``-cd`` of the
+    command line ``argv``.
+
+    Raises:
+        ValueError: ``<file>: key 'mass' appears twice (lines 4 and 33)``, or a YAML syntax
+            error with its file.
+    """
+    dirs = [Path(conf_dir)]
+    for i, arg in enumerate(argv):
+        if arg in ("--config-dir", "-cd") and i + 1 < len(argv):
+            dirs.append(Path(argv[i + 1]))
+        elif arg.startswith("--config-dir="):
+            dirs.append(Path(arg.split("=", 1)[1]))
+    for folder in dirs:
+        for path in sorted(folder.rglob("*.yaml")):
+            try:
+                yaml.load(path.read_text(), Loader=_UniqueKeys)  # a SafeLoader subclass
+            except (ValueError, yaml.YAMLError) as exc:
+                raise ValueError(f"{path}: {' '.join(str(exc).split())}") from None
 
 
 def run_hparams(robot: CableRobot, data: PathData, settings: Mapping) -> dict:

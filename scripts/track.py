@@ -7,8 +7,8 @@
 Writes the tables, figures/ and tensorboard/ to the Hydra run dir, prints the summary table and
 returns ``optimized_metric``; bad input exits 1 with one line."""
 
-import re
 import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -45,14 +45,12 @@ def main(cfg: DictConfig):
         ex.check_overrides(HydraConfig.get().overrides.task)
         return run(cfg, HydraConfig.get().runtime.output_dir)
     except (ValueError, HydraException, OmegaConfBaseException) as exc:
-        key = re.search(r"full_key: (\S+)", str(exc))
-        while exc.__cause__ is not None:
-            exc = exc.__cause__
-        text = " ".join(str(exc).split())
-        text = text if isinstance(exc, ValueError) else f"{type(exc).__name__}: {text}"
-        where = f" (config: {key.group(1)})" if key and key.group(1) not in text else ""
-        sys.exit(f"track.py: error: {text}{where}")
+        sys.exit(f"track.py: error: {ex.one_line(exc)}")
 
 
 if __name__ == "__main__":
+    try:  # a duplicated YAML key would otherwise end in a traceback while Hydra composes
+        ex.check_config_files(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+    except ValueError as exc:
+        sys.exit(f"track.py: error: {exc}")
     main()

@@ -24,7 +24,13 @@ from cdpr_fk.data import (
     simulate_recording,
     spiral,
 )
-from cdpr_fk.experiment import check_overrides, checked_robot, configure_torch, run_tracking
+from cdpr_fk.experiment import (
+    check_config_files,
+    check_overrides,
+    checked_robot,
+    configure_torch,
+    run_tracking,
+)
 from cdpr_fk.model import geometrically_unreachable
 from cdpr_fk.solvers import StoppingRule, UFKNNSolver
 
@@ -283,3 +289,17 @@ def test_unreachable_lengths_are_decided_up_front_and_a_time_limit_bounds_a_solv
     assert int(res.status) == Status.TIME_LIMIT and not bool(res.converged)
     with pytest.raises(ValueError, match=r"time_limit_s must be null or a finite number > 0"):
         StoppingRule(time_limit_s=0.0)
+
+
+def test_a_duplicated_yaml_key_is_refused_naming_the_file_and_lines(tmp_path):
+    check_config_files([], ROOT / "conf")  # the shipped configs are clean
+    robot_dir = tmp_path / "lab" / "robot"
+    robot_dir.mkdir(parents=True)
+    text = (ROOT / "conf" / "robot" / "craft4.yaml").read_text() + "mass: 3.0\n"
+    (robot_dir / "dup.yaml").write_text(text)
+    with pytest.raises(
+        ValueError, match=r"dup.yaml: key 'mass' appears twice \(lines \d+ and \d+\)"
+    ):
+        check_config_files(["--config-dir", str(tmp_path / "lab"), "robot=dup"], ROOT / "conf")
+    with pytest.raises(ValueError, match=r"dup.yaml: key 'mass'"):
+        check_config_files([f"--config-dir={tmp_path / 'lab'}"], ROOT / "conf")
