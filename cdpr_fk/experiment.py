@@ -127,16 +127,23 @@ def checked_robot(robot) -> CableRobot:
     return robot
 
 
-def check_overrides(overrides: Sequence[str]) -> None:
+def check_overrides(overrides: Sequence[str], known: Sequence[str] | None = None) -> None:
     """Refuse a ``solvers=[...]`` command-line override that names a solver twice (its results
-    would silently be kept once)."""
+    would silently be kept once) or, given the ``known`` solver configs, one that has none."""
     for item in overrides:
         key, _, value = item.partition("=")
-        if key.lstrip("+~") == "solvers" and value.startswith("["):
-            names = [n.strip() for n in value.strip("[]").split(",") if n.strip()]
+        if key.lstrip("+~") != "solvers":
+            continue
+        for group in re.findall(r"\[([^\]]*)\]", value):  # a sweep has several lists
+            names = [n.strip() for n in group.split(",") if n.strip()]
             twice = sorted({n for n in names if names.count(n) > 1})
             if twice:
                 raise ValueError(f"solvers names {twice} more than once: {item}")
+            missing = [] if known is None else [n for n in names if n not in known]
+            if missing:
+                raise ValueError(
+                    f"solvers: no solver config {missing} (the solvers are {', '.join(known)})"
+                )
 
 
 def one_line(exc: BaseException) -> str:
@@ -169,7 +176,8 @@ _UniqueKeys.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _map
 
 
 def check_config_files(argv: Sequence[str], conf_dir: str | Path) -> None:
-    """Refuse a config file with a key given twice, naming the file and the lines.
+    """Refuse, before Hydra composes, a command line that names an unknown solver or a solver
+    twice (:func:`check_overrides`), and a config file with a key given twice.
 
     Checks every ``*.yaml`` under ``conf_dir`` and under the ``--config-dir`` / ``-cd`` of the
     command line ``argv``.
@@ -184,6 +192,8 @@ def check_config_files(argv: Sequence[str], conf_dir: str | Path) -> None:
             dirs.append(Path(argv[i + 1]))
         elif arg.startswith("--config-dir="):
             dirs.append(Path(arg.split("=", 1)[1]))
+    known = sorted({p.stem for d in dirs for p in (d / "solvers").glob("*.yaml")})
+    check_overrides(argv, known)
     for folder in dirs:
         for path in sorted(folder.rglob("*.yaml")):
             try:

@@ -42,14 +42,13 @@ def run(cfg: DictConfig, output_dir):
 def main(cfg: DictConfig):
     """Hydra entry point: :func:`run` in the run dir, bad input → exit 1 with a one-line reason."""
     try:
-        ex.check_overrides(HydraConfig.get().overrides.task)
         return run(cfg, HydraConfig.get().runtime.output_dir)
     except (ValueError, HydraException, OmegaConfBaseException) as exc:
         sys.exit(f"track.py: error: {ex.one_line(exc)}")
 
 
 if __name__ == "__main__":
-    try:  # a duplicated YAML key would otherwise end in a traceback while Hydra composes
+    try:  # before Hydra composes: unknown or repeated solvers, a YAML key given twice
         ex.check_config_files(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     except ValueError as exc:
         sys.exit(f"track.py: error: {exc}")

@@ -303,3 +303,22 @@ def test_a_duplicated_yaml_key_is_refused_naming_the_file_and_lines(tmp_path):
         check_config_files(["--config-dir", str(tmp_path / "lab"), "robot=dup"], ROOT / "conf")
     with pytest.raises(ValueError, match=r"dup.yaml: key 'mass'"):
         check_config_files([f"--config-dir={tmp_path / 'lab'}"], ROOT / "conf")
+
+
+def test_an_unknown_solver_is_refused_before_hydra_composes():
+    argv = ["solvers=[lm,path]"]
+    with pytest.raises(
+        ValueError, match=r"solvers: no solver config \['path'\] \(the solvers are lm, "
+    ):
+        check_config_files(argv, ROOT / "conf")
+    check_config_files(["-m", "solvers=[lm],[ufknn]"], ROOT / "conf")  # a sweep over two lists
+
+
+def test_a_tiny_mass_and_an_empty_path_are_judged_right(craft4):
+    light = craft4.replace(mass=1e-9)  # a consistent robot: its own scale, not a wrong label
+    data = fixed_tension_ground_truth(light, spiral(4))
+    res = LevenbergMarquardt(light).solve(data.lengths, data.wrenches, init_pose=data.poses + 0.01)
+    assert set(res.status_names) <= {"RESIDUAL_TOLERANCE", "STEP_TOLERANCE", "GRADIENT_TOLERANCE"}
+    assert float((res.pose - data.poses).abs().max()) <= 1e-9
+    with pytest.raises(ValueError, match=r"lengths must have shape \(N, 4\), got \(0, 4\)"):
+        PathTracker(LevenbergMarquardt(craft4)).track(torch.zeros(0, 4, dtype=D))
