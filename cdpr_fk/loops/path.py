@@ -76,19 +76,16 @@ def path_inputs(robot: CableRobot, lengths, wrenches=None, init_pose=None, init_
         )
     n = lhat.shape[0]
     w = None if wrenches is None else _checked(robot, wrenches, "wrenches", (n, 6), f"({n}, 6)")
-    for name, value, size in (("init_pose", init_pose, 6), ("init_tensions", init_tensions, m)):
-        if value is not None and robot.as_tensor(value, name).ndim != 1:
-            raise ValueError(
-                f"{name} must be one vector of {size} values, got shape "
-                f"{tuple(robot.as_tensor(value, name).shape)}"
-            )
-    pose0 = None if init_pose is None else _checked(robot, init_pose, "init_pose", (6,), "(6,)")
-    t0 = (
-        None
-        if init_tensions is None
-        else _checked(robot, init_tensions, "init_tensions", (m,), f"({m},)")
-    )
+    pose0 = None if init_pose is None else _vector(robot, init_pose, "init_pose", 6)
+    t0 = None if init_tensions is None else _vector(robot, init_tensions, "init_tensions", m)
     return lhat, w, pose0, t0
+
+
+def _vector(robot: CableRobot, value, name: str, size: int) -> torch.Tensor:
+    x = robot.as_tensor(value, name)
+    if x.ndim != 1:
+        raise ValueError(f"{name} must be one vector of {size} values, got shape {tuple(x.shape)}")
+    return _checked(robot, x, name, (size,), f"({size},)")
 
 
 class PathTracker:

@@ -127,8 +127,9 @@ def geometrically_unreachable(robot: CableRobot, lengths: torch.Tensor) -> torch
     """
     if robot.cable.stiffness() is not None:
         return torch.zeros(lengths.shape[:-1], dtype=torch.bool, device=lengths.device)
-    gap = torch.cdist(robot.exit_points, robot.exit_points) - torch.cdist(
-        robot.anchor_points, robot.anchor_points
-    )
+    gap = robot.evaluation_cache.get("reach_gap")
+    if gap is None:  # a property of the fixed points: computed once per robot
+        a, b = robot.exit_points, robot.anchor_points
+        gap = robot.evaluation_cache["reach_gap"] = torch.cdist(a, a) - torch.cdist(b, b)
     reach = lengths[..., :, None] + lengths[..., None, :]
     return (reach < gap * (1.0 - 1e-12)).flatten(-2).any(-1)
