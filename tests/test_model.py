@@ -371,6 +371,7 @@ def test_craft_configs_have_expected_sizes():
         "craft4_paper",
         "craft4_table1",
         "craft8_measured",
+        "irma4u",
     ]
     assert load_robot("craft8_measured").num_cables == 8
     r4 = load_robot("craft4_measured")

@@ -126,6 +126,16 @@ def check(lm: LevenbergMarquardt, robot, pose, tensions, wrench, start):
             found = flag_result(robot, res, lengths)
             assert not bool(truth.stable) and bool(found.stable), (dp, da, res.status_names)
             return res
+        if wrench is not None and not (dp <= POSITION_TOL and da <= ANGLE_TOL):
+            # A fixed external wrench: the FK can have another exact root (13 equations in 13
+            # unknowns for m = 7), and an LM run may land on it from a start a few degrees
+            # off. That is a right answer only if it solves the problem: its lengths by the
+            # inverse map and its equilibrium, recomputed independently, match to roundoff.
+            back = robot.unstrained_lengths(res.pose, res.tensions)
+            eq = robot.wrench_matrix(res.pose) @ res.tensions - robot.homogenize(wrench)
+            assert float((back - lengths).abs().max()) <= 1e-9, (dp, da, res.status_names)
+            assert float(eq.abs().max()) <= 1e-7 * robot.weight, (dp, da, res.status_names)
+            return res
         assert dp <= POSITION_TOL and da <= ANGLE_TOL, (dp, da, res.status_names)
     else:
         # not converged is allowed, but then it must not claim a stable equilibrium

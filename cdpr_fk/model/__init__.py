@@ -2,10 +2,12 @@
 
 Modules, bottom up: :mod:`~cdpr_fk.model.shapes`, :mod:`~cdpr_fk.model.rotation` (angle
 conventions), :mod:`~cdpr_fk.model.cables` (cable laws, eq. 2–3 / 23),
-:mod:`~cdpr_fk.model.geometry` (eqs. 1, 5–7), :mod:`~cdpr_fk.model.evaluation` (the fast
+:mod:`~cdpr_fk.model.geometry` (eqs. 1, 5–7), :mod:`~cdpr_fk.model.pulleys` (cable routing:
+fixed exit points and swivel pulleys), :mod:`~cdpr_fk.model.evaluation` (the fast
 residual + Jacobian of eq. 10), :mod:`~cdpr_fk.model.robot` (the immutable
 :class:`CableRobot`), :mod:`~cdpr_fk.model.statics` (least-squares tensions, bounds, cold
-start), :mod:`~cdpr_fk.model.objective` (:class:`FKObjective`, named residual blocks) and
+start), :mod:`~cdpr_fk.model.objective` (:class:`FKObjective`, named residual blocks),
+:mod:`~cdpr_fk.model.sensors` (the sensor blocks of a multi-sensor FK) and
 :mod:`~cdpr_fk.model.igsp` (inverse geometrico-static problem).
 """
 
@@ -13,15 +15,19 @@ from .cables import CableModel, ElasticCable, RigidCable
 from .evaluation import DEFAULT_MU
 from .igsp import IGSPResult, inverse_geometrico_static
 from .objective import FKObjective, ResidualBlock
+from .pulleys import Routing
 from .robot import CableRobot
 from .rotation import (
+    POSE_CONVENTIONS,
     canonical_angles,
+    convert_angles,
     euler_from_rotation,
     orientation_error,
     rotation_and_derivatives,
     rotation_matrix,
     wrap_angle,
 )
+from .sensors import SENSOR_DEFAULTS, SENSORS, sensor_blocks
 from .statics import (
     cold_start_pose,
     geometrically_unreachable,
@@ -32,6 +38,12 @@ from .statics import (
 
 __all__ = [
     "DEFAULT_MU",
+    "POSE_CONVENTIONS",
+    "SENSORS",
+    "SENSOR_DEFAULTS",
+    "Routing",
+    "convert_angles",
+    "sensor_blocks",
     "CableModel",
     "CableRobot",
     "ElasticCable",

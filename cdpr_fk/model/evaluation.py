@@ -18,7 +18,8 @@ import math
 import torch
 
 from .geometry import cable_geometry, gravity_torque, lever_arms, wrench_rows
-from .rotation import _compose, _elementary_homogeneous
+from .pulleys import route_cables
+from .rotation import _compose, _elementary_homogeneous, rotation_and_derivatives
 from .shapes import broadcast_shapes
 
 __all__ = ["DEFAULT_MU", "evaluate", "tables"]
@@ -111,8 +112,10 @@ def evaluate(
     s = robot.check_pose(pose)
     t = robot.check_per_cable(tensions, "tensions")
     lhat = None if lengths is None else robot.check_per_cable(lengths, "lengths")
-    m, r = robot.num_cables, robot.characteristic_length
     w = None if wrench is None else robot.check_wrench(wrench)
+    if robot.pulleys is not None:
+        return _evaluate_routed(robot, s, t, lhat, w, mu, jacobian)
+    m, r = robot.num_cables, robot.characteristic_length
     gravity = wrench is None and not robot.com_at_origin
     coef, pick, sign, f_ext, scale = tables(robot, gravity)
     mono, feats = _features(s, position=jacobian)
@@ -143,6 +146,94 @@ def evaluate(
         return rho, None
     geometry = (feats, coef, gravity, t, length, u, wcols)
     return rho, _jacobian(robot, geometry, cw, batch, lengths_rows=lhat is not None)
+
+
+def pose_geometry(robot, s: torch.Tensor, derivatives: bool = True):
+    """Anchors, lever arms and cable routing at poses ``s`` with their pose derivatives.
+
+    The general form of the model (any cable routing, :func:`~cdpr_fk.model.pulleys.route_cables`):
+    robots with swivel pulleys are evaluated with it, and the sensor blocks read it.
+
+    Args:
+        robot: a :class:`~cdpr_fk.model.robot.CableRobot`; s: ``(..., 6)`` poses [m, rad].
+        derivatives: also the derivatives with respect to ``q = (x, y, z, phi, theta, psi)``.
+
+    Returns:
+        ``(rots, rb, routing, drb)``: ``rots`` (..., 4, 3, 3) ``[R, dR/dphi, dR/dtheta, dR/dpsi]``,
+        ``rb`` (..., m, 3) ``R b_i`` [m], the :class:`~cdpr_fk.model.pulleys.Routing`
+        (with ``turn``) and ``drb`` (..., m, 6, 3) ``d(R b_i)/dq`` (zero position rows), or
+        ``None`` without derivatives.
+    """
+    rots = rotation_and_derivatives(s[..., 3:])
+    rb_all = robot.anchor_points @ rots.transpose(-1, -2)  # (..., 4, m, 3)
+    rb = rb_all[..., 0, :, :]
+    routing = route_cables(
+        s[..., None, :3] + rb, robot.exit_points, robot.pulleys, turn=derivatives
+    )
+    if not derivatives:
+        return rots, rb, routing, None
+    drb = torch.cat([torch.zeros_like(rb_all[..., :3, :, :]), rb_all[..., 1:, :, :]], -3).movedim(
+        -3, -2
+    )  # (..., m, 6, 3)
+    return rots, rb, routing, drb
+
+
+def anchor_derivatives(drb: torch.Tensor) -> torch.Tensor:
+    """``dA_i/dq`` (..., m, 6, 3) from ``d(R b_i)/dq``: ``A_i = p + R b_i`` (eq. 1)."""
+    eye = torch.eye(3, dtype=drb.dtype, device=drb.device)
+    return drb + torch.cat([eye, torch.zeros_like(eye)], 0)
+
+
+def _evaluate_routed(robot, s, t, lhat, w, mu, jacobian):
+    """:func:`evaluate` for any cable routing (swivel pulleys): the same residuals, with the
+    cable directions ``t_i`` and lengths of :func:`~cdpr_fk.model.pulleys.route_cables` and the
+    Jacobian by the chain rule through ``dA_i/dq``."""
+    m, r = robot.num_cables, robot.characteristic_length
+    rots, rb, routing, drb = pose_geometry(robot, s, derivatives=jacobian)
+    direction, length = routing.direction, routing.length
+    wcols = wrench_rows(rb, direction, r)  # (..., m, 6)
+    cw = math.sqrt(mu) / robot.weight
+    wt = (t[..., None] * wcols).sum(-2)
+    f_ext = torch.zeros(3, dtype=s.dtype, device=s.device)
+    f_ext[2] = -robot.weight
+    if w is not None:
+        w_h = torch.cat([w[..., :3], w[..., 3:] / r], -1)
+    else:
+        tau = gravity_torque(rots[..., 0, :, :], robot.com, robot.weight)
+        w_h = torch.cat([f_ext.expand_as(tau), tau / r], -1)
+    rho_w = cw * (wt - w_h)
+    shapes = [rho_w.shape[:-1], length.shape[:-1], t.shape[:-1]]
+    batch = broadcast_shapes(*shapes, *([] if lhat is None else [lhat.shape[:-1]]))
+    rho_w = _expand(rho_w, batch + (6,))
+    rho = rho_w
+    if lhat is not None:
+        xi = robot.cable.unstrained(length, t)
+        rho = torch.cat([_expand((lhat - xi) / r, batch + (m,)), rho_w], dim=-1)
+    if not jacobian:
+        return rho, None
+    da = anchor_derivatives(drb)  # (..., m, 6, 3)
+    dl = (da * direction[..., None, :]).sum(-1)  # d l_i / dq (..., m, 6)
+    dt = da @ routing.turn.transpose(-1, -2)  # rows q: d t_i / dq (..., m, 6, 3)
+    dmom = torch.linalg.cross(drb, direction[..., None, :].expand_as(drb), dim=-1)
+    dmom = dmom + torch.linalg.cross(rb[..., None, :].expand_as(dt), dt, dim=-1)
+    dcol = torch.cat([dt, dmom / r], -1)  # d wcol_i / dq (..., m, 6q, 6)
+    dwt = (t[..., None, None] * dcol).sum(-3).transpose(-1, -2)  # (..., 6, 6q)
+    if w is None:
+        rc = robot.com @ rots[..., 1:, :, :].transpose(-1, -2)  # d(R c)/d angles (..., 3, 3)
+        dtau = torch.linalg.cross(rc, f_ext.expand_as(rc), dim=-1).transpose(-1, -2) / r
+        dwt = dwt - torch.nn.functional.pad(dtau, (3, 0, 3, 0))  # torque rows, angle columns
+    bottom = [
+        _expand(cw * dwt, batch + (6, 6)),
+        _expand(cw * wcols.transpose(-1, -2), batch + (6, m)),
+    ]
+    if lhat is None:
+        return rho, torch.cat(bottom, dim=-1)
+    dxi_dl, dxi_dt = robot.cable.derivatives(length, t)
+    top = [
+        _expand((-dxi_dl / r)[..., None] * dl, batch + (m, 6)),
+        _expand(torch.diag_embed(-dxi_dt / r), batch + (m, m)),
+    ]
+    return rho, torch.cat([torch.cat(top, dim=-1), torch.cat(bottom, dim=-1)], dim=-2)
 
 
 def _jacobian(robot, geometry, cw: float, batch, lengths_rows: bool) -> torch.Tensor:

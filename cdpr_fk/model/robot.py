@@ -20,8 +20,10 @@ import torch
 
 from .cables import CableModel, RigidCable
 from .evaluation import DEFAULT_MU, evaluate
-from .geometry import cable_geometry, gravity_torque, lever_arms, wrench_rows
+from .geometry import gravity_torque, lever_arms, wrench_rows
+from .pulleys import Routing, check_pulleys, route_cables
 from .rotation import rotation_matrix
+from .sensors import check_sensor_std
 
 __all__ = ["CableRobot"]
 
@@ -76,6 +78,13 @@ def _as_matrix(name: str, value, dtype: torch.dtype, device: torch.device) -> to
         row = int((~torch.isfinite(t)).any(-1).nonzero()[0])
         raise ValueError(f"{name} must be finite, row {row} is {t[row].tolist()}")
     return t
+
+
+def _markers(markers, dtype, device) -> torch.Tensor:
+    mk = _as_matrix("markers", markers, dtype, device)
+    if mk.shape[0] < 3:
+        raise ValueError(f"markers: need at least 3 markers, got {mk.shape[0]}")
+    return mk
 
 
 def _check_distinct(name: str, points: torch.Tensor, tol: float = 1e-9) -> None:
@@ -138,6 +147,15 @@ class CableRobot:
             ``r^2 = (1/m) sum |b_i|^2`` (eq. 5 text).
         gravity: ``g`` [m/s^2], > 0; gravity acts along ``-z`` of the base frame.
         markers: optional ``(K, 3)`` platform-frame positions of laser-tracker markers [m].
+        pulleys: optional list of ``m`` entries, ``None`` for a cable that leaves from its fixed
+            exit point, or a swivel pulley ``{axis, i, j, radius}`` (unit swivel axis ``k``,
+            reference directions ``i, j`` of the swivel angle, radius [m]) whose cable entry
+            point ``D`` is that cable's row of ``exit_points``
+            (:mod:`cdpr_fk.model.pulleys`).
+        sensors: standard deviations of the robot's sensors, weighting them in a multi-sensor
+            FK (:mod:`cdpr_fk.model.sensors`; keys ``lengths`` [m], ``swivels`` [rad],
+            ``inclinometer`` [rad], ``yaw`` [rad], ``load_cells`` [N]); missing keys take the
+            documented defaults.
         dtype, device: where the model's tensors live (float64 by default).
 
     Example:
@@ -158,6 +176,8 @@ class CableRobot:
         characteristic_length: float | None = None,
         gravity: float = 9.81,
         markers: Tensorish | None = None,
+        pulleys: Sequence | None = None,
+        sensors=None,
         name: str | None = None,
         dtype: torch.dtype = torch.float64,
         device: torch.device | str | None = None,
@@ -199,12 +219,8 @@ class CableRobot:
                 raise ValueError(f"com must be 3 finite numbers [m], got {c.tolist()}")
         t_min, t_max = _tension_bounds(tension_bounds)
         r = _characteristic_length(b, characteristic_length)
-        if markers is not None:
-            mk = _as_matrix("markers", markers, dtype, device)
-            if mk.shape[0] < 3:
-                raise ValueError(f"markers: need at least 3 markers, got {mk.shape[0]}")
-        else:
-            mk = None
+        mk = None if markers is None else _markers(markers, dtype, device)
+        routing = check_pulleys(pulleys, m, dtype, device)
 
         fields = {
             "exit_points": a,
@@ -214,6 +230,8 @@ class CableRobot:
             "com": c,
             "tension_bounds": (t_min, t_max),
             "markers": mk,
+            "pulleys": routing,
+            "sensor_std": check_sensor_std(sensors),
             "name": name,
             "cable_spec": cable,
             "cable": cable.bind(m, dtype, device),
@@ -275,6 +293,8 @@ class CableRobot:
             "characteristic_length": self._r if self._explicit_r else None,
             "gravity": self.gravity,
             "markers": None if self.markers is None else self.markers.cpu(),
+            "pulleys": None if self.pulleys is None else list(self.pulleys.specs),
+            "sensors": dict(self.sensor_std),
             "name": self.name,
             "dtype": self.dtype,
             "device": self.device,
@@ -288,8 +308,9 @@ class CableRobot:
 
     def __repr__(self) -> str:
         name = f"{self.name!r}, " if self.name else ""
+        pulleys = "" if self.pulleys is None else f"swivel pulleys={len(self.pulleys.index)}, "
         return (
-            f"CableRobot({name}m={self.num_cables}, mass={self.mass} kg, "
+            f"CableRobot({name}m={self.num_cables}, {pulleys}mass={self.mass} kg, "
             f"r={self._r:.4g} m, cable={self.cable_spec!r})"
         )
 
@@ -348,17 +369,38 @@ class CableRobot:
         s = self.check_pose(pose)
         return s[..., None, :3] + lever_arms(self.anchor_points, rotation_matrix(s[..., 3:]))
 
-    def _geometry(self, s: torch.Tensor):
+    def _routing(self, s: torch.Tensor) -> tuple[torch.Tensor, Routing]:
+        """``(R b_i, routing)`` at poses ``s``; ``ValueError`` for an anchor inside its pulley."""
         rb = lever_arms(self.anchor_points, rotation_matrix(s[..., 3:]))
-        return cable_geometry(s[..., :3], rb, self.exit_points)
+        routing = route_cables(s[..., None, :3] + rb, self.exit_points, self.pulleys)
+        if self.pulleys is not None and bool(routing.inside.any()):
+            where = routing.inside.nonzero()[0].tolist()
+            cable = where[-1]
+            raise ValueError(
+                f"cable {cable + 1}: at pose {s[tuple(where[:-1])].tolist()} its anchor is inside"
+                f" its swivel pulley (no tangent from the pulley to the anchor; radius"
+                f" {self.pulleys.specs[cable]['radius']} m)"
+            )
+        return rb, routing
+
+    def routing(self, pose) -> Routing:
+        """Cable routing at ``pose`` (..., 6): lengths, directions, exit points, swivel and
+        tangency angles (:class:`~cdpr_fk.model.pulleys.Routing`, :mod:`cdpr_fk.model.pulleys`).
+
+        Raises:
+            ValueError: an anchor inside its swivel pulley, naming the cable.
+        """
+        return self._routing(self.check_pose(pose))[1]
 
     def cable_vectors(self, pose) -> torch.Tensor:
-        """Cable vectors from exit to anchor ``L_i = p + R b_i - a_i`` (..., m, 3) [m] (eq. 6)."""
-        s = self.check_pose(pose)
-        return self._geometry(s)[0]
+        """Straight cable segments from exit to anchor (..., m, 3) [m]: ``L_i = p + R b_i - a_i``
+        (eq. 6) for a fixed exit point, ``A_i - E_i`` from the pulley's exit point ``E_i``."""
+        return self.routing(pose).straight
 
     def cable_lengths(self, pose) -> torch.Tensor:
-        """Elongated cable lengths ``l_i = |p + R b_i - a_i|`` (eq. 7).
+        """Elongated cable lengths: ``l_i = |p + R b_i - a_i|`` (eq. 7) for a fixed exit point;
+        over a swivel pulley the arc wrapped on it plus the straight segment, from the entry
+        point ``D_i`` (``r (pi - psi) + |A - E|``, :mod:`cdpr_fk.model.pulleys`).
 
         Args:
             pose: ``(..., 6)`` [m, rad].
@@ -366,8 +408,28 @@ class CableRobot:
         Returns:
             ``(..., m)`` [m].
         """
-        s = self.check_pose(pose)
-        return self._geometry(s)[1]
+        return self.routing(pose).length
+
+    def cable_exit_points(self, pose) -> torch.Tensor:
+        """Where each cable leaves the frame (..., m, 3) [m]: ``a_i`` (fixed), ``E_i`` (pulley)."""
+        return self.routing(pose).exit
+
+    def swivel_angles(self, pose) -> torch.Tensor:
+        """Swivel angles ``sigma_i = atan2(j . d, i . d)`` of the pulleys (..., m) [rad] (what a
+        pulley encoder reads); ``NaN`` for cables with a fixed exit point."""
+        return self._pulley_values(pose, "swivel")
+
+    def tangency_angles(self, pose) -> torch.Tensor:
+        """Tangency angles ``psi_i`` of the pulleys (..., m) [rad]; ``NaN`` for fixed exits."""
+        return self._pulley_values(pose, "tangency")
+
+    def _pulley_values(self, pose, field: str) -> torch.Tensor:
+        if self.pulleys is None:
+            raise ValueError(f"{field} angles: this robot has no swivel pulleys (pulleys: null)")
+        routing = self.routing(pose)
+        out = torch.full_like(routing.length, float("nan"))
+        out[..., self.pulleys.index] = getattr(routing, field)
+        return out
 
     def unstrained_lengths(self, pose, tensions) -> torch.Tensor:
         """Inverse geometrico-static map ``xi(s, t)``: unstrained (encoder) lengths (eq. 7 + 3/23).
@@ -384,7 +446,8 @@ class CableRobot:
 
     # ------------------------------------------------------------------ statics
     def wrench_matrix(self, pose) -> torch.Tensor:
-        """Homogenized wrench matrix ``W(s)`` (eq. 5), column i ``[u_i ; (R b_i x u_i) / r]``.
+        """Homogenized wrench matrix ``W(s)`` (eq. 5), column i ``[u_i ; (R b_i x u_i) / r]``
+        (``u_i`` the direction of the straight segment, also over a pulley).
 
         Static equilibrium (eq. 4) reads ``W(s) t = w_e``.
 
@@ -394,10 +457,8 @@ class CableRobot:
         Returns:
             ``(..., 6, m)`` (dimensionless).
         """
-        s = self.check_pose(pose)
-        rb = lever_arms(self.anchor_points, rotation_matrix(s[..., 3:]))
-        u = cable_geometry(s[..., :3], rb, self.exit_points)[2]
-        return wrench_rows(rb, u, self._r).transpose(-1, -2)
+        rb, routing = self._routing(self.check_pose(pose))
+        return wrench_rows(rb, routing.direction, self._r).transpose(-1, -2)
 
     def gravity_wrench(self, pose) -> torch.Tensor:
         """Physical gravity wrench on the platform, base frame, about P.
@@ -493,6 +554,8 @@ _ARGUMENTS = (
     "characteristic_length",
     "gravity",
     "markers",
+    "pulleys",
+    "sensors",
     "name",
     "dtype",
     "device",

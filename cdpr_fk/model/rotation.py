@@ -12,7 +12,9 @@ import math
 import torch
 
 __all__ = [
+    "POSE_CONVENTIONS",
     "canonical_angles",
+    "convert_angles",
     "euler_from_rotation",
     "orientation_error",
     "rotation_and_derivatives",
@@ -166,3 +168,54 @@ def orientation_error(angles: torch.Tensor, true_angles: torch.Tensor) -> torch.
     sin = 0.5 * torch.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]], -1).norm(dim=-1)
     cos = 0.5 * (rel.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0)
     return torch.atan2(sin, cos)
+
+
+POSE_CONVENTIONS = ("zyx", "xyz")
+"""Orientation conventions of pose angles: ``"zyx"``, cdpr_fk's ``(phi, theta, psi)`` with
+``R = Rz(psi) Ry(theta) Rx(phi)``; ``"xyz"``, ``(a, b, c)`` with ``R = Rx(a) Ry(b) Rz(c)`` (used
+e.g. by the University of Bologna's IRMA4U software)."""
+
+
+def _xyz_matrix(angles: torch.Tensor) -> torch.Tensor:
+    """``R = Rx(a) Ry(b) Rz(c)`` (..., 3, 3) of ``(a, b, c)`` (..., 3) [rad]."""
+    e, _ = _elementary(angles)
+    return e[..., 0, :, :] @ e[..., 1, :, :] @ e[..., 2, :, :]
+
+
+def _xyz_from_rotation(rot: torch.Tensor) -> torch.Tensor:
+    """``(a, b, c)`` of ``R = Rx(a) Ry(b) Rz(c)``, ``|b| <= pi/2``: ``R_02 = sin b``,
+    ``R_12 / R_22 = -tan a``, ``R_01 / R_00 = -tan c``."""
+    a = torch.atan2(-rot[..., 1, 2], rot[..., 2, 2])
+    b = torch.asin(rot[..., 0, 2].clamp(-1.0, 1.0))
+    c = torch.atan2(-rot[..., 0, 1], rot[..., 0, 0])
+    return torch.stack([a, b, c], dim=-1)
+
+
+def convert_angles(angles, source: str, target: str) -> torch.Tensor:
+    """The same orientations in another angle convention (:data:`POSE_CONVENTIONS`).
+
+    ``convert_angles(abc, "xyz", "zyx")`` gives the ``(phi, theta, psi)`` with
+    ``Rz(psi) Ry(theta) Rx(phi) = Rx(a) Ry(b) Rz(c)``; the result has the middle angle in
+    ``[-pi/2, pi/2]``.
+
+    Args:
+        angles: ``(..., 3)`` [rad] in the ``source`` convention.
+        source, target: ``"zyx"`` or ``"xyz"``.
+
+    Returns:
+        ``(..., 3)`` [rad].
+
+    Raises:
+        ValueError: an unknown convention.
+    """
+    for name, value in (("source", source), ("target", target)):
+        if value not in POSE_CONVENTIONS:
+            raise ValueError(
+                f"{name}: unknown angle convention {value!r} (known: {list(POSE_CONVENTIONS)})"
+            )
+    angles = torch.as_tensor(angles)
+    if source == target:
+        return angles
+    if source == "xyz":
+        return euler_from_rotation(_xyz_matrix(angles))
+    return _xyz_from_rotation(rotation_matrix(angles))

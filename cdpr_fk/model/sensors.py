@@ -1,0 +1,269 @@
+"""Sensor residual blocks of a multi-sensor FK: load cells, swivel encoders, inclinometer, yaw.
+
+A real robot measures more than its cable lengths. Each sensor adds a block of residuals to the
+objective of eq. 10 (:class:`~cdpr_fk.model.objective.FKObjective`), the model's prediction minus
+the reading divided by the sensor's standard deviation ``sigma_s``, and scaled so that the blocks
+keep eq. 10's relative weights: the lengths block ``(l_hat - xi) / r`` is a length sensor of
+deviation ``sigma_l`` scaled by ``sigma_l / r``, so every sensor block is
+
+.. math:: \\rho_s = \\frac{\\sigma_\\ell}{r} \\cdot \\frac{h_s(s, t) - z_s}{\\sigma_s}
+
+(``sigma_l = sensors["lengths"]``; with it the equilibrium block of weight ``mu`` acts like a
+force sensor of deviation ``m_E g sigma_l / (r sqrt(mu))``: equilibrium is held far tighter than
+any load cell). With more residuals than unknowns the minimum is not zero; its value per sensor,
+``chi^2 / k``, says which sensor disagrees (:func:`sensor_report`).
+
+Sensors, their block names, what they read and the model ``h_s``:
+
+* ``load_cells`` ``(m,)`` [N]: the cable tensions, ``h = t``.
+* ``swivels`` ``(P,)`` [rad], the pulley cables in cable order: the swivel angles
+  ``sigma_i = atan2(j . d, i . d)`` (:mod:`cdpr_fk.model.pulleys`); residuals wrapped to
+  ``[-pi, pi)``.
+* ``inclinometer`` ``(2,)`` [rad]: roll and pitch of the platform from the direction of gravity
+  in the platform frame ``g = R^T e_z`` (what an inclinometer or IMU senses), with the tilt
+  formulas ``roll = atan2(g_y, g_z)``, ``pitch = atan2(-g_x, sqrt(g_y^2 + g_z^2))``; for
+  ``R = Rz(psi) Ry(theta) Rx(phi)`` these are exactly ``phi`` and ``theta``, for another
+  convention they are not its angles, which is why the sensor is modelled by ``g``.
+* ``yaw`` ``(1,)`` [rad]: heading ``atan2(R_10, R_00)`` (an IMU's yaw relative to the base
+  frame's x axis, zeroed at a level home pose); wrapped.
+
+Default standard deviations (:data:`SENSOR_DEFAULTS`, overridden by a robot's ``sensors:``
+config): lengths 2 mm, swivels 0.5°, inclinometer 0.3°, yaw 1°, load cells 15 N — the size of
+the systematic disagreement of each sensor with the model on a real swivel-pulley robot, which
+dominates their noise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import torch
+
+from .evaluation import anchor_derivatives, pose_geometry
+from .rotation import rotation_and_derivatives, wrap_angle
+
+__all__ = [
+    "SENSORS",
+    "SENSOR_DEFAULTS",
+    "SENSOR_UNITS",
+    "Inclinometer",
+    "LoadCells",
+    "SwivelEncoders",
+    "Yaw",
+    "check_sensor_std",
+    "sensor_blocks",
+]
+
+SENSOR_DEFAULTS = {
+    "lengths": 2e-3,
+    "swivels": math.radians(0.5),
+    "inclinometer": math.radians(0.3),
+    "yaw": math.radians(1.0),
+    "load_cells": 15.0,
+}
+"""Default standard deviations: lengths [m], swivels / inclinometer / yaw [rad], load cells [N]."""
+
+SENSOR_UNITS = {
+    "lengths": "m",
+    "swivels": "rad",
+    "inclinometer": "rad",
+    "yaw": "rad",
+    "load_cells": "N",
+    "equilibrium": "N",
+}
+SENSORS = ("swivels", "inclinometer", "yaw", "load_cells")
+"""The sensors that can be added to the lengths, in the order of their blocks."""
+
+
+def check_sensor_std(sensors) -> dict[str, float]:
+    """A robot's ``sensors:`` config: standard deviations by sensor, defaults filled in.
+
+    Raises:
+        ValueError: an unknown sensor name or a deviation that is not a finite number > 0.
+    """
+    out = dict(SENSOR_DEFAULTS)
+    if sensors is None:
+        return out
+    if not isinstance(sensors, Mapping):
+        raise ValueError(f"sensors must be a mapping sensor -> standard deviation, got {sensors!r}")
+    for key, value in sensors.items():
+        if key not in SENSOR_DEFAULTS:
+            raise ValueError(f"sensors: unknown sensor {key!r} (known: {list(SENSOR_DEFAULTS)})")
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float))
+            or not math.isfinite(value)
+            or value <= 0
+        ):
+            raise ValueError(
+                f"sensors.{key} must be a finite standard deviation > 0"
+                f" [{SENSOR_UNITS[key]}], got {value!r}"
+            )
+        out[key] = float(value)
+    return out
+
+
+class _Block:
+    """Shared part of the sensor blocks: the name, the weight and the measurement check."""
+
+    name = ""
+
+    def size(self, robot) -> int:  # pragma: no cover - every block overrides it
+        raise NotImplementedError
+
+    def weight(self, robot) -> float:
+        """``(sigma_l / r) / sigma_s``: this block's scale in the objective."""
+        std = robot.sensor_std
+        return std["lengths"] / robot.characteristic_length / std[self.name]
+
+    def measurement(self, robot, value) -> torch.Tensor:
+        """``value`` as a ``(..., k)`` tensor; ``ValueError`` naming the sensor otherwise."""
+        z = robot.as_tensor(value, self.name)
+        k = self.size(robot)
+        if z.ndim == 0 or z.shape[-1] != k:
+            raise ValueError(
+                f"{self.name} measurements must have shape (..., {k}), got {tuple(z.shape)}"
+            )
+        return z
+
+    def evaluate(self, robot, pose, tensions, measurement, jacobian: bool):
+        """``(rho (..., k), d rho / d(s, t) (..., k, 6 + m) or None)``; see the module."""
+        s = robot.check_pose(pose)
+        t = robot.check_per_cable(tensions, "tensions")
+        z = self.measurement(robot, measurement)
+        value, grad = self.predict(robot, s, t, jacobian)
+        c = self.weight(robot)
+        rho = c * self.difference(value, z)
+        if not jacobian:
+            return rho, None
+        batch = torch.broadcast_shapes(rho.shape[:-1], grad.shape[:-2])
+        return rho.expand(batch + rho.shape[-1:]), (c * grad).expand(batch + grad.shape[-2:])
+
+    def difference(self, value, z):
+        """Model minus reading, in sensor units."""
+        return value - z
+
+    def predict(self, robot, s, t, jacobian):  # pragma: no cover - every block overrides it
+        raise NotImplementedError
+
+
+class LoadCells(_Block):
+    """Load cells on the cables: ``h = t`` [N], ``m`` residuals."""
+
+    name = "load_cells"
+
+    def size(self, robot) -> int:
+        return robot.num_cables
+
+    def predict(self, robot, s, t, jacobian):
+        m = robot.num_cables
+        if not jacobian:
+            return t, None
+        eye = torch.eye(m, dtype=t.dtype, device=t.device)
+        grad = torch.cat([torch.zeros(m, 6, dtype=t.dtype, device=t.device), eye], -1)
+        return t, grad.expand(s.shape[:-1] + grad.shape)
+
+
+class SwivelEncoders(_Block):
+    """Encoders on the swivel axes of the pulleys: ``h = sigma_i`` [rad], one per pulley."""
+
+    name = "swivels"
+
+    def size(self, robot) -> int:
+        if robot.pulleys is None:
+            raise ValueError("swivels: this robot has no swivel pulleys (pulleys: null)")
+        return len(robot.pulleys.index)
+
+    def difference(self, value, z):
+        return wrap_angle(value - z)
+
+    def predict(self, robot, s, t, jacobian):
+        self.size(robot)
+        _, _, routing, drb = pose_geometry(robot, s, derivatives=jacobian)
+        if not jacobian:
+            return routing.swivel, None
+        da = anchor_derivatives(drb).index_select(-3, robot.pulleys.index)  # (..., P, 6, 3)
+        dsig = (da @ routing.swivel_grad[..., None])[..., 0]  # (..., P, 6)
+        zeros = torch.zeros(dsig.shape[:-1] + (robot.num_cables,), dtype=s.dtype, device=s.device)
+        return routing.swivel, torch.cat([dsig, zeros], -1)
+
+
+def _tilt(g: torch.Tensor):
+    """Roll and pitch (..., 2) [rad] of a gravity direction ``g`` (..., 3) in the platform frame,
+    and their derivatives with respect to ``g`` (..., 2, 3)."""
+    gx, gy, gz = g.unbind(-1)
+    hyz = gy * gy + gz * gz
+    h = torch.sqrt(hyz)
+    roll = torch.atan2(gy, gz)
+    pitch = torch.atan2(-gx, h)
+    zero = torch.zeros_like(gx)
+    d_roll = torch.stack([zero, gz / hyz, -gy / hyz], -1)
+    n2 = gx * gx + hyz
+    d_pitch = torch.stack([-h / n2, gx * gy / (h * n2), gx * gz / (h * n2)], -1)
+    return torch.stack([roll, pitch], -1), torch.stack([d_roll, d_pitch], -2)
+
+
+class Inclinometer(_Block):
+    """An inclinometer or IMU on the platform: roll and pitch of ``g = R^T e_z`` [rad]."""
+
+    name = "inclinometer"
+
+    def size(self, robot) -> int:
+        return 2
+
+    def difference(self, value, z):
+        return wrap_angle(value - z)
+
+    def predict(self, robot, s, t, jacobian):
+        rots = rotation_and_derivatives(s[..., 3:])  # (..., 4, 3, 3)
+        g = rots[..., 2, :]  # rows z of R, R' ...: (R^T e_z) and its angle derivatives
+        tilt, d_tilt = _tilt(g[..., 0, :])
+        if not jacobian:
+            return tilt, None
+        d_ang = d_tilt @ g[..., 1:, :].transpose(-1, -2)  # (..., 2, 3 angles)
+        pad = (3, robot.num_cables)
+        return tilt, torch.nn.functional.pad(d_ang, pad)
+
+
+class Yaw(_Block):
+    """Yaw of the platform, ``atan2(R_10, R_00)`` [rad] (an IMU's heading)."""
+
+    name = "yaw"
+
+    def size(self, robot) -> int:
+        return 1
+
+    def difference(self, value, z):
+        return wrap_angle(value - z)
+
+    def predict(self, robot, s, t, jacobian):
+        rots = rotation_and_derivatives(s[..., 3:])
+        r00, r10 = rots[..., 0, 0, 0], rots[..., 0, 1, 0]
+        yaw = torch.atan2(r10, r00)[..., None]
+        if not jacobian:
+            return yaw, None
+        h = r00 * r00 + r10 * r10
+        d = (r00[..., None] * rots[..., 1:, 1, 0] - r10[..., None] * rots[..., 1:, 0, 0]) / h[
+            ..., None
+        ]
+        return yaw, torch.nn.functional.pad(d, (3, robot.num_cables))[..., None, :]
+
+
+_BLOCKS = {cls.name: cls for cls in (SwivelEncoders, Inclinometer, Yaw, LoadCells)}
+
+
+def sensor_blocks(names: Sequence[str]) -> list:
+    """The residual blocks of sensors ``names`` (any of :data:`SENSORS`), in that order.
+
+    Raises:
+        ValueError: an unknown or repeated sensor name.
+    """
+    names = list(names)
+    unknown = [n for n in names if n not in _BLOCKS]
+    if unknown:
+        raise ValueError(f"unknown sensor(s) {unknown} (known: {list(SENSORS)})")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ValueError(f"sensor(s) {twice} named more than once")
+    return [_BLOCKS[n]() for n in SENSORS if n in names]
