@@ -9,11 +9,17 @@ with its ground truth (:mod:`cdpr_fk.data.ground_truth`), a hardware recording
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 
 import torch
 
+from ..model import SENSORS
+
 __all__ = ["PathData"]
+
+# Fixed widths of the sensor readings (swivels: one per pulley cable, P, any width).
+_SENSOR_WIDTHS = {"inclinometer": 2, "yaw": 1}
 
 
 @dataclass
@@ -36,6 +42,14 @@ class PathData:
         marker_residual: ``(N,)`` RMS laser-tracker marker fit residual [m] or ``None``.
         pose_source: where ``poses`` came from (``"pose"`` columns, ``"markers"``) or ``None``.
         path: the file the data was read from, or ``None``.
+        sensors: the readings of other sensors that may enter a multi-sensor FK objective
+            (:mod:`cdpr_fk.model.sensors`), keyed by sensor name, or ``None``: ``"swivels"``
+            ``(N, P)`` [rad] (the ``P`` pulley cables, in cable order), ``"inclinometer"``
+            ``(N, 2)`` [rad] (roll, pitch), ``"yaw"`` ``(N, 1)`` [rad], ``"load_cells"``
+            ``(N, m)`` [N] (the load cells also fill ``tensions``).
+        reference_poses: ``(N, 6)`` another estimate of the poses [m, rad] (e.g. the robot
+            makers' own), in cdpr_fk's convention; reported as a distance, not ground truth.
+        samples: ``(N,)`` int64 sample indices (e.g. rows of a longer recording) or ``None``.
     """
 
     lengths: torch.Tensor
@@ -50,6 +64,9 @@ class PathData:
     marker_residual: torch.Tensor | None = None
     pose_source: str | None = None
     path: str | None = None
+    sensors: dict[str, torch.Tensor] | None = None
+    reference_poses: torch.Tensor | None = None
+    samples: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         lengths = torch.as_tensor(self.lengths)
@@ -65,6 +82,42 @@ class PathData:
                     f"PathData.{name} must have shape {shape} for {n} waypoints of {m} "
                     f"cables, got {tuple(torch.as_tensor(value).shape)}"
                 )
+        if self.samples is not None and torch.as_tensor(self.samples).is_floating_point():
+            raise ValueError("PathData.samples must be integer indices, got a floating dtype")
+        if self.sensors is not None:
+            self.sensors = self._checked_sensors(self.sensors, n, m)
+
+    @staticmethod
+    def _checked_sensors(sensors, n: int, m: int) -> dict[str, torch.Tensor]:
+        """``sensors`` as a dict of tensors; ``ValueError`` naming the first bad sensor."""
+        if not isinstance(sensors, Mapping):
+            raise ValueError(
+                f"PathData.sensors must be a mapping sensor name -> (N, k) tensor, got "
+                f"{type(sensors).__name__}"
+            )
+        out = {}
+        for name, value in sensors.items():
+            if name not in SENSORS:
+                raise ValueError(
+                    f"PathData.sensors: unknown sensor {name!r} (known: {list(SENSORS)})"
+                )
+            z = torch.as_tensor(value)
+            width = m if name == "load_cells" else _SENSOR_WIDTHS.get(name)
+            if z.ndim != 2 or z.shape[0] != n or (width is not None and z.shape[1] != width):
+                want = f"({n}, {width})" if width is not None else f"({n}, P)"
+                raise ValueError(
+                    f"PathData.sensors[{name!r}] must have shape {want} for {n} waypoints, got "
+                    f"{tuple(z.shape)}"
+                )
+            bad = ~torch.isfinite(z)
+            if bad.any():
+                i, j = bad.nonzero()[0].tolist()
+                raise ValueError(
+                    f"PathData.sensors[{name!r}]: non-finite value {float(z[i, j])!r} at row "
+                    f"{i} (0-based), column {j}"
+                )
+            out[name] = z
+        return out
 
     @staticmethod
     def _shapes(n: int, m: int) -> dict[str, tuple[int, ...]]:
@@ -77,6 +130,8 @@ class PathData:
             "init_tensions": (m,),
             "time": (n,),
             "marker_residual": (n,),
+            "reference_poses": (n, 6),
+            "samples": (n,),
         }
 
     def __len__(self) -> int:
@@ -84,12 +139,14 @@ class PathData:
 
     def __getitem__(self, index) -> PathData:
         """The rows ``index`` (a slice or index tensor) of every per-waypoint field."""
-        n, m = self.lengths.shape
-        per_row = {k for k, shape in self._shapes(n, m).items() if shape[0] == n} | {"lengths"}
+        # the fields sized by the waypoint count (found with a count no other size can equal)
+        per_row = {k for k, shape in self._shapes(-1, -2).items() if shape[0] == -1} | {"lengths"}
         values = {}
         for f in fields(self):
             v = getattr(self, f.name)
             values[f.name] = v[index] if f.name in per_row and v is not None else v
+        if self.sensors is not None:
+            values["sensors"] = {k: v[index] for k, v in self.sensors.items()}
         return PathData(**values)
 
     @property

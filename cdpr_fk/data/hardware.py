@@ -5,12 +5,25 @@ A recording is a table (CSV or parquet), one row per sample, with columns
 * ``l_1..l_m`` [m], required: unstrained cable lengths from the encoders (eq. 3 / 23 input);
 * ``f_x, f_y, f_z, tau_x, tau_y, tau_z`` [N, N·m], optional: external wrench, base frame, about
   ``P``; absent means gravity alone;
-* optional ground truth: the pose ``x, y, z, phi, theta, psi`` [m, rad], or laser-tracker markers
+* optional ground truth: the pose ``x, y, z, phi, theta, psi`` [m, rad] (cdpr_fk's convention
+  ``R = Rz(psi) Ry(theta) Rx(phi)``) or ``x, y, z, a, b, c`` [m, rad] (``R = Rx(a) Ry(b) Rz(c)``,
+  converted to ours with :func:`~cdpr_fk.model.convert_angles`), or laser-tracker markers
   ``marker_<k>_x, marker_<k>_y, marker_<k>_z`` (k = 1..K, K >= 3, base frame [m]) whose
   platform-frame positions are the robot's ``markers`` (config key ``markers:``); the pose then
   comes from a least-squares rigid registration (Kabsch / SVD) with its fit residual. When both
   are given the pose columns win (the marker fit residual is still reported);
-* optional ``t_1..t_m`` [N] measured tensions (load cells), optional ``time`` [s].
+* optional reference pose, another estimate of the pose (e.g. the robot makers' own), not ground
+  truth: the pose columns with the suffix ``_ref`` (``x_ref, y_ref, z_ref`` and ``a_ref, b_ref,
+  c_ref`` or ``phi_ref, theta_ref, psi_ref``), read into ``PathData.reference_poses`` in our
+  convention;
+* optional sensors (``PathData.sensors``, :mod:`cdpr_fk.model.sensors`): ``swivel_i`` [rad]
+  the swivel encoder of pulley cable ``i`` (one column for every pulley cable of the robot,
+  none for a fixed-exit cable), ``incl_roll, incl_pitch`` [rad] the inclinometer (both or
+  none), ``incl_yaw`` [rad] the yaw (heading) sensor, ``t_1..t_m`` [N] the load cells (which
+  also fill ``PathData.tensions``);
+* optional ``time`` [s] and ``sample`` (integer index of the row in a longer recording).
+
+Any other column is reported once in the log (a warning listing them) and not used.
 
 Every problem raises :class:`DatasetError` naming the file, the data row (1-based, the first row
 after the header is row 1) and the column.
@@ -23,33 +36,44 @@ import gzip
 import logging
 import math
 import re
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import torch
 
-from ..model import CableRobot, euler_from_rotation
+from ..model import POSE_CONVENTIONS, SENSORS, CableRobot, convert_angles, euler_from_rotation
 from .dataset import PathData
 
 __all__ = [
     "DatasetError",
     "load_recording",
     "register_markers",
+    "INCLINOMETER_COLUMNS",
     "POSE_COLUMNS",
     "WRENCH_COLUMNS",
+    "XYZ_POSE_COLUMNS",
+    "YAW_COLUMN",
 ]
 
 log = logging.getLogger(__name__)
 
 POSE_COLUMNS = ("x", "y", "z", "phi", "theta", "psi")
+XYZ_POSE_COLUMNS = ("x", "y", "z", "a", "b", "c")
 WRENCH_COLUMNS = ("f_x", "f_y", "f_z", "tau_x", "tau_y", "tau_z")
+INCLINOMETER_COLUMNS = ("incl_roll", "incl_pitch")
+YAW_COLUMN = "incl_yaw"
+_ANGLES = {"zyx": POSE_COLUMNS[3:], "xyz": XYZ_POSE_COLUMNS[3:]}
+_REF = "_ref"
 _UNIT_RATIO = 4.0  # a median length above this many frame sizes is in another unit than metres
 _TYPICAL_RATIO = 0.7  # median cable length / frame size of a suspended robot, in metres
 _UNITS = (("decimetres", 10), ("centimetres", 100), ("millimetres", 1000))
 _LENGTH = re.compile(r"^l_(\d+)$")
 _TENSION = re.compile(r"^t_(\d+)$")
 _MARKER = re.compile(r"^marker_(\d+)_([xyz])$")
+_SWIVEL = re.compile(r"^swivel_(\d+)$")
 _ROW = "data row {row} (1-based, the first row after the header)"
 
 
@@ -220,9 +244,115 @@ def _group(path: Path, names: list[str], group: tuple[str, ...], what: str) -> b
     return bool(present)
 
 
-def _layout(p: Path, names: list[str], robot: CableRobot):
-    """Which column groups a recording has: ``(tension_idx, has_wrench, has_pose, markers,
-    unknown)``; a DatasetError for a missing, incomplete or mis-sized group."""
+@dataclass
+class _Layout:
+    """Which column groups a recording has and which of them are read."""
+
+    tension_idx: list[int]
+    has_wrench: bool
+    pose: tuple[tuple[str, ...], str] | None  # (the 6 columns, their angle convention)
+    reference: tuple[tuple[str, ...], str] | None
+    markers: dict[int, set[str]]
+    sensors: dict[str, list[str]]  # the sensors read, with their columns, in SENSORS order
+    unknown: list[str]
+
+
+def _pose_group(p: Path, names: list[str], suffix: str, convention: str | None):
+    """The pose columns (with ``suffix``) and their angle convention, or ``None``."""
+    what = "reference pose" if suffix else "pose"
+    named = {
+        c: [a + suffix for a in angles if a + suffix in names] for c, angles in _ANGLES.items()
+    }
+    if named["zyx"] and named["xyz"]:
+        raise DatasetError(
+            f"{p}: {what} angle columns of both conventions: {named['zyx']} (R = Rz Ry Rx) and "
+            f"{named['xyz']} (R = Rx Ry Rz); keep one set"
+        )
+    by_name = "xyz" if named["xyz"] else "zyx"
+    cols = tuple(c + suffix for c in POSE_COLUMNS[:3] + _ANGLES[by_name])
+    if not _group(p, names, cols, what):
+        return None
+    if by_name == "xyz" and convention == "zyx":
+        raise DatasetError(
+            f"{p}: columns {list(cols[3:])} are angles of R = Rx(a) Ry(b) Rz(c) but "
+            "pose_convention='zyx'; leave pose_convention null to read them by their names"
+        )
+    return cols, convention or by_name
+
+
+def _swivel_columns(p: Path, names: list[str], robot: CableRobot) -> list[str] | None:
+    """The swivel columns the robot needs (its pulley cables), ``None`` without pulleys; a
+    DatasetError for a column of no cable or of a fixed-exit cable."""
+    found = [n for n in names if _SWIVEL.match(n)]
+    m = robot.num_cables
+    beyond = [n for n in found if not 1 <= int(_SWIVEL.match(n).group(1)) <= m]
+    if beyond:
+        raise DatasetError(f"{p}: column(s) {beyond} name no cable (the robot has m = {m})")
+    if robot.pulleys is None:
+        if found:
+            log.warning(
+                "%s: %s has no swivel pulleys: ignoring column(s) %s",
+                p,
+                robot.name or "the robot",
+                found,
+            )
+        return None
+    need = [f"swivel_{i + 1}" for i in robot.pulleys.index.tolist()]
+    fixed = [n for n in found if n not in need]
+    if fixed:
+        raise DatasetError(
+            f"{p}: column(s) {fixed} are for cable(s) without a swivel pulley (fixed exit); "
+            f"the robot's pulley cables have {need}"
+        )
+    return need
+
+
+def _check_sensor_names(sensors) -> list[str] | None:
+    """``sensors`` as a list of known, distinct sensor names (or ``None``)."""
+    if sensors is None:
+        return None
+    if isinstance(sensors, (str, bytes)) or not isinstance(sensors, Sequence):
+        raise DatasetError(f"sensors must be null or a list of sensor names, got {sensors!r}")
+    names = list(sensors)
+    unknown = [n for n in names if n not in SENSORS]
+    if unknown:
+        raise DatasetError(f"sensors: unknown sensor(s) {unknown} (known: {list(SENSORS)})")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise DatasetError(f"sensors: {twice} named more than once")
+    return names
+
+
+def _sensor_layout(p: Path, names: list[str], robot: CableRobot, sensors) -> dict[str, list]:
+    """The sensors read (``sensors``: ``None`` for every one present) and their columns."""
+    m = robot.num_cables
+    need = {
+        "swivels": _swivel_columns(p, names, robot),
+        "inclinometer": list(INCLINOMETER_COLUMNS),
+        "yaw": [YAW_COLUMN],
+        "load_cells": [f"t_{i}" for i in range(1, m + 1)],
+    }
+    _group(p, names, INCLINOMETER_COLUMNS, "inclinometer")
+    chosen = _check_sensor_names(sensors)
+    if chosen is None:
+        chosen = [s for s, cols in need.items() if cols and any(c in names for c in cols)]
+    elif "swivels" in chosen and need["swivels"] is None:
+        raise DatasetError(
+            f"{p}: sensor 'swivels' is asked for but {robot.name or 'the robot'} has no swivel "
+            "pulleys (pulleys: null)"
+        )
+    for s in chosen:
+        missing = [c for c in need[s] if c not in names]
+        if missing:
+            raise DatasetError(
+                f"{p}: sensor {s!r} needs column(s) {need[s]}: missing column(s) {missing}"
+            )
+    return {s: need[s] for s in SENSORS if s in chosen}
+
+
+def _layout(p: Path, names: list[str], robot: CableRobot, sensors, convention) -> _Layout:
+    """Which column groups a recording has (:class:`_Layout`); a DatasetError for a missing,
+    incomplete or mis-sized group; a warning listing the unknown columns."""
     m = robot.num_cables
     lengths_idx = _indexed(p, names, _LENGTH, "l_", "cable length")
     if not lengths_idx:
@@ -242,7 +372,8 @@ def _layout(p: Path, names: list[str], robot: CableRobot):
             f"m = {m} cables"
         )
     has_wrench = _group(p, names, WRENCH_COLUMNS, "wrench")
-    has_pose = _group(p, names, POSE_COLUMNS, "pose")
+    pose = _pose_group(p, names, "", convention)
+    reference = _pose_group(p, names, _REF, convention)
     markers: dict[int, set[str]] = {}
     for n in names:
         if mt := _MARKER.match(n):
@@ -251,16 +382,14 @@ def _layout(p: Path, names: list[str], robot: CableRobot):
         if axes != {"x", "y", "z"}:
             missing = [f"marker_{k}_{a}" for a in "xyz" if a not in axes]
             raise DatasetError(f"{p}: marker {k} is incomplete, missing column(s) {missing}")
-    known = set(POSE_COLUMNS) | set(WRENCH_COLUMNS) | {"time"}
-    unknown = [
-        n
-        for n in names
-        if n not in known and not (_LENGTH.match(n) or _TENSION.match(n) or _MARKER.match(n))
-    ]
+    sensor_columns = _sensor_layout(p, names, robot, sensors)
+    known = {*POSE_COLUMNS, *XYZ_POSE_COLUMNS, *WRENCH_COLUMNS, *INCLINOMETER_COLUMNS}
+    known |= {c + _REF for c in (*POSE_COLUMNS, *XYZ_POSE_COLUMNS)} | {YAW_COLUMN, "time", "sample"}
+    patterns = (_LENGTH, _TENSION, _MARKER, _SWIVEL)
+    unknown = [n for n in names if n not in known and not any(r.match(n) for r in patterns)]
     if unknown:
         log.warning("%s: ignoring unknown column(s) %s", p, unknown)
-
-    return tension_idx, has_wrench, has_pose, markers, unknown
+    return _Layout(tension_idx, has_wrench, pose, reference, markers, sensor_columns, unknown)
 
 
 def _checked_lengths(p: Path, lengths: torch.Tensor, frame: float) -> torch.Tensor:
@@ -311,27 +440,99 @@ def _marker_poses(p: Path, robot: CableRobot, markers: dict, tensor, n_rows: int
         raise DatasetError(f"{p}: robot markers: {exc}") from None
 
 
-def load_recording(path, robot: CableRobot, init_pose=None) -> PathData:
+def _pose_tensor(tensor, group) -> torch.Tensor | None:
+    """The ``(N, 6)`` poses [m, rad] of a pose column group, in cdpr_fk's convention."""
+    if group is None:
+        return None
+    cols, convention = group
+    pose = tensor(cols)
+    if convention == "zyx":
+        return pose
+    return torch.cat([pose[:, :3], convert_angles(pose[:, 3:], convention, "zyx")], -1)
+
+
+def _poses(p: Path, robot: CableRobot, lay: _Layout, tensor, n_rows: int):
+    """``(poses (N, 6) or None, marker fit residual (N,) or None, pose source)``: the pose
+    columns, else the markers' registration."""
+    poses = _pose_tensor(tensor, lay.pose)
+    marker_residual = None
+    if lay.markers:
+        marker_poses, marker_residual = _marker_poses(p, robot, lay.markers, tensor, n_rows)
+        if poses is None:
+            poses = marker_poses
+        else:
+            log.info("%s: both pose and marker columns; the pose columns are used", p)
+    pose_source = "pose" if lay.pose else ("markers" if lay.markers else None)
+    return poses, marker_residual, pose_source
+
+
+def _samples(p: Path, values: np.ndarray) -> torch.Tensor:
+    """The ``sample`` column as int64; a DatasetError at its first non-integer cell."""
+    bad = np.flatnonzero(values != np.round(values))
+    if len(bad):
+        i = int(bad[0])
+        raise DatasetError(
+            f"{p}: {_ROW.format(row=i + 1)}, column 'sample': non-integer index {float(values[i])!r}"
+        )
+    return torch.as_tensor(values.astype(np.int64))
+
+
+def _check_arguments(robot: CableRobot, init_pose, pose_convention) -> torch.Tensor | None:
+    """The checked ``init_pose`` (or ``None``); a DatasetError for a bad argument."""
+    if pose_convention is not None and pose_convention not in POSE_CONVENTIONS:
+        raise DatasetError(
+            f"pose_convention must be null or one of {list(POSE_CONVENTIONS)}, got "
+            f"{pose_convention!r}"
+        )
+    if init_pose is None:
+        return None
+    guess = robot.as_tensor(init_pose, "init_pose")
+    if guess.shape != (6,) or not torch.isfinite(guess).all():
+        raise DatasetError(f"init_pose must be 6 finite numbers [m, rad], got {guess.tolist()}")
+    return guess
+
+
+def load_recording(
+    path, robot: CableRobot, init_pose=None, sensors=None, pose_convention=None
+) -> PathData:
     """Read and validate a hardware recording (paper §7) for ``robot``.
 
     Args:
         path: a ``.csv`` or ``.parquet`` file (columns in the module docstring).
-        robot: the robot the recording was made on (its cable count, its ``markers``).
+        robot: the robot the recording was made on (its cable count, its ``markers``, its
+            swivel pulleys).
         init_pose: optional ``(6,)`` first initial guess [m, rad] for the solvers.
+        sensors: which sensor readings enter ``PathData.sensors``: ``None`` every sensor whose
+            columns are in the file and that the robot can use (swivels only on a robot with
+            pulleys; swivel columns for a robot without pulleys are ignored with a warning),
+            or a list of names of :data:`~cdpr_fk.model.SENSORS` (``"swivels"``,
+            ``"inclinometer"``, ``"yaw"``, ``"load_cells"``). Columns of a sensor not read are
+            not parsed; ``t_1..t_m`` always fill ``tensions``.
+        pose_convention: the angle convention of the pose and reference-pose columns:
+            ``None`` by their names (``phi, theta, psi``: ``"zyx"``, ``a, b, c``: ``"xyz"``);
+            ``"xyz"`` reads columns named ``phi, theta, psi`` as ``R = Rx Ry Rz`` angles (a
+            file that names them so); ``"zyx"`` with ``a, b, c`` columns is refused. The
+            poses are converted to cdpr_fk's ``"zyx"``.
 
     Returns:
         :class:`~cdpr_fk.data.PathData` (``source = "hardware:<file name>"``; ``init_pose``
-        the argument, else the first ground-truth pose; ``init_tensions`` the first measured
-        tensions; ``time``, ``marker_residual``, ``pose_source``, ``path`` filled when known).
+        the argument, else the first ground-truth pose (never the reference pose);
+        ``init_tensions`` the first measured tensions; ``time``, ``marker_residual``,
+        ``pose_source``, ``path``, ``sensors`` (``None`` when none is read),
+        ``reference_poses``, ``samples`` filled when known).
 
     Raises:
         DatasetError: missing file, empty file, missing or duplicate columns, more or fewer
             cables than the robot, non-numeric / NaN / infinite cells, non-positive lengths,
             lengths in another unit (a median above 4 frame sizes: the message names dm, cm or
             mm), text that is not UTF-8 / UTF-16, markers without the robot's
-            ``markers`` or with another count, degenerate marker sets.
+            ``markers`` or with another count, degenerate marker sets, pose columns of both
+            conventions, an incomplete inclinometer pair, a swivel column of a fixed-exit cable
+            or of no cable, a sensor asked for whose columns are missing, a non-integer
+            ``sample``, a bad ``sensors`` / ``pose_convention`` / ``init_pose`` argument.
     """
     p = Path(path)
+    guess = _check_arguments(robot, init_pose, pose_convention)
     if not p.is_file():
         raise DatasetError(f"{p}: no such file")
     names, columns = _read_table(p)
@@ -340,35 +541,24 @@ def load_recording(path, robot: CableRobot, init_pose=None) -> PathData:
         raise DatasetError(f"{p}: the file is empty (a header but no data rows)")
     m = robot.num_cables
 
-    tension_idx, has_wrench, has_pose, markers, unknown = _layout(p, names, robot)
-    num = {n: _numeric(p, n, columns[n]) for n in names if n not in unknown}
+    lay = _layout(p, names, robot, sensors, pose_convention)
+    skipped = set(lay.unknown) | {n for n in names if _SWIVEL.match(n) or n.startswith("incl_")}
+    used = (set(names) - skipped) | {c for cols in lay.sensors.values() for c in cols}
+    num = {n: _numeric(p, n, columns[n]) for n in names if n in used}
 
     def tensor(cols) -> torch.Tensor:
         return robot.as_tensor(np.stack([num[c] for c in cols], axis=-1))
 
     frame = float((robot.exit_points.amax(0) - robot.exit_points.amin(0)).max().clamp_min(1.0))
     lengths = _checked_lengths(p, tensor([f"l_{i}" for i in range(1, m + 1)]), frame)
-    poses = tensor(POSE_COLUMNS) if has_pose else None
-    marker_residual = None
-    if markers:
-        marker_poses, marker_residual = _marker_poses(p, robot, markers, tensor, n_rows)
-        if poses is None:
-            poses = marker_poses
-        else:
-            log.info("%s: both pose and marker columns; the pose columns are used", p)
-    pose_source = "pose" if has_pose else ("markers" if markers else None)
-
-    tensions = tensor([f"t_{i}" for i in range(1, m + 1)]) if tension_idx else None
-    if init_pose is not None:
-        guess = robot.as_tensor(init_pose, "init_pose")
-        if guess.shape != (6,) or not torch.isfinite(guess).all():
-            raise DatasetError(f"init_pose must be 6 finite numbers [m, rad], got {guess.tolist()}")
-    else:
-        guess = None if poses is None else poses[0]
+    poses, marker_residual, pose_source = _poses(p, robot, lay, tensor, n_rows)
+    tensions = tensor([f"t_{i}" for i in range(1, m + 1)]) if lay.tension_idx else None
+    if guess is None and poses is not None:
+        guess = poses[0]
     return PathData(
         source=f"hardware:{p.name}",
         lengths=lengths,
-        wrenches=tensor(WRENCH_COLUMNS) if has_wrench else None,
+        wrenches=tensor(WRENCH_COLUMNS) if lay.has_wrench else None,
         poses=poses,
         tensions=tensions,
         time=robot.as_tensor(num["time"]) if "time" in num else None,
@@ -377,4 +567,7 @@ def load_recording(path, robot: CableRobot, init_pose=None) -> PathData:
         path=str(p),
         init_pose=guess,
         init_tensions=None if tensions is None else tensions[0],
+        sensors={s: tensor(cols) for s, cols in lay.sensors.items()} or None,
+        reference_poses=_pose_tensor(tensor, lay.reference),
+        samples=_samples(p, num["sample"]) if "sample" in num else None,
     )

@@ -5,7 +5,10 @@ drum-to-exit length ``H`` in its cables (eq. 23). At random positions near the f
 platform hangs in gravity equilibrium (IGSP, eq. 4, on the true robot); the encoders report the
 unstrained lengths ``xi(s, t)`` of the true robot (optionally quantized), the laser tracker the
 marker positions with noise ``sigma = a + b d`` (``d`` the distance to the tracker), the load
-cells the tensions with noise. Every random draw comes from one seeded generator.
+cells the tensions with noise, and the other sensors of :mod:`cdpr_fk.model.sensors` their
+model's readings at the true pose with noise: the swivel encoders of a robot with swivel pulleys
+(``swivel_i``), an inclinometer (``incl_roll, incl_pitch``: the tilt of ``g = R^T e_z``) and,
+when asked for, a yaw sensor (``incl_yaw``). Every random draw comes from one seeded generator.
 """
 
 from __future__ import annotations
@@ -20,10 +23,13 @@ import pandas as pd
 import torch
 
 from ..model import (
+    POSE_CONVENTIONS,
     CableRobot,
     ElasticCable,
     RigidCable,
+    convert_angles,
     inverse_geometrico_static,
+    sensor_blocks,
     tension_bound_violations,
 )
 from .paths import frame_centre
@@ -36,6 +42,9 @@ log = logging.getLogger(__name__)
 # load cells +-2 N. The "+-" figures are used as one standard deviation per coordinate.
 TRACKER_NOISE = (10e-6, 5e-6)  # (a [m], b [m/m])
 TENSION_NOISE = 2.0  # [N]
+# Swivel encoders and inclinometer: 0.02 deg, the noise of the real swivel-pulley robot's
+# sensors at a static pose (their disagreement with the model is larger, and systematic).
+ANGLE_NOISE = math.radians(0.02)  # [rad]
 
 
 @dataclass
@@ -47,6 +56,10 @@ class SimulatedRecording:
         path: where it was written (``None`` if not written).
         poses: ``(N, 6)`` true poses [m, rad]; tensions: ``(N, m)`` true tensions [N].
         true_robot: the robot that made the data (perturbed exit points, drum length).
+        sensors: the noise-free sensor readings written (the sensor models of
+            :mod:`cdpr_fk.model.sensors` at the true poses and tensions of ``true_robot``),
+            keyed by sensor name: ``"load_cells"`` ``(N, m)`` [N], ``"swivels"`` ``(N, P)``,
+            ``"inclinometer"`` ``(N, 2)``, ``"yaw"`` ``(N, 1)`` [rad].
     """
 
     table: pd.DataFrame
@@ -54,6 +67,7 @@ class SimulatedRecording:
     poses: torch.Tensor
     tensions: torch.Tensor
     true_robot: CableRobot
+    sensors: dict[str, torch.Tensor] | None = None
 
 
 def perturbed_robot(
@@ -111,8 +125,11 @@ def _sample_poses(true_robot, num_poses, region, z_range, yaw_range, gen, max_tr
     )
 
 
-def _ground_truth_columns(true_robot, poses, ground_truth, tracker_noise, tracker_position, gen):
-    """Marker columns (laser tracker noise ``a + b d``), pose columns, or none."""
+def _ground_truth_columns(
+    true_robot, poses, ground_truth, tracker_noise, tracker_position, gen, convention="zyx"
+):
+    """Marker columns (laser tracker noise ``a + b d``), pose columns (angles in
+    ``convention``), or none."""
     a_noise, b_noise = (float(v) for v in tracker_noise)
     columns: dict[str, torch.Tensor] = {}
     if ground_truth == "markers":
@@ -125,9 +142,59 @@ def _ground_truth_columns(true_robot, poses, ground_truth, tracker_noise, tracke
             for j, axis in enumerate("xyz"):
                 columns[f"marker_{k + 1}_{axis}"] = q[:, k, j]
     elif ground_truth == "pose":
-        for j, name in enumerate(("x", "y", "z", "phi", "theta", "psi")):
+        angles = convert_angles(poses[:, 3:], "zyx", convention)
+        names = ("phi", "theta", "psi") if convention == "zyx" else ("a", "b", "c")
+        for j, name in enumerate(("x", "y", "z")):
             columns[name] = poses[:, j]
+        for j, name in enumerate(names):
+            columns[name] = angles[:, j]
     return columns
+
+
+def _sensor_names(robot: CableRobot, sensors) -> list[str]:
+    """The sensors to write: ``sensors``, or by default the load cells, the inclinometer and
+    (for a robot with pulleys) the swivels; ``ValueError`` for an unknown or unusable one."""
+    if sensors is None:
+        names = ["load_cells", "inclinometer"] + (["swivels"] if robot.pulleys is not None else [])
+    elif isinstance(sensors, str):
+        raise ValueError(f"sensors must be null or a list of sensor names, got {sensors!r}")
+    else:
+        names = list(sensors)
+    names = [b.name for b in sensor_blocks(names)]  # ValueError: unknown or repeated names
+    if "swivels" in names and robot.pulleys is None:
+        raise ValueError(
+            f"sensors: 'swivels' needs a robot with swivel pulleys; {robot.name or 'the robot'}"
+            " has none"
+        )
+    return names
+
+
+def _sensor_columns(true_robot, poses, tensions, names, noise, gen):
+    """The sensor columns (readings at the true poses plus noise) and the noise-free readings.
+
+    The load-cell noise is drawn first (then the swivels, the inclinometer, the yaw), so that a
+    recording without the other sensors draws what it always drew.
+    """
+    columns: dict[str, torch.Tensor] = {}
+    readings: dict[str, torch.Tensor] = {}
+    m = true_robot.num_cables
+    headers = {
+        "load_cells": [f"t_{i + 1}" for i in range(m)],
+        "swivels": None
+        if true_robot.pulleys is None
+        else [f"swivel_{i + 1}" for i in true_robot.pulleys.index.tolist()],
+        "inclinometer": ["incl_roll", "incl_pitch"],
+        "yaw": ["incl_yaw"],
+    }
+    blocks = {b.name: b for b in sensor_blocks(names)}
+    for name in ("load_cells", "swivels", "inclinometer", "yaw"):
+        if name not in blocks:
+            continue
+        value = blocks[name].predict(true_robot, poses, tensions, False)[0]
+        readings[name] = value
+        noisy = value + noise[name] * torch.randn(value.shape, generator=gen, dtype=value.dtype)
+        columns.update({c: noisy[:, j] for j, c in enumerate(headers[name])})
+    return columns, readings
 
 
 def _write(table: pd.DataFrame, path: Path) -> Path:
@@ -140,9 +207,47 @@ def _write(table: pd.DataFrame, path: Path) -> Path:
     return path
 
 
-def _check_options(
-    robot, num_poses, ground_truth, tracker_noise, tension_noise, encoder_resolution
-):
+_NOISE_OPTIONS = {
+    "load_cells": "tension_noise",
+    "swivels": "swivel_noise",
+    "inclinometer": "inclinometer_noise",
+    "yaw": "yaw_noise",
+}
+
+
+def _equilibria(true_robot, positions, yaw, sampling, gen):
+    """``(poses (N, 6), tensions (N, m))``: equilibria at ``positions`` (with ``yaw``), else
+    ``sampling = (num_poses, region, z_range, yaw_range)`` random ones."""
+    if positions is None:
+        return _sample_poses(true_robot, *sampling, gen)
+    sol = inverse_geometrico_static(true_robot, positions, yaw=yaw)
+    if not bool(sol.converged.all()):
+        raise ValueError(
+            f"positions: no equilibrium at rows "
+            f"{(~sol.converged).nonzero().flatten().tolist()}: {sol.message}"
+        )
+    return sol.poses, sol.tensions
+
+
+def _check_convention(pose_convention) -> None:
+    """``ValueError`` unless ``pose_convention`` is one of :data:`POSE_CONVENTIONS`."""
+    if pose_convention not in POSE_CONVENTIONS:
+        raise ValueError(
+            f"pose_convention must be one of {list(POSE_CONVENTIONS)}, got {pose_convention!r}"
+        )
+
+
+def _length_columns(true_robot, poses, tensions, encoder_resolution, sample_period):
+    """The ``time`` [s] and encoder ``l_i`` [m] columns (rounded to ``encoder_resolution``)."""
+    lengths = true_robot.unstrained_lengths(poses, tensions)
+    if encoder_resolution > 0:
+        lengths = torch.round(lengths / encoder_resolution) * encoder_resolution
+    columns = {"time": sample_period * torch.arange(len(poses), dtype=torch.float64)}
+    columns.update({f"l_{i + 1}": lengths[:, i] for i in range(true_robot.num_cables)})
+    return columns
+
+
+def _check_options(robot, num_poses, ground_truth, tracker_noise, encoder_resolution, noise):
     """``ValueError`` naming the first bad option of :func:`simulate_recording`."""
     if int(num_poses) != num_poses or num_poses < 1:
         raise ValueError(f"num_poses must be an integer >= 1, got {num_poses!r}")
@@ -157,7 +262,7 @@ def _check_options(
     for name, v in (
         ("tracker_noise", a_noise),
         ("tracker_noise", b_noise),
-        ("tension_noise", tension_noise),
+        *((_NOISE_OPTIONS[k], v) for k, v in noise.items()),
         ("encoder_resolution", encoder_resolution),
     ):
         if not (math.isfinite(v) and v >= 0):
@@ -182,6 +287,11 @@ def simulate_recording(
     ground_truth: str = "markers",
     sample_period: float = 1.0,
     seed: int = 0,
+    sensors: Sequence[str] | None = None,
+    swivel_noise: float = ANGLE_NOISE,
+    inclinometer_noise: float = ANGLE_NOISE,
+    yaw_noise: float = ANGLE_NOISE,
+    pose_convention: str = "zyx",
 ) -> SimulatedRecording:
     """Simulate a hardware recording of ``robot`` (paper §7) and write it as CSV.
 
@@ -205,39 +315,36 @@ def simulate_recording(
             exact pose columns) or ``"none"``.
         sample_period: the ``time`` column step [s].
         seed: seed of the one generator all draws use.
+        sensors: the sensor columns to write (names of :data:`~cdpr_fk.model.SENSORS`):
+            ``None`` writes the load cells ``t_i``, the inclinometer ``incl_roll, incl_pitch``
+            and, for a robot with swivel pulleys, the swivel encoders ``swivel_i`` of its pulley
+            cables; add ``"yaw"`` for ``incl_yaw``. ``"swivels"`` needs a robot with pulleys.
+        swivel_noise, inclinometer_noise, yaw_noise: noise std of the swivel encoders, of the
+            inclinometer's roll and pitch and of the yaw [rad] (default 0.02 deg); 0 for none.
+        pose_convention: angles of the ``ground_truth="pose"`` columns: ``"zyx"`` writes
+            ``phi, theta, psi`` (cdpr_fk's), ``"xyz"`` writes ``a, b, c`` (R = Rx Ry Rz).
 
     Returns:
         :class:`SimulatedRecording`.
     """
-    _check_options(robot, num_poses, ground_truth, tracker_noise, tension_noise, encoder_resolution)
+    noise = (tension_noise, swivel_noise, inclinometer_noise, yaw_noise)
+    noise = dict(zip(_NOISE_OPTIONS, noise, strict=True))  # by sensor
+    _check_options(robot, num_poses, ground_truth, tracker_noise, encoder_resolution, noise)
+    _check_convention(pose_convention)
+    names = _sensor_names(robot, sensors)
     gen = torch.Generator().manual_seed(int(seed))
     true_robot = perturbed_robot(robot, calibration_error, drum_length, gen)
-    if positions is None:
-        poses, tensions = _sample_poses(true_robot, int(num_poses), region, z_range, yaw_range, gen)
-    else:
-        sol = inverse_geometrico_static(true_robot, positions, yaw=yaw)
-        if not bool(sol.converged.all()):
-            raise ValueError(
-                f"positions: no equilibrium at rows "
-                f"{(~sol.converged).nonzero().flatten().tolist()}: {sol.message}"
-            )
-        poses, tensions = sol.poses, sol.tensions
-    n, m = poses.shape[0], robot.num_cables
-
-    lengths = true_robot.unstrained_lengths(poses, tensions)
-    if encoder_resolution > 0:
-        lengths = torch.round(lengths / encoder_resolution) * encoder_resolution
-    columns = {"time": sample_period * torch.arange(n, dtype=torch.float64)}
-    columns.update({f"l_{i + 1}": lengths[:, i] for i in range(m)})
+    sampling = (int(num_poses), region, z_range, yaw_range)
+    poses, tensions = _equilibria(true_robot, positions, yaw, sampling, gen)
+    columns = _length_columns(true_robot, poses, tensions, encoder_resolution, sample_period)
+    tracker = (tracker_noise, tracker_position)
     columns.update(
-        _ground_truth_columns(true_robot, poses, ground_truth, tracker_noise, tracker_position, gen)
+        _ground_truth_columns(true_robot, poses, ground_truth, *tracker, gen, pose_convention)
     )
-    noise = torch.randn(tensions.shape, generator=gen, dtype=tensions.dtype)
-    columns.update({f"t_{i + 1}": (tensions + tension_noise * noise)[:, i] for i in range(m)})
+    sensor_columns, readings = _sensor_columns(true_robot, poses, tensions, names, noise, gen)
+    columns.update(sensor_columns)
     table = pd.DataFrame({k: v.cpu().numpy() for k, v in columns.items()})
     path = None if output is None else _write(table, Path(output))
     if path is not None:
-        log.info("wrote %d samples of %s to %s", n, robot.name or "robot", path)
-    return SimulatedRecording(
-        table=table, path=path, poses=poses, tensions=tensions, true_robot=true_robot
-    )
+        log.info("wrote %d samples of %s to %s", len(table), robot.name or "robot", path)
+    return SimulatedRecording(table, path, poses, tensions, true_robot, readings)

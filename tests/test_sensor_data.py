@@ -1,0 +1,532 @@
+"""The data layer of a multi-sensor FK: sensor columns of a recording, their selection and
+errors, reference poses and angle conventions, the simulator's sensor columns, the real IRMA4U
+recordings."""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import torch
+from conftest import close, compose_config, load_robot
+from hydra.utils import instantiate
+
+from cdpr_fk.data import DatasetError, PathData, load_recording, simulate_recording
+from cdpr_fk.model import convert_angles, sensor_blocks
+
+D = torch.float64
+ALL = ["swivels", "inclinometer", "yaw", "load_cells"]
+SWIVELS = ["swivel_1", "swivel_2", "swivel_3", "swivel_4"]
+IRMA4U_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "irma4u"
+needs_irma4u_data = pytest.mark.skipif(
+    not IRMA4U_DATA.is_dir(),
+    reason=f"the real IRMA4U recordings are not here ({IRMA4U_DATA} is absent)",
+)
+
+
+@pytest.fixture(scope="module")
+def irma4u():
+    return load_robot("irma4u")
+
+
+@pytest.fixture(scope="module")
+def craft4m():
+    return load_robot("craft4_measured")
+
+
+@pytest.fixture(scope="module")
+def noise_free(irma4u):
+    """A noise-free simulated recording of irma4u with every sensor and the exact pose."""
+    return simulate_recording(
+        irma4u,
+        None,
+        num_poses=4,
+        ground_truth="pose",
+        sensors=ALL,
+        tension_noise=0.0,
+        swivel_noise=0.0,
+        inclinometer_noise=0.0,
+        yaw_noise=0.0,
+        seed=5,
+    )
+
+
+def _csv(tmp_path, table, name="rec.csv"):
+    path = tmp_path / name
+    table.to_csv(path, index=False)
+    return path
+
+
+def _with(table, **values):
+    """A copy of ``table`` (object dtype, so that cells may be text) with columns set."""
+    t = table.astype(object).copy()
+    for k, v in values.items():
+        t[k] = v
+    return t
+
+
+def _model(robot, poses, tensions):
+    """The sensor models' readings at ``poses`` / ``tensions``, by sensor name."""
+    return {b.name: b.predict(robot, poses, tensions, False)[0] for b in sensor_blocks(ALL)}
+
+
+# ----------------------------------------------------------------------- reading the columns
+def test_every_sensor_column_is_read(irma4u, noise_free, tmp_path):
+    table = noise_free.table
+    rec = load_recording(_csv(tmp_path, table), irma4u)
+    assert list(rec.sensors) == ALL
+    shapes = {k: tuple(v.shape) for k, v in rec.sensors.items()}
+    assert shapes == {
+        "swivels": (4, 4),
+        "inclinometer": (4, 2),
+        "yaw": (4, 1),
+        "load_cells": (4, 4),
+    }
+    columns = {
+        "swivels": SWIVELS,
+        "inclinometer": ["incl_roll", "incl_pitch"],
+        "yaw": ["incl_yaw"],
+        "load_cells": ["t_1", "t_2", "t_3", "t_4"],
+    }
+    for name, cols in columns.items():
+        expected = torch.tensor(table[cols].to_numpy(dtype=float), dtype=D)
+        torch.testing.assert_close(rec.sensors[name], expected, atol=0, rtol=0)
+    torch.testing.assert_close(rec.tensions, rec.sensors["load_cells"], atol=0, rtol=0)
+    assert rec.reference_poses is None and rec.samples is None
+    torch.testing.assert_close(rec.poses, noise_free.poses, **close(D))
+
+
+def test_selection_picks_the_sensors_and_skips_the_others(irma4u, noise_free, tmp_path):
+    # an unread sensor column is not parsed: its bad cell is no error
+    table = _with(noise_free.table, swivel_2=["1.0", "abc", "1.0", "1.0"])
+    rec = load_recording(_csv(tmp_path, table), irma4u, sensors=["inclinometer", "yaw"])
+    assert list(rec.sensors) == ["inclinometer", "yaw"]
+    # the load cells still fill the tensions when they are not a sensor of the objective
+    torch.testing.assert_close(rec.tensions, noise_free.sensors["load_cells"], **close(D))
+    none = load_recording(_csv(tmp_path, table), irma4u, sensors=[])
+    assert none.sensors is None and none.tensions is not None
+    # the order of the list does not matter: PathData.sensors follows SENSORS
+    picked = load_recording(_csv(tmp_path, noise_free.table), irma4u, sensors=["yaw", "swivels"])
+    assert list(picked.sensors) == ["swivels", "yaw"]
+
+
+def test_automatic_selection_takes_only_what_is_present(irma4u, noise_free, tmp_path):
+    table = noise_free.table.drop(columns=["incl_roll", "incl_pitch", "incl_yaw"])
+    rec = load_recording(_csv(tmp_path, table), irma4u)
+    assert list(rec.sensors) == ["swivels", "load_cells"]
+    bare = table.drop(columns=SWIVELS + ["t_1", "t_2", "t_3", "t_4"])
+    assert load_recording(_csv(tmp_path, bare), irma4u).sensors is None
+
+
+def test_swivel_columns_for_a_robot_without_pulleys_are_ignored_with_one_warning(
+    craft4m, tmp_path, caplog
+):
+    sim = simulate_recording(craft4m, None, num_poses=3, ground_truth="pose", seed=1)
+    assert "swivel_1" not in sim.table  # the simulator writes no swivels for it
+    table = sim.table.assign(**{c: 0.5 for c in SWIVELS})
+    path = _csv(tmp_path, table)
+    with caplog.at_level(logging.WARNING, logger="cdpr_fk.data.hardware"):
+        rec = load_recording(path, craft4m)
+    assert list(rec.sensors) == ["inclinometer", "load_cells"]
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert warnings == [
+        f"{path}: craft4_measured has no swivel pulleys: ignoring column(s) {SWIVELS}"
+    ]
+
+
+def test_unknown_columns_are_reported_once_with_their_list(irma4u, noise_free, tmp_path, caplog):
+    table = noise_free.table.assign(humidity=0.4, temperature=21.0)
+    path = _csv(tmp_path, table)
+    with caplog.at_level(logging.WARNING, logger="cdpr_fk.data.hardware"):
+        rec = load_recording(path, irma4u)
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert warnings == [f"{path}: ignoring unknown column(s) ['humidity', 'temperature']"]
+    assert list(rec.sensors) == ALL
+
+
+def test_sample_column_and_slicing(irma4u, noise_free, tmp_path):
+    table = noise_free.table.assign(sample=[10, 20, 30, 40])
+    rec = load_recording(_csv(tmp_path, table), irma4u)
+    assert rec.samples.dtype == torch.int64 and rec.samples.tolist() == [10, 20, 30, 40]
+    part = rec[1:3]
+    assert part.samples.tolist() == [20, 30]
+    for name, value in rec.sensors.items():
+        torch.testing.assert_close(part.sensors[name], value[1:3], atol=0, rtol=0)
+    picked = rec[torch.tensor([3, 0])]
+    assert picked.samples.tolist() == [40, 10] and picked.sensors["yaw"].shape == (2, 1)
+
+
+# ----------------------------------------------------------------------- poses, conventions
+def _xyz(poses):
+    return torch.cat([poses[:, :3], convert_angles(poses[:, 3:], "zyx", "xyz")], -1)
+
+
+def test_pose_columns_in_the_xyz_convention(irma4u, tmp_path):
+    sim = simulate_recording(
+        irma4u, None, num_poses=4, ground_truth="pose", pose_convention="xyz", yaw_range=0.3
+    )
+    assert {"a", "b", "c"} <= set(sim.table) and "phi" not in sim.table
+    path = _csv(tmp_path, sim.table)
+    rec = load_recording(path, irma4u)
+    torch.testing.assert_close(rec.poses, sim.poses, **close(D))
+    assert load_recording(path, irma4u, pose_convention="xyz").poses.equal(rec.poses)
+    # a file that names xyz angles phi, theta, psi: read as such only when told
+    renamed = sim.table.rename(columns={"a": "phi", "b": "theta", "c": "psi"})
+    path = _csv(tmp_path, renamed, "renamed.csv")
+    told = load_recording(path, irma4u, pose_convention="xyz")
+    torch.testing.assert_close(told.poses, sim.poses, **close(D))
+    raw = load_recording(path, irma4u)
+    expected = torch.tensor(sim.table[["x", "y", "z", "a", "b", "c"]].to_numpy(), dtype=D)
+    torch.testing.assert_close(raw.poses, expected, atol=0, rtol=0)
+
+
+def test_reference_poses_are_converted_and_are_not_ground_truth(irma4u, noise_free, tmp_path):
+    ref = _xyz(noise_free.poses + 0.01)
+    table = noise_free.table.drop(columns=["x", "y", "z", "phi", "theta", "psi"])
+    for j, c in enumerate(["x_ref", "y_ref", "z_ref", "a_ref", "b_ref", "c_ref"]):
+        table[c] = ref[:, j].numpy()
+    rec = load_recording(_csv(tmp_path, table), irma4u)
+    assert rec.poses is None and rec.init_pose is None and rec.pose_source is None
+    torch.testing.assert_close(rec.reference_poses, noise_free.poses + 0.01, **close(D))
+    ours = table.rename(columns={"a_ref": "phi_ref", "b_ref": "theta_ref", "c_ref": "psi_ref"})
+    raw = load_recording(_csv(tmp_path, ours, "ours.csv"), irma4u)
+    torch.testing.assert_close(raw.reference_poses, ref, atol=0, rtol=0)
+
+
+# ----------------------------------------------------------------------- errors
+def _pulley_specs(robot):
+    return list(robot.pulleys.specs)
+
+
+FILE_ERRORS = {
+    "missing swivel": (
+        lambda t: t.drop(columns=["swivel_3"]),
+        {},
+        "sensor 'swivels' needs column(s) ['swivel_1', 'swivel_2', 'swivel_3', 'swivel_4']: "
+        "missing column(s) ['swivel_3']",
+    ),
+    "swivel of no cable": (
+        lambda t: t.assign(swivel_5=0.1),
+        {},
+        "column(s) ['swivel_5'] name no cable (the robot has m = 4)",
+    ),
+    "half an inclinometer": (
+        lambda t: t.drop(columns=["incl_pitch"]),
+        {},
+        "inclinometer columns are incomplete: have ['incl_roll'], missing column(s) ['incl_pitch']",
+    ),
+    "sensor asked for, absent": (
+        lambda t: t.drop(columns=["incl_yaw"]),
+        {"sensors": ["yaw", "load_cells"]},
+        "sensor 'yaw' needs column(s) ['incl_yaw']: missing column(s) ['incl_yaw']",
+    ),
+    "load cells asked for, absent": (
+        lambda t: t.drop(columns=["t_1", "t_2", "t_3", "t_4"]),
+        {"sensors": ["load_cells"]},
+        "sensor 'load_cells' needs column(s) ['t_1', 't_2', 't_3', 't_4']: missing column(s) "
+        "['t_1', 't_2', 't_3', 't_4']",
+    ),
+    "non-numeric swivel": (
+        lambda t: _with(t, swivel_2=["1.0", "abc", "1.0", "1.0"]),
+        {},
+        "data row 2 (1-based, the first row after the header), column 'swivel_2': "
+        "non-numeric value 'abc'",
+    ),
+    "infinite pitch": (
+        lambda t: _with(t, incl_pitch=[0.0, 0.0, "inf", 0.0]),
+        {},
+        "data row 3 (1-based, the first row after the header), column 'incl_pitch': "
+        "infinite value 'inf'",
+    ),
+    "nan yaw": (
+        lambda t: _with(t, incl_yaw=[0.0, 0.0, 0.0, "nan"]),
+        {},
+        "data row 4 (1-based, the first row after the header), column 'incl_yaw': NaN 'nan'",
+    ),
+    "empty load cell": (
+        lambda t: _with(t, t_3=[1.0, "", 2.0, 3.0]),
+        {"sensors": ["swivels"]},
+        "data row 2 (1-based, the first row after the header), column 't_3': empty cell (NaN)",
+    ),
+    "non-integer sample": (
+        lambda t: t.assign(sample=[1.0, 2.0, 2.5, 4.0]),
+        {},
+        "data row 3 (1-based, the first row after the header), column 'sample': "
+        "non-integer index 2.5",
+    ),
+    "both conventions": (
+        lambda t: t.assign(a=0.0),
+        {},
+        "pose angle columns of both conventions: ['phi', 'theta', 'psi'] (R = Rz Ry Rx) and "
+        "['a'] (R = Rx Ry Rz); keep one set",
+    ),
+    "abc told zyx": (
+        lambda t: t.rename(columns={"phi": "a", "theta": "b", "psi": "c"}),
+        {"pose_convention": "zyx"},
+        "columns ['a', 'b', 'c'] are angles of R = Rx(a) Ry(b) Rz(c) but pose_convention='zyx';"
+        " leave pose_convention null to read them by their names",
+    ),
+    "partial reference": (
+        lambda t: t.assign(x_ref=0.0, y_ref=0.0),
+        {},
+        "reference pose columns are incomplete: have ['x_ref', 'y_ref'], missing column(s) "
+        "['z_ref', 'phi_ref', 'theta_ref', 'psi_ref']",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(FILE_ERRORS))
+def test_recording_errors_name_file_row_and_column(irma4u, noise_free, tmp_path, case):
+    edit, kwargs, message = FILE_ERRORS[case]
+    path = _csv(tmp_path, edit(noise_free.table))
+    with pytest.raises(DatasetError, match=f"^{re.escape(f'{path}: {message}')}$"):
+        load_recording(path, irma4u, **kwargs)
+
+
+def test_swivel_column_of_a_fixed_exit_cable_is_refused(irma4u, noise_free, tmp_path):
+    specs = _pulley_specs(irma4u)
+    robot = irma4u.replace(pulleys=[specs[0], None, specs[2], specs[3]])
+    path = _csv(tmp_path, noise_free.table)
+    message = (
+        f"{path}: column(s) ['swivel_2'] are for cable(s) without a swivel pulley (fixed exit); "
+        "the robot's pulley cables have ['swivel_1', 'swivel_3', 'swivel_4']"
+    )
+    with pytest.raises(DatasetError, match=f"^{re.escape(message)}$"):
+        load_recording(path, robot)
+    rec = load_recording(_csv(tmp_path, noise_free.table.drop(columns=["swivel_2"])), robot)
+    assert rec.sensors["swivels"].shape == (4, 3)
+
+
+def test_swivels_asked_for_on_a_robot_without_pulleys(craft4m, tmp_path):
+    sim = simulate_recording(craft4m, None, num_poses=2, ground_truth="pose", seed=1)
+    path = _csv(tmp_path, sim.table)
+    message = (
+        f"{path}: sensor 'swivels' is asked for but craft4_measured has no swivel pulleys "
+        "(pulleys: null)"
+    )
+    with pytest.raises(DatasetError, match=f"^{re.escape(message)}$"):
+        load_recording(path, craft4m, sensors=["swivels"])
+
+
+ARGUMENT_ERRORS = {
+    "unknown sensor": (
+        {"sensors": ["swivels", "gps"]},
+        "sensors: unknown sensor(s) ['gps'] (known: ['swivels', 'inclinometer', 'yaw', "
+        "'load_cells'])",
+    ),
+    "sensor twice": ({"sensors": ["yaw", "yaw"]}, "sensors: ['yaw'] named more than once"),
+    "a string": (
+        {"sensors": "swivels"},
+        "sensors must be null or a list of sensor names, got 'swivels'",
+    ),
+    "pose convention": (
+        {"pose_convention": "ZYX"},
+        "pose_convention must be null or one of ['zyx', 'xyz'], got 'ZYX'",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(ARGUMENT_ERRORS))
+def test_bad_arguments(irma4u, noise_free, tmp_path, case):
+    kwargs, message = ARGUMENT_ERRORS[case]
+    path = _csv(tmp_path, noise_free.table)
+    with pytest.raises(DatasetError, match=f"^{re.escape(message)}$"):
+        load_recording(path, irma4u, **kwargs)
+
+
+# ----------------------------------------------------------------------- PathData.sensors
+PATHDATA_ERRORS = {
+    "unknown": (
+        {"gps": torch.zeros(3, 2)},
+        "PathData.sensors: unknown sensor 'gps' (known: ['swivels', 'inclinometer', 'yaw', "
+        "'load_cells'])",
+    ),
+    "rows": (
+        {"swivels": torch.zeros(2, 4)},
+        "PathData.sensors['swivels'] must have shape (3, P) for 3 waypoints, got (2, 4)",
+    ),
+    "width": (
+        {"inclinometer": torch.zeros(3, 3)},
+        "PathData.sensors['inclinometer'] must have shape (3, 2) for 3 waypoints, got (3, 3)",
+    ),
+    "load cells": (
+        {"load_cells": torch.zeros(3, 5)},
+        "PathData.sensors['load_cells'] must have shape (3, 4) for 3 waypoints, got (3, 5)",
+    ),
+    "one dimension": (
+        {"yaw": torch.zeros(3)},
+        "PathData.sensors['yaw'] must have shape (3, 1) for 3 waypoints, got (3,)",
+    ),
+    "non-finite": (
+        {"yaw": torch.tensor([[0.0], [float("nan")], [0.0]])},
+        "PathData.sensors['yaw']: non-finite value nan at row 1 (0-based), column 0",
+    ),
+    "not a mapping": (
+        [torch.zeros(3, 1)],
+        "PathData.sensors must be a mapping sensor name -> (N, k) tensor, got list",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(PATHDATA_ERRORS))
+def test_pathdata_sensors_are_validated(case):
+    sensors, message = PATHDATA_ERRORS[case]
+    with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+        PathData(lengths=torch.ones(3, 4), sensors=sensors)
+
+
+def test_pathdata_new_fields_are_checked():
+    with pytest.raises(ValueError, match=re.escape("PathData.reference_poses must have shape")):
+        PathData(lengths=torch.ones(3, 4), reference_poses=torch.zeros(3, 3))
+    message = "PathData.samples must be integer indices, got a floating dtype"
+    with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+        PathData(lengths=torch.ones(3, 4), samples=torch.zeros(3))
+    data = PathData(lengths=torch.ones(3, 4), sensors={"yaw": [[0.1], [0.2], [0.3]]})
+    assert isinstance(data.sensors["yaw"], torch.Tensor)
+    assert data.replace(source="x").sensors["yaw"].shape == (3, 1)
+
+
+# ----------------------------------------------------------------------- simulator round trip
+def test_simulated_sensors_round_trip_to_the_model(irma4u, tmp_path):
+    kwargs = dict(num_poses=20, ground_truth="pose", sensors=ALL, yaw_range=0.4, seed=11)
+    exact = simulate_recording(
+        irma4u,
+        tmp_path / "exact.csv",
+        tension_noise=0.0,
+        swivel_noise=0.0,
+        inclinometer_noise=0.0,
+        yaw_noise=0.0,
+        **kwargs,
+    )
+    expected_columns = {"swivel_1", "incl_roll", "incl_pitch", "incl_yaw", "t_4"}
+    assert expected_columns <= set(exact.table)
+    rec = load_recording(exact.path, irma4u)
+    shapes = {k: tuple(v.shape) for k, v in rec.sensors.items()}
+    assert shapes == {
+        "swivels": (20, 4),
+        "inclinometer": (20, 2),
+        "yaw": (20, 1),
+        "load_cells": (20, 4),
+    }
+    model = _model(exact.true_robot, exact.poses, exact.tensions)
+    for name in ALL:
+        torch.testing.assert_close(rec.sensors[name], model[name], atol=1e-12, rtol=0)
+        torch.testing.assert_close(exact.sensors[name], model[name], atol=0, rtol=0)
+    # the swivels are the robot's swivel angles, the inclinometer reads (phi, theta), the yaw psi
+    swivels = irma4u.swivel_angles(exact.poses)[:, irma4u.pulleys.index]
+    torch.testing.assert_close(rec.sensors["swivels"], swivels, atol=1e-12, rtol=0)
+    torch.testing.assert_close(rec.sensors["inclinometer"], exact.poses[:, 3:5], **close(D))
+    torch.testing.assert_close(rec.sensors["yaw"], exact.poses[:, 5:], **close(D))
+
+    # with noise: the same poses, readings off by the noise levels, seeded
+    noisy = simulate_recording(irma4u, tmp_path / "noisy.csv", tension_noise=1.0, **kwargs)
+    torch.testing.assert_close(noisy.poses, exact.poses, atol=0, rtol=0)
+    got = load_recording(noisy.path, irma4u).sensors
+    sigma = math.radians(0.02)
+    for name, std in (("swivels", sigma), ("inclinometer", sigma), ("yaw", sigma)):
+        spread = float((got[name] - model[name]).std())
+        assert 0.5 * std < spread < 1.5 * std, (name, spread)
+    assert 0.5 < float((got["load_cells"] - model["load_cells"]).std()) < 1.5
+    again = simulate_recording(irma4u, None, tension_noise=1.0, **kwargs)
+    pd.testing.assert_frame_equal(again.table, noisy.table)
+
+
+def test_simulator_sensor_options(craft4m, irma4u):
+    default = simulate_recording(irma4u, None, num_poses=2, ground_truth="pose", seed=1)
+    assert set(SWIVELS + ["incl_roll", "incl_pitch"]) <= set(default.table)
+    assert "incl_yaw" not in default.table and list(default.sensors) == [
+        "load_cells",
+        "swivels",
+        "inclinometer",
+    ]
+    only = simulate_recording(irma4u, None, num_poses=2, ground_truth="pose", sensors=["yaw"])
+    assert not {"t_1", "swivel_1", "incl_roll"} & set(only.table) and "incl_yaw" in only.table
+    cases = [
+        (
+            craft4m,
+            {"sensors": ["swivels"]},
+            "sensors: 'swivels' needs a robot with swivel pulleys; craft4_measured has none",
+        ),
+        (irma4u, {"sensors": ["gps"]}, "unknown sensor(s) ['gps'] (known: "),
+        (irma4u, {"sensors": "yaw"}, "sensors must be null or a list of sensor names, got 'yaw'"),
+        (irma4u, {"swivel_noise": -1.0}, "swivel_noise must be >= 0, got -1.0"),
+        (irma4u, {"inclinometer_noise": math.inf}, "inclinometer_noise must be >= 0, got inf"),
+        (irma4u, {"tension_noise": -2.0}, "tension_noise must be >= 0, got -2.0"),
+        (irma4u, {"pose_convention": "abc"}, "pose_convention must be one of ['zyx', 'xyz']"),
+    ]
+    for robot, kwargs, message in cases:
+        with pytest.raises(ValueError, match=re.escape(message)):
+            simulate_recording(robot, None, num_poses=2, ground_truth="pose", **kwargs)
+
+
+def test_simulate_and_dataset_configs_for_a_pulley_robot(tmp_path):
+    cfg = compose_config(
+        f"output={tmp_path / 'r.csv'}",
+        "robot=irma4u",
+        "simulate.ground_truth=pose",
+        "simulate.num_poses=3",
+        "simulate.sensors=[swivels,inclinometer,yaw,load_cells]",
+        config_name="simulate_hardware",
+    )
+    robot = instantiate(cfg.robot)
+    sim = instantiate(cfg.simulate)(robot, output=cfg.output)
+    assert cfg.simulate.swivel_noise == math.radians(0.02)
+    data_cfg = compose_config(
+        "robot=irma4u",
+        "dataset=hardware",
+        f"dataset.path={sim.path}",
+        "dataset.sensors=[swivels,inclinometer]",
+    )
+    assert data_cfg.dataset.pose_convention is None
+    rec = instantiate(data_cfg.dataset, robot=robot)
+    assert list(rec.sensors) == ["swivels", "inclinometer"] and len(rec) == 3
+
+
+# ----------------------------------------------------------------------- the real recordings
+@needs_irma4u_data
+def test_real_recording_loads_with_every_sensor(irma4u, caplog):
+    with caplog.at_level(logging.WARNING, logger="cdpr_fk.data.hardware"):
+        rec = load_recording(IRMA4U_DATA / "recording_8_final.csv", irma4u)
+    assert [r for r in caplog.records if r.levelno >= logging.WARNING] == []
+    assert len(rec) == 1280 and rec.poses is None and rec.reference_poses is None
+    shapes = {k: tuple(v.shape) for k, v in rec.sensors.items()}
+    assert shapes == {
+        "swivels": (1280, 4),
+        "inclinometer": (1280, 2),
+        "yaw": (1280, 1),
+        "load_cells": (1280, 4),
+    }
+    torch.testing.assert_close(rec.tensions, rec.sensors["load_cells"], atol=0, rtol=0)
+    assert float(rec.time[0]) == pytest.approx(257.854, abs=1e-9)
+
+
+@needs_irma4u_data
+def test_real_static_poses_and_their_reference(irma4u):
+    path = IRMA4U_DATA / "static_8_final.csv"
+    rec = load_recording(path, irma4u)
+    table = pd.read_csv(path)
+    assert len(rec) == 8 and rec.poses is None and rec.init_pose is None
+    assert rec.samples.tolist() == table["sample"].tolist()
+    assert list(rec.sensors) == ALL and rec.sensors["swivels"].shape == (8, 4)
+    ref = torch.tensor(table[["x_ref", "y_ref", "z_ref", "a_ref", "b_ref", "c_ref"]].to_numpy())
+    expected = torch.cat([ref[:, :3], convert_angles(ref[:, 3:], "xyz", "zyx")], -1)
+    torch.testing.assert_close(rec.reference_poses, expected, **close(D))
+    # the model's swivel angles at the authors' estimate are within a degree of the encoders
+    swivels = irma4u.swivel_angles(rec.reference_poses)
+    assert float((swivels - rec.sensors["swivels"]).abs().max()) < math.radians(1.5)
+    # rows of the recording: the same readings
+    full = load_recording(IRMA4U_DATA / "recording_8_final.csv", irma4u)
+    torch.testing.assert_close(
+        full[rec.samples].sensors["swivels"], rec.sensors["swivels"], atol=0, rtol=0
+    )
+
+
+def test_slicing_keeps_the_fields_that_are_not_per_waypoint():
+    # 4 waypoints of 4 cables: init_tensions (m,) has the length of a per-waypoint field
+    data = PathData(lengths=torch.ones(4, 4), init_tensions=torch.arange(4.0))
+    part = data[1:3]
+    assert len(part) == 2 and part.init_tensions.tolist() == [0.0, 1.0, 2.0, 3.0]
