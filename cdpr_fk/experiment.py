@@ -406,6 +406,7 @@ def _track(robot, data: PathData, name: str, tracker, callbacks, flags: bool) ->
         init_pose=data.initial_pose,
         init_tensions=data.initial_tensions,
         callbacks=tuple(callbacks),
+        sensors=getattr(data, "sensors", None),
     )
     if len(path) != len(data):
         raise ValueError(

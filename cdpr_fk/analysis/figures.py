@@ -152,12 +152,52 @@ def fig_path_3d(waypoints: pd.DataFrame):
     return fig
 
 
+def fig_pose_track(waypoints: pd.DataFrame):
+    """The pose along the path, per coordinate (position [m], angles [deg]), each solver, with
+    the ground truth or the reference estimate where the run has one."""
+    fig, ax = _figure(3, 2, width=4.2, height=3.0)
+    names = ("x", "y", "z", "phi", "theta", "psi")
+    for j, name in enumerate(names):
+        a = ax[j // 3, j % 3]
+        scale = 1.0 if j < 3 else 180 / math.pi
+        for solver in _solvers(waypoints):
+            w = waypoints[waypoints["solver"] == solver]
+            a.plot(w["waypoint"], w[name] * scale, "-", lw=1, label=solver)
+        first = waypoints[waypoints["solver"] == _solvers(waypoints)[0]]
+        for suffix, label in (("_true", "truth"), ("_ref", "reference")):
+            if name + suffix in first:
+                a.plot(first["waypoint"], first[name + suffix] * scale, "k.", ms=2, label=label)
+        a.set(xlabel="waypoint", ylabel=f"{name} [{'m' if j < 3 else 'deg'}]")
+        a.grid(True, alpha=0.3)
+    ax[0, 0].legend(fontsize="small")
+    return fig
+
+
+def fig_sensor_fit(waypoints: pd.DataFrame):
+    """Each sensor's RMS residual along the path (model minus reading, in its unit), each solver:
+    which sensor disagrees with the answer, and where."""
+    columns = [c for c in waypoints.columns if c.startswith("rms_")]
+    fig, ax = _figure(len(columns), 1, width=3.6, height=3.2)
+    for a, column in zip(ax[0], columns, strict=True):
+        _, *stem, unit = column.split("_")
+        for solver in _solvers(waypoints):
+            w = waypoints[waypoints["solver"] == solver]
+            a.plot(w["waypoint"], w[column], "-", lw=1, label=solver)
+        a.set(
+            xlabel="waypoint", ylabel=f"RMS [{'N' if unit == 'n' else unit}]", title="_".join(stem)
+        )
+        a.grid(True, alpha=0.3)
+    ax[0, 0].legend(fontsize="small")
+    return fig
+
+
 def make_figures(waypoints: pd.DataFrame, cables: pd.DataFrame) -> dict:
     """All figures of a run, by name (the PNG file stem and TensorBoard tag).
 
     ``time_objective`` (Fig. 5), ``length_errors`` (Fig. 6), ``path_3d``, and with ground truth
     ``tension_errors`` (Fig. 7), ``pose_errors`` and ``axis_errors`` (Fig. 11: errors per axis,
-    for recordings).
+    for recordings); ``pose_track`` (the pose along the path) and, for a multi-sensor FK,
+    ``sensor_fit`` (each sensor's residual along the path).
 
     Args:
         waypoints: ``waypoints.csv`` rows; cables: ``cables.csv`` rows (one or more solvers).
@@ -176,6 +216,9 @@ def make_figures(waypoints: pd.DataFrame, cables: pd.DataFrame) -> dict:
     if "position_error_x_m" in waypoints:
         figs["axis_errors"] = fig_axis_errors(waypoints)
     figs["path_3d"] = fig_path_3d(waypoints)
+    figs["pose_track"] = fig_pose_track(waypoints)
+    if any(c.startswith("rms_") for c in waypoints.columns):
+        figs["sensor_fit"] = fig_sensor_fit(waypoints)
     return figs
 
 

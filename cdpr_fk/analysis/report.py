@@ -27,7 +27,7 @@ import pandas as pd
 import torch
 
 from ..core.results import PathResult
-from ..model import CableRobot
+from ..model import CableRobot, orientation_error, sensor_fit
 from .hardware import hardware_errors, hardware_summary
 from .metrics import waypoint_metrics
 
@@ -73,6 +73,30 @@ PAPER_FIGURES: dict[str, dict[str, float]] = {
 PAPER_GROUP = "paper §6 (MATLAB)"
 
 # (summary column, printed label, scale to the printed unit, number format)
+SENSOR_DISPLAY = {
+    "lengths": ("mm", 1e3),
+    "equilibrium": ("n", 1.0),
+    "swivels": ("deg", 180 / math.pi),
+    "inclinometer": ("deg", 180 / math.pi),
+    "yaw": ("deg", 180 / math.pi),
+    "load_cells": ("n", 1.0),
+}
+"""Sensor → (unit suffix of its ``rms_<sensor>_<unit>`` column, factor from SI)."""
+
+_SENSOR_ROWS = tuple(
+    row
+    for name, (unit, _) in SENSOR_DISPLAY.items()
+    for row in (
+        (
+            f"rms_{name}_{unit}_median",
+            f"{name} residual, RMS, median [{unit.upper() if unit == 'n' else unit}]",
+            1.0,
+            "{:.3g}",
+        ),
+        (f"chi2_{name}_median", f"{name} chi^2 / k, median", 1.0, "{:.3g}"),
+    )
+)
+
 _ROWS = (
     ("warmup_time_s", "warm-up time [s]", 1.0, "{:.3g}"),
     ("warmup_steps", "warm-up steps / iterations", 1.0, "{:.0f}"),
@@ -94,6 +118,18 @@ _ROWS = (
     ("orientation_error_max_deg_x", "orientation error about x, max [deg]", 1.0, "{:.3g}"),
     ("orientation_error_max_deg_y", "orientation error about y, max [deg]", 1.0, "{:.3g}"),
     ("orientation_error_max_deg_z", "orientation error about z, max [deg]", 1.0, "{:.3g}"),
+    # a multi-sensor FK: the distance to a reference estimate and the fit of each sensor
+    ("reference_position_median_m", "distance to the reference pose, median [mm]", 1e3, "{:.3g}"),
+    ("reference_position_max_m", "distance to the reference pose, max [mm]", 1e3, "{:.3g}"),
+    (
+        "reference_orientation_median_deg",
+        "angle to the reference pose, median [deg]",
+        1.0,
+        "{:.3g}",
+    ),
+    ("reference_orientation_max_deg", "angle to the reference pose, max [deg]", 1.0, "{:.3g}"),
+    *_SENSOR_ROWS,
+    ("tension_min_n", "smallest tension [N]", 1.0, "{:.3g}"),
     ("converged", "converged waypoints", 1.0, "{:.0f}"),
     ("num_waypoints", "waypoints", 1.0, "{:.0f}"),
     ("out_of_bounds", "ground truth out of tension bounds", 1.0, "{:.0f}"),
@@ -170,6 +206,27 @@ def waypoint_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd
         if key in metrics:
             cols[key] = _np(metrics[key])
     cols["wrench_residual_normalized"] = _np(metrics["wrench_residual"] / robot.weight)
+    readings = getattr(data, "sensors", None)
+    if readings:  # a multi-sensor FK: how well each answer fits each sensor
+        fit = sensor_fit(robot, res.pose, res.tensions, data.lengths, readings, data.wrenches)
+        for name, (residual, chi2) in fit.items():
+            unit, scale = SENSOR_DISPLAY[name]
+            rms = torch.sqrt((residual * residual).mean(-1)) * scale
+            cols[f"rms_{name}_{unit}"] = _np(rms)
+            cols[f"chi2_{name}"] = _np(chi2)
+    reference = getattr(data, "reference_poses", None)
+    if reference is not None:  # another estimate of the pose (not ground truth)
+        ref = robot.as_tensor(reference, "reference_poses")
+        for j, name in enumerate(POSE_COLUMNS):
+            cols[f"{name}_ref"] = _np(ref[:, j])
+        cols["reference_position_m"] = _np(
+            torch.linalg.vector_norm(res.pose[:, :3] - ref[:, :3], dim=-1)
+        )
+        cols["reference_orientation_deg"] = _np(
+            orientation_error(res.pose[:, 3:], ref[:, 3:]) * (180 / math.pi)
+        )
+    if readings or reference is not None:
+        cols["tension_min_n"] = _np(res.tensions.amin(-1))
     if data.poses is not None:  # the per-axis errors of Fig. 11 (cdpr_fk.analysis.hardware)
         errors = hardware_errors(robot, res.pose, res.tensions, data.lengths, data.poses)
         dp, da = _np(errors["position_error_xyz_m"]), _np(errors["orientation_error_xyz_deg"])
@@ -298,6 +355,15 @@ def summary_table(waypoints: pd.DataFrame, cables: pd.DataFrame) -> pd.DataFrame
             "over_tension": _count(w, "over_tension"),
             "unstable": _count(w, "stable", negate=True),
         }
+        for key in w.columns:  # a multi-sensor FK (waypoint_table): medians and maxima
+            for how in ("median", "max"):
+                if key.startswith(("rms_", "chi2_")):
+                    rows[solver][f"{key}_{how}"] = col(key, how)
+                elif key.startswith("reference_"):
+                    stem, unit = key.rsplit("_", 1)
+                    rows[solver][f"{stem}_{how}_{unit}"] = col(key, how)
+        if "tension_min_n" in w:
+            rows[solver]["tension_min_n"] = col("tension_min_n", "min")
         if "position_error_x_m" in w:  # the hardware measures of §7 / Fig. 11
             hw = hardware_summary(_axis_errors(w))
             rows[solver]["position_error_rel_max_pct"] = hw["position_error_rel_max_pct"]

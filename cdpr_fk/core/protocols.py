@@ -4,7 +4,7 @@ A *waypoint solver* (the LM, UFKNN) solves one waypoint of a path at a time; the
 (:class:`cdpr_fk.loops.PathTracker`) drives it: warm start from the last good waypoint, restore
 on failure, callbacks, timing and the :class:`~cdpr_fk.core.results.PathResult`. Per path::
 
-    solver.start_path(lengths, wrenches, init_pose, init_tensions)
+    solver.start_path(lengths, wrenches, init_pose, init_tensions[, sensors=readings])
     for k in range(N):
         result = solver.solve_waypoint(k, on_step)      # unbatched FKResult
         solver.commit() if result converged else solver.rollback()
@@ -40,7 +40,9 @@ class WaypointSolver(Protocol):
     ) -> None:
         """Prepare a path: ``lengths`` ``(N, m)`` [m], ``wrenches`` ``(N, 6)`` [N, N·m] or
         ``None`` (gravity), the first guess ``init_pose`` ``(6,)`` / ``init_tensions`` ``(m,)``
-        or ``None`` (the solver's cold start)."""
+        or ``None`` (the solver's cold start). A solver of a multi-sensor objective also takes
+        ``sensors=``: the other sensors' readings by name, each ``(N, k)`` (it is passed only
+        when there are some)."""
         ...
 
     def solve_waypoint(self, index: int, on_step: StepCallback) -> FKResult:

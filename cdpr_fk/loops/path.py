@@ -136,7 +136,13 @@ class PathTracker:
         return self.solver.name
 
     def track(
-        self, lengths, wrenches=None, init_pose=None, init_tensions=None, callbacks=()
+        self,
+        lengths,
+        wrenches=None,
+        init_pose=None,
+        init_tensions=None,
+        callbacks=(),
+        sensors=None,
     ) -> PathResult:
         """Track a path waypoint by waypoint, each warm-started from the last good one.
 
@@ -148,6 +154,9 @@ class PathTracker:
                 ``None``: the solver's cold start.
             init_tensions: ``(m,)`` [N]; ``None``: the solver's default.
             callbacks: more callbacks for this path.
+            sensors: the other sensors' readings by name, each ``(N, k)`` (``"swivels"``,
+                ``"inclinometer"``, ``"yaw"``, ``"load_cells"``; :mod:`cdpr_fk.model.sensors`):
+                they join the objective of every waypoint; ``None``: the lengths alone.
 
         Returns:
             :class:`~cdpr_fk.PathResult`: ``N`` raw (unflagged) rows, per-waypoint wall times
@@ -162,7 +171,14 @@ class PathTracker:
         n_way = lhat.shape[0]
         cbs = CallbackList([*self.callbacks, *callbacks])
         cbs.on_fit_start(self, name, n_way)
-        solver.start_path(lhat, w_all, pose0, t0)
+        readings = {
+            name: _checked(solver.robot, value, name, (n_way, value.shape[-1]), f"({n_way}, k)")
+            for name, value in (sensors or {}).items()
+        }
+        if readings:
+            solver.start_path(lhat, w_all, pose0, t0, sensors=readings)
+        else:
+            solver.start_path(lhat, w_all, pose0, t0)
         rows, times, histories = [], [], []
         self._retried = []
         show = sys.stderr.isatty() if self.progress is None else bool(self.progress)

@@ -27,7 +27,7 @@ from .rotation import (
     rotation_matrix,
     wrap_angle,
 )
-from .sensors import SENSOR_DEFAULTS, SENSORS, sensor_blocks
+from .sensors import SENSOR_DEFAULTS, SENSORS, sensor_blocks, sensor_fit
 from .statics import (
     cold_start_pose,
     geometrically_unreachable,
@@ -44,6 +44,7 @@ __all__ = [
     "Routing",
     "convert_angles",
     "sensor_blocks",
+    "sensor_fit",
     "CableModel",
     "CableRobot",
     "ElasticCable",

@@ -164,6 +164,15 @@ def pose_geometry(robot, s: torch.Tensor, derivatives: bool = True):
         (with ``turn``) and ``drb`` (..., m, 6, 3) ``d(R b_i)/dq`` (zero position rows), or
         ``None`` without derivatives.
     """
+    memo = robot.evaluation_cache.get("pose_geometry")
+    if memo is not None and memo[0] is s and memo[1] == s._version and memo[2] >= derivatives:
+        return memo[3]  # the same poses again (the sensor blocks of one objective evaluation)
+    out = _pose_geometry(robot, s, derivatives)
+    robot.evaluation_cache["pose_geometry"] = (s, s._version, derivatives, out)
+    return out
+
+
+def _pose_geometry(robot, s: torch.Tensor, derivatives: bool):
     rots = rotation_and_derivatives(s[..., 3:])
     rb_all = robot.anchor_points @ rots.transpose(-1, -2)  # (..., 4, m, 3)
     rb = rb_all[..., 0, :, :]

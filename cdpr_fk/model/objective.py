@@ -23,6 +23,7 @@ import torch
 
 from .evaluation import DEFAULT_MU, evaluate
 from .robot import CableRobot
+from .shapes import broadcast_shapes
 
 __all__ = ["DEFAULT_MU", "FKObjective", "ResidualBlock", "check_mu"]
 
@@ -130,7 +131,7 @@ class FKObjective:
                     f"residual block {block.name!r} needs its measurement {block.name}="
                 )
             r_b, j_b = block.evaluate(self.robot, pose, tensions, meas[block.name], jacobian)
-            batch = torch.broadcast_shapes(rho.shape[:-1], r_b.shape[:-1])
+            batch = broadcast_shapes(rho.shape[:-1], r_b.shape[:-1])
             rhos = [x.expand(batch + x.shape[-1:]) for x in (*rhos, r_b)]
             if jacobian:
                 jacs = [x.expand(batch + x.shape[-2:]) for x in (*jacs, j_b)]

@@ -11,7 +11,7 @@ deviation ``sigma_l`` scaled by ``sigma_l / r``, so every sensor block is
 (``sigma_l = sensors["lengths"]``; with it the equilibrium block of weight ``mu`` acts like a
 force sensor of deviation ``m_E g sigma_l / (r sqrt(mu))``: equilibrium is held far tighter than
 any load cell). With more residuals than unknowns the minimum is not zero; its value per sensor,
-``chi^2 / k``, says which sensor disagrees (:func:`sensor_report`).
+``chi^2 / k``, says which sensor disagrees (:func:`sensor_fit`).
 
 Sensors, their block names, what they read and the model ``h_s``:
 
@@ -42,6 +42,7 @@ import torch
 
 from .evaluation import anchor_derivatives, pose_geometry
 from .rotation import rotation_and_derivatives, wrap_angle
+from .shapes import broadcast_shapes
 
 __all__ = [
     "SENSORS",
@@ -53,6 +54,7 @@ __all__ = [
     "Yaw",
     "check_sensor_std",
     "sensor_blocks",
+    "sensor_fit",
 ]
 
 SENSOR_DEFAULTS = {
@@ -137,7 +139,7 @@ class _Block:
         rho = c * self.difference(value, z)
         if not jacobian:
             return rho, None
-        batch = torch.broadcast_shapes(rho.shape[:-1], grad.shape[:-2])
+        batch = broadcast_shapes(rho.shape[:-1], grad.shape[:-2])
         return rho.expand(batch + rho.shape[-1:]), (c * grad).expand(batch + grad.shape[-2:])
 
     def difference(self, value, z):
@@ -204,6 +206,14 @@ def _tilt(g: torch.Tensor):
     return torch.stack([roll, pitch], -1), torch.stack([d_roll, d_pitch], -2)
 
 
+def _rotations(robot, s):
+    """``[R, dR/dphi, dR/dtheta, dR/dpsi]`` (..., 4, 3, 3), shared with the pulley model's
+    evaluation of the same poses when it has one."""
+    if robot.pulleys is not None:
+        return pose_geometry(robot, s, derivatives=True)[0]
+    return rotation_and_derivatives(s[..., 3:])
+
+
 class Inclinometer(_Block):
     """An inclinometer or IMU on the platform: roll and pitch of ``g = R^T e_z`` [rad]."""
 
@@ -216,7 +226,7 @@ class Inclinometer(_Block):
         return wrap_angle(value - z)
 
     def predict(self, robot, s, t, jacobian):
-        rots = rotation_and_derivatives(s[..., 3:])  # (..., 4, 3, 3)
+        rots = _rotations(robot, s)  # (..., 4, 3, 3)
         g = rots[..., 2, :]  # rows z of R, R' ...: (R^T e_z) and its angle derivatives
         tilt, d_tilt = _tilt(g[..., 0, :])
         if not jacobian:
@@ -238,7 +248,7 @@ class Yaw(_Block):
         return wrap_angle(value - z)
 
     def predict(self, robot, s, t, jacobian):
-        rots = rotation_and_derivatives(s[..., 3:])
+        rots = _rotations(robot, s)
         r00, r10 = rots[..., 0, 0, 0], rots[..., 0, 1, 0]
         yaw = torch.atan2(r10, r00)[..., None]
         if not jacobian:
@@ -254,7 +264,8 @@ _BLOCKS = {cls.name: cls for cls in (SwivelEncoders, Inclinometer, Yaw, LoadCell
 
 
 def sensor_blocks(names: Sequence[str]) -> list:
-    """The residual blocks of sensors ``names`` (any of :data:`SENSORS`), in that order.
+    """The residual blocks of sensors ``names`` (any of :data:`SENSORS`), in the fixed order of
+    :data:`SENSORS` whatever the order of ``names`` (so one set of sensors is one objective).
 
     Raises:
         ValueError: an unknown or repeated sensor name.
@@ -267,3 +278,39 @@ def sensor_blocks(names: Sequence[str]) -> list:
     if twice:
         raise ValueError(f"sensor(s) {twice} named more than once")
     return [_BLOCKS[n]() for n in SENSORS if n in names]
+
+
+def sensor_fit(robot, pose, tensions, lengths, sensors=None, wrench=None, mu: float = 50.0):
+    """How well an answer fits each sensor: residuals in sensor units and ``chi^2 / k``.
+
+    Args:
+        robot: the model; pose ``(..., 6)`` [m, rad]; tensions ``(..., m)`` [N]; lengths the
+            measured unstrained lengths ``(..., m)`` [m].
+        sensors: the other sensors' readings by name (as for the objective), or ``None``.
+        wrench: physical ``(..., 6)`` [N, N·m] or ``None`` (gravity).
+        mu: the equilibrium weight (its effective deviation, module docstring).
+
+    Returns:
+        ``{name: (residual (..., k), chi2 (...))}`` for ``"lengths"`` (``xi(s, t) - l_hat`` [m]),
+        ``"equilibrium"`` (``W t - w_e`` [N], homogenized) and each sensor (model minus reading,
+        [rad] or [N]); ``chi2`` is ``mean_k (residual / sigma)^2`` with the robot's deviations
+        (for the equilibrium ``m_E g sigma_l / (r sqrt(mu))``).
+    """
+    s = robot.check_pose(pose)
+    t = robot.check_per_cable(tensions, "tensions")
+    lhat = robot.check_per_cable(lengths, "lengths")
+    std = robot.sensor_std
+    w = robot.gravity_wrench(s) if wrench is None else robot.check_wrench(wrench)
+    eq = (robot.wrench_matrix(s) @ t[..., None])[..., 0] - robot.homogenize(w)
+    sigma_eq = robot.weight * std["lengths"] / (robot.characteristic_length * math.sqrt(mu))
+    out = {
+        "lengths": (robot.unstrained_lengths(s, t) - lhat, std["lengths"]),
+        "equilibrium": (eq, sigma_eq),
+    }
+    for block in sensor_blocks(tuple(sensors or ())):
+        z = block.measurement(robot, sensors[block.name])
+        out[block.name] = (
+            block.difference(block.predict(robot, s, t, False)[0], z),
+            std[block.name],
+        )
+    return {k: (r, ((r / sigma) ** 2).mean(-1)) for k, (r, sigma) in out.items()}

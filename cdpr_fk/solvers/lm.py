@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import time
 
 import torch
@@ -38,6 +39,7 @@ from ..model import (
     cold_start_pose,
     geometrically_unreachable,
     least_squares_tensions,
+    sensor_blocks,
 )
 from ..model.evaluation import DEFAULT_MU, tables
 from ..model.shapes import broadcast_shapes
@@ -111,6 +113,8 @@ class LevenbergMarquardt:
         self.stopping = stopping
         self.compile = bool(compile)
         self._path = None
+        self._objectives = {(): (self.objective, self.stopping)}
+        self._active = self._objectives[()]
         if self.compile:
             # Build the model's and the stopping rule's constant tables now, eagerly, so that
             # no compiled graph is traced while they are still being filled in.
@@ -143,7 +147,30 @@ class LevenbergMarquardt:
             raise ValueError(f"{name} must be finite, found {x[tuple(bad)].item()} at {bad}")
         return x
 
-    def _prepare(self, lengths, wrench, init_pose, init_tensions):
+    def objective_for(self, sensors=()) -> tuple[FKObjective, StoppingRule]:
+        """The objective with the blocks of ``sensors`` (names of
+        :data:`cdpr_fk.model.SENSORS`) and its stopping rule.
+
+        With sensors there are more residuals than unknowns and the minimum is not zero: a
+        stationary point (step or gradient test) is the answer, converged, whatever its loss —
+        the rule's ``unreachable_loss`` is infinite (no ``LOCAL_MINIMUM`` / ``UNREACHABLE``).
+        """
+        key = tuple(b.name for b in sensor_blocks(sensors))
+        if key not in self._objectives:
+            objective = FKObjective(self.robot, self.mu, sensor_blocks(key))
+            stopping = dataclasses.replace(self.stopping, unreachable_loss=math.inf)
+            self._objectives[key] = (objective, stopping)
+        return self._objectives[key]
+
+    def _sensors(self, sensors, batch, m) -> dict:
+        """Validated sensor readings by name, each ``(..., k)``."""
+        if sensors is None:
+            return {}
+        objective, _ = self.objective_for(tuple(sensors))
+        sizes = {b.name: b.size(self.robot) for b in objective.extra_blocks}
+        return {name: self._tensor(sensors[name], name, sizes[name]) for name in sizes}
+
+    def _prepare(self, lengths, wrench, init_pose, init_tensions, sensors=None):
         """Validate and flatten the inputs to ``(B, .)``; return them and the batch shape."""
         m = self.robot.num_cables
         lhat = self._tensor(lengths, "lengths", m)
@@ -152,10 +179,12 @@ class LevenbergMarquardt:
             raise ValueError(f"lengths must be > 0 [m], found {lhat[tuple(bad)].item()} at {bad}")
         batch = lhat.shape[:-1]
         parts = {"lengths": lhat}
+        readings = self._sensors(sensors, batch, m)
         for name, value, last in (
             ("wrench", wrench, 6),
             ("init_pose", init_pose, 6),
             ("init_tensions", init_tensions, m),
+            *((f"sensor:{k}", v, v.shape[-1]) for k, v in readings.items()),
         ):
             if value is None:
                 parts[name] = None
@@ -187,7 +216,9 @@ class LevenbergMarquardt:
         return torch.cat([pose, tensions], -1)
 
     # ------------------------------------------------------------------ public API
-    def solve(self, lengths, wrench=None, init_pose=None, init_tensions=None) -> FKResult:
+    def solve(
+        self, lengths, wrench=None, init_pose=None, init_tensions=None, sensors=None
+    ) -> FKResult:
         """Forward kinematics of ``B`` independent problems (or one).
 
         Args:
@@ -198,6 +229,10 @@ class LevenbergMarquardt:
                 (and the cold ``lambda_0`` of the damping strategy).
             init_tensions: ``(..., m)`` [N]; ``None`` → least-squares tensions of
                 ``W(s0) t = w_e`` at the initial pose.
+            sensors: optional readings of more sensors, by name (``"swivels"`` ``(..., P)``
+                [rad], ``"inclinometer"`` ``(..., 2)`` [rad], ``"yaw"`` ``(..., 1)`` [rad],
+                ``"load_cells"`` ``(..., m)`` [N]; :mod:`cdpr_fk.model.sensors`): a multi-sensor
+                FK, each weighted by the robot's ``sensors:`` deviations (:meth:`objective_for`).
 
         Returns:
             :class:`~cdpr_fk.FKResult` with the batch shape of the inputs (unbatched inputs
@@ -212,11 +247,12 @@ class LevenbergMarquardt:
         for large ones; :func:`cdpr_fk.solvers.set_thread_policy`); the caller's
         ``torch.get_num_threads()`` is restored afterwards.
         """
-        flat, batch = self._prepare(lengths, wrench, init_pose, init_tensions)
+        flat, batch = self._prepare(lengths, wrench, init_pose, init_tensions, sensors)
         lhat = flat["lengths"]
+        meas = {k[7:]: v for k, v in flat.items() if k.startswith("sensor:")}
         with solver_threads(lhat.shape[0], lhat.device):
             y0 = self._start(lhat, flat["wrench"], flat["init_pose"], flat["init_tensions"])
-            res = self._solve_flat(lhat, flat["wrench"], y0, warm=init_pose is not None)
+            res = self._solve_flat(lhat, flat["wrench"], y0, warm=init_pose is not None, meas=meas)
         if batch != (res.pose.shape[0],):
             res = FKResult(
                 **{
@@ -227,10 +263,12 @@ class LevenbergMarquardt:
         return res
 
     # ------------------------------------------------------------------ waypoint solver
-    def start_path(self, lengths, wrenches, init_pose, init_tensions) -> None:
+    def start_path(self, lengths, wrenches, init_pose, init_tensions, sensors=None) -> None:
         """Start a path (see :class:`cdpr_fk.core.WaypointSolver`): ``lengths`` ``(N, m)``,
-        ``wrenches`` ``(N, 6)`` or ``None``, first guess ``(6,)`` / ``(m,)`` or ``None``."""
-        self._path = (lengths, wrenches, init_pose, init_tensions)
+        ``wrenches`` ``(N, 6)`` or ``None``, first guess ``(6,)`` / ``(m,)`` or ``None``,
+        ``sensors`` the other sensors' readings by name, each ``(N, k)``, or ``None``."""
+        readings = self._sensors(sensors, lengths.shape[:-1], self.robot.num_cables)
+        self._path = (lengths, wrenches, init_pose, init_tensions, readings)
         self._good = self._last = None
 
     def solve_waypoint(self, index: int, on_step) -> FKResult:
@@ -238,9 +276,10 @@ class LevenbergMarquardt:
         before any answer was committed: from the first guess, or the cold start)."""
         if self._path is None:
             raise RuntimeError("solve_waypoint() needs start_path() first")
-        lengths, wrenches, pose0, t0 = self._path
+        lengths, wrenches, pose0, t0, readings = self._path
         lk = lengths[index : index + 1]
         wk = None if wrenches is None else wrenches[index : index + 1]
+        meas = {k: v[index : index + 1] for k, v in readings.items()}
         if self._good is None:
             y0 = self._start(
                 lk, wk, None if pose0 is None else pose0[None], None if t0 is None else t0[None]
@@ -248,18 +287,19 @@ class LevenbergMarquardt:
             warm = pose0 is not None
         else:
             y0, warm = self._good, True
-        res = self._solve_flat(lk, wk, y0, warm=warm, on_iteration=on_step)
+        res = self._solve_flat(lk, wk, y0, warm=warm, on_iteration=on_step, meas=meas)
         self._last = torch.cat([res.pose, res.tensions], -1)
         return res[0]
 
     def retry_waypoint(self, index: int, on_step) -> FKResult:
         """Solve waypoint ``index`` again from the documented cold start (:func:`cold_start_pose`,
         least-squares tensions, the cold damping), when the warm-started answer failed."""
-        lengths, wrenches, _, _ = self._path
+        lengths, wrenches, _, _, readings = self._path
         lk = lengths[index : index + 1]
         wk = None if wrenches is None else wrenches[index : index + 1]
+        meas = {k: v[index : index + 1] for k, v in readings.items()}
         res = self._solve_flat(
-            lk, wk, self._start(lk, wk, None, None), warm=False, on_iteration=on_step
+            lk, wk, self._start(lk, wk, None, None), False, on_iteration=on_step, meas=meas
         )
         self._last = torch.cat([res.pose, res.tensions], -1)
         return res[0]
@@ -272,24 +312,25 @@ class LevenbergMarquardt:
         """The next waypoint starts from the last committed answer (or the first guess)."""
 
     # ------------------------------------------------------------------ internals
-    def _evaluate(self, y, lhat, wrench):
-        return self.objective.residuals_and_jacobian(y[:, :6], y[:, 6:], lhat, wrench)
+    def _evaluate(self, y, lhat, wrench, meas):
+        objective = self._active[0]
+        return objective.residuals_and_jacobian(y[:, :6], y[:, 6:], lhat, wrench, **meas)
 
     @staticmethod
     def _summary(status, loss):
         """``(rows done, loss of row 0)``: what the loop reads back from the device."""
         return torch.stack([(status != 0).sum().to(loss.dtype), loss[:1].sum()])
 
-    def _begin(self, y, lhat, wrench):
+    def _begin(self, y, lhat, wrench, meas):
         """Normal matrix, gradient, loss, status and summary at the starting point."""
-        rho, jac = self._evaluate(y, lhat, wrench)
+        rho, jac = self._evaluate(y, lhat, wrench, meas)
         jt = jac.transpose(-1, -2)
         jtj, grad, loss = jt @ jac, (jt @ rho[..., None])[..., 0], (rho * rho).sum(-1)
         finite = torch.isfinite(loss) & torch.isfinite(jtj).flatten(1).all(-1)
-        status = self.stopping.initial(loss, grad.abs().amax(-1), finite)
+        status = self._active[1].initial(loss, grad.abs().amax(-1), finite)
         return jtj, grad, loss, status, self._summary(status, loss)
 
-    def _iterate(self, y, lhat, wrench, jtj, grad, loss, lam, nu):
+    def _iterate(self, y, lhat, wrench, meas, jtj, grad, loss, lam, nu):
         """One LM trial step for every working row (MNT 2004, Algorithm 3.16).
 
         Returns the new ``(y, jtj, grad, loss, lam, nu)``, the status codes and the summary.
@@ -301,7 +342,8 @@ class LevenbergMarquardt:
         chol, info = torch.linalg.cholesky_ex(jtj + torch.diag_embed(lam_d))
         step = torch.cholesky_solve(grad[..., None], chol)[..., 0]  # the step is h = -step
         y_new = y - step
-        rho_new, jac_new = self._evaluate(y_new, lhat, wrench)
+        rho_new, jac_new = self._evaluate(y_new, lhat, wrench, meas)
+        stopping = self._active[1]
         loss_new = (rho_new * rho_new).sum(-1)
         decrease = loss - loss_new
         # Gain ratio (MNT 2004 eq. 2.18) for L_hat = |rho|^2: the predicted decrease is
@@ -310,7 +352,7 @@ class LevenbergMarquardt:
         gain = decrease / predicted
         accepted = (info == 0) & (predicted > 0) & (gain > 0)
         lam, nu = self.damping.update(lam, nu, accepted, gain)
-        plateau = accepted & (decrease <= self.stopping.loss_rtol * loss)
+        plateau = accepted & (decrease <= stopping.loss_rtol * loss)
         jt_new = jac_new.transpose(-1, -2)
         acc = accepted[:, None]
         y = torch.where(acc, y_new, y)
@@ -318,27 +360,30 @@ class LevenbergMarquardt:
         jtj = torch.where(acc[..., None], jt_new @ jac_new, jtj)
         grad = torch.where(acc, (jt_new @ rho_new[..., None])[..., 0], grad)
         # Step test on accepted steps only: |h| <= tol (|y| + tol) (MNT 2004 eq. 3.2b).
-        tol = self.stopping.step_tol
+        tol = stopping.step_tol
         small = torch.linalg.vector_norm(step, dim=-1) <= tol * (
             torch.linalg.vector_norm(y, dim=-1) + tol
         )
-        status = self.stopping.check(
+        status = stopping.check(
             loss, grad.abs().amax(-1), accepted & small, plateau, lam >= LAMBDA_MAX
         )
         return y, jtj, grad, loss, lam, nu, status, self._summary(status, loss)
 
-    def _solve_flat(self, lhat, wrench, y, warm: bool, on_iteration=None) -> FKResult:
-        """LM on flattened inputs ``lhat`` (B, m), ``wrench`` (B, 6) or None, ``y`` (B, n), with
-        the intra-op threads of :func:`~cdpr_fk.solvers.threads.solver_threads` for ``B`` rows."""
+    def _solve_flat(self, lhat, wrench, y, warm: bool, on_iteration=None, meas=None) -> FKResult:
+        """LM on flattened inputs ``lhat`` (B, m), ``wrench`` (B, 6) or None, ``y`` (B, n),
+        sensor readings ``meas`` by name (B, k), with the intra-op threads of
+        :func:`~cdpr_fk.solvers.threads.solver_threads` for ``B`` rows."""
+        meas = meas or {}
+        self._active = self.objective_for(tuple(meas))
         with solver_threads(y.shape[0], y.device):
-            return self._solve_rows(lhat, wrench, y, warm, on_iteration)
+            return self._solve_rows(lhat, wrench, y, warm, on_iteration, meas)
 
-    def _solve_rows(self, lhat, wrench, y, warm: bool, on_iteration=None) -> FKResult:
+    def _solve_rows(self, lhat, wrench, y, warm: bool, on_iteration, meas) -> FKResult:
         """The LM loop of :meth:`_solve_flat`."""
         batch = y.shape[0]
         device = y.device
-        jtj, grad, loss, status, summary = self._begin(y, lhat, wrench)
-        if self._rigid:  # lengths no pose can reach: decided up front, no iteration
+        jtj, grad, loss, status, summary = self._begin(y, lhat, wrench, meas)
+        if self._rigid and not meas:  # lengths no pose can reach: decided up front
             far = geometrically_unreachable(self.robot, lhat) & (status == 0)
             status = torch.where(far, int(Status.UNREACHABLE), status)
             summary = self._summary(status, loss)
@@ -372,9 +417,10 @@ class LevenbergMarquardt:
                 )
                 if wrench is not None:
                     wrench = wrench[keep]
+                meas = {k: v[keep] for k, v in meas.items()}
             iteration += 1
             y, jtj, grad, loss, lam, nu, status, summary = self._iterate(
-                y, lhat, wrench, jtj, grad, loss, lam, nu
+                y, lhat, wrench, meas, jtj, grad, loss, lam, nu
             )
             if iteration >= self.stopping.max_iters:
                 status = self.stopping.cap(status, iteration)

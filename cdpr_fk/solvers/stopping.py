@@ -54,7 +54,9 @@ class StoppingRule:
             declared ``UNREACHABLE``.
         unreachable_loss: ``L_hat`` above which a stationary point is a ``LOCAL_MINIMUM`` and a
             plateau ``UNREACHABLE``
-            (1e-8 ↔ length residuals of ~1e-4 r).
+            (1e-8 ↔ length residuals of ~1e-4 r); ``inf`` for an over-determined objective
+            (more sensors than unknowns: the minimum is not zero, every stationary point is
+            an answer).
     """
 
     step_tol: float = 1e-10
@@ -68,7 +70,8 @@ class StoppingRule:
     def __post_init__(self) -> None:
         for name in ("step_tol", "residual_tol", "gradient_tol", "unreachable_loss", "loss_rtol"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            inf_ok = name == "unreachable_loss" and v == math.inf
+            if not isinstance(v, (int, float)) or not (math.isfinite(v) or inf_ok) or v < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
         t = self.time_limit_s
         if t is not None and (

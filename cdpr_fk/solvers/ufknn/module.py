@@ -9,7 +9,7 @@ hooks, in the spirit of Lightning's "build your own trainer": :meth:`UFKNNModule
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import nn
@@ -30,11 +30,14 @@ class Batch:
         x: network input ``(m+6,)`` ``(l_hat_a [m], w_e [N])``.
         lengths: ``(m,)`` unstrained lengths [m] (the loss's ``l_hat_a``).
         wrench: ``(6,)`` physical wrench [N, N·m], or ``None`` (gravity from the pose).
+        sensors: the other sensors' readings by block name (``(k,)`` each), for a multi-sensor
+            objective (:mod:`cdpr_fk.model.sensors`); empty for lengths alone.
     """
 
     x: torch.Tensor
     lengths: torch.Tensor
     wrench: torch.Tensor | None
+    sensors: dict = field(default_factory=dict)
 
 
 def _default_optimizer(params):
@@ -90,9 +93,9 @@ class UFKNNModule(nn.Module):
         self._closure_based = isinstance(opt, torch.optim.LBFGS)
         return opt
 
-    def make_batch(self, x: torch.Tensor, lengths: torch.Tensor, wrench) -> Batch:
+    def make_batch(self, x: torch.Tensor, lengths: torch.Tensor, wrench, sensors=None) -> Batch:
         """Wrap one waypoint's tensors (see :class:`Batch`)."""
-        return Batch(x, lengths, wrench)
+        return Batch(x, lengths, wrench, dict(sensors or {}))
 
     def training_step(self, batch: Batch) -> torch.Tensor:
         """``L_hat(NN(x))`` (eq. 10) as a detached 0-dim tensor, ready for :meth:`backward`.
@@ -107,7 +110,9 @@ class UFKNNModule(nn.Module):
         if self._second_order:
             with torch.no_grad():
                 y = self.net(batch.x)
-                rho = self.objective.residuals(y[:6], y[6:], batch.lengths, batch.wrench)
+                rho = self.objective.residuals(
+                    y[:6], y[6:], batch.lengths, batch.wrench, **batch.sensors
+                )
             self._y = self._grad_y = None
         else:
             with torch.enable_grad():
@@ -115,7 +120,7 @@ class UFKNNModule(nn.Module):
             yd = y.detach()
             with torch.no_grad():
                 rho, jac = self.objective.residuals_and_jacobian(
-                    yd[:6], yd[6:], batch.lengths, batch.wrench
+                    yd[:6], yd[6:], batch.lengths, batch.wrench, **batch.sensors
                 )
             self._y, self._grad_y = y, 2.0 * (rho @ jac)
         self.last_output = y.detach()
@@ -187,7 +192,7 @@ class UFKNNModule(nn.Module):
     def residuals(self, batch: Batch) -> torch.Tensor:
         """Residual vector ``rho`` (m+6,) of eq. 10 at ``NN(x)`` (``|rho|^2 = L_hat``)."""
         y = self.net(batch.x)
-        return self.objective.residuals(y[:6], y[6:], batch.lengths, batch.wrench)
+        return self.objective.residuals(y[:6], y[6:], batch.lengths, batch.wrench, **batch.sensors)
 
     @torch.no_grad()
     def linearize(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -197,5 +202,7 @@ class UFKNNModule(nn.Module):
         net = self.net
         h = net.hidden_features(batch.x)
         y = net.out_offset + net.out_scale * (net.V @ h)
-        rho, jac = self.objective.residuals_and_jacobian(y[:6], y[6:], batch.lengths, batch.wrench)
+        rho, jac = self.objective.residuals_and_jacobian(
+            y[:6], y[6:], batch.lengths, batch.wrench, **batch.sensors
+        )
         return rho, jac * net.out_scale, h

@@ -25,7 +25,13 @@ import math
 import torch
 
 from ...core.results import FKResult, Status
-from ...model import CableRobot, FKObjective, cold_start_pose, least_squares_tensions
+from ...model import (
+    CableRobot,
+    FKObjective,
+    cold_start_pose,
+    least_squares_tensions,
+    sensor_blocks,
+)
 from ...model.evaluation import DEFAULT_MU
 from ..threads import solver_threads
 from .module import OptimizerFactory, UFKNNModule
@@ -110,12 +116,15 @@ class UFKNNSolver:
         )
 
     # ------------------------------------------------------------------ waypoint solver
-    def start_path(self, lengths, wrenches, init_pose, init_tensions) -> None:
+    def start_path(self, lengths, wrenches, init_pose, init_tensions, sensors=None) -> None:
         """A fresh network for a path (see :class:`cdpr_fk.core.WaypointSolver`).
 
         ``init_pose`` ``None`` takes the LM's cold start (:func:`cdpr_fk.model.cold_start_pose`);
         ``init_tensions`` ``None`` the least-squares tensions at the first pose. Without
-        ``wrenches`` the network input holds gravity at the first pose.
+        ``wrenches`` the network input holds gravity at the first pose. ``sensors``: the other
+        sensors' readings by name, each ``(N, k)``: their blocks join the objective (the
+        network's input stays the lengths and the wrench; with more residuals than unknowns the
+        threshold bounds the whole misfit, sensors included).
         """
         robot = self.robot
         w0 = None if wrenches is None else wrenches[0]
@@ -125,9 +134,20 @@ class UFKNNSolver:
         net.set_reference(pose0, t0)
         n_way = lengths.shape[0]
         w_in = robot.gravity_wrench(pose0).expand(n_way, 6) if wrenches is None else wrenches
-        self.module = UFKNNModule(self.objective, net, self.optimizer)
+        readings = dict(sensors or {})
+        objective = self.objective
+        if readings:
+            objective = FKObjective(robot, self.mu, sensor_blocks(tuple(readings)))
+            sizes = {b.name: b.size(robot) for b in objective.extra_blocks}
+            for name, value in readings.items():
+                if tuple(value.shape) != (lengths.shape[0], sizes[name]):
+                    raise ValueError(
+                        f"{name} readings must have shape ({lengths.shape[0]}, {sizes[name]}),"
+                        f" got {tuple(value.shape)}"
+                    )
+        self.module = UFKNNModule(objective, net, self.optimizer)
         self._optimizer = self.module.configure_optimizers()
-        self._path = (net.inputs(lengths, w_in), lengths, wrenches, pose0, t0)
+        self._path = (net.inputs(lengths, w_in), lengths, wrenches, pose0, t0, readings)
         self._params = list(net.parameters())
         self._good: list[torch.Tensor] | None = None
 
@@ -138,10 +158,13 @@ class UFKNNSolver:
         if self.module is None:
             raise RuntimeError("solve_waypoint() needs start_path() first")
         with solver_threads(1, self.robot.device):
-            inputs, lengths, wrenches, pose0, t0 = self._path
+            inputs, lengths, wrenches, pose0, t0, readings = self._path
             module = self.module
             batch = module.make_batch(
-                inputs[index], lengths[index], None if wrenches is None else wrenches[index]
+                inputs[index],
+                lengths[index],
+                None if wrenches is None else wrenches[index],
+                {k: v[index] for k, v in readings.items()},
             )
             if index == 0:
                 if self.warmup == "closed_form":
