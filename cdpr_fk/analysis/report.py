@@ -143,6 +143,36 @@ def _np(x: torch.Tensor):
     return x.detach().cpu().numpy()
 
 
+def _multisensor_columns(robot: CableRobot, data, res) -> dict:
+    """A multi-sensor FK's columns: ``rms_<sensor>_<unit>`` and ``chi2_<sensor>`` per sensor
+    (:func:`cdpr_fk.model.sensors.sensor_fit`), the reference pose ``<coordinate>_ref`` and the
+    distance to it ``reference_position_m`` / ``reference_orientation_deg``, and the smallest
+    tension ``tension_min_n``; none without sensor readings or a reference pose."""
+    cols: dict[str, object] = {}
+    readings = getattr(data, "sensors", None)
+    if readings:  # a multi-sensor FK: how well each answer fits each sensor
+        fit = sensor_fit(robot, res.pose, res.tensions, data.lengths, readings, data.wrenches)
+        for name, (residual, chi2) in fit.items():
+            unit, scale = SENSOR_DISPLAY[name]
+            rms = torch.sqrt((residual * residual).mean(-1)) * scale
+            cols[f"rms_{name}_{unit}"] = _np(rms)
+            cols[f"chi2_{name}"] = _np(chi2)
+    reference = getattr(data, "reference_poses", None)
+    if reference is not None:  # another estimate of the pose (not ground truth)
+        ref = robot.as_tensor(reference, "reference_poses")
+        for j, name in enumerate(POSE_COLUMNS):
+            cols[f"{name}_ref"] = _np(ref[:, j])
+        cols["reference_position_m"] = _np(
+            torch.linalg.vector_norm(res.pose[:, :3] - ref[:, :3], dim=-1)
+        )
+        cols["reference_orientation_deg"] = _np(
+            orientation_error(res.pose[:, 3:], ref[:, 3:]) * (180 / math.pi)
+        )
+    if readings or reference is not None:
+        cols["tension_min_n"] = _np(res.tensions.amin(-1))
+    return cols
+
+
 def waypoint_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd.DataFrame:
     """One row per waypoint of one solver's path (the ``waypoints.csv`` rows).
 
@@ -206,27 +236,7 @@ def waypoint_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd
         if key in metrics:
             cols[key] = _np(metrics[key])
     cols["wrench_residual_normalized"] = _np(metrics["wrench_residual"] / robot.weight)
-    readings = getattr(data, "sensors", None)
-    if readings:  # a multi-sensor FK: how well each answer fits each sensor
-        fit = sensor_fit(robot, res.pose, res.tensions, data.lengths, readings, data.wrenches)
-        for name, (residual, chi2) in fit.items():
-            unit, scale = SENSOR_DISPLAY[name]
-            rms = torch.sqrt((residual * residual).mean(-1)) * scale
-            cols[f"rms_{name}_{unit}"] = _np(rms)
-            cols[f"chi2_{name}"] = _np(chi2)
-    reference = getattr(data, "reference_poses", None)
-    if reference is not None:  # another estimate of the pose (not ground truth)
-        ref = robot.as_tensor(reference, "reference_poses")
-        for j, name in enumerate(POSE_COLUMNS):
-            cols[f"{name}_ref"] = _np(ref[:, j])
-        cols["reference_position_m"] = _np(
-            torch.linalg.vector_norm(res.pose[:, :3] - ref[:, :3], dim=-1)
-        )
-        cols["reference_orientation_deg"] = _np(
-            orientation_error(res.pose[:, 3:], ref[:, 3:]) * (180 / math.pi)
-        )
-    if readings or reference is not None:
-        cols["tension_min_n"] = _np(res.tensions.amin(-1))
+    cols.update(_multisensor_columns(robot, data, res))
     if data.poses is not None:  # the per-axis errors of Fig. 11 (cdpr_fk.analysis.hardware)
         errors = hardware_errors(robot, res.pose, res.tensions, data.lengths, data.poses)
         dp, da = _np(errors["position_error_xyz_m"]), _np(errors["orientation_error_xyz_deg"])
