@@ -42,4 +42,4 @@ def test_notebook_runs_on_a_tiny_run(tmp_path, monkeypatch):
     text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
     assert "lsqnonlin" in text and "position error, mean [mm]" in text
     images = [o for o in outputs if "image/png" in o.get("data", {})]
-    assert len(images) == 6  # the six saved figures of the run
+    assert len(images) == 7  # the seven saved figures of the run

@@ -270,6 +270,7 @@ def test_tiny_run_writes_every_file_and_column(tiny_run):
         "length_errors",
         "path_3d",
         "pose_errors",
+        "pose_track",
         "tension_errors",
         "time_objective",
     ]
@@ -400,7 +401,7 @@ def test_a_recording_without_ground_truth_is_tracked(tmp_path, craft4):
     assert run.metric("position_error_mean_m") is None
     assert run.metric("length_error_max_m") < 1e-9
     figures = sorted(p.stem for p in (tmp_path / "figures").glob("*.png"))
-    assert figures == ["length_errors", "path_3d", "time_objective"]
+    assert figures == ["length_errors", "path_3d", "pose_track", "time_objective"]
 
 
 def test_paper_is_the_default_experiment_and_yields_to_the_command_line():
