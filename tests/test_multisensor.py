@@ -15,7 +15,7 @@ import pytest
 import torch
 from conftest import close, load_robot
 
-from cdpr_fk import LevenbergMarquardt, flag_result
+from cdpr_fk import LevenbergMarquardt, enumerate_equilibria, flag_result
 from cdpr_fk.core.results import Status
 from cdpr_fk.data import load_recording, simulate_recording
 from cdpr_fk.loops import PathTracker
@@ -227,3 +227,14 @@ def test_sensor_fit_units(irma4u, exact):
     expected = (3.0 / irma4u.sensor_std["load_cells"]) ** 2
     torch.testing.assert_close(chi2, torch.full_like(chi2, expected), **close(D))
     assert Status.STEP_TOLERANCE.converged
+
+
+@needs_irma4u_data
+def test_equilibria_of_a_pulley_robot_find_the_target(irma4u):
+    targets = pd.read_csv(IRMA4U_DATA / "targets_8.csv")
+    pose = torch.tensor(targets[["x", "y", "z", "phi", "theta", "psi"]].to_numpy()[0])
+    lengths = torch.tensor(targets[["l_1", "l_2", "l_3", "l_4"]].to_numpy()[0])
+    found = enumerate_equilibria(irma4u, lengths)
+    valid = found.result.pose[found.valid]
+    assert valid.shape[0] == 1  # one physical equilibrium: the target
+    torch.testing.assert_close(valid[0], pose, atol=1e-8, rtol=0)
