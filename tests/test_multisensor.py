@@ -20,6 +20,7 @@ from cdpr_fk.core.results import Status
 from cdpr_fk.data import load_recording, simulate_recording
 from cdpr_fk.loops import PathTracker
 from cdpr_fk.model import FKObjective, orientation_error, sensor_blocks, sensor_fit
+from cdpr_fk.model.evaluation import evaluate
 from cdpr_fk.solvers import UFKNNSolver
 
 D = torch.float64
@@ -238,3 +239,29 @@ def test_equilibria_of_a_pulley_robot_find_the_target(irma4u):
     valid = found.result.pose[found.valid]
     assert valid.shape[0] == 1  # one physical equilibrium: the target
     torch.testing.assert_close(valid[0], pose, atol=1e-8, rtol=0)
+
+
+def test_shared_geometry_never_returns_a_stale_graph(irma4u):
+    """The pose geometry is shared only inside one objective evaluation: a pose evaluated
+    without gradients and then with them gets its graph, and inference mode works."""
+
+    pose = torch.tensor([0.1, 0.1, 0.9, 0.05, 0.05, 0.01], dtype=D)
+    tensions = torch.full((4,), 90.0, dtype=D)
+    lengths = irma4u.cable_lengths(pose)
+    evaluate(irma4u, pose, tensions, lengths)
+    pose.requires_grad_(True)
+    rho, _ = evaluate(irma4u, pose, tensions, lengths)
+    assert rho.requires_grad
+    objective = FKObjective(irma4u, extra_blocks=sensor_blocks(["swivels", "inclinometer"]))
+    meas = {"swivels": torch.zeros(4, dtype=D), "inclinometer": torch.zeros(2, dtype=D)}
+    with torch.no_grad():
+        objective.residuals(pose, tensions, lengths, **meas)
+    loss = objective.loss(pose, tensions, lengths, **meas)
+    (grad,) = torch.autograd.grad(loss, pose)
+    _, jac = objective.residuals_and_jacobian(pose.detach(), tensions, lengths, **meas)
+    rho = objective.residuals(pose.detach(), tensions, lengths, **meas)
+    torch.testing.assert_close(grad, 2 * (rho @ jac)[:6], atol=1e-9, rtol=1e-9)
+    with torch.inference_mode():
+        frozen = torch.tensor([0.1, 0.1, 0.9, 0.05, 0.05, 0.01], dtype=D)
+        assert objective.residuals(frozen, tensions, lengths, **meas).shape == (16,)
+    assert "pose_geometry" not in irma4u.evaluation_cache

@@ -13,6 +13,7 @@ methods and the solvers): :func:`evaluate`, :func:`tables`, :data:`DEFAULT_MU`.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import torch
@@ -164,12 +165,33 @@ def pose_geometry(robot, s: torch.Tensor, derivatives: bool = True):
         (with ``turn``) and ``drb`` (..., m, 6, 3) ``d(R b_i)/dq`` (zero position rows), or
         ``None`` without derivatives.
     """
-    memo = robot.evaluation_cache.get("pose_geometry")
-    if memo is not None and memo[0] is s and memo[1] == s._version and memo[2] >= derivatives:
-        return memo[3]  # the same poses again (the sensor blocks of one objective evaluation)
+    scope = robot.evaluation_cache.get("pose_geometry")
+    if scope is None or s.is_inference():
+        return _pose_geometry(robot, s, derivatives)
+    # inside shared_pose_geometry(): the same pose tensor again (the sensor blocks of one
+    # objective evaluation) reuses the geometry
+    key = (id(s), s._version, derivatives, torch.is_grad_enabled())
+    for k in scope:
+        if k[0] == key[0] and k[1] == key[1] and k[2] >= derivatives and k[3] == key[3]:
+            return scope[k][1]
     out = _pose_geometry(robot, s, derivatives)
-    robot.evaluation_cache["pose_geometry"] = (s, s._version, derivatives, out)
+    scope[key] = (s, out)  # s kept alive for the scope, so its id is not reused
     return out
+
+
+@contextlib.contextmanager
+def shared_pose_geometry(robot):
+    """Within this block, :func:`pose_geometry` computes the geometry of one pose tensor once
+    (one objective evaluation: the core blocks and the sensor blocks); nothing is kept after."""
+    cache = robot.evaluation_cache
+    if "pose_geometry" in cache:  # nested: the outer scope holds it
+        yield
+        return
+    cache["pose_geometry"] = {}
+    try:
+        yield
+    finally:
+        del cache["pose_geometry"]
 
 
 def _pose_geometry(robot, s: torch.Tensor, derivatives: bool):

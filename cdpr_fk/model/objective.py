@@ -21,7 +21,7 @@ from typing import Protocol
 
 import torch
 
-from .evaluation import DEFAULT_MU, evaluate
+from .evaluation import DEFAULT_MU, evaluate, shared_pose_geometry
 from .robot import CableRobot
 from .shapes import broadcast_shapes
 
@@ -121,9 +121,13 @@ class FKObjective:
         Returns:
             ``(rho, J)``; ``|rho|^2 = L_hat``.
         """
-        rho, jac = evaluate(self.robot, pose, tensions, lengths, wrench, self.mu, jacobian)
         if not self.extra_blocks:
-            return rho, jac
+            return evaluate(self.robot, pose, tensions, lengths, wrench, self.mu, jacobian)
+        with shared_pose_geometry(self.robot):
+            return self._with_blocks(pose, tensions, lengths, wrench, jacobian, meas)
+
+    def _with_blocks(self, pose, tensions, lengths, wrench, jacobian, meas):
+        rho, jac = evaluate(self.robot, pose, tensions, lengths, wrench, self.mu, jacobian)
         rhos, jacs = [rho], [jac]
         for block in self.extra_blocks:
             if block.name not in meas:

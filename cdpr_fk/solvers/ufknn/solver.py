@@ -134,7 +134,7 @@ class UFKNNSolver:
         net.set_reference(pose0, t0)
         n_way = lengths.shape[0]
         w_in = robot.gravity_wrench(pose0).expand(n_way, 6) if wrenches is None else wrenches
-        readings = dict(sensors or {})
+        readings = {k: robot.as_tensor(v, k) for k, v in (sensors or {}).items()}
         objective = self.objective
         if readings:
             objective = FKObjective(robot, self.mu, sensor_blocks(tuple(readings)))
