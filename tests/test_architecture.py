@@ -14,7 +14,7 @@ import pytest
 from conftest import ROOT
 
 PACKAGE = ROOT / "cdpr_fk"
-LAYERS = ("model", "core", "solvers", "loops", "analysis", "data", "experiment")
+LAYERS = ("model", "core", "solvers", "loops", "analysis", "data", "calibration", "experiment")
 MAX_FUNCTION_LINES = 80
 MAX_SCRIPT_LINES = {"track.py": 60}
 

@@ -45,6 +45,7 @@ import pandas as pd
 import torch
 
 from ..model import POSE_CONVENTIONS, SENSORS, CableRobot, convert_angles, euler_from_rotation
+from ..model.sensors import corrected_readings
 from .dataset import PathData
 
 __all__ = [
@@ -492,6 +493,18 @@ def _check_arguments(robot: CableRobot, init_pose, pose_convention) -> torch.Ten
     return guess
 
 
+def _calibrated(p: Path, robot: CableRobot, lengths, lay, tensor, tensions):
+    """Lengths, sensor readings and tensions corrected by the robot's ``sensor_offsets``."""
+    readings = {s: tensor(cols) for s, cols in lay.sensors.items()} or None
+    raw = lengths
+    lengths, readings = corrected_readings(robot, lengths, readings)
+    if lengths is not raw:
+        log.info("%s: the readings are corrected by the robot's sensor_offsets", p)
+        if tensions is not None:
+            tensions = tensions * (1.0 + robot.as_tensor(robot.sensor_offsets["load_cell_gains"]))
+    return lengths, readings, tensions
+
+
 def load_recording(
     path, robot: CableRobot, init_pose=None, sensors=None, pose_convention=None
 ) -> PathData:
@@ -555,6 +568,7 @@ def load_recording(
     tensions = tensor([f"t_{i}" for i in range(1, m + 1)]) if lay.tension_idx else None
     if guess is None and poses is not None:
         guess = poses[0]
+    lengths, readings, tensions = _calibrated(p, robot, lengths, lay, tensor, tensions)
     return PathData(
         source=f"hardware:{p.name}",
         lengths=lengths,
@@ -567,7 +581,7 @@ def load_recording(
         path=str(p),
         init_pose=guess,
         init_tensions=None if tensions is None else tensions[0],
-        sensors={s: tensor(cols) for s, cols in lay.sensors.items()} or None,
+        sensors=readings,
         reference_poses=_pose_tensor(tensor, lay.reference),
         samples=_samples(p, num["sample"]) if "sample" in num else None,
     )

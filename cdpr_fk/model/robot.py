@@ -23,7 +23,7 @@ from .evaluation import DEFAULT_MU, evaluate
 from .geometry import gravity_torque, lever_arms, wrench_rows
 from .pulleys import Routing, check_pulleys, route_cables
 from .rotation import rotation_matrix
-from .sensors import check_sensor_std
+from .sensors import check_sensor_offsets, check_sensor_std
 
 __all__ = ["CableRobot"]
 
@@ -78,6 +78,15 @@ def _as_matrix(name: str, value, dtype: torch.dtype, device: torch.device) -> to
         row = int((~torch.isfinite(t)).any(-1).nonzero()[0])
         raise ValueError(f"{name} must be finite, row {row} is {t[row].tolist()}")
     return t
+
+
+def _com(com, dtype, device) -> torch.Tensor:
+    if com is None:
+        return torch.zeros(3, dtype=dtype, device=device)
+    c = torch.as_tensor(com, dtype=dtype, device=device)
+    if c.shape != (3,) or not torch.isfinite(c).all():
+        raise ValueError(f"com must be 3 finite numbers [m], got {c.tolist()}")
+    return c
 
 
 def _markers(markers, dtype, device) -> torch.Tensor:
@@ -156,6 +165,11 @@ class CableRobot:
             FK (:mod:`cdpr_fk.model.sensors`; keys ``lengths`` [m], ``swivels`` [rad],
             ``inclinometer`` [rad], ``yaw`` [rad], ``load_cells`` [N]); missing keys take the
             documented defaults.
+        sensor_offsets: the robot's sensor calibration, ``model value = raw reading + offset``
+            (keys ``lengths`` (m,) [m], ``swivels`` (m,) [rad], ``inclinometer`` (2,) [rad],
+            ``load_cell_gains`` (m,): tension = (1 + gain) x raw); applied where raw readings
+            enter (:func:`cdpr_fk.data.load_recording`,
+            :func:`cdpr_fk.model.sensors.corrected_readings`); zero by default.
         dtype, device: where the model's tensors live (float64 by default).
 
     Example:
@@ -178,6 +192,7 @@ class CableRobot:
         markers: Tensorish | None = None,
         pulleys: Sequence | None = None,
         sensors=None,
+        sensor_offsets=None,
         name: str | None = None,
         dtype: torch.dtype = torch.float64,
         device: torch.device | str | None = None,
@@ -201,8 +216,8 @@ class CableRobot:
                 f"exit_points spread over {spread:g} m: are they in millimetres? cdpr_fk works in"
                 " metres (divide by 1000)"
             )
-        _check_distinct("exit_points", a)
-        _check_distinct("anchor_points", b)
+        for name, points in (("exit_points", a), ("anchor_points", b)):
+            _check_distinct(name, points)
         m = a.shape[0]
         mass = _positive("mass", mass, "kg")
         gravity = _positive("gravity", gravity, "m/s^2")
@@ -211,12 +226,7 @@ class CableRobot:
             raise ValueError(
                 f"cable must be a CableModel (RigidCable, ElasticCable), got {cable!r}"
             )
-        if com is None:
-            c = torch.zeros(3, dtype=dtype, device=device)
-        else:
-            c = torch.as_tensor(com, dtype=dtype, device=device)
-            if c.shape != (3,) or not torch.isfinite(c).all():
-                raise ValueError(f"com must be 3 finite numbers [m], got {c.tolist()}")
+        c = _com(com, dtype, device)
         t_min, t_max = _tension_bounds(tension_bounds)
         r = _characteristic_length(b, characteristic_length)
         mk = None if markers is None else _markers(markers, dtype, device)
@@ -232,6 +242,7 @@ class CableRobot:
             "markers": mk,
             "pulleys": routing,
             "sensor_std": check_sensor_std(sensors),
+            "sensor_offsets": check_sensor_offsets(sensor_offsets, m),
             "name": name,
             "cable_spec": cable,
             "cable": cable.bind(m, dtype, device),
@@ -295,6 +306,7 @@ class CableRobot:
             "markers": None if self.markers is None else self.markers.cpu(),
             "pulleys": None if self.pulleys is None else list(self.pulleys.specs),
             "sensors": dict(self.sensor_std),
+            "sensor_offsets": {k: list(v) for k, v in self.sensor_offsets.items()},
             "name": self.name,
             "dtype": self.dtype,
             "device": self.device,
@@ -556,6 +568,7 @@ _ARGUMENTS = (
     "markers",
     "pulleys",
     "sensors",
+    "sensor_offsets",
     "name",
     "dtype",
     "device",

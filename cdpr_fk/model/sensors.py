@@ -52,7 +52,10 @@ __all__ = [
     "LoadCells",
     "SwivelEncoders",
     "Yaw",
+    "OFFSET_FIELDS",
+    "check_sensor_offsets",
     "check_sensor_std",
+    "corrected_readings",
     "sensor_blocks",
     "sensor_fit",
 ]
@@ -314,3 +317,76 @@ def sensor_fit(robot, pose, tensions, lengths, sensors=None, wrench=None, mu: fl
             std[block.name],
         )
     return {k: (r, ((r / sigma) ** 2).mean(-1)) for k, (r, sigma) in out.items()}
+
+
+OFFSET_FIELDS = {
+    "lengths": "m",
+    "swivels": "rad",
+    "inclinometer": "rad",
+    "load_cell_gains": "-",
+}
+"""Sensor calibration of a robot (``sensor_offsets:``): ``model value = raw reading + offset``
+for ``lengths`` ``(m,)`` [m], ``swivels`` ``(m,)`` [rad] (0 for cables without a pulley) and
+``inclinometer`` ``(2,)`` [rad] (roll, pitch); ``tension = (1 + gain) x raw load-cell reading``
+for ``load_cell_gains`` ``(m,)``."""
+
+
+def check_sensor_offsets(offsets, num_cables: int) -> dict[str, tuple[float, ...]]:
+    """A robot's ``sensor_offsets:`` (see :data:`OFFSET_FIELDS`), validated; missing keys zero.
+
+    Raises:
+        ValueError: an unknown key, a wrong count or a non-finite value, naming them.
+    """
+    sizes = {
+        "lengths": num_cables,
+        "swivels": num_cables,
+        "inclinometer": 2,
+        "load_cell_gains": num_cables,
+    }
+    out = {k: (0.0,) * n for k, n in sizes.items()}
+    if offsets is None:
+        return out
+    if not isinstance(offsets, Mapping):
+        raise ValueError(f"sensor_offsets must be a mapping, got {offsets!r}")
+    for key, value in offsets.items():
+        if key not in sizes:
+            raise ValueError(f"sensor_offsets: unknown key {key!r} (known: {list(OFFSET_FIELDS)})")
+        try:
+            values = tuple(float(v) for v in value)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"sensor_offsets.{key} must be {sizes[key]} numbers, got {value!r}"
+            ) from None
+        if len(values) != sizes[key] or not all(math.isfinite(v) for v in values):
+            raise ValueError(
+                f"sensor_offsets.{key} must be {sizes[key]} finite numbers"
+                f" [{OFFSET_FIELDS[key]}], got {list(value)}"
+            )
+        out[key] = values
+    return out
+
+
+def corrected_readings(robot, lengths, sensors=None):
+    """Raw readings corrected by the robot's ``sensor_offsets`` (:data:`OFFSET_FIELDS`).
+
+    Args:
+        robot: the model; lengths: raw ``(..., m)`` [m]; sensors: raw readings by name.
+
+    Returns:
+        ``(lengths, sensors)`` as the model sees them (inputs returned as they are when the
+        robot has no offsets).
+    """
+    off = robot.sensor_offsets
+    lengths = robot.as_tensor(lengths, "lengths")
+    if not any(any(v) for v in off.values()):
+        return lengths, sensors
+    tensor = robot.as_tensor
+    out = dict(sensors or {})
+    lengths = lengths + tensor(off["lengths"])
+    if "swivels" in out and robot.pulleys is not None:
+        out["swivels"] = tensor(out["swivels"]) + tensor(off["swivels"])[robot.pulleys.index]
+    if "inclinometer" in out:
+        out["inclinometer"] = tensor(out["inclinometer"]) + tensor(off["inclinometer"])
+    if "load_cells" in out:
+        out["load_cells"] = tensor(out["load_cells"]) * (1.0 + tensor(off["load_cell_gains"]))
+    return lengths, (out if sensors is not None else None)

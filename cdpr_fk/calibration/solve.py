@@ -1,0 +1,414 @@
+"""Self-calibration: a joint least-squares estimate of sensor offsets with every pose and tension.
+
+Unknowns: per sample ``k`` its pose and tensions ``y_k = (s_k, t_k)`` and, shared by all samples,
+the parameters ``theta`` (:class:`~cdpr_fk.calibration.parameters.ParameterLayout`). Residuals: the
+multi-sensor objective of every sample (eq. 10 plus the sensor blocks,
+:class:`~cdpr_fk.model.FKObjective`) with the readings corrected by ``theta``
+(``model value = raw reading + offset``; load cells ``(1 + gain) x raw``), plus an optional prior
+``theta_j / sigma_j``. The normal matrix is block-arrow: per-sample blocks ``U_k = J_k^T J_k``
+coupled only through ``theta``, so each Levenberg–Marquardt step eliminates the poses by the
+Schur complement
+
+.. math::
+    S = V - \\sum_k W_k^T U_k^{-1} W_k, \\qquad S\\, \\delta\\theta = -g_\\theta +
+    \\sum_k W_k^T U_k^{-1} g_k, \\qquad \\delta y_k = -U_k^{-1} (g_k + W_k \\delta\\theta)
+
+(``W_k = J_k^T A_k``, ``A_k = d rho_k / d theta``, ``V = sum_k A_k^T A_k``), batched over the
+samples: the cost is linear in their number.
+
+Identifiability (:func:`identifiability`): at the solution, without damping and without the prior,
+``S`` is the information on ``theta`` with the poses projected out. In the parameters' scales
+(:data:`~cdpr_fk.calibration.parameters.WEAK_STD`) its eigenvectors are the combinations the data
+determines, each with the deviation ``s / sqrt(lambda)`` (``s^2`` the residual variance): zero
+eigenvalues are unobservable combinations (refused unless a prior decides them), deviations above
+the scale are weak ones (a warning: their formal deviation understates how little the data says).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import torch
+
+from ..data import PathData
+from ..model import FKObjective, sensor_blocks, sensor_fit
+from ..solvers import LevenbergMarquardt
+from .parameters import ParameterLayout
+
+__all__ = ["CalibrationResult", "Mode", "calibrate", "identifiability"]
+
+log = logging.getLogger(__name__)
+
+UNOBSERVABLE = 1e-10  # eigenvalue of S relative to the largest: no information at all
+
+
+@dataclass
+class Mode:
+    """One parameter combination and what the data says of it.
+
+    Attributes:
+        vector: ``(p,)`` unit vector in scaled parameters (``theta_j / scale_j``).
+        eigenvalue: information on it (scaled units).
+        std: its deviation in scaled units (``inf`` when unobservable).
+        kind: ``"observable"``, ``"weak"`` or ``"unobservable"``.
+        words: the combination and the pose motion it trades with, in words.
+    """
+
+    vector: torch.Tensor
+    eigenvalue: float
+    std: float
+    kind: str
+    words: str
+
+
+@dataclass
+class CalibrationResult:
+    """What :func:`calibrate` found.
+
+    Attributes:
+        layout: the parameters (:class:`ParameterLayout`).
+        theta: ``(p,)`` the estimate [m, rad, -] (added to the robot's existing offsets).
+        std: ``(p,)`` deviations from the Gauss–Newton covariance scaled by the residual
+            (``nan`` where a combination is unobservable and no prior decides it).
+        robot: the calibrated :class:`~cdpr_fk.CableRobot` (``replace(sensor_offsets=...)``).
+        poses, tensions: ``(K, 6)``, ``(K, m)`` the jointly estimated poses and tensions.
+        samples: ``(K,)`` the rows of the data used.
+        modes: the identifiability analysis (:class:`Mode` list, weakest first).
+        before, after: :func:`cdpr_fk.model.sensor_fit` of each sample with the robot as given
+            (independent per-sample FK) and with the calibrated robot (the joint estimate).
+        loss_before, loss_after: the stacked objective before and after.
+        iterations, converged: the joint LM's.
+        singular_values: of the scaled reduced parameter Jacobian, largest first.
+        prior: the prior deviations used, by group (empty for none).
+    """
+
+    layout: ParameterLayout
+    theta: torch.Tensor
+    std: torch.Tensor
+    robot: object
+    poses: torch.Tensor
+    tensions: torch.Tensor
+    samples: torch.Tensor
+    modes: list
+    before: dict
+    after: dict
+    loss_before: float
+    loss_after: float
+    iterations: int
+    converged: bool
+    singular_values: torch.Tensor
+    prior: dict = field(default_factory=dict)
+
+    def table(self) -> list[dict]:
+        """Rows ``{name, index, value, std, unit}``, one per estimated value."""
+        return [
+            {"name": g, "index": i, "value": float(v), "std": float(s), "unit": u}
+            for (g, i), v, s, u in zip(
+                self.layout.labels,
+                self.theta.tolist(),
+                self.std.tolist(),
+                self.layout.units,
+                strict=True,
+            )
+        ]
+
+
+def _problem(robot, data: PathData, sensors, samples):
+    """The selected rows and sensors: ``(rows, lengths, readings, names)``."""
+    if not isinstance(data, PathData):
+        raise ValueError(f"calibrate: data must be a PathData, got {type(data).__name__}")
+    present = tuple((data.sensors or {}).keys())
+    names = present if sensors is None else tuple(sensors)
+    missing = [n for n in names if n not in present]
+    if missing:
+        raise ValueError(f"calibrate: the data has no {missing} readings (it has {list(present)})")
+    rows = torch.arange(len(data)) if samples is None else torch.as_tensor(samples).long()
+    if rows.ndim != 1 or len(rows) == 0 or bool((rows < 0).any() | (rows >= len(data)).any()):
+        raise ValueError(f"calibrate: samples must be row indices in [0, {len(data)}), got {rows}")
+    picked = data[rows]
+    readings = {n: robot.as_tensor(picked.sensors[n], n) for n in names}
+    order = tuple(b.name for b in sensor_blocks(names))
+    return rows, robot.as_tensor(picked.lengths, "lengths"), readings, order
+
+
+def _normal(objective, layout, theta, y, lengths, raw, prior):
+    """Residuals and the blocks of the normal equations at ``(y, theta)``."""
+    lhat, meas = layout.readings(theta, lengths, raw)
+    rho, jac = objective.residuals_and_jacobian(y[:, :6], y[:, 6:], lhat, **meas)
+    a = layout.jacobian(objective, theta, raw, y.shape[0])
+    jt = jac.transpose(-1, -2)
+    at = a.transpose(-1, -2)
+    blocks = {
+        "U": jt @ jac,
+        "W": jt @ a,
+        "V": (at @ a).sum(0),
+        "g": (jt @ rho[..., None])[..., 0],
+        "gt": (at @ rho[..., None])[..., 0].sum(0),
+    }
+    loss = (rho * rho).sum()
+    if prior is not None:
+        p = prior * theta
+        blocks["V"] = blocks["V"] + torch.diag(prior * prior)
+        blocks["gt"] = blocks["gt"] + prior * p
+        loss = loss + (p * p).sum()
+    return loss, blocks
+
+
+def _step(blocks, lam: float):
+    """The damped Schur-complement step ``(dy (K, q), dtheta (p,))`` (module docstring)."""
+    u, w, v = blocks["U"], blocks["W"], blocks["V"]
+    du = torch.diagonal(u, dim1=-2, dim2=-1).clamp_min(1e-30)
+    dv = torch.diagonal(v).clamp_min(1e-30)
+    chol = torch.linalg.cholesky(u + torch.diag_embed(lam * du))
+    uw = torch.cholesky_solve(w, chol)  # U^-1 W (K, q, p)
+    ug = torch.cholesky_solve(blocks["g"][..., None], chol)[..., 0]  # U^-1 g (K, q)
+    s = v + torch.diag(lam * dv) - (w.transpose(-1, -2) @ uw).sum(0)
+    rhs = -blocks["gt"] + (w.transpose(-1, -2) @ ug[..., None])[..., 0].sum(0)
+    dtheta = torch.linalg.solve(s, rhs)
+    dy = -(ug + (uw @ dtheta[:, None])[..., 0])
+    return dy, dtheta
+
+
+def _joint_lm(objective, layout, y, lengths, raw, prior, max_iters, tol):
+    """Levenberg–Marquardt on the stacked problem (Marquardt scaling, Nielsen's update)."""
+    theta = torch.zeros(layout.size, dtype=y.dtype, device=y.device)
+    loss, blocks = _normal(objective, layout, theta, y, lengths, raw, prior)
+    lam, nu, converged, it = 1e-3, 2.0, False, 0
+    while it < max_iters:
+        it += 1
+        try:
+            dy, dth = _step(blocks, lam)
+        except torch.linalg.LinAlgError:
+            lam, nu = lam * nu, nu * 2
+            continue
+        y_new, th_new = y + dy, theta + dth
+        loss_new, blocks_new = _normal(objective, layout, th_new, y_new, lengths, raw, prior)
+        g = torch.cat([blocks["g"].flatten(), blocks["gt"]])
+        h = torch.cat([dy.flatten(), dth])
+        damp = torch.cat(
+            [torch.diagonal(blocks["U"], dim1=-2, dim2=-1).flatten(), torch.diagonal(blocks["V"])]
+        )
+        predicted = float((h * (lam * damp * h - g)).sum())
+        gain = float(loss - loss_new) / predicted if predicted > 0 else -1.0
+        if math.isfinite(float(loss_new)) and gain > 0:
+            small = float(h.norm()) <= tol * (float(torch.cat([y.flatten(), theta]).norm()) + tol)
+            y, theta, loss, blocks = y_new, th_new, loss_new, blocks_new
+            lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
+            nu = 2.0
+            if small:
+                converged = True
+                break
+        else:
+            lam, nu = lam * nu, nu * 2.0
+            if lam > 1e16:
+                break
+    return y, theta, float(loss), it, converged, blocks
+
+
+def _words(layout, vector: torch.Tensor, motion: torch.Tensor) -> str:
+    """A parameter combination and the mean pose motion it trades with, in words."""
+    parts = [
+        f"{c:+.2f} {g}[{i}]"
+        for (g, i), c in zip(layout.labels, vector.tolist(), strict=True)
+        if abs(c) >= 0.2
+    ]
+    groups = {g for (g, _), c in zip(layout.labels, vector.tolist(), strict=True) if abs(c) >= 0.2}
+    name = ""
+    lens = [
+        c for (g, _), c in zip(layout.labels, vector.tolist(), strict=True) if g == "length_offsets"
+    ]
+    if groups == {"length_offsets"} and len(lens) > 1:
+        signs = [math.copysign(1, c) for c in lens if abs(c) >= 0.2]
+        if len(signs) == len(lens) and len(set(signs)) == 1:
+            name = "common length offset"
+        elif len(signs) == len(lens) and all(
+            signs[j] != signs[j + 1] for j in range(len(signs) - 1)
+        ):
+            name = "alternating length offsets"
+    axes = ("x", "y", "z", "roll", "pitch", "yaw")
+    units = (1e3, 1e3, 1e3, 180 / math.pi, 180 / math.pi, 180 / math.pi)
+    shift = [float(motion[j]) * units[j] for j in range(6)]
+    big = max(range(6), key=lambda j: abs(shift[j]) / (1.0 if j < 3 else 0.1))
+    coupling = (
+        f"poses move by {shift[big]:+.3g} {'mm' if big < 3 else 'deg'} in {axes[big]}"
+        " per unit of the combination"
+    )
+    head = f"{name}: " if name else ""
+    return f"{head}{' '.join(parts) or '(spread over all)'} ↔ {coupling}"
+
+
+def identifiability(objective, layout, y, lengths, raw, loss: float, dof: int, theta=None):
+    """The modes of the parameters with the poses projected out (module docstring).
+
+    Returns:
+        ``(modes, singular_values, cov)``: :class:`Mode` list (weakest first), the singular
+        values of the scaled reduced Jacobian (largest first) and the covariance of ``theta``
+        ``(p, p)`` [SI] (pseudo-inverse over the observable modes; ``nan`` rows for parameters
+        touching an unobservable one).
+    """
+    if theta is None:
+        theta = torch.zeros(layout.size, dtype=y.dtype, device=y.device)
+    _, blocks = _normal(objective, layout, theta, y, lengths, raw, None)
+    u, w = blocks["U"], blocks["W"]
+    uw = torch.linalg.solve(u, w)
+    s = blocks["V"] - (w.transpose(-1, -2) @ uw).sum(0)
+    scale = torch.tensor(layout.scales, dtype=y.dtype, device=y.device)
+    sn = scale[:, None] * s * scale[None, :]
+    sn = 0.5 * (sn + sn.T)
+    evals, evecs = torch.linalg.eigh(sn)
+    sigma2 = loss / max(dof, 1)
+    top = float(evals.max().clamp_min(1e-300))
+    modes, cov_n = [], torch.zeros_like(sn)
+    for j in range(len(evals)):
+        e, vec = float(evals[j]), evecs[:, j]
+        vec = vec * (1.0 if float(vec[vec.abs().argmax()]) > 0 else -1.0)
+        if e <= UNOBSERVABLE * top:
+            kind, std = "unobservable", math.inf
+        else:
+            std = math.sqrt(sigma2 / e)
+            kind = "weak" if std > 1.0 else "observable"
+            cov_n = cov_n + torch.outer(vec, vec) * (sigma2 / e)
+        motion = -(uw @ (vec / 1.0 * scale))[:, :6].mean(0)  # pose shift per unit of the mode
+        modes.append(Mode(vec, e, std, kind, _words(layout, vec, motion)))
+    cov = scale[:, None] * cov_n * scale[None, :]
+    for mode in modes:
+        if mode.kind == "unobservable":
+            touched = mode.vector.abs() >= 1e-6
+            cov[touched, :] = math.nan
+            cov[:, touched] = math.nan
+    sv = torch.sqrt(evals.clamp_min(0)).flip(0)
+    return modes, sv, cov
+
+
+def calibrate(
+    robot,
+    data: PathData,
+    parameters: Sequence[str] = ("swivel_offsets",),
+    sensors: Sequence[str] | None = None,
+    samples=None,
+    prior: dict | None = None,
+    max_iters: int = 100,
+    tol: float = 1e-10,
+) -> CalibrationResult:
+    """Self-calibration of a robot's sensor offsets from its own static samples.
+
+    Args:
+        robot: the :class:`~cdpr_fk.CableRobot` (its existing ``sensor_offsets`` are the
+            starting point; the estimate is added to them).
+        data: a :class:`~cdpr_fk.data.PathData` with sensor readings (a file of static poses,
+            or a recording with :func:`cdpr_fk.calibration.static_samples` as ``samples``).
+        parameters: any of :data:`~cdpr_fk.calibration.PARAMETERS` (``length_offsets`` [m],
+            ``swivel_offsets`` [rad], ``inclinometer_offsets`` (roll, pitch) [rad],
+            ``load_cell_gains`` [-]); each needs its sensor among ``sensors``.
+        sensors: the sensors in the objective (default every sensor of ``data``).
+        samples: row indices of ``data`` to use (default all rows).
+        prior: optional deviations by parameter group (e.g. ``{"length_offsets": 0.005}``):
+            a zero-mean prior that decides combinations the data cannot.
+        max_iters, tol: of the joint Levenberg–Marquardt (relative step tolerance).
+
+    Returns:
+        :class:`CalibrationResult`.
+
+    Raises:
+        ValueError: unknown parameters or sensors, a parameter without its sensor, bad
+            ``samples``, and a request with an unobservable combination and no prior covering
+            it (the message names the combination).
+    """
+    rows, lengths, raw, names = _problem(robot, data, sensors, samples)
+    layout = ParameterLayout.build(robot, parameters, names)
+    objective = FKObjective(robot, extra_blocks=sensor_blocks(names))
+    first = LevenbergMarquardt(robot).solve(lengths, sensors=raw or None)
+    y0 = torch.cat([first.pose, first.tensions], -1)
+    dof = y0.shape[0] * objective.num_residuals - y0.numel() - layout.size
+    prior_vec = _prior(layout, prior, robot)
+    loss0 = float(objective.loss(y0[:, :6], y0[:, 6:], lengths, **raw).sum())
+    modes, _, _ = identifiability(objective, layout, y0, lengths, raw, loss0, dof)
+    _refuse_unobservable(modes, layout, prior_vec)
+    y, theta, _, iters, converged, _ = _joint_lm(
+        objective, layout, y0, lengths, raw, prior_vec, max_iters, tol
+    )
+    problem = (objective, layout, y, lengths, raw, theta, prior_vec, dof)
+    data_loss, modes, sv, std, after = _analysis(problem)
+    return CalibrationResult(
+        layout=layout,
+        theta=theta.detach(),
+        std=std,
+        robot=robot.replace(sensor_offsets=layout.offsets(robot, theta)),
+        poses=y[:, :6].detach(),
+        tensions=y[:, 6:].detach(),
+        samples=rows,
+        modes=sorted(modes, key=lambda mode: -mode.std),
+        before=sensor_fit(robot, first.pose, first.tensions, lengths, raw),
+        after=after,
+        loss_before=loss0,
+        loss_after=data_loss,
+        iterations=iters,
+        converged=converged,
+        singular_values=sv,
+        prior=dict(prior or {}),
+    )
+
+
+def _analysis(problem):
+    """At the joint solution: the data's loss, the modes (weak ones logged), the singular
+    values, the deviations and each sample's sensor fit."""
+    objective, layout, y, lengths, raw, theta, prior_vec, dof = problem
+    robot = objective.robot
+    lhat, meas = layout.readings(theta, lengths, raw)
+    data_loss = float(objective.loss(y[:, :6], y[:, 6:], lhat, **meas).sum())
+    modes, sv, cov = identifiability(objective, layout, y, lengths, raw, data_loss, dof, theta)
+    for mode in modes:
+        if mode.kind == "weak":
+            log.warning(
+                "calibrate: weakly observable: %s (deviation %.3g of its scale)",
+                mode.words,
+                mode.std,
+            )
+    if prior_vec is None:
+        std = torch.sqrt(torch.diagonal(cov).clamp_min(0))
+    else:
+        std = _prior_std(objective, layout, y, lengths, raw, theta, prior_vec, data_loss, dof)
+    after = sensor_fit(robot, y[:, :6], y[:, 6:], lhat, meas)
+    return data_loss, modes, sv, std, after
+
+
+def _prior(layout, prior, robot):
+    """``(p,)`` prior weights ``(sigma_l / r) / sigma_j`` (scaled like the sensor blocks), or
+    ``None``; ``ValueError`` for an unknown group or a deviation that is not > 0."""
+    if not prior:
+        return None
+    weights = torch.zeros(layout.size, dtype=robot.dtype, device=robot.device)
+    scale = robot.sensor_std["lengths"] / robot.characteristic_length
+    for group, sigma in prior.items():
+        if group not in layout.slices:
+            raise ValueError(
+                f"calibrate: prior for {group!r}, which is not estimated ({list(layout.names)})"
+            )
+        if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not sigma > 0:
+            raise ValueError(f"calibrate: prior.{group} must be a deviation > 0, got {sigma!r}")
+        weights[layout.slices[group]] = scale / float(sigma)
+    return weights
+
+
+def _refuse_unobservable(modes, layout, prior_vec) -> None:
+    for mode in modes:
+        if mode.kind != "unobservable":
+            continue
+        covered = prior_vec is not None and bool((prior_vec[mode.vector.abs() >= 1e-6] > 0).all())
+        if not covered:
+            raise ValueError(
+                "calibrate: the data cannot determine " + mode.words + "; leave those"
+                " parameters out, add the sensors that see them, or give a prior for them"
+                " (prior={group: deviation})"
+            )
+
+
+def _prior_std(objective, layout, y, lengths, raw, theta, prior_vec, loss, dof):
+    """Deviations with the prior: ``sqrt(diag((S + P)^-1)) s`` [SI]."""
+    _, blocks = _normal(objective, layout, theta, y, lengths, raw, prior_vec)
+    uw = torch.linalg.solve(blocks["U"], blocks["W"])
+    s = blocks["V"] - (blocks["W"].transpose(-1, -2) @ uw).sum(0)
+    return torch.sqrt(torch.diagonal(torch.linalg.inv(s)).clamp_min(0) * loss / max(dof, 1))
