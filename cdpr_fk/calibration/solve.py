@@ -42,7 +42,7 @@ __all__ = ["CalibrationResult", "Mode", "calibrate", "identifiability"]
 
 log = logging.getLogger(__name__)
 
-UNOBSERVABLE = 1e-10  # eigenvalue of S relative to the largest: no information at all
+UNOBSERVABLE = 1e-10  # eigenvalue of S relative to the information with known poses: none
 
 
 @dataclass
@@ -260,7 +260,8 @@ def identifiability(objective, layout, y, lengths, raw, loss: float, dof: int, t
     sn = 0.5 * (sn + sn.T)
     evals, evecs = torch.linalg.eigh(sn)
     sigma2 = loss / max(dof, 1)
-    top = float(evals.max().clamp_min(1e-300))
+    # the reference: the information the readings would carry with the poses known
+    top = float(torch.diagonal(scale[:, None] * blocks["V"] * scale[None, :]).max())
     modes, cov_n = [], torch.zeros_like(sn)
     for j in range(len(evals)):
         e, vec = float(evals[j]), evecs[:, j]

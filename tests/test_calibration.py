@@ -1,0 +1,165 @@
+"""Self-calibration: recovery of known offsets on a simulated pulley robot, honest
+identifiability (refusal, weak modes), and IRMA4U's real static poses (skipped without them)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import torch
+from conftest import load_robot
+
+from cdpr_fk import LevenbergMarquardt, flag_result
+from cdpr_fk.calibration import ParameterLayout, calibrate, static_samples
+from cdpr_fk.data import PathData, load_recording, simulate_recording
+from cdpr_fk.loops import PathTracker
+
+D = torch.float64
+IRMA4U_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "irma4u"
+SWIVELS_PUBLISHED_DEG = (0.61, -0.10, 0.27, -0.54)  # an independent joint calibration
+
+
+@pytest.fixture(scope="module")
+def irma4u():
+    return load_robot("irma4u")
+
+
+@pytest.fixture(scope="module")
+def simulated(irma4u, tmp_path_factory):
+    """27 static poses of irma4u, readings with known offsets (lengths mm, swivels deg) and
+    noise (0.3 mm, 0.05 deg swivels and inclinometer, 1 N load cells)."""
+    path = tmp_path_factory.mktemp("cal") / "static.csv"
+    simulate_recording(
+        irma4u,
+        path,
+        num_poses=27,
+        ground_truth="pose",
+        sensors=["swivels", "inclinometer", "load_cells"],
+        tension_noise=0.0,
+        swivel_noise=0.0,
+        inclinometer_noise=0.0,
+        region=0.5,
+        z_range=(0.6, 1.2),
+        seed=4,
+    )
+    truth = load_recording(path, irma4u)
+    gen = torch.Generator().manual_seed(7)
+    n = len(truth)
+
+    def noise(k, std):
+        return torch.randn(n, k, generator=gen, dtype=D) * std
+
+    dl = torch.tensor([5e-3, -3e-3, 2e-3, -4e-3], dtype=D)
+    ds = torch.deg2rad(torch.tensor([1.0, -0.5, 0.7, -1.0], dtype=D))
+    sensors = dict(truth.sensors)
+    sensors["swivels"] = sensors["swivels"] - ds + noise(4, math.radians(0.05))
+    sensors["inclinometer"] = sensors["inclinometer"] + noise(2, math.radians(0.05))
+    sensors["load_cells"] = sensors["load_cells"] + noise(4, 1.0)
+    raw = truth.replace(lengths=truth.lengths - dl + noise(4, 0.3e-3), sensors=sensors)
+    return truth, raw, dl, ds
+
+
+def test_known_offsets_are_recovered_within_their_deviations(irma4u, simulated):
+    truth, raw, dl, ds = simulated
+    res = calibrate(irma4u, raw, ["length_offsets", "swivel_offsets"])
+    assert res.converged
+    lengths, swivels = res.theta[:4], res.theta[4:]
+    assert float((lengths - dl).abs().max()) <= 1e-3
+    assert float((swivels - ds).abs().max()) <= math.radians(0.06)
+    z = (res.theta - torch.cat([dl, ds])).abs() / res.std
+    assert float(z.max()) <= 3.0, z.tolist()
+    error = torch.linalg.vector_norm(res.poses[:, :3] - truth.poses[:, :3], dim=-1)
+    assert float(error.median()) <= 1.5e-3
+    before = LevenbergMarquardt(irma4u).solve(raw.lengths, sensors=raw.sensors)
+    error0 = torch.linalg.vector_norm(before.pose[:, :3] - truth.poses[:, :3], dim=-1)
+    assert float(error.median()) < 0.5 * float(error0.median())
+    # the calibrated robot corrects raw readings: FK alone then lands near the truth too
+    lhat = raw.lengths + torch.tensor(res.robot.sensor_offsets["lengths"], dtype=D)
+    rows = [r["name"] for r in res.table()]
+    assert rows == ["length_offsets"] * 4 + ["swivel_offsets"] * 4
+    torch.testing.assert_close(lhat, raw.lengths + res.theta[:4], atol=1e-15, rtol=0)
+
+
+def test_lengths_alone_cannot_see_the_length_offsets(irma4u, simulated):
+    _, raw, _, _ = simulated
+    with pytest.raises(ValueError, match=r"calibrate: the data cannot determine .*length_offsets"):
+        calibrate(irma4u, raw, ["length_offsets"], sensors=[])
+    # a prior decides them (towards zero), and the result says how little the data knows
+    res = calibrate(irma4u, raw, ["length_offsets"], sensors=[], prior={"length_offsets": 0.01})
+    assert res.prior == {"length_offsets": 0.01}
+    assert sum(m.kind == "unobservable" for m in res.modes) == 4
+    assert float(res.theta.abs().max()) < 1e-6  # nothing in the data moves them
+
+
+def test_bad_requests_are_refused_by_name(irma4u, simulated):
+    _, raw, _, _ = simulated
+    with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['mass_offsets'\]"):
+        calibrate(irma4u, raw, ["mass_offsets"])
+    with pytest.raises(ValueError, match="load_cell_gains needs the 'load_cells' sensor"):
+        calibrate(irma4u, raw, ["load_cell_gains"], sensors=["swivels"])
+    with pytest.raises(ValueError, match=r"the data has no \['yaw'\] readings"):
+        calibrate(irma4u, raw, ["swivel_offsets"], sensors=["swivels", "yaw"])
+    with pytest.raises(ValueError, match=r"samples must be row indices in \[0, 27\)"):
+        calibrate(irma4u, raw, ["swivel_offsets"], samples=[0, 99])
+    with pytest.raises(ValueError, match="prior for 'swivel_offsets', which is not estimated"):
+        calibrate(irma4u, raw, ["length_offsets"], prior={"swivel_offsets": 0.01})
+    layout = ParameterLayout.build(irma4u, ["swivel_offsets", "length_offsets"], ["swivels"])
+    assert layout.names == ("length_offsets", "swivel_offsets") and layout.size == 8
+
+
+def test_static_samples_of_a_recording():
+    time = torch.arange(0.0, 10.0, 0.1, dtype=D)
+    lengths = torch.ones(len(time), 4, dtype=D)
+    lengths[30:60] += (time[30:60] - 3.0)[:, None] * 0.05  # moving at 5 cm/s for 3 s
+    lengths[60:] += 0.15
+    data = PathData(lengths=lengths, time=time)
+    rows = static_samples(data, speed=2e-3, window_s=0.5).tolist()
+    assert len(rows) == 2 and rows[0] < 30 and rows[1] > 60
+    with pytest.raises(ValueError, match="static_samples: speed must be a number > 0"):
+        static_samples(data, speed=0.0)
+
+
+# ---------------------------------------------------------------- IRMA4U, real static poses
+@pytest.fixture(scope="module")
+def static(irma4u):
+    if not IRMA4U_DATA.is_dir():
+        pytest.skip(f"the real IRMA4U measurements are not here ({IRMA4U_DATA} is absent)")
+    return load_recording(IRMA4U_DATA / "static_8_final.csv", irma4u)
+
+
+def _distance(poses, reference):
+    return float(torch.linalg.vector_norm(poses[:, :3] - reference[:, :3], dim=-1).median())
+
+
+def test_real_swivel_calibration(irma4u, static):
+    res = calibrate(irma4u, static, ["swivel_offsets"])
+    assert res.converged
+    published = torch.deg2rad(torch.tensor(SWIVELS_PUBLISHED_DEG, dtype=D))
+    assert float((res.theta - published).abs().max()) <= math.radians(0.25), res.theta
+    plain = LevenbergMarquardt(irma4u).solve(static.lengths, sensors=static.sensors)
+    assert _distance(res.poses, static.reference_poses) < _distance(
+        plain.pose, static.reference_poses
+    )
+    assert all(m.kind == "observable" for m in res.modes)
+
+
+def test_real_length_and_swivel_calibration_names_its_weak_modes(irma4u, static):
+    res = calibrate(irma4u, static, ["swivel_offsets", "length_offsets"])
+    assert res.converged
+    assert res.loss_after <= 0.75 * res.loss_before  # the sensors agree better
+    weak = [m for m in res.modes if m.kind == "weak"]
+    assert len(weak) >= 2
+    assert any("common length offset" in m.words and " in z " in m.words for m in weak)
+    # ... and those modes move the poses away from the authors' estimate
+    assert _distance(res.poses, static.reference_poses) > 0.008
+
+
+def test_tracking_the_recording_with_the_calibrated_robot(irma4u, static):
+    calibrated = calibrate(irma4u, static, ["swivel_offsets"]).robot
+    data = load_recording(IRMA4U_DATA / "recording_8_final.csv", calibrated)[::4]
+    path = PathTracker(LevenbergMarquardt(calibrated), progress=False).track(
+        data.lengths, sensors=data.sensors
+    )
+    res = flag_result(calibrated, path.result, data.lengths)
+    assert res.converged.all() and float(res.tensions.min()) > 0.0 and not res.slack.any()
