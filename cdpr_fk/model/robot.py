@@ -216,8 +216,8 @@ class CableRobot:
                 f"exit_points spread over {spread:g} m: are they in millimetres? cdpr_fk works in"
                 " metres (divide by 1000)"
             )
-        for name, points in (("exit_points", a), ("anchor_points", b)):
-            _check_distinct(name, points)
+        for field, points in (("exit_points", a), ("anchor_points", b)):
+            _check_distinct(field, points)
         m = a.shape[0]
         mass = _positive("mass", mass, "kg")
         gravity = _positive("gravity", gravity, "m/s^2")
