@@ -30,7 +30,7 @@ thread_policy: auto         # the solvers' own threads (cdpr_fk.solvers.set_thre
 load: false                 # true: load_parts again beside one busy process (a Python loop)
 load_parts: [latency, batched]
 load_max_s: 1800            # the busy process ends itself after this long [s]; killed after each part
-parts: [latency, batched, ufknn, cuda]
+parts: [latency, batched, ufknn, cuda, real_robot]
 
 # The project's LM variants timed in part 1: name -> {flags, overrides}.
 # flags: cdpr_fk.flag_result (slack, over-tension, stability) on every answer, inside the timing;
@@ -69,3 +69,8 @@ cuda:                       # part 5, when torch.cuda.is_available() (else one n
   dtypes: [float64, float32]
   batch_sizes: ${batched.batch_sizes}
   repeats: 3
+
+real_robot:                 # part 6: a swivel-pulley robot with sensors (simulated, seeded)
+  robot: irma4u             # conf/robot/<robot>.yaml
+  samples: 100              # waypoints of the multi-sensor FK path
+  calibration_samples: 1000 # static samples of the timed self-calibration

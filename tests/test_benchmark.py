@@ -43,6 +43,8 @@ TINY = [
     "bench_ufknn.max_steps=[null]",
     "cuda.batch_sizes=[8]",
     "cuda.repeats=1",
+    "real_robot.samples=5",
+    "real_robot.calibration_samples=20",
     "~lm_variants.lm_compiled",  # skips the one-time compilation
 ]
 
@@ -114,6 +116,19 @@ def test_random_feasible_problems_are_exact_and_in_bounds(craft4, gen):
     d = (s0 - probs.poses).abs()
     assert float(d[:, :3].max()) <= 0.03 and float(d[:, 3:].max()) <= math.radians(3.0) + 1e-15
     assert float(d[:, :3].max()) > 0.0
+
+
+def test_real_robot_part_times_multisensor_fk_and_calibration(tmp_path):
+    from cdpr_bench.suites import pulley_robot, real_robot
+
+    robot = pulley_robot("irma4u")
+    rows = real_robot(robot, samples=6, calibration_samples=30, seed=1, out_dir=tmp_path)
+    assert [r.solver for r in rows] == ["lm", "lm", "calibrate"]
+    assert all(r.converged_frac == 1.0 for r in rows)
+    assert rows[1].max_pos_err_m <= 1e-9  # exact lengths alone: the truth
+    assert rows[0].max_pos_err_m <= 2e-3  # noisy sensors: within millimetres
+    assert rows[2].batch == 30 and rows[2].median_us > 0
+    assert "length offsets recovered to" in rows[2].note
 
 
 def test_table_files_and_markdown(tmp_path):

@@ -9,6 +9,7 @@ one.
 from __future__ import annotations
 
 import logging
+import tempfile
 import time
 
 import torch
@@ -23,8 +24,8 @@ from .timing import load_average, machine_info, torch_threads
 
 log = logging.getLogger(__name__)
 
-PARTS = ("latency", "batched", "ufknn", "cuda")
-OPTIONS = ("lm_variants", "latency", "problems", "batched", "bench_ufknn", "cuda")
+PARTS = ("latency", "batched", "ufknn", "cuda", "real_robot")
+OPTIONS = ("lm_variants", "latency", "problems", "batched", "bench_ufknn", "cuda", "real_robot")
 _B1_PARTS = ("latency", "ufknn")  # run with b1_threads torch threads
 LOAD_PARTS = ("latency", "batched")  # the parts that load=True repeats under load
 
@@ -107,6 +108,16 @@ def run_benchmark(
         if part == "ufknn":
             args = (uf.get("optimizers", ["adam"]), uf.get("thresholds", [0.0015]), robot, path)
             return suites.ufknn_tracking(make_ufknn, *args, uf.get("max_steps"))
+        if part == "real_robot":
+            rr = opt["real_robot"]
+            with tempfile.TemporaryDirectory() as tmp:
+                return suites.real_robot(
+                    suites.pulley_robot(rr.get("robot", "irma4u")),
+                    int(rr.get("samples", 100)),
+                    int(rr.get("calibration_samples", 1000)),
+                    int(seed),
+                    tmp,
+                )
         if not torch.cuda.is_available():
             note = "CUDA not available on this machine (torch.cuda.is_available() is False)"
             return [BenchRow(part="cuda", case="skipped", device="cuda", note=note)]

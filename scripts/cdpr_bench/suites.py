@@ -12,6 +12,7 @@ import math
 import statistics
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import NamedTuple
 
 import torch
@@ -300,4 +301,65 @@ def ufknn_tracking(make_solver, optimizers, thresholds, robot, path, max_steps=N
             fields.update(note="; ".join(x for x in notes if x))
             summary = latency_summary(pr.time_s[1:].tolist())
             rows.append(_row(robot, res, path[1:], **fields, **summary))
+    return rows
+
+
+def pulley_robot(name: str) -> CableRobot:
+    """The robot config ``conf/robot/<name>.yaml`` of this repository, instantiated."""
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    path = Path(__file__).resolve().parents[2] / "conf" / "robot" / f"{name}.yaml"
+    return instantiate(OmegaConf.load(path))
+
+
+def real_robot(robot: CableRobot, samples: int, calibration_samples: int, seed: int, out_dir):
+    """Part 6: a swivel-pulley robot with sensors. Multi-sensor FK along a simulated path (the LM
+    in the path loop, every sensor vs the lengths alone) and the joint self-calibration of
+    ``calibration_samples`` simulated static samples with known offsets (one timed run)."""
+    from cdpr_fk.calibration import calibrate
+    from cdpr_fk.data import load_recording, simulate_recording
+    from cdpr_fk.solvers import LevenbergMarquardt
+
+    centre = frame_centre(robot)
+    k = torch.arange(samples, dtype=torch.float64) / max(samples - 1, 1)
+    line = torch.stack(
+        [centre[0] - 0.3 + 0.6 * k, centre[1] + 0.2 * torch.sin(6.28 * k), 0.9 + 0.2 * k], -1
+    )
+    out = Path(out_dir)
+    simulate_recording(robot, out / "path.csv", positions=line, ground_truth="pose", seed=seed)
+    path = load_recording(out / "path.csv", robot)
+    rows = []
+    for case, sensors in (("every sensor", path.sensors), ("lengths alone", None)):
+        tracker = PathTracker(LevenbergMarquardt(robot), progress=False)
+        pr = tracker.track(path.lengths, init_pose=path.poses[0], sensors=sensors)
+        fields = dict(part="real_robot", case=f"{robot.name}: path, {case}", solver="lm", batch=1)
+        summary = latency_summary(pr.time_s[1:].tolist())
+        rows.append(_row(robot, pr.result[1:], path[1:], **fields, **summary))
+    simulate_recording(
+        robot,
+        out / "static.csv",
+        num_poses=calibration_samples,
+        ground_truth="pose",
+        region=0.5,
+        z_range=(0.6, 1.2),
+        seed=seed,
+    )
+    static = load_recording(out / "static.csv", robot)
+    offset = torch.tensor([4e-3, -3e-3, 2e-3, -1e-3], dtype=torch.float64)[: robot.num_cables]
+    raw = static.replace(lengths=static.lengths - offset)
+    seconds, res = timed(lambda: calibrate(robot, raw, ["length_offsets", "swivel_offsets"]))
+    error = float((res.theta[: len(offset)] - offset).abs().max())
+    rows.append(
+        BenchRow(
+            part="real_robot",
+            case=f"{robot.name}: calibrate length + swivel offsets, {len(static)} samples",
+            solver="calibrate",
+            batch=len(static),
+            median_us=seconds * 1e6,
+            iters_median=float(res.iterations),
+            converged_frac=float(res.converged),
+            note=f"{seconds:.2f} s; length offsets recovered to {error * 1e3:.3f} mm",
+        )
+    )
     return rows

@@ -13,6 +13,7 @@ SECTIONS = {
     "batched": "2. Batched throughput, independent random feasible problems",
     "ufknn": "3. UFKNN path tracking",
     "cuda": "5. Batched throughput on the GPU",
+    "real_robot": "6. A swivel-pulley robot with sensors: multi-sensor FK and self-calibration",
     "system": "4. Run, machine and libraries",
 }
 
@@ -106,6 +107,19 @@ _COLS = {
         _NOTE,
     ],
     "cuda": [("dtype", "dtype", "s"), *_BATCHED],
+    "real_robot": [
+        ("case", "case", "s"),
+        _SOLVER,
+        ("n", "waypoints", "d"),
+        ("batch", "samples", "d"),
+        ("median_us", "median µs", ".0f"),
+        ("p90_us", "p90 µs", ".0f"),
+        ("iters_median", "iters (median)", ".0f"),
+        _CONV,
+        _POS,
+        _ORIENT,
+        _NOTE,
+    ],
 }
 
 
