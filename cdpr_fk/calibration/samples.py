@@ -22,7 +22,7 @@ def static_samples(data: PathData, speed: float = 2e-3, window_s: float = 1.0) -
         ``(K,)`` int64 row indices, in order.
 
     Raises:
-        ValueError: ``speed`` or ``window_s`` not > 0.
+        ValueError: ``speed`` or ``window_s`` not > 0, or a decreasing ``time``.
     """
     for name, value in (("speed", speed), ("window_s", window_s)):
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
@@ -34,11 +34,13 @@ def static_samples(data: PathData, speed: float = 2e-3, window_s: float = 1.0) -
         if data.time is None
         else torch.as_tensor(data.time, dtype=lengths.dtype)
     )
+    if n > 1 and not bool((time[1:] >= time[:-1]).all()):
+        raise ValueError("static_samples: the recording's time must not decrease")
+    first = torch.searchsorted(time, time - window_s).tolist()
+    last = (torch.searchsorted(time, time + window_s, right=True) - 1).tolist()
     still = torch.zeros(n, dtype=torch.bool)
     for k in range(n):
-        near = (time - time[k]).abs() <= window_s
-        idx = near.nonzero()[:, 0]
-        lo, hi = int(idx[0]), int(idx[-1])
+        lo, hi = first[k], last[k]
         if hi == lo:
             continue
         span = float(time[hi] - time[lo])
