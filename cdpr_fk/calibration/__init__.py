@@ -4,10 +4,13 @@
 offsets, inclinometer offsets, load-cell gains; ``model value = raw reading + offset``) jointly
 with every pose and tension of the samples, and reports what the data can and cannot decide
 (:func:`identifiability`). :func:`static_samples` picks the samples of a recording where the
-platform rests; :func:`write_calibration` writes a calibration run's files.
+platform rests; :func:`write_calibration` writes a calibration run's files (with
+:func:`identifiability_report` and the calibrated robot's config, :func:`robot_yaml`);
+:func:`calibration_summary` is the short table of the estimates.
 """
 
 from .parameters import PARAMETERS, WEAK_STD, ParameterLayout
+from .report import calibration_summary, identifiability_report, robot_yaml, write_calibration
 from .samples import static_samples
 from .solve import CalibrationResult, Mode, calibrate, identifiability
 
@@ -18,6 +21,10 @@ __all__ = [
     "Mode",
     "ParameterLayout",
     "calibrate",
+    "calibration_summary",
     "identifiability",
+    "identifiability_report",
+    "robot_yaml",
     "static_samples",
+    "write_calibration",
 ]

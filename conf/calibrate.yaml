@@ -1,0 +1,22 @@
+# scripts/calibrate.py: self-calibration of a robot's sensor offsets from its own static samples.
+#   python scripts/calibrate.py dataset.path=static.csv                        (swivel offsets of irma4u)
+#   python scripts/calibrate.py robot=irma4u dataset=hardware dataset.path=FILE calibrate.parameters=[swivel_offsets,length_offsets]
+#   python scripts/calibrate.py dataset.path=recording.csv calibrate.samples=static
+#   python scripts/calibrate.py dataset.path=FILE calibrate.parameters=[length_offsets] calibrate.prior={length_offsets:0.005}
+defaults:
+  - _self_
+  - robot: irma4u
+  - dataset: hardware       # a recording or a file of static poses: dataset.path=FILE is required
+  - hydra: default          # run directories (outputs/calibrate/<date_time>)
+
+calibrate:
+  parameters: [swivel_offsets]  # any of length_offsets [m], swivel_offsets [rad], inclinometer_offsets (roll, pitch) [rad], load_cell_gains [-]
+  sensors: null             # the sensors in the objective: null = every sensor of the data; [] = lengths and equilibrium only
+  samples: null             # null = every row; static = one sample per rest of a recording (static_samples); or a list of row indices
+  static_speed: 2.0e-3      # samples=static: largest cable speed of a static sample [m/s]
+  static_window_s: 1.0      # samples=static: half-width of the window the speed is taken over [s]
+  prior: null               # {group: deviation}: a zero-mean prior that decides what the data cannot, e.g. {length_offsets: 0.005}
+  max_iters: 100            # of the joint Levenberg-Marquardt
+  tol: 1.0e-10              # its relative step tolerance
+tensorboard: true           # TensorBoard scalars in <run dir>/tensorboard
+torch_threads: 1            # torch.set_num_threads for this run; null = torch's default

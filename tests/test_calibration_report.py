@@ -1,0 +1,381 @@
+"""A calibration run's files: the robot config round trip, write_calibration's files and columns,
+the report's words, and scripts/calibrate.py end to end (its one-line exit 2, tracking with the
+calibrated robot). Tests on IRMA4U's real static poses skip without them."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+import torch
+import yaml
+from conftest import CONF, ROOT, compose_config, load_robot
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+
+from cdpr_fk import CableRobot, ElasticCable, RigidCable
+from cdpr_fk.calibration import (
+    Mode,
+    calibrate,
+    calibration_summary,
+    identifiability_report,
+    robot_yaml,
+    write_calibration,
+)
+from cdpr_fk.data import load_recording, simulate_recording
+
+IRMA4U_DATA = ROOT.parent / "shared" / "reference" / "irma4u"
+STATIC = IRMA4U_DATA / "static_8_final.csv"
+needs_irma4u_data = pytest.mark.skipif(
+    not STATIC.is_file(), reason=f"the real IRMA4U static poses are not here ({STATIC} is absent)"
+)
+SCRIPT = ROOT / "scripts" / "calibrate.py"
+TRACK = ROOT / "scripts" / "track.py"
+POSE = ["x", "y", "z", "phi", "theta", "psi"]
+FILES = {
+    "parameters.csv",
+    "poses.csv",
+    "residuals.csv",
+    "identifiability.txt",
+    "robot.yaml",
+    "conf/robot/irma4u_calibrated.yaml",
+    "figures/residuals.png",
+    "tensorboard",
+}
+OFFSETS = {
+    "lengths": [1.5e-3, -2e-3, 1e-05, 0.0],
+    "swivels": [0.01, -0.005, 3e-07, -0.0123456789012345],
+    "inclinometer": [1e-3, -2e-4],
+    "load_cell_gains": [0.02, -0.01, 0.0, 5e-3],
+}
+
+
+@pytest.fixture(scope="module")
+def irma4u():
+    return load_robot("irma4u")
+
+
+@pytest.fixture(scope="module")
+def simulated(irma4u, tmp_path_factory):
+    """10 static poses of irma4u with swivels, inclinometer and load cells (the default noise)."""
+    path = tmp_path_factory.mktemp("sim") / "static.csv"
+    sensors = ["swivels", "inclinometer", "load_cells"]
+    simulate_recording(irma4u, path, ground_truth="pose", num_poses=10, sensors=sensors, seed=5)
+    return path, load_recording(path, irma4u)
+
+
+@pytest.fixture(scope="module")
+def result(irma4u, simulated):
+    return calibrate(irma4u, simulated[1], ["swivel_offsets"])
+
+
+# ---------------------------------------------------------------------------- robot YAML
+def assert_same_robot(a: CableRobot, b: CableRobot) -> None:
+    """Every constructor argument equal, exactly."""
+    for name in ("exit_points", "anchor_points", "com"):
+        assert torch.equal(getattr(a, name), getattr(b, name)), name
+    assert (a.markers is None) == (b.markers is None)
+    if a.markers is not None:
+        assert torch.equal(a.markers, b.markers)
+    assert (a.mass, a.gravity, a.tension_bounds) == (b.mass, b.gravity, b.tension_bounds)
+    assert (a.characteristic_length, a._explicit_r) == (b.characteristic_length, b._explicit_r)
+    assert type(a.cable_spec) is type(b.cable_spec)
+    if isinstance(a.cable_spec, ElasticCable):
+        for name in ("youngs_modulus", "diameter", "drum_length"):
+            assert torch.equal(getattr(a.cable_spec, name), getattr(b.cable_spec, name)), name
+    specs = [None if p is None else p.specs for p in (a.pulleys, b.pulleys)]
+    assert specs[0] == specs[1]
+    assert a.sensor_std == b.sensor_std
+    assert a.sensor_offsets == b.sensor_offsets
+    assert a.name == b.name
+
+
+def _robots(irma4u):
+    craft = load_robot("craft4_measured")
+    specs = list(irma4u.pulleys.specs)
+    mixed = irma4u.replace(
+        pulleys=[specs[0], None, specs[2], specs[3]],
+        cable=ElasticCable([45e9, 46e9, 47e9, 48e9], 1.5e-3, [0.1, 0.2, 0.0, 1e-05]),
+        characteristic_length=0.3,
+        sensors={"lengths": 1e-3, "load_cells": 2.5},
+        sensor_offsets=OFFSETS,
+        name="irma4u: mixed (test)",
+    )
+    return {
+        "irma4u_offsets": irma4u.replace(sensor_offsets=OFFSETS),
+        "craft4_measured": craft,
+        "mixed": mixed,
+    }
+
+
+@pytest.mark.parametrize("which", ["irma4u_offsets", "craft4_measured", "mixed"])
+def test_the_robot_yaml_instantiates_to_the_same_robot(irma4u, which):
+    robot = _robots(irma4u)[which]
+    text = robot_yaml(robot, header="a header\nof two lines")
+    assert text.startswith("# a header\n# of two lines\n_target_: cdpr_fk.CableRobot\n")
+    plain = yaml.safe_load(text)  # YAML 1.1: every number is read as a number
+    assert_same_robot(instantiate(OmegaConf.create(plain)), robot)
+    for key in ("mass", "gravity"):
+        assert isinstance(plain[key], float), key
+    assert all(isinstance(v, float) for vs in plain["sensor_offsets"].values() for v in vs)
+    assert plain["characteristic_length"] == (0.3 if which == "mixed" else None)
+
+
+def test_the_robot_yaml_writes_floats_that_yaml_1_1_reads_as_floats(irma4u):
+    text = robot_yaml(_robots(irma4u)["mixed"])
+    assert "youngs_modulus: [45000000000.0, 46000000000.0, 47000000000.0, 48000000000.0]" in text
+    assert "drum_length: [0.1, 0.2, 0.0, 1.0e-05]" in text
+    assert "lengths: [0.0015, -0.002, 1.0e-05, 0.0]" in text
+    assert "e9" not in text and "\n  - null\n" in text
+    assert 'name: "irma4u: mixed (test)"' in text
+    plain = yaml.safe_load(text)
+    assert plain["cable"]["drum_length"] == [0.1, 0.2, 0.0, 1e-05]
+    assert plain["pulleys"][1] is None
+
+
+def test_the_robot_yaml_through_a_config_dir(irma4u, tmp_path):
+    """As ``--config-dir DIR robot=NAME`` composes it: DIR/robot/NAME.yaml on the search path."""
+    robot = load_robot("craft4_measured").replace(sensor_offsets={"lengths": [1e-3, 0, 0, 2e-3]})
+    (tmp_path / "robot").mkdir()
+    (tmp_path / "robot" / "mine.yaml").write_text(robot_yaml(robot))
+    cfg = compose_config(f"hydra.searchpath=[file://{tmp_path}]", "robot=mine")
+    assert_same_robot(instantiate(cfg.robot), robot)
+
+
+def test_the_robot_yaml_refuses_a_cable_model_it_cannot_write(irma4u):
+    class MyCable(RigidCable):
+        pass
+
+    with pytest.raises(ValueError) as err:
+        robot_yaml(irma4u.replace(cable=MyCable()))
+    assert str(err.value) == (
+        "robot_yaml: cannot write a MyCable cable (RigidCable and ElasticCable only)"
+    )
+
+
+# ---------------------------------------------------------------------------- write_calibration
+def test_write_calibration_writes_every_file_and_column(irma4u, result, tmp_path):
+    files = write_calibration(result, tmp_path)
+    assert set(files) == FILES
+    assert all(path.exists() for path in files.values())
+    p = pd.read_csv(files["parameters.csv"])
+    assert list(p.columns) == ["name", "index", "value", "std", "unit"]
+    assert p.to_dict("records") == result.table()  # exactly: floats are written as repr
+    assert p["index"].tolist() == [1, 2, 3, 4] and set(p["unit"]) == {"rad"}
+    poses = pd.read_csv(files["poses.csv"])
+    assert list(poses.columns) == ["sample", *POSE, "t_1", "t_2", "t_3", "t_4"]
+    assert poses["sample"].tolist() == list(range(10))
+    got = torch.tensor(poses[POSE + ["t_1", "t_2", "t_3", "t_4"]].to_numpy())
+    want = torch.cat([result.poses, result.tensions], -1)
+    torch.testing.assert_close(got, want, atol=0, rtol=0)
+    r = pd.read_csv(files["residuals.csv"])
+    assert list(r.columns) == ["sample", "sensor", "unit", "rms_before", "rms_after"]
+    sensors = ["lengths", "equilibrium", "swivels", "inclinometer", "load_cells"]
+    assert r["sensor"].tolist() == sensors * 10 and r["sample"].tolist() == sorted(
+        list(range(10)) * 5
+    )
+    swivels = r[r["sensor"] == "swivels"]
+    rms = torch.sqrt((result.after["swivels"][0] ** 2).mean(-1))
+    torch.testing.assert_close(torch.tensor(swivels["rms_after"].to_numpy()), rms, atol=0, rtol=0)
+    assert set(swivels["unit"]) == {"rad"}
+    assert files["figures/residuals.png"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    robot = instantiate(OmegaConf.load(files["robot.yaml"]))
+    assert_same_robot(robot, result.robot)
+    calibrated = instantiate(OmegaConf.load(files["conf/robot/irma4u_calibrated.yaml"]))
+    assert_same_robot(calibrated, result.robot.replace(name="irma4u_calibrated"))
+    assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_write_calibration_logs_tensorboard_scalars(result, tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    files = write_calibration(result, tmp_path)
+    events = EventAccumulator(str(files["tensorboard"])).Reload()
+    scalars = {tag: events.Scalars(tag)[0].value for tag in events.Tags()["scalars"]}
+    assert scalars["calibrate/loss_before"] == pytest.approx(result.loss_before, rel=1e-6)
+    assert scalars["calibrate/loss_after"] == pytest.approx(result.loss_after, rel=1e-6)
+    for i in range(1, 5):
+        value = float(result.theta[i - 1])
+        assert scalars[f"calibrate/swivel_offsets_{i}"] == pytest.approx(value, rel=1e-6)
+        assert f"calibrate/swivel_offsets_{i}_std" in scalars
+    for sensor in ("lengths", "swivels", "load_cells"):
+        for when in ("before", "after"):
+            assert f"calibrate/{sensor}_median_rms_{when}" in scalars
+
+
+def test_write_calibration_with_sample_ids_and_without_tensorboard(result, tmp_path):
+    ids = [100 + 7 * k for k in range(10)]
+    files = write_calibration(result, tmp_path, sample_ids=ids, tensorboard=False)
+    assert "tensorboard" not in files and not (tmp_path / "tensorboard").exists()
+    assert pd.read_csv(files["poses.csv"])["sample"].tolist() == ids
+    assert pd.read_csv(files["residuals.csv"])["sample"].unique().tolist() == ids
+    # a name that is no config option name: the calibrated config's is made one
+    named = dataclasses.replace(result, robot=result.robot.replace(name="my robot (v2)"))
+    files = write_calibration(named, tmp_path / "named", tensorboard=False)
+    path = files["conf/robot/my_robot_v2_calibrated.yaml"]
+    assert yaml.safe_load(path.read_text())["name"] == "my_robot_v2_calibrated"
+    assert yaml.safe_load(files["robot.yaml"].read_text())["name"] == "my robot (v2)"
+    with pytest.raises(ValueError) as err:
+        write_calibration(result, tmp_path, sample_ids=ids[:3])
+    assert str(err.value) == (
+        "write_calibration: sample_ids has 3 entries but the calibration used 10 samples"
+    )
+
+
+def test_the_report_says_what_the_data_cannot_decide(irma4u, simulated, result):
+    text = identifiability_report(result)
+    assert "Singular values of the scaled reduced parameter Jacobian" in text
+    assert "swivel_offsets 0.25 deg" in text and "observable, deviation" in text
+    for k in range(1, 5):
+        assert f"swivel_offsets[{k}]" in text
+    assert "lengths" in text and "→" in text
+    # a weak mode: its sentence and what it trades with
+    weak = Mode(torch.ones(4) / 2, 1e-3, 3.2, "weak", "common: +0.50 a ↔ poses move by 1 mm in z")
+    text = identifiability_report(dataclasses.replace(result, modes=[weak]))
+    assert "  1. weak, deviation 3.2: common: +0.50 a\n" in text
+    assert "The data cannot decide this combination well: its deviation is 3.2 times" in text
+    assert "(poses move by 1 mm in z)" in text
+    # unobservable length offsets, decided by a prior alone
+    prior = calibrate(irma4u, simulated[1], ["length_offsets"], [], prior={"length_offsets": 5e-3})
+    n = sum(m.kind == "unobservable" for m in prior.modes)
+    assert n >= 1
+    text = identifiability_report(prior)
+    assert text.count("The data cannot decide this combination at all") == n
+    assert text.count(". unobservable, deviation unbounded: ") == n
+    assert "prior: length_offsets 0.005" in text
+    summary = calibration_summary(prior)
+    assert summary.count("unobservable (deviation unbounded of its scale): ") == n
+
+
+def test_the_summary_is_in_mm_deg_and_percent(irma4u, result):
+    theta = torch.tensor([1e-3, math.radians(0.5), 0.03], dtype=torch.float64)
+    layout = dataclasses.replace(
+        result.layout,
+        labels=(("length_offsets", 1), ("swivel_offsets", 1), ("load_cell_gains", 1)),
+        units=("m", "rad", "-"),
+    )
+    fake = dataclasses.replace(result, layout=layout, theta=theta, std=theta / 10, modes=[])
+    lines = calibration_summary(fake).splitlines()
+    assert lines[1].split() == ["length_offsets[1]", "+1.0000", "±", "0.1000", "mm"]
+    assert lines[2].split() == ["swivel_offsets[1]", "+0.5000", "±", "0.0500", "deg"]
+    assert lines[3].split() == ["load_cell_gains[1]", "+3.0000", "±", "0.3000", "%"]
+
+
+@needs_irma4u_data
+def test_write_calibration_on_the_real_static_poses(irma4u, tmp_path):
+    data = load_recording(STATIC, irma4u)
+    res = calibrate(irma4u, data, ["swivel_offsets", "length_offsets"])
+    files = write_calibration(res, tmp_path, data.samples[res.samples], tensorboard=False)
+    table = pd.read_csv(STATIC)
+    assert pd.read_csv(files["poses.csv"])["sample"].tolist() == table["sample"].tolist()
+    text = files["identifiability.txt"].read_text()
+    kinds = {m.kind for m in res.modes}
+    assert kinds == {"observable", "weak"}
+    for kind in kinds:
+        assert f". {kind}, deviation" in text
+    assert "The data cannot decide this combination well" in text
+    assert "common length offset" in text
+
+
+# ---------------------------------------------------------------------------- the script
+def _run(script, *args, cwd):
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    env["PYTHONPATH"] = str(ROOT)
+    return subprocess.run(
+        [sys.executable, str(script), *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+
+
+def test_the_calibrate_config_defaults():
+    cfg = compose_config("dataset.path=x.csv", config_name="calibrate")
+    assert cfg.robot.name == "irma4u" and cfg.dataset._target_ == "cdpr_fk.data.load_recording"
+    assert OmegaConf.to_container(cfg.calibrate) == {
+        "parameters": ["swivel_offsets"],
+        "sensors": None,
+        "samples": None,
+        "static_speed": 2e-3,
+        "static_window_s": 1.0,
+        "prior": None,
+        "max_iters": 100,
+        "tol": 1e-10,
+    }
+    assert cfg.tensorboard is True
+    assert len(SCRIPT.read_text().splitlines()) <= 60
+    assert (CONF / "calibrate.yaml").is_file()
+
+
+@pytest.mark.slow
+def test_the_script_end_to_end(irma4u, simulated, tmp_path):
+    path, data = simulated
+    out = tmp_path / "run"
+    proc = _run(SCRIPT, f"dataset.path={path}", f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "swivel_offsets[4]" in proc.stdout and "deg" in proc.stdout
+    assert f"--config-dir {out}/conf robot=irma4u_calibrated" in proc.stdout
+    p = pd.read_csv(out / "parameters.csv")
+    assert p["name"].tolist() == ["swivel_offsets"] * 4
+    assert p["index"].tolist() == [1, 2, 3, 4] and set(p["unit"]) == {"rad"}
+    text = (out / "identifiability.txt").read_text()
+    for kind in {m.kind for m in calibrate(irma4u, data, ["swivel_offsets"]).modes}:
+        assert f". {kind}, deviation" in text
+    for name in FILES:
+        assert (out / name).exists(), name
+
+
+@pytest.mark.slow
+def test_an_unobservable_request_exits_2_with_one_line(simulated, tmp_path):
+    args = [f"dataset.path={simulated[0]}", f"hydra.run.dir={tmp_path / 'run'}"]
+    proc = _run(
+        SCRIPT, *args, "calibrate.parameters=[length_offsets]", "calibrate.sensors=[]", cwd=tmp_path
+    )
+    assert proc.returncode == 2
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("calibrate: the data cannot determine ")
+    assert lines[0].endswith("or give a prior for them (prior={group: deviation})")
+    proc = _run(SCRIPT, *args, "calibrate.samples=resting", cwd=tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == (
+        "calibrate: calibrate.samples must be null, static or row indices, got 'resting'"
+    )
+
+
+@pytest.mark.slow
+@needs_irma4u_data
+def test_track_py_runs_with_the_calibrated_robot(tmp_path):
+    out = tmp_path / "cal"
+    proc = _run(SCRIPT, f"dataset.path={STATIC}", f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    few = tmp_path / "few.csv"
+    pd.read_csv(STATIC).head(3).to_csv(few, index=False)
+    track = tmp_path / "track"
+    proc = _run(
+        TRACK,
+        "--config-dir",
+        str(out / "conf"),
+        "robot=irma4u_calibrated",
+        "dataset=hardware",
+        f"dataset.path={few}",
+        "solvers=[lm]",
+        "figures=false",
+        "tensorboard=false",
+        f"hydra.run.dir={track}",
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    w = pd.read_csv(track / "waypoints.csv")
+    assert len(w) == 3 and w["converged"].all()
+    used = OmegaConf.load(track / ".hydra" / "config.yaml").robot
+    assert used.name == "irma4u_calibrated"
+    theta = pd.read_csv(out / "parameters.csv")["value"].tolist()
+    assert list(used.sensor_offsets.swivels) == theta  # the offsets as calibrated, exactly
