@@ -16,7 +16,7 @@ from conftest import ROOT
 PACKAGE = ROOT / "cdpr_fk"
 LAYERS = ("model", "core", "solvers", "loops", "analysis", "data", "calibration", "experiment")
 MAX_FUNCTION_LINES = 80
-MAX_SCRIPT_LINES = {"track.py": 60}
+MAX_SCRIPT_LINES = {"track.py": 60, "calibrate.py": 60}
 
 
 def _module_name(path: Path) -> str:

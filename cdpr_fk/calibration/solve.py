@@ -42,7 +42,7 @@ __all__ = ["CalibrationResult", "Mode", "calibrate", "identifiability"]
 
 log = logging.getLogger(__name__)
 
-UNOBSERVABLE = 1e-10  # eigenvalue of S relative to the information with known poses: none
+UNOBSERVABLE = 1e-8  # eigenvalue of S relative to the information with known poses: none
 
 
 @dataclass
