@@ -16,10 +16,13 @@ from pathlib import Path
 from typing import NamedTuple
 
 import torch
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
 
-from cdpr_fk import FKResult, PathTracker, flag_result
+from cdpr_fk import FKResult, LevenbergMarquardt, PathTracker, flag_result
 from cdpr_fk.analysis import waypoint_metrics
-from cdpr_fk.data import PathData, frame_centre
+from cdpr_fk.calibration import calibrate
+from cdpr_fk.data import PathData, frame_centre, load_recording, simulate_recording
 from cdpr_fk.model import CableRobot, least_squares_tensions, tension_bound_violations
 from cdpr_fk.solvers.threads import last_choice
 
@@ -306,9 +309,6 @@ def ufknn_tracking(make_solver, optimizers, thresholds, robot, path, max_steps=N
 
 def pulley_robot(name: str) -> CableRobot:
     """The robot config ``conf/robot/<name>.yaml`` of this repository, instantiated."""
-    from hydra.utils import instantiate
-    from omegaconf import OmegaConf
-
     path = Path(__file__).resolve().parents[2] / "conf" / "robot" / f"{name}.yaml"
     return instantiate(OmegaConf.load(path))
 
@@ -317,10 +317,6 @@ def real_robot(robot: CableRobot, samples: int, calibration_samples: int, seed: 
     """Part 6: a swivel-pulley robot with sensors. Multi-sensor FK along a simulated path (the LM
     in the path loop, every sensor vs the lengths alone) and the joint self-calibration of
     ``calibration_samples`` simulated static samples with known offsets (one timed run)."""
-    from cdpr_fk.calibration import calibrate
-    from cdpr_fk.data import load_recording, simulate_recording
-    from cdpr_fk.solvers import LevenbergMarquardt
-
     centre = frame_centre(robot)
     k = torch.arange(samples, dtype=torch.float64) / max(samples - 1, 1)
     line = torch.stack(
