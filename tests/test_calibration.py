@@ -163,3 +163,35 @@ def test_tracking_the_recording_with_the_calibrated_robot(irma4u, static):
     )
     res = flag_result(calibrated, path.result, data.lengths)
     assert res.converged.all() and float(res.tensions.min()) > 0.0 and not res.slack.any()
+
+
+def test_samples_must_be_distinct_whole_row_indices(irma4u, simulated):
+    _, raw, _, _ = simulated
+    for samples, why in (
+        ([True] * 27, "row indices"),
+        ([0.5, 1.7], "row indices"),
+        ([0, 0, 1, 2], "distinct rows"),
+    ):
+        with pytest.raises(ValueError, match=f"calibrate: samples must be {why}"):
+            calibrate(irma4u, raw, ["swivel_offsets"], samples=samples)
+    res = calibrate(irma4u, raw, ["swivel_offsets"], samples=torch.arange(0, 27, 2))
+    assert res.samples.tolist() == list(range(0, 27, 2)) and res.converged
+
+
+def test_calibrating_a_calibrated_robot_again_changes_nothing(irma4u, simulated, tmp_path):
+    _, raw, _, _ = simulated
+    first = calibrate(irma4u, raw, ["length_offsets", "swivel_offsets"])
+    # the calibrated robot's readings are the raw ones corrected: calibrate those again
+    lengths = raw.lengths + torch.tensor(first.robot.sensor_offsets["lengths"], dtype=D)
+    swivels = raw.sensors["swivels"] + torch.tensor(first.robot.sensor_offsets["swivels"], dtype=D)
+    again = calibrate(
+        first.robot,
+        raw.replace(lengths=lengths, sensors={**raw.sensors, "swivels": swivels}),
+        ["length_offsets", "swivel_offsets"],
+    )
+    assert again.converged and float(again.theta.abs().max()) <= 1e-9
+    with pytest.raises(ValueError, match=r"sensor_offsets.swivels: cable\(s\) \[2\] have no"):
+        specs = list(irma4u.pulleys.specs)
+        irma4u.replace(
+            pulleys=[specs[0], None, *specs[2:]], sensor_offsets={"swivels": [0, 1, 0, 0]}
+        )

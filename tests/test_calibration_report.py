@@ -103,7 +103,8 @@ def _robots(irma4u):
         cable=ElasticCable([45e9, 46e9, 47e9, 48e9], 1.5e-3, [0.1, 0.2, 0.0, 1e-05]),
         characteristic_length=0.3,
         sensors={"lengths": 1e-3, "load_cells": 2.5},
-        sensor_offsets=OFFSETS,
+        # cable 2 has no pulley: its swivel offset must be 0
+        sensor_offsets={**OFFSETS, "swivels": [0.01, 0.0, 3e-07, -0.0123456789012345]},
         name="irma4u: mixed (test)",
     )
     return {

@@ -42,6 +42,7 @@ __all__ = ["CalibrationResult", "Mode", "calibrate", "identifiability"]
 
 log = logging.getLogger(__name__)
 
+LOSS_RTOL = 1e-13  # a predicted decrease below this fraction of the loss: stationary
 UNOBSERVABLE = 1e-8  # eigenvalue of S relative to the information with known poses: none
 
 
@@ -125,13 +126,28 @@ def _problem(robot, data: PathData, sensors, samples):
     missing = [n for n in names if n not in present]
     if missing:
         raise ValueError(f"calibrate: the data has no {missing} readings (it has {list(present)})")
-    rows = torch.arange(len(data)) if samples is None else torch.as_tensor(samples).long()
-    if rows.ndim != 1 or len(rows) == 0 or bool((rows < 0).any() | (rows >= len(data)).any()):
-        raise ValueError(f"calibrate: samples must be row indices in [0, {len(data)}), got {rows}")
+    rows = torch.arange(len(data)) if samples is None else _rows(samples, len(data))
     picked = data[rows]
     readings = {n: robot.as_tensor(picked.sensors[n], n) for n in names}
     order = tuple(b.name for b in sensor_blocks(names))
     return rows, robot.as_tensor(picked.lengths, "lengths"), readings, order
+
+
+def _rows(samples, n: int) -> torch.Tensor:
+    """``samples`` as distinct row indices in ``[0, n)``; ``ValueError`` otherwise (a boolean
+    mask, fractions, repeated rows — counted twice they would shrink the deviations)."""
+    rows = torch.as_tensor(samples)
+    bad = (
+        rows.dtype == torch.bool or rows.is_floating_point() and bool((rows != rows.round()).any())
+    )
+    if bad or rows.ndim != 1 or len(rows) == 0:
+        raise ValueError(f"calibrate: samples must be row indices in [0, {n}), got {samples!r}")
+    rows = rows.long()
+    if bool((rows < 0).any() | (rows >= n).any()):
+        raise ValueError(f"calibrate: samples must be row indices in [0, {n}), got {samples!r}")
+    if len(torch.unique(rows)) != len(rows):
+        raise ValueError(f"calibrate: samples must be distinct rows, got {samples!r}")
+    return rows
 
 
 def _normal(objective, layout, theta, y, lengths, raw, prior):
@@ -193,23 +209,28 @@ def _joint_lm(objective, layout, y, lengths, raw, prior, max_iters, tol):
         )
         predicted = float((h * (lam * damp * h - g)).sum())
         gain = float(loss - loss_new) / predicted if predicted > 0 else -1.0
+        # at the minimum of a non-zero loss no step lowers it by more than roundoff: a
+        # predicted decrease below LOSS_RTOL of the loss is a stationary point
+        flat = predicted <= LOSS_RTOL * float(loss)
         if math.isfinite(float(loss_new)) and gain > 0:
             small = float(h.norm()) <= tol * (float(torch.cat([y.flatten(), theta]).norm()) + tol)
             y, theta, loss, blocks = y_new, th_new, loss_new, blocks_new
             lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
             nu = 2.0
-            if small:
+            if small or flat:
                 converged = True
                 break
         else:
             lam, nu = lam * nu, nu * 2.0
-            if lam > 1e16:
+            if flat or lam > 1e16:
+                converged = flat
                 break
     return y, theta, float(loss), it, converged, blocks
 
 
 def _words(layout, vector: torch.Tensor, motion: torch.Tensor) -> str:
-    """A parameter combination and the mean pose motion it trades with, in words."""
+    """A parameter combination and the pose motion it trades with (RMS over the samples), in
+    words."""
     parts = [
         f"{c:+.2f} {g}[{i}]"
         for (g, i), c in zip(layout.labels, vector.tolist(), strict=True)
@@ -233,7 +254,7 @@ def _words(layout, vector: torch.Tensor, motion: torch.Tensor) -> str:
     shift = [float(motion[j]) * units[j] for j in range(6)]
     big = max(range(6), key=lambda j: abs(shift[j]) / (1.0 if j < 3 else 0.1))
     coupling = (
-        f"poses move by {shift[big]:+.3g} {'mm' if big < 3 else 'deg'} in {axes[big]}"
+        f"poses move by {shift[big]:+.3g} {'mm' if big < 3 else 'deg'} (RMS) in {axes[big]}"
         " per unit of the combination"
     )
     head = f"{name}: " if name else ""
@@ -272,7 +293,9 @@ def identifiability(objective, layout, y, lengths, raw, loss: float, dof: int, t
             std = math.sqrt(sigma2 / e)
             kind = "weak" if std > 1.0 else "observable"
             cov_n = cov_n + torch.outer(vec, vec) * (sigma2 / e)
-        motion = -(uw @ (vec / 1.0 * scale))[:, :6].mean(0)  # pose shift per unit of the mode
+        # pose shift per unit of the mode: RMS over the samples, with the sign of the mean
+        shift = -(uw @ (vec * scale))[:, :6]
+        motion = torch.sqrt((shift * shift).mean(0)) * torch.where(shift.mean(0) < 0, -1.0, 1.0)
         modes.append(Mode(vec, e, std, kind, _words(layout, vec, motion)))
     cov = scale[:, None] * cov_n * scale[None, :]
     for mode in modes:

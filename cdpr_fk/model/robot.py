@@ -242,7 +242,9 @@ class CableRobot:
             "markers": mk,
             "pulleys": routing,
             "sensor_std": check_sensor_std(sensors),
-            "sensor_offsets": check_sensor_offsets(sensor_offsets, m),
+            "sensor_offsets": check_sensor_offsets(
+                sensor_offsets, m, None if routing is None else routing.index.tolist()
+            ),
             "name": name,
             "cable_spec": cable,
             "cable": cable.bind(m, dtype, device),

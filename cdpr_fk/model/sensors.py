@@ -331,11 +331,16 @@ for ``lengths`` ``(m,)`` [m], ``swivels`` ``(m,)`` [rad] (0 for cables without a
 for ``load_cell_gains`` ``(m,)``."""
 
 
-def check_sensor_offsets(offsets, num_cables: int) -> dict[str, tuple[float, ...]]:
+def check_sensor_offsets(offsets, num_cables: int, pulley_cables=None) -> dict[str, tuple]:
     """A robot's ``sensor_offsets:`` (see :data:`OFFSET_FIELDS`), validated; missing keys zero.
 
+    Args:
+        offsets: the mapping, or ``None``; num_cables: ``m``; pulley_cables: the 0-based
+            cables with a swivel pulley (a swivel offset elsewhere is refused).
+
     Raises:
-        ValueError: an unknown key, a wrong count or a non-finite value, naming them.
+        ValueError: an unknown key, a wrong count, a non-finite value, or a swivel offset of a
+            cable without a pulley, naming them.
     """
     sizes = {
         "lengths": num_cables,
@@ -363,6 +368,13 @@ def check_sensor_offsets(offsets, num_cables: int) -> dict[str, tuple[float, ...
                 f" [{OFFSET_FIELDS[key]}], got {list(value)}"
             )
         out[key] = values
+    pulleys = set(pulley_cables or ())
+    stray = [c + 1 for c, v in enumerate(out["swivels"]) if v != 0.0 and c not in pulleys]
+    if stray:
+        raise ValueError(
+            f"sensor_offsets.swivels: cable(s) {stray} have no swivel pulley, their offset must"
+            " be 0"
+        )
     return out
 
 
