@@ -61,7 +61,8 @@ batched:                    # part 2
 bench_ufknn:                # part 3 (the tracker itself is configured by ufknn above)
   optimizers: [sgd, adam, lbfgs, gauss_newton]   # conf/ufknn/optimizer/*.yaml
   thresholds: [0.0015, 1.0e-12]                  # the paper's, and roundoff
-  # step cap per waypoint for each threshold (null: ufknn.max_steps). SGD / Adam / L-BFGS
+  # step cap per waypoint for each threshold (null: ufknn.max_steps; a cap also caps the warm-up
+  # at ten times it). SGD / Adam / L-BFGS
   # stall far above 1e-12; the cap keeps the default run short, the rows show who got there.
   max_steps: [null, 100]
 

@@ -34,7 +34,9 @@ def main(cfg: DictConfig) -> float:
     def make_ufknn(optimizer: str, threshold: float, max_steps: int | None):
         # Re-compose so that the optimizer group's defaults and interpolations resolve as usual.
         extra = [f"ufknn/optimizer={optimizer}", f"ufknn.threshold={threshold}"]
-        extra += [] if max_steps is None else [f"ufknn.max_steps={max_steps}"]
+        # a step cap holds for the warm-up too (Algorithm 1 would warm up to 2e5 steps)
+        cap = [f"ufknn.max_steps={max_steps}", f"ufknn.warmup_max_steps={10 * max_steps}"]
+        extra += [] if max_steps is None else cap
         sub = compose(config_name="benchmark", overrides=[*task_overrides, *extra])
         return instantiate(sub.ufknn, robot=robot)
 

@@ -297,7 +297,7 @@ def ufknn_tracking(make_solver, optimizers, thresholds, robot, path, max_steps=N
             tracker = PathTracker(solver, progress=False)
             pr = tracker.track(path.lengths, path.wrenches, path.poses[0], path.tensions[0])
             res = pr.result[1:]
-            notes = ["" if cap is None else f"step cap {cap} per waypoint"]
+            notes = ["" if cap is None else f"step cap {cap} per waypoint, {10 * cap} warm-up"]
             notes += ["" if bool(res.converged.all()) else "not all converged"]
             fields = dict(part="ufknn", case=f"threshold={thr:g}", solver=f"ufknn-{opt}", batch=1)
             fields.update(warmup_s=float(pr.warmup_time_s), warmup_steps=int(pr.warmup_steps))
