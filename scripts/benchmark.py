@@ -34,9 +34,8 @@ def main(cfg: DictConfig) -> float:
     def make_ufknn(optimizer: str, threshold: float, max_steps: int | None):
         # Re-compose so that the optimizer group's defaults and interpolations resolve as usual.
         extra = [f"ufknn/optimizer={optimizer}", f"ufknn.threshold={threshold}"]
-        # a step cap holds for the warm-up too (Algorithm 1 would warm up to 2e5 steps)
-        cap = [f"ufknn.max_steps={max_steps}", f"ufknn.warmup_max_steps={10 * max_steps}"]
-        extra += [] if max_steps is None else cap
+        if max_steps is not None:  # a cap holds for the warm-up too (Algorithm 1: up to 2e5)
+            extra += [f"ufknn.max_steps={max_steps}", f"ufknn.warmup_max_steps={10 * max_steps}"]
         sub = compose(config_name="benchmark", overrides=[*task_overrides, *extra])
         return instantiate(sub.ufknn, robot=robot)
 
