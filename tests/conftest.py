@@ -3,6 +3,9 @@ tolerance table, dtype / device parameters and the callback-order harness of the
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -19,6 +22,37 @@ torch.set_num_threads(1)
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
+
+
+def jacrev_reference(robot, pose, tensions, lengths, wrench=None) -> torch.Tensor:
+    """Autograd's Jacobian (``torch.func.jacrev``, vmapped over the batch) of
+    ``robot.residuals`` with respect to ``y = (s, t)``: ``(B, n, 6 + m)``, the reference the
+    analytic Jacobians are checked against."""
+
+    def rho(y, lh, w):
+        return robot.residuals(y[:6], y[6:], lh, w)
+
+    y = torch.cat([pose, tensions], -1)
+    if wrench is not None:
+        return torch.func.vmap(torch.func.jacrev(rho))(y, lengths, wrench)
+    return torch.func.vmap(torch.func.jacrev(lambda yy, lh: rho(yy, lh, None)))(y, lengths)
+
+
+def run_script(script, *args, cwd, timeout: float = 240) -> subprocess.CompletedProcess:
+    """``python <script> <args>`` in a fresh process at ``cwd`` with the repository on the path
+    (and without ``HYDRA_FULL_ERROR``, so errors come out as users see them)."""
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    env["PYTHONPATH"] = str(ROOT)
+    return subprocess.run(
+        [sys.executable, str(script), *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
 ROBOT_CONFIGS = sorted(p.stem for p in (CONF / "robot").glob("*.yaml"))
 
 # Tolerances per dtype (kornia style): one table for the whole suite. "close": values that

@@ -6,15 +6,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import subprocess
-import sys
 
 import pandas as pd
 import pytest
 import torch
 import yaml
-from conftest import CONF, ROOT, compose_config, load_robot
+from conftest import CONF, ROOT, compose_config, load_robot, run_script
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
@@ -284,17 +281,7 @@ def test_write_calibration_on_the_real_static_poses(irma4u, tmp_path):
 
 
 # ---------------------------------------------------------------------------- the script
-def _run(script, *args, cwd):
-    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-    env["PYTHONPATH"] = str(ROOT)
-    return subprocess.run(
-        [sys.executable, str(script), *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=240,
-    )
+_run = run_script
 
 
 def test_the_calibrate_config_defaults():

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import DEVICES, DTYPES, ROBOT_CONFIGS, TOL, close, load_robot
+from conftest import DEVICES, DTYPES, ROBOT_CONFIGS, TOL, close, jacrev_reference, load_robot
 
 from cdpr_fk import CableRobot, ElasticCable, RigidCable
 from cdpr_fk.model import rotation_and_derivatives, rotation_matrix
@@ -294,14 +294,7 @@ def test_analytic_jacobian_matches_jacrev(batch, name, with_wrench, gen, dtype, 
     pose, t, lhat = (on(x, device, dtype) for x in (pose64, t64, lhat64))
     wrench = on(wrench64, device, dtype) if with_wrench else None
 
-    def rho(y, lh, w):
-        return robot.residuals(y[:6], y[6:], lh, w)
-
-    y = torch.cat([pose, t], -1)
-    if with_wrench:
-        ref = torch.func.vmap(torch.func.jacrev(rho))(y, lhat, wrench)
-    else:
-        ref = torch.func.vmap(torch.func.jacrev(lambda yy, lh: rho(yy, lh, None)))(y, lhat)
+    ref = jacrev_reference(robot, pose, t, lhat, wrench)
     res, jac = robot.residuals_and_jacobian(pose, t, lhat, wrench)
     assert jac.shape == (batch, m + 6, m + 6)
     assert jac.dtype == dtype and jac.device.type == torch.device(device).type

@@ -5,15 +5,12 @@ static poses and recording (skipped when that data is absent)."""
 from __future__ import annotations
 
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
 import torch
-from conftest import close, load_robot
+from conftest import close, load_robot, run_script
 
 from cdpr_fk import LevenbergMarquardt, enumerate_equilibria, flag_result
 from cdpr_fk.core.results import Status
@@ -185,24 +182,16 @@ def test_track_script_on_the_real_recording_lm_and_ufknn(tmp_path):
     rows = pd.read_csv(IRMA4U_DATA / "recording_8_final.csv").iloc[:12]
     recording = tmp_path / "recording.csv"
     rows.to_csv(recording, index=False)
-    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-    env["PYTHONPATH"] = str(ROOT)
     run_dir = tmp_path / "run"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "scripts" / "track.py"),
-            "robot=irma4u",
-            "dataset=hardware",
-            f"dataset.path={recording}",
-            "solvers=[lm,ufknn]",
-            "tensorboard=false",
-            f"hydra.run.dir={run_dir}",
-        ],
+    proc = run_script(
+        ROOT / "scripts" / "track.py",
+        "robot=irma4u",
+        "dataset=hardware",
+        f"dataset.path={recording}",
+        "solvers=[lm,ufknn]",
+        "tensorboard=false",
+        f"hydra.run.dir={run_dir}",
         cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
         timeout=400,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]

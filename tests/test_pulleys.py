@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import DTYPES, TOL, close, load_robot
+from conftest import DTYPES, TOL, close, jacrev_reference, load_robot
 
 import cdpr_fk
 from cdpr_fk import ElasticCable, FKObjective, RigidCable
@@ -140,14 +140,7 @@ def test_routed_jacobian_matches_jacrev(batch, name, with_wrench, gen):
     lhat = robot.unstrained_lengths(random_poses(gen, batch), t) + 0.01
     wrench = 10 * torch.randn(batch, 6, generator=gen, dtype=D) if with_wrench else None
 
-    def rho(y, lh, w):
-        return robot.residuals(y[:6], y[6:], lh, w)
-
-    y = torch.cat([pose, t], -1)
-    if with_wrench:
-        ref = torch.func.vmap(torch.func.jacrev(rho))(y, lhat, wrench)
-    else:
-        ref = torch.func.vmap(torch.func.jacrev(lambda yy, lh: rho(yy, lh, None)))(y, lhat)
+    ref = jacrev_reference(robot, pose, t, lhat, wrench)
     res, jac = robot.residuals_and_jacobian(pose, t, lhat, wrench)
     assert jac.shape == (batch, 10, 10)
     assert torch.isfinite(jac).all()

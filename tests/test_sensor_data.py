@@ -318,7 +318,10 @@ ARGUMENT_ERRORS = {
         "sensors: unknown sensor(s) ['gps'] (known: ['swivels', 'inclinometer', 'yaw', "
         "'load_cells'])",
     ),
-    "sensor twice": ({"sensors": ["yaw", "yaw"]}, "sensors: ['yaw'] named more than once"),
+    "sensor twice": (
+        {"sensors": ["yaw", "yaw"]},
+        "sensors: sensor(s) ['yaw'] named more than once",
+    ),
     "a string": (
         {"sensors": "swivels"},
         "sensors must be null or a list of sensor names, got 'swivels'",

@@ -4,15 +4,12 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
 import pytest
 import torch
-from conftest import CONF, ROOT, compose_config
+from conftest import CONF, ROOT, compose_config, run_script
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
@@ -319,16 +316,7 @@ def test_eight_cables_run(tmp_path, mode):
 
 
 def _script(*args, cwd):
-    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-    env["PYTHONPATH"] = str(ROOT)
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=240,
-    )
+    return run_script(SCRIPT, *args, cwd=cwd)
 
 
 @pytest.mark.slow

@@ -45,7 +45,7 @@ import pandas as pd
 import torch
 
 from ..model import POSE_CONVENTIONS, SENSORS, CableRobot, convert_angles, euler_from_rotation
-from ..model.sensors import corrected_readings
+from ..model.sensors import check_sensor_names, corrected_readings
 from .dataset import PathData
 
 __all__ = [
@@ -314,14 +314,10 @@ def _check_sensor_names(sensors) -> list[str] | None:
         return None
     if isinstance(sensors, (str, bytes)) or not isinstance(sensors, Sequence):
         raise DatasetError(f"sensors must be null or a list of sensor names, got {sensors!r}")
-    names = list(sensors)
-    unknown = [n for n in names if n not in SENSORS]
-    if unknown:
-        raise DatasetError(f"sensors: unknown sensor(s) {unknown} (known: {list(SENSORS)})")
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        raise DatasetError(f"sensors: {twice} named more than once")
-    return names
+    try:
+        return check_sensor_names(sensors, prefix="sensors: ")
+    except ValueError as exc:
+        raise DatasetError(str(exc)) from None
 
 
 def _sensor_layout(p: Path, names: list[str], robot: CableRobot, sensors) -> dict[str, list]:

@@ -53,6 +53,7 @@ __all__ = [
     "SwivelEncoders",
     "Yaw",
     "OFFSET_FIELDS",
+    "check_sensor_names",
     "check_sensor_offsets",
     "check_sensor_std",
     "corrected_readings",
@@ -273,14 +274,24 @@ def sensor_blocks(names: Sequence[str]) -> list:
     Raises:
         ValueError: an unknown or repeated sensor name.
     """
+    names = check_sensor_names(names)
+    return [_BLOCKS[n]() for n in SENSORS if n in names]
+
+
+def check_sensor_names(names, prefix: str = "") -> list[str]:
+    """``names`` as a list of known (:data:`SENSORS`), distinct sensor names.
+
+    Raises:
+        ValueError: an unknown or repeated name (the message starts with ``prefix``).
+    """
     names = list(names)
-    unknown = [n for n in names if n not in _BLOCKS]
+    unknown = [n for n in names if n not in SENSORS]
     if unknown:
-        raise ValueError(f"unknown sensor(s) {unknown} (known: {list(SENSORS)})")
+        raise ValueError(f"{prefix}unknown sensor(s) {unknown} (known: {list(SENSORS)})")
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
-        raise ValueError(f"sensor(s) {twice} named more than once")
-    return [_BLOCKS[n]() for n in SENSORS if n in names]
+        raise ValueError(f"{prefix}sensor(s) {twice} named more than once")
+    return names
 
 
 def sensor_fit(robot, pose, tensions, lengths, sensors=None, wrench=None, mu: float = 50.0):
