@@ -146,9 +146,11 @@ class _Block:
         batch = broadcast_shapes(rho.shape[:-1], grad.shape[:-2])
         return rho.expand(batch + rho.shape[-1:]), (c * grad).expand(batch + grad.shape[-2:])
 
+    angular = False  # readings are angles: differences wrapped to [-pi, pi)
+
     def difference(self, value, z):
-        """Model minus reading, in sensor units."""
-        return value - z
+        """Model minus reading, in sensor units (wrapped for angles)."""
+        return wrap_angle(value - z) if self.angular else value - z
 
     def predict(self, robot, s, t, jacobian):  # pragma: no cover - every block overrides it
         raise NotImplementedError
@@ -175,14 +177,12 @@ class SwivelEncoders(_Block):
     """Encoders on the swivel axes of the pulleys: ``h = sigma_i`` [rad], one per pulley."""
 
     name = "swivels"
+    angular = True
 
     def size(self, robot) -> int:
         if robot.pulleys is None:
             raise ValueError("swivels: this robot has no swivel pulleys (pulleys: null)")
         return len(robot.pulleys.index)
-
-    def difference(self, value, z):
-        return wrap_angle(value - z)
 
     def predict(self, robot, s, t, jacobian):
         self.size(robot)
@@ -222,12 +222,10 @@ class Inclinometer(_Block):
     """An inclinometer or IMU on the platform: roll and pitch of ``g = R^T e_z`` [rad]."""
 
     name = "inclinometer"
+    angular = True
 
     def size(self, robot) -> int:
         return 2
-
-    def difference(self, value, z):
-        return wrap_angle(value - z)
 
     def predict(self, robot, s, t, jacobian):
         rots = _rotations(robot, s)  # (..., 4, 3, 3)
@@ -244,12 +242,10 @@ class Yaw(_Block):
     """Yaw of the platform, ``atan2(R_10, R_00)`` [rad] (an IMU's heading)."""
 
     name = "yaw"
+    angular = True
 
     def size(self, robot) -> int:
         return 1
-
-    def difference(self, value, z):
-        return wrap_angle(value - z)
 
     def predict(self, robot, s, t, jacobian):
         rots = _rotations(robot, s)
