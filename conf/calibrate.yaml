@@ -10,7 +10,7 @@ defaults:
   - hydra: default          # run directories (outputs/calibrate/<date_time>)
 
 calibrate:
-  parameters: [swivel_offsets]  # any of length_offsets [m], swivel_offsets [rad], inclinometer_offsets (roll, pitch) [rad], load_cell_gains [-]
+  parameters: [swivel_offsets]  # any of length_offsets [m], swivel_offsets [rad], inclinometer_offsets (roll, pitch) [rad], load_cell_gains [-], exit_points, anchor_points, com [m], mass [kg]
   sensors: null             # the sensors in the objective: null = every sensor of the data; [] = lengths and equilibrium only
   samples: null             # null = every row; static = one sample per rest of a recording (static_samples); or a list of row indices
   static_speed: 2.0e-3      # samples=static: largest cable speed of a static sample [m/s]

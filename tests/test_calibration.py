@@ -3,6 +3,7 @@ identifiability (refusal, weak modes), and IRMA4U's real static poses (skipped w
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -195,3 +196,121 @@ def test_calibrating_a_calibrated_robot_again_changes_nothing(irma4u, simulated,
         irma4u.replace(
             pulleys=[specs[0], None, *specs[2:]], sensor_offsets={"swivels": [0, 1, 0, 0]}
         )
+
+
+# ---------------------------------------------------------------- geometry parameters
+GEOMETRY_GROUPS = ["exit_points", "anchor_points", "com", "mass"]
+
+
+def _geometry_problem(robot, sensors, gen, k=3):
+    from cdpr_fk.model import FKObjective, sensor_blocks
+
+    objective = FKObjective(robot, extra_blocks=sensor_blocks(sensors))
+    centre = robot.exit_points[:, :2].mean(0)
+    s = torch.cat(
+        [
+            centre + 0.1 * torch.randn(k, 2, generator=gen, dtype=D),
+            torch.full((k, 1), 1.0, dtype=D),
+            0.05 * torch.randn(k, 3, generator=gen, dtype=D),
+        ],
+        -1,
+    )
+    t = 50 + 10 * torch.rand(k, robot.num_cables, generator=gen, dtype=D)
+    lengths = robot.unstrained_lengths(s, t) + 0.002
+    meas = {}
+    if "swivels" in sensors:
+        meas["swivels"] = torch.zeros(k, len(robot.pulleys.index), dtype=D)
+    if "load_cells" in sensors:
+        meas["load_cells"] = t + 1.0
+    return objective, s, t, lengths, meas
+
+
+def _moved_residuals(robot, objective, group, point, meas, x):
+    """The objective's residuals with the robot's ``group`` set to ``x`` (``r`` held)."""
+    moved = robot.replace(**{group: x, "characteristic_length": robot.characteristic_length})
+    return type(objective)(moved, objective.mu, objective.extra_blocks).residuals(*point, **meas)
+
+
+def test_geometry_columns_match_autograd_on_a_routed_robot(irma4u):
+    gen = torch.Generator().manual_seed(2)
+    specs = list(irma4u.pulleys.specs)
+    for robot in (
+        irma4u.replace(com=[0.01, -0.02, 0.17]),
+        irma4u.replace(pulleys=[specs[0], None, specs[2], None]),  # mixed routing
+    ):
+        sensors = ["swivels", "load_cells"]
+        objective, s, t, lengths, meas = _geometry_problem(robot, sensors, gen)
+        layout = ParameterLayout.build(robot, GEOMETRY_GROUPS, sensors)
+        theta = torch.zeros(layout.size, dtype=D)
+        got = layout.jacobian(objective, theta, meas, torch.cat([s, t], -1))
+        base = {"exit_points": robot.exit_points, "anchor_points": robot.anchor_points}
+        base["com"] = robot.com
+        for group, value in base.items():
+            residuals = functools.partial(
+                _moved_residuals, robot, objective, group, (s, t, lengths), meas
+            )
+            ref = torch.autograd.functional.jacobian(residuals, value.clone())
+            ref = ref.flatten(-len(value.shape))  # (K, n, k) cable-major like the layout
+            torch.testing.assert_close(got[:, :, layout.slices[group]], ref, atol=1e-10, rtol=0)
+
+
+def test_geometry_columns_match_finite_differences(irma4u):
+    """Every geometry group, with a fixed-exit robot (the fast path) too; the mass is a float
+    of the robot, so its column is checked this way."""
+    gen = torch.Generator().manual_seed(3)
+    for robot, sensors in (
+        (irma4u, ["swivels", "load_cells"]),
+        (load_robot("craft4_measured"), []),
+    ):
+        objective, s, t, lengths, meas = _geometry_problem(robot, sensors, gen)
+        layout = ParameterLayout.build(robot, GEOMETRY_GROUPS, sensors)
+        theta = torch.zeros(layout.size, dtype=D)
+        got = layout.jacobian(objective, theta, meas, torch.cat([s, t], -1))
+        h = 1e-6
+        for j in range(layout.size):
+            step = torch.zeros_like(theta)
+            step[j] = h
+            plus = layout.objective_at(objective, theta + step).residuals(s, t, lengths, **meas)
+            minus = layout.objective_at(objective, theta - step).residuals(s, t, lengths, **meas)
+            fd = (plus - minus) / (2 * h)
+            assert float((fd - got[:, :, j]).abs().max()) <= 1e-7, layout.labels[j]
+
+
+@pytest.fixture(scope="module")
+def heavier(irma4u, tmp_path_factory):
+    """Static poses of irma4u whose true mass is 0.21 kg more and centre of mass 2 mm off in x
+    and 3 mm lower, with noisy swivels, inclinometer and load cells."""
+    true = irma4u.replace(mass=irma4u.mass + 0.208, com=[0.002, 0.0, 0.170])
+    path = tmp_path_factory.mktemp("geo") / "static.csv"
+    simulate_recording(
+        true,
+        path,
+        num_poses=40,
+        ground_truth="pose",
+        sensors=["swivels", "inclinometer", "load_cells"],
+        tension_noise=0.5,
+        swivel_noise=math.radians(0.02),
+        inclinometer_noise=math.radians(0.02),
+        region=0.6,
+        z_range=(0.5, 1.2),
+        seed=3,
+    )
+    return load_recording(path, irma4u)
+
+
+def test_mass_and_centre_of_mass_are_recovered(irma4u, heavier):
+    res = calibrate(irma4u, heavier, ["com", "mass"])
+    assert res.converged
+    truth = torch.tensor([0.002, 0.0, -0.003, 0.208], dtype=D)
+    assert float(((res.theta - truth).abs() / res.std).max()) <= 3.0, res.table()
+    assert abs(res.robot.mass - (irma4u.mass + 0.208)) <= 0.05
+    torch.testing.assert_close(res.robot.com, irma4u.com + res.theta[:3], atol=1e-15, rtol=0)
+    assert [r["unit"] for r in res.table()] == ["m", "m", "m", "kg"]
+
+
+def test_exit_points_need_a_prior_for_the_translations(irma4u, heavier):
+    with pytest.raises(ValueError, match=r"the data cannot determine .*exit_points_"):
+        calibrate(irma4u, heavier, ["exit_points"])
+    res = calibrate(irma4u, heavier, ["exit_points"], prior={"exit_points": 0.005})
+    assert res.converged and sum(m.kind == "unobservable" for m in res.modes) == 3
+    assert res.robot.exit_points.shape == (4, 3)

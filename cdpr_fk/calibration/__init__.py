@@ -1,7 +1,8 @@
 """Self-calibration of a robot's sensors from its own static samples, with identifiability.
 
 :func:`calibrate` estimates chosen parameters (:data:`PARAMETERS`: length offsets, swivel
-offsets, inclinometer offsets, load-cell gains; ``model value = raw reading + offset``) jointly
+offsets, inclinometer offsets, load-cell gains — ``model value = raw reading + offset`` — and the
+geometry: exit / pulley entry points, anchors, centre of mass, mass) jointly
 with every pose and tension of the samples, and reports what the data can and cannot decide
 (:func:`identifiability`). :func:`static_samples` picks the samples of a recording where the
 platform rests; :func:`write_calibration` writes a calibration run's files (with

@@ -71,10 +71,12 @@ class CalibrationResult:
 
     Attributes:
         layout: the parameters (:class:`ParameterLayout`).
-        theta: ``(p,)`` the estimate [m, rad, -] (added to the robot's existing offsets).
+        theta: ``(p,)`` the estimate [m, rad, -, kg] (added to the robot's existing offsets and
+            geometry).
         std: ``(p,)`` deviations from the Gauss–Newton covariance scaled by the residual
             (``nan`` where a combination is unobservable and no prior decides it).
-        robot: the calibrated :class:`~cdpr_fk.CableRobot` (``replace(sensor_offsets=...)``).
+        robot: the calibrated :class:`~cdpr_fk.CableRobot` (``replace`` of its offsets and
+            geometry; with new anchors its ``r`` is held at the old robot's).
         poses, tensions: ``(K, 6)``, ``(K, m)`` the jointly estimated poses and tensions.
         samples: ``(K,)`` the rows of the data used.
         modes: the identifiability analysis (:class:`Mode` list, weakest first).
@@ -153,8 +155,9 @@ def _rows(samples, n: int) -> torch.Tensor:
 def _normal(objective, layout, theta, y, lengths, raw, prior):
     """Residuals and the blocks of the normal equations at ``(y, theta)``."""
     lhat, meas = layout.readings(theta, lengths, raw)
+    objective = layout.objective_at(objective, theta)
     rho, jac = objective.residuals_and_jacobian(y[:, :6], y[:, 6:], lhat, **meas)
-    a = layout.jacobian(objective, theta, raw, y.shape[0])
+    a = layout.jacobian(objective, theta, raw, y)
     jt = jac.transpose(-1, -2)
     at = a.transpose(-1, -2)
     blocks = {
@@ -317,16 +320,19 @@ def calibrate(
     max_iters: int = 100,
     tol: float = 1e-10,
 ) -> CalibrationResult:
-    """Self-calibration of a robot's sensor offsets from its own static samples.
+    """Self-calibration of a robot's sensor offsets and geometry from its own static samples.
 
     Args:
         robot: the :class:`~cdpr_fk.CableRobot` (its existing ``sensor_offsets`` are the
             starting point; the estimate is added to them).
         data: a :class:`~cdpr_fk.data.PathData` with sensor readings (a file of static poses,
             or a recording with :func:`cdpr_fk.calibration.static_samples` as ``samples``).
-        parameters: any of :data:`~cdpr_fk.calibration.PARAMETERS` (``length_offsets`` [m],
+        parameters: any of :data:`~cdpr_fk.calibration.PARAMETERS`: ``length_offsets`` [m],
             ``swivel_offsets`` [rad], ``inclinometer_offsets`` (roll, pitch) [rad],
-            ``load_cell_gains`` [-]); each needs its sensor among ``sensors``.
+            ``load_cell_gains`` [-] (each needs its sensor among ``sensors``) and the geometry
+            ``exit_points`` (the pulley entry points of pulley cables) and ``anchor_points``
+            ``(m, 3)`` [m], ``com`` ``(3,)`` [m], ``mass`` [kg] (derivatives:
+            :mod:`cdpr_fk.calibration.geometry`).
         sensors: the sensors in the objective (default every sensor of ``data``).
         samples: row indices of ``data`` to use (default all rows).
         prior: optional deviations by parameter group (e.g. ``{"length_offsets": 0.005}``):
@@ -360,7 +366,7 @@ def calibrate(
         layout=layout,
         theta=theta.detach(),
         std=std,
-        robot=robot.replace(sensor_offsets=layout.offsets(robot, theta)),
+        robot=layout.robot_at(robot, theta),
         poses=y[:, :6].detach(),
         tensions=y[:, 6:].detach(),
         samples=rows,
@@ -382,7 +388,9 @@ def _analysis(problem):
     objective, layout, y, lengths, raw, theta, prior_vec, dof = problem
     robot = objective.robot
     lhat, meas = layout.readings(theta, lengths, raw)
-    data_loss = float(objective.loss(y[:, :6], y[:, 6:], lhat, **meas).sum())
+    data_loss = float(
+        layout.objective_at(objective, theta).loss(y[:, :6], y[:, 6:], lhat, **meas).sum()
+    )
     modes, sv, cov = identifiability(objective, layout, y, lengths, raw, data_loss, dof, theta)
     for mode in modes:
         if mode.kind == "weak":
@@ -395,7 +403,7 @@ def _analysis(problem):
         std = torch.sqrt(torch.diagonal(cov).clamp_min(0))
     else:
         std = _prior_std(objective, layout, y, lengths, raw, theta, prior_vec, data_loss, dof)
-    after = sensor_fit(robot, y[:, :6], y[:, 6:], lhat, meas)
+    after = sensor_fit(layout.robot_at(robot, theta), y[:, :6], y[:, 6:], lhat, meas)
     return data_loss, modes, sv, std, after
 
 

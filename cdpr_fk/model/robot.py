@@ -210,7 +210,7 @@ class CableRobot:
             raise ValueError(
                 f"anchor_points has shape {tuple(b.shape)} but exit_points has {tuple(a.shape)}"
             )
-        spread = float((a.amax(0) - a.amin(0)).max())
+        spread = float((a.amax(0) - a.amin(0)).max().detach())
         if spread > _MAX_FRAME_M:
             raise ValueError(
                 f"exit_points spread over {spread:g} m: are they in millimetres? cdpr_fk works in"
