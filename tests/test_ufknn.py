@@ -130,6 +130,78 @@ def test_gradient_equals_autograd_through_robot_loss(paper_robot, path):
         torch.testing.assert_close(g, p.grad, atol=1e-12, rtol=1e-9)
 
 
+@pytest.mark.parametrize("normalize", [True, False])
+@pytest.mark.parametrize("batch_shape", [(), (3,), (2, 2)])
+def test_closed_form_parameter_gradients_equal_autograd(paper_robot, gen, normalize, batch_shape):
+    net = UFKNN(paper_robot, hidden=23, normalize=normalize, seed=5)
+    x = torch.rand(*batch_shape, 10, generator=gen, dtype=torch.float64) * 2
+    grad_y = torch.randn(*batch_shape, 10, generator=gen, dtype=torch.float64)
+    with torch.no_grad():
+        y, xn, h = net.forward_features(x)
+    assert torch.equal(y, net(x).detach())
+    assert torch.equal(h, net.hidden_features(x).detach())
+    grads = net.parameter_gradients(xn, h, grad_y)
+    net(x).backward(grad_y)
+    for g, p in zip(grads, (net.W, net.B, net.V), strict=True):
+        assert g.shape == p.shape
+        torch.testing.assert_close(g, p.grad, atol=1e-12, rtol=1e-12)
+        if not batch_shape:  # one input: the very operations of autograd's backward
+            assert torch.equal(g, p.grad)
+
+
+def _sgd_steps(robot, path, factory, n=5, hook=False):
+    mod, opt, x = _module(robot, path, factory)
+    if hook:
+        calls = []
+        opt.register_step_post_hook(lambda *_: calls.append(1))
+    b = mod.make_batch(x[1], path.lengths[1], path.wrenches[1])
+    loss = mod.training_step(b)
+    losses = []
+    for _ in range(n):
+        loss = mod.optimizer_step(opt, b, loss)
+        losses.append(loss)
+    if hook:
+        assert len(calls) == n
+    return torch.stack(losses), [p.detach().clone() for p in mod.net.parameters()]
+
+
+def _autograd_sgd_steps(robot, path, factory, n=5):
+    """The reference: autograd through robot.loss and optimizer.step()."""
+    mod, opt, x = _module(robot, path, factory)
+    net, losses = mod.net, []
+    for _ in range(n):
+        opt.zero_grad(set_to_none=True)
+        y = net(x[1])
+        robot.loss(y[:6], y[6:], path.lengths[1], path.wrenches[1], 50.0).backward()
+        opt.step()
+        with torch.no_grad():
+            y = net(x[1])
+            losses.append(robot.loss(y[:6], y[6:], path.lengths[1], path.wrenches[1], 50.0))
+    return torch.stack(losses), [p.detach().clone() for p in net.parameters()]
+
+
+@pytest.mark.parametrize(
+    "factory",
+    [
+        SGD,
+        functools.partial(torch.optim.SGD, lr=1e-4, momentum=0.9),
+        functools.partial(torch.optim.Adam, lr=1e-5),
+    ],
+    ids=["sgd", "sgd_momentum", "adam"],
+)
+def test_optimizer_step_matches_autograd_and_torch_step(paper_robot, path, factory):
+    losses, params = _sgd_steps(paper_robot, path, factory)
+    ref_losses, ref_params = _autograd_sgd_steps(paper_robot, path, factory)
+    torch.testing.assert_close(losses, ref_losses, atol=1e-14, rtol=1e-10)
+    for p, q in zip(params, ref_params, strict=True):
+        torch.testing.assert_close(p, q, atol=1e-12, rtol=1e-10)
+    # a step hook makes the module call optimizer.step() itself: the same numbers
+    hooked_losses, hooked_params = _sgd_steps(paper_robot, path, factory, hook=True)
+    assert torch.equal(hooked_losses, losses)
+    for p, q in zip(params, hooked_params, strict=True):
+        assert torch.equal(p, q)
+
+
 @pytest.mark.parametrize("name", ["sgd", "adam", "lbfgs", "gauss_newton"])
 def test_one_step_lowers_the_loss(paper_robot, path, name):
     factory = {

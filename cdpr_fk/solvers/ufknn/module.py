@@ -12,6 +12,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import torch
+import torch.optim.optimizer as _optim_globals
 from torch import nn
 
 from ...model import FKObjective
@@ -44,6 +45,51 @@ def _default_optimizer(params):
     return torch.optim.SGD(params, lr=1e-4)
 
 
+class _Pending:
+    """A plain slot (``nn.Module.__setattr__`` is slow on the per-step path)."""
+
+    __slots__ = ("value",)
+
+    def __init__(self) -> None:
+        self.value = None
+
+    def set(self, value) -> None:
+        self.value = value
+
+
+def _plain_sgd_rates(opt: torch.optim.Optimizer) -> list[float] | None:
+    """The learning rates of ``opt`` when its step is exactly ``p -= lr * p.grad`` on CPU
+    tensors (``torch.optim.SGD`` with no momentum, weight decay, maximize, fused / foreach
+    kernel, grad scaling, hooks or patched ``step``), else ``None``."""
+    if (
+        type(opt) is not torch.optim.SGD
+        or "step" in opt.__dict__
+        or opt._optimizer_step_pre_hooks
+        or opt._optimizer_step_post_hooks
+        or _optim_globals._global_optimizer_pre_hooks
+        or _optim_globals._global_optimizer_post_hooks
+        or getattr(opt, "grad_scale", None) is not None
+        or getattr(opt, "found_inf", None) is not None
+    ):
+        return None
+    lrs = []
+    for g in opt.param_groups:
+        lr = g["lr"]
+        if (
+            g["momentum"] != 0
+            or g["weight_decay"] != 0
+            or g["maximize"]
+            or g["foreach"]
+            or g["fused"]
+            or g["differentiable"]
+            or isinstance(lr, torch.Tensor)
+            or any(p.device.type != "cpu" for p in g["params"])
+        ):
+            return None
+        lrs.append(lr)
+    return lrs
+
+
 class UFKNNModule(nn.Module):
     """The UFKNN network plus its objective: ``L_hat(NN(x))`` of eq. 10.
 
@@ -74,8 +120,8 @@ class UFKNNModule(nn.Module):
         self.last_output: torch.Tensor | None = None
         self._second_order = False
         self._closure_based = False
-        self._y: torch.Tensor | None = None
-        self._grad_y: torch.Tensor | None = None
+        # (x_n, h, dL/dy) of the last first-order training_step, for backward()
+        self._pending = _Pending()
 
     # ------------------------------------------------------------------ hooks
     def configure_optimizers(self) -> torch.optim.Optimizer:
@@ -101,11 +147,11 @@ class UFKNNModule(nn.Module):
         """``L_hat(NN(x))`` (eq. 10) as a detached 0-dim tensor, ready for :meth:`backward`.
 
         The objective is the model's: ``|rho|^2`` with ``rho, J`` from
-        :meth:`FKObjective.residuals_and_jacobian`. For first-order optimizers the autograd graph covers only the
-        network; the model's analytic Jacobian gives ``dL/dy = 2 J^T rho``, and
-        :meth:`backward` pushes it through the network (``y.backward(dL/dy)``) — the same
-        gradient as autograd through ``robot.loss``, without rebuilding the physics graph at
-        every step. A second-order optimizer gets no graph at all.
+        :meth:`FKObjective.residuals_and_jacobian`. No autograd graph is built: for first-order
+        optimizers the model's analytic Jacobian gives ``dL/dy = 2 J^T rho``, and
+        :meth:`backward` pushes it through the network in closed form
+        (:meth:`UFKNN.parameter_gradients`) — the same gradient as autograd through
+        ``robot.loss``, without a graph of the physics or of the network at every step.
         """
         if self._second_order:
             with torch.no_grad():
@@ -113,25 +159,37 @@ class UFKNNModule(nn.Module):
                 rho = self.objective.residuals(
                     y[:6], y[6:], batch.lengths, batch.wrench, **batch.sensors
                 )
-            self._y = self._grad_y = None
+            self._pending.set(None)
         else:
-            with torch.enable_grad():
-                y = self.net(batch.x)
-            yd = y.detach()
             with torch.no_grad():
+                y, xn, h = self.net.forward_features(batch.x)
                 rho, jac = self.objective.residuals_and_jacobian(
-                    yd[:6], yd[6:], batch.lengths, batch.wrench, **batch.sensors
+                    y[:6], y[6:], batch.lengths, batch.wrench, **batch.sensors
                 )
-            self._y, self._grad_y = y, 2.0 * (rho @ jac)
-        self.last_output = y.detach()
+                self._pending.set((xn, h, 2.0 * (rho @ jac)))
+        self.last_output = y
         return rho @ rho
 
     def backward(self) -> None:
-        """Accumulate ``dL_hat / d(W, B, V)`` of the last :meth:`training_step` into ``.grad``."""
-        if self._y is None:
+        """Accumulate ``dL_hat / d(W, B, V)`` of the last :meth:`training_step` into ``.grad``
+        (of the parameters that require it)."""
+        for p, g in self._take_gradients():
+            if p.grad is None:
+                p.grad = g
+            else:
+                p.grad.add_(g)
+
+    def _take_gradients(self):
+        """``(parameter, dL_hat/dparameter)`` of the last first-order :meth:`training_step`."""
+        pending = self._pending.value
+        if pending is None:
             raise RuntimeError("backward() needs a first-order training_step() before it")
-        self._y.backward(self._grad_y)
-        self._y = None
+        self._pending.set(None)
+        net = self.net
+        grads = net.parameter_gradients(*pending)
+        return [
+            (p, g) for p, g in zip((net.W, net.B, net.V), grads, strict=True) if p.requires_grad
+        ]
 
     def optimizer_step(
         self, optimizer: torch.optim.Optimizer, batch: Batch, loss: torch.Tensor
@@ -162,9 +220,18 @@ class UFKNNModule(nn.Module):
                 # time); when a step makes no progress, drop them and restart from the gradient.
                 optimizer.state.clear()
             return new_loss
-        optimizer.zero_grad(set_to_none=True)
-        self.backward()
-        optimizer.step()
+        # zero_grad(set_to_none=True) then backward(): the gradients, assigned
+        for p, g in self._take_gradients():
+            p.grad = g
+        lrs = _plain_sgd_rates(optimizer)
+        if lrs is None:
+            optimizer.step()
+        else:  # torch.optim.SGD's update, without its per-call bookkeeping
+            with torch.no_grad():
+                for group, lr in zip(optimizer.param_groups, lrs, strict=True):
+                    for p in group["params"]:
+                        if p.grad is not None:
+                            p.add_(p.grad, alpha=-lr)
         return self.training_step(batch)
 
     # ------------------------------------------------------------------ warm-up fit

@@ -154,12 +154,49 @@ class UFKNN(nn.Module):
         Returns:
             ``(..., 6+m)`` output ``(s, t)`` [m, rad, N].
         """
+        self._check_input(x)
+        return self.out_offset + self.out_scale * (self.hidden_features(x) @ self.V.t())
+
+    def forward_features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(y, x_n, h)``: :meth:`forward`'s output (the same operations, so the same numbers)
+        with the scaled input ``x_n = x * in_scale`` and the hidden features ``h`` that
+        :meth:`parameter_gradients` needs. Call it under ``torch.no_grad()`` when the gradient
+        is to come from :meth:`parameter_gradients` rather than autograd."""
+        self._check_input(x)
+        xn = x * self.in_scale
+        h = torch.sigmoid(xn @ self.W.t() + self.B)
+        return self.out_offset + self.out_scale * (h @ self.V.t()), xn, h
+
+    @torch.no_grad()
+    def parameter_gradients(
+        self, xn: torch.Tensor, h: torch.Tensor, grad_y: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(dW, dB, dV)``: the gradient of ``<grad_y, y>`` with respect to ``W, B, V``, in
+        closed form for eq. 18 (the backward pass autograd would take, without its graph).
+
+        With ``g = grad_y * out_scale`` (the gradient with respect to ``V h``):
+        ``dV = g h^T``, ``dz = (V^T g) * h * (1 - h)`` (the sigmoid's derivative at
+        ``z = W x_n + B``), ``dW = dz x_n^T``, ``dB = dz``; a batch of inputs sums over it.
+
+        Args:
+            xn, h: the scaled input (..., m+6) and hidden features (..., h) of
+                :meth:`forward_features`; grad_y: ``dL/dy`` (..., 6+m).
+        """
+        g = grad_y * self.out_scale
+        if g.ndim == 1:
+            # the operations of autograd's backward through forward() (1-D input)
+            dz = torch.ops.aten.sigmoid_backward((g[None] @ self.V)[0], h)
+            return torch.outer(dz, xn), dz, torch.outer(g, h)
+        g2, h2 = g.reshape(-1, g.shape[-1]), h.reshape(-1, h.shape[-1])
+        dz = torch.ops.aten.sigmoid_backward(g2 @ self.V, h2)
+        return dz.t() @ xn.reshape(-1, xn.shape[-1]), dz.sum(0), g2.t() @ h2
+
+    def _check_input(self, x: torch.Tensor) -> None:
         if x.shape[-1] != self.num_cables + 6:
             raise ValueError(
                 f"x must have shape (..., {self.num_cables + 6}) = (lengths, homogenized wrench),"
                 f" got {tuple(x.shape)}"
             )
-        return self.out_offset + self.out_scale * (self.hidden_features(x) @ self.V.t())
 
     def extra_repr(self) -> str:
         return f"m={self.num_cables}, hidden={self.hidden}, normalize={self.normalize}"
