@@ -499,3 +499,21 @@ def test_wrap_angle():
     assert bool(((w >= -math.pi) & (w < math.pi)).all())
     torch.testing.assert_close(torch.cos(w), torch.cos(a), **close(D))
     torch.testing.assert_close(torch.sin(w), torch.sin(a), **close(D))
+
+
+def test_evaluate_tensor_fast_path_matches_checked_inputs(craft4):
+    """Tensors already of the robot's dtype skip the input checks: the same answer as lists
+    and as float32 tensors (which go through them), and bad shapes still raise."""
+    from cdpr_fk.model.evaluation import evaluate
+
+    s = torch.tensor([0.02, -0.01, 0.45, 0.03, -0.02, 0.1], dtype=torch.float64)
+    t = torch.tensor([20.0, 25.0, 22.0, 18.0], dtype=torch.float64)
+    lengths = craft4.cable_lengths(s)
+    fast = evaluate(craft4, s, t, lengths)
+    slow = evaluate(craft4, s.tolist(), t.tolist(), lengths.tolist())
+    for a, b in zip(fast, slow, strict=True):
+        assert torch.equal(a, b)
+    with pytest.raises(ValueError, match="tensions"):
+        evaluate(craft4, s, t[:3], lengths)
+    with pytest.raises(ValueError, match="pose"):
+        evaluate(craft4, s[:5], t, lengths)

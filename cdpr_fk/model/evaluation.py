@@ -88,6 +88,39 @@ def tables(robot, gravity: bool) -> tuple[torch.Tensor, ...]:
     return cache[gravity]
 
 
+def _fast_tables(robot, gravity: bool):
+    """Per-call constants of :func:`evaluate`, cached on the robot next to :func:`tables`:
+    ``(coef, rot27, w_h0, one)`` with ``rot27`` (27, 9) the dense form of ``pick, sign``
+    (``R`` flattened is ``f @ rot27``: two monomials times ``+-1`` per entry, the rest exact
+    zeros, so the same sums as ``pick, sign``), ``w_h0`` the homogenized gravity wrench of a
+    centre of mass at ``P`` and ``one`` a (1,) one for the features."""
+    key = ("fast", gravity)
+    cache = robot.evaluation_cache
+    if key not in cache:
+        coef, pick, sign, force, _ = tables(robot, gravity)
+        rot27 = torch.zeros(27, 9, dtype=robot.dtype, device=robot.device)
+        cols = torch.arange(9, device=robot.device).repeat(2)
+        rot27.index_put_((pick, cols), sign.flatten(), accumulate=True)
+        w_h0 = torch.cat([force, torch.zeros_like(force)])
+        one = torch.ones(1, dtype=robot.dtype, device=robot.device)
+        cache[key] = (coef, rot27, w_h0, one)
+    return cache[key]
+
+
+def _checked(robot, value, n: int, check, *args):
+    """``check(value, *args)``; a tensor that already is ``(..., n)`` of the robot's dtype and
+    device is returned as is (what the check returns for it, without its per-call cost)."""
+    if (
+        type(value) is torch.Tensor
+        and value.dtype == robot.dtype
+        and value.device == robot.device
+        and value.ndim > 0
+        and value.shape[-1] == n
+    ):
+        return value
+    return check(value, *args)
+
+
 def evaluate(
     robot, pose, tensions, lengths, wrench=None, mu: float = DEFAULT_MU, jacobian: bool = True
 ):
@@ -110,33 +143,36 @@ def evaluate(
         ``(rho (..., m + 6), J (..., m + 6, 6 + m) or None)``; without lengths
         ``(..., 6)`` and ``(..., 6, 6 + m)``.
     """
-    s = robot.check_pose(pose)
-    t = robot.check_per_cable(tensions, "tensions")
-    lhat = None if lengths is None else robot.check_per_cable(lengths, "lengths")
-    w = None if wrench is None else robot.check_wrench(wrench)
+    m = robot.num_cables
+    s = _checked(robot, pose, 6, robot.check_pose)
+    t = _checked(robot, tensions, m, robot.check_per_cable, "tensions")
+    lhat = (
+        None if lengths is None else _checked(robot, lengths, m, robot.check_per_cable, "lengths")
+    )
+    w = None if wrench is None else _checked(robot, wrench, 6, robot.check_wrench)
     if robot.pulleys is not None:
         return _evaluate_routed(robot, s, t, lhat, w, mu, jacobian)
-    m, r = robot.num_cables, robot.characteristic_length
+    r = robot.characteristic_length
     gravity = wrench is None and not robot.com_at_origin
-    coef, pick, sign, f_ext, scale = tables(robot, gravity)
-    mono, feats = _features(s, position=jacobian)
-    rot = (mono.index_select(-1, pick).unflatten(-1, (2, 9)) * sign).sum(-2)
-    rot = rot.unflatten(-1, (3, 3))  # R (..., 3, 3)
+    coef, rot27, w_h0, one = _fast_tables(robot, gravity)
+    mono, feats = _features(s, one, position=jacobian)
+    rot = (mono @ rot27).unflatten(-1, (3, 3))  # R (..., 3, 3)
     rb = lever_arms(robot.anchor_points, rot)  # R b_i (..., m, 3)
     _, length, u = cable_geometry(s[..., :3], rb, robot.exit_points)  # l_i, u_i
     wcols = wrench_rows(rb, u, r)  # columns of W (eq. 5) as rows (..., m, 6)
     cw = math.sqrt(mu) / robot.weight
     wt = (t[..., None] * wcols).sum(-2)  # W t (..., 6)
     if w is not None:
+        _, _, _, _, scale = tables(robot, gravity)
         w_h = w * scale
     elif robot.com_at_origin:
-        w_h = torch.cat([f_ext, torch.zeros_like(f_ext)])  # tau = 0, homogenized alike
+        w_h = w_h0  # tau = 0, homogenized alike
     else:
         tau = gravity_torque(rot, robot.com, robot.weight)
-        w_h = torch.cat([f_ext.expand_as(tau), tau / r], -1)
+        w_h = torch.cat([w_h0[:3].expand_as(tau), tau / r], -1)
     rho_w = cw * (wt - w_h)
-    shapes = [rho_w.shape[:-1], length.shape[:-1], t.shape[:-1]]
-    batch = broadcast_shapes(*shapes, *([] if lhat is None else [lhat.shape[:-1]]))
+    lead = (rho_w.shape[:-1], length.shape[:-1], t.shape[:-1])
+    batch = broadcast_shapes(*lead, *(() if lhat is None else (lhat.shape[:-1],)))
     rho_w = _expand(rho_w, batch + (6,))
     if lhat is None:
         rho = rho_w
@@ -272,25 +308,24 @@ def _jacobian(robot, geometry, cw: float, batch, lengths_rows: bool) -> torch.Te
     feats, coef, gravity, t, length, u, wcols = geometry
     m, r = robot.num_cables, robot.characteristic_length
     # dV_i/dq (..., m (+1), 36), V_i = [L_i ; (R b_i x L_i) / r]
-    dv = _mm(feats[..., None, :], coef)[..., 0, :].unflatten(-1, (-1, 36))
+    dv = _mm(feats, coef).unflatten(-1, (-1, 36))
     k = t / length
     kp = torch.nn.functional.pad(k, (0, 1), value=1.0) if gravity else k
     # d(W t)/dq = sum_i k_i dV_i/dq - wcol_i (k_i dl_i/dq)^T, k_i = t_i / l_i
     dl = _mm(u[..., None, :], dv[..., :m, :18].unflatten(-1, (3, 6)))[..., 0, :]
     dwt = _mm(kp[..., None, :], dv)[..., 0, :].unflatten(-1, (6, 6))
-    dwt = dwt - _mm(wcols.transpose(-1, -2), k[..., None] * dl)
-    bottom = [
-        _expand(cw * dwt, batch + (6, 6)),
-        _expand(cw * wcols.transpose(-1, -2), batch + (6, m)),
-    ]
+    wct = wcols.transpose(-1, -2)
+    dwt = dwt - _mm(wct, k[..., None] * dl)
+    # cw * [dwt | W]: the same products as scaling each block
+    bottom = cw * torch.cat([_expand(dwt, batch + (6, 6)), _expand(wct, batch + (6, m))], -1)
     if not lengths_rows:
-        return torch.cat(bottom, dim=-1)
+        return bottom
     dxi_dl, dxi_dt = robot.cable.derivatives(length, t)
     top = [
-        _expand((-dxi_dl / r)[..., None] * dl, batch + (m, 6)),
-        _expand(torch.diag_embed(-dxi_dt / r), batch + (m, m)),
+        _expand((dxi_dl / -r)[..., None] * dl, batch + (m, 6)),  # x / -r == -x / r exactly
+        _expand(torch.diag_embed(dxi_dt / -r), batch + (m, m)),
     ]
-    return torch.cat([torch.cat(top, dim=-1), torch.cat(bottom, dim=-1)], dim=-2)
+    return torch.cat([torch.cat(top, dim=-1), bottom], dim=-2)
 
 
 def _mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -305,20 +340,45 @@ def _expand(x: torch.Tensor, shape) -> torch.Tensor:
     return x if x.shape == shape else x.expand(shape)
 
 
-def _features(s: torch.Tensor, position: bool = True):
+_MONO = torch.cartesian_prod(
+    torch.tensor([6, 0, 3]), torch.tensor([6, 1, 4]), torch.tensor([6, 2, 5])
+)
+# v (..., 10) = (cos phi, cos theta, cos psi, sin x3, 1, x, y, z): the factor indices of the
+# 27 angle monomials (a, b, c) and of the 108 features (a, b, c, d), row-major as in C
+_MONO_IDX = _MONO.T.contiguous()  # (3, 27)
+_FEAT_IDX = torch.cat(
+    [_MONO.repeat_interleave(4, 0), torch.tensor([6, 7, 8, 9]).repeat(27)[:, None]], 1
+).T.contiguous()  # (4, 108)
+
+
+def _features(s: torch.Tensor, one: torch.Tensor | None = None, position: bool = True):
     """Angle monomials (..., 27) ``v_phi[a] v_theta[b] v_psi[c]``, ``v = (1, cos, sin)`` of each
     angle, and (``position=True``) the features ``F(s)`` (..., 108): those times ``w[d]``,
-    ``w = (1, x, y, z)``; ``None`` in their place otherwise (the residuals need only R)."""
+    ``w = (1, x, y, z)``; ``None`` in their place otherwise (the residuals need only R).
+
+    One gather of the factors and one product over them: ``((v_phi v_theta) v_psi) w``, the
+    products in the order of the outer-product form, so the same values."""
     ang = s[..., 3:]
-    v = torch.nn.functional.pad(
-        torch.stack([torch.cos(ang), torch.sin(ang)], -1), (1, 0), value=1.0
-    )
-    f = (v[..., 0, :, None] * v[..., 1, None, :]).flatten(-2)
-    f = (f[..., :, None] * v[..., 2, None, :]).flatten(-2)
+    if one is None:
+        one = torch.ones(1, dtype=s.dtype, device=s.device)
+    parts = [torch.cos(ang), torch.sin(ang), one.expand(s.shape[:-1] + (1,))]
     if not position:
-        return f, None
-    w = torch.nn.functional.pad(s[..., :3], (1, 0), value=1.0)
-    return f, (f[..., :, None] * w[..., None, :]).flatten(-2)
+        g = torch.cat(parts, -1).index_select(-1, _idx(_MONO_IDX, s.device))
+        return g.unflatten(-1, (3, 27)).prod(-2), None
+    g = torch.cat([*parts, s[..., :3]], -1).index_select(-1, _idx(_FEAT_IDX, s.device))
+    feats = g.unflatten(-1, (4, 108)).prod(-2)
+    return feats[..., ::4], feats  # w[0] = 1: the monomials are every fourth feature
+
+
+_IDX_CACHE: dict = {}
+
+
+def _idx(idx: torch.Tensor, device) -> torch.Tensor:
+    key = (id(idx), device)
+    out = _IDX_CACHE.get(key)
+    if out is None:
+        out = _IDX_CACHE[key] = idx.flatten().to(device)
+    return out
 
 
 def _multilinear_blocks(vx, vy, vz, w, a, b, com, weight, r):
