@@ -404,3 +404,11 @@ def test_craft8_measured_solves_from_a_nearby_guess():
     res = LevenbergMarquardt(robot).solve(lengths, wrench, pose + 0.01, t + 1.0)
     assert bool(res.converged)
     torch.testing.assert_close(res.pose, pose, atol=TOL[D]["solve"], rtol=0)
+
+
+def test_compiled_solver_builds_every_table_before_compiling(craft4):
+    # no compiled graph may fill a cache of the robot (that would recompile on the next call)
+    robot = craft4.replace()
+    LevenbergMarquardt(robot, compile=True)
+    keys = set(robot.evaluation_cache)
+    assert {False, True, ("fast", False), ("fast", True)} <= keys

@@ -202,6 +202,65 @@ def test_optimizer_step_matches_autograd_and_torch_step(paper_robot, path, facto
         assert torch.equal(p, q)
 
 
+def _zero_grad_of(p):
+    p.grad.zero_()
+
+
+def _steps_with(robot, path, factory, change, n=4):
+    """``n`` optimizer steps after ``change(net)`` (a hook, a frozen parameter), and the same
+    by autograd through robot.loss: ``((losses, params), (ref_losses, ref_params))``."""
+    out = []
+    for use_module in (True, False):
+        mod, opt, x = _module(robot, path, factory)
+        change(mod.net)
+        b = mod.make_batch(x[1], path.lengths[1], path.wrenches[1])
+        losses = []
+        loss = mod.training_step(b)
+        for _ in range(n):
+            if use_module:
+                loss = mod.optimizer_step(opt, b, loss)
+            else:
+                opt.zero_grad(set_to_none=True)
+                y = mod.net(x[1])
+                robot.loss(y[:6], y[6:], path.lengths[1], path.wrenches[1], 50.0).backward()
+                opt.step()
+                with torch.no_grad():
+                    y = mod.net(x[1])
+                    loss = robot.loss(y[:6], y[6:], path.lengths[1], path.wrenches[1], 50.0)
+            losses.append(loss)
+        out.append((torch.stack(losses), [p.detach().clone() for p in mod.net.parameters()]))
+    return out
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        lambda net: net.V.register_hook(lambda g: 0.5 * g),
+        lambda net: net.register_forward_hook(lambda mod, inp, out: out * 1.01),
+        lambda net: net.W.register_post_accumulate_grad_hook(_zero_grad_of),
+    ],
+    ids=["tensor_hook", "forward_hook", "post_accumulate_hook"],
+)
+def test_hooks_on_the_network_are_honoured(paper_robot, path, change):
+    (losses, params), (ref_losses, ref_params) = _steps_with(paper_robot, path, SGD, change)
+    torch.testing.assert_close(losses, ref_losses, atol=1e-14, rtol=1e-10)
+    for p, q in zip(params, ref_params, strict=True):
+        torch.testing.assert_close(p, q, atol=1e-12, rtol=1e-10)
+
+
+def test_a_frozen_parameter_stays_frozen(paper_robot, path):
+    mod, opt, x = _module(paper_robot, path, SGD)
+    b = mod.make_batch(x[1], path.lengths[1], path.wrenches[1])
+    loss = mod.training_step(b)
+    for _ in range(2):
+        loss = mod.optimizer_step(opt, b, loss)
+    mod.net.W.requires_grad_(False)
+    frozen = mod.net.W.detach().clone()
+    for _ in range(2):
+        loss = mod.optimizer_step(opt, b, loss)
+    assert torch.equal(mod.net.W, frozen) and mod.net.W.grad is None
+
+
 @pytest.mark.parametrize("name", ["sgd", "adam", "lbfgs", "gauss_newton"])
 def test_one_step_lowers_the_loss(paper_robot, path, name):
     factory = {

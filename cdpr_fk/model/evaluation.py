@@ -85,6 +85,7 @@ def tables(robot, gravity: bool) -> tuple[torch.Tensor, ...]:
                 (scale, robot.dtype),
             )
         )
+        _fast_tables(robot, gravity)  # built with them (no compiled graph fills a cache)
     return cache[gravity]
 
 
@@ -156,7 +157,7 @@ def evaluate(
     gravity = wrench is None and not robot.com_at_origin
     coef, rot27, w_h0, one = _fast_tables(robot, gravity)
     mono, feats = _features(s, one, position=jacobian)
-    rot = (mono @ rot27).unflatten(-1, (3, 3))  # R (..., 3, 3)
+    rot = _mm(mono, rot27).unflatten(-1, (3, 3))  # R (..., 3, 3)
     rb = lever_arms(robot.anchor_points, rot)  # R b_i (..., m, 3)
     _, length, u = cable_geometry(s[..., :3], rb, robot.exit_points)  # l_i, u_i
     wcols = wrench_rows(rb, u, r)  # columns of W (eq. 5) as rows (..., m, 6)
@@ -332,6 +333,8 @@ def _mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """``a @ b``; under ``torch.compile`` as a product-and-sum, which inductor fuses with its
     neighbours instead of calling an external (per-call costly) matmul kernel."""
     if torch.compiler.is_compiling():
+        if a.ndim == 1:  # a vector: as a one-row matrix
+            return (a[:, None] * b).sum(-2)
         return (a[..., :, :, None] * b[..., None, :, :]).sum(-2)
     return a @ b
 

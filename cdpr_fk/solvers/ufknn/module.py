@@ -57,6 +57,24 @@ class _Pending:
         self.value = value
 
 
+def _closed_form_applies(net) -> bool:
+    """Whether the network's gradient may be computed in closed form
+    (:meth:`UFKNN.parameter_gradients`): exactly the :class:`UFKNN` with its three parameters
+    and no hooks (module forward hooks, global ones, tensor hooks on the parameters), which the
+    closed form would skip; otherwise the gradient goes through autograd."""
+    if type(net) is not UFKNN or net._modules or len(net._parameters) != 3:
+        return False
+    if net._forward_hooks or net._forward_pre_hooks:
+        return False
+    hooks = torch.nn.modules.module
+    if hooks._global_forward_hooks or hooks._global_forward_pre_hooks:
+        return False
+    return not any(
+        p._backward_hooks or getattr(p, "_post_accumulate_grad_hooks", None)
+        for p in (net.W, net.B, net.V)
+    )
+
+
 def _plain_sgd_rates(opt: torch.optim.Optimizer) -> list[float] | None:
     """The learning rates of ``opt`` when its step is exactly ``p -= lr * p.grad`` on CPU
     tensors (``torch.optim.SGD`` with no momentum, weight decay, maximize, fused / foreach
@@ -160,36 +178,45 @@ class UFKNNModule(nn.Module):
                     y[:6], y[6:], batch.lengths, batch.wrench, **batch.sensors
                 )
             self._pending.set(None)
-        else:
+        elif _closed_form_applies(self.net):
             with torch.no_grad():
                 y, xn, h = self.net.forward_features(batch.x)
                 rho, jac = self.objective.residuals_and_jacobian(
                     y[:6], y[6:], batch.lengths, batch.wrench, **batch.sensors
                 )
-                self._pending.set((xn, h, 2.0 * (rho @ jac)))
+                self._pending.set(("closed_form", xn, h, 2.0 * (rho @ jac)))
+        else:  # hooks or a subclass: through the network's graph, as autograd sees it
+            with torch.enable_grad():
+                y_graph = self.net(batch.x)
+            y = y_graph.detach()
+            with torch.no_grad():
+                rho, jac = self.objective.residuals_and_jacobian(
+                    y[:6], y[6:], batch.lengths, batch.wrench, **batch.sensors
+                )
+            self._pending.set(("autograd", y_graph, 2.0 * (rho @ jac)))
         self.last_output = y
         return rho @ rho
 
     def backward(self) -> None:
         """Accumulate ``dL_hat / d(W, B, V)`` of the last :meth:`training_step` into ``.grad``
         (of the parameters that require it)."""
-        for p, g in self._take_gradients():
-            if p.grad is None:
-                p.grad = g
-            else:
-                p.grad.add_(g)
-
-    def _take_gradients(self):
-        """``(parameter, dL_hat/dparameter)`` of the last first-order :meth:`training_step`."""
         pending = self._pending.value
         if pending is None:
             raise RuntimeError("backward() needs a first-order training_step() before it")
         self._pending.set(None)
+        if pending[0] == "autograd":
+            _, y, grad_y = pending
+            y.backward(grad_y)
+            return
         net = self.net
-        grads = net.parameter_gradients(*pending)
-        return [
-            (p, g) for p, g in zip((net.W, net.B, net.V), grads, strict=True) if p.requires_grad
-        ]
+        grads = net.parameter_gradients(*pending[1:])
+        for p, g in zip((net.W, net.B, net.V), grads, strict=True):
+            if not p.requires_grad:
+                continue
+            if p.grad is None:
+                p.grad = g
+            else:
+                p.grad.add_(g)
 
     def optimizer_step(
         self, optimizer: torch.optim.Optimizer, batch: Batch, loss: torch.Tensor
@@ -220,9 +247,10 @@ class UFKNNModule(nn.Module):
                 # time); when a step makes no progress, drop them and restart from the gradient.
                 optimizer.state.clear()
             return new_loss
-        # zero_grad(set_to_none=True) then backward(): the gradients, assigned
-        for p, g in self._take_gradients():
-            p.grad = g
+        for group in optimizer.param_groups:  # zero_grad(set_to_none=True), then backward()
+            for p in group["params"]:
+                p.grad = None
+        self.backward()
         lrs = _plain_sgd_rates(optimizer)
         if lrs is None:
             optimizer.step()
