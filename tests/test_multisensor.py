@@ -254,3 +254,14 @@ def test_shared_geometry_never_returns_a_stale_graph(irma4u):
         frozen = torch.tensor([0.1, 0.1, 0.9, 0.05, 0.05, 0.01], dtype=D)
         assert objective.residuals(frozen, tensions, lengths, **meas).shape == (16,)
     assert "pose_geometry" not in irma4u.evaluation_cache
+
+
+def test_ufknn_refuses_readings_of_another_length(irma4u, exact):
+    data = exact
+    solver = UFKNNSolver(irma4u)
+    short = {"swivels": data.sensors["swivels"][:2]}
+    with pytest.raises(ValueError, match=r"swivels readings must have one row per waypoint \(6\)"):
+        solver.start_path(data.lengths, None, data.poses[0], data.tensions[0], sensors=short)
+    with pytest.raises(ValueError, match=r"swivels measurements must have shape \(\.\.\., 4\)"):
+        bad = {"swivels": data.sensors["swivels"][:, :3]}
+        solver.start_path(data.lengths, None, data.poses[0], data.tensions[0], sensors=bad)

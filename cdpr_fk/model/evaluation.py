@@ -37,15 +37,17 @@ def tables(robot, gravity: bool) -> tuple[torch.Tensor, ...]:
       (:func:`_multilinear_blocks`) evaluated on the 108 basis inputs, exact. ``gravity=True``
       appends the derivatives of the gravity wrench of a centre of mass off ``P`` as a
       pseudo-cable of weight 1.
-    * the index and sign pattern of ``R = Rz Ry Rx`` (paper §4.2) in the 27 angle monomials;
-    * the gravity force ``(0, 0, -m_E g)`` [N] and the homogenizing scale ``(1, 1, 1, 1/r x3)``.
+    * the index and sign pattern of ``R = Rz Ry Rx`` (paper §4.2) in the 27 angle monomials.
+
+    With them it builds the per-call constants (:func:`_fast_tables`), so that a compiled graph
+    never fills a cache.
 
     Args:
         robot: a :class:`~cdpr_fk.model.robot.CableRobot`.
         gravity: whether the external wrench is gravity with the centre of mass off ``P``.
 
     Returns:
-        ``(C, pick, sign, force, scale)`` in the robot's dtype and device.
+        ``(C, pick, sign)`` in the robot's dtype and device.
     """
     cache = robot.evaluation_cache
     if gravity not in cache:
@@ -73,19 +75,16 @@ def tables(robot, gravity: bool) -> tuple[torch.Tensor, ...]:
         order = torch.sort(nz.to(torch.int8), dim=0, descending=True, stable=True).indices
         pick = order[:2]  # (2, 9) monomial indices, the second may be a zero coefficient
         sign = torch.gather(rot, 0, pick)
-        force = torch.tensor([0.0, 0.0, -robot.weight], **kw)
-        scale = torch.tensor([1.0] * 3 + [1.0 / robot.characteristic_length] * 3, **kw)
         cache[gravity] = tuple(
             x.to(device=robot.device, dtype=dt).contiguous()
             for x, dt in (
                 (coef, robot.dtype),
                 (pick.flatten(), torch.int64),
                 (sign, robot.dtype),
-                (force, robot.dtype),
-                (scale, robot.dtype),
             )
         )
-        _fast_tables(robot, gravity)  # built with them (no compiled graph fills a cache)
+        _fast_tables(robot, gravity)
+        _homogenizing_scale(robot)
     return cache[gravity]
 
 
@@ -98,13 +97,12 @@ def _fast_tables(robot, gravity: bool):
     key = ("fast", gravity)
     cache = robot.evaluation_cache
     if key not in cache:
-        coef, pick, sign, force, _ = tables(robot, gravity)
+        coef, pick, sign = tables(robot, gravity)
         rot27 = torch.zeros(27, 9, dtype=robot.dtype, device=robot.device)
         cols = torch.arange(9, device=robot.device).repeat(2)
         rot27.index_put_((pick, cols), sign.flatten(), accumulate=True)
-        w_h0 = torch.cat([force, torch.zeros_like(force)])
         one = torch.ones(1, dtype=robot.dtype, device=robot.device)
-        cache[key] = (coef, rot27, w_h0, one)
+        cache[key] = (coef, rot27, _gravity_wrench(robot), one)
     return cache[key]
 
 
@@ -163,27 +161,73 @@ def evaluate(
     wcols = wrench_rows(rb, u, r)  # columns of W (eq. 5) as rows (..., m, 6)
     cw = math.sqrt(mu) / robot.weight
     wt = (t[..., None] * wcols).sum(-2)  # W t (..., 6)
+    w_h = _external_wrench(robot, w, rot, w_h0)
+    rho, batch = _residual_vector(robot, t, lhat, length, wt, w_h, cw)
+    if not jacobian:
+        return rho, None
+    geometry = (feats, coef, gravity, t, length, u, wcols)
+    return rho, _jacobian(robot, geometry, cw, batch, lengths_rows=lhat is not None)
+
+
+def _external_wrench(robot, w, rot, w_h0) -> torch.Tensor:
+    """The homogenized external wrench ``w_e`` (..., 6) [N]: ``w`` given, else gravity with
+    its torque ``(R c) x f`` about ``P`` (``w_h0``: gravity with the centre of mass at ``P``)."""
     if w is not None:
-        _, _, _, _, scale = tables(robot, gravity)
-        w_h = w * scale
-    elif robot.com_at_origin:
-        w_h = w_h0  # tau = 0, homogenized alike
-    else:
-        tau = gravity_torque(rot, robot.com, robot.weight)
-        w_h = torch.cat([w_h0[:3].expand_as(tau), tau / r], -1)
+        return w * _homogenizing_scale(robot)
+    if robot.com_at_origin:
+        return w_h0  # tau = 0, homogenized alike
+    tau = gravity_torque(rot, robot.com, robot.weight)
+    return torch.cat([w_h0[:3].expand_as(tau), tau / robot.characteristic_length], -1)
+
+
+def _gravity_wrench(robot) -> torch.Tensor:
+    """Gravity ``(0, 0, -m_E g, 0, 0, 0)`` [N] homogenized, centre of mass at ``P``; cached."""
+    cache = robot.evaluation_cache
+    if "gravity_wrench" not in cache:
+        value = torch.tensor([0.0, 0.0, -robot.weight, 0.0, 0.0, 0.0], dtype=torch.float64)
+        cache["gravity_wrench"] = value.to(dtype=robot.dtype, device=robot.device)
+    return cache["gravity_wrench"]
+
+
+def _homogenizing_scale(robot) -> torch.Tensor:
+    """``(1, 1, 1, 1/r, 1/r, 1/r)`` in the robot's dtype and device, cached on it."""
+    cache = robot.evaluation_cache
+    if "scale" not in cache:
+        r = robot.characteristic_length
+        kw = {"dtype": robot.dtype, "device": robot.device}
+        cache["scale"] = torch.tensor([1.0] * 3 + [1.0 / r] * 3, dtype=torch.float64).to(**kw)
+    return cache["scale"]
+
+
+def _residual_vector(robot, t, lhat, length, wt, w_h, cw: float):
+    """``rho`` (..., [m +] 6) of eq. 10 from the cable lengths ``l_i``, ``W t`` and ``w_e``, and
+    the batch shape."""
+    m, r = robot.num_cables, robot.characteristic_length
     rho_w = cw * (wt - w_h)
     lead = (rho_w.shape[:-1], length.shape[:-1], t.shape[:-1])
     batch = broadcast_shapes(*lead, *(() if lhat is None else (lhat.shape[:-1],)))
     rho_w = _expand(rho_w, batch + (6,))
     if lhat is None:
-        rho = rho_w
-    else:
-        xi = robot.cable.unstrained(length, t)
-        rho = torch.cat([_expand((lhat - xi) / r, batch + (m,)), rho_w], dim=-1)
-    if not jacobian:
-        return rho, None
-    geometry = (feats, coef, gravity, t, length, u, wcols)
-    return rho, _jacobian(robot, geometry, cw, batch, lengths_rows=lhat is not None)
+        return rho_w, batch
+    xi = robot.cable.unstrained(length, t)
+    return torch.cat([_expand((lhat - xi) / r, batch + (m,)), rho_w], dim=-1), batch
+
+
+def _stacked_jacobian(robot, dwt, wct, dl, length, t, cw: float, batch, lengths_rows: bool):
+    """``J`` from ``d(W t)/dq`` (..., 6, 6), ``W`` (..., 6, m) and ``dl_i/dq`` (..., m, 6): the
+    equilibrium rows ``cw [d(W t)/dq - d w_e/dq | W]`` below the lengths rows
+    ``-(1/r) [dxi/dl dl/dq | diag(dxi/dt)]``."""
+    m, r = robot.num_cables, robot.characteristic_length
+    # cw * [dwt | W]: the same products as scaling each block
+    bottom = cw * torch.cat([_expand(dwt, batch + (6, 6)), _expand(wct, batch + (6, m))], -1)
+    if not lengths_rows:
+        return bottom
+    dxi_dl, dxi_dt = robot.cable.derivatives(length, t)
+    top = [
+        _expand((dxi_dl / -r)[..., None] * dl, batch + (m, 6)),  # x / -r == -x / r exactly
+        _expand(torch.diag_embed(dxi_dt / -r), batch + (m, m)),
+    ]
+    return torch.cat([torch.cat(top, dim=-1), bottom], dim=-2)
 
 
 def pose_geometry(robot, s: torch.Tensor, derivatives: bool = True):
@@ -256,27 +300,15 @@ def _evaluate_routed(robot, s, t, lhat, w, mu, jacobian):
     """:func:`evaluate` for any cable routing (swivel pulleys): the same residuals, with the
     cable directions ``t_i`` and lengths of :func:`~cdpr_fk.model.pulleys.route_cables` and the
     Jacobian by the chain rule through ``dA_i/dq``."""
-    m, r = robot.num_cables, robot.characteristic_length
+    r = robot.characteristic_length
     rots, rb, routing, drb = pose_geometry(robot, s, derivatives=jacobian)
     direction, length = routing.direction, routing.length
     wcols = wrench_rows(rb, direction, r)  # (..., m, 6)
     cw = math.sqrt(mu) / robot.weight
     wt = (t[..., None] * wcols).sum(-2)
-    f_ext = torch.zeros(3, dtype=s.dtype, device=s.device)
-    f_ext[2] = -robot.weight
-    if w is not None:
-        w_h = torch.cat([w[..., :3], w[..., 3:] / r], -1)
-    else:
-        tau = gravity_torque(rots[..., 0, :, :], robot.com, robot.weight)
-        w_h = torch.cat([f_ext.expand_as(tau), tau / r], -1)
-    rho_w = cw * (wt - w_h)
-    shapes = [rho_w.shape[:-1], length.shape[:-1], t.shape[:-1]]
-    batch = broadcast_shapes(*shapes, *([] if lhat is None else [lhat.shape[:-1]]))
-    rho_w = _expand(rho_w, batch + (6,))
-    rho = rho_w
-    if lhat is not None:
-        xi = robot.cable.unstrained(length, t)
-        rho = torch.cat([_expand((lhat - xi) / r, batch + (m,)), rho_w], dim=-1)
+    w_h0 = _gravity_wrench(robot)
+    w_h = _external_wrench(robot, w, rots[..., 0, :, :], w_h0)
+    rho, batch = _residual_vector(robot, t, lhat, length, wt, w_h, cw)
     if not jacobian:
         return rho, None
     da = anchor_derivatives(drb)  # (..., m, 6, 3)
@@ -286,28 +318,20 @@ def _evaluate_routed(robot, s, t, lhat, w, mu, jacobian):
     dmom = dmom + torch.linalg.cross(rb[..., None, :].expand_as(dt), dt, dim=-1)
     dcol = torch.cat([dt, dmom / r], -1)  # d wcol_i / dq (..., m, 6q, 6)
     dwt = (t[..., None, None] * dcol).sum(-3).transpose(-1, -2)  # (..., 6, 6q)
-    if w is None:
+    if w is None and not robot.com_at_origin:
+        f_ext = w_h0[:3]
         rc = robot.com @ rots[..., 1:, :, :].transpose(-1, -2)  # d(R c)/d angles (..., 3, 3)
         dtau = torch.linalg.cross(rc, f_ext.expand_as(rc), dim=-1).transpose(-1, -2) / r
         dwt = dwt - torch.nn.functional.pad(dtau, (3, 0, 3, 0))  # torque rows, angle columns
-    bottom = [
-        _expand(cw * dwt, batch + (6, 6)),
-        _expand(cw * wcols.transpose(-1, -2), batch + (6, m)),
-    ]
-    if lhat is None:
-        return rho, torch.cat(bottom, dim=-1)
-    dxi_dl, dxi_dt = robot.cable.derivatives(length, t)
-    top = [
-        _expand((-dxi_dl / r)[..., None] * dl, batch + (m, 6)),
-        _expand(torch.diag_embed(-dxi_dt / r), batch + (m, m)),
-    ]
-    return rho, torch.cat([torch.cat(top, dim=-1), torch.cat(bottom, dim=-1)], dim=-2)
+    wct = wcols.transpose(-1, -2)
+    jac = _stacked_jacobian(robot, dwt, wct, dl, length, t, cw, batch, lhat is not None)
+    return rho, jac
 
 
 def _jacobian(robot, geometry, cw: float, batch, lengths_rows: bool) -> torch.Tensor:
     """The Jacobian of :func:`evaluate` from its intermediate geometry (see there)."""
     feats, coef, gravity, t, length, u, wcols = geometry
-    m, r = robot.num_cables, robot.characteristic_length
+    m = robot.num_cables
     # dV_i/dq (..., m (+1), 36), V_i = [L_i ; (R b_i x L_i) / r]
     dv = _mm(feats, coef).unflatten(-1, (-1, 36))
     k = t / length
@@ -317,16 +341,7 @@ def _jacobian(robot, geometry, cw: float, batch, lengths_rows: bool) -> torch.Te
     dwt = _mm(kp[..., None, :], dv)[..., 0, :].unflatten(-1, (6, 6))
     wct = wcols.transpose(-1, -2)
     dwt = dwt - _mm(wct, k[..., None] * dl)
-    # cw * [dwt | W]: the same products as scaling each block
-    bottom = cw * torch.cat([_expand(dwt, batch + (6, 6)), _expand(wct, batch + (6, m))], -1)
-    if not lengths_rows:
-        return bottom
-    dxi_dl, dxi_dt = robot.cable.derivatives(length, t)
-    top = [
-        _expand((dxi_dl / -r)[..., None] * dl, batch + (m, 6)),  # x / -r == -x / r exactly
-        _expand(torch.diag_embed(dxi_dt / -r), batch + (m, m)),
-    ]
-    return torch.cat([torch.cat(top, dim=-1), bottom], dim=-2)
+    return _stacked_jacobian(robot, dwt, wct, dl, length, t, cw, batch, lengths_rows)
 
 
 def _mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

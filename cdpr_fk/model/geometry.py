@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["lever_arms", "cable_geometry", "wrench_rows", "gravity_torque"]
+__all__ = ["lever_arms", "cable_geometry", "segments", "wrench_rows", "gravity_torque"]
 
 
 def lever_arms(anchor_points: torch.Tensor, rot: torch.Tensor) -> torch.Tensor:
@@ -37,7 +37,20 @@ def cable_geometry(position: torch.Tensor, rb: torch.Tensor, exit_points: torch.
     Returns:
         ``(L (..., m, 3) [m], l (..., m) [m], u (..., m, 3))``.
     """
-    vec = position[..., None, :] + rb - exit_points
+    return segments(position[..., None, :] + rb, exit_points)
+
+
+def segments(anchors: torch.Tensor, exit_points: torch.Tensor):
+    """Straight cables from fixed exit points to anchors (eqs. 6–7).
+
+    Args:
+        anchors: ``(..., m, 3)`` anchors in the base frame ``A_i = p + R b_i`` [m];
+            exit_points: ``(m, 3)`` [m].
+
+    Returns:
+        ``(L (..., m, 3) [m], l (..., m) [m], u (..., m, 3))`` with ``L_i = A_i - a_i``.
+    """
+    vec = anchors - exit_points
     length = torch.linalg.vector_norm(vec, dim=-1)
     return vec, length, vec / length[..., None]
 

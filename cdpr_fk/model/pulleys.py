@@ -38,6 +38,8 @@ from dataclasses import dataclass
 
 import torch
 
+from .geometry import segments
+
 __all__ = ["PULLEY_FIELDS", "Pulleys", "Routing", "check_pulleys", "route_cables"]
 
 PULLEY_FIELDS = ("axis", "i", "j", "radius")
@@ -191,9 +193,7 @@ def check_pulleys(pulleys, num_cables: int, dtype, device) -> Pulleys | None:
 
 
 def _fixed(anchor: torch.Tensor, exit_points: torch.Tensor, turn: bool):
-    vec = anchor - exit_points
-    length = torch.linalg.vector_norm(vec, dim=-1)
-    t = vec / length[..., None]
+    vec, length, t = segments(anchor, exit_points)
     g = None
     if turn:
         eye = torch.eye(3, dtype=t.dtype, device=t.device)

@@ -155,11 +155,15 @@ class LevenbergMarquardt:
         stationary point (step or gradient test) is the answer, converged, whatever its loss —
         the rule's ``unreachable_loss`` is infinite (no ``LOCAL_MINIMUM`` / ``UNREACHABLE``).
         """
-        key = tuple(b.name for b in sensor_blocks(sensors))
+        requested = tuple(sensors)
+        if requested in self._objectives:  # every waypoint asks again: no new blocks
+            return self._objectives[requested]
+        key = tuple(b.name for b in sensor_blocks(requested))
         if key not in self._objectives:
             objective = FKObjective(self.robot, self.mu, sensor_blocks(key))
             stopping = dataclasses.replace(self.stopping, unreachable_loss=math.inf)
             self._objectives[key] = (objective, stopping)
+        self._objectives[requested] = self._objectives[key]
         return self._objectives[key]
 
     def _sensors(self, sensors, batch, m) -> dict:

@@ -134,16 +134,18 @@ class UFKNNSolver:
         net.set_reference(pose0, t0)
         n_way = lengths.shape[0]
         w_in = robot.gravity_wrench(pose0).expand(n_way, 6) if wrenches is None else wrenches
-        readings = {k: robot.as_tensor(v, k) for k, v in (sensors or {}).items()}
+        readings = dict(sensors or {})
         objective = self.objective
         if readings:
             objective = FKObjective(robot, self.mu, sensor_blocks(tuple(readings)))
-            sizes = {b.name: b.size(robot) for b in objective.extra_blocks}
-            for name, value in readings.items():
-                if tuple(value.shape) != (lengths.shape[0], sizes[name]):
+            readings = {
+                b.name: b.measurement(robot, readings[b.name]) for b in objective.extra_blocks
+            }
+            for name, value in readings.items():  # (N, k): k checked by the block itself
+                if value.ndim != 2 or value.shape[0] != lengths.shape[0]:
                     raise ValueError(
-                        f"{name} readings must have shape ({lengths.shape[0]}, {sizes[name]}),"
-                        f" got {tuple(value.shape)}"
+                        f"{name} readings must have one row per waypoint ({lengths.shape[0]}),"
+                        f" got shape {tuple(value.shape)}"
                     )
         self.module = UFKNNModule(objective, net, self.optimizer)
         self._optimizer = self.module.configure_optimizers()
