@@ -39,9 +39,12 @@ from .data import PathData
 from .loops import PathTracker
 from .loops.progress import WaypointWriter
 from .model import CableRobot
+from .solvers import LevenbergMarquardt
+from .solvers.kernels import kernel_for
 
 __all__ = [
     "TrackingRun",
+    "build_kernels",
     "check_config_files",
     "check_overrides",
     "checked_robot",
@@ -200,6 +203,21 @@ def check_config_files(argv: Sequence[str], conf_dir: str | Path) -> None:
                 yaml.load(path.read_text(), Loader=_UniqueKeys)  # a SafeLoader subclass
             except (ValueError, yaml.YAMLError) as exc:
                 raise ValueError(f"{path}: {' '.join(str(exc).split())}") from None
+
+
+def build_kernels(solvers: Mapping, data: PathData) -> dict:
+    """Build (or find on disk) the compiled LM kernels that tracking ``data`` with ``solvers``
+    will use (:mod:`cdpr_fk.solvers.kernels`), so that the run itself compiles nothing.
+
+    Returns ``{solver name: kernel file, or None where it could not be built}`` for every
+    :class:`~cdpr_fk.solvers.LevenbergMarquardt` with ``compile="auto"`` (the others: none).
+    """
+    out = {}
+    for name, solver in solvers.items():
+        if isinstance(solver, LevenbergMarquardt) and solver.compile == "auto":
+            kernel = kernel_for(solver, data.wrenches is not None, build=True)
+            out[name] = None if kernel is None else kernel.path
+    return out
 
 
 def run_hparams(robot: CableRobot, data: PathData, settings: Mapping) -> dict:

@@ -30,7 +30,7 @@ thread_policy: auto         # the solvers' own threads (cdpr_fk.solvers.set_thre
 load: false                 # true: load_parts again beside one busy process (a Python loop)
 load_parts: [latency, batched]
 load_max_s: 1800            # the busy process ends itself after this long [s]; killed after each part
-parts: [latency, batched, ufknn, cuda, real_robot]
+parts: [latency, batched, ufknn, cuda, real_robot, first_call]
 
 # The project's LM variants timed in part 1: name -> {flags, overrides}.
 # flags: cdpr_fk.flag_result (slack, over-tension, stability) on every answer, inside the timing;
@@ -38,7 +38,8 @@ parts: [latency, batched, ufknn, cuda, real_robot]
 lm_variants:
   lm: {flags: false, overrides: {}}
   lm+flags: {flags: true, overrides: {}}
-  lm_compiled: {flags: false, overrides: {compile: true}}   # torch.compile; adds a one-time compilation
+  lm_eager: {flags: false, overrides: {compile: false}}     # the eager loop, the reference (no kernel)
+  lm_compiled: {flags: false, overrides: {compile: true}}   # torch.compile in-process; a one-time compilation
 
 latency:                    # part 1: B = 1 along the path, project LM vs scipy least_squares
   repeats: 5                # passes over the path; a waypoint's time is its median over passes

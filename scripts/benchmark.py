@@ -7,6 +7,8 @@ and prints the table.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import hydra
 import torch
 from cdpr_bench import OPTIONS, run_benchmark, to_markdown, write_report
@@ -52,6 +54,7 @@ def main(cfg: DictConfig) -> float:
         load=bool(cfg.load),
         load_parts=list(cfg.load_parts),
         load_max_s=float(cfg.load_max_s),
+        fresh_process=(str(Path(__file__).resolve().parents[1] / "conf"), task_overrides),
         **{key: OmegaConf.to_container(cfg[key], resolve=True) for key in OPTIONS},
     )
     csv_path, md_path = write_report(rows, HydraConfig.get().runtime.output_dir)

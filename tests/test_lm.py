@@ -390,7 +390,7 @@ def test_every_lm_config_override_reaches_the_constructor(craft4):
     assert lm.stopping.step_tol == 1e-12 and lm.stopping.max_iters == 7
     assert lm.damping.initial == 1e-6 and lm.mu == 10.0
     # the flags are a post-step of the run now (top-level `flags`), not an LM setting
-    assert isinstance(lm.damping, NielsenDamping) and cfg.flags and not lm.compile
+    assert isinstance(lm.damping, NielsenDamping) and cfg.flags and lm.compile == "auto"
     assert "flags" not in cfg.lm
 
 

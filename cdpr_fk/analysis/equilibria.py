@@ -100,6 +100,7 @@ def _default_solver(robot: CableRobot) -> LevenbergMarquardt:
         robot,
         max_iters=DEFAULT_MAX_ITERS,
         damping=NielsenDamping(initial=DEFAULT_COLD_DAMPING, cold_initial=DEFAULT_COLD_DAMPING),
+        compile=False,  # many starts at once: the eager loop, no kernel to build for this solver
     )
 
 

@@ -350,7 +350,7 @@ def calibrate(
     rows, lengths, raw, names = _problem(robot, data, sensors, samples)
     layout = ParameterLayout.build(robot, parameters, names)
     objective = FKObjective(robot, extra_blocks=sensor_blocks(names))
-    first = LevenbergMarquardt(robot).solve(lengths, sensors=raw or None)
+    first = LevenbergMarquardt(robot, compile=False).solve(lengths, sensors=raw or None)
     y0 = torch.cat([first.pose, first.tensions], -1)
     dof = y0.shape[0] * objective.num_residuals - y0.numel() - layout.size
     prior_vec = _prior(layout, prior, robot)

@@ -19,6 +19,8 @@ import math
 import torch
 
 from .geometry import cable_geometry, gravity_torque, lever_arms, wrench_rows
+from .linalg import matmul as _mm
+from .linalg import matmul_constant, sparse_columns
 from .pulleys import route_cables
 from .rotation import _compose, _elementary_homogeneous, rotation_and_derivatives
 from .shapes import broadcast_shapes
@@ -90,10 +92,12 @@ def tables(robot, gravity: bool) -> tuple[torch.Tensor, ...]:
 
 def _fast_tables(robot, gravity: bool):
     """Per-call constants of :func:`evaluate`, cached on the robot next to :func:`tables`:
-    ``(coef, rot27, w_h0, one)`` with ``rot27`` (27, 9) the dense form of ``pick, sign``
+    ``(coef, rot27, w_h0, one, sparse)`` with ``rot27`` (27, 9) the dense form of ``pick, sign``
     (``R`` flattened is ``f @ rot27``: two monomials times ``+-1`` per entry, the rest exact
     zeros, so the same sums as ``pick, sign``), ``w_h0`` the homogenized gravity wrench of a
-    centre of mass at ``P`` and ``one`` a (1,) one for the features."""
+    centre of mass at ``P``, ``one`` a (1,) one for the features and ``sparse`` the non-zeros of
+    ``coef`` and ``rot27`` by column (:func:`~cdpr_fk.model.linalg.sparse_columns`: what a
+    compiled graph multiplies by; ``coef`` is 95 % zeros)."""
     key = ("fast", gravity)
     cache = robot.evaluation_cache
     if key not in cache:
@@ -102,7 +106,8 @@ def _fast_tables(robot, gravity: bool):
         cols = torch.arange(9, device=robot.device).repeat(2)
         rot27.index_put_((pick, cols), sign.flatten(), accumulate=True)
         one = torch.ones(1, dtype=robot.dtype, device=robot.device)
-        cache[key] = (coef, rot27, _gravity_wrench(robot), one)
+        sparse = (sparse_columns(coef), sparse_columns(rot27))
+        cache[key] = (coef, rot27, _gravity_wrench(robot), one, sparse)
     return cache[key]
 
 
@@ -153,9 +158,9 @@ def evaluate(
         return _evaluate_routed(robot, s, t, lhat, w, mu, jacobian)
     r = robot.characteristic_length
     gravity = wrench is None and not robot.com_at_origin
-    coef, rot27, w_h0, one = _fast_tables(robot, gravity)
+    coef, rot27, w_h0, one, sparse = _fast_tables(robot, gravity)
     mono, feats = _features(s, one, position=jacobian)
-    rot = _mm(mono, rot27).unflatten(-1, (3, 3))  # R (..., 3, 3)
+    rot = matmul_constant(mono, rot27, sparse[1]).unflatten(-1, (3, 3))  # R (..., 3, 3)
     rb = lever_arms(robot.anchor_points, rot)  # R b_i (..., m, 3)
     _, length, u = cable_geometry(s[..., :3], rb, robot.exit_points)  # l_i, u_i
     wcols = wrench_rows(rb, u, r)  # columns of W (eq. 5) as rows (..., m, 6)
@@ -165,7 +170,7 @@ def evaluate(
     rho, batch = _residual_vector(robot, t, lhat, length, wt, w_h, cw)
     if not jacobian:
         return rho, None
-    geometry = (feats, coef, gravity, t, length, u, wcols)
+    geometry = (feats, coef, sparse[0], gravity, t, length, u, wcols)
     return rho, _jacobian(robot, geometry, cw, batch, lengths_rows=lhat is not None)
 
 
@@ -330,10 +335,10 @@ def _evaluate_routed(robot, s, t, lhat, w, mu, jacobian):
 
 def _jacobian(robot, geometry, cw: float, batch, lengths_rows: bool) -> torch.Tensor:
     """The Jacobian of :func:`evaluate` from its intermediate geometry (see there)."""
-    feats, coef, gravity, t, length, u, wcols = geometry
+    feats, coef, coef_columns, gravity, t, length, u, wcols = geometry
     m = robot.num_cables
     # dV_i/dq (..., m (+1), 36), V_i = [L_i ; (R b_i x L_i) / r]
-    dv = _mm(feats, coef).unflatten(-1, (-1, 36))
+    dv = matmul_constant(feats, coef, coef_columns).unflatten(-1, (-1, 36))
     k = t / length
     kp = torch.nn.functional.pad(k, (0, 1), value=1.0) if gravity else k
     # d(W t)/dq = sum_i k_i dV_i/dq - wcol_i (k_i dl_i/dq)^T, k_i = t_i / l_i
@@ -342,16 +347,6 @@ def _jacobian(robot, geometry, cw: float, batch, lengths_rows: bool) -> torch.Te
     wct = wcols.transpose(-1, -2)
     dwt = dwt - _mm(wct, k[..., None] * dl)
     return _stacked_jacobian(robot, dwt, wct, dl, length, t, cw, batch, lengths_rows)
-
-
-def _mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``a @ b``; under ``torch.compile`` as a product-and-sum, which inductor fuses with its
-    neighbours instead of calling an external (per-call costly) matmul kernel."""
-    if torch.compiler.is_compiling():
-        if a.ndim == 1:  # a vector: as a one-row matrix
-            return (a[:, None] * b).sum(-2)
-        return (a[..., :, :, None] * b[..., None, :, :]).sum(-2)
-    return a @ b
 
 
 def _expand(x: torch.Tensor, shape) -> torch.Tensor:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import torch
 
+from .linalg import matmul
+
 __all__ = ["lever_arms", "cable_geometry", "segments", "wrench_rows", "gravity_torque"]
 
 
@@ -22,7 +24,7 @@ def lever_arms(anchor_points: torch.Tensor, rot: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(..., m, 3)`` [m].
     """
-    return anchor_points @ rot.transpose(-1, -2)
+    return matmul(anchor_points, rot.transpose(-1, -2))
 
 
 def cable_geometry(position: torch.Tensor, rb: torch.Tensor, exit_points: torch.Tensor):
@@ -77,7 +79,7 @@ def gravity_torque(rot: torch.Tensor, com: torch.Tensor, weight: float) -> torch
     Returns:
         ``(..., 3)`` [N·m].
     """
-    rc = rot @ com
+    rc = matmul(rot, com)
     f = torch.zeros_like(rc)
     f[..., 2] = -weight
     return torch.linalg.cross(rc, f, dim=-1)

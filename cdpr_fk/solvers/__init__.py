@@ -3,10 +3,13 @@
 Both are waypoint solvers of the path loop (:class:`cdpr_fk.loops.PathTracker`); both return
 raw typed results (:class:`~cdpr_fk.core.FKResult`), flagged afterwards by the analysis layer.
 Their CPU solves choose their own intra-op threads (:mod:`~cdpr_fk.solvers.threads`: one for
-small batches, the free cores for large ones; :func:`set_thread_policy` changes the rule).
+small batches, the free cores for large ones; :func:`set_thread_policy` changes the rule). On the
+CPU the LM runs its trial steps in ahead-of-time compiled kernels (:mod:`~cdpr_fk.solvers.kernels`,
+:func:`set_kernel_policy`).
 """
 
 from .damping import DampingStrategy, FactorDamping, NielsenDamping
+from .kernels import get_kernel_policy, set_kernel_policy
 from .lm import LevenbergMarquardt
 from .stopping import StoppingRule
 from .threads import get_thread_policy, set_thread_policy, thread_policy
@@ -22,7 +25,9 @@ __all__ = [
     "UFKNN",
     "UFKNNModule",
     "UFKNNSolver",
+    "get_kernel_policy",
     "get_thread_policy",
+    "set_kernel_policy",
     "set_thread_policy",
     "thread_policy",
 ]

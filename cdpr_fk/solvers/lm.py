@@ -42,8 +42,10 @@ from ..model import (
     sensor_blocks,
 )
 from ..model.evaluation import DEFAULT_MU, tables
+from ..model.linalg import matmul, spd_solve
 from ..model.shapes import broadcast_shapes
 from .damping import LAMBDA_MAX, DampingStrategy, NielsenDamping
+from .kernels import get_kernel_policy, kernel_for, unreachable_start
 from .stopping import StoppingRule, decision_table
 from .threads import solver_threads
 
@@ -69,8 +71,12 @@ class LevenbergMarquardt:
         damping: a :class:`~cdpr_fk.solvers.damping.DampingStrategy`
             (default :class:`~cdpr_fk.solvers.damping.NielsenDamping`).
         stopping: a :class:`~cdpr_fk.solvers.stopping.StoppingRule`.
-        compile: run each LM iteration through ``torch.compile`` (inductor): fewer kernel
-            launches per iteration at small batch sizes, after a one-time compilation on the
+        compile: ``"auto"`` (default): on the CPU, the solve runs in the solver's compiled
+            kernels (:mod:`cdpr_fk.solvers.kernels`: ahead-of-time compiled LM steps, kept on
+            disk; built once per robot and settings, or solved eagerly, by
+            :func:`~cdpr_fk.solvers.set_kernel_policy`); sensor readings and other devices use
+            the eager loop. ``False``: always the eager loop (the reference). ``True``: each
+            iteration through ``torch.compile`` (inductor) in this process, compiled on the
             first call (and on the first call at a second batch size). Same results to roundoff.
         name: solver name in results and logs (e.g. ``"lm_paper_regime"`` for a variant).
 
@@ -88,7 +94,7 @@ class LevenbergMarquardt:
         tol: float | None = None,
         damping: DampingStrategy | None = None,
         stopping: StoppingRule | None = None,
-        compile: bool = False,
+        compile: bool | str = "auto",
         name: str = "lm",
     ) -> None:
         self.objective = FKObjective(robot, mu)
@@ -111,17 +117,21 @@ class LevenbergMarquardt:
         self.mu = self.objective.mu
         self.damping = damping
         self.stopping = stopping
-        self.compile = bool(compile)
+        if compile not in (True, False, "auto"):
+            raise ValueError(f"compile must be 'auto', True or False, got {compile!r}")
+        self.compile = compile
+        self._use_kernels = compile == "auto"
+        self._kernels: dict = {}
         self._path = None
         self._objectives = {(): (self.objective, self.stopping)}
         self._active = self._objectives[()]
-        if self.compile:
-            # Build the model's and the stopping rule's constant tables now, eagerly, so that
-            # no compiled graph is traced while they are still being filled in.
-            for gravity in (False, True):
-                tables(robot, gravity)
-            for names in (("finite",), ("step_stop", "plateau", "stall")):
-                decision_table(names, robot.device)
+        # Build the model's and the stopping rule's constant tables now, eagerly, so that no
+        # compiled graph (torch.compile, a kernel's trace) is traced while they are filled in.
+        for gravity in (False, True):
+            tables(robot, gravity)
+        for names in (("finite",), ("step_stop", "plateau", "stall")):
+            decision_table(names, robot.device)
+        if compile is True:
             # torch's default shape policy: the first batch size gets a specialised graph
             # (fastest for B = 1 tracking), a second one a dynamic graph for every size.
             self._begin = torch.compile(self._begin)
@@ -130,7 +140,7 @@ class LevenbergMarquardt:
     def __repr__(self) -> str:
         return (
             f"LevenbergMarquardt(mu={self.mu:g}, damping={self.damping!r}, "
-            f"stopping={self.stopping!r}, compile={self.compile})"
+            f"stopping={self.stopping!r}, compile={self.compile!r})"
         )
 
     # ------------------------------------------------------------------ input checks
@@ -329,7 +339,7 @@ class LevenbergMarquardt:
         """Normal matrix, gradient, loss, status and summary at the starting point."""
         rho, jac = self._evaluate(y, lhat, wrench, meas)
         jt = jac.transpose(-1, -2)
-        jtj, grad, loss = jt @ jac, (jt @ rho[..., None])[..., 0], (rho * rho).sum(-1)
+        jtj, grad, loss = matmul(jt, jac), matmul(jt, rho[..., None])[..., 0], (rho * rho).sum(-1)
         finite = torch.isfinite(loss) & torch.isfinite(jtj).flatten(1).all(-1)
         status = self._active[1].initial(loss, grad.abs().amax(-1), finite)
         return jtj, grad, loss, status, self._summary(status, loss)
@@ -343,8 +353,7 @@ class LevenbergMarquardt:
         # Cholesky factorisation (info != 0) makes the trial a rejected one, so the damping
         # strategy raises lambda for that row and the next iteration retries with more damping.
         lam_d = lam[:, None] * self.damping.scaling(jtj)
-        chol, info = torch.linalg.cholesky_ex(jtj + torch.diag_embed(lam_d))
-        step = torch.cholesky_solve(grad[..., None], chol)[..., 0]  # the step is h = -step
+        step, factored = spd_solve(jtj + torch.diag_embed(lam_d), grad)  # the step is h = -step
         y_new = y - step
         rho_new, jac_new = self._evaluate(y_new, lhat, wrench, meas)
         stopping = self._active[1]
@@ -354,15 +363,15 @@ class LevenbergMarquardt:
         # L(0) - L(h) = h^T (lambda D h - g). NaN / inf trials give gain <= 0 or NaN: rejected.
         predicted = (step * (lam_d * step + grad)).sum(-1)
         gain = decrease / predicted
-        accepted = (info == 0) & (predicted > 0) & (gain > 0)
+        accepted = factored & (predicted > 0) & (gain > 0)
         lam, nu = self.damping.update(lam, nu, accepted, gain)
         plateau = accepted & (decrease <= stopping.loss_rtol * loss)
         jt_new = jac_new.transpose(-1, -2)
         acc = accepted[:, None]
         y = torch.where(acc, y_new, y)
         loss = torch.where(accepted, loss_new, loss)
-        jtj = torch.where(acc[..., None], jt_new @ jac_new, jtj)
-        grad = torch.where(acc, (jt_new @ rho_new[..., None])[..., 0], grad)
+        jtj = torch.where(acc[..., None], matmul(jt_new, jac_new), jtj)
+        grad = torch.where(acc, matmul(jt_new, rho_new[..., None])[..., 0], grad)
         # Step test on accepted steps only: |h| <= tol (|y| + tol) (MNT 2004 eq. 3.2b).
         tol = stopping.step_tol
         small = torch.linalg.vector_norm(step, dim=-1) <= tol * (
@@ -372,6 +381,70 @@ class LevenbergMarquardt:
             loss, grad.abs().amax(-1), accepted & small, plateau, lam >= LAMBDA_MAX
         )
         return y, jtj, grad, loss, lam, nu, status, self._summary(status, loss)
+
+    def _block(self, y, lhat, wrench, lam, nu, it0, steps: int):
+        """``steps`` LM trial steps for every row from ``y``, the body of a compiled kernel
+        (:mod:`~cdpr_fk.solvers.kernels`): :meth:`_begin`, then :meth:`_iterate` ``steps`` times,
+        a row's state frozen once it has a status; ``it0`` (1,) the trial steps done before.
+
+        Returns ``(y, loss, lam, nu, status, iters, history)``: ``iters`` (B,) the trial step
+        at which each row stopped (or ``it0 + steps``), ``history`` (steps,) row 0's loss after
+        each step (for the per-iteration callbacks).
+        """
+        jtj, grad, loss, status, _ = self._begin(y, lhat, wrench, {})
+        if self._rigid:
+            status = unreachable_start(self, lhat, status, it0)
+        iters = it0.expand_as(status)
+        history = []
+        for k in range(1, steps + 1):
+            y_k, jtj_k, grad_k, loss_k, lam_k, nu_k, status_k, _ = self._iterate(
+                y, lhat, wrench, {}, jtj, grad, loss, lam, nu
+            )
+            status_k = self.stopping.cap(status_k, it0 + k)
+            run = status == 0
+            y = torch.where(run[:, None], y_k, y)
+            jtj = torch.where(run[:, None, None], jtj_k, jtj)
+            grad = torch.where(run[:, None], grad_k, grad)
+            loss, lam, nu = (
+                torch.where(run, a, b) for a, b in ((loss_k, loss), (lam_k, lam), (nu_k, nu))
+            )
+            iters = torch.where(run, it0 + k, iters)
+            status = torch.where(run, status_k, status)
+            history.append(loss[:1])
+        return y, loss, lam, nu, status, iters, torch.cat(history)
+
+    def _kernel(self, batch: int, device, wrench: bool, meas):
+        """The compiled kernel for this solve, or ``None`` (the eager loop): one problem on the
+        CPU without sensor readings (:mod:`~cdpr_fk.solvers.kernels`)."""
+        if not self._use_kernels or batch != 1 or meas or device.type != "cpu":
+            return None
+        key = (wrench, get_kernel_policy())
+        if key not in self._kernels:  # the fingerprint once per solver and variant
+            self._kernels[key] = kernel_for(self, wrench)
+        return self._kernels[key]
+
+    def _solve_kernel(self, kernel, lhat, wrench, y, warm: bool, on_iteration) -> FKResult:
+        """The LM loop of :meth:`_solve_flat` for one problem, by kernel calls of
+        ``kernel.steps`` trial steps until it has a status (the answer of :meth:`_solve_rows`)."""
+        lam, nu = self.damping.start(1, warm, y.dtype, y.device)
+        extra = () if wrench is None else (wrench,)
+        t_max = self.stopping.time_limit_s
+        limit = None if t_max is None else time.perf_counter() + t_max
+        it0 = 0
+        while True:
+            it = torch.tensor([it0], dtype=torch.int64)
+            y, loss, lam, nu, status, iters, history = kernel(y, lhat, lam, nu, it, *extra)
+            code = int(status)
+            if on_iteration is not None:  # replay the callbacks of the steps taken
+                done_at = int(iters) if code else it0 + kernel.steps
+                for k, value in enumerate(history[: done_at - it0].tolist()):
+                    on_iteration(it0 + k + 1, value)
+            it0 += kernel.steps
+            if code == 0 and limit is not None and time.perf_counter() > limit:
+                status = torch.full_like(status, int(Status.TIME_LIMIT))
+                code = int(Status.TIME_LIMIT)
+            if code:
+                return self._result(y, loss, iters, status)
 
     def _solve_flat(self, lhat, wrench, y, warm: bool, on_iteration=None, meas=None) -> FKResult:
         """LM on flattened inputs ``lhat`` (B, m), ``wrench`` (B, 6) or None, ``y`` (B, n),
@@ -386,6 +459,9 @@ class LevenbergMarquardt:
         """The LM loop of :meth:`_solve_flat`."""
         batch = y.shape[0]
         device = y.device
+        kernel = self._kernel(batch, device, wrench is not None, meas)
+        if kernel is not None:
+            return self._solve_kernel(kernel, lhat, wrench, y, warm, on_iteration)
         jtj, grad, loss, status, summary = self._begin(y, lhat, wrench, meas)
         if self._rigid and not meas:  # lengths no pose can reach: decided up front
             far = geometrically_unreachable(self.robot, lhat) & (status == 0)
@@ -433,7 +509,11 @@ class LevenbergMarquardt:
                 status = torch.where(status == 0, int(Status.TIME_LIMIT), status)
                 summary = self._summary(status, loss)
 
-        converged = torch.zeros(batch, dtype=torch.bool, device=device)
+        return self._result(out_y, out_loss, out_iters, out_status)
+
+    @staticmethod
+    def _result(out_y, out_loss, out_iters, out_status) -> FKResult:
+        converged = torch.zeros_like(out_status, dtype=torch.bool)
         for code in (Status.RESIDUAL_TOLERANCE, Status.STEP_TOLERANCE, Status.GRADIENT_TOLERANCE):
             converged |= out_status == int(code)
         return FKResult(

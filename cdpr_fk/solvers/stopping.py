@@ -97,11 +97,15 @@ class StoppingRule:
         """
         return self._classify(loss, grad_inf, None, step_stop, plateau, stall)
 
-    def cap(self, status: torch.Tensor, iteration: int) -> torch.Tensor:
-        """``MAX_ITERATIONS`` for the rows still running after ``iteration`` trial steps."""
-        if iteration < self.max_iters:
-            return status
-        return torch.where(status == 0, int(Status.MAX_ITERATIONS), status)
+    def cap(self, status: torch.Tensor, iteration) -> torch.Tensor:
+        """``MAX_ITERATIONS`` for the rows still running after ``iteration`` trial steps (an
+        ``int``, or a tensor that broadcasts with ``status``, as inside a compiled kernel)."""
+        if isinstance(iteration, int):
+            if iteration < self.max_iters:
+                return status
+            return torch.where(status == 0, int(Status.MAX_ITERATIONS), status)
+        over = (status == 0) & (iteration >= self.max_iters)
+        return torch.where(over, int(Status.MAX_ITERATIONS), status)
 
     def _classify(self, loss, grad_inf, finite, step_stop, plateau, stall):
         # The decision depends on booleans only: it is looked up in the table of all their

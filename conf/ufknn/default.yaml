@@ -13,4 +13,5 @@ warmup_max_steps: 20000     # L_hat steps at waypoint 0 after the closed-form ou
 mu: ${mu}                   # Table 1: weight of the wrench term in eq. 10
 seed: ${seed}               # weight initialisation
 normalize: true             # fixed input scaling / output de-scaling around eq. 18; false = literal eq. 18
+compile: auto               # auto: plain-SGD steps in a compiled kernel kept on disk (cdpr_fk.solvers.kernels); false: eager
 warmup: closed_form         # closed_form (ours: fit the output layer to the first pose, then L_hat steps) | algorithm1 (the paper: L_hat steps from random weights)

@@ -24,7 +24,7 @@ from .timing import load_average, machine_info, torch_threads
 
 log = logging.getLogger(__name__)
 
-PARTS = ("latency", "batched", "ufknn", "cuda", "real_robot")
+PARTS = ("latency", "batched", "ufknn", "cuda", "real_robot", "first_call")
 OPTIONS = ("lm_variants", "latency", "problems", "batched", "bench_ufknn", "cuda", "real_robot")
 _B1_PARTS = ("latency", "ufknn")  # run with b1_threads torch threads
 LOAD_PARTS = ("latency", "batched")  # the parts that load=True repeats under load
@@ -65,18 +65,22 @@ def run_benchmark(
     load=False,
     load_parts=LOAD_PARTS,
     load_max_s=1800.0,
+    fresh_process=None,
     **options,
 ) -> list[BenchRow]:
     """The rows of ``parts`` on a float64 CPU ``robot``, system facts last.
 
     ``make_lm(robot, **overrides)`` -> LM; ``make_ufknn(optimizer, threshold, max_steps)`` ->
     UFKNN waypoint solver; ``options``: the :data:`OPTIONS` dicts of ``conf/benchmark.yaml``;
-    ``load``: repeat ``load_parts`` beside one busy process (at most ``load_max_s`` [s] each).
+    ``load``: repeat ``load_parts`` beside one busy process (at most ``load_max_s`` [s] each);
+    ``fresh_process``: ``(conf dir, overrides)`` of part ``first_call`` (the run's own config).
     """
     if set(parts) - set(PARTS) or set(options) - set(OPTIONS) or set(load_parts) - set(PARTS):
         bad = sorted(set(parts) - set(PARTS)) + sorted(set(options) - set(OPTIONS))
         bad += sorted(set(load_parts) - set(PARTS))
         raise ValueError(f"unknown parts or options {bad}; parts: {PARTS}, options: {OPTIONS}")
+    if "first_call" in parts and fresh_process is None:
+        raise ValueError("parts includes 'first_call' but fresh_process is None")
     if "ufknn" in parts and make_ufknn is None:
         raise ValueError("parts includes 'ufknn' but make_ufknn is None")
     specs = _variants(options.get("lm_variants"))
@@ -108,6 +112,8 @@ def run_benchmark(
         if part == "ufknn":
             args = (uf.get("optimizers", ["adam"]), uf.get("thresholds", [0.0015]), robot, path)
             return suites.ufknn_tracking(make_ufknn, *args, uf.get("max_steps"))
+        if part == "first_call":
+            return suites.first_call(*fresh_process)
         if part == "real_robot":
             rr = opt["real_robot"]
             with tempfile.TemporaryDirectory() as tmp:

@@ -7,9 +7,12 @@ accuracy measures are the package's own.
 from __future__ import annotations
 
 import functools
+import json
 import logging
 import math
 import statistics
+import subprocess
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -193,6 +196,70 @@ def latency_b1(robot, lms, path, tol, mu=50.0, repeats=5, scipy_methods=("lm", "
     note = "PathTracker around the LM, its PathResult.time_s"
     fields = dict(solver=f"{name} (track loop)", note=note, **same, **summary)
     return [*rows, _row(robot, runs[-1].result[1:], path[1:], **fields)]
+
+
+_FIRST_CALL = """
+import json, sys, time
+t0 = time.perf_counter()
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+t_import = time.perf_counter() - t0
+conf, overrides = sys.argv[1], json.loads(sys.argv[2])
+with initialize_config_dir(config_dir=conf, version_base="1.3"):
+    cfg = compose(config_name="benchmark", overrides=overrides)
+torch.set_num_threads(1)
+robot = instantiate(cfg.robot)
+path = instantiate(cfg.path, robot=robot)
+t1 = time.perf_counter()
+lm = instantiate(cfg.lm, robot=robot)
+w = None if path.wrenches is None else path.wrenches[1]
+res = lm.solve(path.lengths[1], w, init_pose=path.poses[0], init_tensions=path.tensions[0])
+t_first = time.perf_counter() - t1
+t2 = time.perf_counter()
+lm.solve(path.lengths[2], None if w is None else path.wrenches[2], init_pose=res.pose, init_tensions=res.tensions)
+t_second = time.perf_counter() - t2
+kernel = next((k for k in lm._kernels.values() if k is not None), None)
+print(json.dumps({"import_s": t_import, "first_s": t_first, "second_s": t_second,
+                  "kernel": None if kernel is None else kernel.path.name,
+                  "converged": bool(res.converged), "total_s": time.perf_counter() - t0}))
+"""
+
+
+def first_call(conf_dir, overrides: Sequence[str], timeout_s: float = 600.0) -> list[BenchRow]:
+    """Part 7: the default solver (``cfg.lm``) in a fresh process: imports, then its first and
+    second B = 1 solve (kernels from disk, or built on that first call: the note says which)."""
+    proc = subprocess.run(
+        [sys.executable, "-c", _FIRST_CALL, str(conf_dir), json.dumps(list(overrides))],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
+    if proc.returncode != 0:
+        tail = proc.stderr.strip().splitlines()[-1:] or ["no output"]
+        return [BenchRow(part="first_call", case="fresh process", note=f"failed: {tail[0]}")]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    kernel = out["kernel"] or "none (eager loop)"
+    built = (
+        "built on this call" if "building the compiled LM kernel" in proc.stderr else "from disk"
+    )
+    note = (
+        f"imports {out['import_s']:.2f} s; first solve {out['first_s']:.3f} s, second "
+        f"{out['second_s'] * 1e3:.2f} ms; kernel {kernel}"
+        + (f" ({built})" if out["kernel"] else "")
+        + f"; process total {out['total_s']:.2f} s"
+    )
+    return [
+        BenchRow(
+            part="first_call",
+            case="fresh process, default solver, B=1",
+            solver="lm",
+            batch=1,
+            median_us=out["first_s"] * 1e6,
+            converged_frac=float(out["converged"]),
+            note=note,
+        )
+    ]
 
 
 def random_feasible_problems(

@@ -14,6 +14,7 @@ SECTIONS = {
     "ufknn": "3. UFKNN path tracking",
     "cuda": "5. Batched throughput on the GPU",
     "real_robot": "6. A swivel-pulley robot with sensors: multi-sensor FK and self-calibration",
+    "first_call": "7. The default solver's first call in a fresh process",
     "system": "4. Run, machine and libraries",
 }
 
@@ -37,6 +38,7 @@ class BenchRow:
     n: int | None = None
     median_us: float | None = None
     p90_us: float | None = None
+    p99_us: float | None = None
     max_us: float | None = None
     iters_median: float | None = None
     iters_max: float | None = None
@@ -81,6 +83,7 @@ _COLS = {
         ("median_us", "median µs", ".0f"),
         _VS,
         ("p90_us", "p90 µs", ".0f"),
+        ("p99_us", "p99 µs", ".0f"),
         ("max_us", "max µs", ".0f"),
         ("iters_median", "iters (median)", ".0f"),
         ("iters_max", "iters (max)", ".0f"),
@@ -107,6 +110,7 @@ _COLS = {
         _NOTE,
     ],
     "cuda": [("dtype", "dtype", "s"), *_BATCHED],
+    "first_call": [_SOLVER, ("median_us", "first solve µs", ".0f"), _CONV, _NOTE],
     "real_robot": [
         ("case", "case", "s"),
         _SOLVER,

@@ -16,12 +16,18 @@ import torch
 
 
 def latency_summary(times_s: Sequence[float]) -> dict[str, float]:
-    """``median_us``, ``p90_us``, ``max_us`` [µs] of wall times in seconds (NaN when empty)."""
+    """``median_us``, ``p90_us``, ``p99_us``, ``max_us`` [µs] of wall times in seconds (NaN when
+    empty)."""
     if len(times_s) == 0:
-        return {"median_us": math.nan, "p90_us": math.nan, "max_us": math.nan}
+        return {"median_us": math.nan, "p90_us": math.nan, "p99_us": math.nan, "max_us": math.nan}
     us = torch.tensor([t * 1e6 for t in times_s], dtype=torch.float64)
-    q = torch.quantile(us, torch.tensor([0.5, 0.9], dtype=torch.float64))
-    return {"median_us": float(q[0]), "p90_us": float(q[1]), "max_us": float(us.max())}
+    q = torch.quantile(us, torch.tensor([0.5, 0.9, 0.99], dtype=torch.float64))
+    return {
+        "median_us": float(q[0]),
+        "p90_us": float(q[1]),
+        "p99_us": float(q[2]),
+        "max_us": float(us.max()),
+    }
 
 
 def timed(fn: Callable, device=None) -> tuple[float, object]:

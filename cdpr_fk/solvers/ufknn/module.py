@@ -16,7 +16,8 @@ import torch.optim.optimizer as _optim_globals
 from torch import nn
 
 from ...model import FKObjective
-from .network import UFKNN
+from ...model.linalg import matmul
+from .network import UFKNN, eq18_features, eq18_gradients
 
 __all__ = ["UFKNNModule", "Batch"]
 
@@ -261,6 +262,59 @@ class UFKNNModule(nn.Module):
                         if p.grad is not None:
                             p.add_(p.grad, alpha=-lr)
         return self.training_step(batch)
+
+    def sgd_block(self, weights, scales, x, lengths, lrs, threshold, left, wrench, steps: int):
+        """``steps`` plain-SGD steps of Algorithm 1 from ``weights = (W, B, V)``: the body of a
+        compiled kernel (:func:`cdpr_fk.solvers.kernels.sgd_kernel_for`), the operations of
+        :meth:`training_step`, :meth:`backward` and :meth:`optimizer_step` with
+        ``p -= lr * dL/dp``. A step is taken while ``L_hat > threshold``, ``L_hat`` is finite and
+        fewer than ``left`` (1,) steps were taken; then the state is frozen.
+
+        Args:
+            weights: ``(W, B, V)``; scales: the network's ``(in_scale, out_scale, out_offset)``;
+            x: network input (m+6,); lengths: (m,) [m]; lrs: (3,) the learning rates of
+            ``W, B, V``; threshold: (1,); left: (1,) int64; wrench: (6,) [N, N·m] or ``None``.
+
+        Returns:
+            ``(W, B, V, y (6+m,), L_hat (1,), steps taken (1,), L_hat after each step (steps,))``.
+        """
+        objective = self.objective
+
+        def evaluate(w):
+            y, xn, h = eq18_features(w, scales, x)
+            rho, jac = objective.residuals_and_jacobian(y[:6], y[6:], lengths, wrench)
+            return y, xn, h, rho, jac, (rho * rho).sum(-1, keepdim=True)
+
+        state = evaluate(weights)
+        taken = torch.zeros(1, dtype=torch.int64, device=x.device)
+        history = []
+        for _ in range(steps):
+            y, xn, h, rho, jac, loss = state
+            go = (loss > threshold) & (taken < left) & torch.isfinite(loss)
+            grads = eq18_gradients(weights[2], scales[1], xn, h, 2.0 * matmul(rho, jac))
+            moved = tuple(p - lr * g for p, lr, g in zip(weights, lrs.unbind(), grads, strict=True))
+            new = evaluate(moved)
+            weights = tuple(torch.where(go, a, b) for a, b in zip(moved, weights, strict=True))
+            state = tuple(torch.where(go, a, b) for a, b in zip(new, state, strict=True))
+            taken = taken + go.to(torch.int64)
+            history.append(state[5])
+        return (*weights, state[0], state[5], taken, torch.cat(history))
+
+    def sgd_rates(self, optimizer: torch.optim.Optimizer) -> list[float] | None:
+        """The learning rates of ``W, B, V`` when the optimizer is plain SGD over all three,
+        the closed-form gradient applies and every weight is trained; else ``None``."""
+        lrs = None if self._second_order or self._closure_based else _plain_sgd_rates(optimizer)
+        if lrs is None or not _closed_form_applies(self.net):
+            return None
+        net = self.net
+        rate = {}
+        for group, lr in zip(optimizer.param_groups, lrs, strict=True):
+            for p in group["params"]:
+                rate[id(p)] = lr
+        params = (net.W, net.B, net.V)
+        if not all(p.requires_grad and id(p) in rate for p in params):
+            return None
+        return [rate[id(p)] for p in params]
 
     # ------------------------------------------------------------------ warm-up fit
     @torch.no_grad()

@@ -22,10 +22,11 @@ from torch import nn
 
 from ...model import CableRobot
 from ...model.evaluation import DEFAULT_MU
+from ...model.linalg import matmul
 from ...model.objective import check_mu
 from ...model.shapes import broadcast_shapes
 
-__all__ = ["UFKNN"]
+__all__ = ["UFKNN", "eq18_features", "eq18_gradients"]
 
 
 class UFKNN(nn.Module):
@@ -163,9 +164,11 @@ class UFKNN(nn.Module):
         :meth:`parameter_gradients` needs. Call it under ``torch.no_grad()`` when the gradient
         is to come from :meth:`parameter_gradients` rather than autograd."""
         self._check_input(x)
-        xn = x * self.in_scale
-        h = torch.sigmoid(xn @ self.W.t() + self.B)
-        return self.out_offset + self.out_scale * (h @ self.V.t()), xn, h
+        return eq18_features((self.W, self.B, self.V), self.scales(), x)
+
+    def scales(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The fixed buffers ``(in_scale, out_scale, out_offset)`` of the scaling."""
+        return self.in_scale, self.out_scale, self.out_offset
 
     @torch.no_grad()
     def parameter_gradients(
@@ -182,14 +185,7 @@ class UFKNN(nn.Module):
             xn, h: the scaled input (..., m+6) and hidden features (..., h) of
                 :meth:`forward_features`; grad_y: ``dL/dy`` (..., 6+m).
         """
-        g = grad_y * self.out_scale
-        if g.ndim == 1:
-            # the operations of autograd's backward through forward() (1-D input)
-            dz = torch.ops.aten.sigmoid_backward((g[None] @ self.V)[0], h)
-            return torch.outer(dz, xn), dz, torch.outer(g, h)
-        g2, h2 = g.reshape(-1, g.shape[-1]), h.reshape(-1, h.shape[-1])
-        dz = torch.ops.aten.sigmoid_backward(g2 @ self.V, h2)
-        return dz.t() @ xn.reshape(-1, xn.shape[-1]), dz.sum(0), g2.t() @ h2
+        return eq18_gradients(self.V, self.out_scale, xn, h, grad_y)
 
     def _check_input(self, x: torch.Tensor) -> None:
         if x.shape[-1] != self.num_cables + 6:
@@ -200,3 +196,28 @@ class UFKNN(nn.Module):
 
     def extra_repr(self) -> str:
         return f"m={self.num_cables}, hidden={self.hidden}, normalize={self.normalize}"
+
+
+def eq18_features(weights, scales, x: torch.Tensor):
+    """:meth:`UFKNN.forward_features` as a function of the weights ``(W, B, V)`` and the scales
+    ``(in_scale, out_scale, out_offset)`` (what a compiled kernel takes as inputs): ``(y, x_n,
+    h)`` with ``y = out_offset + out_scale * (V sigma(W x_n + B))``, ``x_n = x * in_scale``
+    (eq. 18); shapes as there."""
+    w, b, v = weights
+    in_scale, out_scale, out_offset = scales
+    xn = x * in_scale
+    h = torch.sigmoid(matmul(xn, w.t()) + b)
+    return out_offset + out_scale * matmul(h, v.t()), xn, h
+
+
+def eq18_gradients(v: torch.Tensor, out_scale: torch.Tensor, xn, h, grad_y):
+    """:meth:`UFKNN.parameter_gradients` as a function of ``V`` and ``out_scale``:
+    ``(dW, dB, dV)`` of ``<grad_y, y>`` (eq. 18's backward pass in closed form)."""
+    g = grad_y * out_scale
+    if g.ndim == 1:
+        # the operations of autograd's backward through forward() (1-D input)
+        dz = torch.ops.aten.sigmoid_backward(matmul(g[None], v)[0], h)
+        return torch.outer(dz, xn), dz, torch.outer(g, h)
+    g2, h2 = g.reshape(-1, g.shape[-1]), h.reshape(-1, h.shape[-1])
+    dz = torch.ops.aten.sigmoid_backward(g2 @ v, h2)
+    return dz.t() @ xn.reshape(-1, xn.shape[-1]), dz.sum(0), g2.t() @ h2

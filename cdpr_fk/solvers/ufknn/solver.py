@@ -33,6 +33,7 @@ from ...model import (
     sensor_blocks,
 )
 from ...model.evaluation import DEFAULT_MU
+from ..kernels import get_kernel_policy, sgd_kernel_for
 from ..threads import solver_threads
 from .module import OptimizerFactory, UFKNNModule
 from .network import UFKNN
@@ -64,6 +65,11 @@ class UFKNNSolver:
             pose and tensions, then Algorithm 1's loop) or ``"algorithm1"`` (the paper: the loop
             alone, from the random initial weights).
         name: solver name in results and logs.
+        compile: ``"auto"`` (default): with plain SGD (the paper's optimizer) on the CPU and no
+            sensor readings, the steps run in a compiled kernel
+            (:func:`cdpr_fk.solvers.kernels.sgd_kernel_for`: the same steps, several per call;
+            built once per robot and network size, kept on disk, by
+            :func:`~cdpr_fk.solvers.set_kernel_policy`); ``False``: always eagerly.
 
     Attributes:
         module: the :class:`~cdpr_fk.solvers.ufknn.module.UFKNNModule` of the current path.
@@ -82,6 +88,7 @@ class UFKNNSolver:
         normalize: bool = True,
         warmup: str = "closed_form",
         name: str = "ufknn",
+        compile: bool | str = "auto",
     ) -> None:
         self.objective = FKObjective(robot, mu)
         for name_, value in (("hidden", hidden), ("seed", seed)):
@@ -107,7 +114,13 @@ class UFKNNSolver:
         self.normalize = bool(normalize)
         self.warmup = warmup
         self.name = name
+        if compile not in (True, False, "auto"):
+            raise ValueError(f"compile must be 'auto' or False, got {compile!r}")
+        if compile is True:
+            raise ValueError("compile=True (torch.compile) is the LM's; UFKNN has 'auto' or False")
+        self.compile = compile
         self.module: UFKNNModule | None = None
+        self._kernels: dict = {}
 
     def __repr__(self) -> str:
         return (
@@ -203,6 +216,11 @@ class UFKNNSolver:
     def _minimise(self, batch, cap: int, index: int, on_step) -> tuple[float, int]:
         """Evaluate, stop at the threshold, else update: ``(L_hat, steps)``."""
         module, optimizer = self.module, self._optimizer
+        lrs = self._kernel_rates(batch)
+        if lrs is not None:
+            kernel = self._sgd_kernel(batch.wrench is not None)
+            if kernel is not None:
+                return self._minimise_kernel(kernel, lrs, batch, cap, index, on_step)
         loss = module.training_step(batch)
         value = loss.item()
         steps = 0
@@ -211,6 +229,51 @@ class UFKNNSolver:
             steps += 1
             value = loss.item()
             on_step(steps, value, index=index)
+        return value, steps
+
+    def _kernel_rates(self, batch) -> list[float] | None:
+        """The learning rates of ``W, B, V`` when the SGD kernel applies to this waypoint."""
+        if self.compile != "auto" or batch.sensors or batch.x.ndim != 1:
+            return None
+        if batch.x.device.type != "cpu" or get_kernel_policy() == "off":
+            return None
+        return self.module.sgd_rates(self._optimizer)
+
+    def _sgd_kernel(self, wrench: bool):
+        key = (wrench, get_kernel_policy(), self.module.net.hidden)
+        if key not in self._kernels:  # the fingerprint once per solver and variant
+            self._kernels[key] = sgd_kernel_for(self.module, wrench)
+        return self._kernels[key]
+
+    def _minimise_kernel(self, kernel, lrs, batch, cap, index, on_step) -> tuple[float, int]:
+        """:meth:`_minimise` by kernel calls of ``kernel.steps`` SGD steps (the same steps)."""
+        module = self.module
+        net = module.net
+        params = (net.W, net.B, net.V)
+        like = {"dtype": net.W.dtype, "device": net.W.device}
+        fixed = (*net.scales(), batch.x, batch.lengths, torch.tensor(lrs, **like))
+        thr = torch.tensor([self.threshold], **like)
+        extra = () if batch.wrench is None else (batch.wrench,)
+        steps = 0
+        while True:
+            left = torch.tensor([cap - steps], dtype=torch.int64)
+            weights = (p.detach() for p in params)
+            w, b, v, y, loss, taken, history = kernel(*weights, *fixed, thr, left, *extra)
+            n = int(taken)
+            for k, value in enumerate(history[:n].tolist()):
+                on_step(steps + k + 1, value, index=index)
+            steps += n
+            with torch.no_grad():
+                for p, new in zip(params, (w, b, v), strict=True):
+                    p.copy_(new)
+            value = float(loss)
+            if n < kernel.steps or not (value > self.threshold and steps < cap):
+                break
+            if not math.isfinite(value):
+                break
+        for p in params:  # as after a step of the eager loop: no stale gradient left behind
+            p.grad = None
+        module.last_output = y
         return value, steps
 
     def _status(self, value: float) -> Status:
