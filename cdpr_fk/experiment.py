@@ -39,7 +39,7 @@ from .data import PathData
 from .loops import PathTracker
 from .loops.progress import WaypointWriter
 from .model import CableRobot
-from .solvers import LevenbergMarquardt
+from .solvers import LevenbergMarquardt, UFKNNSolver
 from .solvers.kernels import kernel_for
 
 __all__ = [
@@ -210,13 +210,23 @@ def build_kernels(solvers: Mapping, data: PathData) -> dict:
     will use (:mod:`cdpr_fk.solvers.kernels`), so that the run itself compiles nothing.
 
     Returns ``{solver name: kernel file, or None where it could not be built}`` for every
-    :class:`~cdpr_fk.solvers.LevenbergMarquardt` with ``compile="auto"`` (the others: none).
+    :class:`~cdpr_fk.solvers.LevenbergMarquardt` with ``compile="auto"`` and every
+    :class:`~cdpr_fk.UFKNNSolver` with ``compile="auto"`` and plain SGD (the others: none).
     """
     out = {}
+    wrench = data.wrenches is not None
     for name, solver in solvers.items():
-        if isinstance(solver, LevenbergMarquardt) and solver.compile == "auto":
-            kernel = kernel_for(solver, data.wrenches is not None, build=True)
-            out[name] = None if kernel is None else kernel.path
+        if getattr(solver, "compile", None) != "auto":
+            continue
+        if isinstance(solver, LevenbergMarquardt):
+            kernel = kernel_for(solver, wrench, build=True)
+        elif isinstance(solver, UFKNNSolver):
+            applies, kernel = solver.build_kernel(data.lengths, data.wrenches)
+            if not applies:  # another optimizer: no kernel to build
+                continue
+        else:
+            continue
+        out[name] = None if kernel is None else kernel.path
     return out
 
 

@@ -20,8 +20,9 @@ from cdpr_fk import LevenbergMarquardt, PathTracker, RigidCable, UFKNNSolver
 from cdpr_fk.data import fixed_tension_ground_truth, spiral
 from cdpr_fk.model import linalg
 from cdpr_fk.model.evaluation import evaluate as robot_evaluate
-from cdpr_fk.solvers import StoppingRule, kernels, set_kernel_policy
+from cdpr_fk.solvers import GaussNewton, StoppingRule, kernels, set_kernel_policy
 from cdpr_fk.solvers.kernels import cache_dir, kernel_for, kernel_key
+from cdpr_fk.solvers.ufknn import solver as solver_module
 
 D = torch.float64
 pytestmark = pytest.mark.xdist_group("kernels")  # one worker builds the session's kernels
@@ -315,5 +316,72 @@ def test_the_ufknn_kernel_only_for_plain_sgd(craft4_paper, spiral_gt, monkeypatc
         assert frozen.module.sgd_rates(frozen._optimizer) is None
         with pytest.raises(ValueError, match="compile must be 'auto' or False"):
             UFKNNSolver(craft4_paper, compile="always")
+    finally:
+        set_kernel_policy(previous)
+
+
+def test_ufknn_gauss_newton_in_the_kernel_equals_the_eager_loop(
+    kernel_env, craft4_paper, spiral_gt
+):
+    for threshold in (0.0015, 1e-12):  # the paper's; roundoff (several steps per waypoint)
+        kw = {"optimizer": functools.partial(GaussNewton, damping=1e-6), "threshold": threshold}
+        fast, eager = _ufknn(craft4_paper, **kw), _ufknn(craft4_paper, compile=False, **kw)
+        (k, k_steps), (e, e_steps) = _track(fast, spiral_gt, 8), _track(eager, spiral_gt, 8)
+        assert any(key[0] == "gn" and v is not None for key, v in fast._kernels.items())
+        assert k.iterations.tolist() == e.iterations.tolist() and bool(k.converged.all())
+        torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-10)
+        assert [s[:2] for s in k_steps] == [s[:2] for s in e_steps]
+        if threshold < 1e-6:
+            assert int(k.iterations[1:].max()) >= 2
+
+
+class _EagerKernel:
+    """A kernel stand-in: the block itself, run eagerly, that hands back its first step once."""
+
+    def __init__(self, module, tries):
+        self.module, self.tries, self.steps, self.calls = module, tries, kernels.GN_STEPS, 0
+
+    def __call__(self, w, b, v, s_in, s_out, offset, x, lengths, lam, nu, thr, left, *wr):
+        self.calls += 1
+        out = list(
+            self.module.gn_block(
+                (w, b, v),
+                (s_in, s_out, offset),
+                x,
+                lengths,
+                lam,
+                nu,
+                thr,
+                left,
+                wr[0] if wr else None,
+                self.steps,
+                self.tries,
+            )
+        )
+        if self.calls == 2:  # as if no trial of the kernel's were accepted at this step
+            out[0], out[3], out[4] = v.clone(), lam.clone(), nu.clone()
+            out[5], out[6] = torch.zeros_like(out[5]), torch.ones_like(out[6])
+        return out
+
+
+def test_a_step_the_gn_kernel_hands_back_is_taken_by_the_optimizer(
+    craft4_paper, spiral_gt, monkeypatch
+):
+    previous = set_kernel_policy("build")
+    try:
+        fakes = []
+
+        def fake(module, wrench, tries, build=None):
+            fakes.append(_EagerKernel(module, tries))
+            return fakes[-1]
+
+        monkeypatch.setattr(solver_module, "gn_kernel_for", fake)
+        kw = {"optimizer": functools.partial(GaussNewton), "threshold": 1e-12}
+        fast, eager = _ufknn(craft4_paper, **kw), _ufknn(craft4_paper, compile=False, **kw)
+        (k, k_steps), (e, e_steps) = _track(fast, spiral_gt, 4), _track(eager, spiral_gt, 4)
+        assert fakes and fakes[0].calls > 2
+        assert k.iterations.tolist() == e.iterations.tolist()
+        assert [s[:2] for s in k_steps] == [s[:2] for s in e_steps]
+        torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-12)
     finally:
         set_kernel_policy(previous)

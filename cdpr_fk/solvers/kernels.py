@@ -54,11 +54,14 @@ from ..core.results import Status
 from ..model import geometrically_unreachable
 
 __all__ = [
+    "GN_STEPS",
+    "GN_TRIES",
     "SGD_STEPS",
     "STEPS",
     "Kernel",
     "cache_dir",
     "get_kernel_policy",
+    "gn_kernel_for",
     "kernel_for",
     "set_kernel_policy",
     "sgd_kernel_for",
@@ -273,6 +276,44 @@ def sgd_kernel_for(module, wrench: bool, build: bool | None = None) -> Kernel | 
     make = lambda: _Block(module.sgd_block, SGD_STEPS, pack)  # noqa: E731
     key = sgd_key(module, wrench)
     return cached_kernel(key, "sgd", make, example, what, build, SGD_STEPS)
+
+
+GN_STEPS = 3
+"""UFKNN Gauss–Newton steps per kernel call (it takes one to three per waypoint)."""
+GN_TRIES = 2
+"""Damped trials per Gauss–Newton step inside a kernel (a step needing more is handed back)."""
+
+
+def gn_kernel_for(module, wrench: bool, tries: int, build: bool | None = None) -> Kernel | None:
+    """The kernel of :meth:`UFKNNModule.gn_block` (:data:`GN_STEPS` output-layer Gauss–Newton
+    steps per call, ``tries`` trials each) for waypoints with or without an external wrench;
+    as :func:`kernel_for`. Inputs ``(W, B, V, in_scale, out_scale, out_offset, x, lengths, lam,
+    nu, threshold, left[, wrench])``."""
+    net = module.net
+    m, kw = net.num_cables, {"dtype": net.W.dtype, "device": net.W.device}
+    example = [
+        *(p.detach().clone() for p in (net.W, net.B, net.V)),
+        *(b.clone() for b in net.scales()),
+        torch.ones(m + 6, **kw),
+        torch.ones(m, **kw),
+        torch.full((1,), 1e-6, **kw),
+        torch.full((1,), 2.0, **kw),
+        torch.full((1,), 1e-3, **kw),
+        torch.ones(1, dtype=torch.int64, device=net.W.device),
+    ]
+    if wrench:
+        example.append(torch.zeros(6, **kw))
+
+    def pack(w, b, v, s_in, s_out, offset, x, lengths, lam, nu, thr, left, wr=None):
+        return (w, b, v), (s_in, s_out, offset), x, lengths, lam, nu, thr, left, wr, GN_STEPS
+
+    digest = hashlib.sha256(_CODE.encode())
+    shape = (net.hidden, net.num_cables, str(net.W.dtype))
+    _fingerprint(("gn", module.robot, module.objective.mu, shape, bool(wrench), GN_STEPS, tries), digest)
+    what = f"UFKNN Gauss-Newton kernel (robot {module.robot.name}, {net.hidden} hidden)"
+    make = lambda: _Block(module.gn_block, tries, pack)  # noqa: E731
+    key = digest.hexdigest()[:32]
+    return cached_kernel(key, "gn", make, example, what, build, GN_STEPS)
 
 
 def cached_kernel(

@@ -16,7 +16,8 @@ import torch.optim.optimizer as _optim_globals
 from torch import nn
 
 from ...model import FKObjective
-from ...model.linalg import matmul
+from ...model.linalg import matmul, spd_solve
+from ..damping import LAMBDA_MAX, NielsenDamping
 from .network import UFKNN, eq18_features, eq18_gradients
 
 __all__ = ["UFKNNModule", "Batch"]
@@ -44,6 +45,9 @@ class Batch:
 
 def _default_optimizer(params):
     return torch.optim.SGD(params, lr=1e-4)
+
+
+_NIELSEN = NielsenDamping()  # GaussNewton's damping rule (optim.py), for gn_block
 
 
 class _Pending:
@@ -299,6 +303,64 @@ class UFKNNModule(nn.Module):
             taken = taken + go.to(torch.int64)
             history.append(state[5])
         return (*weights, state[0], state[5], taken, torch.cat(history))
+
+    def gn_block(self, weights, scales, x, lengths, lam, nu, threshold, left, wrench, steps, tries):
+        """``steps`` output-layer Gauss–Newton steps (:class:`~.optim.GaussNewton`) from
+        ``weights = (W, B, V)``, each with up to ``tries`` damped trials: the body of a compiled
+        kernel (:func:`cdpr_fk.solvers.kernels.gn_kernel_for`). A step is taken while
+        ``L_hat > threshold``, finite, and fewer than ``left`` (1,) were taken. A step that no
+        trial of the kernel's accepts (or whose damping reaches its bound) is handed back:
+        ``stuck`` is set, ``V`` and the damping ``(lam, nu)`` (1,) are those before it, and the
+        caller takes it with :meth:`GaussNewton.step`'s full number of trials.
+
+        Returns:
+            ``(V, y (6+m,), L_hat (1,), lam, nu, steps taken (1,), stuck (1,) bool,
+            L_hat after each step (steps,))``.
+        """
+        objective = self.objective
+        _, _, h = eq18_features(weights, scales, x)
+        out_scale, out_offset = scales[1], scales[2]
+        v = weights[2]
+        direction = h / (h * h).sum()
+
+        def evaluate(v):
+            y = out_offset + out_scale * matmul(v, h)
+            rho, jac = objective.residuals_and_jacobian(y[:6], y[6:], lengths, wrench)
+            return y, rho, jac * out_scale, (rho * rho).sum(-1, keepdim=True)
+
+        state = evaluate(v)
+        taken = torch.zeros(1, dtype=torch.int64, device=x.device)
+        stuck = torch.zeros(1, dtype=torch.bool, device=x.device)
+        history = []
+        for _ in range(steps):
+            go = (state[3] > threshold) & (taken < left) & torch.isfinite(state[3]) & ~stuck
+            _, rho, a, loss = state
+            ata, g = matmul(a.t(), a), matmul(a.t(), rho)
+            diag = _NIELSEN.scaling(ata)
+            start, done = (lam, nu), torch.zeros_like(stuck)
+            for _ in range(tries):
+                active = go & ~done
+                z, ok = spd_solve(ata + torch.diag_embed(lam * diag), g)
+                z = -z
+                trial = evaluate(v + torch.outer(z, direction))
+                predicted = (z * (lam * diag * z - g)).sum(-1, keepdim=True)
+                fine = ok & (predicted > 0) & torch.isfinite(trial[3])
+                gain = torch.where(fine, (loss - trial[3]) / predicted, -1.0)
+                accept = gain > 0
+                lam_k, nu_k = _NIELSEN.update(lam, nu, accept, gain)
+                lam, nu = torch.where(active, lam_k, lam), torch.where(active, nu_k, nu)
+                take = active & accept
+                v = torch.where(take, v + torch.outer(z, direction), v)
+                state = tuple(torch.where(take, a, b) for a, b in zip(trial, state, strict=True))
+                done = done | take
+                go = go & ~(active & ~accept & (lam >= LAMBDA_MAX))  # the eager step gives up
+            handed = (state[3] > threshold) & (taken < left) & ~stuck & ~done
+            handed = handed & torch.isfinite(state[3])
+            lam, nu = torch.where(handed, start[0], lam), torch.where(handed, start[1], nu)
+            stuck = stuck | handed
+            taken = taken + done.to(torch.int64)
+            history.append(state[3])
+        return v, state[0], state[3], lam, nu, taken, stuck, torch.cat(history)
 
     def sgd_rates(self, optimizer: torch.optim.Optimizer) -> list[float] | None:
         """The learning rates of ``W, B, V`` when the optimizer is plain SGD over all three,

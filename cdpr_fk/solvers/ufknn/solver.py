@@ -33,10 +33,11 @@ from ...model import (
     sensor_blocks,
 )
 from ...model.evaluation import DEFAULT_MU
-from ..kernels import get_kernel_policy, sgd_kernel_for
+from ..kernels import GN_TRIES, get_kernel_policy, gn_kernel_for, sgd_kernel_for
 from ..threads import solver_threads
 from .module import OptimizerFactory, UFKNNModule
 from .network import UFKNN
+from .optim import GaussNewton
 
 __all__ = ["WARMUPS", "UFKNNSolver"]
 
@@ -65,9 +66,10 @@ class UFKNNSolver:
             pose and tensions, then Algorithm 1's loop) or ``"algorithm1"`` (the paper: the loop
             alone, from the random initial weights).
         name: solver name in results and logs.
-        compile: ``"auto"`` (default): with plain SGD (the paper's optimizer) on the CPU and no
-            sensor readings, the steps run in a compiled kernel
-            (:func:`cdpr_fk.solvers.kernels.sgd_kernel_for`: the same steps, several per call;
+        compile: ``"auto"`` (default): with plain SGD (the paper's optimizer) or
+            :class:`GaussNewton` on the CPU and no sensor readings, the steps run in a compiled
+            kernel (:func:`cdpr_fk.solvers.kernels.sgd_kernel_for`,
+            :func:`~cdpr_fk.solvers.kernels.gn_kernel_for`: the same steps, several per call;
             built once per robot and network size, kept on disk, by
             :func:`~cdpr_fk.solvers.set_kernel_policy`); ``False``: always eagerly.
 
@@ -221,6 +223,11 @@ class UFKNNSolver:
             kernel = self._sgd_kernel(batch.wrench is not None)
             if kernel is not None:
                 return self._minimise_kernel(kernel, lrs, batch, cap, index, on_step)
+        tries = self._gn_tries(batch)
+        if tries is not None:
+            kernel = self._gn_kernel(batch.wrench is not None, tries)
+            if kernel is not None:
+                return self._minimise_gn_kernel(kernel, batch, cap, index, on_step)
         loss = module.training_step(batch)
         value = loss.item()
         steps = 0
@@ -231,6 +238,22 @@ class UFKNNSolver:
             on_step(steps, value, index=index)
         return value, steps
 
+    def build_kernel(self, lengths, wrenches=None) -> tuple[bool, object]:
+        """Build (or load) the SGD kernel that tracking ``lengths`` (N, m) / ``wrenches`` will use
+        (see ``compile``), ahead of the run. Returns ``(applies, kernel)``: ``applies`` is false
+        for an optimizer without a kernel (only plain SGD and :class:`GaussNewton` have one),
+        ``compile=False`` or the policy ``"off"``; ``kernel`` is ``None`` when none applies or it
+        could not be built."""
+        self.start_path(lengths[:1], None if wrenches is None else wrenches[:1], None, None)
+        wrench = None if wrenches is None else wrenches[0]
+        batch = self.module.make_batch(self._path[0][0], lengths[0], wrench)
+        if self._kernel_rates(batch) is not None:
+            return True, sgd_kernel_for(self.module, wrenches is not None, build=True)
+        tries = self._gn_tries(batch)
+        if tries is not None:
+            return True, gn_kernel_for(self.module, wrenches is not None, tries, build=True)
+        return False, None
+
     def _kernel_rates(self, batch) -> list[float] | None:
         """The learning rates of ``W, B, V`` when the SGD kernel applies to this waypoint."""
         if self.compile != "auto" or batch.sensors or batch.x.ndim != 1:
@@ -238,6 +261,63 @@ class UFKNNSolver:
         if batch.x.device.type != "cpu" or get_kernel_policy() == "off":
             return None
         return self.module.sgd_rates(self._optimizer)
+
+    def _gn_tries(self, batch) -> int | None:
+        """The trials per step of the Gauss–Newton kernel when it applies to this waypoint."""
+        opt = self._optimizer
+        if self.compile != "auto" or batch.sensors or batch.x.ndim != 1:
+            return None
+        if batch.x.device.type != "cpu" or get_kernel_policy() == "off":
+            return None
+        if type(opt) is not GaussNewton or opt.param_groups[0]["params"][0] is not self.module.net.V:
+            return None
+        if type(self.module.net) is not UFKNN:
+            return None
+        return min(GN_TRIES, opt.param_groups[0]["max_tries"])
+
+    def _gn_kernel(self, wrench: bool, tries: int):
+        key = ("gn", wrench, get_kernel_policy(), self.module.net.hidden, tries)
+        if key not in self._kernels:
+            self._kernels[key] = gn_kernel_for(self.module, wrench, tries)
+        return self._kernels[key]
+
+    def _minimise_gn_kernel(self, kernel, batch, cap, index, on_step) -> tuple[float, int]:
+        """:meth:`_minimise` with :class:`GaussNewton` by kernel calls of ``kernel.steps`` steps;
+        a step the kernel hands back is taken by :meth:`GaussNewton.step` itself."""
+        module, opt = self.module, self._optimizer
+        net = module.net
+        group = opt.param_groups[0]
+        state = opt.state[net.V]
+        like = {"dtype": net.W.dtype, "device": net.W.device}
+        fixed = (*net.scales(), batch.x, batch.lengths)
+        thr = torch.tensor([self.threshold], **like)
+        extra = () if batch.wrench is None else (batch.wrench,)
+        steps = 0
+        while True:
+            lam = state.get("damping", torch.tensor(group["damping"], **like)).reshape(1)
+            nu = state.get("nu", torch.tensor(2.0, **like)).reshape(1)
+            left = torch.tensor([cap - steps], dtype=torch.int64)
+            weights = (net.W.detach(), net.B.detach(), net.V.detach())
+            out = kernel(*weights, *fixed, lam, nu, thr, left, *extra)
+            v, y, loss, lam, nu, taken, stuck, history = out
+            n = int(taken)
+            for k, value in enumerate(history[:n].tolist()):
+                on_step(steps + k + 1, value, index=index)
+            steps += n
+            with torch.no_grad():
+                net.V.copy_(v)
+            state["damping"], state["nu"] = lam.reshape(()), nu.reshape(())
+            value = float(loss)
+            module.last_output = y
+            if bool(stuck):  # the step the kernel handed back, with every trial of the optimizer
+                value = float(module.optimizer_step(opt, batch, loss.reshape(())))
+                steps += 1
+                on_step(steps, value, index=index)
+            elif n < kernel.steps:
+                break
+            if not (value > self.threshold and steps < cap and math.isfinite(value)):
+                break
+        return value, steps
 
     def _sgd_kernel(self, wrench: bool):
         key = (wrench, get_kernel_policy(), self.module.net.hidden)
