@@ -309,7 +309,9 @@ def gn_kernel_for(module, wrench: bool, tries: int, build: bool | None = None) -
 
     digest = hashlib.sha256(_CODE.encode())
     shape = (net.hidden, net.num_cables, str(net.W.dtype))
-    _fingerprint(("gn", module.robot, module.objective.mu, shape, bool(wrench), GN_STEPS, tries), digest)
+    _fingerprint(
+        ("gn", module.robot, module.objective.mu, shape, bool(wrench), GN_STEPS, tries), digest
+    )
     what = f"UFKNN Gauss-Newton kernel (robot {module.robot.name}, {net.hidden} hidden)"
     make = lambda: _Block(module.gn_block, tries, pack)  # noqa: E731
     key = digest.hexdigest()[:32]

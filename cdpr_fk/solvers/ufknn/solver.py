@@ -269,7 +269,10 @@ class UFKNNSolver:
             return None
         if batch.x.device.type != "cpu" or get_kernel_policy() == "off":
             return None
-        if type(opt) is not GaussNewton or opt.param_groups[0]["params"][0] is not self.module.net.V:
+        if (
+            type(opt) is not GaussNewton
+            or opt.param_groups[0]["params"][0] is not self.module.net.V
+        ):
             return None
         if type(self.module.net) is not UFKNN:
             return None
