@@ -1,6 +1,6 @@
 # cdpr_fk: `make track` runs the main job, `make test` the test suite.
 # Both create the virtual environment .venv when it is missing or older than its inputs; `make
-# track` (and `make kernels`) also build the LM's compiled kernels of the default run once, ahead of
+# track` (and `make kernels`) also build the compiled kernels (LM, UFKNN) of the default run once, ahead of
 # it, and again when the code or the configs they are traced from change.
 PYTHON ?= python3
 VENV := .venv
@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml constraints.txt
 	@touch $(STAMP)
 
 $(KSTAMP): $(STAMP) $(KSOURCES)
-	$(PY) scripts/build_kernels.py || echo "make: kernels not built; the LM solves with its eager loop"
+	$(PY) scripts/build_kernels.py || echo "make: kernels not built; the solvers run their eager code"
 	@touch $(KSTAMP)
 
 kernels: $(KSTAMP)

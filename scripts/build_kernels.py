@@ -1,12 +1,13 @@
-"""Build the compiled LM kernels of a tracking run ahead of it (the Makefile runs it at install).
+"""Build the compiled kernels of a tracking run ahead of it (`make track` runs it first).
 
     python scripts/build_kernels.py                     # the kernels of make track
     python scripts/build_kernels.py robot=craft8_measured solvers=[lm]
 
 Takes the overrides of scripts/track.py, instantiates the run's robot, path and solvers, and
-builds each Levenberg-Marquardt kernel that is not on disk yet (about a minute each on two cores;
-cdpr_fk.solvers.kernels says where they are kept); prints one line per solver. Exit 1 if a
-kernel could not be built (the solver then runs its eager loop)."""
+builds each kernel that is not on disk yet — the Levenberg-Marquardt solvers', UFKNN's SGD and
+Gauss-Newton steps (about a minute each on two cores; cdpr_fk.solvers.kernels says where they
+are kept); prints one line per solver. Exit 1 if a kernel could not be built (the solver then
+runs its eager code)."""
 
 import logging
 import sys

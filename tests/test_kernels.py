@@ -99,8 +99,10 @@ def test_cached_policy_without_kernel_solves_eagerly(craft4_paper, monkeypatch, 
 
 def test_failed_build_falls_back_to_the_eager_loop(craft4_paper, monkeypatch, tmp_path, caplog):
     monkeypatch.setenv("CDPR_FK_KERNEL_CACHE", str(tmp_path))
+    calls = []
 
     def broken(*args, **kwargs):
+        calls.append(1)
         raise RuntimeError("no compiler here")
 
     monkeypatch.setattr(torch.export, "export", broken)
@@ -109,7 +111,28 @@ def test_failed_build_falls_back_to_the_eager_loop(craft4_paper, monkeypatch, tm
         assert kernel_for(lm, False, build=True) is None
     assert "could not compile the LM kernel for lm (robot craft4_paper)" in caplog.text
     assert "(RuntimeError: no compiler here): solving eagerly" in caplog.text
-    assert not list(tmp_path.iterdir())  # nothing half-written left behind
+    failed = [p.name for p in tmp_path.iterdir()]
+    assert failed == [f"lm_{kernel_key(lm, False)}.failed"]  # no half-written kernel
+    kernels._loaded.clear()  # as a new process: the marker keeps it from trying again
+    assert kernel_for(lm, False, build=True) is None and len(calls) == 1
+
+
+def test_a_broken_kernel_file_is_set_aside(craft4_paper, monkeypatch, tmp_path, caplog):
+    monkeypatch.setenv("CDPR_FK_KERNEL_CACHE", str(tmp_path))
+    lm = LevenbergMarquardt(craft4_paper, tol=1e-11, max_iters=998)
+    path = tmp_path / f"lm_{kernel_key(lm, False)}.pt2"
+    path.write_bytes(b"PK\x03\x04 not a kernel")
+    with caplog.at_level(logging.WARNING, logger="cdpr_fk.solvers.kernels"):
+        assert kernel_for(lm, False, build=False) is None
+    assert "does not load" in caplog.text and not path.exists()
+    assert path.with_suffix(".broken").is_file()
+
+
+def test_a_solver_that_cannot_be_fingerprinted_solves_eagerly(craft4_paper, monkeypatch, tmp_path):
+    monkeypatch.setenv("CDPR_FK_KERNEL_CACHE", str(tmp_path))
+    lm = LevenbergMarquardt(craft4_paper, tol=1e-11, max_iters=997)
+    lm.damping.initial = object()  # nothing the fingerprint knows
+    assert kernel_for(lm, False, build=True) is None and not list(tmp_path.iterdir())
 
 
 # ---------------------------------------------------------------------------- built kernels
@@ -178,9 +201,8 @@ def test_single_solves_and_statuses_in_the_kernel(kernel_env, craft4_paper, spir
 def test_iteration_cap_and_time_limit_in_the_kernel(
     kernel_env, craft4_paper, spiral_gt, monkeypatch
 ):
-    monkeypatch.setattr(kernels, "STEPS", 1)  # a small kernel, quick to build
     rigid = craft4_paper.replace(cable=RigidCable())  # lengths no pose reaches: decided up front
-    lm, eager = _solvers(rigid, max_iters=3)
+    lm, eager = _solvers(rigid, max_iters=5)  # the cap inside the second call of four steps
     gt = spiral_gt
     short = torch.full((4,), 0.05, dtype=D)
     for solver in (lm, eager):
@@ -191,14 +213,15 @@ def test_iteration_cap_and_time_limit_in_the_kernel(
         k = lm.solve(gt.lengths[i], init_pose=far[i])
         e = eager.solve(gt.lengths[i], init_pose=far[i])
         assert k.status_names == e.status_names == ["MAX_ITERATIONS"]
-        assert int(k.iterations) == int(e.iterations) == 3
+        assert int(k.iterations) == int(e.iterations) == 5
         torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-10)
     assert lm._kernels[(False, "build")] is not None
     # the time limit is checked between kernel calls: the same kernel
-    timed = LevenbergMarquardt(rigid, max_iters=3, stopping=StoppingRule(time_limit_s=1e-9))
+    timed = LevenbergMarquardt(rigid, max_iters=5, stopping=StoppingRule(time_limit_s=1e-9))
     assert kernel_key(timed, False) == kernel_key(lm, False)
     res = timed.solve(gt.lengths[0], init_pose=far[0])
-    assert res.status_names == ["TIME_LIMIT"] and int(res.iterations) == 1
+    # checked after each call: the first call's four steps are taken (the eager loop stops at 1)
+    assert res.status_names == ["TIME_LIMIT"] and int(res.iterations) == kernels.STEPS
 
 
 def test_a_new_process_loads_the_kernel_from_disk(kernel_env, craft4_paper, spiral_gt):

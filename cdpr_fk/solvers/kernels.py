@@ -1,4 +1,4 @@
-"""Ahead-of-time compiled Levenberg–Marquardt kernels: the LM's fast path for one problem.
+"""Ahead-of-time compiled kernels: the fast path of one-problem solves (the LM, UFKNN's steps).
 
 An eager LM iteration is a hundred-odd small torch operations, each costing microseconds of
 dispatch for a few flops: at ``B = 1`` (tracking a path waypoint by waypoint) the eager solver is
@@ -13,7 +13,10 @@ until it has one. Results equal the eager loop's to roundoff (tested). Batches (
 the eager loop, whose batched operations already amortise the dispatch.
 
 A kernel is specific to one robot, objective weight ``mu``, damping and stopping rule, dtype and
-whether an external wrench is given (everything the trace reads is baked in). It is built once
+whether an external wrench is given (everything the trace reads is baked in; a user's own
+damping, stopping or cable class enters the fingerprint with its source). UFKNN's kernels
+(:func:`sgd_kernel_for`, :func:`gn_kernel_for`) take the weights, scales, learning rates and
+threshold as inputs: one per robot, ``mu`` and network size. It is built once
 — a minute or two on two cores, logged — and kept on disk under :func:`cache_dir`
 (``$CDPR_FK_KERNEL_CACHE``, else ``$XDG_CACHE_HOME/cdpr_fk/kernels``, else
 ``~/.cache/cdpr_fk/kernels``), named by a fingerprint of all of that and of the code it is traced
@@ -30,6 +33,13 @@ Policy (process-wide, :func:`set_kernel_policy`; the default from ``$CDPR_FK_KER
 ``"off"``
     always solve eagerly.
 
+A build that fails (no C++ compiler, an unwritable cache) logs why and leaves a ``.failed`` file
+with the error beside the kernel's name, so later processes solve eagerly without trying again
+until the code changes (delete it to retry); a kernel file that does not load is moved aside
+(``.broken``) and rebuilt. A solver with a part the fingerprint cannot read (an attribute of an
+unknown type, a subclass whose source is not available) solves eagerly. The LM's time limit is
+checked between kernel calls (every :data:`STEPS` trial steps).
+
 Kernels run on the CPU, on the calling thread (no intra-op threads, whatever the load), for the
 LM's core objective; a solve they do not apply to (a batch, another device, sensor readings, a
 solver built with ``compile=False`` or ``True``) runs the eager loop, the reference.
@@ -40,6 +50,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import hashlib
+import inspect
 import logging
 import os
 import platform
@@ -172,7 +183,10 @@ def _fingerprint(value, digest) -> None:
         for v in value:
             _fingerprint(v, digest)
     elif hasattr(value, "__dict__") or hasattr(value, "__slots__"):
-        digest.update(type(value).__qualname__.encode())
+        cls = type(value)
+        digest.update(f"{cls.__module__}.{cls.__qualname__}".encode())
+        if not cls.__module__.startswith(("cdpr_fk.", "builtins", "torch.")):
+            digest.update(_class_source(cls))  # a user's subclass: its methods get traced
         fields = (
             vars(value)
             if hasattr(value, "__dict__")
@@ -181,6 +195,20 @@ def _fingerprint(value, digest) -> None:
         _fingerprint(fields, digest)
     else:
         raise TypeError(f"cannot fingerprint {type(value).__name__}")
+
+
+def _class_source(cls) -> bytes:
+    """The source of ``cls`` and its bases outside this package (whose methods a trace bakes
+    in); ``TypeError`` where it cannot be read (then no kernel: the eager loop)."""
+    out = []
+    for klass in cls.__mro__:
+        if klass.__module__.startswith(("cdpr_fk.", "builtins", "torch.", "typing", "abc")):
+            continue
+        try:
+            out.append(inspect.getsource(klass).encode())
+        except (OSError, TypeError) as exc:
+            raise TypeError(f"cannot read the source of {klass.__qualname__}: {exc}") from None
+    return b"".join(out)
 
 
 def _code_digest() -> str:
@@ -230,9 +258,8 @@ def kernel_for(lm, wrench: bool, build: bool | None = None) -> Kernel | None:
         example.append(torch.zeros(1, 6, **kw))
     what = f"LM kernel for {lm.name} (robot {robot.name})"
     wrap = lambda y, lhat, lam, nu, it0, w=None: (y, lhat, w, lam, nu, it0)  # noqa: E731
-    return cached_kernel(
-        kernel_key(lm, wrench), "lm", lambda: _Block(lm._block, STEPS, wrap), example, what, build
-    )
+    make = lambda: _Block(lm._block, STEPS, wrap)  # noqa: E731
+    return cached_kernel(lambda: kernel_key(lm, wrench), "lm", make, example, what, build)
 
 
 SGD_STEPS = 8
@@ -274,7 +301,7 @@ def sgd_kernel_for(module, wrench: bool, build: bool | None = None) -> Kernel | 
 
     what = f"UFKNN SGD kernel (robot {module.robot.name}, {net.hidden} hidden)"
     make = lambda: _Block(module.sgd_block, SGD_STEPS, pack)  # noqa: E731
-    key = sgd_key(module, wrench)
+    key = lambda: sgd_key(module, wrench)  # noqa: E731
     return cached_kernel(key, "sgd", make, example, what, build, SGD_STEPS)
 
 
@@ -307,77 +334,107 @@ def gn_kernel_for(module, wrench: bool, tries: int, build: bool | None = None) -
     def pack(w, b, v, s_in, s_out, offset, x, lengths, lam, nu, thr, left, wr=None):
         return (w, b, v), (s_in, s_out, offset), x, lengths, lam, nu, thr, left, wr, GN_STEPS
 
-    digest = hashlib.sha256(_CODE.encode())
-    shape = (net.hidden, net.num_cables, str(net.W.dtype))
-    _fingerprint(
-        ("gn", module.robot, module.objective.mu, shape, bool(wrench), GN_STEPS, tries), digest
-    )
+    def key():
+        digest = hashlib.sha256(_CODE.encode())
+        shape = (net.hidden, net.num_cables, str(net.W.dtype))
+        fields = ("gn", module.robot, module.objective.mu, shape, bool(wrench), GN_STEPS, tries)
+        _fingerprint(fields, digest)
+        return digest.hexdigest()[:32]
+
     what = f"UFKNN Gauss-Newton kernel (robot {module.robot.name}, {net.hidden} hidden)"
     make = lambda: _Block(module.gn_block, tries, pack)  # noqa: E731
-    key = digest.hexdigest()[:32]
     return cached_kernel(key, "gn", make, example, what, build, GN_STEPS)
 
 
 def cached_kernel(
-    key: str, prefix: str, make, example, what: str, build=None, steps: int | None = None
+    key, prefix: str, make, example, what: str, build=None, steps: int | None = None
 ) -> Kernel | None:
-    """The kernel ``<prefix>_<key>.pt2`` of :func:`cache_dir`: loaded once per process, or built
-    from the module ``make()`` traced on ``example`` when missing and ``build`` (default: the
-    policy is ``"build"``); ``None`` if the policy is ``"off"`` or it is missing and not built
-    or it cannot be compiled (logged)."""
+    """The kernel ``<prefix>_<key()>.pt2`` of :func:`cache_dir`: loaded once per process, or
+    built from the module ``make()`` traced on ``example`` when missing and ``build`` (default:
+    the policy is ``"build"``). ``None`` (the eager loop) if the policy is ``"off"``, the kernel
+    is missing and not built, the solver cannot be fingerprinted, or it cannot be compiled (then
+    a ``.failed`` file beside it, with the error, keeps later processes from trying again until
+    the code changes). A file that does not load (truncated, from another machine) is moved
+    aside to ``.broken`` and rebuilt."""
     if _policy == "off" and build is None:
         return None
     build = _policy == "build" if build is None else bool(build)
     steps = STEPS if steps is None else steps
+    try:
+        name = f"{prefix}_{key()}"
+    except TypeError as exc:  # an attribute the fingerprint does not know
+        log.info("no compiled %s: %s; solving eagerly", what, exc)
+        return None
+    folder = cache_dir()
+    path, failed = folder / f"{name}.pt2", folder / f"{name}.failed"
     with _lock:
-        if key in _loaded:
-            return _loaded[key]
-        path = cache_dir() / f"{prefix}_{key}.pt2"
-        kernel = None
-        if path.is_file():
-            kernel = Kernel(path, steps)
-        elif build and compile_package(make(), example, path, what):
-            kernel = Kernel(path, steps)
-        elif not build:
+        if (folder, name) in _loaded:
+            return _loaded[(folder, name)]
+        kernel = _load(path, steps, what)
+        if kernel is None and build and not failed.is_file():
+            error = compile_package(make(), example, path, what)
+            if error is None:
+                kernel = _load(path, steps, what)
+            else:
+                with contextlib.suppress(OSError):
+                    failed.write_text(error + "\n")
+        if kernel is None and build and failed.is_file():
+            log.info("no compiled %s: building it failed before (%s)", what, failed)
+        elif kernel is None and not build:
             log.info(
                 "no compiled %s on disk (%s): solving eagerly; set_kernel_policy('build') or "
                 "scripts/build_kernels.py builds it",
                 what,
                 path,
             )
-        _loaded[key] = kernel
+        if kernel is not None or build:  # a miss under "cached" is asked again later
+            _loaded[(folder, name)] = kernel
         return kernel
 
 
-def compile_package(module: torch.nn.Module, example, path: Path, what: str) -> bool:
+def _load(path: Path, steps: int, what: str) -> Kernel | None:
+    """The kernel at ``path``, ``None`` if there is none or it does not load (moved aside)."""
+    if not path.is_file():
+        return None
+    try:
+        return Kernel(path, steps)
+    except Exception as exc:  # noqa: BLE001 - a broken file: set it aside, rebuild or go eager
+        log.warning("the compiled %s at %s does not load (%s): moved aside", what, path, exc)
+        with contextlib.suppress(OSError):
+            os.replace(path, path.with_suffix(".broken"))
+        return None
+
+
+def compile_package(module: torch.nn.Module, example, path: Path, what: str) -> str | None:
     """Trace ``module`` on ``example`` (one problem's inputs) with :func:`torch.export.export`,
     compile it with AOTInductor (settings ``_INDUCTOR``, one thread) and save it at ``path``
-    (atomically); ``False`` (logged) if any of that fails."""
-    log.warning("building the compiled %s (once: about a minute), kept in %s", what, path.parent)
-    started = time.perf_counter()
+    (atomically); ``None`` on success, else the error (logged)."""
     previous = torch.get_num_threads()
     partial = path.with_suffix(f".{os.getpid()}.partial.pt2")
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)  # an unwritable cache fails here, early
+        log.warning(
+            "building the compiled %s (once: about a minute), kept in %s", what, path.parent
+        )
+        started = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # export's deprecation notes meant for torch's devs
             torch.set_num_threads(1)  # one-thread C++ loops: no parallel region at B = 1
             module(*example)  # eagerly first: every lazily built table holds real tensors
             program = torch.export.export(module, tuple(example), strict=False)
-            path.parent.mkdir(parents=True, exist_ok=True)
             with torch._inductor.config.patch(_INDUCTOR):
                 torch._inductor.aoti_compile_and_package(program, package_path=str(partial))
             os.replace(partial, path)  # atomic: a concurrent reader sees no half-written file
     except Exception as exc:  # noqa: BLE001 - any failure falls back to the eager loop
-        log.warning(
-            "could not compile the %s (%s: %s): solving eagerly", what, type(exc).__name__, exc
-        )
-        with contextlib.suppress(OSError):
-            partial.unlink()
-        return False
+        error = f"{type(exc).__name__}: {exc}"
+        log.warning("could not compile the %s (%s): solving eagerly", what, error)
+        return error
     finally:
         torch.set_num_threads(previous)
+        with contextlib.suppress(OSError):
+            partial.unlink()  # also after an interrupt
     log.warning("built %s in %.0f s", path.name, time.perf_counter() - started)
-    return True
+    return None
 
 
 def unreachable_start(lm, lhat: torch.Tensor, status: torch.Tensor, it0: torch.Tensor):

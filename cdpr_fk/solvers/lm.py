@@ -392,6 +392,8 @@ class LevenbergMarquardt:
         each step (for the per-iteration callbacks).
         """
         jtj, grad, loss, status, _ = self._begin(y, lhat, wrench, {})
+        # the start's tests at the first call only; a later call continues a running problem
+        status = torch.where(it0 == 0, status, 0)
         if self._rigid:
             status = unreachable_start(self, lhat, status, it0)
         iters = it0.expand_as(status)

@@ -229,12 +229,16 @@ print(json.dumps({"import_s": t_import, "first_s": t_first, "second_s": t_second
 def first_call(conf_dir, overrides: Sequence[str], timeout_s: float = 600.0) -> list[BenchRow]:
     """Part 7: the default solver (``cfg.lm``) in a fresh process: imports, then its first and
     second B = 1 solve (kernels from disk, or built on that first call: the note says which)."""
-    proc = subprocess.run(
-        [sys.executable, "-c", _FIRST_CALL, str(conf_dir), json.dumps(list(overrides))],
-        capture_output=True,
-        text=True,
-        timeout=timeout_s,
-    )
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-c", _FIRST_CALL, str(conf_dir), json.dumps(list(overrides))],
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+        )
+    except subprocess.TimeoutExpired:
+        note = f"failed: no answer within {timeout_s:g} s"
+        return [BenchRow(part="first_call", case="fresh process", note=note)]
     if proc.returncode != 0:
         tail = proc.stderr.strip().splitlines()[-1:] or ["no output"]
         return [BenchRow(part="first_call", case="fresh process", note=f"failed: {tail[0]}")]

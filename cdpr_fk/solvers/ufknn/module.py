@@ -62,7 +62,7 @@ class _Pending:
         self.value = value
 
 
-def _closed_form_applies(net) -> bool:
+def closed_form_applies(net) -> bool:
     """Whether the network's gradient may be computed in closed form
     (:meth:`UFKNN.parameter_gradients`): exactly the :class:`UFKNN` with its three parameters
     and no hooks (module forward hooks, global ones, tensor hooks on the parameters), which the
@@ -183,7 +183,7 @@ class UFKNNModule(nn.Module):
                     y[:6], y[6:], batch.lengths, batch.wrench, **batch.sensors
                 )
             self._pending.set(None)
-        elif _closed_form_applies(self.net):
+        elif closed_form_applies(self.net):
             with torch.no_grad():
                 y, xn, h = self.net.forward_features(batch.x)
                 rho, jac = self.objective.residuals_and_jacobian(
@@ -366,7 +366,7 @@ class UFKNNModule(nn.Module):
         """The learning rates of ``W, B, V`` when the optimizer is plain SGD over all three,
         the closed-form gradient applies and every weight is trained; else ``None``."""
         lrs = None if self._second_order or self._closure_based else _plain_sgd_rates(optimizer)
-        if lrs is None or not _closed_form_applies(self.net):
+        if lrs is None or not closed_form_applies(self.net):
             return None
         net = self.net
         rate = {}

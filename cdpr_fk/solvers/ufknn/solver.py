@@ -35,7 +35,7 @@ from ...model import (
 from ...model.evaluation import DEFAULT_MU
 from ..kernels import GN_TRIES, get_kernel_policy, gn_kernel_for, sgd_kernel_for
 from ..threads import solver_threads
-from .module import OptimizerFactory, UFKNNModule
+from .module import OptimizerFactory, UFKNNModule, closed_form_applies
 from .network import UFKNN
 from .optim import GaussNewton
 
@@ -239,7 +239,7 @@ class UFKNNSolver:
         return value, steps
 
     def build_kernel(self, lengths, wrenches=None) -> tuple[bool, object]:
-        """Build (or load) the SGD kernel that tracking ``lengths`` (N, m) / ``wrenches`` will use
+        """Build (or load) the SGD or Gauss–Newton kernel that tracking ``lengths`` (N, m) / ``wrenches`` will use
         (see ``compile``), ahead of the run. Returns ``(applies, kernel)``: ``applies`` is false
         for an optimizer without a kernel (only plain SGD and :class:`GaussNewton` have one),
         ``compile=False`` or the policy ``"off"``; ``kernel`` is ``None`` when none applies or it
@@ -274,7 +274,7 @@ class UFKNNSolver:
             or opt.param_groups[0]["params"][0] is not self.module.net.V
         ):
             return None
-        if type(self.module.net) is not UFKNN:
+        if not closed_form_applies(self.module.net):  # hooks would be skipped by the kernel
             return None
         return min(GN_TRIES, opt.param_groups[0]["max_tries"])
 
@@ -354,7 +354,7 @@ class UFKNNSolver:
                 break
             if not math.isfinite(value):
                 break
-        for p in params:  # as after a step of the eager loop: no stale gradient left behind
+        for p in params:  # the kernel computes no .grad: none left from an earlier eager step
             p.grad = None
         module.last_output = y
         return value, steps
