@@ -22,6 +22,7 @@ from cdpr_fk.model import linalg
 from cdpr_fk.model.evaluation import evaluate as robot_evaluate
 from cdpr_fk.solvers import GaussNewton, StoppingRule, kernels, set_kernel_policy
 from cdpr_fk.solvers.kernels import cache_dir, kernel_for, kernel_key
+from cdpr_fk.solvers.ufknn import module as module_module
 from cdpr_fk.solvers.ufknn import solver as solver_module
 
 D = torch.float64
@@ -408,3 +409,43 @@ def test_a_step_the_gn_kernel_hands_back_is_taken_by_the_optimizer(
         torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-12)
     finally:
         set_kernel_policy(previous)
+
+
+@torch.no_grad()
+def test_the_gn_block_hands_back_a_step_no_trial_accepts(craft4_paper, spiral_gt, monkeypatch):
+    gt = spiral_gt
+    solver = UFKNNSolver(craft4_paper, optimizer=functools.partial(GaussNewton), compile=False)
+    solver.start_path(gt.lengths[:2], gt.wrenches[:2], gt.poses[0] + 0.05, gt.tensions[0])
+    module, net = solver.module, solver.module.net
+    x = solver._path[0][0]
+    lam, nu = torch.full((1,), 1e-6, dtype=D), torch.full((1,), 2.0, dtype=D)
+    thr, left = torch.tensor([1e-12], dtype=D), torch.tensor([5])
+    args = (
+        (net.W, net.B, net.V),
+        net.scales(),
+        x,
+        gt.lengths[0],
+        lam,
+        nu,
+        thr,
+        left,
+        gt.wrenches[0],
+    )
+    taken = module.gn_block(*args, 3, 2)
+    assert int(taken[5]) == 3 and not bool(taken[6])  # every step accepted at its first trial
+    real = linalg.spd_solve
+    calls = []
+
+    def failing_second_step(a, b):  # fails for both trials of step 2 (every trial is computed)
+        calls.append(1)
+        x_, ok = real(a, b)
+        return x_, ok & (len(calls) not in (3, 4))
+
+    monkeypatch.setattr(module_module, "spd_solve", failing_second_step)
+    v, y, loss, lam_out, nu_out, n, stuck, history = module.gn_block(*args, 3, 2)
+    assert int(n) == 1 and bool(stuck)
+    one = module.gn_block(*args, 1, 2)  # the state after step 1 alone
+    torch.testing.assert_close(v, one[0], rtol=0, atol=0)
+    torch.testing.assert_close(lam_out, one[3], rtol=0, atol=0)  # the damping before step 2
+    torch.testing.assert_close(nu_out, one[4], rtol=0, atol=0)
+    assert float(loss) == float(one[2]) and float(history[1]) == float(one[2])
