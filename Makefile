@@ -27,6 +27,7 @@ test: $(STAMP)
 	$(PY) -m pytest -n auto --dist loadgroup
 
 track: $(STAMP) $(KSTAMP)
+	$(if $(strip $(ARGS)),$(PY) scripts/build_kernels.py $(ARGS) || echo "make: kernels of these overrides not built ahead",)
 	$(PY) scripts/track.py $(ARGS)
 
 benchmark: $(STAMP) $(KSTAMP)
