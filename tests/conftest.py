@@ -20,7 +20,7 @@ from cdpr_fk.solvers import set_kernel_policy
 # synchronisation, and an idle thread pool of this process must not compete with the scripts the
 # tests start (make test runs one process per core with pytest-xdist).
 torch.set_num_threads(1)
-# The LM's compiled kernels (cdpr_fk.solvers.kernels) are off in the suite and in the scripts it
+# The compiled kernels (cdpr_fk.solvers.kernels) are off in the suite and in the scripts it
 # starts: every test runs the eager loop, the reference, except tests/test_kernels.py, which builds
 # its kernels in a temporary directory and checks them against it.
 os.environ["CDPR_FK_KERNELS"] = "off"

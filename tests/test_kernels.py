@@ -1,4 +1,4 @@
-"""The LM's compiled kernels (cdpr_fk.solvers.kernels) against the eager loop, the reference.
+"""The compiled kernels (LM, UFKNN) against the eager code, their reference.
 
 The kernels are built once per test session in a temporary cache (about a minute each); the
 small-matrix forms they compile (cdpr_fk.model.linalg) are checked eagerly against LAPACK.

@@ -61,9 +61,6 @@ from pathlib import Path
 
 import torch
 
-from ..core.results import Status
-from ..model import geometrically_unreachable
-
 __all__ = [
     "GN_STEPS",
     "GN_TRIES",
@@ -266,42 +263,48 @@ SGD_STEPS = 8
 """UFKNN SGD steps per kernel call (the paper's SGD takes tens to hundreds per waypoint)."""
 
 
-def sgd_key(module, wrench: bool) -> str:
-    """The fingerprint of the SGD kernel of a :class:`UFKNNModule`: its robot, ``mu``, network
-    size, whether a wrench is given, :data:`SGD_STEPS` and the code (weights, scales, learning
-    rates and threshold are the kernel's inputs)."""
+def _ufknn_key(kind: str, module, wrench: bool, *extra) -> str:
+    """The fingerprint of a UFKNN kernel: its kind, the robot, ``mu``, the network size,
+    whether a wrench is given, ``extra`` (steps per call, trials) and the code (weights, scales,
+    learning rates and threshold are the kernel's inputs)."""
     digest = hashlib.sha256(_CODE.encode())
     net = module.net
     shape = (net.hidden, net.num_cables, str(net.W.dtype))
-    _fingerprint(("sgd", module.robot, module.objective.mu, shape, bool(wrench), SGD_STEPS), digest)
+    _fingerprint((kind, module.robot, module.objective.mu, shape, bool(wrench), *extra), digest)
     return digest.hexdigest()[:32]
+
+
+def _ufknn_example(net, wrench: bool, *middle: float) -> list[torch.Tensor]:
+    """Example inputs of a UFKNN kernel: ``(W, B, V, in_scale, out_scale, out_offset, x,
+    lengths, *middle (1,) each, threshold, left[, wrench])``."""
+    m, kw = net.num_cables, {"dtype": net.W.dtype, "device": net.W.device}
+    return [
+        *(p.detach().clone() for p in (net.W, net.B, net.V)),
+        *(b.clone() for b in net.scales()),
+        torch.ones(m + 6, **kw),
+        torch.ones(m, **kw),
+        *(torch.full((1,), value, **kw) for value in middle),
+        torch.full((1,), 1e-3, **kw),
+        torch.ones(1, dtype=torch.int64, device=net.W.device),
+        *((torch.zeros(6, **kw),) if wrench else ()),
+    ]
 
 
 def sgd_kernel_for(module, wrench: bool, build: bool | None = None) -> Kernel | None:
     """The kernel of :meth:`UFKNNModule.sgd_block` (:data:`SGD_STEPS` plain-SGD steps of
     Algorithm 1 per call) for waypoints with or without an external wrench; as
-    :func:`kernel_for`. Inputs ``(W, B, V, in_scale, out_scale, out_offset, x, lengths, lrs,
-    threshold, left[, wrench])``."""
+    :func:`kernel_for`. Inputs ``(W, B, V, in_scale, out_scale, out_offset, x, lengths, lrs
+    (3,), threshold, left[, wrench])``."""
     net = module.net
-    m, kw = net.num_cables, {"dtype": net.W.dtype, "device": net.W.device}
-    example = [
-        *(p.detach().clone() for p in (net.W, net.B, net.V)),
-        *(b.clone() for b in net.scales()),
-        torch.ones(m + 6, **kw),
-        torch.ones(m, **kw),
-        torch.full((3,), 1e-4, **kw),
-        torch.full((1,), 1e-3, **kw),
-        torch.ones(1, dtype=torch.int64, device=net.W.device),
-    ]
-    if wrench:
-        example.append(torch.zeros(6, **kw))
+    example = _ufknn_example(net, wrench)
+    example.insert(8, torch.full((3,), 1e-4, dtype=net.W.dtype, device=net.W.device))
 
     def pack(w, b, v, s_in, s_out, offset, x, lengths, lrs, thr, left, wr=None):
         return (w, b, v), (s_in, s_out, offset), x, lengths, lrs, thr, left, wr
 
     what = f"UFKNN SGD kernel (robot {module.robot.name}, {net.hidden} hidden)"
     make = lambda: _Block(module.sgd_block, SGD_STEPS, pack)  # noqa: E731
-    key = lambda: sgd_key(module, wrench)  # noqa: E731
+    key = lambda: _ufknn_key("sgd", module, wrench, SGD_STEPS)  # noqa: E731
     return cached_kernel(key, "sgd", make, example, what, build, SGD_STEPS)
 
 
@@ -317,32 +320,14 @@ def gn_kernel_for(module, wrench: bool, tries: int, build: bool | None = None) -
     as :func:`kernel_for`. Inputs ``(W, B, V, in_scale, out_scale, out_offset, x, lengths, lam,
     nu, threshold, left[, wrench])``."""
     net = module.net
-    m, kw = net.num_cables, {"dtype": net.W.dtype, "device": net.W.device}
-    example = [
-        *(p.detach().clone() for p in (net.W, net.B, net.V)),
-        *(b.clone() for b in net.scales()),
-        torch.ones(m + 6, **kw),
-        torch.ones(m, **kw),
-        torch.full((1,), 1e-6, **kw),
-        torch.full((1,), 2.0, **kw),
-        torch.full((1,), 1e-3, **kw),
-        torch.ones(1, dtype=torch.int64, device=net.W.device),
-    ]
-    if wrench:
-        example.append(torch.zeros(6, **kw))
+    example = _ufknn_example(net, wrench, 1e-6, 2.0)
 
     def pack(w, b, v, s_in, s_out, offset, x, lengths, lam, nu, thr, left, wr=None):
         return (w, b, v), (s_in, s_out, offset), x, lengths, lam, nu, thr, left, wr, GN_STEPS
 
-    def key():
-        digest = hashlib.sha256(_CODE.encode())
-        shape = (net.hidden, net.num_cables, str(net.W.dtype))
-        fields = ("gn", module.robot, module.objective.mu, shape, bool(wrench), GN_STEPS, tries)
-        _fingerprint(fields, digest)
-        return digest.hexdigest()[:32]
-
     what = f"UFKNN Gauss-Newton kernel (robot {module.robot.name}, {net.hidden} hidden)"
     make = lambda: _Block(module.gn_block, tries, pack)  # noqa: E731
+    key = lambda: _ufknn_key("gn", module, wrench, GN_STEPS, tries)  # noqa: E731
     return cached_kernel(key, "gn", make, example, what, build, GN_STEPS)
 
 
@@ -435,10 +420,3 @@ def compile_package(module: torch.nn.Module, example, path: Path, what: str) -> 
             partial.unlink()  # also after an interrupt
     log.warning("built %s in %.0f s", path.name, time.perf_counter() - started)
     return None
-
-
-def unreachable_start(lm, lhat: torch.Tensor, status: torch.Tensor, it0: torch.Tensor):
-    """``status`` with ``UNREACHABLE`` for the rows of lengths no pose reaches (rigid cables), at
-    the first kernel call (``it0 == 0``), as the eager loop decides it up front."""
-    far = geometrically_unreachable(lm.robot, lhat) & (status == 0) & (it0 == 0)
-    return torch.where(far, int(Status.UNREACHABLE), status)

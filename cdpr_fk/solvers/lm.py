@@ -45,7 +45,7 @@ from ..model.evaluation import DEFAULT_MU, tables
 from ..model.linalg import matmul, spd_solve
 from ..model.shapes import broadcast_shapes
 from .damping import LAMBDA_MAX, DampingStrategy, NielsenDamping
-from .kernels import get_kernel_policy, kernel_for, unreachable_start
+from .kernels import get_kernel_policy, kernel_for
 from .stopping import StoppingRule, decision_table
 from .threads import solver_threads
 
@@ -395,7 +395,7 @@ class LevenbergMarquardt:
         # the start's tests at the first call only; a later call continues a running problem
         status = torch.where(it0 == 0, status, 0)
         if self._rigid:
-            status = unreachable_start(self, lhat, status, it0)
+            status = self._unreachable(lhat, status, it0 == 0)
         iters = it0.expand_as(status)
         history = []
         for k in range(1, steps + 1):
@@ -414,6 +414,12 @@ class LevenbergMarquardt:
             status = torch.where(run, status_k, status)
             history.append(loss[:1])
         return y, loss, lam, nu, status, iters, torch.cat(history)
+
+    def _unreachable(self, lhat, status, first=True):
+        """``status`` with ``UNREACHABLE`` for the running rows whose lengths no pose can reach
+        (rigid cables: decided up front, before any step; ``first`` (B,) or bool: at the start)."""
+        far = geometrically_unreachable(self.robot, lhat) & (status == 0) & first
+        return torch.where(far, int(Status.UNREACHABLE), status)
 
     def _kernel(self, batch: int, device, wrench: bool, meas):
         """The compiled kernel for this solve, or ``None`` (the eager loop): one problem on the
@@ -465,9 +471,8 @@ class LevenbergMarquardt:
         if kernel is not None:
             return self._solve_kernel(kernel, lhat, wrench, y, warm, on_iteration)
         jtj, grad, loss, status, summary = self._begin(y, lhat, wrench, meas)
-        if self._rigid and not meas:  # lengths no pose can reach: decided up front
-            far = geometrically_unreachable(self.robot, lhat) & (status == 0)
-            status = torch.where(far, int(Status.UNREACHABLE), status)
+        if self._rigid and not meas:
+            status = self._unreachable(lhat, status)
             summary = self._summary(status, loss)
         lam, nu = self.damping.start(batch, warm, y.dtype, device)
 
