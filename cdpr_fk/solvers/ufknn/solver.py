@@ -220,18 +220,18 @@ class UFKNNSolver:
         module, optimizer = self.module, self._optimizer
         lrs = self._kernel_rates(batch)
         if lrs is not None:
-            kernel = self._sgd_kernel(batch.wrench is not None)
+            kernel = self._kernel("sgd", batch.wrench is not None)
             if kernel is not None:
                 return self._minimise_kernel(kernel, lrs, batch, cap, index, on_step)
         tries = self._gn_tries(batch)
         if tries is not None:
-            kernel = self._gn_kernel(batch.wrench is not None, tries)
+            kernel = self._kernel("gn", batch.wrench is not None, tries)
             if kernel is not None:
                 return self._minimise_gn_kernel(kernel, batch, cap, index, on_step)
         loss = module.training_step(batch)
         value = loss.item()
         steps = 0
-        while value > self.threshold and steps < cap and math.isfinite(value):
+        while self._going_on(value, steps, cap):
             loss = module.optimizer_step(optimizer, batch, loss)
             steps += 1
             value = loss.item()
@@ -254,35 +254,50 @@ class UFKNNSolver:
             return True, gn_kernel_for(self.module, wrenches is not None, tries, build=True)
         return False, None
 
+    def _kernel_applies(self, batch) -> bool:
+        """Whether a kernel may run this waypoint: ``compile="auto"``, the policy not ``"off"``,
+        one CPU input without sensor readings."""
+        if self.compile != "auto" or batch.sensors or batch.x.ndim != 1:
+            return False
+        return batch.x.device.type == "cpu" and get_kernel_policy() != "off"
+
     def _kernel_rates(self, batch) -> list[float] | None:
         """The learning rates of ``W, B, V`` when the SGD kernel applies to this waypoint."""
-        if self.compile != "auto" or batch.sensors or batch.x.ndim != 1:
-            return None
-        if batch.x.device.type != "cpu" or get_kernel_policy() == "off":
-            return None
-        return self.module.sgd_rates(self._optimizer)
+        return self.module.sgd_rates(self._optimizer) if self._kernel_applies(batch) else None
 
     def _gn_tries(self, batch) -> int | None:
         """The trials per step of the Gauss–Newton kernel when it applies to this waypoint."""
         opt = self._optimizer
-        if self.compile != "auto" or batch.sensors or batch.x.ndim != 1:
+        if not self._kernel_applies(batch) or type(opt) is not GaussNewton:
             return None
-        if batch.x.device.type != "cpu" or get_kernel_policy() == "off":
-            return None
-        if (
-            type(opt) is not GaussNewton
-            or opt.param_groups[0]["params"][0] is not self.module.net.V
-        ):
+        if opt.param_groups[0]["params"][0] is not self.module.net.V:
             return None
         if not closed_form_applies(self.module.net):  # hooks would be skipped by the kernel
             return None
         return min(GN_TRIES, opt.param_groups[0]["max_tries"])
 
-    def _gn_kernel(self, wrench: bool, tries: int):
-        key = ("gn", wrench, get_kernel_policy(), self.module.net.hidden, tries)
+    def _kernel(self, kind: str, wrench: bool, tries: int = 0):
+        """The ``"sgd"`` or ``"gn"`` kernel, its fingerprint taken once per solver and variant."""
+        key = (kind, wrench, get_kernel_policy(), self.module.net.hidden, tries)
         if key not in self._kernels:
-            self._kernels[key] = gn_kernel_for(self.module, wrench, tries)
+            module = self.module
+            self._kernels[key] = (
+                sgd_kernel_for(module, wrench)
+                if kind == "sgd"
+                else gn_kernel_for(module, wrench, tries)
+            )
         return self._kernels[key]
+
+    def _going_on(self, value: float, steps: int, cap: int) -> bool:
+        """Algorithm 1's loop test: above the threshold, under the cap, finite."""
+        return value > self.threshold and steps < cap and math.isfinite(value)
+
+    @staticmethod
+    def _replay(on_step, steps: int, history, n: int, index: int) -> int:
+        """The per-step callbacks of ``n`` steps a kernel took after ``steps``; the new count."""
+        for k, value in enumerate(history[:n].tolist()):
+            on_step(steps + k + 1, value, index=index)
+        return steps + n
 
     def _minimise_gn_kernel(self, kernel, batch, cap, index, on_step) -> tuple[float, int]:
         """:meth:`_minimise` with :class:`GaussNewton` by kernel calls of ``kernel.steps`` steps;
@@ -304,9 +319,7 @@ class UFKNNSolver:
             out = kernel(*weights, *fixed, lam, nu, thr, left, *extra)
             v, y, loss, lam, nu, taken, stuck, history = out
             n = int(taken)
-            for k, value in enumerate(history[:n].tolist()):
-                on_step(steps + k + 1, value, index=index)
-            steps += n
+            steps = self._replay(on_step, steps, history, n, index)
             with torch.no_grad():
                 net.V.copy_(v)
             state["damping"], state["nu"] = lam.reshape(()), nu.reshape(())
@@ -318,15 +331,9 @@ class UFKNNSolver:
                 on_step(steps, value, index=index)
             elif n < kernel.steps:
                 break
-            if not (value > self.threshold and steps < cap and math.isfinite(value)):
+            if not self._going_on(value, steps, cap):
                 break
         return value, steps
-
-    def _sgd_kernel(self, wrench: bool):
-        key = (wrench, get_kernel_policy(), self.module.net.hidden)
-        if key not in self._kernels:  # the fingerprint once per solver and variant
-            self._kernels[key] = sgd_kernel_for(self.module, wrench)
-        return self._kernels[key]
 
     def _minimise_kernel(self, kernel, lrs, batch, cap, index, on_step) -> tuple[float, int]:
         """:meth:`_minimise` by kernel calls of ``kernel.steps`` SGD steps (the same steps)."""
@@ -343,16 +350,12 @@ class UFKNNSolver:
             weights = (p.detach() for p in params)
             w, b, v, y, loss, taken, history = kernel(*weights, *fixed, thr, left, *extra)
             n = int(taken)
-            for k, value in enumerate(history[:n].tolist()):
-                on_step(steps + k + 1, value, index=index)
-            steps += n
+            steps = self._replay(on_step, steps, history, n, index)
             with torch.no_grad():
                 for p, new in zip(params, (w, b, v), strict=True):
                     p.copy_(new)
             value = float(loss)
-            if n < kernel.steps or not (value > self.threshold and steps < cap):
-                break
-            if not math.isfinite(value):
+            if n < kernel.steps or not self._going_on(value, steps, cap):
                 break
         for p in params:  # the kernel computes no .grad: none left from an earlier eager step
             p.grad = None
