@@ -1,8 +1,9 @@
 # cdpr_fk: `make track` runs the main job, `make test` the test suite.
 # Both create the virtual environment .venv when it is missing or older than its inputs. `make
-# track` (and `make benchmark`, `make kernels`) first build the compiled kernels (LM, UFKNN) of
-# the run that are not on disk yet — minutes the first time, a few seconds of checking after —
-# so that the run itself compiles nothing.
+# track` never waits for a compiler: a solver whose compiled kernel is not on disk runs its eager
+# code at once and starts the kernel's build in a low-priority background process, for the next
+# run. `make kernels ARGS=...` builds a run's kernels ahead of it (about 30 s each on two cores);
+# `make benchmark` does that first, since it measures the warm solvers.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -25,7 +26,6 @@ test: $(STAMP)
 	$(PY) -m pytest -n auto --dist loadgroup
 
 track: $(STAMP)
-	$(call KERNELS,$(ARGS))
 	$(PY) scripts/track.py $(ARGS)
 
 benchmark: $(STAMP)

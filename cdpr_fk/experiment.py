@@ -40,7 +40,7 @@ from .loops import PathTracker
 from .loops.progress import WaypointWriter
 from .model import CableRobot
 from .solvers import LevenbergMarquardt, UFKNNSolver
-from .solvers.kernels import kernel_for
+from .solvers.kernels import kernel_activity
 
 __all__ = [
     "TrackingRun",
@@ -49,6 +49,7 @@ __all__ = [
     "check_overrides",
     "checked_robot",
     "configure_torch",
+    "kernel_note",
     "one_line",
     "run_hparams",
     "run_tracking",
@@ -71,6 +72,8 @@ class TrackingRun:
         summary: one row per solver, the §6 measures (``summary.csv``).
         output_dir: where the files were written.
         files: name → path of every file written (tables and figures).
+        kernels: what happened to the compiled kernels during the run, by kernel (loaded from
+            disk, missing and building in the background, built): see :attr:`kernel_note`.
     """
 
     results: dict[str, PathResult]
@@ -80,6 +83,13 @@ class TrackingRun:
     output_dir: Path
     files: dict[str, Path] = field(default_factory=dict)
     groups: dict[str, list[str]] | None = None
+    kernels: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def kernel_note(self) -> str:
+        """The lines of ``summary.txt`` on the run's compiled kernels (empty when none was
+        missing): a kernel built or building while the run went on, whose solves ran eagerly."""
+        return kernel_note(self.kernels)
 
     @property
     def table(self) -> str:
@@ -205,6 +215,19 @@ def check_config_files(argv: Sequence[str], conf_dir: str | Path) -> None:
                 raise ValueError(f"{path}: {' '.join(str(exc).split())}") from None
 
 
+def kernel_note(activity: Mapping[str, str]) -> str:
+    """One line per kernel that was not simply loaded from disk in a run (``activity`` of
+    :func:`cdpr_fk.solvers.kernels.kernel_activity`); empty if there is none."""
+    lines = [f"  {what}: {state}" for what, state in activity.items() if state != "loaded"]
+    if not lines:
+        return ""
+    head = (
+        "Compiled kernels: not all were on disk, so those solvers ran their eager code (the"
+        " times above are of those solves, no compile or load is in them):"
+    )
+    return "\n".join([head, *lines])
+
+
 def build_kernels(solvers: Mapping, data: PathData) -> dict:
     """Build (or find on disk) the compiled LM kernels that tracking ``data`` with ``solvers``
     will use (:mod:`cdpr_fk.solvers.kernels`), so that the run itself compiles nothing.
@@ -219,7 +242,7 @@ def build_kernels(solvers: Mapping, data: PathData) -> dict:
         if getattr(solver, "compile", None) != "auto":
             continue
         if isinstance(solver, LevenbergMarquardt):
-            kernel = kernel_for(solver, wrench, build=True)
+            kernel = solver.kernel(wrench, build=True)
         elif isinstance(solver, UFKNNSolver):
             applies, kernel = solver.build_kernel(data.lengths, data.wrenches)
             if not applies:  # another optimizer: no kernel to build
@@ -325,11 +348,13 @@ def run_tracking(
     callbacks = _callbacks(robot, data, out, loggers, hparams) if owned else list(loggers)
     writer = WaypointWriter(out / "waypoints.partial.csv")
     results: dict[str, PathResult] = {}
+    before = kernel_activity()
     try:
         with _sigterm_as_interrupt():
             for n, t in trackers.items():
                 results[n] = _track(robot, data, n, t, [writer, *callbacks], flags)
-        run = _report(robot, data, results, out, callbacks, figures, groups)
+        activity = {k: v for k, v in kernel_activity().items() if before.get(k) != v}
+        run = _report(robot, data, results, out, callbacks, figures, groups, kernels=activity)
         writer.close()
         writer.path.unlink(missing_ok=True)
         return run
@@ -446,7 +471,9 @@ def _track(robot, data: PathData, name: str, tracker, callbacks, flags: bool) ->
     return path
 
 
-def _report(robot, data, results, out, callbacks, figures, groups, note=None) -> TrackingRun:
+def _report(
+    robot, data, results, out, callbacks, figures, groups, note=None, kernels=None
+) -> TrackingRun:
     tables = [(name, r, data[: len(r)]) for name, r in results.items()]
     waypoints = pd.concat(
         [waypoint_table(robot, d, name, r) for name, r, d in tables], ignore_index=True
@@ -455,7 +482,8 @@ def _report(robot, data, results, out, callbacks, figures, groups, note=None) ->
     summary = summary_table(waypoints, cables)
     if note is not None:
         summary["partial"] = True
-    files = write_tables(out, waypoints, cables, summary, groups, note)
+    kernels = dict(kernels or {})
+    files = write_tables(out, waypoints, cables, summary, groups, note, kernel_note(kernels))
     if figures:
         figs = make_figures(waypoints, cables)
         files.update(save_figures(figs, out / "figures"))
@@ -463,4 +491,4 @@ def _report(robot, data, results, out, callbacks, figures, groups, note=None) ->
             if hasattr(cb, "add_figure"):
                 for tag, fig in figs.items():
                     cb.add_figure(f"figures/{tag}", fig)
-    return TrackingRun(results, waypoints, cables, summary, out, files, groups)
+    return TrackingRun(results, waypoints, cables, summary, out, files, groups, kernels)

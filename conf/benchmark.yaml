@@ -27,6 +27,8 @@ torch_threads: null         # null: torch's default (all cores); an int sets tor
 b1_threads: null            # torch threads in the B = 1 parts (1 and 3); null: as above
 thread_policy: auto         # the solvers' own threads (cdpr_fk.solvers.set_thread_policy): auto
                             # (1 at small B, the free cores at large B), off (torch's), or an int
+kernels: ${oc.env:CDPR_FK_KERNELS,build}  # kernel policy (cdpr_fk.solvers.set_kernel_policy) while benchmarking: build
+                            # (a missing kernel is built before its part times anything), cached, off
 load: false                 # true: load_parts again beside one busy process (a Python loop)
 load_parts: [latency, batched]
 load_max_s: 1800            # the busy process ends itself after this long [s]; killed after each part

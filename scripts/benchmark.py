@@ -17,7 +17,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from cdpr_fk.solvers import set_thread_policy
+from cdpr_fk.solvers import set_kernel_policy, set_thread_policy
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="benchmark")
@@ -26,6 +26,7 @@ def main(cfg: DictConfig) -> float:
     if cfg.torch_threads is not None:
         torch.set_num_threads(int(cfg.torch_threads))
     set_thread_policy(cfg.thread_policy)
+    set_kernel_policy(cfg.kernels)  # the warm solvers are measured: missing kernels built first
     task_overrides = list(HydraConfig.get().overrides.task)
     robot = instantiate(cfg.robot)
     path = instantiate(cfg.path, robot=robot)

@@ -35,6 +35,8 @@ def run(cfg: DictConfig, output_dir):
     result = ex.run_tracking(robot, data, solvers, output_dir, loggers, hparams=hp, **opts)
     print(f"{robot!r}, {len(data)} waypoints ({data.source}); run dir {output_dir}")
     print(result.table)
+    if result.kernel_note:
+        print(result.kernel_note)
     return result.metric(cfg.optimized_metric.name, cfg.optimized_metric.solver)
 
 

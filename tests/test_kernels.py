@@ -1,7 +1,12 @@
 """The compiled kernels (LM, UFKNN) against the eager code, their reference.
 
-The kernels are built once per test session in a temporary cache (about a minute each); the
-small-matrix forms they compile (cdpr_fk.model.linalg) are checked eagerly against LAPACK.
+A kernel is specialised on the structure (cables, routing, cable law, wrench or not, damping
+class, network width) and takes every number as an input: the tests build four kernels — one
+fixed-exit elastic LM (with a wrench, by the real background builder), one swivel-pulley rigid
+LM (without), UFKNN's SGD and Gauss–Newton steps — in two module fixtures on two xdist workers,
+and check every other robot, ``mu`` and setting against the eager loop with those same files.
+The rest runs eagerly (the small-matrix forms the kernels compile, the numbers' binding, the
+policies, the background build's start with a stand-in process).
 """
 
 from __future__ import annotations
@@ -10,29 +15,51 @@ import functools
 import json
 import logging
 import os
+import subprocess
 
 import pytest
 import torch
+import yaml
 from conftest import ROOT, Recorder, compose_config, load_robot, run_script
 from hydra.utils import instantiate
 
-from cdpr_fk import LevenbergMarquardt, PathTracker, RigidCable, UFKNNSolver
-from cdpr_fk.data import fixed_tension_ground_truth, spiral
-from cdpr_fk.model import linalg
+from cdpr_fk import UFKNN, FKObjective, LevenbergMarquardt, PathTracker, UFKNNSolver
+from cdpr_fk.calibration import calibrate, robot_yaml
+from cdpr_fk.data import fixed_tension_ground_truth, load_recording, simulate_recording, spiral
+from cdpr_fk.experiment import kernel_note
+from cdpr_fk.model import least_squares_tensions, linalg
 from cdpr_fk.model.evaluation import evaluate as robot_evaluate
-from cdpr_fk.solvers import GaussNewton, StoppingRule, kernels, set_kernel_policy
-from cdpr_fk.solvers.kernels import cache_dir, kernel_for, kernel_key
+from cdpr_fk.model.structure import robot_from_numbers, robot_numbers, robot_spec
+from cdpr_fk.solvers import FactorDamping, GaussNewton, StoppingRule, kernels, set_kernel_policy
+from cdpr_fk.solvers.damping import NielsenDamping
+from cdpr_fk.solvers.kernels import _Block, cache_dir, kernel_for
 from cdpr_fk.solvers.ufknn import module as module_module
 from cdpr_fk.solvers.ufknn import solver as solver_module
+from cdpr_fk.solvers.ufknn.module import UFKNNModule
 
 D = torch.float64
-pytestmark = pytest.mark.xdist_group("kernels")  # one worker builds the session's kernels
 
 
 @pytest.fixture
 def compiling(monkeypatch):
     """Run the compiled forms of cdpr_fk.model.linalg eagerly."""
     monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+
+
+@pytest.fixture
+def policy():
+    """Set the kernel policy for one test (restored after it)."""
+    previous = kernels.get_kernel_policy()
+    yield set_kernel_policy
+    set_kernel_policy(previous)
+    kernels._loaded.clear()
+
+
+@pytest.fixture
+def cache(monkeypatch, tmp_path):
+    monkeypatch.setenv("CDPR_FK_KERNEL_CACHE", str(tmp_path))
+    kernels._loaded.clear()
+    return tmp_path
 
 
 @pytest.mark.parametrize("n", [10, 14])
@@ -63,209 +90,6 @@ def test_matmul_compiled_form_matches(compiling):
     torch.testing.assert_close(linalg.matmul(a, w), a @ w, rtol=1e-14, atol=1e-15)
 
 
-# ---------------------------------------------------------------------------- policy and keys
-def test_policy_and_key(craft4_paper, monkeypatch, tmp_path):
-    with pytest.raises(ValueError, match="kernel policy must be one of"):
-        set_kernel_policy("sometimes")
-    monkeypatch.setenv("CDPR_FK_KERNEL_CACHE", str(tmp_path))
-    assert cache_dir() == tmp_path
-    lm = LevenbergMarquardt(craft4_paper)
-    same = LevenbergMarquardt(craft4_paper.replace(mass=craft4_paper.mass))
-    assert kernel_key(lm, False) == kernel_key(same, False)
-    others = [
-        kernel_key(lm, True),
-        kernel_key(LevenbergMarquardt(craft4_paper.replace(mass=7.6)), False),
-        kernel_key(LevenbergMarquardt(craft4_paper, mu=10.0), False),
-        kernel_key(LevenbergMarquardt(craft4_paper, tol=1e-12), False),
-    ]
-    assert len({kernel_key(lm, False), *others}) == 5
-    with pytest.raises(ValueError, match="compile must be 'auto', True or False"):
-        LevenbergMarquardt(craft4_paper, compile="yes")
-
-
-def test_cached_policy_without_kernel_solves_eagerly(craft4_paper, monkeypatch, tmp_path, caplog):
-    monkeypatch.setenv("CDPR_FK_KERNEL_CACHE", str(tmp_path))
-    monkeypatch.setattr(kernels, "compile_package", lambda *a: pytest.fail("nothing is built"))
-    previous = set_kernel_policy("cached")
-    try:
-        lm = LevenbergMarquardt(craft4_paper, tol=1e-11)  # a key no other test builds
-        lengths = craft4_paper.cable_lengths(torch.tensor([0.0, 0.0, 1.0, 0, 0, 0], dtype=D))
-        with caplog.at_level(logging.INFO, logger="cdpr_fk.solvers.kernels"):
-            res = lm.solve(lengths)
-        assert "no compiled LM kernel" in caplog.text and bool(res.converged)
-        assert lm._kernels == {(False, "cached"): None}
-    finally:
-        set_kernel_policy(previous)
-
-
-def test_failed_build_falls_back_to_the_eager_loop(craft4_paper, monkeypatch, tmp_path, caplog):
-    monkeypatch.setenv("CDPR_FK_KERNEL_CACHE", str(tmp_path))
-    calls = []
-
-    def broken(*args, **kwargs):
-        calls.append(1)
-        raise RuntimeError("no compiler here")
-
-    monkeypatch.setattr(torch.export, "export", broken)
-    lm = LevenbergMarquardt(craft4_paper, tol=1e-11, max_iters=999)
-    with caplog.at_level(logging.WARNING, logger="cdpr_fk.solvers.kernels"):
-        assert kernel_for(lm, False, build=True) is None
-    assert "could not compile the LM kernel for lm (robot craft4_paper)" in caplog.text
-    assert "(RuntimeError: no compiler here): solving eagerly" in caplog.text
-    failed = [p.name for p in tmp_path.iterdir()]
-    assert failed == [f"lm_{kernel_key(lm, False)}.failed"]  # no half-written kernel
-    kernels._loaded.clear()  # as a new process: the marker keeps it from trying again
-    assert kernel_for(lm, False, build=True) is None and len(calls) == 1
-
-
-def test_a_broken_kernel_file_is_set_aside(craft4_paper, monkeypatch, tmp_path, caplog):
-    monkeypatch.setenv("CDPR_FK_KERNEL_CACHE", str(tmp_path))
-    lm = LevenbergMarquardt(craft4_paper, tol=1e-11, max_iters=998)
-    path = tmp_path / f"lm_{kernel_key(lm, False)}.pt2"
-    path.write_bytes(b"PK\x03\x04 not a kernel")
-    with caplog.at_level(logging.WARNING, logger="cdpr_fk.solvers.kernels"):
-        assert kernel_for(lm, False, build=False) is None
-    assert "does not load" in caplog.text and not path.exists()
-    assert path.with_suffix(".broken").is_file()
-
-
-def test_a_solver_that_cannot_be_fingerprinted_solves_eagerly(craft4_paper, monkeypatch, tmp_path):
-    monkeypatch.setenv("CDPR_FK_KERNEL_CACHE", str(tmp_path))
-    lm = LevenbergMarquardt(craft4_paper, tol=1e-11, max_iters=997)
-    lm.damping.initial = object()  # nothing the fingerprint knows
-    assert kernel_for(lm, False, build=True) is None and not list(tmp_path.iterdir())
-
-
-# ---------------------------------------------------------------------------- built kernels
-@pytest.fixture(scope="module")
-def kernel_env(tmp_path_factory):
-    """The cache of this module's kernels and the "build" policy while it runs."""
-    path = tmp_path_factory.mktemp("kernels")
-    old_env, old_policy = os.environ.get("CDPR_FK_KERNEL_CACHE"), set_kernel_policy("build")
-    os.environ["CDPR_FK_KERNEL_CACHE"] = str(path)
-    yield path
-    set_kernel_policy(old_policy)
-    if old_env is None:
-        del os.environ["CDPR_FK_KERNEL_CACHE"]
-    else:
-        os.environ["CDPR_FK_KERNEL_CACHE"] = old_env
-
-
-@pytest.fixture(scope="module")
-def spiral_gt(craft4_paper):
-    return fixed_tension_ground_truth(craft4_paper, spiral())
-
-
-def _solvers(robot, **kw):
-    return LevenbergMarquardt(robot, **kw), LevenbergMarquardt(robot, compile=False, **kw)
-
-
-def test_path_tracking_in_the_kernel_equals_the_eager_loop(kernel_env, craft4_paper, spiral_gt):
-    lm, eager = _solvers(craft4_paper)
-    gt = spiral_gt
-    steps, results = {}, {}
-    for name, solver in (("kernel", lm), ("eager", eager)):
-        rec = Recorder()
-        tracker = PathTracker(solver, callbacks=[rec])
-        results[name] = tracker.track(gt.lengths, gt.wrenches, gt.poses[0], gt.tensions[0]).result
-        steps[name] = [e[1:] for e in rec.events if e[0] == "step"]
-    assert lm._kernels[(True, "build")] is not None  # the path's wrench: the kernel ran
-    k, e = results["kernel"], results["eager"]
-    assert k.status.tolist() == e.status.tolist() and bool(k.converged.all())
-    assert k.iterations.tolist() == e.iterations.tolist()
-    torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-12)
-    torch.testing.assert_close(k.tensions, e.tensions, rtol=0, atol=1e-9)
-    assert [s[:2] for s in steps["kernel"]] == [s[:2] for s in steps["eager"]]
-    for (_, _, a), (_, _, b) in zip(steps["kernel"], steps["eager"], strict=True):
-        assert a == pytest.approx(b, rel=1e-4, abs=1e-24)  # late steps: at roundoff
-
-
-def test_single_solves_and_statuses_in_the_kernel(kernel_env, craft4_paper, spiral_gt):
-    lm, eager = _solvers(craft4_paper)
-    gt = spiral_gt
-    gen = torch.Generator().manual_seed(7)
-    n = 12
-    lengths = gt.lengths[:n]
-    init = gt.poses[:n] + 0.02 * torch.randn(n, 6, generator=gen, dtype=D)
-    for kw in ({"init_pose": init}, {}):  # warm and cold starts
-        e = eager.solve(lengths, gt.wrenches[:n], **kw)  # a batch: the eager loop
-        for i in range(n):
-            one = {k: v[i] for k, v in kw.items()}
-            k = lm.solve(lengths[i], gt.wrenches[i], **one)  # one problem: the kernel
-            assert k.status_names == e[i].status_names and bool(k.converged)
-            assert abs(int(k.iterations) - int(e.iterations[i])) <= 1
-            torch.testing.assert_close(k.pose, e.pose[i], rtol=0, atol=1e-10)
-    assert lm._kernels[(True, "build")] is not None
-    assert lm._kernels.keys() == {(True, "build")}  # batches never asked for one
-
-
-def test_iteration_cap_and_time_limit_in_the_kernel(
-    kernel_env, craft4_paper, spiral_gt, monkeypatch
-):
-    rigid = craft4_paper.replace(cable=RigidCable())  # lengths no pose reaches: decided up front
-    lm, eager = _solvers(rigid, max_iters=5)  # the cap inside the second call of four steps
-    gt = spiral_gt
-    short = torch.full((4,), 0.05, dtype=D)
-    for solver in (lm, eager):
-        res = solver.solve(short, init_pose=gt.poses[0])
-        assert res.status_names == ["UNREACHABLE"] and int(res.iterations) == 0
-    far = gt.poses[:4] + torch.tensor([0.2, -0.2, 0.1, 0.2, -0.2, 0.3], dtype=D)
-    for i in range(3):
-        k = lm.solve(gt.lengths[i], init_pose=far[i])
-        e = eager.solve(gt.lengths[i], init_pose=far[i])
-        assert k.status_names == e.status_names == ["MAX_ITERATIONS"]
-        assert int(k.iterations) == int(e.iterations) == 5
-        torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-10)
-    assert lm._kernels[(False, "build")] is not None
-    # the time limit is checked between kernel calls: the same kernel
-    timed = LevenbergMarquardt(rigid, max_iters=5, stopping=StoppingRule(time_limit_s=1e-9))
-    assert kernel_key(timed, False) == kernel_key(lm, False)
-    res = timed.solve(gt.lengths[0], init_pose=far[0])
-    # checked after each call: the first call's four steps are taken (the eager loop stops at 1)
-    assert res.status_names == ["TIME_LIMIT"] and int(res.iterations) == kernels.STEPS
-
-
-def test_a_new_process_loads_the_kernel_from_disk(kernel_env, craft4_paper, spiral_gt):
-    lm = LevenbergMarquardt(craft4_paper)
-    gt = spiral_gt
-    want = lm.solve(gt.lengths[3], gt.wrenches[3], init_pose=gt.poses[2])
-    assert lm._kernels[(True, "build")] is not None
-    code = (
-        f"import sys; sys.path.insert(0, {str(ROOT / 'tests')!r})\n"
-        "import json, torch\n"
-        "from conftest import load_robot\n"
-        "from cdpr_fk import LevenbergMarquardt\n"
-        "from cdpr_fk.solvers import set_kernel_policy\n"
-        "from cdpr_fk.data import fixed_tension_ground_truth, spiral\n"
-        "set_kernel_policy('cached')\n"
-        "robot = load_robot('craft4_paper')\n"
-        "gt = fixed_tension_ground_truth(robot, spiral())\n"
-        "lm = LevenbergMarquardt(robot)\n"
-        "res = lm.solve(gt.lengths[3], gt.wrenches[3], init_pose=gt.poses[2])\n"
-        "k = lm._kernels[(True, 'cached')]\n"
-        "print(json.dumps({'kernel': None if k is None else str(k.path),"
-        " 'pose': res.pose.tolist()}))\n"
-    )
-    script = kernel_env / "load.py"
-    script.write_text(code)
-    proc = run_script(script, cwd=kernel_env)
-    assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert out["kernel"] == str(lm._kernels[(True, "build")].path)
-    assert "building" not in proc.stderr
-    # (the new process computes the spiral with its own thread count: roundoff apart)
-    torch.testing.assert_close(torch.tensor(out["pose"], dtype=D), want.pose, rtol=0, atol=1e-12)
-
-
-def test_batches_and_sensor_solves_use_the_eager_loop(kernel_env, craft4_paper, monkeypatch):
-    monkeypatch.setattr(kernels, "compile_package", lambda *a: pytest.fail("nothing is built"))
-    lm = LevenbergMarquardt(craft4_paper, tol=1e-11)
-    assert lm._kernel(1, torch.device("cpu"), False, {"inclinometer": torch.zeros(1, 2)}) is None
-    assert lm._kernel(5, torch.device("cpu"), False, {}) is None
-    eager = LevenbergMarquardt(craft4_paper, compile=False)
-    assert eager._kernel(1, torch.device("cpu"), False, {}) is None
-
-
 @pytest.mark.parametrize("name", ["craft4_paper", "craft8_measured"])
 @pytest.mark.parametrize("with_wrench", [False, True])
 def test_the_compiled_form_of_the_evaluation_matches_the_eager_one(name, with_wrench, monkeypatch):
@@ -286,7 +110,397 @@ def test_the_compiled_form_of_the_evaluation_matches_the_eager_one(name, with_wr
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-13)
 
 
-# ---------------------------------------------------------------------------- UFKNN's SGD kernel
+# ---------------------------------------------------------------------------- structure, numbers
+def _other(robot):
+    """``robot`` with other numbers (points, mass, centre of mass; pulley radii): the same
+    structure, as another design or a calibrated robot would be."""
+    gen = torch.Generator().manual_seed(11)
+    changes = {
+        "exit_points": robot.exit_points
+        + 0.03 * torch.randn(robot.exit_points.shape, generator=gen, dtype=D),
+        "anchor_points": robot.anchor_points * 1.05,
+        "mass": robot.mass * 1.4,
+        "com": [0.01, -0.015, -0.03],
+    }
+    if robot.pulleys is not None:
+        specs = [
+            None if s is None else {**s, "radius": s["radius"] * 1.2} for s in robot.pulleys.specs
+        ]
+        changes["pulleys"] = specs
+    return robot.replace(**changes)
+
+
+@pytest.mark.parametrize("name", ["craft4_paper", "irma4u"])
+@pytest.mark.parametrize("gravity", [False, True])
+def test_a_robot_from_another_robots_numbers_evaluates_as_that_robot(name, gravity, compiling):
+    robot = load_robot(name)
+    other = _other(robot)
+    assert robot_spec(other) == robot_spec(robot)
+    clone = robot_from_numbers(robot, robot_numbers(other, gravity), gravity)
+    gen = torch.Generator().manual_seed(5)
+    pose = torch.tensor([0.05, -0.02, 0.8, 0.05, -0.04, 0.1], dtype=D) + 0.02 * torch.randn(
+        3, 6, generator=gen, dtype=D
+    )
+    tensions = 20 + 10 * torch.rand(3, robot.num_cables, generator=gen, dtype=D)
+    lengths = other.cable_lengths(pose) + 1e-3
+    wrench = None if gravity else torch.randn(3, 6, generator=gen, dtype=D)
+    want = robot_evaluate(other, pose, tensions, lengths, wrench, mu=7.0)
+    got = robot_evaluate(clone, pose, tensions, lengths, wrench, mu=torch.tensor(7.0, dtype=D))
+    for a, b in zip(got, want, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-13)
+
+
+def test_one_kernel_per_structure_not_per_number(craft4_paper, cache):
+    name = kernel_for(LevenbergMarquardt(craft4_paper), False).plan.name
+    irma = load_robot("irma4u")
+    same = [
+        LevenbergMarquardt(_other(craft4_paper)),  # another design, mass, centre of mass
+        LevenbergMarquardt(craft4_paper, mu=10.0),
+        LevenbergMarquardt(craft4_paper, tol=1e-12, max_iters=7),
+        LevenbergMarquardt(craft4_paper, stopping=StoppingRule(residual_tol=1e-3)),
+        LevenbergMarquardt(craft4_paper, damping=NielsenDamping(initial=1e-6)),
+    ]
+    assert {kernel_for(lm, False).plan.name for lm in same} == {name}
+    others = [
+        kernel_for(LevenbergMarquardt(craft4_paper), True),  # a wrench: other code
+        kernel_for(LevenbergMarquardt(craft4_paper.replace(cable=irma.cable)), False),  # rigid
+        kernel_for(LevenbergMarquardt(craft4_paper, damping=FactorDamping()), False),
+        kernel_for(LevenbergMarquardt(irma), False),  # swivel pulleys
+        kernel_for(LevenbergMarquardt(load_robot("craft8_measured")), False),  # 8 cables
+    ]
+    assert len({name, *(ref.plan.name for ref in others)}) == 6
+    # the damping's factors and mu are inputs too
+    factor = kernel_for(LevenbergMarquardt(craft4_paper, damping=FactorDamping(up=3.0)), False)
+    assert factor.plan.name == others[2].plan.name
+    assert float(factor.plan.numbers["damping.up"]) == 3.0
+    assert float(kernel_for(same[1], False).plan.numbers["mu"]) == 10.0
+
+
+def _lm_state(robot, gen, wrench: bool):
+    pose = torch.tensor([[0.02, -0.01, 0.9, 0.02, -0.03, 0.05]], dtype=D)
+    lhat = robot.cable_lengths(pose + 0.01 * torch.randn(1, 6, generator=gen, dtype=D))
+    w = torch.tensor([[0.5, -0.3, -robot.weight, 0.02, 0.01, 0.0]], dtype=D) if wrench else None
+    y = torch.cat([pose, least_squares_tensions(robot, pose, w)], -1)
+    lam, nu = torch.tensor([1e-3], dtype=D), torch.tensor([2.0], dtype=D)
+    return [y, lhat, lam, nu, torch.zeros(1, dtype=torch.int64), *(() if w is None else (w,))]
+
+
+@pytest.mark.parametrize("name, wrench", [("craft4_paper", True), ("irma4u", False)])
+def test_the_traced_block_with_another_solvers_numbers_is_that_solvers_block(name, wrench):
+    robot = load_robot(name)
+    plan = kernel_for(LevenbergMarquardt(robot), wrench).plan
+    other = LevenbergMarquardt(_other(robot), mu=20.0, tol=1e-12, damping=NielsenDamping())
+    numbers = kernel_for(other, wrench).plan.numbers
+    state = _lm_state(robot, torch.Generator().manual_seed(2), wrench)
+    got = _Block(plan)(*state, *numbers.values())
+    y, lhat, lam, nu, it0 = state[:5]
+    want = other._block(y, lhat, state[5] if wrench else None, lam, nu, it0, plan.steps)
+    for a, b in zip(got, want, strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+# ---------------------------------------------------------------------------- policies
+def _lengths(robot):
+    return robot.cable_lengths(torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], dtype=D))
+
+
+class _FakeChild:
+    """Stands in for the background build's process: records how it was started."""
+
+    calls: list = []
+
+    def __init__(self, args, **kwargs):
+        self.args, self.kwargs, self.pid = args, kwargs, os.getpid()
+        _FakeChild.calls.append(self)
+
+    def wait(self, timeout=None):
+        return 0
+
+
+def test_a_missing_kernel_solves_eagerly_at_once_and_builds_in_the_background(
+    craft4_paper, cache, policy, monkeypatch, caplog
+):
+    monkeypatch.setattr(kernels, "compile_package", lambda *a: pytest.fail("built in-process"))
+    monkeypatch.setattr(subprocess, "Popen", _FakeChild)
+    monkeypatch.setattr(kernels, "_children", [])  # the stand-in is waited for by nobody
+    _FakeChild.calls = []
+    policy("auto")
+    lm, eager = LevenbergMarquardt(craft4_paper), LevenbergMarquardt(craft4_paper, compile=False)
+    with caplog.at_level(logging.WARNING, logger="cdpr_fk.solvers.kernels"):
+        res = lm.solve(_lengths(craft4_paper))
+        again = lm.solve(_lengths(craft4_paper))  # the same process: no second build
+    want = eager.solve(_lengths(craft4_paper))
+    assert bool(res.converged) and res.status_names == want.status_names
+    torch.testing.assert_close(res.pose, want.pose, rtol=0, atol=1e-14)
+    torch.testing.assert_close(again.pose, want.pose, rtol=0, atol=1e-14)
+    assert len(_FakeChild.calls) == 1
+    child = _FakeChild.calls[0]
+    assert child.args[1:3] == ["-m", "cdpr_fk.solvers.kernel_builder"]
+    assert child.kwargs["start_new_session"] and child.kwargs["env"]["CDPR_FK_KERNELS"] == "build"
+    name = lm._kernels[False].plan.name
+    job = torch.load(child.args[3], weights_only=False)
+    assert job["name"] == name and job["kind"] == "lm" and job["mu"] == lm.mu
+    assert (cache / f"{name}.building").read_text() == str(os.getpid())
+    assert "solving eagerly; building in the background (pid" in caplog.text
+    what = lm._kernels[False].plan.what
+    assert kernels.kernel_activity()[what].startswith("building in the background")
+    assert "Compiled kernels: not all were on disk" in kernel_note({what: "missing"})
+    assert kernel_note({what: "loaded"}) == ""
+    # another process asking while the build runs starts none
+    kernels._loaded.clear()
+    LevenbergMarquardt(craft4_paper).solve(_lengths(craft4_paper))
+    assert len(_FakeChild.calls) == 1
+
+
+def test_cached_and_off_policies_build_nothing(craft4_paper, cache, policy, monkeypatch, caplog):
+    monkeypatch.setattr(kernels, "compile_package", lambda *a: pytest.fail("built in-process"))
+    monkeypatch.setattr(subprocess, "Popen", lambda *a, **k: pytest.fail("a build started"))
+    with pytest.raises(ValueError, match="kernel policy must be one of"):
+        set_kernel_policy("sometimes")
+    assert cache_dir() == cache
+    for mode in ("cached", "off"):
+        policy(mode)
+        lm = LevenbergMarquardt(craft4_paper)
+        with caplog.at_level(logging.INFO, logger="cdpr_fk.solvers.kernels"):
+            assert bool(lm.solve(_lengths(craft4_paper)).converged)
+        assert lm.kernel(False) is None
+    assert "missing (policy 'cached'" in caplog.text and not list(cache.iterdir())
+
+
+def test_failed_build_falls_back_to_the_eager_loop(craft4_paper, cache, monkeypatch, caplog):
+    calls = []
+
+    def broken(*args, **kwargs):
+        calls.append(1)
+        raise RuntimeError("no compiler here")
+
+    monkeypatch.setattr(torch.export, "export", broken)
+    lm = LevenbergMarquardt(craft4_paper)
+    with caplog.at_level(logging.WARNING, logger="cdpr_fk.solvers.kernels"):
+        assert lm.kernel(False, build=True) is None
+    assert "could not compile the LM kernel for lm (robot craft4_paper)" in caplog.text
+    assert "(RuntimeError: no compiler here): solving eagerly" in caplog.text
+    name = lm._kernels[False].plan.name
+    assert [p.name for p in cache.iterdir()] == [f"{name}.failed"]  # no half-written kernel
+    kernels._loaded.clear()  # as a new process: the marker keeps it from trying again
+    assert LevenbergMarquardt(craft4_paper).kernel(False, build=True) is None and len(calls) == 1
+
+
+def test_a_broken_kernel_file_is_set_aside(craft4_paper, cache, policy, caplog):
+    policy("cached")
+    lm = LevenbergMarquardt(craft4_paper)
+    path = cache / f"{kernel_for(lm, False).plan.name}.pt2"
+    path.write_bytes(b"PK\x03\x04 not a kernel")
+    with caplog.at_level(logging.WARNING, logger="cdpr_fk.solvers.kernels"):
+        assert lm.kernel(False) is None
+    assert "does not load" in caplog.text and not path.exists()
+    assert path.with_suffix(".broken").is_file()
+
+
+def test_a_solver_part_a_kernel_does_not_know_solves_eagerly(craft4_paper, cache, policy):
+    class MyDamping(NielsenDamping):
+        pass
+
+    policy("build")
+    lm = LevenbergMarquardt(craft4_paper, damping=MyDamping())
+    assert lm.kernel(False) is None and not list(cache.iterdir())
+    assert bool(lm.solve(_lengths(craft4_paper)).converged)
+
+
+def test_batches_and_sensor_solves_use_the_eager_loop(craft4_paper, cache, policy, monkeypatch):
+    monkeypatch.setattr(kernels, "compile_package", lambda *a: pytest.fail("nothing is built"))
+    policy("build")
+    lm = LevenbergMarquardt(craft4_paper)
+    cpu = torch.device("cpu")
+    assert lm._kernel(1, cpu, False, {"inclinometer": torch.zeros(1, 2)}, True) is None
+    assert lm._kernel(5, cpu, False, {}, True) is None
+    assert LevenbergMarquardt(craft4_paper, compile=False)._kernel(1, cpu, False, {}, True) is None
+
+
+# ---------------------------------------------------------------------------- built LM kernels
+pytestmark_lm = pytest.mark.xdist_group("kernels_lm")
+pytestmark_ufknn = pytest.mark.xdist_group("kernels_ufknn")
+
+
+@pytest.fixture(scope="module")
+def spiral_gt(craft4_paper):
+    return fixed_tension_ground_truth(craft4_paper, spiral())
+
+
+@pytest.fixture(scope="module")
+def lm_kernels(tmp_path_factory, craft4_paper):
+    """A cache holding the two LM kernels of this module, then the "cached" policy: craft4's
+    (fixed exit points, elastic, with a wrench) by the real background builder, irma4u's
+    (swivel pulleys, rigid, gravity) in-process at the same time."""
+    path = tmp_path_factory.mktemp("lm_kernels")
+    old_env, old_policy = os.environ.get("CDPR_FK_KERNEL_CACHE"), set_kernel_policy("auto")
+    os.environ["CDPR_FK_KERNEL_CACHE"] = str(path)
+    kernels._loaded.clear()
+    try:
+        LevenbergMarquardt(craft4_paper).kernel(True)  # missing: its background build starts
+        built = LevenbergMarquardt(load_robot("irma4u")).kernel(False, build=True)
+        codes = kernels.wait_for_builds(timeout=600)
+        set_kernel_policy("cached")
+        yield {"path": path, "codes": codes, "irma4u": built}
+    finally:
+        set_kernel_policy(old_policy)
+        kernels._loaded.clear()
+        if old_env is None:
+            del os.environ["CDPR_FK_KERNEL_CACHE"]
+        else:
+            os.environ["CDPR_FK_KERNEL_CACHE"] = old_env
+
+
+def _solvers(robot, **kw):
+    return LevenbergMarquardt(robot, **kw), LevenbergMarquardt(robot, compile=False, **kw)
+
+
+@pytestmark_lm
+def test_the_background_build_wrote_its_kernel_and_left_nothing(lm_kernels, craft4_paper):
+    assert lm_kernels["codes"] == [0] and lm_kernels["irma4u"] is not None
+    files = sorted(p.suffix for p in lm_kernels["path"].iterdir() if not p.name.startswith("."))
+    assert files == [".log", ".pt2", ".pt2"]  # no job, marker or partial file left
+    assert "built lm_" in (lm_kernels["path"] / "build.log").read_text()
+    assert not kernels._children  # waited for: no process left
+    assert LevenbergMarquardt(craft4_paper).kernel(True) is not None
+
+
+@pytestmark_lm
+def test_path_tracking_in_the_kernel_equals_the_eager_loop(lm_kernels, craft4_paper, spiral_gt):
+    lm, eager = _solvers(craft4_paper)
+    gt = spiral_gt
+    steps, results = {}, {}
+    for name, solver in (("kernel", lm), ("eager", eager)):
+        rec = Recorder()
+        tracker = PathTracker(solver, callbacks=[rec])
+        results[name] = tracker.track(gt.lengths, gt.wrenches, gt.poses[0], gt.tensions[0]).result
+        steps[name] = [e[1:] for e in rec.events if e[0] == "step"]
+    assert lm.kernel(True, look=False) is not None  # found when the path started
+    k, e = results["kernel"], results["eager"]
+    assert k.status.tolist() == e.status.tolist() and bool(k.converged.all())
+    assert k.iterations.tolist() == e.iterations.tolist()
+    torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-12)
+    torch.testing.assert_close(k.tensions, e.tensions, rtol=0, atol=1e-9)
+    assert [s[:2] for s in steps["kernel"]] == [s[:2] for s in steps["eager"]]
+    for (_, _, a), (_, _, b) in zip(steps["kernel"], steps["eager"], strict=True):
+        assert a == pytest.approx(b, rel=1e-4, abs=1e-24)  # late steps: at roundoff
+
+
+@pytestmark_lm
+def test_single_solves_and_statuses_in_the_kernel(lm_kernels, craft4_paper, spiral_gt):
+    lm, eager = _solvers(craft4_paper)
+    gt = spiral_gt
+    gen = torch.Generator().manual_seed(7)
+    n = 12
+    lengths = gt.lengths[:n]
+    init = gt.poses[:n] + 0.02 * torch.randn(n, 6, generator=gen, dtype=D)
+    for kw in ({"init_pose": init}, {}):  # warm and cold starts
+        e = eager.solve(lengths, gt.wrenches[:n], **kw)  # a batch: the eager loop
+        for i in range(n):
+            one = {k: v[i] for k, v in kw.items()}
+            k = lm.solve(lengths[i], gt.wrenches[i], **one)  # one problem: the kernel
+            assert k.status_names == e[i].status_names and bool(k.converged)
+            assert abs(int(k.iterations) - int(e.iterations[i])) <= 1
+            torch.testing.assert_close(k.pose, e.pose[i], rtol=0, atol=1e-10)
+    assert lm.kernel(True, look=False) is not None and list(lm._kernels) == [True]
+
+
+@pytestmark_lm
+@pytest.mark.parametrize("name, wrench", [("craft4_paper", True), ("irma4u", False)])
+def test_a_kernel_with_another_robots_numbers_equals_the_eager_loop(lm_kernels, name, wrench):
+    robot = load_robot(name)
+    other = _other(robot)
+    kw = {"mu": 20.0, "tol": 1e-12, "max_iters": 60}
+    lm, eager = _solvers(other, **kw)
+    assert lm.kernel(wrench) is not None
+    assert lm.kernel(wrench).path == LevenbergMarquardt(robot).kernel(wrench).path
+    gen = torch.Generator().manual_seed(9)
+    pose = torch.tensor([0.03, -0.02, 0.9, 0.03, -0.02, 0.04], dtype=D)
+    for _ in range(4):
+        truth = pose + torch.tensor([0.05, 0.05, 0.05, 0.05, 0.05, 0.05], dtype=D) * torch.randn(
+            6, generator=gen, dtype=D
+        )
+        lengths = other.cable_lengths(truth)
+        w = torch.tensor([0.3, -0.2, -other.weight, 0.01, 0.02, 0.0], dtype=D) if wrench else None
+        start = truth + 0.01
+        k, e = lm.solve(lengths, w, init_pose=start), eager.solve(lengths, w, init_pose=start)
+        assert k.status_names == e.status_names
+        assert int(k.iterations) == int(e.iterations)
+        torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-10)
+        torch.testing.assert_close(k.tensions, e.tensions, rtol=1e-8, atol=1e-8)
+
+
+@pytestmark_lm
+def test_iteration_cap_unreachable_and_time_limit_in_the_kernel(lm_kernels):
+    robot = load_robot("irma4u")  # rigid cables: unreachable lengths decided up front
+    lm, eager = _solvers(robot, max_iters=3)  # the cap inside the second call
+    home = torch.tensor([0.0, 0.0, 0.9, 0.0, 0.0, 0.0], dtype=D)
+    for solver in (lm, eager):
+        res = solver.solve(torch.full((4,), 0.05, dtype=D), init_pose=home)
+        assert res.status_names == ["UNREACHABLE"] and int(res.iterations) == 0
+    far = home + torch.tensor([0.3, -0.3, 0.2, 0.3, -0.3, 0.4], dtype=D)
+    lengths = robot.cable_lengths(home)
+    k, e = lm.solve(lengths, init_pose=far), eager.solve(lengths, init_pose=far)
+    assert k.status_names == e.status_names == ["MAX_ITERATIONS"]
+    assert int(k.iterations) == int(e.iterations) == 3
+    torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-10)
+    assert lm.kernel(False, look=False) is not None
+    # the time limit is checked between kernel calls: the same kernel
+    timed = LevenbergMarquardt(robot, max_iters=5, stopping=StoppingRule(time_limit_s=1e-9))
+    assert timed.kernel(False).path == lm.kernel(False).path
+    res = timed.solve(lengths, init_pose=far)
+    assert res.status_names == ["TIME_LIMIT"] and int(res.iterations) == kernels.STEPS
+
+
+@pytestmark_lm
+def test_a_calibrated_robot_reuses_its_parents_kernel(lm_kernels, tmp_path):
+    robot = load_robot("irma4u")
+    path = tmp_path / "static.csv"
+    simulate_recording(robot, path, num_poses=8, ground_truth="pose", sensors=["swivels"], seed=3)
+    raw = load_recording(path, robot)
+    calibrated = calibrate(robot, raw, ["swivel_offsets"], sensors=["swivels"]).robot
+    (tmp_path / "robot.yaml").write_text(robot_yaml(calibrated, "# calibrated"))
+    again = instantiate(yaml.safe_load((tmp_path / "robot.yaml").read_text()))
+    moved = again.replace(exit_points=again.exit_points + 1e-3)  # a geometry calibration
+    parent = LevenbergMarquardt(robot).kernel(False)
+    for child in (calibrated, again, moved):
+        lm = LevenbergMarquardt(child)
+        assert lm.kernel(False) is not None and lm.kernel(False).path == parent.path
+
+
+@pytestmark_lm
+def test_a_new_process_loads_the_kernel_from_disk(lm_kernels, craft4_paper, spiral_gt):
+    lm = LevenbergMarquardt(craft4_paper)
+    gt = spiral_gt
+    want = lm.solve(gt.lengths[3], gt.wrenches[3], init_pose=gt.poses[2])
+    code = (
+        f"import sys; sys.path.insert(0, {str(ROOT / 'tests')!r})\n"
+        "import json, torch\n"
+        "from conftest import load_robot\n"
+        "from cdpr_fk import LevenbergMarquardt\n"
+        "from cdpr_fk.solvers import set_kernel_policy\n"
+        "from cdpr_fk.data import fixed_tension_ground_truth, spiral\n"
+        "set_kernel_policy('cached')\n"
+        "robot = load_robot('craft4_paper')\n"
+        "gt = fixed_tension_ground_truth(robot, spiral())\n"
+        "lm = LevenbergMarquardt(robot)\n"
+        "res = lm.solve(gt.lengths[3], gt.wrenches[3], init_pose=gt.poses[2])\n"
+        "k = lm.kernel(True, look=False)\n"
+        "print(json.dumps({'kernel': None if k is None else str(k.path),"
+        " 'pose': res.pose.tolist()}))\n"
+    )
+    script = lm_kernels["path"] / "load.py"
+    script.write_text(code)
+    proc = run_script(script, cwd=lm_kernels["path"])
+    script.unlink()
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["kernel"] == str(lm.kernel(True).path)
+    assert "building" not in proc.stderr
+    torch.testing.assert_close(torch.tensor(out["pose"], dtype=D), want.pose, rtol=0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------- UFKNN's kernels
 def _ufknn(robot, **kw):
     cfg = compose_config("experiment=paper")
     return instantiate(cfg.solvers.ufknn, robot=robot, **kw)
@@ -300,10 +514,39 @@ def _track(solver, gt, n):
     return path.result, [e[1:] for e in rec.events if e[0] == "step"]
 
 
-def test_ufknn_sgd_in_the_kernel_equals_the_eager_loop(kernel_env, craft4_paper, spiral_gt):
+_GN = {"optimizer": functools.partial(GaussNewton, damping=1e-6)}
+
+
+@pytest.fixture(scope="module")
+def ufknn_kernels(tmp_path_factory, craft4_paper):
+    """A cache holding UFKNN's SGD and Gauss–Newton kernels of craft4 (160 hidden, a wrench),
+    built in-process ahead of the tests, then the "cached" policy."""
+    path = tmp_path_factory.mktemp("ufknn_kernels")
+    old_env, old_policy = os.environ.get("CDPR_FK_KERNEL_CACHE"), set_kernel_policy("cached")
+    os.environ["CDPR_FK_KERNEL_CACHE"] = str(path)
+    kernels._loaded.clear()
+    try:
+        gt = fixed_tension_ground_truth(craft4_paper, spiral())
+        built = [
+            _ufknn(craft4_paper, **kw).build_kernel(gt.lengths[:2], gt.wrenches[:2])[1]
+            for kw in ({}, _GN)
+        ]
+        yield {"path": path, "built": built}
+    finally:
+        set_kernel_policy(old_policy)
+        kernels._loaded.clear()
+        if old_env is None:
+            del os.environ["CDPR_FK_KERNEL_CACHE"]
+        else:
+            os.environ["CDPR_FK_KERNEL_CACHE"] = old_env
+
+
+@pytestmark_ufknn
+def test_ufknn_sgd_in_the_kernel_equals_the_eager_loop(ufknn_kernels, craft4_paper, spiral_gt):
+    assert all(k is not None for k in ufknn_kernels["built"])
     fast, eager = _ufknn(craft4_paper), _ufknn(craft4_paper, compile=False)
     (k, k_steps), (e, e_steps) = _track(fast, spiral_gt, 6), _track(eager, spiral_gt, 6)
-    assert fast._kernels and all(v is not None for v in fast._kernels.values())
+    assert fast._kernels and all(v.get(look=False) is not None for v in fast._kernels.values())
     assert not eager._kernels
     assert k.iterations.tolist() == e.iterations.tolist() and min(k.iterations[1:]) > 100
     assert k.status_names == e.status_names and bool(k.converged.all())
@@ -317,7 +560,23 @@ def test_ufknn_sgd_in_the_kernel_equals_the_eager_loop(kernel_env, craft4_paper,
         assert p.grad is None
 
 
-def test_ufknn_sgd_kernel_stops_at_its_cap(kernel_env, craft4_paper, spiral_gt):
+@pytestmark_ufknn
+def test_ufknn_kernels_with_another_mu_robot_and_rate(ufknn_kernels, craft4_paper, spiral_gt):
+    other = _other(craft4_paper)
+    gt = fixed_tension_ground_truth(other, spiral())
+    rate = functools.partial(torch.optim.SGD, lr=2e-4)
+    for kw in ({"mu": 20.0, "optimizer": rate}, {**_GN, "mu": 20.0, "threshold": 1e-10}):
+        fast, eager = _ufknn(other, **kw), _ufknn(other, compile=False, **kw)
+        (k, _), (e, _) = _track(fast, gt, 4), _track(eager, gt, 4)
+        refs = list(fast._kernels.values())
+        assert len(refs) == 1 and refs[0].get(look=False) is not None  # the file built above
+        assert refs[0].path in {x.path for x in ufknn_kernels["built"]}
+        assert k.iterations.tolist() == e.iterations.tolist()
+        torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-10)
+
+
+@pytestmark_ufknn
+def test_ufknn_sgd_kernel_stops_at_its_cap(ufknn_kernels, craft4_paper, spiral_gt):
     kw = {"warmup": "algorithm1", "warmup_max_steps": 21, "max_steps": 13}
     fast, eager = _ufknn(craft4_paper, **kw), _ufknn(craft4_paper, compile=False, **kw)
     (k, _), (e, _) = _track(fast, spiral_gt, 3), _track(eager, spiral_gt, 3)
@@ -327,31 +586,15 @@ def test_ufknn_sgd_kernel_stops_at_its_cap(kernel_env, craft4_paper, spiral_gt):
     torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-10)
 
 
-def test_the_ufknn_kernel_only_for_plain_sgd(craft4_paper, spiral_gt, monkeypatch):
-    monkeypatch.setattr(kernels, "compile_package", lambda *a: pytest.fail("nothing is built"))
-    previous = set_kernel_policy("build")
-    try:
-        adam = _ufknn(craft4_paper, optimizer=functools.partial(torch.optim.Adam, lr=1e-3))
-        _track(adam, spiral_gt, 2)
-        assert not adam._kernels
-        frozen = _ufknn(craft4_paper, max_steps=3)
-        frozen.start_path(spiral_gt.lengths[:2], spiral_gt.wrenches[:2], None, None)
-        frozen.module.net.B.requires_grad_(False)
-        assert frozen.module.sgd_rates(frozen._optimizer) is None
-        with pytest.raises(ValueError, match="compile must be 'auto' or False"):
-            UFKNNSolver(craft4_paper, compile="always")
-    finally:
-        set_kernel_policy(previous)
-
-
+@pytestmark_ufknn
 def test_ufknn_gauss_newton_in_the_kernel_equals_the_eager_loop(
-    kernel_env, craft4_paper, spiral_gt
+    ufknn_kernels, craft4_paper, spiral_gt
 ):
     for threshold in (0.0015, 1e-12):  # the paper's; roundoff (several steps per waypoint)
-        kw = {"optimizer": functools.partial(GaussNewton, damping=1e-6), "threshold": threshold}
+        kw = {**_GN, "threshold": threshold}
         fast, eager = _ufknn(craft4_paper, **kw), _ufknn(craft4_paper, compile=False, **kw)
         (k, k_steps), (e, e_steps) = _track(fast, spiral_gt, 8), _track(eager, spiral_gt, 8)
-        assert any(key[0] == "gn" and v is not None for key, v in fast._kernels.items())
+        assert any(key[0] == "gn" and v.get(look=False) for key, v in fast._kernels.items())
         assert k.iterations.tolist() == e.iterations.tolist() and bool(k.converged.all())
         torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-10)
         assert [s[:2] for s in k_steps] == [s[:2] for s in e_steps]
@@ -359,11 +602,57 @@ def test_ufknn_gauss_newton_in_the_kernel_equals_the_eager_loop(
             assert int(k.iterations[1:].max()) >= 2
 
 
+def test_the_ufknn_kernel_only_for_plain_sgd(craft4_paper, spiral_gt, cache, policy, monkeypatch):
+    monkeypatch.setattr(kernels, "compile_package", lambda *a: pytest.fail("nothing is built"))
+    policy("build")
+    adam = _ufknn(craft4_paper, optimizer=functools.partial(torch.optim.Adam, lr=1e-3))
+    _track(adam, spiral_gt, 2)
+    assert not adam._kernels
+    frozen = _ufknn(craft4_paper, max_steps=3)
+    policy("off")
+    frozen.start_path(spiral_gt.lengths[:2], spiral_gt.wrenches[:2], None, None)
+    frozen.module.net.B.requires_grad_(False)
+    assert frozen.module.sgd_rates(frozen._optimizer) is None
+    with pytest.raises(ValueError, match="compile must be 'auto' or False"):
+        UFKNNSolver(craft4_paper, compile="always")
+
+
+def test_the_ufknn_traced_blocks_with_another_mu_are_that_modules_blocks(craft4_paper):
+    other = _other(craft4_paper)
+    net = UFKNN(craft4_paper, 12, mu=50.0)
+    mine = UFKNNModule(FKObjective(craft4_paper, 50.0), net)
+    theirs = UFKNNModule(FKObjective(other, 20.0), net)
+    for kind in ("sgd", "gn"):
+        plan = (
+            kernels.sgd_kernel_for(mine, True)
+            if kind == "sgd"
+            else kernels.gn_kernel_for(mine, True, 2)
+        ).plan
+        numbers = (
+            kernels.sgd_kernel_for(theirs, True)
+            if kind == "sgd"
+            else kernels.gn_kernel_for(theirs, True, 2)
+        ).plan.numbers
+        state = [x.clone() for x in plan.example]
+        state[7] = other.cable_lengths(torch.tensor([0.0, 0.0, 0.9, 0.0, 0.0, 0.0], dtype=D))
+        got = _Block(plan)(*state, *numbers.values())
+        packed = plan.pack(*state)
+        if kind == "sgd":
+            want = theirs.sgd_block(*packed, plan.steps)
+        else:
+            want = theirs.gn_block(*packed, plan.steps, 2)
+        for a, b in zip(got, want, strict=True):
+            torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
 class _EagerKernel:
     """A kernel stand-in: the block itself, run eagerly, that hands back its first step once."""
 
     def __init__(self, module, tries):
         self.module, self.tries, self.steps, self.calls = module, tries, kernels.GN_STEPS, 0
+
+    def get(self, look=True, build=None):
+        return self
 
     def __call__(self, w, b, v, s_in, s_out, offset, x, lengths, lam, nu, thr, left, *wr):
         self.calls += 1
@@ -389,26 +678,23 @@ class _EagerKernel:
 
 
 def test_a_step_the_gn_kernel_hands_back_is_taken_by_the_optimizer(
-    craft4_paper, spiral_gt, monkeypatch
+    craft4_paper, spiral_gt, policy, monkeypatch
 ):
-    previous = set_kernel_policy("build")
-    try:
-        fakes = []
+    policy("cached")
+    fakes = []
 
-        def fake(module, wrench, tries, build=None):
-            fakes.append(_EagerKernel(module, tries))
-            return fakes[-1]
+    def fake(module, wrench, tries):
+        fakes.append(_EagerKernel(module, tries))
+        return fakes[-1]
 
-        monkeypatch.setattr(solver_module, "gn_kernel_for", fake)
-        kw = {"optimizer": functools.partial(GaussNewton), "threshold": 1e-12}
-        fast, eager = _ufknn(craft4_paper, **kw), _ufknn(craft4_paper, compile=False, **kw)
-        (k, k_steps), (e, e_steps) = _track(fast, spiral_gt, 4), _track(eager, spiral_gt, 4)
-        assert fakes and fakes[0].calls > 2
-        assert k.iterations.tolist() == e.iterations.tolist()
-        assert [s[:2] for s in k_steps] == [s[:2] for s in e_steps]
-        torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-12)
-    finally:
-        set_kernel_policy(previous)
+    monkeypatch.setattr(solver_module, "gn_kernel_for", fake)
+    kw = {"optimizer": functools.partial(GaussNewton), "threshold": 1e-12}
+    fast, eager = _ufknn(craft4_paper, **kw), _ufknn(craft4_paper, compile=False, **kw)
+    (k, k_steps), (e, e_steps) = _track(fast, spiral_gt, 4), _track(eager, spiral_gt, 4)
+    assert fakes and fakes[0].calls > 2
+    assert k.iterations.tolist() == e.iterations.tolist()
+    assert [s[:2] for s in k_steps] == [s[:2] for s in e_steps]
+    torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-12)
 
 
 @torch.no_grad()

@@ -463,9 +463,11 @@ def write_tables(
     summary: pd.DataFrame,
     groups=None,
     note: str | None = None,
+    footer: str = "",
 ) -> dict[str, Path]:
     """Write ``waypoints.csv``, ``cables.csv``, ``summary.csv`` and ``summary.txt`` (the table,
-    headed by ``note`` when given, e.g. that the run was interrupted).
+    headed by ``note`` when given, e.g. that the run was interrupted, and followed by
+    ``footer``, e.g. what happened to the compiled kernels).
 
     Returns:
         file name → path.
@@ -479,11 +481,14 @@ def write_tables(
         "summary.txt": out / "summary.txt",
     }
     head = "" if note is None else note + "\n\n"
+    tail = f"\n{footer}\n" if footer else ""
     writers = {
         "waypoints.csv": lambda f: waypoints.to_csv(f, index=False),
         "cables.csv": lambda f: cables.to_csv(f, index=False),
         "summary.csv": lambda f: summary.to_csv(f),
-        "summary.txt": lambda f: f.write_text(head + format_summary(summary, groups=groups) + "\n"),
+        "summary.txt": lambda f: f.write_text(
+            head + format_summary(summary, groups=groups) + "\n" + tail
+        ),
     }
     for name, write in writers.items():  # each file complete or absent, never truncated
         tmp = files[name].with_name(name + ".tmp")

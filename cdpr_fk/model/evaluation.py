@@ -164,7 +164,7 @@ def evaluate(
     rb = lever_arms(robot.anchor_points, rot)  # R b_i (..., m, 3)
     _, length, u = cable_geometry(s[..., :3], rb, robot.exit_points)  # l_i, u_i
     wcols = wrench_rows(rb, u, r)  # columns of W (eq. 5) as rows (..., m, 6)
-    cw = math.sqrt(mu) / robot.weight
+    cw = _sqrt(mu) / robot.weight
     wt = (t[..., None] * wcols).sum(-2)  # W t (..., 6)
     w_h = _external_wrench(robot, w, rot, w_h0)
     rho, batch = _residual_vector(robot, t, lhat, length, wt, w_h, cw)
@@ -309,7 +309,7 @@ def _evaluate_routed(robot, s, t, lhat, w, mu, jacobian):
     rots, rb, routing, drb = pose_geometry(robot, s, derivatives=jacobian)
     direction, length = routing.direction, routing.length
     wcols = wrench_rows(rb, direction, r)  # (..., m, 6)
-    cw = math.sqrt(mu) / robot.weight
+    cw = _sqrt(mu) / robot.weight
     wt = (t[..., None] * wcols).sum(-2)
     w_h0 = _gravity_wrench(robot)
     w_h = _external_wrench(robot, w, rots[..., 0, :, :], w_h0)
@@ -347,6 +347,11 @@ def _jacobian(robot, geometry, cw: float, batch, lengths_rows: bool) -> torch.Te
     wct = wcols.transpose(-1, -2)
     dwt = dwt - _mm(wct, k[..., None] * dl)
     return _stacked_jacobian(robot, dwt, wct, dl, length, t, cw, batch, lengths_rows)
+
+
+def _sqrt(x):
+    """``sqrt(x)`` of a number, or of a tensor (``mu`` as a compiled kernel's input)."""
+    return math.sqrt(x) if isinstance(x, (int, float)) else torch.sqrt(x)
 
 
 def _expand(x: torch.Tensor, shape) -> torch.Tensor:

@@ -62,32 +62,38 @@ def spd_solve(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Ten
         precision, LAPACK ``potrf``'s ``info != 0``); ``x`` is meaningless there.
 
     Eagerly: :func:`torch.linalg.cholesky_ex` and :func:`torch.cholesky_solve`. Compiling: the
-    same factorisation entry by entry (``L_ij = (a_ij - sum_k<j L_ik L_jk) / L_jj``) and the two
-    triangular substitutions, as element-wise operations on the batch, which inductor fuses into
-    one loop.
+    same factorisation column by column (``L_{:, j} = (a_{:, j} - L_{:, <j} L_{j, <j}) / L_jj``,
+    rows above ``j`` zero) and the two triangular substitutions column by column, as a few
+    vector operations per column (some 200 graph nodes for ``n = 10``, where one node per entry
+    took 800 and most of a kernel's build time), which inductor fuses into loops.
     """
     if not torch.compiler.is_compiling():
         chol, info = torch.linalg.cholesky_ex(a)
         return torch.cholesky_solve(b[..., None], chol)[..., 0], info == 0
     n = a.shape[-1]
+    rows = torch.arange(n, device=a.device)
     ok = torch.ones(a.shape[:-2], dtype=torch.bool, device=a.device)
-    low = [[None] * n for _ in range(n)]  # L[i][j], (...) each: one fused loop over the batch
+    cols, diag = [], []  # L[:, j] (..., n) with zeros above j; L_jj (...)
     for j in range(n):
-        pivot = a[..., j, j] - sum(low[j][k] * low[j][k] for k in range(j)) if j else a[..., 0, 0]
+        v = a[..., :, j]
+        if j:
+            prev = torch.stack(cols, -1)  # (..., n, j)
+            v = v - (prev * prev[..., j : j + 1, :]).sum(-1)
+        pivot = v[..., j]
         good = torch.isfinite(pivot) & (pivot > 0)
         ok = ok & good
-        low[j][j] = torch.sqrt(torch.where(good, pivot, torch.ones_like(pivot)))
-        for i in range(j + 1, n):
-            v = a[..., i, j]
-            if j:
-                v = v - sum(low[i][k] * low[j][k] for k in range(j))
-            low[i][j] = v / low[j][j]
-    z = []  # L z = b
-    for i in range(n):
-        zi = b[..., i] - sum(low[i][k] * z[k] for k in range(i)) if i else b[..., 0]
-        z.append(zi / low[i][i])
-    x = [None] * n  # L^T x = z, from the last row up
-    for i in range(n - 1, -1, -1):
-        xi = z[i] - sum(low[k][i] * x[k] for k in range(i + 1, n)) if i < n - 1 else z[i]
-        x[i] = xi / low[i][i]
+        d = torch.sqrt(torch.where(good, pivot, torch.ones_like(pivot)))
+        cols.append(torch.where(rows >= j, v / d[..., None], 0.0))
+        diag.append(d)
+    low = torch.stack(cols, -1)  # (..., n, n)
+    r, z = b, []  # L z = b, forward by columns
+    for j in range(n):
+        zj = r[..., j] / diag[j]
+        r = r - zj[..., None] * cols[j]
+        z.append(zj)
+    r, x = torch.stack(z, -1), [None] * n  # L^T x = z, backward by the rows of L
+    for j in range(n - 1, -1, -1):
+        xj = r[..., j] / diag[j]
+        r = r - xj[..., None] * low[..., j, :]
+        x[j] = xj
     return torch.stack(x, -1), ok

@@ -253,6 +253,7 @@ class CableRobot:
             "com_at_origin": bool((c == 0).all()),
             "evaluation_cache": {},  # constant tables of the fast evaluation, built on first use
             "_r": float(r),
+            "_weight": float(mass) * float(gravity),
             "_explicit_r": characteristic_length is not None,
         }
         for key, value in fields.items():
@@ -277,7 +278,7 @@ class CableRobot:
     @property
     def weight(self) -> float:
         """Platform weight ``m_E g`` [N] (the force scale of eq. 10)."""
-        return self.mass * self.gravity
+        return self._weight
 
     def replace(self, **changes) -> CableRobot:
         """A copy with some constructor arguments changed, validated like a new robot.

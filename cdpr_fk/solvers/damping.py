@@ -63,6 +63,11 @@ class DampingStrategy:
         """New ``(lambda, state)`` after a trial step; ``gain`` is the gain ratio (MNT eq. 2.18)."""
         raise NotImplementedError
 
+    def kernel_numbers(self) -> dict[str, float]:
+        """The constants :meth:`update` reads, by attribute name: a compiled kernel's inputs
+        (:mod:`cdpr_fk.solvers.kernels`), so that another value reuses the kernel."""
+        return {}
+
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(initial={self.initial:g}, cold_initial={self.cold_initial:g})"
@@ -104,6 +109,9 @@ class FactorDamping(DampingStrategy):
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 1:
                 raise ValueError(f"{name} must be a finite number > 1, got {v!r}")
         self.up, self.down = float(up), float(down)
+
+    def kernel_numbers(self) -> dict[str, float]:
+        return {"up": self.up, "down": self.down}
 
     def update(self, lam, state, accepted, gain):
         lam_new = torch.where(accepted, lam / self.down, lam * self.up)

@@ -2,93 +2,116 @@
 
 An eager LM iteration is a hundred-odd small torch operations, each costing microseconds of
 dispatch for a few flops: at ``B = 1`` (tracking a path waypoint by waypoint) the eager solver is
-slower than scipy. A *kernel* is the same algorithm — :meth:`LevenbergMarquardt._begin` and
-:data:`STEPS` calls of :meth:`LevenbergMarquardt._iterate`, the same model evaluation
-(:func:`cdpr_fk.model.evaluate`) — traced once by :func:`torch.export.export` for one problem and
+slower than scipy. A *kernel* is the same algorithm — :meth:`LevenbergMarquardt._block` (its
+:meth:`~LevenbergMarquardt._begin` and :data:`STEPS` calls of its
+:meth:`~LevenbergMarquardt._iterate`), the same model evaluation
+(:func:`cdpr_fk.model.evaluation.evaluate`) — traced once by :func:`torch.export.export` and
 compiled by AOTInductor into a shared library whose C++ loops fuse the operations
 (:mod:`cdpr_fk.model.linalg` writes the small matrix products, the Cholesky solve and the
-product by the model's constant table element-wise there). One call runs ``STEPS`` trial steps;
-once the problem has a status its state is frozen (masked), and the solver calls the kernel again
-until it has one. Results equal the eager loop's to roundoff (tested). Batches (``B > 1``) run
-the eager loop, whose batched operations already amortise the dispatch.
+product by the model's constant table element-wise there). Results equal the eager loop's to
+roundoff (tested). Batches (``B > 1``) run the eager loop.
 
-A kernel is specific to one robot, objective weight ``mu``, damping and stopping rule, dtype and
-whether an external wrench is given (everything the trace reads is baked in; a user's own
-damping, stopping or cable class enters the fingerprint with its source). UFKNN's kernels
-(:func:`sgd_kernel_for`, :func:`gn_kernel_for`) take the weights, scales, learning rates and
-threshold as inputs: one per robot, ``mu`` and network size. It is built once
-— a minute or two on two cores, logged — and kept on disk under :func:`cache_dir`
-(``$CDPR_FK_KERNEL_CACHE``, else ``$XDG_CACHE_HOME/cdpr_fk/kernels``, else
-``~/.cache/cdpr_fk/kernels``), named by a fingerprint of all of that and of the code it is traced
-from (this package's model, core and solver sources, torch's version, the CPU): a later process
-loads it in milliseconds. ``scripts/build_kernels.py`` (``make kernels``, run by ``make track``)
-builds the kernels of a tracking run ahead of it.
+**One kernel per structure.** A kernel is specialised only on what changes its code
+(:func:`cdpr_fk.model.structure.robot_spec`: the number of cables, each cable's routing, the
+cable law, dtype; the damping strategy's class; whether an external wrench is given; for UFKNN
+the network width and, for Gauss–Newton, the trials per step). The robot's numbers (points,
+pulleys, mass, centre of mass, cable constants, its evaluation table), ``mu``, the stopping
+rule's tolerances and cap, the damping's factors, and UFKNN's weights, scales, learning rates
+and threshold are its *inputs*: a sweep over ``mu``, a robot's geometry, a tolerance or a
+learning rate, and a freshly calibrated robot, reuse the one kernel file. Files live under
+:func:`cache_dir` (``$CDPR_FK_KERNEL_CACHE``, else ``$XDG_CACHE_HOME/cdpr_fk/kernels``, else
+``~/.cache/cdpr_fk/kernels``), named by a hash of that structure and of the code they are
+traced from (this package's model, core and solver sources, torch's version, the CPU).
 
-Policy (process-wide, :func:`set_kernel_policy`; the default from ``$CDPR_FK_KERNELS``):
+**Nobody waits for a compiler.** Policy (process-wide, :func:`set_kernel_policy`; the default
+from ``$CDPR_FK_KERNELS``):
 
-``"build"`` (default)
-    use the kernel on disk; when there is none, build it on first use (logged).
+``"auto"`` (default)
+    use the kernel on disk; when there is none, solve eagerly *now* and start its build in a
+    separate low-priority background process (``nice 19``; one build at a time per cache;
+    logged, with its log file), which writes it to the cache; a later solve (a later run, the
+    next ``solve``, the next path) uses it once it is there.
 ``"cached"``
-    use the kernel on disk; when there is none, solve eagerly (logged once per kernel).
+    use the kernel on disk; when there is none, solve eagerly (logged once), build nothing.
+``"build"``
+    build a missing kernel in this process before solving (what ``scripts/build_kernels.py``
+    and ``make kernels`` do, ahead of a run).
 ``"off"``
     always solve eagerly.
 
-A build that fails (no C++ compiler, an unwritable cache) logs why and leaves a ``.failed`` file
-with the error beside the kernel's name, so later processes solve eagerly without trying again
-until the code changes (delete it to retry); a kernel file that does not load is moved aside
-(``.broken``) and rebuilt. A solver with a part the fingerprint cannot read (an attribute of an
-unknown type, a subclass whose source is not available) solves eagerly. The LM's time limit is
-checked between kernel calls (every :data:`STEPS` trial steps).
-
-Kernels run on the CPU, on the calling thread (no intra-op threads, whatever the load), for the
-LM's core objective; a solve they do not apply to (a batch, another device, sensor readings, a
-solver built with ``compile=False`` or ``True``) runs the eager loop, the reference.
+A path loop looks for its kernel when the path starts (before any waypoint is timed), never in
+the middle of a path: no waypoint time, warm-up time or sweep metric includes a kernel build or
+load. A build that fails leaves a ``.failed`` file with the error beside the kernel's name, so
+later processes solve eagerly without trying again until the code changes (delete it to
+retry); a kernel file that does not load is moved aside (``.broken``). A solver with a part a
+kernel does not know (a user's own damping, stopping rule or cable law) solves eagerly.
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
+import copy
 import hashlib
-import inspect
 import logging
 import os
 import platform
+import subprocess
+import sys
 import threading
 import time
 import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
+
+from ..model.structure import objective_numbers, robot_from_numbers, robot_numbers, robot_spec
+from .damping import FactorDamping, NielsenDamping
+from .stopping import StoppingRule
 
 __all__ = [
     "GN_STEPS",
     "GN_TRIES",
     "SGD_STEPS",
     "STEPS",
+    "BoundKernel",
     "Kernel",
+    "KernelPlan",
+    "KernelRef",
+    "build_kernel",
     "cache_dir",
     "get_kernel_policy",
     "gn_kernel_for",
+    "kernel_activity",
     "kernel_for",
+    "kernel_key",
     "set_kernel_policy",
     "sgd_kernel_for",
+    "wait_for_builds",
+    "with_fields",
 ]
 
 log = logging.getLogger(__name__)
 
-STEPS = 4
+STEPS = 2
 """LM trial steps per kernel call (a warm-started waypoint needs 3–5)."""
+SGD_STEPS = 4
+"""UFKNN SGD steps per kernel call (the paper's SGD takes tens to hundreds per waypoint)."""
+GN_STEPS = 1
+"""UFKNN Gauss–Newton steps per kernel call (it takes one to three per waypoint)."""
+GN_TRIES = 2
+"""Damped trials per Gauss–Newton step inside a kernel (a step needing more is handed back)."""
 
-_POLICIES = ("build", "cached", "off")
+_POLICIES = ("auto", "build", "cached", "off")
 # Inductor settings of a kernel (measured at B = 1 on craft4: 190 -> 80 us per call of 4 steps).
 # Concatenations of up to 16 pieces become fused element-wise loops instead of one sliced buffer
-# and tensor handle per piece; the static-shape buffers live on the stack instead of the heap
-# (the whole call is one fused C++ function and ~190 small buffers, whose allocation cost more
-# than the arithmetic).
+# and tensor handle per piece; the static-shape buffers live on the stack instead of the heap.
 _INDUCTOR = {"max_pointwise_cat_inputs": 16, "aot_inductor.allow_stack_allocation": True}
 _PACKAGE = Path(__file__).resolve().parents[1]
 _SOURCES = ("model", "solvers", "core")  # the code a kernel is traced from
+_BUILDER = "cdpr_fk.solvers.kernel_builder"  # the background build's entry point (python -m)
+_RECHECK_S = 1.0  # a missing kernel is looked for on disk again after this long
 
 
 def _check_policy(policy) -> str:
@@ -98,26 +121,28 @@ def _check_policy(policy) -> str:
 
 
 def _env_policy() -> str:
-    value = os.environ.get("CDPR_FK_KERNELS", "build")
+    value = os.environ.get("CDPR_FK_KERNELS", "auto")
     if value not in _POLICIES:
         raise ValueError(f"CDPR_FK_KERNELS must be one of {list(_POLICIES)}, got {value!r}")
     return value
 
 
 _policy = _env_policy()
-_loaded: dict[str, Kernel | None] = {}
+_loaded: dict = {}  # (folder, name) -> Kernel, or the time a miss was last looked at
+_children: list[subprocess.Popen] = []  # background builds started by this process
+_activity: dict[str, str] = {}  # what -> "loaded" | "built" | "building in the background" ...
 _lock = threading.Lock()
 
 
-def set_kernel_policy(policy: str = "build") -> str:
-    """Set when the LM uses its compiled kernels (module docstring); returns the previous policy."""
+def set_kernel_policy(policy: str = "auto") -> str:
+    """Set when solvers use their compiled kernels (module docstring); returns the previous one."""
     global _policy
     previous, _policy = _policy, _check_policy(policy)
     return previous
 
 
 def get_kernel_policy() -> str:
-    """The current kernel policy: ``"build"``, ``"cached"`` or ``"off"``."""
+    """The current kernel policy: ``"auto"``, ``"build"``, ``"cached"`` or ``"off"``."""
     return _policy
 
 
@@ -130,82 +155,94 @@ def cache_dir() -> Path:
     return Path(base) / "cdpr_fk" / "kernels"
 
 
+def kernel_activity() -> dict[str, str]:
+    """What this process did with kernels, by kernel description: ``"loaded"`` (from disk),
+    ``"built"`` (compiled here, policy ``"build"``), ``"building in the background (...)"``,
+    ``"missing"`` (solved eagerly) or ``"failed before (...)"``. For run summaries."""
+    return dict(_activity)
+
+
+def with_fields(obj, fields: dict):
+    """A shallow copy of ``obj`` with ``fields`` set, bypassing its validation and immutability
+    (frozen dataclasses, :class:`~cdpr_fk.CableRobot`): a solver part whose numbers are a
+    kernel's input tensors while it is traced."""
+    clone = copy.copy(obj)
+    for key, value in fields.items():
+        object.__setattr__(clone, key, value)
+    return clone
+
+
+# ---------------------------------------------------------------------------- loaded kernels
 class Kernel:
-    """A loaded kernel: ``kernel(y, lhat, lam, nu, it0[, wrench])`` runs :data:`STEPS` LM trial
-    steps (:meth:`LevenbergMarquardt._block`) and returns ``(y, loss, lam, nu, status, iters,
-    history)``. ``path`` is its file, ``steps`` the trial steps per call."""
+    """A loaded kernel file: ``kernel(state, numbers)`` runs its block (:data:`STEPS` LM trial
+    steps, :data:`SGD_STEPS` SGD steps ...) on the state tensors with the solver's numbers and
+    returns the block's outputs. ``path`` is its file, ``steps`` the steps per call."""
 
     def __init__(self, path: Path, steps: int) -> None:
         self.path = Path(path)
         self.steps = int(steps)
         self._loader = torch._C._aoti.AOTIModelPackageLoader(str(self.path), "model", False, 1, -1)
 
-    def __call__(self, *inputs: torch.Tensor):
+    def __call__(self, state, numbers):
+        inputs = [x.contiguous() for x in state]
+        inputs.extend(numbers)  # contiguous already (KernelPlan)
         # the outputs live in the kernel's own buffers, which its next call overwrites: copies
-        return [x.clone() for x in self._loader.boxed_run([x.contiguous() for x in inputs])]
+        return [x.clone() for x in self._loader.boxed_run(inputs)]
 
     def __repr__(self) -> str:
         return f"Kernel({self.path.name}, steps={self.steps})"
 
 
-class _Block(torch.nn.Module):
-    """What a kernel computes: ``method(*inputs, steps)`` of one solver object (its
-    :meth:`LevenbergMarquardt._block`, :meth:`UFKNNModule.sgd_block`), traced as a module."""
+class BoundKernel:
+    """A :class:`Kernel` with one solver's numbers: ``bound(*state)``."""
 
-    def __init__(self, method, steps: int, pack=None) -> None:
+    def __init__(self, kernel: Kernel, numbers) -> None:
+        self.kernel, self.numbers = kernel, list(numbers)
+        self.steps, self.path = kernel.steps, kernel.path
+
+    def __call__(self, *state):
+        return self.kernel(state, self.numbers)
+
+    def __repr__(self) -> str:
+        return f"BoundKernel({self.kernel!r})"
+
+
+# ---------------------------------------------------------------------------- plans and keys
+@dataclass
+class KernelPlan:
+    """Everything about one solver's kernel: ``prefix`` and ``spec`` (its structure: the file
+    name's hash), ``numbers`` (name -> tensor, the solver's number inputs, passed after the
+    state), ``example`` (example state inputs of one problem), ``bind(numbers) -> method`` (the
+    solver's block on a copy whose numbers are ``numbers``), ``pack`` (state inputs -> the
+    block's arguments), ``steps`` per call, ``what`` (for logs) and ``job`` (a picklable recipe
+    that rebuilds the solver in another process: the background build)."""
+
+    prefix: str
+    spec: tuple
+    numbers: dict
+    example: list
+    bind: Callable
+    pack: Callable
+    steps: int
+    what: str
+    job: dict = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return f"{self.prefix}_{kernel_key(self.spec)}"
+
+
+class _Block(torch.nn.Module):
+    """What a kernel computes: ``plan.bind(numbers)(*plan.pack(*state), steps)``."""
+
+    def __init__(self, plan: KernelPlan) -> None:
         super().__init__()
-        self.method, self.steps, self.pack = method, steps, pack
+        self.plan, self.n_state = plan, len(plan.example)
 
     def forward(self, *inputs):
-        args = inputs if self.pack is None else self.pack(*inputs)
-        return self.method(*args, self.steps)
-
-
-def _fingerprint(value, digest) -> None:
-    """Feed ``value`` (tensors, numbers, strings, containers, plain objects) into ``digest``."""
-    if isinstance(value, torch.Tensor):
-        x = value.detach().cpu().contiguous()
-        digest.update(f"T{x.dtype}{tuple(x.shape)}".encode())
-        digest.update(x.reshape(-1).view(torch.uint8).numpy().tobytes() if x.numel() else b"")
-    elif value is None or isinstance(value, (bool, int, float, str, torch.dtype, torch.device)):
-        digest.update(f"{type(value).__name__}:{value!r};".encode())
-    elif isinstance(value, dict):
-        for k in sorted(value, key=str):
-            if k == "evaluation_cache":
-                continue
-            digest.update(f"K{k}".encode())
-            _fingerprint(value[k], digest)
-    elif isinstance(value, (list, tuple)):
-        digest.update(f"L{len(value)}".encode())
-        for v in value:
-            _fingerprint(v, digest)
-    elif hasattr(value, "__dict__") or hasattr(value, "__slots__"):
-        cls = type(value)
-        digest.update(f"{cls.__module__}.{cls.__qualname__}".encode())
-        if not cls.__module__.startswith(("cdpr_fk.", "builtins", "torch.")):
-            digest.update(_class_source(cls))  # a user's subclass: its methods get traced
-        fields = (
-            vars(value)
-            if hasattr(value, "__dict__")
-            else {k: getattr(value, k) for k in value.__slots__}
-        )
-        _fingerprint(fields, digest)
-    else:
-        raise TypeError(f"cannot fingerprint {type(value).__name__}")
-
-
-def _class_source(cls) -> bytes:
-    """The source of ``cls`` and its bases outside this package (whose methods a trace bakes
-    in); ``TypeError`` where it cannot be read (then no kernel: the eager loop)."""
-    out = []
-    for klass in cls.__mro__:
-        if klass.__module__.startswith(("cdpr_fk.", "builtins", "torch.", "typing", "abc")):
-            continue
-        try:
-            out.append(inspect.getsource(klass).encode())
-        except (OSError, TypeError) as exc:
-            raise TypeError(f"cannot read the source of {klass.__qualname__}: {exc}") from None
-    return b"".join(out)
+        plan = self.plan
+        numbers = dict(zip(plan.numbers, inputs[self.n_state :], strict=True))
+        return plan.bind(numbers)(*plan.pack(*inputs[: self.n_state]), plan.steps)
 
 
 def _code_digest() -> str:
@@ -225,25 +262,60 @@ def _code_digest() -> str:
 _CODE = _code_digest()
 
 
-def kernel_key(lm, wrench: bool) -> str:
-    """The fingerprint of the kernel of ``lm`` (a :class:`LevenbergMarquardt`): its robot, ``mu``,
-    damping and stopping rule (but its time limit, checked between calls), whether a wrench is
-    given, :data:`STEPS` and the code."""
-    digest = hashlib.sha256(_CODE.encode())
-    stopping = dataclasses.replace(lm.stopping, time_limit_s=None)  # checked between calls
-    _fingerprint((lm.robot, lm.mu, lm.damping, stopping, bool(wrench), STEPS), digest)
-    return digest.hexdigest()[:32]
+def kernel_key(spec: tuple) -> str:
+    """The hash naming a kernel file: its structure ``spec`` (a tuple of strings, numbers and
+    tuples) and the code it is traced from."""
+    return hashlib.sha256((_CODE + repr(spec)).encode()).hexdigest()[:32]
 
 
-def kernel_for(lm, wrench: bool, build: bool | None = None) -> Kernel | None:
-    """The kernel of ``lm`` for solves with (``wrench=True``) or without an external wrench.
+def _part_spec(part, known: tuple) -> str:
+    """The class name of a solver part (damping strategy, stopping rule) of one of the ``known``
+    classes; ``TypeError`` otherwise (a user's class: its code is unknown to a kernel)."""
+    if type(part) not in known:
+        raise TypeError(f"no kernel for a {type(part).__qualname__}")
+    return type(part).__qualname__
 
-    Loaded from :func:`cache_dir`, or built there when it is missing and ``build`` is true
-    (default: the policy is ``"build"``). ``None`` when the policy is ``"off"``, or the kernel is
-    missing and not built, or the objective cannot be compiled (logged once).
-    """
+
+def _floats(prefix: str, values: dict, like: torch.Tensor) -> dict:
+    return {
+        f"{prefix}{k}": torch.tensor(float(v), dtype=like.dtype, device=like.device)
+        for k, v in values.items()
+    }
+
+
+def _robot_inputs(objective, wrench: bool) -> dict:
+    """A kernel's robot and ``mu`` numbers (without a wrench: the gravity table)."""
+    return {**robot_numbers(objective.robot, not wrench), **objective_numbers(objective)}
+
+
+def _objective_from(objective, numbers: dict, wrench: bool):
+    robot = robot_from_numbers(objective.robot, numbers, not wrench)
+    return with_fields(objective, {"robot": robot, "mu": numbers["mu"]})
+
+
+def kernel_for(lm, wrench: bool) -> KernelRef | None:
+    """The kernel handle of ``lm`` (a :class:`LevenbergMarquardt`) for solves with
+    (``wrench=True``) or without an external wrench; ``None`` if a part of ``lm`` has no
+    kernel (logged). Inputs: state ``(y (1, 6+m), lhat (1, m), lam (1,), nu (1,), it0 (1,)
+    int64[, wrench (1, 6)])``, then the numbers."""
+    try:
+        spec = (
+            "lm",
+            robot_spec(lm.robot),
+            _part_spec(lm.damping, (NielsenDamping, FactorDamping)),
+            _part_spec(lm.stopping, (StoppingRule,)),
+            bool(wrench),
+            STEPS,
+        )
+    except TypeError as exc:
+        log.info("no compiled kernel for %s: %s; solving eagerly", lm.name, exc)
+        return None
     robot, m = lm.robot, lm.robot.num_cables
     kw = {"dtype": robot.dtype, "device": robot.device}
+    like = torch.ones((), **kw)
+    numbers = _robot_inputs(lm.objective, wrench)
+    numbers.update(_floats("damping.", lm.damping.kernel_numbers(), like))
+    numbers.update(_floats("stopping.", lm.stopping.kernel_numbers(), like))
     example = [
         torch.ones(1, 6 + m, **kw),
         torch.ones(1, m, **kw),
@@ -253,128 +325,182 @@ def kernel_for(lm, wrench: bool, build: bool | None = None) -> Kernel | None:
     ]
     if wrench:
         example.append(torch.zeros(1, 6, **kw))
-    what = f"LM kernel for {lm.name} (robot {robot.name})"
-    wrap = lambda y, lhat, lam, nu, it0, w=None: (y, lhat, w, lam, nu, it0)  # noqa: E731
-    make = lambda: _Block(lm._block, STEPS, wrap)  # noqa: E731
-    return cached_kernel(lambda: kernel_key(lm, wrench), "lm", make, example, what, build)
+
+    def bind(n):
+        objective = _objective_from(lm.objective, n, wrench)
+        damping = with_fields(lm.damping, _prefixed(n, "damping."))
+        stopping = with_fields(lm.stopping, _prefixed(n, "stopping."))
+        return lm.with_parts(objective, damping, stopping)._block
+
+    return KernelRef(
+        KernelPlan(
+            "lm",
+            spec,
+            numbers,
+            example,
+            bind,
+            lambda y, lhat, lam, nu, it0, w=None: (y, lhat, w, lam, nu, it0),
+            STEPS,
+            f"LM kernel for {lm.name} (robot {robot.name})",
+            {
+                "kind": "lm",
+                "robot": robot.replace(),
+                "mu": lm.mu,
+                "wrench": bool(wrench),
+                "damping": lm.damping,
+                "stopping": lm.stopping,
+            },
+        )
+    )
 
 
-SGD_STEPS = 8
-"""UFKNN SGD steps per kernel call (the paper's SGD takes tens to hundreds per waypoint)."""
+def _prefixed(numbers: dict, prefix: str) -> dict:
+    return {k[len(prefix) :]: v for k, v in numbers.items() if k.startswith(prefix)}
 
 
-def _ufknn_key(kind: str, module, wrench: bool, *extra) -> str:
-    """The fingerprint of a UFKNN kernel: its kind, the robot, ``mu``, the network size,
-    whether a wrench is given, ``extra`` (steps per call, trials) and the code (weights, scales,
-    learning rates and threshold are the kernel's inputs)."""
-    digest = hashlib.sha256(_CODE.encode())
-    net = module.net
-    shape = (net.hidden, net.num_cables, str(net.W.dtype))
-    _fingerprint((kind, module.robot, module.objective.mu, shape, bool(wrench), *extra), digest)
-    return digest.hexdigest()[:32]
-
-
-def _ufknn_example(net, wrench: bool, *middle: float) -> list[torch.Tensor]:
-    """Example inputs of a UFKNN kernel: ``(W, B, V, in_scale, out_scale, out_offset, x,
-    lengths, *middle (1,) each, threshold, left[, wrench])``."""
+def _ufknn_plan(kind, module, wrench: bool, steps: int, middle, pack, extra=()) -> KernelRef:
+    """The kernel handle of a UFKNN block (``kind`` ``"sgd"`` | ``"gn"``); state inputs ``(W,
+    B, V, in_scale, out_scale, out_offset, x, lengths, *middle, threshold, left[, wrench])``."""
+    net, robot = module.net, module.robot
     m, kw = net.num_cables, {"dtype": net.W.dtype, "device": net.W.device}
-    return [
+    spec = ("ufknn", kind, robot_spec(robot), net.hidden, bool(wrench), steps, *extra)
+    example = [
         *(p.detach().clone() for p in (net.W, net.B, net.V)),
         *(b.clone() for b in net.scales()),
         torch.ones(m + 6, **kw),
         torch.ones(m, **kw),
-        *(torch.full((1,), value, **kw) for value in middle),
+        *middle,
         torch.full((1,), 1e-3, **kw),
         torch.ones(1, dtype=torch.int64, device=net.W.device),
         *((torch.zeros(6, **kw),) if wrench else ()),
     ]
 
+    def bind(n):
+        objective = _objective_from(module.objective, n, wrench)
+        method = getattr(
+            with_fields(module, {"objective": objective, "robot": objective.robot}), f"{kind}_block"
+        )
+        return method if kind == "sgd" else (lambda *a: method(*a, extra[0]))
 
-def sgd_kernel_for(module, wrench: bool, build: bool | None = None) -> Kernel | None:
-    """The kernel of :meth:`UFKNNModule.sgd_block` (:data:`SGD_STEPS` plain-SGD steps of
-    Algorithm 1 per call) for waypoints with or without an external wrench; as
-    :func:`kernel_for`. Inputs ``(W, B, V, in_scale, out_scale, out_offset, x, lengths, lrs
-    (3,), threshold, left[, wrench])``."""
-    net = module.net
-    example = _ufknn_example(net, wrench)
-    example.insert(8, torch.full((3,), 1e-4, dtype=net.W.dtype, device=net.W.device))
+    title = "SGD" if kind == "sgd" else "Gauss-Newton"
+    job = {
+        "kind": kind,
+        "robot": robot.replace(),
+        "mu": module.objective.mu,
+        "hidden": net.hidden,
+        "wrench": bool(wrench),
+        "tries": extra[0] if extra else 0,
+    }
+    what = f"UFKNN {title} kernel (robot {robot.name}, {net.hidden} hidden)"
+    numbers = _robot_inputs(module.objective, wrench)
+    return KernelRef(KernelPlan(kind, spec, numbers, example, bind, pack, steps, what, job))
+
+
+def sgd_kernel_for(module, wrench: bool) -> KernelRef | None:
+    """The kernel handle of :meth:`UFKNNModule.sgd_block` (:data:`SGD_STEPS` plain-SGD steps of
+    Algorithm 1 per call) for waypoints with or without an external wrench. State inputs
+    ``(W, B, V, in_scale, out_scale, out_offset, x, lengths, lrs (3,), threshold, left[,
+    wrench])``."""
+    like = {"dtype": module.net.W.dtype, "device": module.net.W.device}
 
     def pack(w, b, v, s_in, s_out, offset, x, lengths, lrs, thr, left, wr=None):
         return (w, b, v), (s_in, s_out, offset), x, lengths, lrs, thr, left, wr
 
-    what = f"UFKNN SGD kernel (robot {module.robot.name}, {net.hidden} hidden)"
-    make = lambda: _Block(module.sgd_block, SGD_STEPS, pack)  # noqa: E731
-    key = lambda: _ufknn_key("sgd", module, wrench, SGD_STEPS)  # noqa: E731
-    return cached_kernel(key, "sgd", make, example, what, build, SGD_STEPS)
+    try:
+        return _ufknn_plan("sgd", module, wrench, SGD_STEPS, [torch.full((3,), 1e-4, **like)], pack)
+    except TypeError as exc:
+        log.info("no compiled UFKNN kernel: %s; stepping eagerly", exc)
+        return None
 
 
-GN_STEPS = 3
-"""UFKNN Gauss–Newton steps per kernel call (it takes one to three per waypoint)."""
-GN_TRIES = 2
-"""Damped trials per Gauss–Newton step inside a kernel (a step needing more is handed back)."""
-
-
-def gn_kernel_for(module, wrench: bool, tries: int, build: bool | None = None) -> Kernel | None:
-    """The kernel of :meth:`UFKNNModule.gn_block` (:data:`GN_STEPS` output-layer Gauss–Newton
-    steps per call, ``tries`` trials each) for waypoints with or without an external wrench;
-    as :func:`kernel_for`. Inputs ``(W, B, V, in_scale, out_scale, out_offset, x, lengths, lam,
-    nu, threshold, left[, wrench])``."""
-    net = module.net
-    example = _ufknn_example(net, wrench, 1e-6, 2.0)
+def gn_kernel_for(module, wrench: bool, tries: int) -> KernelRef | None:
+    """The kernel handle of :meth:`UFKNNModule.gn_block` (:data:`GN_STEPS` output-layer
+    Gauss–Newton steps per call, ``tries`` trials each). State inputs ``(W, B, V, in_scale,
+    out_scale, out_offset, x, lengths, lam, nu, threshold, left[, wrench])``."""
+    like = {"dtype": module.net.W.dtype, "device": module.net.W.device}
 
     def pack(w, b, v, s_in, s_out, offset, x, lengths, lam, nu, thr, left, wr=None):
-        return (w, b, v), (s_in, s_out, offset), x, lengths, lam, nu, thr, left, wr, GN_STEPS
+        return (w, b, v), (s_in, s_out, offset), x, lengths, lam, nu, thr, left, wr
 
-    what = f"UFKNN Gauss-Newton kernel (robot {module.robot.name}, {net.hidden} hidden)"
-    make = lambda: _Block(module.gn_block, tries, pack)  # noqa: E731
-    key = lambda: _ufknn_key("gn", module, wrench, GN_STEPS, tries)  # noqa: E731
-    return cached_kernel(key, "gn", make, example, what, build, GN_STEPS)
+    middle = [torch.full((1,), 1e-6, **like), torch.full((1,), 2.0, **like)]
+    try:
+        return _ufknn_plan("gn", module, wrench, GN_STEPS, middle, pack, (int(tries),))
+    except TypeError as exc:
+        log.info("no compiled UFKNN kernel: %s; stepping eagerly", exc)
+        return None
 
 
-def cached_kernel(
-    key, prefix: str, make, example, what: str, build=None, steps: int | None = None
-) -> Kernel | None:
-    """The kernel ``<prefix>_<key()>.pt2`` of :func:`cache_dir`: loaded once per process, or
-    built from the module ``make()`` traced on ``example`` when missing and ``build`` (default:
-    the policy is ``"build"``). ``None`` (the eager loop) if the policy is ``"off"``, the kernel
-    is missing and not built, the solver cannot be fingerprinted, or it cannot be compiled (then
-    a ``.failed`` file beside it, with the error, keeps later processes from trying again until
-    the code changes). A file that does not load (truncated, from another machine) is moved
-    aside to ``.broken`` and rebuilt."""
-    if _policy == "off" and build is None:
+# ---------------------------------------------------------------------------- finding kernels
+class KernelRef:
+    """One solver's handle on its kernel: :meth:`get` finds it on disk (loads it once per
+    process), or, by the policy, starts its background build or builds it here."""
+
+    def __init__(self, plan: KernelPlan) -> None:
+        self.plan = plan
+        self._bound: BoundKernel | None = None
+
+    def get(self, look: bool = True, build: bool | None = None) -> BoundKernel | None:
+        """The kernel with this solver's numbers, or ``None`` (the eager loop). ``look=False``:
+        only one found before (inside a path: no load or build is timed); ``build=True``: build
+        a missing kernel here whatever the policy."""
+        if self._bound is None and look:
+            kernel = find_kernel(self.plan, build)
+            if kernel is not None:
+                self._bound = BoundKernel(kernel, self.plan.numbers.values())
+        return self._bound
+
+    @property
+    def path(self) -> Path:
+        """The kernel's file in :func:`cache_dir`."""
+        return cache_dir() / f"{self.plan.name}.pt2"
+
+
+def find_kernel(plan: KernelPlan, build: bool | None = None) -> Kernel | None:
+    """The kernel of ``plan`` from :func:`cache_dir`, loaded once per process; when it is
+    missing: built here (``build=True`` or the policy ``"build"``), its background build
+    started (policy ``"auto"``), or nothing (``"cached"``). ``None`` means the eager loop."""
+    if _policy == "off" and not build:
         return None
     build = _policy == "build" if build is None else bool(build)
-    steps = STEPS if steps is None else steps
-    try:
-        name = f"{prefix}_{key()}"
-    except TypeError as exc:  # an attribute the fingerprint does not know
-        log.info("no compiled %s: %s; solving eagerly", what, exc)
-        return None
-    folder = cache_dir()
+    folder, name = cache_dir(), plan.name
     path, failed = folder / f"{name}.pt2", folder / f"{name}.failed"
     with _lock:
-        if (folder, name) in _loaded:
-            return _loaded[(folder, name)]
-        kernel = _load(path, steps, what)
-        if kernel is None and build and not failed.is_file():
-            error = compile_package(make(), example, path, what)
+        seen = _loaded.get((folder, name))
+        if isinstance(seen, Kernel):
+            return seen
+        if seen is not None and not build and time.monotonic() - seen < _RECHECK_S:
+            return None  # looked a moment ago
+        kernel = _load(path, plan.steps, plan.what)
+        if kernel is None and failed.is_file():
+            _note(plan.what, f"failed before ({failed})", logging.INFO)
+        elif kernel is None and build:
+            error = compile_package(_Block(plan), plan.example, plan.numbers, path, plan.what)
             if error is None:
-                kernel = _load(path, steps, what)
+                kernel = _load(path, plan.steps, plan.what)
+                _activity[plan.what] = "built"
             else:
                 with contextlib.suppress(OSError):
                     failed.write_text(error + "\n")
-        if kernel is None and build and failed.is_file():
-            log.info("no compiled %s: building it failed before (%s)", what, failed)
-        elif kernel is None and not build:
-            log.info(
-                "no compiled %s on disk (%s): solving eagerly; set_kernel_policy('build') or "
-                "scripts/build_kernels.py builds it",
-                what,
-                path,
-            )
-        if kernel is not None or build:  # a miss under "cached" is asked again later
-            _loaded[(folder, name)] = kernel
+        elif kernel is None and _policy == "auto":
+            _spawn(plan, folder, name)
+        elif kernel is None:
+            _note(plan.what, "missing", logging.INFO, f"(policy {_policy!r}; {path})")
+        else:
+            _activity.setdefault(plan.what, "loaded")
+        _loaded[(folder, name)] = kernel if kernel is not None else time.monotonic()
         return kernel
+
+
+def build_kernel(ref: KernelRef) -> Path | None:
+    """Build (or find on disk) the kernel of ``ref`` in this process; its file, or ``None`` if
+    it could not be built."""
+    return None if ref.get(build=True) is None else ref.path
+
+
+def _note(what: str, state: str, level, detail: str = "") -> None:
+    if _activity.get(what) != state:
+        log.log(level, "no compiled %s: %s %s; solving eagerly", what, state, detail)
+    _activity[what] = state
 
 
 def _load(path: Path, steps: int, what: str) -> Kernel | None:
@@ -390,23 +516,109 @@ def _load(path: Path, steps: int, what: str) -> Kernel | None:
         return None
 
 
-def compile_package(module: torch.nn.Module, example, path: Path, what: str) -> str | None:
-    """Trace ``module`` on ``example`` (one problem's inputs) with :func:`torch.export.export`,
-    compile it with AOTInductor (settings ``_INDUCTOR``, one thread) and save it at ``path``
-    (atomically); ``None`` on success, else the error (logged)."""
+def _building(marker: Path) -> bool:
+    """Whether the background build that ``marker`` (its pid) names is still running."""
+    try:
+        text = marker.read_text().strip()
+        age = time.time() - marker.stat().st_mtime
+    except OSError:
+        return False
+    if not text:
+        return age < 60.0  # being written
+    try:
+        os.kill(int(text), 0)
+    except (ValueError, ProcessLookupError):
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _spawn(plan: KernelPlan, folder: Path, name: str) -> None:
+    """Start the background build of ``plan`` (one per kernel across processes), or note that
+    one runs. The build runs ``python -m cdpr_fk.solvers.kernel_builder JOB`` at low priority,
+    in its own session (it outlives this process), logging to ``build.log`` in the cache."""
+    marker, job = folder / f"{name}.building", folder / f"{name}.job"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if marker.exists() and not _building(marker):
+            marker.unlink()  # a build that died
+        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        _note(plan.what, "building in the background", logging.INFO, f"(another process; {folder})")
+        return
+    except OSError as exc:
+        _note(plan.what, f"cache not writable ({exc})", logging.WARNING)
+        return
+    try:
+        torch.save({**plan.job, "name": name}, job)
+        logfile = open(folder / "build.log", "ab")  # noqa: SIM115 - handed to the child
+        env = {**os.environ, "CDPR_FK_KERNEL_CACHE": str(folder), "CDPR_FK_KERNELS": "build"}
+        child = subprocess.Popen(
+            [sys.executable, "-m", _BUILDER, str(job)],
+            stdin=subprocess.DEVNULL,
+            stdout=logfile,
+            stderr=subprocess.STDOUT,
+            env=env,
+            start_new_session=True,
+        )
+        logfile.close()
+        os.write(fd, str(child.pid).encode())
+    except Exception as exc:  # noqa: BLE001 - no background build: the eager loop, logged
+        os.close(fd)
+        marker.unlink(missing_ok=True)
+        _note(plan.what, f"background build could not start ({exc})", logging.WARNING)
+        return
+    os.close(fd)
+    _children.append(child)
+    state = f"building in the background (pid {child.pid}, log {folder / 'build.log'})"
+    log.warning("no compiled %s on disk: solving eagerly; %s", plan.what, state)
+    _activity[plan.what] = state
+
+
+def wait_for_builds(timeout: float | None = None) -> list[int]:
+    """Wait for the background builds this process started; their exit codes. On ``timeout``
+    [s] the ones still running are stopped (``TimeoutError``)."""
+    deadline = None if timeout is None else time.monotonic() + timeout
+    codes = []
+    while _children:
+        child = _children[0]
+        left = None if deadline is None else max(0.0, deadline - time.monotonic())
+        try:
+            codes.append(child.wait(left))
+        except subprocess.TimeoutExpired:
+            for c in _children:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(c.pid, 9)
+                c.wait()
+            _children.clear()
+            raise TimeoutError(
+                f"background kernel builds still running after {timeout} s"
+            ) from None
+        _children.pop(0)
+    with _lock:  # look on disk again at the next solve
+        for key, value in list(_loaded.items()):
+            if not isinstance(value, Kernel):
+                del _loaded[key]
+    return codes
+
+
+def compile_package(module: torch.nn.Module, example, numbers: dict, path: Path, what: str):
+    """Trace ``module`` on ``example`` (one problem's state) and ``numbers`` with
+    :func:`torch.export.export`, compile it with AOTInductor (settings ``_INDUCTOR``, one
+    thread) and save it at ``path`` (atomically); ``None`` on success, else the error (logged)."""
     previous = torch.get_num_threads()
     partial = path.with_suffix(f".{os.getpid()}.partial.pt2")
+    inputs = (*example, *numbers.values())
     try:
         path.parent.mkdir(parents=True, exist_ok=True)  # an unwritable cache fails here, early
-        log.warning(
-            "building the compiled %s (once: about a minute), kept in %s", what, path.parent
-        )
+        log.warning("building the compiled %s, kept in %s", what, path.parent)
         started = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # export's deprecation notes meant for torch's devs
             torch.set_num_threads(1)  # one-thread C++ loops: no parallel region at B = 1
-            module(*example)  # eagerly first: every lazily built table holds real tensors
-            program = torch.export.export(module, tuple(example), strict=False)
+            module(*inputs)  # eagerly first: every lazily built table holds real tensors
+            program = torch.export.export(module, inputs, strict=False)
             with torch._inductor.config.patch(_INDUCTOR):
                 torch._inductor.aoti_compile_and_package(program, package_path=str(partial))
             os.replace(partial, path)  # atomic: a concurrent reader sees no half-written file

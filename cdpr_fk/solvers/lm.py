@@ -25,6 +25,7 @@ one. Results are raw: the physical flags are applied by whoever reports them
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import logging
 import math
@@ -284,6 +285,9 @@ class LevenbergMarquardt:
         readings = self._sensors(sensors, lengths.shape[:-1], self.robot.num_cables)
         self._path = (lengths, wrenches, init_pose, init_tensions, readings)
         self._good = self._last = None
+        # the kernel is looked for (loaded, or its build started) now, before any waypoint is
+        # timed; the waypoints use what was found
+        self._kernel(1, lengths.device, wrenches is not None, readings, look=True)
 
     def solve_waypoint(self, index: int, on_step) -> FKResult:
         """Solve waypoint ``index``, warm-started from the last committed answer (waypoint 0, or
@@ -301,7 +305,7 @@ class LevenbergMarquardt:
             warm = pose0 is not None
         else:
             y0, warm = self._good, True
-        res = self._solve_flat(lk, wk, y0, warm=warm, on_iteration=on_step, meas=meas)
+        res = self._solve_flat(lk, wk, y0, warm, on_step, meas, look=False)
         self._last = torch.cat([res.pose, res.tensions], -1)
         return res[0]
 
@@ -312,9 +316,8 @@ class LevenbergMarquardt:
         lk = lengths[index : index + 1]
         wk = None if wrenches is None else wrenches[index : index + 1]
         meas = {k: v[index : index + 1] for k, v in readings.items()}
-        res = self._solve_flat(
-            lk, wk, self._start(lk, wk, None, None), False, on_iteration=on_step, meas=meas
-        )
+        y0 = self._start(lk, wk, None, None)
+        res = self._solve_flat(lk, wk, y0, False, on_step, meas, look=False)
         self._last = torch.cat([res.pose, res.tensions], -1)
         return res[0]
 
@@ -421,15 +424,34 @@ class LevenbergMarquardt:
         far = geometrically_unreachable(self.robot, lhat) & (status == 0) & first
         return torch.where(far, int(Status.UNREACHABLE), status)
 
-    def _kernel(self, batch: int, device, wrench: bool, meas):
-        """The compiled kernel for this solve, or ``None`` (the eager loop): one problem on the
-        CPU without sensor readings (:mod:`~cdpr_fk.solvers.kernels`)."""
-        if not self._use_kernels or batch != 1 or meas or device.type != "cpu":
+    def with_parts(self, objective: FKObjective, damping, stopping) -> LevenbergMarquardt:
+        """A shallow copy of this solver minimising ``objective`` with ``damping`` and
+        ``stopping`` (a compiled kernel traces one whose numbers are its inputs)."""
+        clone = copy.copy(self)
+        clone.objective, clone.robot, clone.mu = objective, objective.robot, objective.mu
+        clone.damping, clone.stopping = damping, stopping
+        clone._objectives = {(): (objective, stopping)}
+        clone._active = clone._objectives[()]
+        return clone
+
+    def kernel(self, wrench: bool, look: bool = True, build: bool | None = None):
+        """The compiled kernel of one-problem solves with (``wrench=True``) or without an
+        external wrench (:mod:`~cdpr_fk.solvers.kernels`), or ``None`` (the eager loop):
+        ``look`` on disk for it (and by the policy start or run its build), else only one
+        found before."""
+        if not self._use_kernels or get_kernel_policy() == "off" and not build:
             return None
-        key = (wrench, get_kernel_policy())
-        if key not in self._kernels:  # the fingerprint once per solver and variant
-            self._kernels[key] = kernel_for(self, wrench)
-        return self._kernels[key]
+        if wrench not in self._kernels:  # the plan (structure and numbers) once per variant
+            self._kernels[wrench] = kernel_for(self, wrench)
+        ref = self._kernels[wrench]
+        return None if ref is None else ref.get(look, build)
+
+    def _kernel(self, batch: int, device, wrench: bool, meas, look: bool):
+        """The compiled kernel for this solve, or ``None``: one problem on the CPU without
+        sensor readings."""
+        if batch != 1 or meas or device.type != "cpu":
+            return None
+        return self.kernel(wrench, look)
 
     def _solve_kernel(self, kernel, lhat, wrench, y, warm: bool, on_iteration) -> FKResult:
         """The LM loop of :meth:`_solve_flat` for one problem, by kernel calls of
@@ -454,20 +476,23 @@ class LevenbergMarquardt:
             if code:
                 return self._result(y, loss, iters, status)
 
-    def _solve_flat(self, lhat, wrench, y, warm: bool, on_iteration=None, meas=None) -> FKResult:
+    def _solve_flat(
+        self, lhat, wrench, y, warm: bool, on_iteration=None, meas=None, look: bool = True
+    ) -> FKResult:
         """LM on flattened inputs ``lhat`` (B, m), ``wrench`` (B, 6) or None, ``y`` (B, n),
         sensor readings ``meas`` by name (B, k), with the intra-op threads of
-        :func:`~cdpr_fk.solvers.threads.solver_threads` for ``B`` rows."""
+        :func:`~cdpr_fk.solvers.threads.solver_threads` for ``B`` rows; ``look``: for a
+        kernel on disk (not inside a path)."""
         meas = meas or {}
         self._active = self.objective_for(tuple(meas))
         with solver_threads(y.shape[0], y.device):
-            return self._solve_rows(lhat, wrench, y, warm, on_iteration, meas)
+            return self._solve_rows(lhat, wrench, y, warm, on_iteration, meas, look)
 
-    def _solve_rows(self, lhat, wrench, y, warm: bool, on_iteration, meas) -> FKResult:
+    def _solve_rows(self, lhat, wrench, y, warm: bool, on_iteration, meas, look) -> FKResult:
         """The LM loop of :meth:`_solve_flat`."""
         batch = y.shape[0]
         device = y.device
-        kernel = self._kernel(batch, device, wrench is not None, meas)
+        kernel = self._kernel(batch, device, wrench is not None, meas, look)
         if kernel is not None:
             return self._solve_kernel(kernel, lhat, wrench, y, warm, on_iteration)
         jtj, grad, loss, status, summary = self._begin(y, lhat, wrench, meas)

@@ -81,6 +81,12 @@ class StoppingRule:
         if int(self.max_iters) != self.max_iters or self.max_iters < 1:
             raise ValueError(f"max_iters must be an integer >= 1, got {self.max_iters!r}")
 
+    def kernel_numbers(self) -> dict[str, float]:
+        """The tolerances and cap the tests read (not ``time_limit_s``, checked between kernel
+        calls), by field name: a compiled kernel's inputs (:mod:`cdpr_fk.solvers.kernels`)."""
+        names = ("step_tol", "residual_tol", "gradient_tol", "max_iters")
+        return {k: float(getattr(self, k)) for k in (*names, "unreachable_loss", "loss_rtol")}
+
     def initial(self, loss: torch.Tensor, grad_inf: torch.Tensor, finite: torch.Tensor):
         """Status codes ``(B,)`` at the starting point (0 = keep going)."""
         return self._classify(loss, grad_inf, finite, None, None, None)

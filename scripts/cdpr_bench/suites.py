@@ -6,13 +6,17 @@ accuracy measures are the package's own.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import logging
 import math
+import os
+import signal
 import statistics
 import subprocess
 import sys
+import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -219,51 +223,70 @@ t_first = time.perf_counter() - t1
 t2 = time.perf_counter()
 lm.solve(path.lengths[2], None if w is None else path.wrenches[2], init_pose=res.pose, init_tensions=res.tensions)
 t_second = time.perf_counter() - t2
-kernel = next((k for k in lm._kernels.values() if k is not None), None)
+from cdpr_fk.solvers import kernels
+kernel = lm.kernel(w is not None, look=False)
 print(json.dumps({"import_s": t_import, "first_s": t_first, "second_s": t_second,
                   "kernel": None if kernel is None else kernel.path.name,
+                  "builds": [c.pid for c in kernels._children],
                   "converged": bool(res.converged), "total_s": time.perf_counter() - t0}))
 """
+_CASES = {
+    "kernel on disk": None,
+    "no kernel on disk (eager at once, its build started in the background)": "empty",
+}
 
 
 def first_call(conf_dir, overrides: Sequence[str], timeout_s: float = 600.0) -> list[BenchRow]:
-    """Part 7: the default solver (``cfg.lm``) in a fresh process: imports, then its first and
-    second B = 1 solve (kernels from disk, or built on that first call: the note says which)."""
+    """Part 7: the default solver (``cfg.lm``) in a fresh process, imports then its first and
+    second B = 1 solve, in two cases: its kernel on disk (the run's cache), and none on disk (an
+    empty cache: the solve runs eagerly at once and starts the kernel's background build, which
+    is then stopped)."""
+    rows = []
+    for case, cache in _CASES.items():
+        with tempfile.TemporaryDirectory() as empty:
+            env = dict(os.environ)
+            if cache == "empty":
+                env.update(CDPR_FK_KERNEL_CACHE=empty, CDPR_FK_KERNELS="auto")
+            rows.append(_fresh_process(conf_dir, overrides, timeout_s, env, case))
+    return rows
+
+
+def _fresh_process(conf_dir, overrides, timeout_s, env, case) -> BenchRow:
+    """One fresh process of :func:`first_call`."""
+    case = f"fresh process, default solver, B=1: {case}"
     try:
         proc = subprocess.run(
             [sys.executable, "-c", _FIRST_CALL, str(conf_dir), json.dumps(list(overrides))],
             capture_output=True,
             text=True,
             timeout=timeout_s,
+            env=env,
         )
     except subprocess.TimeoutExpired:
-        note = f"failed: no answer within {timeout_s:g} s"
-        return [BenchRow(part="first_call", case="fresh process", note=note)]
+        return BenchRow(part="first_call", case=case, note=f"failed: no answer in {timeout_s:g} s")
     if proc.returncode != 0:
         tail = proc.stderr.strip().splitlines()[-1:] or ["no output"]
-        return [BenchRow(part="first_call", case="fresh process", note=f"failed: {tail[0]}")]
+        return BenchRow(part="first_call", case=case, note=f"failed: {tail[0]}")
     out = json.loads(proc.stdout.strip().splitlines()[-1])
+    for pid in out["builds"]:  # the background build this benchmark started: not left running
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(pid, signal.SIGKILL)
     kernel = out["kernel"] or "none (eager loop)"
-    built = (
-        "built on this call" if "building the compiled LM kernel" in proc.stderr else "from disk"
-    )
     note = (
-        f"imports {out['import_s']:.2f} s; first solve {out['first_s']:.3f} s, second "
+        f"imports {out['import_s']:.2f} s; first solve {out['first_s'] * 1e3:.1f} ms, second "
         f"{out['second_s'] * 1e3:.2f} ms; kernel {kernel}"
-        + (f" ({built})" if out["kernel"] else "")
+        + (f"; background builds started {len(out['builds'])}" if out["builds"] else "")
         + f"; process total {out['total_s']:.2f} s"
     )
-    return [
-        BenchRow(
-            part="first_call",
-            case="fresh process, default solver, B=1",
-            solver="lm",
-            batch=1,
-            median_us=out["first_s"] * 1e6,
-            converged_frac=float(out["converged"]),
-            note=note,
-        )
-    ]
+    return BenchRow(
+        part="first_call",
+        case=case,
+        solver="lm",
+        batch=1,
+        median_us=out["first_s"] * 1e6,
+        converged_frac=float(out["converged"]),
+        note=note,
+    )
 
 
 def random_feasible_problems(

@@ -33,7 +33,13 @@ from ...model import (
     sensor_blocks,
 )
 from ...model.evaluation import DEFAULT_MU
-from ..kernels import GN_TRIES, get_kernel_policy, gn_kernel_for, sgd_kernel_for
+from ..kernels import (
+    GN_TRIES,
+    get_kernel_policy,
+    gn_kernel_for,
+    set_kernel_policy,
+    sgd_kernel_for,
+)
 from ..threads import solver_threads
 from .module import OptimizerFactory, UFKNNModule, closed_form_applies
 from .network import UFKNN
@@ -167,6 +173,21 @@ class UFKNNSolver:
         self._path = (net.inputs(lengths, w_in), lengths, wrenches, pose0, t0, readings)
         self._params = list(net.parameters())
         self._good: list[torch.Tensor] | None = None
+        self._find_kernel()  # loaded (or its build started) now, before any waypoint is timed
+
+    def _find_kernel(self, build: bool | None = None):
+        """Look for the kernel the path's waypoints will use (or, ``build``, build it here);
+        ``(applies, kernel or None)``."""
+        inputs, lengths, wrenches = self._path[:3]
+        wrench = None if wrenches is None else wrenches[0]
+        readings = {k: v[0] for k, v in self._path[5].items()}
+        batch = self.module.make_batch(inputs[0], lengths[0], wrench, readings)
+        if self._kernel_rates(batch) is not None:
+            return True, self._kernel("sgd", wrench is not None, look=True, build=build)
+        tries = self._gn_tries(batch)
+        if tries is not None:
+            return True, self._kernel("gn", wrench is not None, tries, look=True, build=build)
+        return False, None
 
     def solve_waypoint(self, index: int, on_step) -> FKResult:
         """Algorithm 1 at waypoint ``index`` (the warm-up at ``index = 0``), a ``B = 1`` problem:
@@ -244,15 +265,12 @@ class UFKNNSolver:
         for an optimizer without a kernel (only plain SGD and :class:`GaussNewton` have one),
         ``compile=False`` or the policy ``"off"``; ``kernel`` is ``None`` when none applies or it
         could not be built."""
-        self.start_path(lengths[:1], None if wrenches is None else wrenches[:1], None, None)
-        wrench = None if wrenches is None else wrenches[0]
-        batch = self.module.make_batch(self._path[0][0], lengths[0], wrench)
-        if self._kernel_rates(batch) is not None:
-            return True, sgd_kernel_for(self.module, wrenches is not None, build=True)
-        tries = self._gn_tries(batch)
-        if tries is not None:
-            return True, gn_kernel_for(self.module, wrenches is not None, tries, build=True)
-        return False, None
+        previous = set_kernel_policy("cached")  # start_path looks on disk only
+        try:
+            self.start_path(lengths[:1], None if wrenches is None else wrenches[:1], None, None)
+        finally:
+            set_kernel_policy(previous)
+        return self._find_kernel(build=True)
 
     def _kernel_applies(self, batch) -> bool:
         """Whether a kernel may run this waypoint: ``compile="auto"``, the policy not ``"off"``,
@@ -276,9 +294,11 @@ class UFKNNSolver:
             return None
         return min(GN_TRIES, opt.param_groups[0]["max_tries"])
 
-    def _kernel(self, kind: str, wrench: bool, tries: int = 0):
-        """The ``"sgd"`` or ``"gn"`` kernel, its fingerprint taken once per solver and variant."""
-        key = (kind, wrench, get_kernel_policy(), self.module.net.hidden, tries)
+    def _kernel(self, kind: str, wrench: bool, tries: int = 0, look=False, build=None):
+        """The ``"sgd"`` or ``"gn"`` kernel (:class:`~cdpr_fk.solvers.kernels.KernelRef`: its
+        plan made once per solver and variant); ``look`` on disk (at the path's start), else
+        only one found before."""
+        key = (kind, wrench, self.module.net.hidden, tries)
         if key not in self._kernels:
             module = self.module
             self._kernels[key] = (
@@ -286,7 +306,8 @@ class UFKNNSolver:
                 if kind == "sgd"
                 else gn_kernel_for(module, wrench, tries)
             )
-        return self._kernels[key]
+        ref = self._kernels[key]
+        return None if ref is None else ref.get(look, build)
 
     def _going_on(self, value: float, steps: int, cap: int) -> bool:
         """Algorithm 1's loop test: above the threshold, under the cap, finite."""

@@ -1,0 +1,156 @@
+"""A robot's *structure* and its *numbers*: what a compiled kernel is specialised on, and what
+it takes as inputs.
+
+A compiled kernel (:mod:`cdpr_fk.solvers.kernels`) runs the same evaluation of eq. 10 as the
+eager code (:func:`cdpr_fk.model.evaluation.evaluate`). What changes that code is the robot's
+*structure* (:func:`robot_spec`): the number of cables ``m``, each cable's routing (a fixed exit
+point or a swivel pulley), the cable law (rigid or elastic), the dtype and the device type.
+Everything else is a *number* (:func:`robot_numbers`): exit and anchor points [m], the
+pulleys' axes, reference directions and radii, the centre of mass [m], the weight ``m_E g``
+[N], the characteristic length ``r`` [m], the cable compliances ``1 / (E0 A0)`` [1/N] and drum
+lengths [m], and the evaluation's constant table ``C`` (its structural non-zeros). A kernel
+traced on :func:`robot_from_numbers` — a copy of the robot whose numbers are the kernel's input
+tensors — runs for every robot of the same structure: two robots that differ only in numbers
+(another design, a calibrated robot, another mass) share one kernel file.
+
+Inside a kernel the centre of mass is always treated as general (a centre of mass at ``P`` is
+the same code with ``c = 0``), so it too is a number.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import torch
+
+from .cables import ElasticCable, RigidCable
+from .evaluation import tables
+from .linalg import sparse_columns
+from .robot import CableRobot
+
+__all__ = ["objective_numbers", "robot_from_numbers", "robot_numbers", "robot_spec"]
+
+_CABLE_LAWS = {RigidCable: "rigid", ElasticCable: "elastic"}
+_PATTERNS: dict = {}
+
+
+def robot_spec(robot: CableRobot) -> tuple:
+    """The structure of ``robot``: ``(m, routing per cable ("fixed" | "swivel"), cable law,
+    dtype, device type)``. ``TypeError`` for a cable law other than
+    :class:`~cdpr_fk.model.cables.RigidCable` / :class:`~cdpr_fk.model.cables.ElasticCable`
+    (its code is unknown to a kernel: such a robot is solved eagerly)."""
+    law = _CABLE_LAWS.get(type(robot.cable))
+    if law is None:
+        raise TypeError(f"no kernel for the cable law {type(robot.cable).__name__}")
+    m = robot.num_cables
+    routing = ["fixed"] * m
+    if robot.pulleys is not None:
+        for i in robot.pulleys.index.tolist():
+            routing[i] = "swivel"
+    return (m, tuple(routing), law, str(robot.dtype), robot.device.type)
+
+
+def _pattern(robot: CableRobot, gravity: bool) -> torch.Tensor:
+    """The structural non-zero rows ``(K, P)`` of the evaluation table ``C`` (108, K) of robots
+    with ``m`` cables: those of a generic robot (random points, centre of mass, weight and
+    ``r``), a superset of every robot's (an entry of ``C`` is a polynomial in the numbers, zero
+    for all robots or for almost none)."""
+    key = (robot.num_cables, gravity, robot.device)
+    if key not in _PATTERNS:
+        gen = torch.Generator().manual_seed(12345)
+        m = robot.num_cables
+        generic = CableRobot(
+            torch.rand(m, 3, generator=gen, dtype=torch.float64) * 4.0 - 2.0,
+            torch.rand(m, 3, generator=gen, dtype=torch.float64) - 0.5,
+            mass=1.0 + float(torch.rand(1, generator=gen)),
+            com=torch.rand(3, generator=gen, dtype=torch.float64) - 0.5,
+            characteristic_length=0.3 + float(torch.rand(1, generator=gen)),
+        )
+        rows, _ = sparse_columns(tables(generic, gravity)[0])
+        _PATTERNS[key] = rows.to(robot.device)
+    return _PATTERNS[key]
+
+
+def robot_numbers(robot: CableRobot, gravity: bool) -> dict[str, torch.Tensor]:
+    """The numbers of ``robot`` a kernel takes as inputs (module docstring), by name, in the
+    robot's dtype and device: ``exit_points`` (m, 3), ``anchor_points`` (m, 3), ``com`` (3,)
+    [m], ``weight`` () [N], ``r`` () [m], ``table`` (K, P) the values of ``C`` at its structural
+    non-zeros (``gravity``: the table with the gravity pseudo-cable, for solves without an
+    external wrench), then ``compliance``, ``drum`` (m,) for an elastic cable and ``axis``,
+    ``i``, ``j`` (P, 3), ``radius`` (P,) for swivel pulleys."""
+    kw = {"dtype": robot.dtype, "device": robot.device}
+    coef = tables(robot, gravity)[0]
+    out = {
+        "exit_points": robot.exit_points,
+        "anchor_points": robot.anchor_points,
+        "com": robot.com,
+        "weight": torch.tensor(robot.weight, **kw),
+        "r": torch.tensor(robot.characteristic_length, **kw),
+        "table": torch.gather(coef, 0, _pattern(robot, gravity).T).T.contiguous(),
+    }
+    if isinstance(robot.cable, ElasticCable):
+        out["compliance"], out["drum"] = robot.cable._bound()
+    if robot.pulleys is not None:
+        for field in ("axis", "i", "j", "radius"):
+            out[field] = getattr(robot.pulleys, field)
+    return {k: v.contiguous() for k, v in out.items()}
+
+
+def robot_from_numbers(robot: CableRobot, numbers, gravity: bool) -> CableRobot:
+    """A copy of ``robot`` (same structure) whose numbers are the tensors ``numbers`` (the
+    names of :func:`robot_numbers`): what a kernel is traced on. Not validated (the numbers are
+    placeholders while tracing); its evaluation tables are built from ``numbers``, and it
+    treats its centre of mass as general."""
+    n = dict(numbers)
+    clone = object.__new__(CableRobot)
+    fields = dict(vars(robot))
+    fields.update(
+        exit_points=n["exit_points"],
+        anchor_points=n["anchor_points"],
+        com=n["com"],
+        com_at_origin=False,
+        _weight=n["weight"],
+        _r=n["r"],
+    )
+    if isinstance(robot.cable, ElasticCable):
+        cable = copy.copy(robot.cable)
+        cable._compliance, cable._drum = n["compliance"], n["drum"]
+        fields["cable"] = cable
+    if robot.pulleys is not None:
+        changes = {f: n[f] for f in ("axis", "i", "j", "radius")}
+        fields["pulleys"] = dataclasses.replace(robot.pulleys, **changes)
+    fields["evaluation_cache"] = _tables_from(robot, n, gravity)
+    for key, value in fields.items():
+        object.__setattr__(clone, key, value)
+    return clone
+
+
+def _tables_from(robot: CableRobot, n: dict, gravity: bool) -> dict:
+    """The evaluation cache of :func:`robot_from_numbers`: the constant tables of
+    :mod:`~cdpr_fk.model.evaluation` rebuilt from the numbers (the robot-independent ones
+    shared with ``robot``)."""
+    coef, pick, sign = tables(robot, gravity)
+    _, rot27, _, one, (_, rot_columns) = robot.evaluation_cache[("fast", gravity)]
+    rows, values = _pattern(robot, gravity), n["table"]
+    dense = torch.zeros_like(coef).scatter(0, rows.T, values.T)  # eager use only
+    weight, r = n["weight"], n["r"]
+    zero = torch.zeros_like(weight)
+    w_h0 = torch.stack([zero, zero, -weight, zero, zero, zero])
+    scale = torch.cat([torch.ones_like(weight).expand(3), (1.0 / r).expand(3)])
+    a, b = n["exit_points"], n["anchor_points"]
+    gap = torch.cdist(a, a) - torch.cdist(b, b)
+    return {
+        gravity: (dense, pick, sign),
+        ("fast", gravity): (dense, rot27, w_h0, one, ((rows, values), rot_columns)),
+        "gravity_wrench": w_h0,
+        "scale": scale,
+        "reach_gap": gap,
+    }
+
+
+def objective_numbers(objective) -> dict[str, torch.Tensor]:
+    """The numbers of an :class:`~cdpr_fk.model.objective.FKObjective` beyond its robot's:
+    ``mu`` () in the robot's dtype and device."""
+    robot = objective.robot
+    return {"mu": torch.tensor(objective.mu, dtype=robot.dtype, device=robot.device)}

@@ -1,0 +1,72 @@
+"""The background build of one compiled kernel: ``python -m cdpr_fk.solvers.kernel_builder JOB``.
+
+Started by :mod:`cdpr_fk.solvers.kernels` (policy ``"auto"``) when a solver's kernel is missing:
+the solver solves eagerly at once, and this process — at the lowest CPU priority, in its own
+session, one build at a time per cache folder (a file lock) — rebuilds the solver from the job
+file (its robot, ``mu``, settings; for UFKNN the network width), compiles its kernel into the
+cache and removes the job and its ``.building`` marker. Its log goes to ``build.log`` in the cache.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import logging
+import os
+import sys
+from pathlib import Path
+
+import torch
+
+from ..model import FKObjective
+from . import kernels
+from .lm import LevenbergMarquardt
+from .ufknn.module import UFKNNModule
+from .ufknn.network import UFKNN
+
+__all__ = ["build_job", "main"]
+
+log = logging.getLogger(__name__)
+
+
+def job_ref(job: dict) -> kernels.KernelRef | None:
+    """The kernel handle that ``job`` (a :attr:`KernelPlan.job`) describes, on a rebuilt solver."""
+    robot, mu, wrench = job["robot"], job["mu"], job["wrench"]
+    if job["kind"] == "lm":
+        lm = LevenbergMarquardt(robot, mu, damping=job["damping"], stopping=job["stopping"])
+        return kernels.kernel_for(lm, wrench)
+    module = UFKNNModule(FKObjective(robot, mu), UFKNN(robot, job["hidden"], mu=mu))
+    if job["kind"] == "sgd":
+        return kernels.sgd_kernel_for(module, wrench)
+    return kernels.gn_kernel_for(module, wrench, job["tries"])
+
+
+def build_job(path: Path) -> int:
+    """Build the kernel of the job file ``path``; 0 on success (or when it is on disk already)."""
+    job = torch.load(path, weights_only=False)
+    ref = job_ref(job)
+    if ref is None or ref.plan.name != job["name"]:
+        log.warning("job %s no longer matches this code: nothing built", path)
+        return 1
+    return 0 if kernels.build_kernel(ref) is not None else 1
+
+
+def main(argv: list[str]) -> int:
+    """Entry point: one job file; low priority, one build at a time per cache folder."""
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
+    path = Path(argv[0])
+    with contextlib.suppress(OSError):
+        os.nice(19)
+    folder = path.parent
+    try:
+        with open(folder / ".build.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # the builds of one cache, one after the other
+            return build_job(path)
+    finally:
+        for leftover in (path, path.with_suffix(".building")):
+            with contextlib.suppress(OSError):
+                leftover.unlink()
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
