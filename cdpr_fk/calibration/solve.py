@@ -36,11 +36,13 @@ import torch
 from ..data import PathData
 from ..model import FKObjective, sensor_blocks, sensor_fit
 from ..solvers import LevenbergMarquardt
+from ..solvers.damping import LAMBDA_MAX, NielsenDamping
 from .parameters import ParameterLayout
 
 __all__ = ["CalibrationResult", "Mode", "calibrate", "identifiability"]
 
 log = logging.getLogger(__name__)
+_NIELSEN = NielsenDamping()  # the LM's damping update, for the joint solve too
 
 LOSS_RTOL = 1e-13  # a predicted decrease below this fraction of the loss: stationary
 UNOBSERVABLE = 1e-8  # eigenvalue of S relative to the information with known poses: none
@@ -191,6 +193,18 @@ def _step(blocks, lam: float):
     return dy, dtheta
 
 
+def _damped(lam: float, nu: float, accepted: bool, gain: float) -> tuple[float, float]:
+    """The LM's Nielsen update of the damping after a trial step
+    (:class:`~cdpr_fk.solvers.damping.NielsenDamping`, MNT 2004 eq. 2.21), on numbers."""
+    lam_t, nu_t = _NIELSEN.update(
+        torch.tensor([lam], dtype=torch.float64),
+        torch.tensor([nu], dtype=torch.float64),
+        torch.tensor([accepted]),
+        torch.tensor([gain], dtype=torch.float64),
+    )
+    return float(lam_t), float(nu_t)
+
+
 def _joint_lm(objective, layout, y, lengths, raw, prior, max_iters, tol):
     """Levenberg–Marquardt on the stacked problem (Marquardt scaling, Nielsen's update)."""
     theta = torch.zeros(layout.size, dtype=y.dtype, device=y.device)
@@ -201,7 +215,7 @@ def _joint_lm(objective, layout, y, lengths, raw, prior, max_iters, tol):
         try:
             dy, dth = _step(blocks, lam)
         except torch.linalg.LinAlgError:
-            lam, nu = lam * nu, nu * 2
+            lam, nu = _damped(lam, nu, False, -1.0)
             continue
         y_new, th_new = y + dy, theta + dth
         loss_new, blocks_new = _normal(objective, layout, th_new, y_new, lengths, raw, prior)
@@ -215,19 +229,17 @@ def _joint_lm(objective, layout, y, lengths, raw, prior, max_iters, tol):
         # at the minimum of a non-zero loss no step lowers it by more than roundoff: a
         # predicted decrease below LOSS_RTOL of the loss is a stationary point
         flat = predicted <= LOSS_RTOL * float(loss)
-        if math.isfinite(float(loss_new)) and gain > 0:
+        accepted = math.isfinite(float(loss_new)) and gain > 0
+        lam, nu = _damped(lam, nu, accepted, gain)
+        if accepted:
             small = float(h.norm()) <= tol * (float(torch.cat([y.flatten(), theta]).norm()) + tol)
             y, theta, loss, blocks = y_new, th_new, loss_new, blocks_new
-            lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
-            nu = 2.0
             if small or flat:
                 converged = True
                 break
-        else:
-            lam, nu = lam * nu, nu * 2.0
-            if flat or lam > 1e16:
-                converged = flat
-                break
+        elif flat or lam >= LAMBDA_MAX:
+            converged = flat
+            break
     return y, theta, float(loss), it, converged, blocks
 
 

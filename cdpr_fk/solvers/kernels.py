@@ -94,8 +94,9 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-STEPS = 2
-"""LM trial steps per kernel call (a warm-started waypoint needs 3–5)."""
+STEPS = 1
+"""LM trial steps per kernel call (a warm-started waypoint needs 3–5; one step per call halves
+the build of two, at 26 µs a call)."""
 SGD_STEPS = 4
 """UFKNN SGD steps per kernel call (the paper's SGD takes tens to hundreds per waypoint)."""
 GN_STEPS = 1
@@ -104,10 +105,16 @@ GN_TRIES = 2
 """Damped trials per Gauss–Newton step inside a kernel (a step needing more is handed back)."""
 
 _POLICIES = ("auto", "build", "cached", "off")
-# Inductor settings of a kernel (measured at B = 1 on craft4: 190 -> 80 us per call of 4 steps).
-# Concatenations of up to 16 pieces become fused element-wise loops instead of one sliced buffer
-# and tensor handle per piece; the static-shape buffers live on the stack instead of the heap.
-_INDUCTOR = {"max_pointwise_cat_inputs": 16, "aot_inductor.allow_stack_allocation": True}
+# Inductor settings of a kernel (measured at B = 1 on craft4). Concatenations of up to 16 pieces
+# become fused element-wise loops instead of one sliced buffer and tensor handle per piece; the
+# static-shape buffers live on the stack instead of the heap (190 -> 80 us per call of 4 steps);
+# scalar C++ loops (simdlen 1): the loops run over 3 to 10 entries, where vector code with its
+# tails cost twice the time (one LM step per call: 64 -> 33 us for two steps).
+_INDUCTOR = {
+    "max_pointwise_cat_inputs": 16,
+    "aot_inductor.allow_stack_allocation": True,
+    "cpp.simdlen": 1,
+}
 _PACKAGE = Path(__file__).resolve().parents[1]
 _SOURCES = ("model", "solvers", "core")  # the code a kernel is traced from
 _BUILDER = "cdpr_fk.solvers.kernel_builder"  # the background build's entry point (python -m)

@@ -333,24 +333,19 @@ class LevenbergMarquardt:
         objective = self._active[0]
         return objective.residuals_and_jacobian(y[:, :6], y[:, 6:], lhat, wrench, **meas)
 
-    @staticmethod
-    def _summary(status, loss):
-        """``(rows done, loss of row 0)``: what the loop reads back from the device."""
-        return torch.stack([(status != 0).sum().to(loss.dtype), loss[:1].sum()])
-
     def _begin(self, y, lhat, wrench, meas):
-        """Normal matrix, gradient, loss, status and summary at the starting point."""
+        """Normal matrix, gradient, loss and status at the starting point."""
         rho, jac = self._evaluate(y, lhat, wrench, meas)
         jt = jac.transpose(-1, -2)
         jtj, grad, loss = matmul(jt, jac), matmul(jt, rho[..., None])[..., 0], (rho * rho).sum(-1)
         finite = torch.isfinite(loss) & torch.isfinite(jtj).flatten(1).all(-1)
         status = self._active[1].initial(loss, grad.abs().amax(-1), finite)
-        return jtj, grad, loss, status, self._summary(status, loss)
+        return jtj, grad, loss, status
 
     def _iterate(self, y, lhat, wrench, meas, jtj, grad, loss, lam, nu):
         """One LM trial step for every working row (MNT 2004, Algorithm 3.16).
 
-        Returns the new ``(y, jtj, grad, loss, lam, nu)``, the status codes and the summary.
+        Returns the new ``(y, jtj, grad, loss, lam, nu)`` and the status codes.
         """
         # Damped normal equations with Marquardt's scaling (MNT 2004 eq. 3.14). A failed
         # Cholesky factorisation (info != 0) makes the trial a rejected one, so the damping
@@ -383,29 +378,47 @@ class LevenbergMarquardt:
         status = stopping.check(
             loss, grad.abs().amax(-1), accepted & small, plateau, lam >= LAMBDA_MAX
         )
-        return y, jtj, grad, loss, lam, nu, status, self._summary(status, loss)
+        return y, jtj, grad, loss, lam, nu, status
 
-    def _block(self, y, lhat, wrench, lam, nu, it0, steps: int):
-        """``steps`` LM trial steps for every row from ``y``, the body of a compiled kernel
-        (:mod:`~cdpr_fk.solvers.kernels`): :meth:`_begin`, then :meth:`_iterate` ``steps`` times,
-        a row's state frozen once it has a status; ``it0`` (1,) the trial steps done before.
+    def _block(self, y, lhat, wrench, lam, nu, it0, steps: int, meas=None, carry=None):
+        """``steps`` LM trial steps (:meth:`_iterate`) for every row from ``y``, a row's state
+        frozen once it has a status: the one loop body of the solver, run eagerly by
+        :meth:`_solve_rows` or as a compiled kernel (:mod:`~cdpr_fk.solvers.kernels`).
 
-        Returns ``(y, loss, lam, nu, status, iters, history)``: ``iters`` (B,) the trial step
-        at which each row stopped (or ``it0 + steps``), ``history`` (steps,) row 0's loss after
-        each step (for the per-iteration callbacks).
+        Args:
+            y: (B, 6 + m); lhat: (B, m); wrench: (B, 6) or ``None``; lam, nu: (B,) damping;
+            it0: (1,) int64, the trial steps done before; steps: trial steps to take;
+            meas: sensor readings by name (B, k) (eager only); carry: ``(jtj, grad, loss)`` at
+            ``y`` from the previous call (eager only), else :meth:`_begin` computes them and
+            the start's tests apply where ``it0 == 0``.
+
+        Returns:
+            ``(y, loss, lam, nu, status, iters, history, jtj, grad)``: ``iters`` (B,) the trial
+            step at which each row stopped (or ``it0 + steps``), ``history`` (steps,) row 0's
+            loss after each step (for the per-iteration callbacks).
         """
-        jtj, grad, loss, status, _ = self._begin(y, lhat, wrench, {})
-        # the start's tests at the first call only; a later call continues a running problem
-        status = torch.where(it0 == 0, status, 0)
-        if self._rigid:
-            status = self._unreachable(lhat, status, it0 == 0)
+        meas = meas or {}
+        if carry is None:
+            jtj, grad, loss, status = self._begin(y, lhat, wrench, meas)
+            # the start's tests at the first call only; a later call continues a running problem
+            status = torch.where(it0 == 0, status, 0)
+            if self._rigid and not meas:
+                status = self._unreachable(lhat, status, it0 == 0)
+        else:
+            jtj, grad, loss = carry
+            status = torch.zeros_like(lam, dtype=torch.int64)
         iters = it0.expand_as(status)
         history = []
         for k in range(1, steps + 1):
-            y_k, jtj_k, grad_k, loss_k, lam_k, nu_k, status_k, _ = self._iterate(
-                y, lhat, wrench, {}, jtj, grad, loss, lam, nu
+            y_k, jtj_k, grad_k, loss_k, lam_k, nu_k, status_k = self._iterate(
+                y, lhat, wrench, meas, jtj, grad, loss, lam, nu
             )
             status_k = self.stopping.cap(status_k, it0 + k)
+            if carry is not None and k == 1:  # every row runs (the driver dropped the others)
+                y, jtj, grad, loss, lam, nu = y_k, jtj_k, grad_k, loss_k, lam_k, nu_k
+                iters, status = (it0 + k).expand_as(status_k), status_k
+                history.append(loss[:1])
+                continue
             run = status == 0
             y = torch.where(run[:, None], y_k, y)
             jtj = torch.where(run[:, None, None], jtj_k, jtj)
@@ -416,7 +429,7 @@ class LevenbergMarquardt:
             iters = torch.where(run, it0 + k, iters)
             status = torch.where(run, status_k, status)
             history.append(loss[:1])
-        return y, loss, lam, nu, status, iters, torch.cat(history)
+        return y, loss, lam, nu, status, iters, torch.cat(history), jtj, grad
 
     def _unreachable(self, lhat, status, first=True):
         """``status`` with ``UNREACHABLE`` for the running rows whose lengths no pose can reach
@@ -453,29 +466,6 @@ class LevenbergMarquardt:
             return None
         return self.kernel(wrench, look)
 
-    def _solve_kernel(self, kernel, lhat, wrench, y, warm: bool, on_iteration) -> FKResult:
-        """The LM loop of :meth:`_solve_flat` for one problem, by kernel calls of
-        ``kernel.steps`` trial steps until it has a status (the answer of :meth:`_solve_rows`)."""
-        lam, nu = self.damping.start(1, warm, y.dtype, y.device)
-        extra = () if wrench is None else (wrench,)
-        t_max = self.stopping.time_limit_s
-        limit = None if t_max is None else time.perf_counter() + t_max
-        it0 = 0
-        while True:
-            it = torch.tensor([it0], dtype=torch.int64)
-            y, loss, lam, nu, status, iters, history = kernel(y, lhat, lam, nu, it, *extra)
-            code = int(status)
-            if on_iteration is not None:  # replay the callbacks of the steps taken
-                done_at = int(iters) if code else it0 + kernel.steps
-                for k, value in enumerate(history[: done_at - it0].tolist()):
-                    on_iteration(it0 + k + 1, value)
-            it0 += kernel.steps
-            if code == 0 and limit is not None and time.perf_counter() > limit:
-                status = torch.full_like(status, int(Status.TIME_LIMIT))
-                code = int(Status.TIME_LIMIT)
-            if code:
-                return self._result(y, loss, iters, status)
-
     def _solve_flat(
         self, lhat, wrench, y, warm: bool, on_iteration=None, meas=None, look: bool = True
     ) -> FKResult:
@@ -489,58 +479,52 @@ class LevenbergMarquardt:
             return self._solve_rows(lhat, wrench, y, warm, on_iteration, meas, look)
 
     def _solve_rows(self, lhat, wrench, y, warm: bool, on_iteration, meas, look) -> FKResult:
-        """The LM loop of :meth:`_solve_flat`."""
-        batch = y.shape[0]
-        device = y.device
+        """The LM loop of :meth:`_solve_flat`, the one driver: blocks of trial steps
+        (:meth:`_block`) through the compiled kernel (one problem on the CPU, when there is
+        one) or eagerly one step at a time; after each block the finished rows are written out
+        and dropped, the per-iteration callbacks replayed and the time limit checked."""
+        batch, device = y.shape[0], y.device
         kernel = self._kernel(batch, device, wrench is not None, meas, look)
-        if kernel is not None:
-            return self._solve_kernel(kernel, lhat, wrench, y, warm, on_iteration)
-        jtj, grad, loss, status, summary = self._begin(y, lhat, wrench, meas)
-        if self._rigid and not meas:
-            status = self._unreachable(lhat, status)
-            summary = self._summary(status, loss)
         lam, nu = self.damping.start(batch, warm, y.dtype, device)
-
-        # Finished rows are written to out_* and dropped; `rows` maps working to batch rows.
-        out_y, out_loss = y.clone(), loss.clone()
+        out_y, out_loss = y.clone(), torch.zeros(batch, dtype=y.dtype, device=device)
         out_status = torch.zeros(batch, dtype=torch.int64, device=device)
         out_iters = torch.zeros(batch, dtype=torch.int64, device=device)
         rows = torch.arange(batch, device=device)
-        iteration = 0
+        extra = () if wrench is None else (wrench,)
         t_max = self.stopping.time_limit_s
         limit = None if t_max is None else time.perf_counter() + t_max
-        while True:
-            # The one host synchronisation of the iteration: how many rows are done (and,
-            # for a single problem, its loss for the callbacks).
-            n_done, loss_first = summary.tolist()
-            if on_iteration is not None and iteration > 0:
-                on_iteration(iteration, loss_first)
+        it0, carry = 0, None
+        while rows.shape[0]:  # (no rows: nothing to solve)
+            it = torch.tensor([it0], dtype=torch.int64, device=device)
+            if kernel is not None:
+                out, steps = kernel(y, lhat, lam, nu, it, *extra), kernel.steps
+            else:
+                out, steps = self._block(y, lhat, wrench, lam, nu, it, 1, meas, carry), 1
+            y, loss, lam, nu, status, iters, history, jtj, grad = out
+            done = status != 0
+            # the one host synchronisation of the block: rows done, steps taken, row 0's losses
+            n_done, last = torch.stack([done.sum(), iters.max()]).tolist()
+            if on_iteration is not None:
+                for k, value in enumerate(history[: last - it0].tolist()):
+                    on_iteration(it0 + k + 1, value)
+            it0 += steps
+            if n_done < rows.shape[0] and limit is not None and time.perf_counter() > limit:
+                status = torch.where(done, status, int(Status.TIME_LIMIT))
+                done, n_done = torch.ones_like(done), rows.shape[0]
             if n_done > 0:
-                done = status != 0
                 idx = rows[done]
                 out_y[idx], out_loss[idx], out_status[idx] = y[done], loss[done], status[done]
-                out_iters[idx] = iteration
+                out_iters[idx] = iters[done]
             if n_done == rows.shape[0]:
                 break
+            carry = None if kernel is not None else (jtj, grad, loss)
             if n_done > 0:
                 keep = ~done
-                rows, y, lhat, jtj, grad, loss, lam, nu = (
-                    v[keep] for v in (rows, y, lhat, jtj, grad, loss, lam, nu)
-                )
-                if wrench is not None:
-                    wrench = wrench[keep]
+                rows, y, lhat, lam, nu = (v[keep] for v in (rows, y, lhat, lam, nu))
+                carry = None if carry is None else tuple(v[keep] for v in carry)
+                extra = tuple(v[keep] for v in extra)
+                wrench = None if wrench is None else wrench[keep]
                 meas = {k: v[keep] for k, v in meas.items()}
-            iteration += 1
-            y, jtj, grad, loss, lam, nu, status, summary = self._iterate(
-                y, lhat, wrench, meas, jtj, grad, loss, lam, nu
-            )
-            if iteration >= self.stopping.max_iters:
-                status = self.stopping.cap(status, iteration)
-                summary = self._summary(status, loss)
-            elif limit is not None and time.perf_counter() > limit:
-                status = torch.where(status == 0, int(Status.TIME_LIMIT), status)
-                summary = self._summary(status, loss)
-
         return self._result(out_y, out_loss, out_iters, out_status)
 
     @staticmethod
