@@ -33,7 +33,7 @@ from cdpr_fk.model.structure import robot_from_numbers, robot_numbers, robot_spe
 from cdpr_fk.solvers import FactorDamping, GaussNewton, StoppingRule, kernels, set_kernel_policy
 from cdpr_fk.solvers.damping import NielsenDamping
 from cdpr_fk.solvers.kernels import _Block, cache_dir, kernel_for
-from cdpr_fk.solvers.ufknn import module as module_module
+from cdpr_fk.solvers.ufknn import optim as optim_module
 from cdpr_fk.solvers.ufknn import solver as solver_module
 from cdpr_fk.solvers.ufknn.module import UFKNNModule
 
@@ -727,7 +727,7 @@ def test_the_gn_block_hands_back_a_step_no_trial_accepts(craft4_paper, spiral_gt
         x_, ok = real(a, b)
         return x_, ok & (len(calls) not in (3, 4))
 
-    monkeypatch.setattr(module_module, "spd_solve", failing_second_step)
+    monkeypatch.setattr(optim_module, "spd_solve", failing_second_step)
     v, y, loss, lam_out, nu_out, n, stuck, history = module.gn_block(*args, 3, 2)
     assert int(n) == 1 and bool(stuck)
     one = module.gn_block(*args, 1, 2)  # the state after step 1 alone

@@ -552,7 +552,9 @@ def _spawn(plan: KernelPlan, folder: Path, name: str) -> None:
             marker.unlink()  # a build that died
         fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
     except FileExistsError:
-        _note(plan.what, "building in the background", logging.INFO, f"(another process; {folder})")
+        if not _activity.get(plan.what, "").startswith("building in the background"):
+            state = f"building in the background (started by another process; {folder})"
+            _note(plan.what, state, logging.INFO)
         return
     except OSError as exc:
         _note(plan.what, f"cache not writable ({exc})", logging.WARNING)

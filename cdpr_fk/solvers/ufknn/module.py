@@ -16,9 +16,10 @@ import torch.optim.optimizer as _optim_globals
 from torch import nn
 
 from ...model import FKObjective
-from ...model.linalg import matmul, spd_solve
+from ...model.linalg import matmul
 from ..damping import LAMBDA_MAX, NielsenDamping
 from .network import UFKNN, eq18_features, eq18_gradients
+from .optim import damped_trial
 
 __all__ = ["UFKNNModule", "Batch"]
 
@@ -340,12 +341,12 @@ class UFKNNModule(nn.Module):
             start, done = (lam, nu), torch.zeros_like(stuck)
             for _ in range(tries):
                 active = go & ~done
-                z, ok = spd_solve(ata + torch.diag_embed(lam * diag), g)
-                z = -z
-                trial = evaluate(v + torch.outer(z, direction))
-                predicted = (z * (lam * diag * z - g)).sum(-1, keepdim=True)
-                fine = ok & (predicted > 0) & torch.isfinite(trial[3])
-                gain = torch.where(fine, (loss - trial[3]) / predicted, -1.0)
+
+                def trial_at(z, ok, v=v):
+                    out = evaluate(v + torch.outer(z, direction))
+                    return out, out[3]
+
+                z, trial, _, gain = damped_trial(ata, g, diag, lam, loss, trial_at)
                 accept = gain > 0
                 lam_k, nu_k = _NIELSEN.update(lam, nu, accept, gain)
                 lam, nu = torch.where(active, lam_k, lam), torch.where(active, nu_k, nu)

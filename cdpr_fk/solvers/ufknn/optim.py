@@ -19,11 +19,37 @@ from __future__ import annotations
 
 import torch
 
+from ...model.linalg import spd_solve
 from ..damping import LAMBDA_MAX, NielsenDamping
 
-__all__ = ["GaussNewton"]
+__all__ = ["GaussNewton", "damped_trial"]
 
 _NIELSEN = NielsenDamping()
+
+
+def damped_trial(ata, g, diag, lam, loss, evaluate):
+    """One damped Gauss–Newton trial in output space (MNT 2004 Algorithm 3.16, the module
+    docstring): solve ``(A^T A + lambda D) z = -A^T rho`` by Cholesky, evaluate the trial and
+    its gain ratio (eq. 2.18). The one trial of :meth:`GaussNewton.step` (eagerly, stopping at
+    the first accepted trial) and of :meth:`UFKNNModule.gn_block` (masked, in a kernel).
+
+    Args:
+        ata: ``(n, n)``; g: ``A^T rho`` (n,); diag: Marquardt's scaling (n,); lam: damping
+            (``()`` or ``(1,)``); loss: ``L_hat`` now (same shape);
+            evaluate: ``evaluate(z, ok) -> (trial, trial L_hat)`` for the output change ``z``
+            (``ok`` false: the factorisation failed and ``z`` is meaningless).
+
+    Returns:
+        ``(z, trial, trial L_hat, gain)``: ``gain`` (shape of ``lam``) is ``-1`` for a trial
+        that failed (no factorisation, no predicted decrease, a non-finite loss).
+    """
+    z, ok = spd_solve(ata + torch.diag_embed(lam * diag), g)
+    z = -z
+    trial, trial_loss = evaluate(z, ok)
+    predicted = (z * (lam * diag * z - g)).sum(-1, keepdim=True).reshape(lam.shape)
+    fine = ok & (predicted > 0) & torch.isfinite(trial_loss)
+    gain = torch.where(fine, (loss - trial_loss) / predicted, -1.0)
+    return z, trial, trial_loss, gain
 
 
 class GaussNewton(torch.optim.Optimizer):
@@ -79,22 +105,18 @@ class GaussNewton(torch.optim.Optimizer):
         ata = a.T @ a
         g = a.T @ rho
         diag = _NIELSEN.scaling(ata)
-        hh = h @ h
-        reject = torch.tensor(-1.0, **kw)
+        direction = h / (h @ h)
+
+        def evaluate(z, ok):
+            if not bool(ok):
+                return None, torch.tensor(float("inf"), **kw)
+            dv = torch.outer(z, direction)
+            v_param.add_(dv)
+            rho_new = closure(False)
+            return dv, rho_new @ rho_new
+
         for _ in range(group["max_tries"]):
-            # LU rather than Cholesky: MKL's threaded potrf is slow on a tiny matrix when the
-            # cores are busy; the damped matrix is SPD either way.
-            lu, piv, info = torch.linalg.lu_factor_ex(ata + torch.diag_embed(lam * diag))
-            gain, dv = reject, None
-            if int(info) == 0:
-                z = -torch.linalg.lu_solve(lu, piv, g[:, None])[:, 0]
-                dv = torch.outer(z, h / hh)
-                v_param.add_(dv)
-                rho_new = closure(False)
-                new_loss = rho_new @ rho_new
-                predicted = z @ (lam * diag * z - g)
-                if float(predicted) > 0 and bool(torch.isfinite(new_loss)):
-                    gain = (loss - new_loss) / predicted
+            _, dv, new_loss, gain = damped_trial(ata, g, diag, lam, loss, evaluate)
             accepted = bool(gain > 0)
             lam, nu = _NIELSEN.update(lam, nu, torch.tensor(accepted, device=rho.device), gain)
             if accepted:
