@@ -191,10 +191,15 @@ class Kernel:
         self._loader = torch._C._aoti.AOTIModelPackageLoader(str(self.path), "model", False, 1, -1)
 
     def __call__(self, state, numbers):
+        # the outputs live in the kernel's own buffers, which its next call overwrites: copies
+        return [x.clone() for x in self.raw(state, numbers)]
+
+    def raw(self, state, numbers):
+        """The outputs in the kernel's own buffers, valid until its next call (copy what is
+        kept or fed back)."""
         inputs = [x.contiguous() for x in state]
         inputs.extend(numbers)  # contiguous already (KernelPlan)
-        # the outputs live in the kernel's own buffers, which its next call overwrites: copies
-        return [x.clone() for x in self._loader.boxed_run(inputs)]
+        return self._loader.boxed_run(inputs)
 
     def __repr__(self) -> str:
         return f"Kernel({self.path.name}, steps={self.steps})"
@@ -209,6 +214,10 @@ class BoundKernel:
 
     def __call__(self, *state):
         return self.kernel(state, self.numbers)
+
+    def raw(self, *state):
+        """:meth:`Kernel.raw` with this solver's numbers."""
+        return self.kernel.raw(state, self.numbers)
 
     def __repr__(self) -> str:
         return f"BoundKernel({self.kernel!r})"
@@ -233,6 +242,7 @@ class KernelPlan:
     steps: int
     what: str
     job: dict = field(default_factory=dict)
+    outputs: int | None = None  # the block's first outputs a kernel returns (None: all)
 
     @property
     def name(self) -> str:
@@ -249,7 +259,8 @@ class _Block(torch.nn.Module):
     def forward(self, *inputs):
         plan = self.plan
         numbers = dict(zip(plan.numbers, inputs[self.n_state :], strict=True))
-        return plan.bind(numbers)(*plan.pack(*inputs[: self.n_state]), plan.steps)
+        out = plan.bind(numbers)(*plan.pack(*inputs[: self.n_state]), plan.steps)
+        return out if plan.outputs is None else out[: plan.outputs]
 
 
 def _code_digest() -> str:
@@ -357,6 +368,7 @@ def kernel_for(lm, wrench: bool) -> KernelRef | None:
                 "damping": lm.damping,
                 "stopping": lm.stopping,
             },
+            outputs=7,  # (y, loss, lam, nu, status, iters, history): not the normal matrix
         )
     )
 

@@ -54,6 +54,17 @@ __all__ = ["LevenbergMarquardt"]
 
 log = logging.getLogger(__name__)
 
+_CONVERGED: dict = {}  # device -> (codes,) bool: the statuses the LM counts as converged
+
+
+def _converged_table(device) -> torch.Tensor:
+    if device not in _CONVERGED:
+        codes = (Status.RESIDUAL_TOLERANCE, Status.STEP_TOLERANCE, Status.GRADIENT_TOLERANCE)
+        table = torch.zeros(max(Status) + 1, dtype=torch.bool)
+        table[[int(c) for c in codes]] = True
+        _CONVERGED[device] = table.to(device)
+    return _CONVERGED[device]
+
 
 class LevenbergMarquardt:
     """Batched, exact Levenberg–Marquardt FK solver (the paper's ``lsqnonlin``).
@@ -486,38 +497,48 @@ class LevenbergMarquardt:
         batch, device = y.shape[0], y.device
         kernel = self._kernel(batch, device, wrench is not None, meas, look)
         lam, nu = self.damping.start(batch, warm, y.dtype, device)
-        out_y, out_loss = y.clone(), torch.zeros(batch, dtype=y.dtype, device=device)
-        out_status = torch.zeros(batch, dtype=torch.int64, device=device)
-        out_iters = torch.zeros(batch, dtype=torch.int64, device=device)
+        if batch > 1:  # the finished rows' answers, by batch row
+            out_y, out_loss = y.clone(), torch.zeros(batch, dtype=y.dtype, device=device)
+            out_status = torch.zeros(batch, dtype=torch.int64, device=device)
+            out_iters = torch.zeros(batch, dtype=torch.int64, device=device)
         rows = torch.arange(batch, device=device)
         extra = () if wrench is None else (wrench,)
         t_max = self.stopping.time_limit_s
         limit = None if t_max is None else time.perf_counter() + t_max
         it0, carry = 0, None
+        it = torch.zeros(1, dtype=torch.int64, device=device)
         while rows.shape[0]:  # (no rows: nothing to solve)
-            it = torch.tensor([it0], dtype=torch.int64, device=device)
-            if kernel is not None:
-                out, steps = kernel(y, lhat, lam, nu, it, *extra), kernel.steps
+            it.fill_(it0)
+            if kernel is not None:  # one problem: copies of what is fed back or kept
+                out, steps = kernel.raw(y, lhat, lam, nu, it, *extra), kernel.steps
+                out = [x.clone() if i in (0, 2, 3) else x for i, x in enumerate(out)]
             else:
                 out, steps = self._block(y, lhat, wrench, lam, nu, it, 1, meas, carry), 1
-            y, loss, lam, nu, status, iters, history, jtj, grad = out
-            done = status != 0
-            # the one host synchronisation of the block: rows done, steps taken, row 0's losses
-            n_done, last = torch.stack([done.sum(), iters.max()]).tolist()
+            y, loss, lam, nu, status, iters, history = out[:7]
+            # the one host synchronisation of the block: rows done, steps taken
+            if batch == 1:
+                n_done, last = int(status.item() != 0), int(iters.item())
+            else:
+                done = status != 0
+                n_done, last = torch.stack([done.sum(), iters.max()]).tolist()
             if on_iteration is not None:
                 for k, value in enumerate(history[: last - it0].tolist()):
                     on_iteration(it0 + k + 1, value)
             it0 += steps
             if n_done < rows.shape[0] and limit is not None and time.perf_counter() > limit:
-                status = torch.where(done, status, int(Status.TIME_LIMIT))
-                done, n_done = torch.ones_like(done), rows.shape[0]
+                status = torch.where(status != 0, status, int(Status.TIME_LIMIT))
+                n_done = rows.shape[0]
+            if batch == 1 and n_done:  # one problem: its answer (out of the kernel's buffers)
+                loss, iters, status = (x.clone() for x in (loss, iters, status))
+                return self._result(y, loss, iters, status)
             if n_done > 0:
+                done = status != 0
                 idx = rows[done]
                 out_y[idx], out_loss[idx], out_status[idx] = y[done], loss[done], status[done]
                 out_iters[idx] = iters[done]
             if n_done == rows.shape[0]:
-                break
-            carry = None if kernel is not None else (jtj, grad, loss)
+                return self._result(out_y, out_loss, out_iters, out_status)
+            carry = None if kernel is not None else (out[7], out[8], loss)
             if n_done > 0:
                 keep = ~done
                 rows, y, lhat, lam, nu = (v[keep] for v in (rows, y, lhat, lam, nu))
@@ -525,13 +546,11 @@ class LevenbergMarquardt:
                 extra = tuple(v[keep] for v in extra)
                 wrench = None if wrench is None else wrench[keep]
                 meas = {k: v[keep] for k, v in meas.items()}
-        return self._result(out_y, out_loss, out_iters, out_status)
+        return self._result(y, torch.zeros_like(lam), rows, rows)  # no rows
 
     @staticmethod
     def _result(out_y, out_loss, out_iters, out_status) -> FKResult:
-        converged = torch.zeros_like(out_status, dtype=torch.bool)
-        for code in (Status.RESIDUAL_TOLERANCE, Status.STEP_TOLERANCE, Status.GRADIENT_TOLERANCE):
-            converged |= out_status == int(code)
+        converged = _converged_table(out_status.device)[out_status]
         return FKResult(
             pose=out_y[:, :6],
             tensions=out_y[:, 6:],
