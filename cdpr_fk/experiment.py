@@ -40,7 +40,6 @@ from .loops import PathTracker
 from .loops.progress import WaypointWriter
 from .model import CableRobot
 from .solvers import LevenbergMarquardt, UFKNNSolver
-from .solvers.kernels import kernel_activity
 
 __all__ = [
     "TrackingRun",
@@ -72,8 +71,9 @@ class TrackingRun:
         summary: one row per solver, the §6 measures (``summary.csv``).
         output_dir: where the files were written.
         files: name → path of every file written (tables and figures).
-        kernels: what happened to the compiled kernels during the run, by kernel (loaded from
-            disk, missing and building in the background, built): see :attr:`kernel_note`.
+        kernels: what became of the compiled kernels the run's solvers looked for, by kernel
+            (``"used"``, or why not: missing, building in the background, failed): see
+            :attr:`kernel_note`.
     """
 
     results: dict[str, PathResult]
@@ -87,8 +87,8 @@ class TrackingRun:
 
     @property
     def kernel_note(self) -> str:
-        """The lines of ``summary.txt`` on the run's compiled kernels (empty when none was
-        missing): a kernel built or building while the run went on, whose solves ran eagerly."""
+        """The lines of ``summary.txt`` on the run's compiled kernels (empty when every one was
+        used): the kernels that were not there, so that their solvers ran eagerly."""
         return kernel_note(self.kernels)
 
     @property
@@ -216,9 +216,9 @@ def check_config_files(argv: Sequence[str], conf_dir: str | Path) -> None:
 
 
 def kernel_note(activity: Mapping[str, str]) -> str:
-    """One line per kernel that was not simply loaded from disk in a run (``activity`` of
-    :func:`cdpr_fk.solvers.kernels.kernel_activity`); empty if there is none."""
-    lines = [f"  {what}: {state}" for what, state in activity.items() if state != "loaded"]
+    """One line per kernel a run's solvers looked for and did not use (``activity``: kernel ->
+    state, the solvers' ``kernel_states()``); empty if every one was used."""
+    lines = [f"  {what}: {state}" for what, state in activity.items() if state != "used"]
     if not lines:
         return ""
     head = (
@@ -234,7 +234,8 @@ def build_kernels(solvers: Mapping, data: PathData) -> dict:
 
     Returns ``{solver name: kernel file, or None where it could not be built}`` for every
     :class:`~cdpr_fk.solvers.LevenbergMarquardt` with ``compile="auto"`` and every
-    :class:`~cdpr_fk.UFKNNSolver` with ``compile="auto"`` and plain SGD (the others: none).
+    :class:`~cdpr_fk.UFKNNSolver` with ``compile="auto"`` and plain SGD or Gauss–Newton (the
+    others: none).
     """
     out = {}
     wrench = data.wrenches is not None
@@ -348,13 +349,14 @@ def run_tracking(
     callbacks = _callbacks(robot, data, out, loggers, hparams) if owned else list(loggers)
     writer = WaypointWriter(out / "waypoints.partial.csv")
     results: dict[str, PathResult] = {}
-    before = kernel_activity()
     try:
         with _sigterm_as_interrupt():
             for n, t in trackers.items():
                 results[n] = _track(robot, data, n, t, [writer, *callbacks], flags)
-        activity = {k: v for k, v in kernel_activity().items() if before.get(k) != v}
-        run = _report(robot, data, results, out, callbacks, figures, groups, kernels=activity)
+        states = {}
+        for solver in solvers.values():  # this run's solvers: whether each used its kernel
+            states.update(getattr(solver, "kernel_states", dict)())
+        run = _report(robot, data, results, out, callbacks, figures, groups, kernels=states)
         writer.close()
         writer.path.unlink(missing_ok=True)
         return run

@@ -252,6 +252,10 @@ def test_benchmark_script_tiny_run(tmp_path):
         assert {r["dtype"] for r in by_part["cuda"]} == {"float64", "float32"}
     else:
         assert [r["case"] for r in by_part["cuda"]] == ["skipped"]
+    on_disk, none = by_part["first_call"]  # a fresh process with and without its kernel
+    assert "kernel on disk" in on_disk["case"] and "no kernel on disk" in none["case"]
+    assert float(on_disk["converged_frac"]) == float(none["converged_frac"]) == 1.0
+    assert "kernel none (eager loop)" in none["note"] and "background builds" not in none["note"]
     system = {r["case"]: r["note"] for r in by_part["system"]}
     for key in ("peak_rss_mib", "cpu", "logical_cores", "torch_threads", "torch", "scipy"):
         assert system[key]

@@ -30,7 +30,14 @@ from cdpr_fk.experiment import kernel_note
 from cdpr_fk.model import least_squares_tensions, linalg
 from cdpr_fk.model.evaluation import evaluate as robot_evaluate
 from cdpr_fk.model.structure import robot_from_numbers, robot_numbers, robot_spec
-from cdpr_fk.solvers import FactorDamping, GaussNewton, StoppingRule, kernels, set_kernel_policy
+from cdpr_fk.solvers import (
+    FactorDamping,
+    GaussNewton,
+    StoppingRule,
+    kernel_builder,
+    kernels,
+    set_kernel_policy,
+)
 from cdpr_fk.solvers.damping import NielsenDamping
 from cdpr_fk.solvers.kernels import _Block, cache_dir, kernel_for
 from cdpr_fk.solvers.ufknn import optim as optim_module
@@ -195,7 +202,8 @@ def test_the_traced_block_with_another_solvers_numbers_is_that_solvers_block(nam
     got = _Block(plan)(*state, *numbers.values())
     y, lhat, lam, nu, it0 = state[:5]
     want = other._block(y, lhat, state[5] if wrench else None, lam, nu, it0, plan.steps)
-    for a, b in zip(got, want, strict=True):
+    assert len(got) == plan.outputs == 7  # the kernel hands back no normal matrix
+    for a, b in zip(got, want[:7], strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
 
 
@@ -216,6 +224,9 @@ class _FakeChild:
     def wait(self, timeout=None):
         return 0
 
+    def poll(self):
+        return None  # still running
+
 
 def test_a_missing_kernel_solves_eagerly_at_once_and_builds_in_the_background(
     craft4_paper, cache, policy, monkeypatch, caplog
@@ -235,21 +246,43 @@ def test_a_missing_kernel_solves_eagerly_at_once_and_builds_in_the_background(
     torch.testing.assert_close(again.pose, want.pose, rtol=0, atol=1e-14)
     assert len(_FakeChild.calls) == 1
     child = _FakeChild.calls[0]
-    assert child.args[1:3] == ["-m", "cdpr_fk.solvers.kernel_builder"]
+    assert child.args[1] == "-c" and "cdpr_fk.solvers.kernel_builder" in child.args[2]
+    assert "os.nice(19)" in child.args[2] and "LOCK_EX" in child.args[2]
     assert child.kwargs["start_new_session"] and child.kwargs["env"]["CDPR_FK_KERNELS"] == "build"
     name = lm._kernels[False].plan.name
     job = torch.load(child.args[3], weights_only=False)
     assert job["name"] == name and job["kind"] == "lm" and job["mu"] == lm.mu
-    assert (cache / f"{name}.building").read_text() == str(os.getpid())
+    assert (cache / f"{name}.building").is_file()
     assert "solving eagerly; building in the background (pid" in caplog.text
     what = lm._kernels[False].plan.what
-    assert kernels.kernel_activity()[what].startswith("building in the background")
-    assert "Compiled kernels: not all were on disk" in kernel_note({what: "missing"})
-    assert kernel_note({what: "loaded"}) == ""
-    # another process asking while the build runs starts none
+    assert lm.kernel_states()[what].startswith("building in the background (pid")
+    assert "Compiled kernels: not all were on disk" in kernel_note(lm.kernel_states())
+    assert kernel_note({what: "used"}) == ""
+    # another process asking while the build starts (its marker young) starts none
     kernels._loaded.clear()
+    kernels._spawned.clear()
     LevenbergMarquardt(craft4_paper).solve(_lengths(craft4_paper))
     assert len(_FakeChild.calls) == 1
+    # a marker nobody holds, older than a minute, is a build that died: built again
+    kernels._loaded.clear()
+    kernels._spawned.clear()
+    marker = cache / f"{name}.building"
+    os.utime(marker, (marker.stat().st_atime - 120, marker.stat().st_mtime - 120))
+    LevenbergMarquardt(craft4_paper).solve(_lengths(craft4_paper))
+    assert len(_FakeChild.calls) == 2
+
+
+def test_a_background_build_that_fails_leaves_its_reason(craft4_paper, cache, policy):
+    lm = LevenbergMarquardt(craft4_paper)
+    plan = kernel_for(lm, False).plan
+    job = cache / f"{plan.name}.job"
+    torch.save({**plan.job, "name": "lm_" + "0" * 32}, job)  # a job of other code
+    (cache / f"{plan.name}.building").touch()
+    assert kernel_builder.main([str(job)]) == 1
+    assert "no longer matches this code" in (cache / f"{plan.name}.failed").read_text()
+    assert not job.exists() and not (cache / f"{plan.name}.building").exists()
+    policy("auto")  # later solves see the failure and start no build
+    assert lm.kernel(False) is None and "failed before" in lm.kernel_states()[plan.what]
 
 
 def test_cached_and_off_policies_build_nothing(craft4_paper, cache, policy, monkeypatch, caplog):
@@ -338,10 +371,11 @@ def lm_kernels(tmp_path_factory, craft4_paper):
     kernels._loaded.clear()
     try:
         LevenbergMarquardt(craft4_paper).kernel(True)  # missing: its background build starts
+        (child, _, _), *_ = kernels._children
         built = LevenbergMarquardt(load_robot("irma4u")).kernel(False, build=True)
         codes = kernels.wait_for_builds(timeout=600)
         set_kernel_policy("cached")
-        yield {"path": path, "codes": codes, "irma4u": built}
+        yield {"path": path, "codes": codes, "irma4u": built, "pid": child.pid}
     finally:
         set_kernel_policy(old_policy)
         kernels._loaded.clear()
@@ -361,7 +395,8 @@ def test_the_background_build_wrote_its_kernel_and_left_nothing(lm_kernels, craf
     files = sorted(p.suffix for p in lm_kernels["path"].iterdir() if not p.name.startswith("."))
     assert files == [".log", ".pt2", ".pt2"]  # no job, marker or partial file left
     assert "built lm_" in (lm_kernels["path"] / "build.log").read_text()
-    assert not kernels._children  # waited for: no process left
+    with pytest.raises(ProcessLookupError):  # the builder is gone (and reaped)
+        os.kill(lm_kernels["pid"], 0)
     assert LevenbergMarquardt(craft4_paper).kernel(True) is not None
 
 
@@ -414,6 +449,11 @@ def test_a_kernel_with_another_robots_numbers_equals_the_eager_loop(lm_kernels, 
     lm, eager = _solvers(other, **kw)
     assert lm.kernel(wrench) is not None
     assert lm.kernel(wrench).path == LevenbergMarquardt(robot).kernel(wrench).path
+    if not wrench:  # and a centre of mass at P: the eager loop's other code, the same kernel
+        at_p = other.replace(com=[0.0, 0.0, 0.0])
+        assert LevenbergMarquardt(at_p).kernel(False).path == lm.kernel(False).path
+        lm, eager = _solvers(at_p, **kw)
+        other = at_p
     gen = torch.Generator().manual_seed(9)
     pose = torch.tensor([0.03, -0.02, 0.9, 0.03, -0.02, 0.04], dtype=D)
     for _ in range(4):
@@ -426,14 +466,15 @@ def test_a_kernel_with_another_robots_numbers_equals_the_eager_loop(lm_kernels, 
         k, e = lm.solve(lengths, w, init_pose=start), eager.solve(lengths, w, init_pose=start)
         assert k.status_names == e.status_names
         assert int(k.iterations) == int(e.iterations)
-        torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-10)
+        # (irma4u's lengths-only FK is badly conditioned in yaw: roundoff grows to ~1e-10 rad)
+        torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-9)
         torch.testing.assert_close(k.tensions, e.tensions, rtol=1e-8, atol=1e-8)
 
 
 @pytestmark_lm
 def test_iteration_cap_unreachable_and_time_limit_in_the_kernel(lm_kernels):
     robot = load_robot("irma4u")  # rigid cables: unreachable lengths decided up front
-    lm, eager = _solvers(robot, max_iters=3)  # the cap inside the second call
+    lm, eager = _solvers(robot, max_iters=3)  # the cap at the third call
     home = torch.tensor([0.0, 0.0, 0.9, 0.0, 0.0, 0.0], dtype=D)
     for solver in (lm, eager):
         res = solver.solve(torch.full((4,), 0.05, dtype=D), init_pose=home)
@@ -463,9 +504,14 @@ def test_a_calibrated_robot_reuses_its_parents_kernel(lm_kernels, tmp_path):
     again = instantiate(yaml.safe_load((tmp_path / "robot.yaml").read_text()))
     moved = again.replace(exit_points=again.exit_points + 1e-3)  # a geometry calibration
     parent = LevenbergMarquardt(robot).kernel(False)
+    home = torch.tensor([0.02, -0.03, 0.9, 0.0, 0.0, 0.05], dtype=D)
     for child in (calibrated, again, moved):
-        lm = LevenbergMarquardt(child)
+        lm, eager = _solvers(child)
         assert lm.kernel(False) is not None and lm.kernel(False).path == parent.path
+        lengths = child.cable_lengths(home)
+        k, e = lm.solve(lengths, init_pose=home + 0.01), eager.solve(lengths, init_pose=home + 0.01)
+        assert bool(k.converged) and k.status_names == e.status_names
+        torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-10)
 
 
 @pytestmark_lm

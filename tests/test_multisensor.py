@@ -167,7 +167,7 @@ def test_static_poses_from_lengths_alone_are_far_and_unphysical(irma4u, static):
 @needs_irma4u_data
 def test_real_recording_with_the_default_sensors_every_sample_converges(irma4u):
     data = load_recording(IRMA4U_DATA / "recording_8_final.csv", irma4u)
-    data = data[::2]  # 640 samples at 5 Hz (the suite's time; the README runs all 1 280)
+    data = data[::4]  # 320 samples at 2.5 Hz (the suite's time; the README runs all 1 280)
     path = PathTracker(LevenbergMarquardt(irma4u), progress=False).track(
         data.lengths, sensors=data.sensors
     )

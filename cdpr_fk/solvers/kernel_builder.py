@@ -2,17 +2,17 @@
 
 Started by :mod:`cdpr_fk.solvers.kernels` (policy ``"auto"``) when a solver's kernel is missing:
 the solver solves eagerly at once, and this process — at the lowest CPU priority, in its own
-session, one build at a time per cache folder (a file lock) — rebuilds the solver from the job
-file (its robot, ``mu``, settings; for UFKNN the network width), compiles its kernel into the
-cache and removes the job and its ``.building`` marker. Its log goes to ``build.log`` in the cache.
+session, its ``.building`` marker locked while it lives, one build at a time per cache folder
+(a file lock taken before torch is imported) — rebuilds the solver from the job file (its
+robot, ``mu``, settings; for UFKNN the network width), compiles its kernel into the cache and
+removes the job and the marker; a failure leaves a ``.failed`` file with its reason. Its log
+goes to ``build.log`` in the cache.
 """
 
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import logging
-import os
 import sys
 from pathlib import Path
 
@@ -42,26 +42,33 @@ def job_ref(job: dict) -> kernels.KernelRef | None:
 
 
 def build_job(path: Path) -> int:
-    """Build the kernel of the job file ``path``; 0 on success (or when it is on disk already)."""
-    job = torch.load(path, weights_only=False)
-    ref = job_ref(job)
-    if ref is None or ref.plan.name != job["name"]:
-        log.warning("job %s no longer matches this code: nothing built", path)
+    """Build the kernel of the job file ``path``; 0 on success (or when it is on disk already).
+    Any failure — a job that does not load or no longer matches this code, a solver that
+    cannot be rebuilt, a compile error — leaves ``<name>.failed`` with the reason beside it,
+    so that no process starts the same build again until the code changes."""
+    name = path.name[: -len(".job")]
+    try:
+        job = torch.load(path, weights_only=False)
+        ref = job_ref(job)
+        if ref is None or ref.plan.name != job["name"]:
+            raise RuntimeError("the job no longer matches this code (it changed since)")
+    except Exception as exc:  # noqa: BLE001 - any failure is written down for the others
+        reason = f"{type(exc).__name__}: {exc}"
+        log.warning("background build of %s: %s; nothing built", name, reason)
+        with contextlib.suppress(OSError):
+            path.with_suffix(".failed").write_text(reason + "\n")
         return 1
     return 0 if kernels.build_kernel(ref) is not None else 1
 
 
 def main(argv: list[str]) -> int:
-    """Entry point: one job file; low priority, one build at a time per cache folder."""
+    """Entry point, after the launcher of :mod:`cdpr_fk.solvers.kernels` (low priority, the
+    job's marker locked, one build at a time per cache folder): build one job file, then
+    remove it and its ``.building`` marker."""
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
     path = Path(argv[0])
-    with contextlib.suppress(OSError):
-        os.nice(19)
-    folder = path.parent
     try:
-        with open(folder / ".build.lock", "w") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)  # the builds of one cache, one after the other
-            return build_job(path)
+        return build_job(path)
     finally:
         for leftover in (path, path.with_suffix(".building")):
             with contextlib.suppress(OSError):

@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import fcntl
 import hashlib
 import logging
 import os
@@ -117,7 +118,6 @@ _INDUCTOR = {
 }
 _PACKAGE = Path(__file__).resolve().parents[1]
 _SOURCES = ("model", "solvers", "core")  # the code a kernel is traced from
-_BUILDER = "cdpr_fk.solvers.kernel_builder"  # the background build's entry point (python -m)
 _RECHECK_S = 1.0  # a missing kernel is looked for on disk again after this long
 
 
@@ -136,7 +136,9 @@ def _env_policy() -> str:
 
 _policy = _env_policy()
 _loaded: dict = {}  # (folder, name) -> Kernel, or the time a miss was last looked at
-_children: list[subprocess.Popen] = []  # background builds started by this process
+_children: list = []  # (process, marker, job) of the background builds this process started
+_exit_codes: list[int] = []  # of those that ended
+_spawned: set = set()  # (folder, name) whose background build this process started
 _activity: dict[str, str] = {}  # what -> "loaded" | "built" | "building in the background" ...
 _lock = threading.Lock()
 
@@ -461,7 +463,8 @@ class KernelRef:
     def get(self, look: bool = True, build: bool | None = None) -> BoundKernel | None:
         """The kernel with this solver's numbers, or ``None`` (the eager loop). ``look=False``:
         only one found before (inside a path: no load or build is timed); ``build=True``: build
-        a missing kernel here whatever the policy."""
+        a missing kernel here whatever the policy (unless a ``.failed`` file says that its
+        build failed before: delete it to retry)."""
         if self._bound is None and look:
             kernel = find_kernel(self.plan, build)
             if kernel is not None:
@@ -472,6 +475,14 @@ class KernelRef:
     def path(self) -> Path:
         """The kernel's file in :func:`cache_dir`."""
         return cache_dir() / f"{self.plan.name}.pt2"
+
+    def state(self) -> str:
+        """``"used"`` once the kernel was found (loaded or built), else why not: ``"missing"``,
+        ``"building in the background (...)"``, ``"failed before (...)"``, ... (for run
+        summaries)."""
+        if self._bound is not None:
+            return "used"
+        return _activity.get(self.plan.what, "missing")
 
 
 def find_kernel(plan: KernelPlan, build: bool | None = None) -> Kernel | None:
@@ -500,8 +511,12 @@ def find_kernel(plan: KernelPlan, build: bool | None = None) -> Kernel | None:
             else:
                 with contextlib.suppress(OSError):
                     failed.write_text(error + "\n")
+                _activity[plan.what] = f"build failed ({error})"
         elif kernel is None and _policy == "auto":
-            _spawn(plan, folder, name)
+            _reap()
+            if (folder, name) not in _spawned:  # one background build per kernel and process
+                _spawned.add((folder, name))
+                _spawn(plan, folder, name)
         elif kernel is None:
             _note(plan.what, "missing", logging.INFO, f"(policy {_policy!r}; {path})")
         else:
@@ -536,32 +551,50 @@ def _load(path: Path, steps: int, what: str) -> Kernel | None:
 
 
 def _building(marker: Path) -> bool:
-    """Whether the background build that ``marker`` (its pid) names is still running."""
+    """Whether a background build holds ``marker`` (its builder keeps an exclusive lock on it
+    for its whole life; a marker younger than a minute that nobody locks yet is being
+    started). A marker left by a build that died is not locked: not building."""
     try:
-        text = marker.read_text().strip()
-        age = time.time() - marker.stat().st_mtime
+        fd = os.open(marker, os.O_RDONLY)
     except OSError:
         return False
-    if not text:
-        return age < 60.0  # being written
     try:
-        os.kill(int(text), 0)
-    except (ValueError, ProcessLookupError):
-        return False
-    except PermissionError:
-        return True
-    return True
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return time.time() - os.fstat(fd).st_mtime < 60.0
+    finally:
+        os.close(fd)
+
+
+# The background build's first lines, before any heavy import: lowest priority, its marker
+# locked (it is building, or queued), then one build at a time per cache folder, then the
+# builder module (python -m cdpr_fk.solvers.kernel_builder JOB).
+_LAUNCHER = """
+import fcntl, os, runpy, sys
+os.nice(19)
+job = sys.argv[1]
+marker = open(job[: -len(".job")] + ".building", "a")
+fcntl.flock(marker, fcntl.LOCK_EX)
+queue = open(os.path.join(os.path.dirname(job), ".build.lock"), "w")
+fcntl.flock(queue, fcntl.LOCK_EX)
+sys.argv = ["kernel_builder", job]
+runpy.run_module("cdpr_fk.solvers.kernel_builder", run_name="__main__", alter_sys=True)
+"""
 
 
 def _spawn(plan: KernelPlan, folder: Path, name: str) -> None:
-    """Start the background build of ``plan`` (one per kernel across processes), or note that
-    one runs. The build runs ``python -m cdpr_fk.solvers.kernel_builder JOB`` at low priority,
-    in its own session (it outlives this process), logging to ``build.log`` in the cache."""
+    """Start the background build of ``plan`` (one per kernel across processes: its
+    ``.building`` marker), or note that one runs. The build (:data:`_LAUNCHER`, then
+    :mod:`cdpr_fk.solvers.kernel_builder`) runs at low priority in its own session (it outlives
+    this process), logging to ``build.log`` in the cache."""
     marker, job = folder / f"{name}.building", folder / f"{name}.job"
     try:
         folder.mkdir(parents=True, exist_ok=True)
         if marker.exists() and not _building(marker):
-            marker.unlink()  # a build that died
+            marker.unlink(missing_ok=True)  # a build that died
         fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
     except FileExistsError:
         if not _activity.get(plan.what, "").startswith("building in the background"):
@@ -571,47 +604,56 @@ def _spawn(plan: KernelPlan, folder: Path, name: str) -> None:
     except OSError as exc:
         _note(plan.what, f"cache not writable ({exc})", logging.WARNING)
         return
+    os.close(fd)
     try:
         torch.save({**plan.job, "name": name}, job)
-        logfile = open(folder / "build.log", "ab")  # noqa: SIM115 - handed to the child
         env = {**os.environ, "CDPR_FK_KERNEL_CACHE": str(folder), "CDPR_FK_KERNELS": "build"}
-        child = subprocess.Popen(
-            [sys.executable, "-m", _BUILDER, str(job)],
-            stdin=subprocess.DEVNULL,
-            stdout=logfile,
-            stderr=subprocess.STDOUT,
-            env=env,
-            start_new_session=True,
-        )
-        logfile.close()
-        os.write(fd, str(child.pid).encode())
+        with open(folder / "build.log", "ab") as logfile:
+            child = subprocess.Popen(
+                [sys.executable, "-c", _LAUNCHER, str(job)],
+                stdin=subprocess.DEVNULL,
+                stdout=logfile,
+                stderr=subprocess.STDOUT,
+                env=env,
+                start_new_session=True,
+            )
     except Exception as exc:  # noqa: BLE001 - no background build: the eager loop, logged
-        os.close(fd)
-        marker.unlink(missing_ok=True)
+        for leftover in (marker, job):
+            leftover.unlink(missing_ok=True)
         _note(plan.what, f"background build could not start ({exc})", logging.WARNING)
         return
-    os.close(fd)
-    _children.append(child)
+    _children.append((child, marker, job))
     state = f"building in the background (pid {child.pid}, log {folder / 'build.log'})"
     log.warning("no compiled %s on disk: solving eagerly; %s", plan.what, state)
     _activity[plan.what] = state
 
 
+def _reap() -> None:
+    """Collect the exit codes of this process's background builds that ended."""
+    for entry in list(_children):
+        code = entry[0].poll()
+        if code is not None:
+            _exit_codes.append(code)
+            _children.remove(entry)
+
+
 def wait_for_builds(timeout: float | None = None) -> list[int]:
-    """Wait for the background builds this process started; their exit codes. On ``timeout``
-    [s] the ones still running are stopped (``TimeoutError``)."""
+    """Wait for the background builds this process started; the exit codes of all of them
+    (in the order they ended). On ``timeout`` [s] the ones still running are stopped and
+    their marker and job files removed (``TimeoutError``)."""
     deadline = None if timeout is None else time.monotonic() + timeout
-    codes = []
     while _children:
-        child = _children[0]
+        child, marker, job = _children[0]
         left = None if deadline is None else max(0.0, deadline - time.monotonic())
         try:
-            codes.append(child.wait(left))
+            _exit_codes.append(child.wait(left))
         except subprocess.TimeoutExpired:
-            for c in _children:
-                with contextlib.suppress(ProcessLookupError):
+            for c, m, j in _children:
+                with contextlib.suppress(ProcessLookupError, PermissionError):
                     os.killpg(c.pid, 9)
                 c.wait()
+                for leftover in (m, j):
+                    leftover.unlink(missing_ok=True)
             _children.clear()
             raise TimeoutError(
                 f"background kernel builds still running after {timeout} s"
@@ -621,7 +663,7 @@ def wait_for_builds(timeout: float | None = None) -> list[int]:
         for key, value in list(_loaded.items()):
             if not isinstance(value, Kernel):
                 del _loaded[key]
-    return codes
+    return list(_exit_codes)
 
 
 def compile_package(module: torch.nn.Module, example, numbers: dict, path: Path, what: str):

@@ -85,8 +85,9 @@ class LevenbergMarquardt:
         stopping: a :class:`~cdpr_fk.solvers.stopping.StoppingRule`.
         compile: ``"auto"`` (default): on the CPU, the solve runs in the solver's compiled
             kernels (:mod:`cdpr_fk.solvers.kernels`: ahead-of-time compiled LM steps, kept on
-            disk; built once per robot and settings, or solved eagerly, by
-            :func:`~cdpr_fk.solvers.set_kernel_policy`); sensor readings and other devices use
+            disk, one per robot structure — the robot's numbers, ``mu`` and the settings are
+            its inputs; a missing one means the eager loop now and its build in the
+            background, by :func:`~cdpr_fk.solvers.set_kernel_policy`); sensor readings and other devices use
             the eager loop. ``False``: always the eager loop (the reference). ``True``: each
             iteration through ``torch.compile`` (inductor) in this process, compiled on the
             first call (and on the first call at a second batch size). Same results to roundoff.
@@ -469,6 +470,11 @@ class LevenbergMarquardt:
             self._kernels[wrench] = kernel_for(self, wrench)
         ref = self._kernels[wrench]
         return None if ref is None else ref.get(look, build)
+
+    def kernel_states(self) -> dict[str, str]:
+        """What became of the kernels this solver looked for, by kernel (``"used"``, or why it
+        solved eagerly: :meth:`~cdpr_fk.solvers.kernels.KernelRef.state`)."""
+        return {ref.plan.what: ref.state() for ref in self._kernels.values() if ref is not None}
 
     def _kernel(self, batch: int, device, wrench: bool, meas, look: bool):
         """The compiled kernel for this solve, or ``None``: one problem on the CPU without

@@ -31,6 +31,7 @@ from cdpr_fk.analysis import waypoint_metrics
 from cdpr_fk.calibration import calibrate
 from cdpr_fk.data import PathData, frame_centre, load_recording, simulate_recording
 from cdpr_fk.model import CableRobot, least_squares_tensions, tension_bound_violations
+from cdpr_fk.solvers import get_kernel_policy
 from cdpr_fk.solvers.threads import last_choice
 
 from .scipy_baseline import NumpyResidual, check_against_model, scipy_solve
@@ -238,15 +239,17 @@ _CASES = {
 
 def first_call(conf_dir, overrides: Sequence[str], timeout_s: float = 600.0) -> list[BenchRow]:
     """Part 7: the default solver (``cfg.lm``) in a fresh process, imports then its first and
-    second B = 1 solve, in two cases: its kernel on disk (the run's cache), and none on disk (an
-    empty cache: the solve runs eagerly at once and starts the kernel's background build, which
-    is then stopped)."""
+    second B = 1 solve, in two cases: its kernel on disk (the run's cache, policy ``"cached"``:
+    the note names the kernel, or says there was none), and none on disk (an empty cache and the
+    default policy: the solve runs eagerly at once and starts the kernel's background build,
+    which is then stopped)."""
     rows = []
     for case, cache in _CASES.items():
         with tempfile.TemporaryDirectory() as empty:
-            env = dict(os.environ)
-            if cache == "empty":
-                env.update(CDPR_FK_KERNEL_CACHE=empty, CDPR_FK_KERNELS="auto")
+            env = {**os.environ, "CDPR_FK_KERNELS": "cached"}  # what is on disk, no build
+            if cache == "empty":  # (a run with the kernels off, as the tests': no build)
+                policy = "off" if get_kernel_policy() == "off" else "auto"
+                env.update(CDPR_FK_KERNEL_CACHE=empty, CDPR_FK_KERNELS=policy)
             rows.append(_fresh_process(conf_dir, overrides, timeout_s, env, case))
     return rows
 

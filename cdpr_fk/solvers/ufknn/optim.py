@@ -107,23 +107,24 @@ class GaussNewton(torch.optim.Optimizer):
         diag = _NIELSEN.scaling(ata)
         direction = h / (h @ h)
 
+        saved = v_param.clone()  # a rejected trial restores V exactly (as the kernel does)
+
         def evaluate(z, ok):
             if not bool(ok):
                 return None, torch.tensor(float("inf"), **kw)
-            dv = torch.outer(z, direction)
-            v_param.add_(dv)
+            v_param.add_(torch.outer(z, direction))
             rho_new = closure(False)
-            return dv, rho_new @ rho_new
+            return True, rho_new @ rho_new
 
         for _ in range(group["max_tries"]):
-            _, dv, new_loss, gain = damped_trial(ata, g, diag, lam, loss, evaluate)
+            _, moved, new_loss, gain = damped_trial(ata, g, diag, lam, loss, evaluate)
             accepted = bool(gain > 0)
             lam, nu = _NIELSEN.update(lam, nu, torch.tensor(accepted, device=rho.device), gain)
             if accepted:
                 state["damping"], state["nu"] = lam, nu
                 return new_loss
-            if dv is not None:
-                v_param.sub_(dv)
+            if moved:
+                v_param.copy_(saved)
             if float(lam) >= LAMBDA_MAX:
                 break
         state["damping"], state["nu"] = lam, nu

@@ -75,8 +75,10 @@ class UFKNNSolver:
         compile: ``"auto"`` (default): with plain SGD (the paper's optimizer) or
             :class:`GaussNewton` on the CPU and no sensor readings, the steps run in a compiled
             kernel (:func:`cdpr_fk.solvers.kernels.sgd_kernel_for`,
-            :func:`~cdpr_fk.solvers.kernels.gn_kernel_for`: the same steps, several per call;
-            built once per robot and network size, kept on disk, by
+            :func:`~cdpr_fk.solvers.kernels.gn_kernel_for`: the same steps, four SGD or one
+            Gauss–Newton step per call; one per robot structure and network width — weights,
+            rates, ``mu`` and the robot's numbers are its inputs — kept on disk; a missing one
+            means eager steps now and its build in the background, by
             :func:`~cdpr_fk.solvers.set_kernel_policy`); ``False``: always eagerly.
 
     Attributes:
@@ -309,6 +311,11 @@ class UFKNNSolver:
         ref = self._kernels[key]
         return None if ref is None else ref.get(look, build)
 
+    def kernel_states(self) -> dict[str, str]:
+        """What became of the kernels this solver looked for, by kernel (``"used"``, or why it
+        stepped eagerly: :meth:`~cdpr_fk.solvers.kernels.KernelRef.state`)."""
+        return {ref.plan.what: ref.state() for ref in self._kernels.values() if ref is not None}
+
     def _going_on(self, value: float, steps: int, cap: int) -> bool:
         """Algorithm 1's loop test: above the threshold, under the cap, finite."""
         return value > self.threshold and steps < cap and math.isfinite(value)
@@ -365,22 +372,24 @@ class UFKNNSolver:
         fixed = (*net.scales(), batch.x, batch.lengths, torch.tensor(lrs, **like))
         thr = torch.tensor([self.threshold], **like)
         extra = () if batch.wrench is None else (batch.wrench,)
-        steps = 0
+        steps, left = 0, torch.zeros(1, dtype=torch.int64)
+        weights = [p.detach() for p in params]
         while True:
-            left = torch.tensor([cap - steps], dtype=torch.int64)
-            weights = (p.detach() for p in params)
-            w, b, v, y, loss, taken, history = kernel(*weights, *fixed, thr, left, *extra)
-            n = int(taken)
+            left.fill_(cap - steps)
+            # the outputs are the kernel's own buffers until its next call: copied into the
+            # weights, read, or (the output) copied
+            w, b, v, y, loss, taken, history = kernel.raw(*weights, *fixed, thr, left, *extra)
+            n = int(taken.item())
             steps = self._replay(on_step, steps, history, n, index)
             with torch.no_grad():
-                for p, new in zip(params, (w, b, v), strict=True):
+                for p, new in zip(weights, (w, b, v), strict=True):
                     p.copy_(new)
-            value = float(loss)
+            value = float(loss.item())
             if n < kernel.steps or not self._going_on(value, steps, cap):
                 break
         for p in params:  # the kernel computes no .grad: none left from an earlier eager step
             p.grad = None
-        module.last_output = y
+        module.last_output = y.clone()
         return value, steps
 
     def _status(self, value: float) -> Status:
