@@ -1,13 +1,14 @@
-"""Build the compiled kernels of a tracking run ahead of it (`make track` runs it first).
+"""Build the compiled kernels of a tracking run ahead of it (`make kernels`, `make benchmark`).
 
     python scripts/build_kernels.py                     # the kernels of make track
     python scripts/build_kernels.py robot=craft8_measured solvers=[lm]
 
 Takes the overrides of scripts/track.py, instantiates the run's robot, path and solvers, and
-builds each kernel that is not on disk yet — the Levenberg-Marquardt solvers', UFKNN's SGD and
-Gauss-Newton steps (about a minute each on two cores; cdpr_fk.solvers.kernels says where they
-are kept); prints one line per solver. Exit 1 if a kernel could not be built (the solver then
-runs its eager code)."""
+builds each kernel that is not on disk yet, here and now — the Levenberg-Marquardt solvers',
+UFKNN's SGD and Gauss-Newton steps (20-30 s each on two cores; solvers of the same structure
+share one; cdpr_fk.solvers.kernels says where they are kept); prints one line per solver. Exit 1
+if a kernel could not be built (the solver then runs its eager code). Without it, a run builds
+its missing kernels in the background and solves eagerly meanwhile."""
 
 import logging
 import sys
