@@ -24,11 +24,14 @@ from conftest import ROOT, Recorder, compose_config, load_robot, run_script
 from hydra.utils import instantiate
 
 from cdpr_fk import UFKNN, FKObjective, LevenbergMarquardt, PathTracker, UFKNNSolver
+from cdpr_fk.analysis import physical_flags
+from cdpr_fk.analysis.validity import _stiffness
 from cdpr_fk.calibration import calibrate, robot_yaml
 from cdpr_fk.data import fixed_tension_ground_truth, load_recording, simulate_recording, spiral
 from cdpr_fk.experiment import kernel_note
 from cdpr_fk.model import least_squares_tensions, linalg
 from cdpr_fk.model.evaluation import evaluate as robot_evaluate
+from cdpr_fk.model.stiffness import stiffness_matrix
 from cdpr_fk.model.structure import robot_from_numbers, robot_numbers, robot_spec
 from cdpr_fk.solvers import (
     FactorDamping,
@@ -207,6 +210,25 @@ def test_the_traced_block_with_another_solvers_numbers_is_that_solvers_block(nam
         torch.testing.assert_close(a, b, rtol=0, atol=0)
 
 
+@pytest.mark.parametrize("name, wrench", [("craft4_paper", True), ("irma4u", False)])
+def test_the_traced_stiffness_with_another_robots_numbers_is_that_robots(name, wrench, compiling):
+    robot = load_robot(name)
+    other = _other(robot)
+    plan = kernels.stiffness_kernel_for(robot, wrench).plan
+    numbers = kernels.stiffness_kernel_for(other, wrench).plan.numbers
+    pose = torch.tensor([[0.02, -0.03, 0.9, 0.02, -0.01, 0.05]], dtype=D)
+    w = torch.tensor([[0.3, -0.2, -other.weight, 0.01, 0.0, 0.0]], dtype=D) if wrench else None
+    t = least_squares_tensions(other, pose, w)
+    lengths = other.unstrained_lengths(pose, t)
+    state = [pose, t, lengths, *(() if w is None else (w,))]
+    got = _Block(plan)(*state, *numbers.values())
+    want = stiffness_matrix(other, pose, t, lengths, w)
+    for a, b in zip(got[:2], want[:2], strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-9)
+    if want[2] is not None:  # rigid cables: the taut cables' length gradients too
+        torch.testing.assert_close(got[2], want[2], rtol=1e-12, atol=1e-12)
+
+
 # ---------------------------------------------------------------------------- policies
 def _lengths(robot):
     return robot.cable_lengths(torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], dtype=D))
@@ -371,6 +393,7 @@ def lm_kernels(tmp_path_factory, craft4_paper):
     kernels._loaded.clear()
     try:
         LevenbergMarquardt(craft4_paper).kernel(True)  # missing: its background build starts
+        kernels.stiffness_kernel_for(craft4_paper, True).get()  # the second, queued after it
         (child, _, _), *_ = kernels._children
         built = LevenbergMarquardt(load_robot("irma4u")).kernel(False, build=True)
         codes = kernels.wait_for_builds(timeout=600)
@@ -391,9 +414,9 @@ def _solvers(robot, **kw):
 
 @pytestmark_lm
 def test_the_background_build_wrote_its_kernel_and_left_nothing(lm_kernels, craft4_paper):
-    assert lm_kernels["codes"] == [0] and lm_kernels["irma4u"] is not None
+    assert lm_kernels["codes"] == [0, 0] and lm_kernels["irma4u"] is not None
     files = sorted(p.suffix for p in lm_kernels["path"].iterdir() if not p.name.startswith("."))
-    assert files == [".log", ".pt2", ".pt2"]  # no job, marker or partial file left
+    assert files == [".log", ".pt2", ".pt2", ".pt2"]  # no job, marker or partial file left
     assert "built lm_" in (lm_kernels["path"] / "build.log").read_text()
     with pytest.raises(ProcessLookupError):  # the builder is gone (and reaped)
         os.kill(lm_kernels["pid"], 0)
@@ -512,6 +535,29 @@ def test_a_calibrated_robot_reuses_its_parents_kernel(lm_kernels, tmp_path):
         k, e = lm.solve(lengths, init_pose=home + 0.01), eager.solve(lengths, init_pose=home + 0.01)
         assert bool(k.converged) and k.status_names == e.status_names
         torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-10)
+
+
+@pytestmark_lm
+def test_the_stability_flag_of_one_answer_in_the_stiffness_kernel(lm_kernels, craft4_paper):
+    for robot in (craft4_paper, _other(craft4_paper)):  # its own numbers, another robot's
+        pose = torch.tensor([0.02, -0.03, 0.9, 0.02, -0.01, 0.05], dtype=D)
+        w = torch.tensor([0.3, -0.2, -robot.weight, 0.01, 0.0, 0.0], dtype=D)
+        t = least_squares_tensions(robot, pose, w)
+        lengths = robot.unstrained_lengths(pose, t)
+        ref = kernels.stiffness_kernel_for(robot, True)
+        assert ref.get() is not None  # the file built in the background
+        got = _stiffness(robot, pose, t, lengths, w)
+        want = stiffness_matrix(robot, pose, t, lengths, w)
+        for a, b in zip(got[:2], want[:2], strict=True):
+            torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-8)  # N/m, entries ~1e3
+        flags = physical_flags(robot, pose, t, lengths, w)
+        set_kernel_policy("off")
+        try:
+            eager = physical_flags(robot, pose, t, lengths, w)
+        finally:
+            set_kernel_policy("cached")
+        assert bool(flags.stable) == bool(eager.stable)
+        torch.testing.assert_close(flags.min_eigenvalue, eager.min_eigenvalue, rtol=1e-10, atol=0)
 
 
 @pytestmark_lm

@@ -48,13 +48,16 @@ slack, over-tension and not stable (nothing about it can be trusted).
 from __future__ import annotations
 
 import dataclasses
+import weakref
 from dataclasses import dataclass
 
 import torch
 
 from ..core.results import FKResult
-from ..model import CableRobot, FKObjective, rotation_and_derivatives, tension_bound_violations
+from ..model import CableRobot, tension_bound_violations
 from ..model.shapes import broadcast_shapes
+from ..model.stiffness import stiffness_matrix
+from ..solvers.kernels import get_kernel_policy, stiffness_kernel_for
 
 __all__ = [
     "PhysicalFlags",
@@ -102,72 +105,32 @@ class PhysicalFlags:
         return self.feasible & self.stable
 
 
-def _angular_velocity_map(angles: torch.Tensor) -> torch.Tensor:
-    """``E(angles)`` (..., 3, 3): ``omega = E d(phi, theta, psi)/dt``, column j = vee(dR_j R^T)."""
-    rots = rotation_and_derivatives(angles)  # (..., 4, 3, 3)
-    omega = rots[..., 1:, :, :] @ rots[..., :1, :, :].transpose(-1, -2)  # (..., 3, 3, 3)
-    vee = torch.stack([omega[..., 2, 1], omega[..., 0, 2], omega[..., 1, 0]], dim=-1)
-    return vee.transpose(-1, -2)  # columns: angle j
+_STIFFNESS_KERNELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def stiffness_matrix(
-    robot: CableRobot, pose, tensions, lengths, wrench=None
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-    """Scaled stiffness matrices of the platform in generalized (pose) coordinates.
-
-    .. math::
-        \\tilde K = D\\, G(s)^T \\Big( -\\frac{\\partial w_{net}}{\\partial s} \\Big) D,
-        \\qquad D = \\mathrm{diag}(1, 1, 1, 1/r, 1/r, 1/r)
-
-    Non-taut cables (``t <= 0``) are left out (a slack cable exerts nothing).
-
-    Args:
-        robot: the model.
-        pose: ``(..., 6)`` [m, rad]; tensions ``(..., m)`` [N]; lengths ``(..., m)`` unstrained
-            [m]; wrench: physical ``(..., 6)`` [N, N·m] or ``None`` (gravity, recomputed from
-            the pose).
-
-    Returns:
-        ``(K_fixed, K, A)``: ``K_fixed`` (..., 6, 6) the stiffness at fixed tensions (the
-        Hessian of the Lagrangian for rigid cables); ``K`` (..., 6, 6) with the cables' axial
-        stiffness added (elastic cables; equal to ``K_fixed`` for rigid ones); ``A`` (..., m, 6)
-        the scaled gradients of the taut cables' lengths (zero rows for the others), returned for
-        rigid cables only (``None`` otherwise). Not symmetrized; units N/m.
-    """
-    s = robot.as_tensor(pose, "pose")
-    t = robot.as_tensor(tensions, "tensions")
-    r = robot.characteristic_length
-    taut = t > 0
-    t_used = torch.where(taut, t, torch.zeros_like(t))
-    blocks = FKObjective(robot).blocks(s, t_used, lengths, wrench)
-    j_len, j_eq = blocks["lengths"][1], blocks["equilibrium"][1]
-    weight = robot.weight  # J_eq = (1 / (m g)) d(W t - w_e)/d(s, t)
-    j_ls = j_len[..., :6]  # d rho_len / d s = -(d xi / d l) grad l / r
-    j_lt = j_len[..., 6:].diagonal(dim1=-2, dim2=-1)  # d rho_len / d t_i = -(d xi/d t_i) / r
-    k_fixed = weight * j_eq[..., :6]  # homogenized: rows (f, tau / r), columns s
-    wmat = weight * j_eq[..., 6:]  # W(s) (..., 6, m)
+def _stiffness(robot: CableRobot, s, t, lhat, w):
+    """:func:`~cdpr_fk.model.stiffness.stiffness_matrix` of finite inputs; one problem on the
+    CPU runs in its compiled kernel when there is one (:mod:`cdpr_fk.solvers.kernels`: the same
+    code; a missing one is built by the kernel policy, meanwhile this is eager)."""
+    if s.shape[:-1].numel() != 1 or s.device.type != "cpu" or get_kernel_policy() == "off":
+        return stiffness_matrix(robot, s, t, lhat, w)
+    refs = _STIFFNESS_KERNELS.setdefault(robot, {})
+    if (w is not None) not in refs:
+        refs[w is not None] = stiffness_kernel_for(robot, w is not None)
+    ref = refs[w is not None]
+    kernel = None if ref is None else ref.get()
+    if kernel is None:
+        return stiffness_matrix(robot, s, t, lhat, w)
+    m, batch = robot.num_cables, s.shape[:-1]
+    state = [s.reshape(1, 6), t.reshape(1, m), lhat.reshape(1, m)]
+    k_fixed, k_full, a = kernel(*state, *(() if w is None else (w.reshape(1, 6),)))
     rigid = robot.cable.stiffness() is None
-    if rigid:
-        k_full = k_fixed
-    else:
-        # implicit-function theorem on rho_len(s, t) = const: dt/ds = -(d rho/d t)^-1 d rho/d s
-        dt_ds = -j_ls / j_lt[..., None]
-        dt_ds = torch.where(taut[..., None], dt_ds, torch.zeros_like(dt_ds))
-        k_full = k_fixed + wmat @ dt_ds
-    e_t = _angular_velocity_map(s[..., 3:]).transpose(-1, -2)
-    d = torch.tensor([1.0, 1.0, 1.0, 1.0 / r, 1.0 / r, 1.0 / r], dtype=s.dtype, device=s.device)
-
-    def congruence(k):
-        # D G^T diag(1, r) K_h D = blockdiag(I, E^T) K_h D (the homogenized rows carry the 1/r)
-        return torch.cat([k[..., :3, :], e_t @ k[..., 3:, :]], dim=-2) * d
-
-    k_fixed_s = congruence(k_fixed)
-    k_full_s = k_fixed_s if rigid else congruence(k_full)
-    a = None
-    if rigid:
-        grad_l = -r * j_ls  # d xi / d l = 1 for a rigid cable
-        a = torch.where(taut[..., None], grad_l, torch.zeros_like(grad_l)) * d
-    return k_fixed_s, k_full_s, a
+    shape = batch + (6, 6)
+    return (
+        k_fixed.reshape(shape),
+        k_full.reshape(shape),
+        a.reshape(batch + (m, 6)) if rigid else None,
+    )
 
 
 def _sym(k: torch.Tensor) -> torch.Tensor:
@@ -261,7 +224,7 @@ def physical_flags(
         t = torch.where(ok[..., None], t, torch.ones_like(t))
         lhat = torch.where(ok[..., None], lhat, torch.ones_like(lhat))
         w = None if w is None else torch.where(ok[..., None], w, torch.zeros_like(w))
-    k_fixed, k_full, a = stiffness_matrix(robot, s, t, lhat, w)
+    k_fixed, k_full, a = (_stiffness if all_ok else stiffness_matrix)(robot, s, t, lhat, w)
     finite_k = torch.isfinite(k_full).all(-1).all(-1) & torch.isfinite(k_fixed).all(-1).all(-1)
     ok = ok & finite_k
     all_ok = all_ok and bool(finite_k.all())

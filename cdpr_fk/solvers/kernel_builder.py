@@ -32,6 +32,8 @@ log = logging.getLogger(__name__)
 def job_ref(job: dict) -> kernels.KernelRef | None:
     """The kernel handle that ``job`` (a :attr:`KernelPlan.job`) describes, on a rebuilt solver."""
     robot, mu, wrench = job["robot"], job["mu"], job["wrench"]
+    if job["kind"] == "stiffness":
+        return kernels.stiffness_kernel_for(robot, wrench)
     if job["kind"] == "lm":
         lm = LevenbergMarquardt(robot, mu, damping=job["damping"], stopping=job["stopping"])
         return kernels.kernel_for(lm, wrench)

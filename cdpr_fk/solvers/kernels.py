@@ -67,6 +67,7 @@ from pathlib import Path
 
 import torch
 
+from ..model.stiffness import stiffness_matrix
 from ..model.structure import objective_numbers, robot_from_numbers, robot_numbers, robot_spec
 from .damping import FactorDamping, NielsenDamping
 from .stopping import StoppingRule
@@ -89,6 +90,7 @@ __all__ = [
     "kernel_key",
     "set_kernel_policy",
     "sgd_kernel_for",
+    "stiffness_kernel_for",
     "wait_for_builds",
     "with_fields",
 ]
@@ -449,6 +451,53 @@ def gn_kernel_for(module, wrench: bool, tries: int) -> KernelRef | None:
     except TypeError as exc:
         log.info("no compiled UFKNN kernel: %s; stepping eagerly", exc)
         return None
+
+
+def stiffness_kernel_for(robot, wrench: bool) -> KernelRef | None:
+    """The kernel handle of :func:`cdpr_fk.model.stiffness.stiffness_matrix` at one
+    equilibrium, with (``wrench=True``) or without an external wrench (the stability flag of
+    one answer, :func:`cdpr_fk.analysis.physical_flags`); ``None`` for a robot a kernel does not
+    know. State inputs ``(pose (1, 6), tensions (1, m), lengths (1, m)[, wrench (1, 6)])``;
+    outputs ``(K_fixed, K, A)`` (``A`` zeros for elastic cables)."""
+    try:
+        spec = ("stiffness", robot_spec(robot), bool(wrench))
+    except TypeError as exc:
+        log.info("no compiled stiffness kernel: %s; computed eagerly", exc)
+        return None
+    m, kw = robot.num_cables, {"dtype": robot.dtype, "device": robot.device}
+    example = [
+        torch.tensor([[0.0, 0.0, 1.0, 0.0, 0.0, 0.0]], **kw),
+        torch.ones(1, m, **kw),
+        torch.ones(1, m, **kw),
+        *((torch.zeros(1, 6, **kw),) if wrench else ()),
+    ]
+
+    def bind(n):
+        clone = robot_from_numbers(robot, n, not wrench)
+
+        def block(s, t, lengths, w, steps):
+            k_fixed, k_full, a = stiffness_matrix(clone, s, t, lengths, w)
+            return (
+                k_fixed,
+                k_full,
+                torch.zeros_like(t)[..., None].expand(1, m, 6) if a is None else a,
+            )
+
+        return block
+
+    job = {"kind": "stiffness", "robot": robot.replace(), "mu": 1.0, "wrench": bool(wrench)}
+    plan = KernelPlan(
+        "stiffness",
+        spec,
+        robot_numbers(robot, not wrench),
+        example,
+        bind,
+        lambda s, t, lengths, w=None: (s, t, lengths, w),
+        1,
+        f"stiffness kernel (robot {robot.name})",
+        job,
+    )
+    return KernelRef(plan)
 
 
 # ---------------------------------------------------------------------------- finding kernels
