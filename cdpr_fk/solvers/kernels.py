@@ -6,7 +6,8 @@ slower than scipy. A *kernel* is the same algorithm — :meth:`LevenbergMarquard
 :meth:`~LevenbergMarquardt._begin` and :data:`STEPS` calls of its
 :meth:`~LevenbergMarquardt._iterate`), the same model evaluation
 (:func:`cdpr_fk.model.evaluation.evaluate`) — traced once by :func:`torch.export.export` and
-compiled by AOTInductor into a shared library whose C++ loops fuse the operations
+compiled by AOTInductor into a shared library whose C++ loops fuse the operations (and the
+stiffness matrix of one answer, :func:`stiffness_kernel_for`, for the stability flag)
 (:mod:`cdpr_fk.model.linalg` writes the small matrix products, the Cholesky solve and the
 product by the model's constant table element-wise there). Results equal the eager loop's to
 roundoff (tested). Batches (``B > 1``) run the eager loop.
