@@ -12,6 +12,7 @@ policies, the background build's start with a stand-in process).
 from __future__ import annotations
 
 import functools
+import gc
 import json
 import logging
 import os
@@ -24,7 +25,7 @@ from conftest import ROOT, Recorder, compose_config, load_robot, run_script
 from hydra.utils import instantiate
 
 from cdpr_fk import UFKNN, FKObjective, LevenbergMarquardt, PathTracker, UFKNNSolver
-from cdpr_fk.analysis import physical_flags
+from cdpr_fk.analysis import physical_flags, validity
 from cdpr_fk.analysis.validity import _stiffness
 from cdpr_fk.calibration import calibrate, robot_yaml
 from cdpr_fk.data import fixed_tension_ground_truth, load_recording, simulate_recording, spiral
@@ -227,6 +228,19 @@ def test_the_traced_stiffness_with_another_robots_numbers_is_that_robots(name, w
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-9)
     if want[2] is not None:  # rigid cables: the taut cables' length gradients too
         torch.testing.assert_close(got[2], want[2], rtol=1e-12, atol=1e-12)
+
+
+def test_the_stiffness_kernel_cache_lets_a_robot_go(craft4_paper, cache, policy):
+    policy("cached")
+    robot = craft4_paper.replace(mass=3.3)
+    pose = torch.tensor([0.02, -0.03, 0.9, 0.02, -0.01, 0.05], dtype=D)
+    t = least_squares_tensions(robot, pose, None)
+    physical_flags(robot, pose, t, robot.unstrained_lengths(pose, t))  # no kernel: eager
+    assert robot in validity._STIFFNESS_KERNELS
+    before = len(validity._STIFFNESS_KERNELS)
+    del robot
+    gc.collect()
+    assert len(validity._STIFFNESS_KERNELS) == before - 1  # the plan holds no reference to it
 
 
 # ---------------------------------------------------------------------------- policies

@@ -473,8 +473,10 @@ def stiffness_kernel_for(robot, wrench: bool) -> KernelRef | None:
         *((torch.zeros(1, 6, **kw),) if wrench else ()),
     ]
 
+    template = robot.replace()  # the structure (a copy: the plan keeps no reference to robot)
+
     def bind(n):
-        clone = robot_from_numbers(robot, n, not wrench)
+        clone = robot_from_numbers(template, n, not wrench)
 
         def block(s, t, lengths, w, steps):
             k_fixed, k_full, a = stiffness_matrix(clone, s, t, lengths, w)
@@ -486,7 +488,7 @@ def stiffness_kernel_for(robot, wrench: bool) -> KernelRef | None:
 
         return block
 
-    job = {"kind": "stiffness", "robot": robot.replace(), "mu": 1.0, "wrench": bool(wrench)}
+    job = {"kind": "stiffness", "robot": template, "mu": 1.0, "wrench": bool(wrench)}
     plan = KernelPlan(
         "stiffness",
         spec,
@@ -631,7 +633,19 @@ fcntl.flock(marker, fcntl.LOCK_EX)
 queue = open(os.path.join(os.path.dirname(job), ".build.lock"), "w")
 fcntl.flock(queue, fcntl.LOCK_EX)
 sys.argv = ["kernel_builder", job]
-runpy.run_module("cdpr_fk.solvers.kernel_builder", run_name="__main__", alter_sys=True)
+try:
+    runpy.run_module("cdpr_fk.solvers.kernel_builder", run_name="__main__", alter_sys=True)
+except SystemExit:
+    raise
+except BaseException as exc:  # the builder did not even start: say why, for every process
+    with open(job[: -len(".job")] + ".failed", "w") as failed:
+        failed.write(f"{type(exc).__name__}: {exc}\\n")
+    for leftover in (job, job[: -len(".job")] + ".building"):
+        try:
+            os.remove(leftover)
+        except OSError:
+            pass
+    raise
 """
 
 

@@ -527,15 +527,16 @@ class LevenbergMarquardt:
             else:
                 done = status != 0
                 n_done, last = torch.stack([done.sum(), iters.max()]).tolist()
-            if on_iteration is not None:
-                for k, value in enumerate(history[: last - it0].tolist()):
-                    on_iteration(it0 + k + 1, value)
+            values = history[: last - it0].tolist() if on_iteration is not None else ()
             it0 += steps
             if n_done < rows.shape[0] and limit is not None and time.perf_counter() > limit:
                 status = torch.where(status != 0, status, int(Status.TIME_LIMIT))
                 n_done = rows.shape[0]
-            if batch == 1 and n_done:  # one problem: its answer (out of the kernel's buffers)
+            if kernel is not None and n_done:  # out of the kernel's buffers before any callback
                 loss, iters, status = (x.clone() for x in (loss, iters, status))
+            for k, value in enumerate(values):  # (a callback may call a kernel of its own)
+                on_iteration(it0 - steps + k + 1, value)
+            if batch == 1 and n_done:  # one problem: its answer as it is
                 return self._result(y, loss, iters, status)
             if n_done > 0:
                 done = status != 0

@@ -323,7 +323,8 @@ class UFKNNSolver:
     @staticmethod
     def _replay(on_step, steps: int, history, n: int, index: int) -> int:
         """The per-step callbacks of ``n`` steps a kernel took after ``steps``; the new count."""
-        for k, value in enumerate(history[:n].tolist()):
+        values = history[:n].tolist() if torch.is_tensor(history) else history[:n]
+        for k, value in enumerate(values):
             on_step(steps + k + 1, value, index=index)
         return steps + n
 
@@ -379,17 +380,17 @@ class UFKNNSolver:
             # the outputs are the kernel's own buffers until its next call: copied into the
             # weights, read, or (the output) copied
             w, b, v, y, loss, taken, history = kernel.raw(*weights, *fixed, thr, left, *extra)
-            n = int(taken.item())
-            steps = self._replay(on_step, steps, history, n, index)
+            n, value = int(taken.item()), float(loss.item())
             with torch.no_grad():
                 for p, new in zip(weights, (w, b, v), strict=True):
                     p.copy_(new)
-            value = float(loss.item())
+            y, values = y.clone(), history[:n].tolist()  # all read before any callback
+            steps = self._replay(on_step, steps, values, n, index)
             if n < kernel.steps or not self._going_on(value, steps, cap):
                 break
         for p in params:  # the kernel computes no .grad: none left from an earlier eager step
             p.grad = None
-        module.last_output = y.clone()
+        module.last_output = y
         return value, steps
 
     def _status(self, value: float) -> Status:
