@@ -40,6 +40,7 @@ from .loops import PathTracker
 from .loops.progress import WaypointWriter
 from .model import CableRobot
 from .solvers import LevenbergMarquardt, UFKNNSolver
+from .solvers.kernels import stiffness_kernel_for
 
 __all__ = [
     "TrackingRun",
@@ -228,14 +229,15 @@ def kernel_note(activity: Mapping[str, str]) -> str:
     return "\n".join([head, *lines])
 
 
-def build_kernels(solvers: Mapping, data: PathData) -> dict:
-    """Build (or find on disk) the compiled LM kernels that tracking ``data`` with ``solvers``
+def build_kernels(robot: CableRobot, solvers: Mapping, data: PathData) -> dict:
+    """Build (or find on disk) the compiled kernels that tracking ``data`` with ``solvers``
     will use (:mod:`cdpr_fk.solvers.kernels`), so that the run itself compiles nothing.
 
     Returns ``{solver name: kernel file, or None where it could not be built}`` for every
     :class:`~cdpr_fk.solvers.LevenbergMarquardt` with ``compile="auto"`` and every
     :class:`~cdpr_fk.UFKNNSolver` with ``compile="auto"`` and plain SGD or Gauss–Newton (the
-    others: none).
+    others: none), and under ``"flags"`` the stiffness kernel of ``robot`` that the path loop's
+    trust check (the physical flags of each answer) uses.
     """
     out = {}
     wrench = data.wrenches is not None
@@ -251,6 +253,9 @@ def build_kernels(solvers: Mapping, data: PathData) -> dict:
         else:
             continue
         out[name] = None if kernel is None else kernel.path
+    ref = stiffness_kernel_for(robot, wrench)
+    if ref is not None:
+        out["flags"] = None if ref.get(build=True) is None else ref.path
     return out
 
 

@@ -5,7 +5,8 @@
 
 Takes the overrides of scripts/track.py, instantiates the run's robot, path and solvers, and
 builds each kernel that is not on disk yet, here and now — the Levenberg-Marquardt solvers',
-UFKNN's SGD and Gauss-Newton steps (20-30 s each on two cores; solvers of the same structure
+UFKNN's SGD and Gauss-Newton steps, the stiffness of one answer for the trust check's physical
+flags (15-30 s each on two cores; solvers of the same structure
 share one; cdpr_fk.solvers.kernels says where they are kept); prints one line per solver. Exit 1
 if a kernel could not be built (the solver then runs its eager code). Without it, a run builds
 its missing kernels in the background and solves eagerly meanwhile."""
@@ -30,7 +31,7 @@ def main(overrides: list[str]) -> int:
     robot = ex.checked_robot(instantiate(cfg.robot))
     data = instantiate(cfg.dataset if cfg.get("dataset") is not None else cfg.path, robot=robot)
     solvers = {name: instantiate(c, robot=robot) for name, c in cfg.solvers.items()}
-    built = ex.build_kernels(solvers, data)
+    built = ex.build_kernels(robot, solvers, data)
     for name, path in built.items():
         print(f"{name}: {path if path is not None else 'no kernel (the eager loop)'}")
     if not built:

@@ -11,6 +11,7 @@ policies, the background build's start with a stand-in process).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import gc
 import json
@@ -312,7 +313,7 @@ def test_a_background_build_that_fails_leaves_its_reason(craft4_paper, cache, po
     lm = LevenbergMarquardt(craft4_paper)
     plan = kernel_for(lm, False).plan
     job = cache / f"{plan.name}.job"
-    torch.save({**plan.job, "name": "lm_" + "0" * 32}, job)  # a job of other code
+    torch.save({**plan.job(), "name": "lm_" + "0" * 32}, job)  # a job of other code
     (cache / f"{plan.name}.building").touch()
     assert kernel_builder.main([str(job)]) == 1
     assert "no longer matches this code" in (cache / f"{plan.name}.failed").read_text()
@@ -396,23 +397,14 @@ def spiral_gt(craft4_paper):
     return fixed_tension_ground_truth(craft4_paper, spiral())
 
 
-@pytest.fixture(scope="module")
-def lm_kernels(tmp_path_factory, craft4_paper):
-    """A cache holding the two LM kernels of this module, then the "cached" policy: craft4's
-    (fixed exit points, elastic, with a wrench) by the real background builder, irma4u's
-    (swivel pulleys, rigid, gravity) in-process at the same time."""
-    path = tmp_path_factory.mktemp("lm_kernels")
-    old_env, old_policy = os.environ.get("CDPR_FK_KERNEL_CACHE"), set_kernel_policy("auto")
+@contextlib.contextmanager
+def _kernel_cache(path, policy: str):
+    """The kernel cache ``path`` and ``policy`` for a module's fixture; restored after it."""
+    old_env, old_policy = os.environ.get("CDPR_FK_KERNEL_CACHE"), set_kernel_policy(policy)
     os.environ["CDPR_FK_KERNEL_CACHE"] = str(path)
     kernels._loaded.clear()
     try:
-        LevenbergMarquardt(craft4_paper).kernel(True)  # missing: its background build starts
-        kernels.stiffness_kernel_for(craft4_paper, True).get()  # the second, queued after it
-        (child, _, _), *_ = kernels._children
-        built = LevenbergMarquardt(load_robot("irma4u")).kernel(False, build=True)
-        codes = kernels.wait_for_builds(timeout=600)
-        set_kernel_policy("cached")
-        yield {"path": path, "codes": codes, "irma4u": built, "pid": child.pid}
+        yield
     finally:
         set_kernel_policy(old_policy)
         kernels._loaded.clear()
@@ -420,6 +412,22 @@ def lm_kernels(tmp_path_factory, craft4_paper):
             del os.environ["CDPR_FK_KERNEL_CACHE"]
         else:
             os.environ["CDPR_FK_KERNEL_CACHE"] = old_env
+
+
+@pytest.fixture(scope="module")
+def lm_kernels(tmp_path_factory, craft4_paper):
+    """A cache holding the two LM kernels of this module, then the "cached" policy: craft4's
+    (fixed exit points, elastic, with a wrench) by the real background builder, irma4u's
+    (swivel pulleys, rigid, gravity) in-process at the same time."""
+    path = tmp_path_factory.mktemp("lm_kernels")
+    with _kernel_cache(path, "auto"):
+        LevenbergMarquardt(craft4_paper).kernel(True)  # missing: its background build starts
+        kernels.stiffness_kernel_for(craft4_paper, True).get()  # the second, queued after it
+        (child, _, _), *_ = kernels._children
+        built = LevenbergMarquardt(load_robot("irma4u")).kernel(False, build=True)
+        codes = kernels.wait_for_builds(timeout=600)
+        set_kernel_policy("cached")
+        yield {"path": path, "codes": codes, "irma4u": built, "pid": child.pid}
 
 
 def _solvers(robot, **kw):
@@ -628,23 +636,13 @@ def ufknn_kernels(tmp_path_factory, craft4_paper):
     """A cache holding UFKNN's SGD and Gauss–Newton kernels of craft4 (160 hidden, a wrench),
     built in-process ahead of the tests, then the "cached" policy."""
     path = tmp_path_factory.mktemp("ufknn_kernels")
-    old_env, old_policy = os.environ.get("CDPR_FK_KERNEL_CACHE"), set_kernel_policy("cached")
-    os.environ["CDPR_FK_KERNEL_CACHE"] = str(path)
-    kernels._loaded.clear()
-    try:
+    with _kernel_cache(path, "cached"):
         gt = fixed_tension_ground_truth(craft4_paper, spiral())
         built = [
             _ufknn(craft4_paper, **kw).build_kernel(gt.lengths[:2], gt.wrenches[:2])[1]
             for kw in ({}, _GN)
         ]
         yield {"path": path, "built": built}
-    finally:
-        set_kernel_policy(old_policy)
-        kernels._loaded.clear()
-        if old_env is None:
-            del os.environ["CDPR_FK_KERNEL_CACHE"]
-        else:
-            os.environ["CDPR_FK_KERNEL_CACHE"] = old_env
 
 
 @pytestmark_ufknn

@@ -186,21 +186,23 @@ def _external_wrench(robot, w, rot, w_h0) -> torch.Tensor:
 
 
 def _gravity_wrench(robot) -> torch.Tensor:
-    """Gravity ``(0, 0, -m_E g, 0, 0, 0)`` [N] homogenized, centre of mass at ``P``; cached."""
+    """Gravity ``(0, 0, -m_E g, 0, 0, 0)`` [N] homogenized, centre of mass at ``P``; cached.
+    (``m_E g`` a number, or a compiled kernel's input tensor.)"""
     cache = robot.evaluation_cache
     if "gravity_wrench" not in cache:
-        value = torch.tensor([0.0, 0.0, -robot.weight, 0.0, 0.0, 0.0], dtype=torch.float64)
-        cache["gravity_wrench"] = value.to(dtype=robot.dtype, device=robot.device)
+        value = torch.zeros(6, dtype=robot.dtype, device=robot.device)
+        value[2] = -robot.weight
+        cache["gravity_wrench"] = value
     return cache["gravity_wrench"]
 
 
 def _homogenizing_scale(robot) -> torch.Tensor:
     """``(1, 1, 1, 1/r, 1/r, 1/r)`` in the robot's dtype and device, cached on it."""
     cache = robot.evaluation_cache
-    if "scale" not in cache:
-        r = robot.characteristic_length
-        kw = {"dtype": robot.dtype, "device": robot.device}
-        cache["scale"] = torch.tensor([1.0] * 3 + [1.0 / r] * 3, dtype=torch.float64).to(**kw)
+    if "scale" not in cache:  # (r a number, or a compiled kernel's input tensor)
+        value = torch.ones(6, dtype=robot.dtype, device=robot.device)
+        value[3:] = 1.0 / robot.characteristic_length
+        cache["scale"] = value
     return cache["scale"]
 
 
@@ -282,7 +284,7 @@ def shared_pose_geometry(robot):
 
 def _pose_geometry(robot, s: torch.Tensor, derivatives: bool):
     rots = rotation_and_derivatives(s[..., 3:])
-    rb_all = robot.anchor_points @ rots.transpose(-1, -2)  # (..., 4, m, 3)
+    rb_all = _mm(robot.anchor_points, rots.transpose(-1, -2))  # (..., 4, m, 3)
     rb = rb_all[..., 0, :, :]
     routing = route_cables(
         s[..., None, :3] + rb, robot.exit_points, robot.pulleys, turn=derivatives
@@ -318,14 +320,14 @@ def _evaluate_routed(robot, s, t, lhat, w, mu, jacobian):
         return rho, None
     da = anchor_derivatives(drb)  # (..., m, 6, 3)
     dl = (da * direction[..., None, :]).sum(-1)  # d l_i / dq (..., m, 6)
-    dt = da @ routing.turn.transpose(-1, -2)  # rows q: d t_i / dq (..., m, 6, 3)
+    dt = _mm(da, routing.turn.transpose(-1, -2))  # rows q: d t_i / dq (..., m, 6, 3)
     dmom = torch.linalg.cross(drb, direction[..., None, :].expand_as(drb), dim=-1)
     dmom = dmom + torch.linalg.cross(rb[..., None, :].expand_as(dt), dt, dim=-1)
     dcol = torch.cat([dt, dmom / r], -1)  # d wcol_i / dq (..., m, 6q, 6)
     dwt = (t[..., None, None] * dcol).sum(-3).transpose(-1, -2)  # (..., 6, 6q)
     if w is None and not robot.com_at_origin:
         f_ext = w_h0[:3]
-        rc = robot.com @ rots[..., 1:, :, :].transpose(-1, -2)  # d(R c)/d angles (..., 3, 3)
+        rc = _mm(robot.com, rots[..., 1:, :, :].transpose(-1, -2))  # d(R c)/d angles (..., 3, 3)
         dtau = torch.linalg.cross(rc, f_ext.expand_as(rc), dim=-1).transpose(-1, -2) / r
         dwt = dwt - torch.nn.functional.pad(dtau, (3, 0, 3, 0))  # torque rows, angle columns
     wct = wcols.transpose(-1, -2)

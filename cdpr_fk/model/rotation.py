@@ -11,6 +11,8 @@ import math
 
 import torch
 
+from .linalg import matmul
+
 __all__ = [
     "POSE_CONVENTIONS",
     "canonical_angles",
@@ -106,7 +108,7 @@ def _compose(e: torch.Tensor, de: torch.Tensor) -> torch.Tensor:
     idx = torch.tensor(_LEFT + _MID + _RIGHT, device=e.device)
     picked = both.index_select(-3, idx)
     left, mid, right = picked.split(4, dim=-3)
-    return left @ mid @ right
+    return matmul(matmul(left, mid), right)
 
 
 def wrap_angle(angle: torch.Tensor) -> torch.Tensor:

@@ -25,9 +25,10 @@ import dataclasses
 import torch
 
 from .cables import ElasticCable, RigidCable
-from .evaluation import tables
+from .evaluation import _gravity_wrench, tables
 from .linalg import sparse_columns
 from .robot import CableRobot
+from .statics import reach_gap
 
 __all__ = ["objective_numbers", "robot_from_numbers", "robot_numbers", "robot_spec"]
 
@@ -77,8 +78,9 @@ def robot_numbers(robot: CableRobot, gravity: bool) -> dict[str, torch.Tensor]:
     robot's dtype and device: ``exit_points`` (m, 3), ``anchor_points`` (m, 3), ``com`` (3,)
     [m], ``weight`` () [N], ``r`` () [m], ``table`` (K, P) the values of ``C`` at its structural
     non-zeros (``gravity``: the table with the gravity pseudo-cable, for solves without an
-    external wrench), then ``compliance``, ``drum`` (m,) for an elastic cable and ``axis``,
-    ``i``, ``j`` (P, 3), ``radius`` (P,) for swivel pulleys."""
+    external wrench), then ``compliance``, ``drum`` (m,) for an elastic cable, ``reach_gap``
+    (m, m) [m] for a rigid one (:func:`~cdpr_fk.model.statics.reach_gap`) and ``axis``, ``i``,
+    ``j`` (P, 3), ``radius`` (P,) for swivel pulleys."""
     kw = {"dtype": robot.dtype, "device": robot.device}
     coef = tables(robot, gravity)[0]
     out = {
@@ -91,6 +93,8 @@ def robot_numbers(robot: CableRobot, gravity: bool) -> dict[str, torch.Tensor]:
     }
     if isinstance(robot.cable, ElasticCable):
         out["compliance"], out["drum"] = robot.cable._bound()
+    else:  # the up-front reachability test of rigid cables reads it
+        out["reach_gap"] = reach_gap(robot)
     if robot.pulleys is not None:
         for field in ("axis", "i", "j", "radius"):
             out[field] = getattr(robot.pulleys, field)
@@ -120,33 +124,29 @@ def robot_from_numbers(robot: CableRobot, numbers, gravity: bool) -> CableRobot:
     if robot.pulleys is not None:
         changes = {f: n[f] for f in ("axis", "i", "j", "radius")}
         fields["pulleys"] = dataclasses.replace(robot.pulleys, **changes)
-    fields["evaluation_cache"] = _tables_from(robot, n, gravity)
+    fields["evaluation_cache"] = {}  # filled from the numbers: by the evaluation's own code
     for key, value in fields.items():
         object.__setattr__(clone, key, value)
+    _tables_from(robot, clone, n, gravity)
     return clone
 
 
-def _tables_from(robot: CableRobot, n: dict, gravity: bool) -> dict:
-    """The evaluation cache of :func:`robot_from_numbers`: the constant tables of
-    :mod:`~cdpr_fk.model.evaluation` rebuilt from the numbers (the robot-independent ones
-    shared with ``robot``)."""
+def _tables_from(robot: CableRobot, clone: CableRobot, n: dict, gravity: bool) -> None:
+    """The evaluation tables of ``clone`` (:func:`robot_from_numbers`) from the numbers: the
+    table ``C`` from its structural non-zeros, the reach gap given; the robot-independent ones
+    (the rotation's monomial tables) shared with ``robot``; the gravity wrench and the
+    homogenizing scale left to the evaluation, which derives them from the clone's ``m_E g``
+    and ``r``."""
     coef, pick, sign = tables(robot, gravity)
     _, rot27, _, one, (_, rot_columns) = robot.evaluation_cache[("fast", gravity)]
     rows, values = _pattern(robot, gravity), n["table"]
     dense = torch.zeros_like(coef).scatter(0, rows.T, values.T)  # eager use only
-    weight, r = n["weight"], n["r"]
-    zero = torch.zeros_like(weight)
-    w_h0 = torch.stack([zero, zero, -weight, zero, zero, zero])
-    scale = torch.cat([torch.ones_like(weight).expand(3), (1.0 / r).expand(3)])
-    a, b = n["exit_points"], n["anchor_points"]
-    gap = torch.cdist(a, a) - torch.cdist(b, b)
-    return {
-        gravity: (dense, pick, sign),
-        ("fast", gravity): (dense, rot27, w_h0, one, ((rows, values), rot_columns)),
-        "gravity_wrench": w_h0,
-        "scale": scale,
-        "reach_gap": gap,
-    }
+    cache = clone.evaluation_cache
+    cache[gravity] = (dense, pick, sign)
+    sparse = ((rows, values), rot_columns)
+    cache[("fast", gravity)] = (dense, rot27, _gravity_wrench(clone), one, sparse)
+    if "reach_gap" in n:
+        cache["reach_gap"] = n["reach_gap"]
 
 
 def objective_numbers(objective) -> dict[str, torch.Tensor]:

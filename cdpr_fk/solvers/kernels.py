@@ -6,11 +6,11 @@ slower than scipy. A *kernel* is the same algorithm — :meth:`LevenbergMarquard
 :meth:`~LevenbergMarquardt._begin` and :data:`STEPS` calls of its
 :meth:`~LevenbergMarquardt._iterate`), the same model evaluation
 (:func:`cdpr_fk.model.evaluation.evaluate`) — traced once by :func:`torch.export.export` and
-compiled by AOTInductor into a shared library whose C++ loops fuse the operations (and the
-stiffness matrix of one answer, :func:`stiffness_kernel_for`, for the stability flag)
+compiled by AOTInductor into a shared library whose C++ loops fuse the operations
 (:mod:`cdpr_fk.model.linalg` writes the small matrix products, the Cholesky solve and the
 product by the model's constant table element-wise there). Results equal the eager loop's to
-roundoff (tested). Batches (``B > 1``) run the eager loop.
+roundoff (tested). Batches (``B > 1``) run the eager loop. The stiffness matrix of one answer,
+for its stability flag, has a kernel too (:func:`stiffness_kernel_for`).
 
 **One kernel per structure.** A kernel is specialised only on what changes its code
 (:func:`cdpr_fk.model.structure.robot_spec`: the number of cables, each cable's routing, the
@@ -63,7 +63,7 @@ import threading
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -86,9 +86,9 @@ __all__ = [
     "cache_dir",
     "get_kernel_policy",
     "gn_kernel_for",
-    "kernel_activity",
     "kernel_for",
     "kernel_key",
+    "ref_states",
     "set_kernel_policy",
     "sgd_kernel_for",
     "stiffness_kernel_for",
@@ -122,6 +122,7 @@ _INDUCTOR = {
 _PACKAGE = Path(__file__).resolve().parents[1]
 _SOURCES = ("model", "solvers", "core")  # the code a kernel is traced from
 _RECHECK_S = 1.0  # a missing kernel is looked for on disk again after this long
+_WRENCH = {True: ", wrench given", False: ""}  # in a kernel's description
 
 
 def _check_policy(policy) -> str:
@@ -142,7 +143,7 @@ _loaded: dict = {}  # (folder, name) -> Kernel, or the time a miss was last look
 _children: list = []  # (process, marker, job) of the background builds this process started
 _exit_codes: list[int] = []  # of those that ended
 _spawned: set = set()  # (folder, name) whose background build this process started
-_activity: dict[str, str] = {}  # what -> "loaded" | "built" | "building in the background" ...
+_activity: dict[str, str] = {}  # kernel name -> why it is not loaded ("missing", "building ...")
 _lock = threading.Lock()
 
 
@@ -165,13 +166,6 @@ def cache_dir() -> Path:
         return Path(os.environ["CDPR_FK_KERNEL_CACHE"])
     base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
     return Path(base) / "cdpr_fk" / "kernels"
-
-
-def kernel_activity() -> dict[str, str]:
-    """What this process did with kernels, by kernel description: ``"loaded"`` (from disk),
-    ``"built"`` (compiled here, policy ``"build"``), ``"building in the background (...)"``,
-    ``"missing"`` (solved eagerly) or ``"failed before (...)"``. For run summaries."""
-    return dict(_activity)
 
 
 def with_fields(obj, fields: dict):
@@ -235,8 +229,9 @@ class KernelPlan:
     name's hash), ``numbers`` (name -> tensor, the solver's number inputs, passed after the
     state), ``example`` (example state inputs of one problem), ``bind(numbers) -> method`` (the
     solver's block on a copy whose numbers are ``numbers``), ``pack`` (state inputs -> the
-    block's arguments), ``steps`` per call, ``what`` (for logs) and ``job`` (a picklable recipe
-    that rebuilds the solver in another process: the background build)."""
+    block's arguments), ``steps`` per call, ``what`` (for logs) and ``job`` (a function giving
+    the picklable recipe that rebuilds the solver in another process: called only when a
+    background build starts)."""
 
     prefix: str
     spec: tuple
@@ -246,7 +241,7 @@ class KernelPlan:
     pack: Callable
     steps: int
     what: str
-    job: dict = field(default_factory=dict)
+    job: Callable[[], dict] = dict
     outputs: int | None = None  # the block's first outputs a kernel returns (None: all)
 
     @property
@@ -364,8 +359,8 @@ def kernel_for(lm, wrench: bool) -> KernelRef | None:
             bind,
             lambda y, lhat, lam, nu, it0, w=None: (y, lhat, w, lam, nu, it0),
             STEPS,
-            f"LM kernel for {lm.name} (robot {robot.name})",
-            {
+            f"LM kernel for {lm.name} (robot {robot.name}{_WRENCH[bool(wrench)]})",
+            lambda: {
                 "kind": "lm",
                 "robot": robot.replace(),
                 "mu": lm.mu,
@@ -407,15 +402,18 @@ def _ufknn_plan(kind, module, wrench: bool, steps: int, middle, pack, extra=()) 
         return method if kind == "sgd" else (lambda *a: method(*a, extra[0]))
 
     title = "SGD" if kind == "sgd" else "Gauss-Newton"
-    job = {
-        "kind": kind,
-        "robot": robot.replace(),
-        "mu": module.objective.mu,
-        "hidden": net.hidden,
-        "wrench": bool(wrench),
-        "tries": extra[0] if extra else 0,
-    }
-    what = f"UFKNN {title} kernel (robot {robot.name}, {net.hidden} hidden)"
+
+    def job():
+        return {
+            "kind": kind,
+            "robot": robot.replace(),
+            "mu": module.objective.mu,
+            "hidden": net.hidden,
+            "wrench": bool(wrench),
+            "tries": extra[0] if extra else 0,
+        }
+
+    what = f"UFKNN {title} kernel (robot {robot.name}, {net.hidden} hidden{_WRENCH[bool(wrench)]})"
     numbers = _robot_inputs(module.objective, wrench)
     return KernelRef(KernelPlan(kind, spec, numbers, example, bind, pack, steps, what, job))
 
@@ -488,7 +486,9 @@ def stiffness_kernel_for(robot, wrench: bool) -> KernelRef | None:
 
         return block
 
-    job = {"kind": "stiffness", "robot": template, "mu": 1.0, "wrench": bool(wrench)}
+    def job():
+        return {"kind": "stiffness", "robot": template, "mu": 1.0, "wrench": bool(wrench)}
+
     plan = KernelPlan(
         "stiffness",
         spec,
@@ -497,7 +497,7 @@ def stiffness_kernel_for(robot, wrench: bool) -> KernelRef | None:
         bind,
         lambda s, t, lengths, w=None: (s, t, lengths, w),
         1,
-        f"stiffness kernel (robot {robot.name})",
+        f"stiffness kernel (robot {robot.name}{_WRENCH[bool(wrench)]})",
         job,
     )
     return KernelRef(plan)
@@ -534,7 +534,13 @@ class KernelRef:
         summaries)."""
         if self._bound is not None:
             return "used"
-        return _activity.get(self.plan.what, "missing")
+        return _activity.get(self.plan.name, "missing")
+
+
+def ref_states(refs) -> dict[str, str]:
+    """What became of the kernels of ``refs`` (a solver's :class:`KernelRef` objects, ``None``
+    where a part has no kernel), by description: :meth:`KernelRef.state`."""
+    return {ref.plan.what: ref.state() for ref in refs if ref is not None}
 
 
 def find_kernel(plan: KernelPlan, build: bool | None = None) -> Kernel | None:
@@ -554,25 +560,22 @@ def find_kernel(plan: KernelPlan, build: bool | None = None) -> Kernel | None:
             return None  # looked a moment ago
         kernel = _load(path, plan.steps, plan.what)
         if kernel is None and failed.is_file():
-            _note(plan.what, f"failed before ({failed})", logging.INFO)
+            _note(plan, f"failed before ({failed})", logging.INFO)
         elif kernel is None and build:
             error = compile_package(_Block(plan), plan.example, plan.numbers, path, plan.what)
             if error is None:
                 kernel = _load(path, plan.steps, plan.what)
-                _activity[plan.what] = "built"
             else:
                 with contextlib.suppress(OSError):
                     failed.write_text(error + "\n")
-                _activity[plan.what] = f"build failed ({error})"
+                _activity[name] = f"build failed ({error})"
         elif kernel is None and _policy == "auto":
             _reap()
             if (folder, name) not in _spawned:  # one background build per kernel and process
                 _spawned.add((folder, name))
                 _spawn(plan, folder, name)
         elif kernel is None:
-            _note(plan.what, "missing", logging.INFO, f"(policy {_policy!r}; {path})")
-        else:
-            _activity.setdefault(plan.what, "loaded")
+            _note(plan, "missing", logging.INFO, f"(policy {_policy!r}; {path})")
         _loaded[(folder, name)] = kernel if kernel is not None else time.monotonic()
         return kernel
 
@@ -583,10 +586,11 @@ def build_kernel(ref: KernelRef) -> Path | None:
     return None if ref.get(build=True) is None else ref.path
 
 
-def _note(what: str, state: str, level, detail: str = "") -> None:
-    if _activity.get(what) != state:
-        log.log(level, "no compiled %s: %s %s; solving eagerly", what, state, detail)
-    _activity[what] = state
+def _note(plan: KernelPlan, state: str, level, detail: str = "") -> None:
+    """Why ``plan``'s kernel is not there (logged once per state)."""
+    if _activity.get(plan.name) != state:
+        log.log(level, "no compiled %s: %s %s; solving eagerly", plan.what, state, detail)
+    _activity[plan.name] = state
 
 
 def _load(path: Path, steps: int, what: str) -> Kernel | None:
@@ -661,16 +665,16 @@ def _spawn(plan: KernelPlan, folder: Path, name: str) -> None:
             marker.unlink(missing_ok=True)  # a build that died
         fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
     except FileExistsError:
-        if not _activity.get(plan.what, "").startswith("building in the background"):
+        if not _activity.get(name, "").startswith("building in the background"):
             state = f"building in the background (started by another process; {folder})"
-            _note(plan.what, state, logging.INFO)
+            _note(plan, state, logging.INFO)
         return
     except OSError as exc:
-        _note(plan.what, f"cache not writable ({exc})", logging.WARNING)
+        _note(plan, f"cache not writable ({exc})", logging.WARNING)
         return
     os.close(fd)
     try:
-        torch.save({**plan.job, "name": name}, job)
+        torch.save({**plan.job(), "name": name}, job)
         env = {**os.environ, "CDPR_FK_KERNEL_CACHE": str(folder), "CDPR_FK_KERNELS": "build"}
         with open(folder / "build.log", "ab") as logfile:
             child = subprocess.Popen(
@@ -684,12 +688,12 @@ def _spawn(plan: KernelPlan, folder: Path, name: str) -> None:
     except Exception as exc:  # noqa: BLE001 - no background build: the eager loop, logged
         for leftover in (marker, job):
             leftover.unlink(missing_ok=True)
-        _note(plan.what, f"background build could not start ({exc})", logging.WARNING)
+        _note(plan, f"background build could not start ({exc})", logging.WARNING)
         return
     _children.append((child, marker, job))
     state = f"building in the background (pid {child.pid}, log {folder / 'build.log'})"
     log.warning("no compiled %s on disk: solving eagerly; %s", plan.what, state)
-    _activity[plan.what] = state
+    _activity[name] = state
 
 
 def _reap() -> None:

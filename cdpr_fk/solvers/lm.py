@@ -46,7 +46,7 @@ from ..model.evaluation import DEFAULT_MU, tables
 from ..model.linalg import matmul, spd_solve
 from ..model.shapes import broadcast_shapes
 from .damping import LAMBDA_MAX, DampingStrategy, NielsenDamping
-from .kernels import get_kernel_policy, kernel_for
+from .kernels import get_kernel_policy, kernel_for, ref_states
 from .stopping import StoppingRule, decision_table
 from .threads import solver_threads
 
@@ -474,7 +474,7 @@ class LevenbergMarquardt:
     def kernel_states(self) -> dict[str, str]:
         """What became of the kernels this solver looked for, by kernel (``"used"``, or why it
         solved eagerly: :meth:`~cdpr_fk.solvers.kernels.KernelRef.state`)."""
-        return {ref.plan.what: ref.state() for ref in self._kernels.values() if ref is not None}
+        return ref_states(self._kernels.values())
 
     def _kernel(self, batch: int, device, wrench: bool, meas, look: bool):
         """The compiled kernel for this solve, or ``None``: one problem on the CPU without
@@ -508,7 +508,6 @@ class LevenbergMarquardt:
             out_status = torch.zeros(batch, dtype=torch.int64, device=device)
             out_iters = torch.zeros(batch, dtype=torch.int64, device=device)
         rows = torch.arange(batch, device=device)
-        extra = () if wrench is None else (wrench,)
         t_max = self.stopping.time_limit_s
         limit = None if t_max is None else time.perf_counter() + t_max
         it0, carry = 0, None
@@ -516,6 +515,7 @@ class LevenbergMarquardt:
         while rows.shape[0]:  # (no rows: nothing to solve)
             it.fill_(it0)
             if kernel is not None:  # one problem: copies of what is fed back or kept
+                extra = () if wrench is None else (wrench,)
                 out, steps = kernel.raw(y, lhat, lam, nu, it, *extra), kernel.steps
                 out = [x.clone() if i in (0, 2, 3) else x for i, x in enumerate(out)]
             else:
@@ -550,7 +550,6 @@ class LevenbergMarquardt:
                 keep = ~done
                 rows, y, lhat, lam, nu = (v[keep] for v in (rows, y, lhat, lam, nu))
                 carry = None if carry is None else tuple(v[keep] for v in carry)
-                extra = tuple(v[keep] for v in extra)
                 wrench = None if wrench is None else wrench[keep]
                 meas = {k: v[keep] for k, v in meas.items()}
         return self._result(y, torch.zeros_like(lam), rows, rows)  # no rows

@@ -33,13 +33,7 @@ from ...model import (
     sensor_blocks,
 )
 from ...model.evaluation import DEFAULT_MU
-from ..kernels import (
-    GN_TRIES,
-    get_kernel_policy,
-    gn_kernel_for,
-    set_kernel_policy,
-    sgd_kernel_for,
-)
+from ..kernels import GN_TRIES, get_kernel_policy, gn_kernel_for, ref_states, sgd_kernel_for
 from ..threads import solver_threads
 from .module import OptimizerFactory, UFKNNModule, closed_form_applies
 from .network import UFKNN
@@ -149,6 +143,12 @@ class UFKNNSolver:
         network's input stays the lengths and the wrench; with more residuals than unknowns the
         threshold bounds the whole misfit, sensors included).
         """
+        self._new_path(lengths, wrenches, init_pose, init_tensions, sensors)
+        self._find_kernel()  # loaded (or its build started) now, before any waypoint is timed
+
+    def _new_path(self, lengths, wrenches, init_pose, init_tensions, sensors) -> None:
+        """:meth:`start_path` without looking for the kernel: the network, its optimizer and
+        the path's inputs."""
         robot = self.robot
         w0 = None if wrenches is None else wrenches[0]
         pose0 = cold_start_pose(robot, lengths[0]) if init_pose is None else init_pose
@@ -175,7 +175,6 @@ class UFKNNSolver:
         self._path = (net.inputs(lengths, w_in), lengths, wrenches, pose0, t0, readings)
         self._params = list(net.parameters())
         self._good: list[torch.Tensor] | None = None
-        self._find_kernel()  # loaded (or its build started) now, before any waypoint is timed
 
     def _find_kernel(self, build: bool | None = None):
         """Look for the kernel the path's waypoints will use (or, ``build``, build it here);
@@ -267,11 +266,7 @@ class UFKNNSolver:
         for an optimizer without a kernel (only plain SGD and :class:`GaussNewton` have one),
         ``compile=False`` or the policy ``"off"``; ``kernel`` is ``None`` when none applies or it
         could not be built."""
-        previous = set_kernel_policy("cached")  # start_path looks on disk only
-        try:
-            self.start_path(lengths[:1], None if wrenches is None else wrenches[:1], None, None)
-        finally:
-            set_kernel_policy(previous)
+        self._new_path(lengths[:1], None if wrenches is None else wrenches[:1], None, None, None)
         return self._find_kernel(build=True)
 
     def _kernel_applies(self, batch) -> bool:
@@ -314,7 +309,7 @@ class UFKNNSolver:
     def kernel_states(self) -> dict[str, str]:
         """What became of the kernels this solver looked for, by kernel (``"used"``, or why it
         stepped eagerly: :meth:`~cdpr_fk.solvers.kernels.KernelRef.state`)."""
-        return {ref.plan.what: ref.state() for ref in self._kernels.values() if ref is not None}
+        return ref_states(self._kernels.values())
 
     def _going_on(self, value: float, steps: int, cap: int) -> bool:
         """Algorithm 1's loop test: above the threshold, under the cap, finite."""
