@@ -146,3 +146,25 @@ def test_no_function_is_longer_than_80_lines():
 def test_scripts_are_thin(script):
     n = len((ROOT / "scripts" / script).read_text().splitlines())
     assert n <= MAX_SCRIPT_LINES[script]
+
+
+def _compiling_branches(path: Path) -> list[int]:
+    """Lines of ``path`` that branch on ``torch.compiler.is_compiling()``."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    return [
+        node.lineno
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Attribute) and node.attr in ("is_compiling", "is_exporting")
+    ]
+
+
+def test_every_compiled_form_lives_in_one_module():
+    """The eager and the compiled form of an operation differ in one module only
+    (``model/linalg.py``); every other module runs the same code in both."""
+    found = {
+        str(path.relative_to(ROOT)): lines
+        for path in sorted(PACKAGE.rglob("*.py"))
+        if (lines := _compiling_branches(path))
+    }
+    assert set(found) == {"cdpr_fk/model/linalg.py"}
+    assert len(found["cdpr_fk/model/linalg.py"]) == 3

@@ -2,7 +2,9 @@
 
 ``torch.broadcast_shapes`` goes through torch's symbolic-shape reference implementation, which
 is slow in eager mode; the model and the LM call it several times per iteration. This is the
-same rule in plain Python.
+same rule in plain Python. It runs alike inside the compiled kernels' trace (their shapes are
+static: plain integers), so it needs no compiled form; the one module with a compiled form of
+its operations is :mod:`cdpr_fk.model.linalg`.
 """
 
 from __future__ import annotations
@@ -18,8 +20,6 @@ def broadcast_shapes(*shapes) -> torch.Size:
     Raises:
         RuntimeError: shapes that cannot be broadcast (the error torch raises).
     """
-    if torch.compiler.is_compiling():
-        return torch.broadcast_shapes(*shapes)
     first = tuple(shapes[0])
     if all(tuple(s) == first for s in shapes[1:]):
         return torch.Size(first)
