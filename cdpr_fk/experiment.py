@@ -234,7 +234,8 @@ def build_kernels(robot: CableRobot, solvers: Mapping, data: PathData) -> dict:
     will use (:mod:`cdpr_fk.solvers.kernels`), so that the run itself compiles nothing.
 
     Returns ``{solver name: kernel file, or None where it could not be built}`` for every
-    :class:`~cdpr_fk.solvers.LevenbergMarquardt` with ``compile="auto"`` and every
+    :class:`~cdpr_fk.solvers.LevenbergMarquardt` with ``compile="auto"`` (for the sensors
+    of ``data``, a recording's multi-sensor FK) and every
     :class:`~cdpr_fk.UFKNNSolver` with ``compile="auto"`` and plain SGD or Gauss–Newton (the
     others: none), and under ``"flags"`` the stiffness kernel of ``robot`` that the path loop's
     trust check (the physical flags of each answer) uses.
@@ -245,7 +246,7 @@ def build_kernels(robot: CableRobot, solvers: Mapping, data: PathData) -> dict:
         if getattr(solver, "compile", None) != "auto":
             continue
         if isinstance(solver, LevenbergMarquardt):
-            kernel = solver.kernel(wrench, build=True)
+            kernel = solver.kernel(wrench, build=True, sensors=tuple(data.sensors or {}))
         elif isinstance(solver, UFKNNSolver):
             applies, kernel = solver.build_kernel(data.lengths, data.wrenches)
             if not applies:  # another optimizer: no kernel to build

@@ -1,9 +1,10 @@
 """The compiled kernels (LM, UFKNN) against the eager code, their reference.
 
-A kernel is specialised on the structure (cables, routing, cable law, wrench or not, damping
-class, network width) and takes every number as an input: the tests build four kernels — one
-fixed-exit elastic LM (with a wrench, by the real background builder), one swivel-pulley rigid
-LM (without), UFKNN's SGD and Gauss–Newton steps — in two module fixtures on two xdist workers,
+A kernel is specialised on the structure (cables, routing, cable law, wrench or not, sensor
+blocks, damping class, network width) and takes every number as an input: the tests build six
+kernels — one fixed-exit elastic LM (with a wrench, by the real background builder) and its
+stiffness, one swivel-pulley rigid LM (without) for lengths alone and one with every sensor,
+UFKNN's SGD and Gauss–Newton steps — in two module fixtures on two xdist workers,
 and check every other robot, ``mu`` and setting against the eager loop with those same files.
 The rest runs eagerly (the small-matrix forms the kernels compile, the numbers' binding, the
 policies, the background build's start with a stand-in process).
@@ -31,7 +32,7 @@ from cdpr_fk.analysis.validity import _stiffness
 from cdpr_fk.calibration import calibrate, robot_yaml
 from cdpr_fk.data import fixed_tension_ground_truth, load_recording, simulate_recording, spiral
 from cdpr_fk.experiment import kernel_note
-from cdpr_fk.model import least_squares_tensions, linalg
+from cdpr_fk.model import least_squares_tensions, linalg, sensor_blocks
 from cdpr_fk.model.evaluation import evaluate as robot_evaluate
 from cdpr_fk.model.stiffness import stiffness_matrix
 from cdpr_fk.model.structure import robot_from_numbers, robot_numbers, robot_spec
@@ -124,8 +125,8 @@ def test_the_compiled_form_of_the_evaluation_matches_the_eager_one(name, with_wr
 
 # ---------------------------------------------------------------------------- structure, numbers
 def _other(robot):
-    """``robot`` with other numbers (points, mass, centre of mass; pulley radii): the same
-    structure, as another design or a calibrated robot would be."""
+    """``robot`` with other numbers (points, mass, centre of mass, sensor deviations; pulley
+    radii): the same structure, as another design or a calibrated robot would be."""
     gen = torch.Generator().manual_seed(11)
     changes = {
         "exit_points": robot.exit_points
@@ -133,6 +134,7 @@ def _other(robot):
         "anchor_points": robot.anchor_points * 1.05,
         "mass": robot.mass * 1.4,
         "com": [0.01, -0.015, -0.03],
+        "sensors": {"lengths": 3e-3, "swivels": 0.01, "load_cells": 20.0},
     }
     if robot.pulleys is not None:
         specs = [
@@ -212,6 +214,61 @@ def test_the_traced_block_with_another_solvers_numbers_is_that_solvers_block(nam
         torch.testing.assert_close(a, b, rtol=0, atol=0)
 
 
+SENSORS = ("swivels", "inclinometer", "yaw", "load_cells")
+
+
+def test_one_sensor_kernel_per_set_of_sensor_blocks():
+    irma = load_robot("irma4u")
+    lm = LevenbergMarquardt(irma)
+    name = kernel_for(lm, False, SENSORS).plan.name
+    same = [
+        kernel_for(lm, False, SENSORS[::-1]),  # the blocks' order is the objective's
+        kernel_for(LevenbergMarquardt(_other(irma), mu=3.0), False, SENSORS),  # other deviations
+    ]
+    assert {ref.plan.name for ref in same} == {name}
+    others = [
+        kernel_for(lm, False),
+        kernel_for(lm, False, ("swivels",)),
+        kernel_for(lm, False, ("swivels", "load_cells")),
+        kernel_for(lm, True, SENSORS),
+    ]
+    assert len({name, *(ref.plan.name for ref in others)}) == 5
+    numbers = same[1].plan.numbers  # the deviations are inputs, in the robot's units
+    assert float(numbers["sensor_std.lengths"]) == 3e-3
+    assert float(numbers["sensor_std.swivels"]) == 0.01
+    assert float(numbers["sensor_std.load_cells"]) == 20.0
+    assert "sensor_std.swivels" not in kernel_for(lm, False).plan.numbers
+    assert "sensors" in kernel_for(lm, False, SENSORS).plan.job()
+    assert "sensors swivels, inclinometer, yaw, load_cells" in same[0].plan.what
+
+
+def _readings(robot, pose, tensions, gen, names=SENSORS):
+    """Sensor readings of ``robot`` at ``pose`` (1, 6) / ``tensions``, with some noise."""
+    out = {}
+    for block in sensor_blocks(names):
+        value = block.predict(robot, pose, tensions, False)[0]
+        out[block.name] = value + 0.01 * torch.randn(value.shape, generator=gen, dtype=D)
+    return out
+
+
+@pytest.mark.parametrize("sensors", [SENSORS, ("swivels", "load_cells")])
+def test_the_traced_sensor_block_with_another_solvers_numbers_is_that_solvers_block(sensors):
+    robot = load_robot("irma4u")
+    plan = kernel_for(LevenbergMarquardt(robot), False, sensors).plan
+    other = LevenbergMarquardt(_other(robot), mu=20.0, tol=1e-12)
+    numbers = kernel_for(other, False, sensors).plan.numbers
+    gen = torch.Generator().manual_seed(4)
+    state = _lm_state(robot, gen, False)
+    meas = _readings(other.robot, state[0][:, :6], state[0][:, 6:], gen, sensors)
+    order = [b.name for b in other.objective_for(sensors)[0].extra_blocks]
+    got = _Block(plan)(*state, *(meas[k] for k in order), *numbers.values())
+    y, lhat, lam, nu, it0 = state
+    other._active = other.objective_for(sensors)
+    want = other._block(y, lhat, None, lam, nu, it0, plan.steps, meas)
+    for a, b in zip(got, want[:7], strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
 @pytest.mark.parametrize("name, wrench", [("craft4_paper", True), ("irma4u", False)])
 def test_the_traced_stiffness_with_another_robots_numbers_is_that_robots(name, wrench, compiling):
     robot = load_robot(name)
@@ -286,12 +343,12 @@ def test_a_missing_kernel_solves_eagerly_at_once_and_builds_in_the_background(
     assert child.args[1] == "-c" and "cdpr_fk.solvers.kernel_builder" in child.args[2]
     assert "os.nice(19)" in child.args[2] and "LOCK_EX" in child.args[2]
     assert child.kwargs["start_new_session"] and child.kwargs["env"]["CDPR_FK_KERNELS"] == "build"
-    name = lm._kernels[False].plan.name
+    name = kernel_for(lm, False).plan.name
     job = torch.load(child.args[3], weights_only=False)
     assert job["name"] == name and job["kind"] == "lm" and job["mu"] == lm.mu
     assert (cache / f"{name}.building").is_file()
     assert "solving eagerly; building in the background (pid" in caplog.text
-    what = lm._kernels[False].plan.what
+    what = kernel_for(lm, False).plan.what
     assert lm.kernel_states()[what].startswith("building in the background (pid")
     assert "Compiled kernels: not all were on disk" in kernel_note(lm.kernel_states())
     assert kernel_note({what: "used"}) == ""
@@ -350,7 +407,7 @@ def test_failed_build_falls_back_to_the_eager_loop(craft4_paper, cache, monkeypa
         assert lm.kernel(False, build=True) is None
     assert "could not compile the LM kernel for lm (robot craft4_paper)" in caplog.text
     assert "(RuntimeError: no compiler here): solving eagerly" in caplog.text
-    name = lm._kernels[False].plan.name
+    name = kernel_for(lm, False).plan.name
     assert [p.name for p in cache.iterdir()] == [f"{name}.failed"]  # no half-written kernel
     kernels._loaded.clear()  # as a new process: the marker keeps it from trying again
     assert LevenbergMarquardt(craft4_paper).kernel(False, build=True) is None and len(calls) == 1
@@ -377,13 +434,13 @@ def test_a_solver_part_a_kernel_does_not_know_solves_eagerly(craft4_paper, cache
     assert bool(lm.solve(_lengths(craft4_paper)).converged)
 
 
-def test_batches_and_sensor_solves_use_the_eager_loop(craft4_paper, cache, policy, monkeypatch):
+def test_batches_use_the_eager_loop(craft4_paper, cache, policy, monkeypatch):
     monkeypatch.setattr(kernels, "compile_package", lambda *a: pytest.fail("nothing is built"))
     policy("build")
     lm = LevenbergMarquardt(craft4_paper)
     cpu = torch.device("cpu")
-    assert lm._kernel(1, cpu, False, {"inclinometer": torch.zeros(1, 2)}, True) is None
     assert lm._kernel(5, cpu, False, {}, True) is None
+    assert lm._kernel(5, cpu, False, {"inclinometer": torch.zeros(5, 2)}, True) is None
     assert LevenbergMarquardt(craft4_paper, compile=False)._kernel(1, cpu, False, {}, True) is None
 
 
@@ -416,18 +473,27 @@ def _kernel_cache(path, policy: str):
 
 @pytest.fixture(scope="module")
 def lm_kernels(tmp_path_factory, craft4_paper):
-    """A cache holding the two LM kernels of this module, then the "cached" policy: craft4's
-    (fixed exit points, elastic, with a wrench) by the real background builder, irma4u's
-    (swivel pulleys, rigid, gravity) in-process at the same time."""
+    """A cache holding the LM kernels of this module, then the "cached" policy: craft4's
+    (fixed exit points, elastic, with a wrench) and its stiffness by the real background
+    builder, irma4u's (swivel pulleys, rigid, gravity; lengths alone and with every sensor)
+    in-process at the same time."""
     path = tmp_path_factory.mktemp("lm_kernels")
     with _kernel_cache(path, "auto"):
         LevenbergMarquardt(craft4_paper).kernel(True)  # missing: its background build starts
         kernels.stiffness_kernel_for(craft4_paper, True).get()  # the second, queued after it
         (child, _, _), *_ = kernels._children
-        built = LevenbergMarquardt(load_robot("irma4u")).kernel(False, build=True)
+        irma4u = LevenbergMarquardt(load_robot("irma4u"))
+        built = irma4u.kernel(False, build=True)
+        with_sensors = irma4u.kernel(False, build=True, sensors=SENSORS)
         codes = kernels.wait_for_builds(timeout=600)
         set_kernel_policy("cached")
-        yield {"path": path, "codes": codes, "irma4u": built, "pid": child.pid}
+        yield {
+            "path": path,
+            "codes": codes,
+            "irma4u": built,
+            "sensors": with_sensors,
+            "pid": child.pid,
+        }
 
 
 def _solvers(robot, **kw):
@@ -437,8 +503,9 @@ def _solvers(robot, **kw):
 @pytestmark_lm
 def test_the_background_build_wrote_its_kernel_and_left_nothing(lm_kernels, craft4_paper):
     assert lm_kernels["codes"] == [0, 0] and lm_kernels["irma4u"] is not None
+    assert lm_kernels["sensors"] is not None
     files = sorted(p.suffix for p in lm_kernels["path"].iterdir() if not p.name.startswith("."))
-    assert files == [".log", ".pt2", ".pt2", ".pt2"]  # no job, marker or partial file left
+    assert files == [".log", ".pt2", ".pt2", ".pt2", ".pt2"]  # no job, marker or partial file left
     assert "built lm_" in (lm_kernels["path"] / "build.log").read_text()
     with pytest.raises(ProcessLookupError):  # the builder is gone (and reaped)
         os.kill(lm_kernels["pid"], 0)
@@ -482,7 +549,8 @@ def test_single_solves_and_statuses_in_the_kernel(lm_kernels, craft4_paper, spir
             assert k.status_names == e[i].status_names and bool(k.converged)
             assert abs(int(k.iterations) - int(e.iterations[i])) <= 1
             torch.testing.assert_close(k.pose, e.pose[i], rtol=0, atol=1e-10)
-    assert lm.kernel(True, look=False) is not None and list(lm._kernels) == [True]
+    assert lm.kernel(True, look=False) is not None
+    assert list(lm.kernel_states()) == [kernel_for(lm, True).plan.what]  # that kernel only
 
 
 @pytestmark_lm
@@ -514,6 +582,30 @@ def test_a_kernel_with_another_robots_numbers_equals_the_eager_loop(lm_kernels, 
         # (irma4u's lengths-only FK is badly conditioned in yaw: roundoff grows to ~1e-10 rad)
         torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-9)
         torch.testing.assert_close(k.tensions, e.tensions, rtol=1e-8, atol=1e-8)
+
+
+@pytestmark_lm
+def test_multi_sensor_tracking_in_the_kernel_equals_the_eager_loop(lm_kernels, tmp_path):
+    robot = _other(load_robot("irma4u"))  # another robot's numbers and sensor deviations
+    path = tmp_path / "sim.csv"
+    simulate_recording(robot, path, num_poses=5, ground_truth="pose", sensors=list(SENSORS), seed=8)
+    data = load_recording(path, robot)
+    lm, eager = _solvers(robot)
+    results = {}
+    for name, solver in (("kernel", lm), ("eager", eager)):
+        tracker = PathTracker(solver, progress=False)
+        results[name] = tracker.track(
+            data.lengths, None, data.poses[0] + 0.01, data.tensions[0], sensors=data.sensors
+        ).result
+    assert lm.kernel(False, look=False, sensors=SENSORS).path == lm_kernels["sensors"].path
+    assert set(lm.kernel_states().values()) == {"used"}
+    k, e = results["kernel"], results["eager"]
+    assert bool(k.converged.all()) and k.status.tolist() == e.status.tolist()
+    # a stationary point of an over-determined fit: the stopping tests decide at roundoff, so
+    # the iteration counts may differ by a step or two; the answers agree
+    torch.testing.assert_close(k.pose, e.pose, rtol=0, atol=1e-8)
+    torch.testing.assert_close(k.tensions, e.tensions, rtol=1e-7, atol=1e-6)
+    torch.testing.assert_close(k.pose, data.poses, rtol=0, atol=0.02)  # and near the truth
 
 
 @pytestmark_lm

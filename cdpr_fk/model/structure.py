@@ -14,7 +14,8 @@ tensors — runs for every robot of the same structure: two robots that differ o
 (another design, a calibrated robot, another mass) share one kernel file.
 
 Inside a kernel the centre of mass is always treated as general (a centre of mass at ``P`` is
-the same code with ``c = 0``), so it too is a number.
+the same code with ``c = 0``), so it too is a number. A multi-sensor objective's sensor blocks
+are structure (which blocks), their standard deviations numbers (:func:`sensor_numbers`).
 """
 
 from __future__ import annotations
@@ -30,7 +31,13 @@ from .linalg import sparse_columns
 from .robot import CableRobot
 from .statics import reach_gap
 
-__all__ = ["objective_numbers", "robot_from_numbers", "robot_numbers", "robot_spec"]
+__all__ = [
+    "objective_numbers",
+    "robot_from_numbers",
+    "robot_numbers",
+    "robot_spec",
+    "sensor_numbers",
+]
 
 _CABLE_LAWS = {RigidCable: "rigid", ElasticCable: "elastic"}
 _PATTERNS: dict = {}
@@ -104,7 +111,8 @@ def robot_numbers(robot: CableRobot, gravity: bool) -> dict[str, torch.Tensor]:
 def robot_from_numbers(robot: CableRobot, numbers, gravity: bool) -> CableRobot:
     """A copy of ``robot`` (same structure) whose numbers are the tensors ``numbers`` (the
     names of :func:`robot_numbers`): what a kernel is traced on. Not validated (the numbers are
-    placeholders while tracing); its evaluation tables are built from ``numbers``, and it
+    placeholders while tracing); ``sensor_std.<name>`` numbers (:func:`sensor_numbers`) replace
+    those deviations; its evaluation tables are built from ``numbers``, and it
     treats its centre of mass as general."""
     n = dict(numbers)
     clone = object.__new__(CableRobot)
@@ -124,6 +132,9 @@ def robot_from_numbers(robot: CableRobot, numbers, gravity: bool) -> CableRobot:
     if robot.pulleys is not None:
         changes = {f: n[f] for f in ("axis", "i", "j", "radius")}
         fields["pulleys"] = dataclasses.replace(robot.pulleys, **changes)
+    std = {k[len("sensor_std.") :]: v for k, v in n.items() if k.startswith("sensor_std.")}
+    if std:  # the deviations of a sensor objective (sensor_numbers)
+        fields["sensor_std"] = {**robot.sensor_std, **std}
     fields["evaluation_cache"] = {}  # filled from the numbers: by the evaluation's own code
     for key, value in fields.items():
         object.__setattr__(clone, key, value)
@@ -149,8 +160,22 @@ def _tables_from(robot: CableRobot, clone: CableRobot, n: dict, gravity: bool) -
         cache["reach_gap"] = n["reach_gap"]
 
 
+def sensor_numbers(robot: CableRobot, names) -> dict[str, torch.Tensor]:
+    """The standard deviations of the lengths and of the sensors ``names`` (the robot's
+    ``sensors:``, in their units [m, rad, N]) as kernel inputs ``sensor_std.<name>`` () in the
+    robot's dtype and device: a sensor objective's block weights (``sigma_l / r / sigma_s``)
+    are computed from them, so a robot with other deviations shares the kernel."""
+    kw = {"dtype": robot.dtype, "device": robot.device}
+    std = robot.sensor_std
+    return {f"sensor_std.{k}": torch.tensor(std[k], **kw) for k in ("lengths", *names)}
+
+
 def objective_numbers(objective) -> dict[str, torch.Tensor]:
     """The numbers of an :class:`~cdpr_fk.model.objective.FKObjective` beyond its robot's:
-    ``mu`` () in the robot's dtype and device."""
+    ``mu`` () in the robot's dtype and device, and with sensor blocks the deviations of
+    :func:`sensor_numbers`."""
     robot = objective.robot
-    return {"mu": torch.tensor(objective.mu, dtype=robot.dtype, device=robot.device)}
+    out = {"mu": torch.tensor(objective.mu, dtype=robot.dtype, device=robot.device)}
+    if objective.extra_blocks:
+        out.update(sensor_numbers(robot, [b.name for b in objective.extra_blocks]))
+    return out

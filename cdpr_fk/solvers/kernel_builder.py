@@ -36,7 +36,7 @@ def job_ref(job: dict) -> kernels.KernelRef | None:
         return kernels.stiffness_kernel_for(robot, wrench)
     if job["kind"] == "lm":
         lm = LevenbergMarquardt(robot, mu, damping=job["damping"], stopping=job["stopping"])
-        return kernels.kernel_for(lm, wrench)
+        return kernels.kernel_for(lm, wrench, job.get("sensors", ()))
     module = UFKNNModule(FKObjective(robot, mu), UFKNN(robot, job["hidden"], mu=mu))
     if job["kind"] == "sgd":
         return kernels.sgd_kernel_for(module, wrench)

@@ -14,9 +14,10 @@ for its stability flag, has a kernel too (:func:`stiffness_kernel_for`).
 
 **One kernel per structure.** A kernel is specialised only on what changes its code
 (:func:`cdpr_fk.model.structure.robot_spec`: the number of cables, each cable's routing, the
-cable law, dtype; the damping strategy's class; whether an external wrench is given; for UFKNN
-the network width and, for Gauss–Newton, the trials per step). The robot's numbers (points,
-pulleys, mass, centre of mass, cable constants, its evaluation table), ``mu``, the stopping
+cable law, dtype; the damping strategy's class; whether an external wrench is given; for the
+LM the sensor blocks of a multi-sensor FK; for UFKNN the network width and, for Gauss–Newton,
+the trials per step). The robot's numbers (points, pulleys, mass, centre of mass, cable
+constants, its evaluation table, the sensors' deviations), ``mu``, the stopping
 rule's tolerances and cap, the damping's factors, and UFKNN's weights, scales, learning rates
 and threshold are its *inputs*: a sweep over ``mu``, a robot's geometry, a tolerance or a
 learning rate, and a freshly calibrated robot, reuse the one kernel file. Files live under
@@ -311,19 +312,24 @@ def _objective_from(objective, numbers: dict, wrench: bool):
     return with_fields(objective, {"robot": robot, "mu": numbers["mu"]})
 
 
-def kernel_for(lm, wrench: bool) -> KernelRef | None:
+def kernel_for(lm, wrench: bool, sensors: tuple = ()) -> KernelRef | None:
     """The kernel handle of ``lm`` (a :class:`LevenbergMarquardt`) for solves with
-    (``wrench=True``) or without an external wrench; ``None`` if a part of ``lm`` has no
-    kernel (logged). Inputs: state ``(y (1, 6+m), lhat (1, m), lam (1,), nu (1,), it0 (1,)
-    int64[, wrench (1, 6)])``, then the numbers."""
+    (``wrench=True``) or without an external wrench, with the residual blocks of ``sensors``
+    (names, :meth:`LevenbergMarquardt.objective_for`: a multi-sensor FK) or none; ``None`` if a
+    part of ``lm`` has no kernel (logged). Inputs: state ``(y (1, 6+m), lhat (1, m), lam (1,),
+    nu (1,), it0 (1,) int64[, wrench (1, 6)], the readings (1, k) of each sensor block in the
+    objective's order)``, then the numbers (the sensors' deviations among them)."""
+    objective, stopping = lm.objective_for(tuple(sensors))
+    names = tuple(b.name for b in objective.extra_blocks)
     try:
         spec = (
             "lm",
             robot_spec(lm.robot),
             _part_spec(lm.damping, (NielsenDamping, FactorDamping)),
-            _part_spec(lm.stopping, (StoppingRule,)),
+            _part_spec(stopping, (StoppingRule,)),
             bool(wrench),
             STEPS,
+            *((("sensors", names),) if names else ()),
         )
     except TypeError as exc:
         log.info("no compiled kernel for %s: %s; solving eagerly", lm.name, exc)
@@ -331,25 +337,34 @@ def kernel_for(lm, wrench: bool) -> KernelRef | None:
     robot, m = lm.robot, lm.robot.num_cables
     kw = {"dtype": robot.dtype, "device": robot.device}
     like = torch.ones((), **kw)
-    numbers = _robot_inputs(lm.objective, wrench)
+    numbers = _robot_inputs(objective, wrench)
     numbers.update(_floats("damping.", lm.damping.kernel_numbers(), like))
-    numbers.update(_floats("stopping.", lm.stopping.kernel_numbers(), like))
+    numbers.update(_floats("stopping.", stopping.kernel_numbers(), like))
+    n_state = 6 if wrench else 5
     example = [
         torch.ones(1, 6 + m, **kw),
         torch.ones(1, m, **kw),
         torch.ones(1, **kw),
         torch.ones(1, **kw),
         torch.zeros(1, dtype=torch.int64, device=robot.device),
+        *((torch.zeros(1, 6, **kw),) if wrench else ()),
+        *(torch.zeros(1, b.size(robot), **kw) for b in objective.extra_blocks),
     ]
-    if wrench:
-        example.append(torch.zeros(1, 6, **kw))
 
     def bind(n):
-        objective = _objective_from(lm.objective, n, wrench)
+        bound = _objective_from(objective, n, wrench)
         damping = with_fields(lm.damping, _prefixed(n, "damping."))
-        stopping = with_fields(lm.stopping, _prefixed(n, "stopping."))
-        return lm.with_parts(objective, damping, stopping)._block
+        rule = with_fields(stopping, _prefixed(n, "stopping."))
+        block = lm.with_parts(bound, damping, rule)._block
+        return lambda y, lhat, w, lam, nu, it0, meas, steps: block(
+            y, lhat, w, lam, nu, it0, steps, meas
+        )
 
+    def pack(y, lhat, lam, nu, it0, *rest):
+        w = rest[0] if wrench else None
+        return y, lhat, w, lam, nu, it0, dict(zip(names, rest[n_state - 5 :], strict=True))
+
+    with_sensors = f", sensors {', '.join(names)}" if names else ""
     return KernelRef(
         KernelPlan(
             "lm",
@@ -357,9 +372,9 @@ def kernel_for(lm, wrench: bool) -> KernelRef | None:
             numbers,
             example,
             bind,
-            lambda y, lhat, lam, nu, it0, w=None: (y, lhat, w, lam, nu, it0),
+            pack,
             STEPS,
-            f"LM kernel for {lm.name} (robot {robot.name}{_WRENCH[bool(wrench)]})",
+            f"LM kernel for {lm.name} (robot {robot.name}{_WRENCH[bool(wrench)]}{with_sensors})",
             lambda: {
                 "kind": "lm",
                 "robot": robot.replace(),
@@ -367,6 +382,7 @@ def kernel_for(lm, wrench: bool) -> KernelRef | None:
                 "wrench": bool(wrench),
                 "damping": lm.damping,
                 "stopping": lm.stopping,
+                "sensors": names,
             },
             outputs=7,  # (y, loss, lam, nu, status, iters, history): not the normal matrix
         )

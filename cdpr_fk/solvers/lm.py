@@ -87,8 +87,9 @@ class LevenbergMarquardt:
             kernels (:mod:`cdpr_fk.solvers.kernels`: ahead-of-time compiled LM steps, kept on
             disk, one per robot structure — the robot's numbers, ``mu`` and the settings are
             its inputs; a missing one means the eager loop now and its build in the
-            background, by :func:`~cdpr_fk.solvers.set_kernel_policy`); sensor readings and other devices use
-            the eager loop. ``False``: always the eager loop (the reference). ``True``: each
+            background, by :func:`~cdpr_fk.solvers.set_kernel_policy`; one kernel per set of
+            sensor blocks, their deviations inputs too); batches and other devices use the
+            eager loop. ``False``: always the eager loop (the reference). ``True``: each
             iteration through ``torch.compile`` (inductor) in this process, compiled on the
             first call (and on the first call at a second batch size). Same results to roundoff.
         name: solver name in results and logs (e.g. ``"lm_paper_regime"`` for a variant).
@@ -400,7 +401,7 @@ class LevenbergMarquardt:
         Args:
             y: (B, 6 + m); lhat: (B, m); wrench: (B, 6) or ``None``; lam, nu: (B,) damping;
             it0: (1,) int64, the trial steps done before; steps: trial steps to take;
-            meas: sensor readings by name (B, k) (eager only); carry: ``(jtj, grad, loss)`` at
+            meas: sensor readings by name (B, k); carry: ``(jtj, grad, loss)`` at
             ``y`` from the previous call (eager only), else :meth:`_begin` computes them and
             the start's tests apply where ``it0 == 0``.
 
@@ -459,16 +460,17 @@ class LevenbergMarquardt:
         clone._active = clone._objectives[()]
         return clone
 
-    def kernel(self, wrench: bool, look: bool = True, build: bool | None = None):
+    def kernel(self, wrench: bool, look: bool = True, build: bool | None = None, sensors=()):
         """The compiled kernel of one-problem solves with (``wrench=True``) or without an
-        external wrench (:mod:`~cdpr_fk.solvers.kernels`), or ``None`` (the eager loop):
-        ``look`` on disk for it (and by the policy start or run its build), else only one
-        found before."""
+        external wrench and with the readings of ``sensors`` (names; a multi-sensor FK) or
+        none (:mod:`~cdpr_fk.solvers.kernels`), or ``None`` (the eager loop): ``look`` on disk
+        for it (and by the policy start or run its build), else only one found before."""
         if not self._use_kernels or get_kernel_policy() == "off" and not build:
             return None
-        if wrench not in self._kernels:  # the plan (structure and numbers) once per variant
-            self._kernels[wrench] = kernel_for(self, wrench)
-        ref = self._kernels[wrench]
+        key = (bool(wrench), self.objective_for(tuple(sensors))[0].block_names)
+        if key not in self._kernels:  # the plan (structure and numbers) once per variant
+            self._kernels[key] = kernel_for(self, wrench, tuple(sensors))
+        ref = self._kernels[key]
         return None if ref is None else ref.get(look, build)
 
     def kernel_states(self) -> dict[str, str]:
@@ -477,11 +479,10 @@ class LevenbergMarquardt:
         return ref_states(self._kernels.values())
 
     def _kernel(self, batch: int, device, wrench: bool, meas, look: bool):
-        """The compiled kernel for this solve, or ``None``: one problem on the CPU without
-        sensor readings."""
-        if batch != 1 or meas or device.type != "cpu":
+        """The compiled kernel for this solve, or ``None``: one problem on the CPU."""
+        if batch != 1 or device.type != "cpu":
             return None
-        return self.kernel(wrench, look)
+        return self.kernel(wrench, look, sensors=tuple(meas))
 
     def _solve_flat(
         self, lhat, wrench, y, warm: bool, on_iteration=None, meas=None, look: bool = True
@@ -516,7 +517,8 @@ class LevenbergMarquardt:
             it.fill_(it0)
             if kernel is not None:  # one problem: copies of what is fed back or kept
                 extra = () if wrench is None else (wrench,)
-                out, steps = kernel.raw(y, lhat, lam, nu, it, *extra), kernel.steps
+                readings = [meas[b.name] for b in self._active[0].extra_blocks]
+                out, steps = kernel.raw(y, lhat, lam, nu, it, *extra, *readings), kernel.steps
                 out = [x.clone() if i in (0, 2, 3) else x for i, x in enumerate(out)]
             else:
                 out, steps = self._block(y, lhat, wrench, lam, nu, it, 1, meas, carry), 1
