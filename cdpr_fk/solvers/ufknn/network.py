@@ -26,7 +26,7 @@ from ...model.linalg import matmul
 from ...model.objective import check_mu
 from ...model.shapes import broadcast_shapes
 
-__all__ = ["UFKNN", "eq18_features", "eq18_gradients"]
+__all__ = ["UFKNN", "eq18_features", "eq18_gradients", "eq18_hidden"]
 
 
 class UFKNN(nn.Module):
@@ -143,8 +143,10 @@ class UFKNN(nn.Module):
 
     # ------------------------------------------------------------------ eq. 18
     def hidden_features(self, x: torch.Tensor) -> torch.Tensor:
-        """Hidden layer ``sigma(W x_n + B)`` (..., h), ``x_n = x * in_scale`` (eq. 18)."""
-        return torch.sigmoid((x * self.in_scale) @ self.W.t() + self.B)
+        """Hidden layer ``sigma(W x_n + B)`` (..., h), ``x_n = x * in_scale`` (eq. 18), of an
+        input ``x`` (..., m+6) (:func:`eq18_hidden`)."""
+        self._check_input(x)
+        return eq18_hidden(self.W, self.B, self.in_scale, x)[1]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``y = out_offset + out_scale * (V sigma(W x_n + B))`` (eq. 18 when not normalized).
@@ -156,7 +158,7 @@ class UFKNN(nn.Module):
             ``(..., 6+m)`` output ``(s, t)`` [m, rad, N].
         """
         self._check_input(x)
-        return self.out_offset + self.out_scale * (self.hidden_features(x) @ self.V.t())
+        return eq18_features((self.W, self.B, self.V), self.scales(), x)[0]
 
     def forward_features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(y, x_n, h)``: :meth:`forward`'s output (the same operations, so the same numbers)
@@ -198,15 +200,24 @@ class UFKNN(nn.Module):
         return f"m={self.num_cables}, hidden={self.hidden}, normalize={self.normalize}"
 
 
+def eq18_hidden(w: torch.Tensor, b: torch.Tensor, in_scale: torch.Tensor, x: torch.Tensor):
+    """The hidden layer of eq. 18 as a function of ``W`` (h, m+6), ``B`` (h,) and ``in_scale``
+    (m+6,): ``(x_n, h)`` with ``x_n = x * in_scale`` (..., m+6) and ``h = sigma(W x_n + B)``
+    (..., h), for an input ``x`` (..., m+6) ``(l_hat_a [m], w_e [N])``."""
+    xn = x * in_scale
+    return xn, torch.sigmoid(matmul(xn, w.t()) + b)
+
+
 def eq18_features(weights, scales, x: torch.Tensor):
     """:meth:`UFKNN.forward_features` as a function of the weights ``(W, B, V)`` and the scales
     ``(in_scale, out_scale, out_offset)`` (what a compiled kernel takes as inputs): ``(y, x_n,
-    h)`` with ``y = out_offset + out_scale * (V sigma(W x_n + B))``, ``x_n = x * in_scale``
-    (eq. 18); shapes as there."""
+    h)`` with ``y = out_offset + out_scale * (V sigma(W x_n + B))`` (..., 6+m) [m, rad, N],
+    ``x_n = x * in_scale``, ``h`` the hidden layer (:func:`eq18_hidden`), eq. 18; the one
+    place eq. 18 is written (:meth:`UFKNN.forward` and :meth:`~UFKNN.hidden_features` call
+    it). Autograd goes through it."""
     w, b, v = weights
     in_scale, out_scale, out_offset = scales
-    xn = x * in_scale
-    h = torch.sigmoid(matmul(xn, w.t()) + b)
+    xn, h = eq18_hidden(w, b, in_scale, x)
     return out_offset + out_scale * matmul(h, v.t()), xn, h
 
 
