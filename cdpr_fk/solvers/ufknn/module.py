@@ -3,7 +3,9 @@
 The UFKNN solver (:class:`cdpr_fk.solvers.ufknn.solver.UFKNNSolver`) drives it through four
 hooks, in the spirit of Lightning's "build your own trainer": :meth:`UFKNNModule.configure_optimizers`,
 :meth:`~UFKNNModule.fit_output` (the supervised warm-up fit), :meth:`~UFKNNModule.training_step`
-(``L_hat`` at ``NN(x)``) and :meth:`~UFKNNModule.optimizer_step` (one weight update).
+(``L_hat`` at ``NN(x)``) and :meth:`~UFKNNModule.optimizer_step` (one weight update). Plain SGD
+(Algorithm 1's ``p -= lr * dL_hat/dp``) has one step function, :meth:`~UFKNNModule.sgd_block`,
+which the solver calls eagerly one step at a time or runs as a compiled kernel.
 """
 
 from __future__ import annotations
@@ -227,8 +229,13 @@ class UFKNNModule(nn.Module):
     def optimizer_step(
         self, optimizer: torch.optim.Optimizer, batch: Batch, loss: torch.Tensor
     ) -> torch.Tensor:
-        """One weight update from ``loss`` (the last :meth:`training_step`); returns ``L_hat``
-        at the updated weights (and refreshes :attr:`last_output`)."""
+        """One weight update from ``loss`` (the last :meth:`training_step`, ``L_hat`` of eq. 10,
+        0-dim); returns ``L_hat`` at the updated weights (and refreshes :attr:`last_output`).
+
+        The generic step, for any optimizer: ``optimizer.step()`` after :meth:`backward` (for
+        plain SGD ``p -= lr * dL_hat/dp``, Algorithm 1), a closure for L-BFGS and
+        :class:`~.optim.GaussNewton`. The solver runs plain SGD through :meth:`sgd_block`
+        instead (the same step) when :meth:`sgd_rates` applies."""
         if self._second_order:
 
             def closure(jacobian: bool):
@@ -257,53 +264,85 @@ class UFKNNModule(nn.Module):
             for p in group["params"]:
                 p.grad = None
         self.backward()
-        lrs = _plain_sgd_rates(optimizer)
-        if lrs is None:
-            optimizer.step()
-        else:  # torch.optim.SGD's update, without its per-call bookkeeping
-            with torch.no_grad():
-                for group, lr in zip(optimizer.param_groups, lrs, strict=True):
-                    for p in group["params"]:
-                        if p.grad is not None:
-                            p.add_(p.grad, alpha=-lr)
+        optimizer.step()
         return self.training_step(batch)
 
-    def sgd_block(self, weights, scales, x, lengths, lrs, threshold, left, wrench, steps: int):
-        """``steps`` plain-SGD steps of Algorithm 1 from ``weights = (W, B, V)``: the body of a
-        compiled kernel (:func:`cdpr_fk.solvers.kernels.sgd_kernel_for`), the operations of
-        :meth:`training_step`, :meth:`backward` and :meth:`optimizer_step` with
-        ``p -= lr * dL/dp``. A step is taken while ``L_hat > threshold``, ``L_hat`` is finite and
-        fewer than ``left`` (1,) steps were taken; then the state is frozen.
+    def sgd_state(self, weights, scales, x, lengths, wrench, sensors=None):
+        """What a plain-SGD step of Algorithm 1 needs at ``weights = (W, B, V)``: the network's
+        output (eq. 18) and the objective's residuals and Jacobian there (eq. 10).
+
+        Args:
+            weights: ``(W (h, m+6), B (h,), V (6+m, h))``; scales: the network's ``(in_scale
+            (m+6,), out_scale (6+m,), out_offset (6+m,))``; x: network input (m+6,)
+            ``(l_hat_a [m], w_e [N])``; lengths: (m,) [m]; wrench: (6,) [N, N·m] or ``None``
+            (gravity); sensors: the other sensors' readings by block name, or ``None``.
+
+        Returns:
+            ``(y (6+m,) [m, rad, N], x_n (m+6,), h (h,), rho (n,), J (n, 6+m), L_hat (1,))``:
+            ``x_n``, ``h`` as in :func:`~.network.eq18_features`, ``L_hat = |rho|^2``.
+        """
+        y, xn, h = eq18_features(weights, scales, x)
+        rho, jac = self.objective.residuals_and_jacobian(
+            y[:6], y[6:], lengths, wrench, **(sensors or {})
+        )
+        return y, xn, h, rho, jac, (rho * rho).sum(-1, keepdim=True)
+
+    def sgd_block(
+        self,
+        weights,
+        scales,
+        x,
+        lengths,
+        lrs,
+        threshold,
+        left,
+        wrench,
+        steps: int,
+        sensors=None,
+        carry=None,
+    ):
+        """``steps`` plain-SGD steps of Algorithm 1 from ``weights = (W, B, V)``: ``p -= lr *
+        dL_hat/dp`` with ``L_hat = |rho|^2`` (eq. 10) at ``y = NN(x)`` (eq. 18), the gradient in
+        closed form (:func:`~.network.eq18_gradients` of ``dL_hat/dy = 2 J^T rho``). The one
+        SGD step of the solver: run eagerly by its driver
+        (:class:`~cdpr_fk.solvers.ufknn.solver.UFKNNSolver`, ``steps=1`` with ``carry``) or as
+        the body of a compiled kernel (:func:`cdpr_fk.solvers.kernels.sgd_kernel_for`). A step
+        is taken while ``L_hat > threshold``, ``L_hat`` is finite and fewer than ``left`` (1,)
+        steps were taken; then the state is frozen.
 
         Args:
             weights: ``(W, B, V)``; scales: the network's ``(in_scale, out_scale, out_offset)``;
             x: network input (m+6,); lengths: (m,) [m]; lrs: (3,) the learning rates of
-            ``W, B, V``; threshold: (1,); left: (1,) int64; wrench: (6,) [N, N·m] or ``None``.
+            ``W, B, V``; threshold: (1,); left: (1,) int64; wrench: (6,) [N, N·m] or ``None``;
+            sensors: the other sensors' readings by block name (eager only); carry: the
+            :meth:`sgd_state` at ``weights`` from the previous call (eager only), else computed
+            here. With ``carry`` the caller has checked Algorithm 1's test on the host: the
+            first step is taken without it (no freezing).
 
         Returns:
-            ``(W, B, V, y (6+m,), L_hat (1,), steps taken (1,), L_hat after each step (steps,))``.
+            ``(W, B, V, y (6+m,), L_hat (1,), steps taken (1,), L_hat after each step
+            (steps,))``, and with ``carry`` the :meth:`sgd_state` at the returned weights last
+            (the next call's ``carry``).
         """
-        objective = self.objective
-
-        def evaluate(w):
-            y, xn, h = eq18_features(w, scales, x)
-            rho, jac = objective.residuals_and_jacobian(y[:6], y[6:], lengths, wrench)
-            return y, xn, h, rho, jac, (rho * rho).sum(-1, keepdim=True)
-
-        state = evaluate(weights)
+        eager = carry is not None
+        state = carry if eager else self.sgd_state(weights, scales, x, lengths, wrench, sensors)
         taken = torch.zeros(1, dtype=torch.int64, device=x.device)
         history = []
-        for _ in range(steps):
+        for k in range(steps):
             y, xn, h, rho, jac, loss = state
-            go = (loss > threshold) & (taken < left) & torch.isfinite(loss)
             grads = eq18_gradients(weights[2], scales[1], xn, h, 2.0 * matmul(rho, jac))
             moved = tuple(p - lr * g for p, lr, g in zip(weights, lrs.unbind(), grads, strict=True))
-            new = evaluate(moved)
-            weights = tuple(torch.where(go, a, b) for a, b in zip(moved, weights, strict=True))
-            state = tuple(torch.where(go, a, b) for a, b in zip(new, state, strict=True))
-            taken = taken + go.to(torch.int64)
+            new = self.sgd_state(moved, scales, x, lengths, wrench, sensors)
+            if eager and k == 0:  # the step the caller found to run
+                weights, state, taken = moved, new, taken + 1
+            else:
+                go = (loss > threshold) & (taken < left) & torch.isfinite(loss)
+                weights = tuple(torch.where(go, a, b) for a, b in zip(moved, weights, strict=True))
+                state = tuple(torch.where(go, a, b) for a, b in zip(new, state, strict=True))
+                taken = taken + go.to(torch.int64)
             history.append(state[5])
-        return (*weights, state[0], state[5], taken, torch.cat(history))
+        out = (*weights, state[0], state[5], taken, torch.cat(history))
+        return (*out, state) if eager else out
 
     def gn_block(self, weights, scales, x, lengths, lam, nu, threshold, left, wrench, steps, tries):
         """``steps`` output-layer Gauss–Newton steps (:class:`~.optim.GaussNewton`) from

@@ -238,13 +238,15 @@ class UFKNNSolver:
 
     # ------------------------------------------------------------------ Algorithm 1
     def _minimise(self, batch, cap: int, index: int, on_step) -> tuple[float, int]:
-        """Evaluate, stop at the threshold, else update: ``(L_hat, steps)``."""
+        """Evaluate, stop at the threshold, else update: ``(L_hat, steps)``. Plain SGD takes
+        :meth:`_minimise_sgd`, Gauss–Newton with its kernel :meth:`_minimise_gn_kernel`; any
+        other optimizer (or the network with hooks) :meth:`UFKNNModule.optimizer_step`."""
         module, optimizer = self.module, self._optimizer
-        lrs = self._kernel_rates(batch)
-        if lrs is not None:
-            kernel = self._kernel("sgd", batch.wrench is not None)
-            if kernel is not None:
-                return self._minimise_kernel(kernel, lrs, batch, cap, index, on_step)
+        lrs = module.sgd_rates(optimizer)
+        if lrs is not None:  # plain SGD: its one driver, through the kernel or eagerly
+            applies = self._kernel_applies(batch)
+            kernel = self._kernel("sgd", batch.wrench is not None) if applies else None
+            return self._minimise_sgd(kernel, lrs, batch, cap, index, on_step)
         tries = self._gn_tries(batch)
         if tries is not None:
             kernel = self._kernel("gn", batch.wrench is not None, tries)
@@ -359,31 +361,51 @@ class UFKNNSolver:
                 break
         return value, steps
 
-    def _minimise_kernel(self, kernel, lrs, batch, cap, index, on_step) -> tuple[float, int]:
-        """:meth:`_minimise` by kernel calls of ``kernel.steps`` SGD steps (the same steps)."""
+    def _minimise_sgd(self, kernel, lrs, batch, cap, index, on_step) -> tuple[float, int]:
+        """:meth:`_minimise` with plain SGD: blocks of :meth:`UFKNNModule.sgd_block`, the one SGD
+        step, through the compiled ``kernel`` (``kernel.steps`` steps a call) or, ``kernel``
+        ``None``, eagerly one step at a time (with the sensor readings, and the evaluation at the
+        current weights carried from one call to the next); the per-step callbacks replayed
+        after each block."""
         module = self.module
         net = module.net
         params = (net.W, net.B, net.V)
         like = {"dtype": net.W.dtype, "device": net.W.device}
-        fixed = (*net.scales(), batch.x, batch.lengths, torch.tensor(lrs, **like))
+        scales, rates = net.scales(), torch.tensor(lrs, **like)
+        data, sensors = (batch.x, batch.lengths), batch.sensors
+        fixed = (*scales, *data, rates)
         thr = torch.tensor([self.threshold], **like)
         extra = () if batch.wrench is None else (batch.wrench,)
         steps, left = 0, torch.zeros(1, dtype=torch.int64)
         weights = [p.detach() for p in params]
-        while True:
+        if kernel is None:  # the evaluation at the current weights, carried from call to call
+            with torch.no_grad():
+                carry = module.sgd_state(weights, scales, *data, batch.wrench, sensors)
+            y, value = carry[0], float(carry[5].item())
+        # a kernel call tests each step itself; an eager step is taken once the test holds here
+        going = kernel is not None or self._going_on(value, steps, cap)
+        while going:
             left.fill_(cap - steps)
-            # the outputs are the kernel's own buffers until its next call: copied into the
-            # weights, read, or (the output) copied
-            w, b, v, y, loss, taken, history = kernel.raw(*weights, *fixed, thr, left, *extra)
+            if kernel is not None:
+                # the outputs are the kernel's own buffers until its next call: copied into the
+                # weights, read, or (the output) copied
+                w, b, v, y, loss, taken, history = kernel.raw(*weights, *fixed, thr, left, *extra)
+                y, size = y.clone(), kernel.steps
+            else:
+                with torch.no_grad():
+                    *out, carry = module.sgd_block(
+                        weights, scales, *data, rates, thr, left, batch.wrench, 1, sensors, carry
+                    )
+                w, b, v, y, loss, taken, history = out
+                size = 1
             n, value = int(taken.item()), float(loss.item())
             with torch.no_grad():
                 for p, new in zip(weights, (w, b, v), strict=True):
                     p.copy_(new)
-            y, values = y.clone(), history[:n].tolist()  # all read before any callback
+            values = history[:n].tolist()  # all read before any callback
             steps = self._replay(on_step, steps, values, n, index)
-            if n < kernel.steps or not self._going_on(value, steps, cap):
-                break
-        for p in params:  # the kernel computes no .grad: none left from an earlier eager step
+            going = n == size and self._going_on(value, steps, cap)
+        for p in params:  # no .grad computed here: none left from an earlier generic step
             p.grad = None
         module.last_output = y
         return value, steps
