@@ -13,7 +13,14 @@ from cdpr_fk import FKObjective, UFKNNTracker, flag_result
 from cdpr_fk.analysis.metrics import waypoint_metrics
 from cdpr_fk.core import Status
 from cdpr_fk.data import fixed_tension_ground_truth, spiral
-from cdpr_fk.solvers import UFKNN, GaussNewton, UFKNNModule
+from cdpr_fk.solvers import (
+    UFKNN,
+    GaussNewton,
+    UFKNNModule,
+    UFKNNSolver,
+    get_kernel_policy,
+    set_kernel_policy,
+)
 
 SGD = functools.partial(torch.optim.SGD, lr=1e-4)
 
@@ -246,6 +253,77 @@ def test_hooks_on_the_network_are_honoured(paper_robot, path, change):
     torch.testing.assert_close(losses, ref_losses, atol=1e-14, rtol=1e-10)
     for p, q in zip(params, ref_params, strict=True):
         torch.testing.assert_close(p, q, atol=1e-12, rtol=1e-10)
+
+
+def _reference_sgd(robot, net, lr, x, lengths, wrench, n):
+    """``n`` plain-SGD steps by hand: ``torch.optim.SGD`` on autograd through
+    ``FKObjective.loss`` at ``net(x)``; the losses after each step and the weights."""
+    objective, opt, losses = FKObjective(robot, 50.0), torch.optim.SGD(net.parameters(), lr=lr), []
+    for _ in range(n):
+        opt.zero_grad(set_to_none=True)
+        y = net(x)
+        objective.loss(y[:6], y[6:], lengths, wrench).backward()
+        opt.step()
+        with torch.no_grad():
+            y = net(x)
+            losses.append(float(objective.loss(y[:6], y[6:], lengths, wrench)))
+    return losses, [p.detach().clone() for p in net.parameters()], y
+
+
+@pytest.mark.parametrize("with_wrench", [True, False], ids=["wrench", "gravity"])
+def test_the_eager_sgd_solve_is_plain_sgd_by_autograd(
+    paper_robot, path, with_wrench, monkeypatch, request
+):
+    """The solver's eager plain-SGD driver (kernels off) takes torch.optim.SGD's steps on
+    autograd's gradient of L_hat: the same losses per step, weights, step count and status, to
+    the cap and to a threshold, without the generic optimizer_step."""
+    monkeypatch.setenv("CDPR_FK_KERNELS", "off")
+    previous = set_kernel_policy("off")
+    request.addfinalizer(lambda: set_kernel_policy(previous))
+    monkeypatch.setattr(UFKNNModule, "optimizer_step", lambda *a: pytest.fail("generic step"))
+    lr, cap = 1e-4, 8
+    lengths, wrenches = path.lengths[:2], path.wrenches[:2] if with_wrench else None
+    wrench = None if wrenches is None else wrenches[1]
+    want = None
+    for stop in (cap, 5):  # to the cap (threshold 0); to a threshold crossed at step 5
+        solver = UFKNNSolver(
+            paper_robot, functools.partial(torch.optim.SGD, lr=lr), threshold=0.0,
+            max_steps=cap, warmup_max_steps=0,
+        )  # fmt: skip
+        solver.start_path(lengths, wrenches, path.poses[0], path.tensions[0])
+        solver.solve_waypoint(0, lambda *a, **k: None)  # the closed-form fit alone
+        net = solver.module.net
+        if want is None:  # the reference from the same weights
+            ref = UFKNN(paper_robot, net.hidden, mu=50.0)
+            ref.load_state_dict(net.state_dict())
+            x = ref.inputs(lengths[1], wrench)
+            want = _reference_sgd(paper_robot, ref, lr, x, lengths[1], wrench, cap)
+            assert all(b < a for a, b in zip(want[0], want[0][1:], strict=False)), want[0]
+        want_losses, want_params, want_y = want
+        if stop < cap:  # between the losses after steps stop - 1 and stop
+            solver.threshold = 0.5 * (want_losses[stop - 2] + want_losses[stop - 1])
+        steps = []
+        res = solver.solve_waypoint(
+            1, lambda step, value, index, out=steps: out.append((step, value, index))
+        )
+        assert get_kernel_policy() == "off" and not solver._kernels
+        assert [s[0] for s in steps] == list(range(1, stop + 1)) and {s[2] for s in steps} == {1}
+        torch.testing.assert_close(
+            torch.tensor([s[1] for s in steps], dtype=torch.float64),
+            torch.tensor(want_losses[:stop], dtype=torch.float64),
+            atol=1e-14,
+            rtol=1e-10,
+        )
+        assert int(res.iterations) == stop and float(res.loss) == steps[-1][1]
+        status = Status.MAX_ITERATIONS if stop == cap else Status.THRESHOLD
+        assert int(res.status) == int(status) and bool(res.converged) == (stop < cap)
+        if stop == cap:
+            for p, q in zip(net.parameters(), want_params, strict=True):
+                torch.testing.assert_close(p.detach(), q, atol=1e-12, rtol=1e-10)
+            torch.testing.assert_close(res.pose, want_y[:6], atol=1e-12, rtol=1e-10)
+            torch.testing.assert_close(res.tensions, want_y[6:], atol=1e-9, rtol=1e-10)
+        assert all(p.grad is None for p in net.parameters())
+        assert torch.equal(solver.module.last_output, torch.cat([res.pose, res.tensions]))
 
 
 def test_a_frozen_parameter_stays_frozen(paper_robot, path):
