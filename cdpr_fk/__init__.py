@@ -9,7 +9,8 @@ Layers, bottom up (no module imports from a layer above it):
 ``model`` (geometry, cables, statics, the objective, the IGSP) → ``core`` (results, statuses,
 callback and solver protocols) → ``solvers`` (LM, UFKNN) → ``loops`` (the one path loop,
 loggers) → ``analysis`` (metrics, flags, equilibria, reports, figures) → ``data`` (paths,
-ground truth, recordings) → ``experiment`` (the tracking run).
+ground truth, recordings) → ``calibration`` → ``experiment`` (the tracking run) → ``cli`` (the
+scripts' layer: solver variants merged onto their base).
 """
 
 from .analysis import Equilibria, enumerate_equilibria, flag_result, physical_flags

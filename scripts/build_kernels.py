@@ -18,6 +18,7 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
+from cdpr_fk import cli
 from cdpr_fk import experiment as ex
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -27,7 +28,7 @@ def main(overrides: list[str]) -> int:
     """Compose ``conf/track.yaml`` with ``overrides``; build the kernels of its LM solvers."""
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(config_name="track", overrides=overrides)
+        cfg = cli.merge_variants(compose(config_name="track", overrides=overrides))
     robot = ex.checked_robot(instantiate(cfg.robot))
     data = instantiate(cfg.dataset if cfg.get("dataset") is not None else cfg.path, robot=robot)
     solvers = {name: instantiate(c, robot=robot) for name, c in cfg.solvers.items()}

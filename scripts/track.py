@@ -17,11 +17,13 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from cdpr_fk import cli
 from cdpr_fk import experiment as ex
 
 
 def run(cfg: DictConfig, output_dir):
     """Compose → instantiate → :func:`cdpr_fk.experiment.run_tracking` → print → the metric."""
+    cli.merge_variants(cfg)  # solver variants: their base's settings, then their own
     ex.configure_torch(cfg.torch_threads, cfg.seed)
     robot = ex.checked_robot(instantiate(cfg.robot))
     data = instantiate(cfg.dataset if cfg.get("dataset") is not None else cfg.path, robot=robot)

@@ -13,6 +13,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
+from cdpr_fk.cli import merge_variants
 from cdpr_fk.core import Callback, WaypointRecord
 from cdpr_fk.solvers import set_kernel_policy
 
@@ -80,7 +81,8 @@ def close(dtype: torch.dtype) -> dict:
 def compose_config(*overrides: str, config_name: str = "track", conf_dir=CONF, hydra_cfg=False):
     """The one config helper: compose ``conf/<config_name>.yaml`` with ``overrides``."""
     with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):
-        return compose(config_name, overrides=list(overrides), return_hydra_config=hydra_cfg)
+        cfg = compose(config_name, overrides=list(overrides), return_hydra_config=hydra_cfg)
+    return merge_variants(cfg)  # as the scripts do: solver variants merged onto their base
 
 
 def load_robot(name: str, *overrides: str):

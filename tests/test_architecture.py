@@ -1,7 +1,7 @@
 """The package layout is a picture of the architecture: layers, no upward import, no cycle.
 
 Layers, bottom up: model → core (shared types) → solvers → loops → analysis → data →
-experiment → the package's ``__init__``. These tests parse the sources (nothing is imported),
+calibration → experiment → cli (the scripts' layer) → the package's ``__init__``. These tests parse the sources (nothing is imported),
 so they hold for every module, used or not.
 """
 
@@ -14,7 +14,17 @@ import pytest
 from conftest import ROOT
 
 PACKAGE = ROOT / "cdpr_fk"
-LAYERS = ("model", "core", "solvers", "loops", "analysis", "data", "calibration", "experiment")
+LAYERS = (
+    "model",
+    "core",
+    "solvers",
+    "loops",
+    "analysis",
+    "data",
+    "calibration",
+    "experiment",
+    "cli",
+)
 MAX_FUNCTION_LINES = 80
 MAX_SCRIPT_LINES = {"track.py": 60, "calibrate.py": 60}
 

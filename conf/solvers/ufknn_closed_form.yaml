@@ -1,18 +1,9 @@
 # @package _global_
 # Algorithm 1's per-waypoint SGD after our closed-form warm-up (the output layer fitted to the
-# first pose and tensions); the other settings follow ufknn.
-defaults:
-  - /ufknn@solvers.ufknn_closed_form: default
-
+# first pose and tensions). A variant of ufknn (cdpr_fk.cli.merge_variants): every other
+# setting, with your ufknn.* overrides, is ufknn's.
 solvers:
   ufknn_closed_form:
+    _base_: ufknn
     name: ufknn_closed_form
     warmup: closed_form
-    hidden: ${ufknn.hidden}
-    threshold: ${ufknn.threshold}
-    max_steps: ${ufknn.max_steps}
-    warmup_max_steps: ${ufknn.warmup_max_steps}
-    mu: ${ufknn.mu}
-    seed: ${ufknn.seed}
-    normalize: ${ufknn.normalize}
-    optimizer: ${ufknn.optimizer}

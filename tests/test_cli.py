@@ -1,0 +1,118 @@
+"""The scripts' layer (cdpr_fk.cli): solver variants declared as a base plus a diff, merged once."""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+from conftest import CONF, compose_config
+from omegaconf import OmegaConf
+
+from cdpr_fk.cli import merge_variants
+
+VARIANTS = {"lm_paper_regime": "lm", "ufknn_closed_form": "ufknn", "ufknn_gn": "ufknn"}
+
+
+def _leaves(tree, prefix=""):
+    """``{dotted key: value}`` of a nested mapping's leaves."""
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict) and value:
+            out.update(_leaves(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def _own_keys(variant: str) -> dict:
+    """The keys a variant's own file sets (its diff), dotted, with their values."""
+    text = yaml.safe_load((CONF / "solvers" / f"{variant}.yaml").read_text())
+    diff = dict(text["solvers"][variant])
+    assert diff.pop("_base_") == VARIANTS[variant]
+    return _leaves(diff)
+
+
+def test_every_setting_of_the_base_reaches_every_variant():
+    plain = compose_config("experiment=paper")
+    overrides, want = [], {}
+    for base in ("lm", "ufknn"):
+        leaves = _leaves(OmegaConf.to_container(plain[base], resolve=False))
+        for i, key in enumerate(sorted(leaves)):
+            if key.rsplit(".", 1)[-1] in ("_target_", "_partial_"):
+                continue  # the classes: what a variant is
+            value = 1000 + 10 * len(want) + i  # one distinct number per setting
+            overrides.append(f"{base}.{key}={value}")
+            want[(base, key)] = value
+    cfg = compose_config("experiment=paper", *overrides)
+    assert list(cfg.solvers) == ["lm_paper_regime", "ufknn", "lm", "ufknn_closed_form", "ufknn_gn"]
+    for variant, base in VARIANTS.items():
+        got = _leaves(OmegaConf.to_container(cfg.solvers[variant], resolve=True))
+        own = _own_keys(variant)
+        for (b, key), value in want.items():
+            if b != base or key in own:
+                continue
+            if variant == "ufknn_gn" and key.startswith("optimizer."):
+                continue  # its own optimizer, another class: none of SGD's arguments
+            assert got[key] == value, f"{base}.{key} does not reach {variant}"
+        for key, value in own.items():
+            assert got[key] == value, f"{variant} lost its own {key}"
+        assert "_base_" not in cfg.solvers[variant]
+
+
+def test_the_reported_case_reaches_the_ufknn_variants():
+    cfg = compose_config("experiment=paper", "ufknn.compile=false", "ufknn.hidden=40")
+    for name in ("ufknn", "ufknn_closed_form", "ufknn_gn"):
+        assert cfg.solvers[name].compile is False and cfg.solvers[name].hidden == 40
+    assert cfg.solvers.ufknn_closed_form.warmup == "closed_form"  # paper's ufknn: algorithm1
+    assert cfg.solvers.ufknn.warmup == "algorithm1"
+
+
+def test_a_component_of_another_class_replaces_the_base_one_whole():
+    cfg = compose_config("experiment=paper", "ufknn.optimizer.lr=0.5")
+    gn = OmegaConf.to_container(cfg.solvers.ufknn_gn.optimizer)
+    assert gn == {
+        "_target_": "cdpr_fk.solvers.GaussNewton",
+        "_partial_": True,
+        "damping": 1e-6,
+        "max_tries": 20,
+    }
+    assert cfg.solvers.ufknn_closed_form.optimizer.lr == 0.5  # the same class: merged
+
+
+def test_interpolations_still_resolve_against_the_run():
+    cfg = compose_config("experiment=paper", "mu=7.0", "seed=5")
+    assert cfg.solvers.lm_paper_regime.mu == 7.0 and cfg.solvers.ufknn_gn.seed == 5
+
+
+@pytest.mark.parametrize(
+    "base, message",
+    [
+        (
+            "nope",
+            "solvers.v._base_ must name a solver config of this run (e.g. 'lm', 'ufknn'), got 'nope'",
+        ),
+        (3, "solvers.v._base_ must name a solver config of this run (e.g. 'lm', 'ufknn'), got 3"),
+        (
+            "mu",
+            "solvers.v._base_ must name a solver config of this run (e.g. 'lm', 'ufknn'), got 'mu'",
+        ),
+    ],
+)
+def test_a_bad_base_is_refused_naming_the_variant(base, message):
+    cfg = OmegaConf.create({"mu": 1.0, "lm": {"tol": 1.0}, "solvers": {"v": {"_base_": base}}})
+    with pytest.raises(ValueError) as err:
+        merge_variants(cfg)
+    assert str(err.value) == message
+
+
+def test_a_base_that_is_a_variant_is_refused():
+    cfg = OmegaConf.create({"a": {"_base_": "b"}, "solvers": {"v": {"_base_": "a"}}})
+    with pytest.raises(ValueError, match=r"^solvers.v: its base 'a' is a variant itself$"):
+        merge_variants(cfg)
+
+
+def test_a_config_without_variants_is_unchanged():
+    cfg = OmegaConf.create({"solvers": {"lm": {"tol": 1.0}}, "lm": {"tol": 2.0}})
+    assert OmegaConf.to_container(merge_variants(cfg)) == {
+        "solvers": {"lm": {"tol": 1.0}},
+        "lm": {"tol": 2.0},
+    }
