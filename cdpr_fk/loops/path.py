@@ -30,6 +30,7 @@ from ..core.callbacks import Callback, CallbackList, WaypointRecord
 from ..core.protocols import WaypointSolver
 from ..core.results import FKResult, PathResult, Status
 from ..model import CableRobot
+from ..model.checks import check_finite
 from ..solvers.ufknn import UFKNNSolver
 
 __all__ = ["PathTracker", "UFKNNTracker", "path_inputs"]
@@ -43,10 +44,7 @@ def _checked(robot: CableRobot, value, name: str, shape: tuple[int, ...], what: 
     x = robot.as_tensor(value, name)
     if tuple(x.shape) != shape:
         raise ValueError(f"{name} must have shape {what}, got {tuple(x.shape)}")
-    if not torch.isfinite(x).all():
-        bad = (~torch.isfinite(x)).nonzero()[0].tolist()
-        raise ValueError(f"{name} must be finite, found {x[tuple(bad)].item()} at {bad}")
-    return x
+    return check_finite(x, name)
 
 
 def path_inputs(robot: CableRobot, lengths, wrenches=None, init_pose=None, init_tensions=None):

@@ -1,6 +1,7 @@
 """The model layer: geometry, cable laws, statics, the FK objective and the IGSP, in torch, once.
 
-Modules, bottom up: :mod:`~cdpr_fk.model.shapes`, :mod:`~cdpr_fk.model.rotation` (angle
+Modules, bottom up: :mod:`~cdpr_fk.model.shapes`, :mod:`~cdpr_fk.model.checks` (input checks,
+once), :mod:`~cdpr_fk.model.rotation` (angle
 conventions), :mod:`~cdpr_fk.model.cables` (cable laws, eq. 2–3 / 23),
 :mod:`~cdpr_fk.model.geometry` (eqs. 1, 5–7), :mod:`~cdpr_fk.model.pulleys` (cable routing:
 fixed exit points and swivel pulleys), :mod:`~cdpr_fk.model.evaluation` (the fast

@@ -19,37 +19,17 @@ from collections.abc import Sequence
 import torch
 
 from .cables import CableModel, RigidCable
+from .checks import as_tensor, check_numbers, check_sensor_offsets, check_sensor_std
 from .evaluation import DEFAULT_MU, evaluate
 from .geometry import gravity_torque, lever_arms, wrench_rows
 from .pulleys import Routing, check_pulleys, route_cables
 from .rotation import rotation_matrix
-from .sensors import check_sensor_offsets, check_sensor_std
 
 __all__ = ["CableRobot"]
 
 Tensorish = torch.Tensor | Sequence | float
 
-
-_REFUSED_DTYPES = (torch.float16, torch.bfloat16, torch.bool)
 _MAX_FRAME_M = 1000.0  # exit points spread over more than this [m] are taken for millimetres
-
-
-def check_numbers(value, name: str) -> None:
-    """``ValueError`` naming ``name`` for inputs that would silently lose meaning when converted
-    to float64: strings, low-precision floats (float16, bfloat16), complex numbers, booleans."""
-    if isinstance(value, (str, bytes)):
-        raise ValueError(f"{name} must be numbers, got the string {value!r}")
-    dtype = getattr(value, "dtype", None)
-    if isinstance(dtype, torch.dtype) and (dtype in _REFUSED_DTYPES or dtype.is_complex):
-        raise ValueError(
-            f"{name} must be real numbers of float32 or float64 precision, got a {dtype} tensor"
-            " (low-precision, complex or boolean inputs would silently change the answer)"
-        )
-    kind = getattr(dtype, "kind", None)  # numpy
-    if kind in ("b", "c", "U", "S", "O") or str(dtype) == "float16":
-        raise ValueError(
-            f"{name} must be real numbers of float32 or float64 precision, got {dtype}"
-        )
 
 
 def _device(device) -> torch.device:
@@ -337,11 +317,7 @@ class CableRobot:
             ValueError: naming ``name``, for strings, low-precision floats, complex numbers or
                 booleans (:func:`check_numbers`), or anything that is not numeric.
         """
-        check_numbers(value, name)
-        try:
-            return torch.as_tensor(value, dtype=self.dtype, device=self.device)
-        except (TypeError, ValueError, RuntimeError) as exc:
-            raise ValueError(f"{name} must be numeric: {exc}") from None
+        return as_tensor(value, name, self.dtype, self.device)
 
     def check_pose(self, pose, name: str = "pose") -> torch.Tensor:
         """``pose`` as a ``(..., 6)`` tensor [m, rad]; ``ValueError`` naming it otherwise."""

@@ -36,10 +36,17 @@ dominates their noise.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 
 import torch
 
+from .checks import (
+    OFFSET_FIELDS,
+    SENSOR_DEFAULTS,
+    SENSOR_UNITS,
+    check_sensor_offsets,
+    check_sensor_std,
+)
 from .evaluation import anchor_derivatives, pose_geometry
 from .rotation import rotation_and_derivatives, wrap_angle
 from .shapes import broadcast_shapes
@@ -61,53 +68,8 @@ __all__ = [
     "sensor_fit",
 ]
 
-SENSOR_DEFAULTS = {
-    "lengths": 2e-3,
-    "swivels": math.radians(0.5),
-    "inclinometer": math.radians(0.3),
-    "yaw": math.radians(1.0),
-    "load_cells": 15.0,
-}
-"""Default standard deviations: lengths [m], swivels / inclinometer / yaw [rad], load cells [N]."""
-
-SENSOR_UNITS = {
-    "lengths": "m",
-    "swivels": "rad",
-    "inclinometer": "rad",
-    "yaw": "rad",
-    "load_cells": "N",
-    "equilibrium": "N",
-}
 SENSORS = ("swivels", "inclinometer", "yaw", "load_cells")
 """The sensors that can be added to the lengths, in the order of their blocks."""
-
-
-def check_sensor_std(sensors) -> dict[str, float]:
-    """A robot's ``sensors:`` config: standard deviations by sensor, defaults filled in.
-
-    Raises:
-        ValueError: an unknown sensor name or a deviation that is not a finite number > 0.
-    """
-    out = dict(SENSOR_DEFAULTS)
-    if sensors is None:
-        return out
-    if not isinstance(sensors, Mapping):
-        raise ValueError(f"sensors must be a mapping sensor -> standard deviation, got {sensors!r}")
-    for key, value in sensors.items():
-        if key not in SENSOR_DEFAULTS:
-            raise ValueError(f"sensors: unknown sensor {key!r} (known: {list(SENSOR_DEFAULTS)})")
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, (int, float))
-            or not math.isfinite(value)
-            or value <= 0
-        ):
-            raise ValueError(
-                f"sensors.{key} must be a finite standard deviation > 0"
-                f" [{SENSOR_UNITS[key]}], got {value!r}"
-            )
-        out[key] = float(value)
-    return out
 
 
 class _Block:
@@ -324,65 +286,6 @@ def sensor_fit(robot, pose, tensions, lengths, sensors=None, wrench=None, mu: fl
             std[block.name],
         )
     return {k: (r, ((r / sigma) ** 2).mean(-1)) for k, (r, sigma) in out.items()}
-
-
-OFFSET_FIELDS = {
-    "lengths": "m",
-    "swivels": "rad",
-    "inclinometer": "rad",
-    "load_cell_gains": "-",
-}
-"""Sensor calibration of a robot (``sensor_offsets:``): ``model value = raw reading + offset``
-for ``lengths`` ``(m,)`` [m], ``swivels`` ``(m,)`` [rad] (0 for cables without a pulley) and
-``inclinometer`` ``(2,)`` [rad] (roll, pitch); ``tension = (1 + gain) x raw load-cell reading``
-for ``load_cell_gains`` ``(m,)``."""
-
-
-def check_sensor_offsets(offsets, num_cables: int, pulley_cables=None) -> dict[str, tuple]:
-    """A robot's ``sensor_offsets:`` (see :data:`OFFSET_FIELDS`), validated; missing keys zero.
-
-    Args:
-        offsets: the mapping, or ``None``; num_cables: ``m``; pulley_cables: the 0-based
-            cables with a swivel pulley (a swivel offset elsewhere is refused).
-
-    Raises:
-        ValueError: an unknown key, a wrong count, a non-finite value, or a swivel offset of a
-            cable without a pulley, naming them.
-    """
-    sizes = {
-        "lengths": num_cables,
-        "swivels": num_cables,
-        "inclinometer": 2,
-        "load_cell_gains": num_cables,
-    }
-    out = {k: (0.0,) * n for k, n in sizes.items()}
-    if offsets is None:
-        return out
-    if not isinstance(offsets, Mapping):
-        raise ValueError(f"sensor_offsets must be a mapping, got {offsets!r}")
-    for key, value in offsets.items():
-        if key not in sizes:
-            raise ValueError(f"sensor_offsets: unknown key {key!r} (known: {list(OFFSET_FIELDS)})")
-        try:
-            values = tuple(float(v) for v in value)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"sensor_offsets.{key} must be {sizes[key]} numbers, got {value!r}"
-            ) from None
-        if len(values) != sizes[key] or not all(math.isfinite(v) for v in values):
-            raise ValueError(
-                f"sensor_offsets.{key} must be {sizes[key]} finite numbers"
-                f" [{OFFSET_FIELDS[key]}], got {list(value)}"
-            )
-        out[key] = values
-    pulleys = set(pulley_cables or ())
-    stray = [c + 1 for c, v in enumerate(out["swivels"]) if v != 0.0 and c not in pulleys]
-    if stray:
-        raise ValueError(
-            f"sensor_offsets.swivels: cable(s) {stray} have no swivel pulley, their offset must"
-            " be 0"
-        )
-    return out
 
 
 def corrected_readings(robot, lengths, sensors=None):

@@ -42,6 +42,7 @@ from ..model import (
     least_squares_tensions,
     sensor_blocks,
 )
+from ..model.checks import checked_tensor
 from ..model.evaluation import DEFAULT_MU, tables
 from ..model.linalg import matmul, spd_solve
 from ..model.shapes import broadcast_shapes
@@ -159,17 +160,11 @@ class LevenbergMarquardt:
 
     # ------------------------------------------------------------------ input checks
     def _tensor(self, value, name: str, last: int) -> torch.Tensor:
-        x = self.robot.as_tensor(value, name)
-        if x.ndim == 0 or x.shape[-1] != last:
-            what = f"{last} cables" if name == "lengths" else f"{last} values"
-            raise ValueError(
-                f"{name} must have shape (..., {last}) ({what} for this robot), "
-                f"got {tuple(x.shape)}"
-            )
-        if not torch.isfinite(x).all():
-            bad = (~torch.isfinite(x)).nonzero()[0].tolist()
-            raise ValueError(f"{name} must be finite, found {x[tuple(bad)].item()} at {bad}")
-        return x
+        what = f"{last} cables" if name == "lengths" else f"{last} values"
+        robot = self.robot
+        return checked_tensor(
+            value, name, robot.dtype, robot.device, last, f"{what} for this robot"
+        )
 
     def objective_for(self, sensors=()) -> tuple[FKObjective, StoppingRule]:
         """The objective with the blocks of ``sensors`` (names of

@@ -21,6 +21,7 @@ import torch
 from torch import nn
 
 from ...model import CableRobot
+from ...model.checks import checked_tensor
 from ...model.evaluation import DEFAULT_MU
 from ...model.linalg import matmul
 from ...model.objective import check_mu
@@ -110,11 +111,7 @@ class UFKNN(nn.Module):
                 reference pose (``out_offset``; exact when the centre of mass is at ``P``).
         """
         robot = self.robot
-        lhat = robot.as_tensor(lengths, "lengths")
-        if lhat.ndim == 0 or lhat.shape[-1] != self.num_cables:
-            raise ValueError(
-                f"lengths must have shape (..., {self.num_cables}), got {tuple(lhat.shape)}"
-            )
+        lhat = checked_tensor(lengths, "lengths", robot.dtype, robot.device, self.num_cables)
         if wrench is None:
             wrench = robot.gravity_wrench(self.out_offset[:6])
         w_e = robot.homogenize(wrench)
