@@ -16,7 +16,7 @@ from cdpr_fk import LevenbergMarquardt, enumerate_equilibria, flag_result
 from cdpr_fk.core.results import Status
 from cdpr_fk.data import load_recording, simulate_recording
 from cdpr_fk.loops import PathTracker
-from cdpr_fk.model import FKObjective, orientation_error, sensor_blocks, sensor_fit
+from cdpr_fk.model import FKObjective, kinematics, orientation_error, sensor_blocks, sensor_fit
 from cdpr_fk.model.evaluation import evaluate
 from cdpr_fk.solvers import UFKNNSolver
 
@@ -253,7 +253,7 @@ def test_shared_geometry_never_returns_a_stale_graph(irma4u):
     with torch.inference_mode():
         frozen = torch.tensor([0.1, 0.1, 0.9, 0.05, 0.05, 0.01], dtype=D)
         assert objective.residuals(frozen, tensions, lengths, **meas).shape == (16,)
-    assert "pose_geometry" not in irma4u.evaluation_cache
+    assert kinematics._SCOPE.get() is None  # nothing kept after the evaluation
 
 
 def test_ufknn_refuses_readings_of_another_length(irma4u, exact):

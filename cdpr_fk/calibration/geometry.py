@@ -2,7 +2,7 @@
 
 For the geometry parameters of a calibration (exit points or pulley entry points ``a_i``,
 anchors ``b_i``, centre of mass ``c``, mass ``m_E``), by the chain rule through the quantities the
-model already computes (:func:`cdpr_fk.model.evaluation.pose_geometry`): every per-cable residual
+model already computes (:func:`cdpr_fk.model.kinematics.pose_geometry`): every per-cable residual
 depends on ``a_i`` and ``b_i`` through the anchor ``A_i = p + R b_i`` relative to ``a_i`` (a
 pulley's exit point moves with ``A_i - D_i``), plus the moment arm ``R b_i`` of the wrench column:
 
@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import torch
 
-from ..model.evaluation import pose_geometry
+from ..model.kinematics import pose_geometry
 
 __all__ = ["GEOMETRY", "geometry_columns"]
 

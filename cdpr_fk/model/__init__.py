@@ -4,7 +4,9 @@ Modules, bottom up: :mod:`~cdpr_fk.model.shapes`, :mod:`~cdpr_fk.model.checks` (
 once), :mod:`~cdpr_fk.model.rotation` (angle
 conventions), :mod:`~cdpr_fk.model.cables` (cable laws, eq. 2–3 / 23),
 :mod:`~cdpr_fk.model.geometry` (eqs. 1, 5–7), :mod:`~cdpr_fk.model.pulleys` (cable routing:
-fixed exit points and swivel pulleys), :mod:`~cdpr_fk.model.evaluation` (the fast
+fixed exit points and swivel pulleys), :mod:`~cdpr_fk.model.kinematics` (the pose geometry and
+its derivatives, shared by the evaluation, the sensors and the calibration),
+:mod:`~cdpr_fk.model.evaluation` (the fast
 residual + Jacobian of eq. 10), :mod:`~cdpr_fk.model.robot` (the immutable
 :class:`CableRobot`), :mod:`~cdpr_fk.model.statics` (least-squares tensions, bounds, cold
 start), :mod:`~cdpr_fk.model.objective` (:class:`FKObjective`, named residual blocks),
@@ -15,6 +17,7 @@ start), :mod:`~cdpr_fk.model.objective` (:class:`FKObjective`, named residual bl
 from .cables import CableModel, ElasticCable, RigidCable
 from .evaluation import DEFAULT_MU
 from .igsp import IGSPResult, inverse_geometrico_static
+from .kinematics import anchor_derivatives, pose_geometry, shared_pose_geometry
 from .objective import FKObjective, ResidualBlock
 from .pulleys import Routing
 from .robot import CableRobot
@@ -43,6 +46,9 @@ __all__ = [
     "SENSORS",
     "SENSOR_DEFAULTS",
     "Routing",
+    "anchor_derivatives",
+    "pose_geometry",
+    "shared_pose_geometry",
     "convert_angles",
     "sensor_blocks",
     "sensor_fit",

@@ -13,16 +13,15 @@ methods and the solvers): :func:`evaluate`, :func:`tables`, :data:`DEFAULT_MU`.
 
 from __future__ import annotations
 
-import contextlib
 import math
 
 import torch
 
 from .geometry import cable_geometry, gravity_torque, lever_arms, wrench_rows
+from .kinematics import anchor_derivatives, pose_geometry
 from .linalg import matmul as _mm
 from .linalg import matmul_constant, sparse_columns
-from .pulleys import route_cables
-from .rotation import _compose, _elementary_homogeneous, rotation_and_derivatives
+from .rotation import _compose, _elementary_homogeneous
 from .shapes import broadcast_shapes
 
 __all__ = ["DEFAULT_MU", "evaluate", "tables"]
@@ -235,72 +234,6 @@ def _stacked_jacobian(robot, dwt, wct, dl, length, t, cw: float, batch, lengths_
         _expand(torch.diag_embed(dxi_dt / -r), batch + (m, m)),
     ]
     return torch.cat([torch.cat(top, dim=-1), bottom], dim=-2)
-
-
-def pose_geometry(robot, s: torch.Tensor, derivatives: bool = True):
-    """Anchors, lever arms and cable routing at poses ``s`` with their pose derivatives.
-
-    The general form of the model (any cable routing, :func:`~cdpr_fk.model.pulleys.route_cables`):
-    robots with swivel pulleys are evaluated with it, and the sensor blocks read it.
-
-    Args:
-        robot: a :class:`~cdpr_fk.model.robot.CableRobot`; s: ``(..., 6)`` poses [m, rad].
-        derivatives: also the derivatives with respect to ``q = (x, y, z, phi, theta, psi)``.
-
-    Returns:
-        ``(rots, rb, routing, drb)``: ``rots`` (..., 4, 3, 3) ``[R, dR/dphi, dR/dtheta, dR/dpsi]``,
-        ``rb`` (..., m, 3) ``R b_i`` [m], the :class:`~cdpr_fk.model.pulleys.Routing`
-        (with ``turn``) and ``drb`` (..., m, 6, 3) ``d(R b_i)/dq`` (zero position rows), or
-        ``None`` without derivatives.
-    """
-    scope = robot.evaluation_cache.get("pose_geometry")
-    if scope is None or s.is_inference():
-        return _pose_geometry(robot, s, derivatives)
-    # inside shared_pose_geometry(): the same pose tensor again (the sensor blocks of one
-    # objective evaluation) reuses the geometry
-    key = (id(s), s._version, derivatives, torch.is_grad_enabled())
-    for k in scope:
-        if k[0] == key[0] and k[1] == key[1] and k[2] >= derivatives and k[3] == key[3]:
-            return scope[k][1]
-    out = _pose_geometry(robot, s, derivatives)
-    scope[key] = (s, out)  # s kept alive for the scope, so its id is not reused
-    return out
-
-
-@contextlib.contextmanager
-def shared_pose_geometry(robot):
-    """Within this block, :func:`pose_geometry` computes the geometry of one pose tensor once
-    (one objective evaluation: the core blocks and the sensor blocks); nothing is kept after."""
-    cache = robot.evaluation_cache
-    if "pose_geometry" in cache:  # nested: the outer scope holds it
-        yield
-        return
-    cache["pose_geometry"] = {}
-    try:
-        yield
-    finally:
-        del cache["pose_geometry"]
-
-
-def _pose_geometry(robot, s: torch.Tensor, derivatives: bool):
-    rots = rotation_and_derivatives(s[..., 3:])
-    rb_all = _mm(robot.anchor_points, rots.transpose(-1, -2))  # (..., 4, m, 3)
-    rb = rb_all[..., 0, :, :]
-    routing = route_cables(
-        s[..., None, :3] + rb, robot.exit_points, robot.pulleys, turn=derivatives
-    )
-    if not derivatives:
-        return rots, rb, routing, None
-    drb = torch.cat([torch.zeros_like(rb_all[..., :3, :, :]), rb_all[..., 1:, :, :]], -3).movedim(
-        -3, -2
-    )  # (..., m, 6, 3)
-    return rots, rb, routing, drb
-
-
-def anchor_derivatives(drb: torch.Tensor) -> torch.Tensor:
-    """``dA_i/dq`` (..., m, 6, 3) from ``d(R b_i)/dq``: ``A_i = p + R b_i`` (eq. 1)."""
-    eye = torch.eye(3, dtype=drb.dtype, device=drb.device)
-    return drb + torch.cat([eye, torch.zeros_like(eye)], 0)
 
 
 def _evaluate_routed(robot, s, t, lhat, w, mu, jacobian):

@@ -21,7 +21,8 @@ from typing import Protocol
 
 import torch
 
-from .evaluation import DEFAULT_MU, evaluate, shared_pose_geometry
+from .evaluation import DEFAULT_MU, evaluate
+from .kinematics import shared_pose_geometry
 from .robot import CableRobot
 from .shapes import broadcast_shapes
 
@@ -123,7 +124,7 @@ class FKObjective:
         """
         if not self.extra_blocks:
             return evaluate(self.robot, pose, tensions, lengths, wrench, self.mu, jacobian)
-        with shared_pose_geometry(self.robot):
+        with shared_pose_geometry():
             return self._with_blocks(pose, tensions, lengths, wrench, jacobian, meas)
 
     def _with_blocks(self, pose, tensions, lengths, wrench, jacobian, meas):

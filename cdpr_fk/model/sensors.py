@@ -47,7 +47,7 @@ from .checks import (
     check_sensor_offsets,
     check_sensor_std,
 )
-from .evaluation import anchor_derivatives, pose_geometry
+from .kinematics import anchor_derivatives, pose_geometry
 from .rotation import rotation_and_derivatives, wrap_angle
 from .shapes import broadcast_shapes
 
