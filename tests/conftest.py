@@ -15,6 +15,7 @@ from hydra.utils import instantiate
 
 from cdpr_fk.cli import merge_variants
 from cdpr_fk.core import Callback, WaypointRecord
+from cdpr_fk.model import FKObjective
 from cdpr_fk.solvers import set_kernel_policy
 
 # One intra-op thread per test process: the problems here are small, where more threads only add
@@ -37,7 +38,7 @@ def jacrev_reference(robot, pose, tensions, lengths, wrench=None) -> torch.Tenso
     analytic Jacobians are checked against."""
 
     def rho(y, lh, w):
-        return robot.residuals(y[:6], y[6:], lh, w)
+        return FKObjective(robot).residuals(y[:6], y[6:], lh, w)
 
     y = torch.cat([pose, tensions], -1)
     if wrench is not None:

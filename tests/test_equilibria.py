@@ -13,7 +13,7 @@ from omegaconf import OmegaConf
 from cdpr_fk import CableRobot, RigidCable
 from cdpr_fk.analysis.equilibria import enumerate_equilibria
 from cdpr_fk.analysis.validity import physical_flags
-from cdpr_fk.model import canonical_angles, least_squares_tensions, orientation_error
+from cdpr_fk.model import FKObjective, canonical_angles, least_squares_tensions, orientation_error
 from cdpr_fk.model.rotation import rotation_matrix
 
 D = torch.float64
@@ -30,7 +30,7 @@ def level(robot):
     """craft4 hanging level at the frame centre: an exact gravity equilibrium, and its search."""
     t = least_squares_tensions(robot, LEVEL)
     lengths = robot.unstrained_lengths(LEVEL, t)
-    assert float(robot.residuals(LEVEL, t, lengths).abs().max()) < TOL[D]["atol"]
+    assert float(FKObjective(robot).residuals(LEVEL, t, lengths).abs().max()) < TOL[D]["atol"]
     return lengths, enumerate_equilibria(robot, lengths, num_starts=32, seed=0)
 
 
@@ -50,7 +50,7 @@ def test_the_true_hanging_pose_is_found_first_and_is_the_only_valid_one(robot, l
 def test_every_row_is_an_equilibrium_with_its_own_flags(robot, level):
     lengths, eq = level
     r = eq.result
-    rho = robot.residuals(r.pose, r.tensions, lengths)
+    rho = FKObjective(robot).residuals(r.pose, r.tensions, lengths)
     assert float(rho.abs().max()) < TOL[D]["atol"]
     assert bool(r.converged.all())
     flags = physical_flags(robot, r.pose, r.tensions, lengths)

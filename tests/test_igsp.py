@@ -11,7 +11,7 @@ from conftest import TOL, close, load_robot
 
 from cdpr_fk import CableRobot, RigidCable
 from cdpr_fk.data import frame_centre, gravity_ground_truth, spiral
-from cdpr_fk.model import inverse_geometrico_static
+from cdpr_fk.model import FKObjective, inverse_geometrico_static
 
 D = torch.float64
 
@@ -158,7 +158,7 @@ def test_gravity_ground_truth(craft4, caplog):
     assert float(gt.tensions[2].min()) < 0
     assert "waypoints [2]" in caplog.text
     # the lengths are consistent with the model: zero objective (to roundoff) at the truth
-    loss = craft4.loss(gt.poses, gt.tensions, gt.lengths)
+    loss = FKObjective(craft4).loss(gt.poses, gt.tensions, gt.lengths)
     assert float(loss.max()) < TOL[D]["atol"] ** 2
 
 

@@ -35,7 +35,7 @@ from cdpr_fk.experiment import kernel_note
 from cdpr_fk.model import least_squares_tensions, linalg, sensor_blocks
 from cdpr_fk.model.evaluation import evaluate as robot_evaluate
 from cdpr_fk.model.stiffness import stiffness_matrix
-from cdpr_fk.model.structure import robot_from_numbers, robot_numbers, robot_spec
+from cdpr_fk.model.structure import objective_from_numbers, robot_numbers, robot_spec
 from cdpr_fk.solvers import (
     FactorDamping,
     GaussNewton,
@@ -146,11 +146,12 @@ def _other(robot):
 
 @pytest.mark.parametrize("name", ["craft4_paper", "irma4u"])
 @pytest.mark.parametrize("gravity", [False, True])
-def test_a_robot_from_another_robots_numbers_evaluates_as_that_robot(name, gravity, compiling):
+def test_an_objective_from_another_robots_numbers_evaluates_as_that_robot(name, gravity, compiling):
     robot = load_robot(name)
     other = _other(robot)
     assert robot_spec(other) == robot_spec(robot)
-    clone = robot_from_numbers(robot, robot_numbers(other, gravity), gravity)
+    numbers = {**robot_numbers(other, gravity), "mu": torch.tensor(7.0, dtype=D)}
+    clone = objective_from_numbers(FKObjective(robot), numbers, gravity)
     gen = torch.Generator().manual_seed(5)
     pose = torch.tensor([0.05, -0.02, 0.8, 0.05, -0.04, 0.1], dtype=D) + 0.02 * torch.randn(
         3, 6, generator=gen, dtype=D
@@ -159,7 +160,7 @@ def test_a_robot_from_another_robots_numbers_evaluates_as_that_robot(name, gravi
     lengths = other.cable_lengths(pose) + 1e-3
     wrench = None if gravity else torch.randn(3, 6, generator=gen, dtype=D)
     want = robot_evaluate(other, pose, tensions, lengths, wrench, mu=7.0)
-    got = robot_evaluate(clone, pose, tensions, lengths, wrench, mu=torch.tensor(7.0, dtype=D))
+    got = clone.residuals_and_jacobian(pose, tensions, lengths, wrench)
     for a, b in zip(got, want, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-13)
 

@@ -31,7 +31,7 @@ from cdpr_fk import (
     flag_result,
 )
 from cdpr_fk.data import fixed_tension_ground_truth, frame_centre, spiral
-from cdpr_fk.model import least_squares_tensions, orientation_error
+from cdpr_fk.model import FKObjective, least_squares_tensions, orientation_error
 from cdpr_fk.solvers import FactorDamping, NielsenDamping, StoppingRule
 
 D = torch.float64
@@ -151,11 +151,11 @@ def scipy_problem(robot, lengths, wrench):
 
     def fun(y):
         yt = torch.as_tensor(y, dtype=D)
-        return robot.residuals(yt[:6], yt[6:], lengths, wrench).numpy()
+        return FKObjective(robot).residuals(yt[:6], yt[6:], lengths, wrench).numpy()
 
     def jac(y):
         yt = torch.as_tensor(y, dtype=D)
-        return robot.jacobian(yt[:6], yt[6:], lengths, wrench).numpy()
+        return FKObjective(robot).jacobian(yt[:6], yt[6:], lengths, wrench).numpy()
 
     return fun, jac
 
@@ -407,8 +407,9 @@ def test_craft8_measured_solves_from_a_nearby_guess():
 
 
 def test_compiled_solver_builds_every_table_before_compiling(craft4):
-    # no compiled graph may fill a cache of the robot (that would recompile on the next call)
+    # no compiled graph may fill a table (that would recompile on the next call): the solver's
+    # objective holds every variant from its construction, and nothing is cached on the robot
     robot = craft4.replace()
-    LevenbergMarquardt(robot, compile=True)
-    keys = set(robot.evaluation_cache)
-    assert {False, True, ("fast", False), ("fast", True)} <= keys
+    lm = LevenbergMarquardt(robot, compile=True)
+    assert set(lm.objective.tables.fast) == {False, True}
+    assert not hasattr(robot, "evaluation_cache")

@@ -10,7 +10,7 @@ import torch
 from conftest import DEVICES, DTYPES, ROBOT_CONFIGS, TOL, close, jacrev_reference, load_robot
 
 from cdpr_fk import CableRobot, ElasticCable, RigidCable
-from cdpr_fk.model import rotation_and_derivatives, rotation_matrix
+from cdpr_fk.model import FKObjective, rotation_and_derivatives, rotation_matrix
 
 D = torch.float64
 # Every model computation below runs in each dtype on each device (the robot built with
@@ -234,14 +234,14 @@ def test_residual_norm_is_eq10_term_by_term(craft4, gen, dtype, device):
     we = torch.cat([wrench64[:, :3], wrench64[:, 3:] / r], -1)
     term1 = ((lhat64 - xi) ** 2).sum(-1) / r**2
     term2 = mu * (torch.linalg.vector_norm((w @ t64[..., None])[..., 0] - we, dim=-1) / mg) ** 2
-    rho = robot.residuals(pose, t, lhat, wrench, mu=mu)
+    rho = FKObjective(robot, mu).residuals(pose, t, lhat, wrench)
     check((rho[:, :4] ** 2).sum(-1), term1, dtype, device)
     check((rho[:, 4:] ** 2).sum(-1), term2, dtype, device)
-    check(robot.loss(pose, t, lhat, wrench, mu=mu), term1 + term2, dtype, device)
+    check(FKObjective(robot, mu).loss(pose, t, lhat, wrench), term1 + term2, dtype, device)
     # wrench=None is gravity
     torch.testing.assert_close(
-        robot.loss(pose, t, lhat),
-        robot.loss(pose, t, lhat, robot.gravity_wrench(pose)),
+        FKObjective(robot).loss(pose, t, lhat),
+        FKObjective(robot).loss(pose, t, lhat, robot.gravity_wrench(pose)),
         atol=0,
         rtol=0,
     )
@@ -295,19 +295,23 @@ def test_analytic_jacobian_matches_jacrev(batch, name, with_wrench, gen, dtype, 
     wrench = on(wrench64, device, dtype) if with_wrench else None
 
     ref = jacrev_reference(robot, pose, t, lhat, wrench)
-    res, jac = robot.residuals_and_jacobian(pose, t, lhat, wrench)
+    res, jac = FKObjective(robot).residuals_and_jacobian(pose, t, lhat, wrench)
     assert jac.shape == (batch, m + 6, m + 6)
     assert jac.dtype == dtype and jac.device.type == torch.device(device).type
     torch.testing.assert_close(jac, ref, **close(dtype))
-    torch.testing.assert_close(res, robot.residuals(pose, t, lhat, wrench), atol=0, rtol=0)
-    torch.testing.assert_close(robot.jacobian(pose, t, lhat, wrench), jac, atol=0, rtol=0)
+    torch.testing.assert_close(
+        res, FKObjective(robot).residuals(pose, t, lhat, wrench), atol=0, rtol=0
+    )
+    torch.testing.assert_close(
+        FKObjective(robot).jacobian(pose, t, lhat, wrench), jac, atol=0, rtol=0
+    )
 
 
 def test_gradcheck_loss(craft4, gen):
     pose = random_poses(gen, 3).requires_grad_()
     t = (5 + 30 * torch.rand(3, 4, generator=gen, dtype=D)).requires_grad_()
     lhat = craft4.unstrained_lengths(random_poses(gen, 3), t.detach())
-    assert torch.autograd.gradcheck(lambda s, tt: craft4.loss(s, tt, lhat), (pose, t))
+    assert torch.autograd.gradcheck(lambda s, tt: FKObjective(craft4).loss(s, tt, lhat), (pose, t))
     assert torch.autograd.gradcheck(lambda s: craft4.wrench_matrix(s), (pose,))
 
 
@@ -322,16 +326,16 @@ def test_batch_shapes_broadcast(craft4, gen, dtype, device):
     assert robot.cable_lengths(pose).shape == (2, 3, 4)
     assert robot.wrench_matrix(pose).shape == (2, 3, 6, 4)
     assert robot.gravity_wrench(pose).shape == (2, 3, 6)
-    assert robot.residuals(pose, t, lhat).shape == (2, 3, 10)
-    assert robot.jacobian(pose, t, lhat).shape == (2, 3, 10, 10)
-    assert robot.loss(pose, t, lhat).shape == (2, 3)
-    assert robot.residuals(pose, t, lhat).dtype == dtype
+    assert FKObjective(robot).residuals(pose, t, lhat).shape == (2, 3, 10)
+    assert FKObjective(robot).jacobian(pose, t, lhat).shape == (2, 3, 10, 10)
+    assert FKObjective(robot).loss(pose, t, lhat).shape == (2, 3)
+    assert FKObjective(robot).residuals(pose, t, lhat).dtype == dtype
     # batched equals one-by-one
     flat = pose.reshape(6, 6)
-    one = torch.stack([robot.residuals(p, t, lhat) for p in flat])
-    torch.testing.assert_close(robot.residuals(flat, t, lhat), one, **close(dtype))
-    one_jac = torch.stack([robot.jacobian(p, t, lhat) for p in flat])
-    torch.testing.assert_close(robot.jacobian(flat, t, lhat), one_jac, **close(dtype))
+    one = torch.stack([FKObjective(robot).residuals(p, t, lhat) for p in flat])
+    torch.testing.assert_close(FKObjective(robot).residuals(flat, t, lhat), one, **close(dtype))
+    one_jac = torch.stack([FKObjective(robot).jacobian(p, t, lhat) for p in flat])
+    torch.testing.assert_close(FKObjective(robot).jacobian(flat, t, lhat), one_jac, **close(dtype))
 
 
 def test_accepts_lists_numpy_tensors(craft4):
@@ -469,9 +473,11 @@ def test_method_input_shapes_are_checked(craft4):
     ):
         craft4.unstrained_lengths([0, 0, 1, 0, 0, 0], [1, 2, 3])
     with pytest.raises(ValueError, match=r"lengths must have shape \(\.\.\., 4\)"):
-        craft4.residuals([0, 0, 1, 0, 0, 0], [1, 2, 3, 4], [3.0] * 5)
+        FKObjective(craft4).residuals([0, 0, 1, 0, 0, 0], [1, 2, 3, 4], [3.0] * 5)
     with pytest.raises(ValueError, match=r"wrench must have shape \(\.\.\., 6\)"):
-        craft4.residuals([0, 0, 1, 0, 0, 0], [1, 2, 3, 4], [3.0] * 4, wrench=[0, 0, -1])
+        FKObjective(craft4).residuals(
+            [0, 0, 1, 0, 0, 0], [1, 2, 3, 4], [3.0] * 4, wrench=[0, 0, -1]
+        )
 
 
 @pytest.mark.parametrize(

@@ -27,7 +27,7 @@ from cdpr_fk import (
     flag_result,
     physical_flags,
 )
-from cdpr_fk.model import inverse_geometrico_static, orientation_error
+from cdpr_fk.model import FKObjective, inverse_geometrico_static, orientation_error
 
 D = torch.float64
 SETTINGS = settings(
@@ -107,7 +107,7 @@ def well_posed(robot, pose, tensions, wrench) -> bool:
     recover it from the lengths to 1e-8 m, and the property does not apply.
     """
     lengths = robot.unstrained_lengths(pose, tensions)
-    jac = robot.jacobian(pose, tensions, lengths, wrench)
+    jac = FKObjective(robot).jacobian(pose, tensions, lengths, wrench)
     return float(torch.linalg.svdvals(jac)[-1]) >= SIGMA_MIN
 
 

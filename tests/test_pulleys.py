@@ -14,7 +14,7 @@ from conftest import DTYPES, TOL, close, jacrev_reference, load_robot
 import cdpr_fk
 from cdpr_fk import ElasticCable, FKObjective, RigidCable
 from cdpr_fk.model import convert_angles, inverse_geometrico_static, orientation_error
-from cdpr_fk.model.evaluation import _evaluate_routed, evaluate
+from cdpr_fk.model.evaluation import EvaluationTables, _evaluate_routed, evaluate
 from cdpr_fk.model.pulleys import route_cables
 from cdpr_fk.model.sensors import (
     SENSOR_DEFAULTS,
@@ -141,11 +141,13 @@ def test_routed_jacobian_matches_jacrev(batch, name, with_wrench, gen):
     wrench = 10 * torch.randn(batch, 6, generator=gen, dtype=D) if with_wrench else None
 
     ref = jacrev_reference(robot, pose, t, lhat, wrench)
-    res, jac = robot.residuals_and_jacobian(pose, t, lhat, wrench)
+    res, jac = FKObjective(robot).residuals_and_jacobian(pose, t, lhat, wrench)
     assert jac.shape == (batch, 10, 10)
     assert torch.isfinite(jac).all()
     assert scaled_error(jac, ref) <= JAC_ATOL
-    torch.testing.assert_close(res, robot.residuals(pose, t, lhat, wrench), atol=0, rtol=0)
+    torch.testing.assert_close(
+        res, FKObjective(robot).residuals(pose, t, lhat, wrench), atol=0, rtol=0
+    )
     # evaluate() is what the robot's methods call; without lengths: the equilibrium rows only
     rho_e, jac_e = evaluate(robot, pose, t, None, wrench)
     torch.testing.assert_close(rho_e, res[:, 4:], atol=0, rtol=0)
@@ -157,10 +159,10 @@ def test_routed_evaluation_broadcasts_and_runs_unbatched(gen):
     pose = random_poses(gen, 6).reshape(2, 3, 6)
     t = random_tensions(gen, 1)[0]  # (m,): the same tensions at every pose
     lhat = robot.unstrained_lengths(pose[0, 0], t)  # (m,)
-    rho, jac = robot.residuals_and_jacobian(pose, t, lhat)
+    rho, jac = FKObjective(robot).residuals_and_jacobian(pose, t, lhat)
     assert rho.shape == (2, 3, 10) and jac.shape == (2, 3, 10, 10)
     flat = pose.reshape(6, 6)
-    one = [robot.residuals_and_jacobian(p, t, lhat) for p in flat]
+    one = [FKObjective(robot).residuals_and_jacobian(p, t, lhat) for p in flat]
     assert one[0][0].shape == (10,) and one[0][1].shape == (10, 10)
     torch.testing.assert_close(rho.reshape(6, 10), torch.stack([r for r, _ in one]), **close(D))
     torch.testing.assert_close(jac.reshape(6, 10, 10), torch.stack([j for _, j in one]), **close(D))
@@ -172,9 +174,11 @@ def test_routed_jacobian_in_each_dtype(dtype, gen):
     robot = ROBOTS["mixed_elastic"]
     pose64, t64 = random_poses(gen, 8), random_tensions(gen, 8)
     lhat64 = robot.unstrained_lengths(random_poses(gen, 8), t64) + 0.01
-    res64, jac64 = robot.residuals_and_jacobian(pose64, t64, lhat64)
+    res64, jac64 = FKObjective(robot).residuals_and_jacobian(pose64, t64, lhat64)
     low = robot.to(dtype=dtype)
-    res, jac = low.residuals_and_jacobian(*(x.to(dtype) for x in (pose64, t64, lhat64)))
+    res, jac = FKObjective(low).residuals_and_jacobian(
+        *(x.to(dtype) for x in (pose64, t64, lhat64))
+    )
     assert res.dtype == dtype and jac.dtype == dtype
     torch.testing.assert_close(res.to(D), res64, **close(dtype))
     torch.testing.assert_close(jac.to(D), jac64, **close(dtype))
@@ -224,14 +228,15 @@ def test_routed_evaluation_equals_the_fast_path(name, with_wrench, gen):
     lhat = robot.unstrained_lengths(pose.flip(0), t) + 0.01
     w = 10 * torch.randn(32, 6, generator=gen, dtype=D) if with_wrench else None
     fast_rho, fast_jac = evaluate(robot, pose, t, lhat, w)
-    rho, jac = _evaluate_routed(robot, pose, t, lhat, w, 50.0, jacobian=True)
+    tab = EvaluationTables.of(robot)
+    rho, jac = _evaluate_routed(robot, pose, t, lhat, w, 50.0, True, tab)
     assert scaled_error(rho, fast_rho) <= 1e-12
     assert scaled_error(jac, fast_jac) <= 1e-12
-    rho_eq, jac_eq = _evaluate_routed(robot, pose, t, None, w, 50.0, jacobian=True)
+    rho_eq, jac_eq = _evaluate_routed(robot, pose, t, None, w, 50.0, True, tab)
     fast_eq, fast_jeq = evaluate(robot, pose, t, None, w)
     assert scaled_error(rho_eq, fast_eq) <= 1e-12
     assert scaled_error(jac_eq, fast_jeq) <= 1e-12
-    rho_only, none = _evaluate_routed(robot, pose, t, lhat, w, 50.0, jacobian=False)
+    rho_only, none = _evaluate_routed(robot, pose, t, lhat, w, 50.0, False, tab)
     assert none is None
     torch.testing.assert_close(rho_only, rho, atol=0, rtol=0)
 
@@ -344,7 +349,7 @@ def test_sensor_blocks_jacobian_matches_jacrev(name, gen):
     assert jac.shape == (12, objective.num_residuals, 10)
     assert scaled_error(jac, ref) <= JAC_ATOL
     blocks = objective.split(res)
-    core, _ = robot.residuals_and_jacobian(pose, t, lhat)
+    core, _ = FKObjective(robot).residuals_and_jacobian(pose, t, lhat)
     torch.testing.assert_close(torch.cat([blocks["lengths"], blocks["equilibrium"]], -1), core)
     # each block is (sigma_l / r) (h - z) / sigma_s
     std, r = robot.sensor_std, robot.characteristic_length
@@ -652,7 +657,7 @@ def test_anchor_inside_its_pulley_gives_nan_residuals_not_an_error(irma):
     assert bool(torch.isfinite(rho[0]).all()) and bool(torch.isfinite(jac[0]).all())
     assert bool(rho[1].isnan().any())
     assert not bool(torch.isfinite(rho[1]).all()) and not bool(torch.isfinite(jac[1]).all())
-    loss = irma.loss(poses, t, lhat)
+    loss = FKObjective(irma).loss(poses, t, lhat)
     assert bool(torch.isfinite(loss[0])) and bool(loss[1].isnan())
     # the LM started there (tensions given: no wrench matrix needed) flags the row, no raise
     res = cdpr_fk.LevenbergMarquardt(irma).solve(lhat, init_pose=poses, init_tensions=t)

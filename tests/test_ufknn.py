@@ -130,7 +130,7 @@ def test_gradient_equals_autograd_through_robot_loss(paper_robot, path):
     grads = [p.grad.clone() for p in mod.net.parameters()]
     mod.net.zero_grad()
     y = mod.net(x[3])
-    ref = paper_robot.loss(y[:6], y[6:], path.lengths[3], path.wrenches[3], 50.0)
+    ref = FKObjective(paper_robot, 50.0).loss(y[:6], y[6:], path.lengths[3], path.wrenches[3])
     ref.backward()
     torch.testing.assert_close(loss, ref.detach(), atol=1e-14, rtol=1e-10)
     for g, p in zip(grads, mod.net.parameters(), strict=True):
@@ -179,11 +179,13 @@ def _autograd_sgd_steps(robot, path, factory, n=5):
     for _ in range(n):
         opt.zero_grad(set_to_none=True)
         y = net(x[1])
-        robot.loss(y[:6], y[6:], path.lengths[1], path.wrenches[1], 50.0).backward()
+        FKObjective(robot, 50.0).loss(y[:6], y[6:], path.lengths[1], path.wrenches[1]).backward()
         opt.step()
         with torch.no_grad():
             y = net(x[1])
-            losses.append(robot.loss(y[:6], y[6:], path.lengths[1], path.wrenches[1], 50.0))
+            losses.append(
+                FKObjective(robot, 50.0).loss(y[:6], y[6:], path.lengths[1], path.wrenches[1])
+            )
     return torch.stack(losses), [p.detach().clone() for p in net.parameters()]
 
 
@@ -229,11 +231,15 @@ def _steps_with(robot, path, factory, change, n=4):
             else:
                 opt.zero_grad(set_to_none=True)
                 y = mod.net(x[1])
-                robot.loss(y[:6], y[6:], path.lengths[1], path.wrenches[1], 50.0).backward()
+                FKObjective(robot, 50.0).loss(
+                    y[:6], y[6:], path.lengths[1], path.wrenches[1]
+                ).backward()
                 opt.step()
                 with torch.no_grad():
                     y = mod.net(x[1])
-                    loss = robot.loss(y[:6], y[6:], path.lengths[1], path.wrenches[1], 50.0)
+                    loss = FKObjective(robot, 50.0).loss(
+                        y[:6], y[6:], path.lengths[1], path.wrenches[1]
+                    )
             losses.append(loss)
         out.append((torch.stack(losses), [p.detach().clone() for p in mod.net.parameters()]))
     return out
@@ -357,7 +363,7 @@ def test_one_step_lowers_the_loss(paper_robot, path, name):
     assert float(after) < float(before)
     y = mod.last_output
     torch.testing.assert_close(
-        paper_robot.loss(y[:6], y[6:], path.lengths[1], path.wrenches[1]), after
+        FKObjective(paper_robot).loss(y[:6], y[6:], path.lengths[1], path.wrenches[1]), after
     )
 
 

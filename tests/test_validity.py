@@ -21,7 +21,7 @@ from omegaconf import OmegaConf
 from cdpr_fk import CableRobot, ElasticCable, RigidCable
 from cdpr_fk.analysis.validity import flag_result, physical_flags, stiffness_matrix
 from cdpr_fk.core import FKResult, Status
-from cdpr_fk.model import least_squares_tensions, rotation_matrix
+from cdpr_fk.model import FKObjective, least_squares_tensions, rotation_matrix
 
 D = torch.float64
 LEVEL = torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], dtype=D)  # craft4: frame centre, level
@@ -38,7 +38,7 @@ def equilibrium(robot: CableRobot, pose: torch.Tensor):
     """Tensions and lengths making ``pose`` an exact gravity equilibrium (checked)."""
     t = least_squares_tensions(robot, pose)
     lengths = robot.unstrained_lengths(pose, t)
-    assert float(robot.residuals(pose, t, lengths).abs().max()) < TOL[D]["atol"]
+    assert float(FKObjective(robot).residuals(pose, t, lengths).abs().max()) < TOL[D]["atol"]
     return t, lengths
 
 
@@ -119,7 +119,9 @@ def test_constant_wrench_stiffness_matches_the_generalized_force_jacobian():
     t = torch.tensor([30.0, 25.0, 35.0, 28.0], dtype=D)  # fixed-tension ground truth (§6)
     wrench = robot.dehomogenize(robot.wrench_matrix(pose) @ t)
     lengths = robot.unstrained_lengths(pose, t)
-    assert float(robot.residuals(pose, t, lengths, wrench).abs().max()) < TOL[D]["atol"]
+    assert (
+        float(FKObjective(robot).residuals(pose, t, lengths, wrench).abs().max()) < TOL[D]["atol"]
+    )
     _, k, _ = stiffness_matrix(robot, pose, t, lengths, wrench)
     oracle = generalized_stiffness(robot, pose, t, wrench)
     top = float(oracle.abs().max())
@@ -305,7 +307,7 @@ def _result(pose, t, lengths, robot):
     return FKResult(
         pose=pose,
         tensions=t,
-        loss=robot.loss(pose, t, lengths),
+        loss=FKObjective(robot).loss(pose, t, lengths),
         iterations=torch.zeros(batch, dtype=torch.long),
         converged=torch.ones(batch, dtype=torch.bool),
         status=torch.full(batch, int(Status.RESIDUAL_TOLERANCE)),

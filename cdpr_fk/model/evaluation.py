@@ -4,16 +4,19 @@ The solvers' hot path. Every pose derivative of the per-cable quantities (the ca
 ``L_i`` and the moment ``R b_i x L_i``) is multilinear in the per-angle vectors
 ``v = (1, cos, sin)`` and affine in the position, so all of them are one product ``F(s) @ C``
 with ``F`` the 108 products of those and ``C`` a constant table built once per robot
-(:func:`tables`). The residuals are computed element-wise from ``R`` (batch-invariant to the
+(:func:`tables`, held with the other constants by :class:`EvaluationTables`, which an objective
+owns). The residuals are computed element-wise from ``R`` (batch-invariant to the
 last bit) and the tension-weighted sums of the derivatives come out of one batched product.
 
-Public interface (used by :class:`~cdpr_fk.model.objective.FKObjective`, the robot's objective
-methods and the solvers): :func:`evaluate`, :func:`tables`, :data:`DEFAULT_MU`.
+Public interface (used by :class:`~cdpr_fk.model.objective.FKObjective` and the compiled
+kernels): :func:`evaluate`, :class:`EvaluationTables`, :func:`tables`, :data:`DEFAULT_MU`.
 """
 
 from __future__ import annotations
 
 import math
+import weakref
+from dataclasses import dataclass
 
 import torch
 
@@ -24,14 +27,22 @@ from .linalg import matmul_constant, sparse_columns
 from .rotation import _compose, _elementary_homogeneous
 from .shapes import broadcast_shapes
 
-__all__ = ["DEFAULT_MU", "evaluate", "tables"]
+__all__ = [
+    "DEFAULT_MU",
+    "EvaluationTables",
+    "evaluate",
+    "gravity_wrench_homogenized",
+    "homogenizing_scale",
+    "tables",
+]
 
 DEFAULT_MU = 50.0
 """Penalty weight ``mu`` of the equilibrium term of eq. 10 (Table 1)."""
 
 
 def tables(robot, gravity: bool) -> tuple[torch.Tensor, ...]:
-    """The constant tables of :func:`evaluate` for ``robot``, built once and cached on it.
+    """The constant tables of :func:`evaluate` for ``robot``, computed (not cached: see
+    :class:`EvaluationTables`).
 
     * ``C`` (108, K): all pose derivatives of the per-cable quantities are ``F(s) @ C``
       (:func:`_features`); ``C`` is the homogeneous form of the model
@@ -40,9 +51,6 @@ def tables(robot, gravity: bool) -> tuple[torch.Tensor, ...]:
       pseudo-cable of weight 1.
     * the index and sign pattern of ``R = Rz Ry Rx`` (paper §4.2) in the 27 angle monomials.
 
-    With them it builds the per-call constants (:func:`_fast_tables`), so that a compiled graph
-    never fills a cache.
-
     Args:
         robot: a :class:`~cdpr_fk.model.robot.CableRobot`.
         gravity: whether the external wrench is gravity with the centre of mass off ``P``.
@@ -50,64 +58,102 @@ def tables(robot, gravity: bool) -> tuple[torch.Tensor, ...]:
     Returns:
         ``(C, pick, sign)`` in the robot's dtype and device.
     """
-    cache = robot.evaluation_cache
-    if gravity not in cache:
-        kw = {"dtype": torch.float64}
-        eye, eye4 = torch.eye(3, **kw), torch.eye(4, **kw)
-        idx = torch.cartesian_prod(*(torch.arange(k) for k in (3, 3, 3, 4)))
-        blocks = _multilinear_blocks(
-            eye[idx[:, 0]],
-            eye[idx[:, 1]],
-            eye[idx[:, 2]],
-            eye4[idx[:, 3]],
-            robot.exit_points.to("cpu", torch.float64),
-            robot.anchor_points.to("cpu", torch.float64),
-            robot.com.to("cpu", torch.float64) if gravity else None,
-            robot.weight,
-            robot.characteristic_length,
-        )
-        coef = blocks.flatten(1)
-        # R in the monomials: the coefficients of the constant-position features.
-        rot = _multilinear_rotation(eye[idx[:, 0]], eye[idx[:, 1]], eye[idx[:, 2]])
-        rot = rot.flatten(1)[idx[:, 3] == 0]  # (27, 9)
-        nz = rot != 0
-        if int(nz.sum(0).max()) > 2:
-            raise AssertionError("rotation entries are sums of at most two monomials")
-        order = torch.sort(nz.to(torch.int8), dim=0, descending=True, stable=True).indices
-        pick = order[:2]  # (2, 9) monomial indices, the second may be a zero coefficient
-        sign = torch.gather(rot, 0, pick)
-        cache[gravity] = tuple(
-            x.to(device=robot.device, dtype=dt).contiguous()
-            for x, dt in (
-                (coef, robot.dtype),
-                (pick.flatten(), torch.int64),
-                (sign, robot.dtype),
-            )
-        )
-        _fast_tables(robot, gravity)
-        _homogenizing_scale(robot)
-    return cache[gravity]
+    kw = {"dtype": torch.float64}
+    eye, eye4 = torch.eye(3, **kw), torch.eye(4, **kw)
+    idx = torch.cartesian_prod(*(torch.arange(k) for k in (3, 3, 3, 4)))
+    blocks = _multilinear_blocks(
+        eye[idx[:, 0]],
+        eye[idx[:, 1]],
+        eye[idx[:, 2]],
+        eye4[idx[:, 3]],
+        robot.exit_points.to("cpu", torch.float64),
+        robot.anchor_points.to("cpu", torch.float64),
+        robot.com.to("cpu", torch.float64) if gravity else None,
+        robot.weight,
+        robot.characteristic_length,
+    )
+    coef = blocks.flatten(1)
+    # R in the monomials: the coefficients of the constant-position features.
+    rot = _multilinear_rotation(eye[idx[:, 0]], eye[idx[:, 1]], eye[idx[:, 2]])
+    rot = rot.flatten(1)[idx[:, 3] == 0]  # (27, 9)
+    nz = rot != 0
+    if int(nz.sum(0).max()) > 2:
+        raise AssertionError("rotation entries are sums of at most two monomials")
+    order = torch.sort(nz.to(torch.int8), dim=0, descending=True, stable=True).indices
+    pick = order[:2]  # (2, 9) monomial indices, the second may be a zero coefficient
+    sign = torch.gather(rot, 0, pick)
+    return tuple(
+        x.to(device=robot.device, dtype=dt).contiguous()
+        for x, dt in ((coef, robot.dtype), (pick.flatten(), torch.int64), (sign, robot.dtype))
+    )
 
 
-def _fast_tables(robot, gravity: bool):
-    """Per-call constants of :func:`evaluate`, cached on the robot next to :func:`tables`:
-    ``(coef, rot27, w_h0, one, sparse)`` with ``rot27`` (27, 9) the dense form of ``pick, sign``
-    (``R`` flattened is ``f @ rot27``: two monomials times ``+-1`` per entry, the rest exact
-    zeros, so the same sums as ``pick, sign``), ``w_h0`` the homogenized gravity wrench of a
-    centre of mass at ``P``, ``one`` a (1,) one for the features and ``sparse`` the non-zeros of
-    ``coef`` and ``rot27`` by column (:func:`~cdpr_fk.model.linalg.sparse_columns`: what a
-    compiled graph multiplies by; ``coef`` is 95 % zeros)."""
-    key = ("fast", gravity)
-    cache = robot.evaluation_cache
-    if key not in cache:
-        coef, pick, sign = tables(robot, gravity)
-        rot27 = torch.zeros(27, 9, dtype=robot.dtype, device=robot.device)
-        cols = torch.arange(9, device=robot.device).repeat(2)
-        rot27.index_put_((pick, cols), sign.flatten(), accumulate=True)
-        one = torch.ones(1, dtype=robot.dtype, device=robot.device)
-        sparse = (sparse_columns(coef), sparse_columns(rot27))
-        cache[key] = (coef, rot27, _gravity_wrench(robot), one, sparse)
-    return cache[key]
+@dataclass(frozen=True)
+class EvaluationTables:
+    """The constants of :func:`evaluate` for one robot, built once; an
+    :class:`~cdpr_fk.model.objective.FKObjective` holds them (nothing is cached on the robot).
+
+    Attributes:
+        fast: ``gravity -> (coef, rot27, w_h0, one, sparse)`` for solves with
+            (``gravity=False``) or without an external wrench: ``coef`` the table ``C`` of
+            :func:`tables` (108, K), ``rot27`` (27, 9) the dense form of its rotation pattern
+            (``R`` flattened is ``f @ rot27``: two monomials times ``+-1`` per entry, the rest
+            exact zeros, so the same sums), ``w_h0`` the homogenized gravity wrench of a centre
+            of mass at ``P``, ``one`` a (1,) one for the features and ``sparse`` the non-zeros
+            of ``coef`` and ``rot27`` by column (:func:`~cdpr_fk.model.linalg.sparse_columns`:
+            what a compiled graph multiplies by; ``coef`` is 95 % zeros). Empty for a robot
+            with swivel pulleys (its routed evaluation reads none of them).
+        gravity_wrench: ``(0, 0, -m_E g, 0, 0, 0)`` [N] homogenized (centre of mass at ``P``).
+        scale: ``(1, 1, 1, 1/r, 1/r, 1/r)``, the homogenization of a wrench (eq. 10).
+    """
+
+    fast: dict
+    gravity_wrench: torch.Tensor
+    scale: torch.Tensor
+
+    @staticmethod
+    def of(robot) -> EvaluationTables:
+        """The tables of ``robot`` (both variants), built on the first call for that robot and
+        shared by every objective of it afterwards (held weakly: the robot may go)."""
+        out = _TABLES.get(robot)
+        if out is None:
+            out = _TABLES[robot] = EvaluationTables.build(robot)
+        return out
+
+    @staticmethod
+    def build(robot, variants=(False, True), table=None) -> EvaluationTables:
+        """The tables of ``robot`` computed now, for the ``variants`` (``gravity``) asked;
+        ``table(gravity) -> (coef, pick, sign)`` in place of :func:`tables` (a compiled
+        kernel's tables from its input numbers)."""
+        w_h0, scale = gravity_wrench_homogenized(robot), homogenizing_scale(robot)
+        fast = {}
+        for gravity in () if robot.pulleys is not None else variants:  # (routed: not read)
+            coef, pick, sign = (table or (lambda g: tables(robot, g)))(gravity)
+            rot27 = torch.zeros(27, 9, dtype=robot.dtype, device=robot.device)
+            cols = torch.arange(9, device=robot.device).repeat(2)
+            rot27.index_put_((pick, cols), sign.flatten().to(robot.dtype), accumulate=True)
+            one = torch.ones(1, dtype=robot.dtype, device=robot.device)
+            fast[gravity] = (coef, rot27, w_h0, one, (sparse_columns(coef), sparse_columns(rot27)))
+        return EvaluationTables(fast, w_h0, scale)
+
+
+_TABLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def gravity_wrench_homogenized(robot) -> torch.Tensor:
+    """Gravity ``(0, 0, -m_E g, 0, 0, 0)`` [N] homogenized, centre of mass at ``P`` (``m_E g``
+    a number, or a compiled kernel's input tensor)."""
+    value = torch.zeros(6, dtype=robot.dtype, device=robot.device)
+    value[2] = -robot.weight
+    return value
+
+
+def homogenizing_scale(robot) -> torch.Tensor:
+    """``(1, 1, 1, 1/r, 1/r, 1/r)`` in the robot's dtype and device (``r`` a number, or a
+    compiled kernel's input tensor)."""
+    value = torch.ones(6, dtype=robot.dtype, device=robot.device)
+    value[3:] = 1.0 / robot.characteristic_length
+    return value
 
 
 def _checked(robot, value, n: int, check, *args):
@@ -125,7 +171,14 @@ def _checked(robot, value, n: int, check, *args):
 
 
 def evaluate(
-    robot, pose, tensions, lengths, wrench=None, mu: float = DEFAULT_MU, jacobian: bool = True
+    robot,
+    pose,
+    tensions,
+    lengths,
+    wrench=None,
+    mu: float = DEFAULT_MU,
+    jacobian: bool = True,
+    tables: EvaluationTables | None = None,
 ):
     """Residual vector of the homogenized objective (eq. 10) and its Jacobian.
 
@@ -141,6 +194,8 @@ def evaluate(
             (gravity, recomputed from the pose).
         mu: penalty weight of the equilibrium rows.
         jacobian: also return ``J``.
+        tables: the robot's :class:`EvaluationTables` (an objective's), or ``None`` for
+            :meth:`EvaluationTables.of`.
 
     Returns:
         ``(rho (..., m + 6), J (..., m + 6, 6 + m) or None)``; without lengths
@@ -153,11 +208,12 @@ def evaluate(
         None if lengths is None else _checked(robot, lengths, m, robot.check_per_cable, "lengths")
     )
     w = None if wrench is None else _checked(robot, wrench, 6, robot.check_wrench)
+    tab = EvaluationTables.of(robot) if tables is None else tables
     if robot.pulleys is not None:
-        return _evaluate_routed(robot, s, t, lhat, w, mu, jacobian)
+        return _evaluate_routed(robot, s, t, lhat, w, mu, jacobian, tab)
     r = robot.characteristic_length
     gravity = wrench is None and not robot.com_at_origin
-    coef, rot27, w_h0, one, sparse = _fast_tables(robot, gravity)
+    coef, rot27, w_h0, one, sparse = tab.fast[gravity]
     mono, feats = _features(s, one, position=jacobian)
     rot = matmul_constant(mono, rot27, sparse[1]).unflatten(-1, (3, 3))  # R (..., 3, 3)
     rb = lever_arms(robot.anchor_points, rot)  # R b_i (..., m, 3)
@@ -165,7 +221,7 @@ def evaluate(
     wcols = wrench_rows(rb, u, r)  # columns of W (eq. 5) as rows (..., m, 6)
     cw = _sqrt(mu) / robot.weight
     wt = (t[..., None] * wcols).sum(-2)  # W t (..., 6)
-    w_h = _external_wrench(robot, w, rot, w_h0)
+    w_h = _external_wrench(robot, w, rot, w_h0, tab.scale)
     rho, batch = _residual_vector(robot, t, lhat, length, wt, w_h, cw)
     if not jacobian:
         return rho, None
@@ -173,36 +229,16 @@ def evaluate(
     return rho, _jacobian(robot, geometry, cw, batch, lengths_rows=lhat is not None)
 
 
-def _external_wrench(robot, w, rot, w_h0) -> torch.Tensor:
-    """The homogenized external wrench ``w_e`` (..., 6) [N]: ``w`` given, else gravity with
-    its torque ``(R c) x f`` about ``P`` (``w_h0``: gravity with the centre of mass at ``P``)."""
+def _external_wrench(robot, w, rot, w_h0, scale) -> torch.Tensor:
+    """The homogenized external wrench ``w_e`` (..., 6) [N]: ``w`` given (homogenized by
+    ``scale``), else gravity with its torque ``(R c) x f`` about ``P`` (``w_h0``: gravity with
+    the centre of mass at ``P``)."""
     if w is not None:
-        return w * _homogenizing_scale(robot)
+        return w * scale
     if robot.com_at_origin:
         return w_h0  # tau = 0, homogenized alike
     tau = gravity_torque(rot, robot.com, robot.weight)
     return torch.cat([w_h0[:3].expand_as(tau), tau / robot.characteristic_length], -1)
-
-
-def _gravity_wrench(robot) -> torch.Tensor:
-    """Gravity ``(0, 0, -m_E g, 0, 0, 0)`` [N] homogenized, centre of mass at ``P``; cached.
-    (``m_E g`` a number, or a compiled kernel's input tensor.)"""
-    cache = robot.evaluation_cache
-    if "gravity_wrench" not in cache:
-        value = torch.zeros(6, dtype=robot.dtype, device=robot.device)
-        value[2] = -robot.weight
-        cache["gravity_wrench"] = value
-    return cache["gravity_wrench"]
-
-
-def _homogenizing_scale(robot) -> torch.Tensor:
-    """``(1, 1, 1, 1/r, 1/r, 1/r)`` in the robot's dtype and device, cached on it."""
-    cache = robot.evaluation_cache
-    if "scale" not in cache:  # (r a number, or a compiled kernel's input tensor)
-        value = torch.ones(6, dtype=robot.dtype, device=robot.device)
-        value[3:] = 1.0 / robot.characteristic_length
-        cache["scale"] = value
-    return cache["scale"]
 
 
 def _residual_vector(robot, t, lhat, length, wt, w_h, cw: float):
@@ -236,7 +272,7 @@ def _stacked_jacobian(robot, dwt, wct, dl, length, t, cw: float, batch, lengths_
     return torch.cat([torch.cat(top, dim=-1), bottom], dim=-2)
 
 
-def _evaluate_routed(robot, s, t, lhat, w, mu, jacobian):
+def _evaluate_routed(robot, s, t, lhat, w, mu, jacobian, tab):
     """:func:`evaluate` for any cable routing (swivel pulleys): the same residuals, with the
     cable directions ``t_i`` and lengths of :func:`~cdpr_fk.model.pulleys.route_cables` and the
     Jacobian by the chain rule through ``dA_i/dq``."""
@@ -246,8 +282,8 @@ def _evaluate_routed(robot, s, t, lhat, w, mu, jacobian):
     wcols = wrench_rows(rb, direction, r)  # (..., m, 6)
     cw = _sqrt(mu) / robot.weight
     wt = (t[..., None] * wcols).sum(-2)
-    w_h0 = _gravity_wrench(robot)
-    w_h = _external_wrench(robot, w, rots[..., 0, :, :], w_h0)
+    w_h0 = tab.gravity_wrench
+    w_h = _external_wrench(robot, w, rots[..., 0, :, :], w_h0, tab.scale)
     rho, batch = _residual_vector(robot, t, lhat, length, wt, w_h, cw)
     if not jacobian:
         return rho, None

@@ -21,7 +21,7 @@ from typing import Protocol
 
 import torch
 
-from .evaluation import DEFAULT_MU, evaluate
+from .evaluation import DEFAULT_MU, EvaluationTables, evaluate
 from .kinematics import shared_pose_geometry
 from .robot import CableRobot
 from .shapes import broadcast_shapes
@@ -59,6 +59,9 @@ class FKObjective:
         robot: the :class:`~cdpr_fk.model.robot.CableRobot`.
         mu: penalty weight of the equilibrium block (Table 1: 50), finite and > 0.
         extra_blocks: more :class:`ResidualBlock` objects, appended in order.
+        tables: the evaluation's constant tables
+            (:class:`~cdpr_fk.model.evaluation.EvaluationTables`); ``None`` builds them (once
+            per robot).
 
     Example:
         >>> objective = FKObjective(robot, mu=50.0)                           # doctest: +SKIP
@@ -67,7 +70,11 @@ class FKObjective:
     """
 
     def __init__(
-        self, robot: CableRobot, mu: float = DEFAULT_MU, extra_blocks: Sequence = ()
+        self,
+        robot: CableRobot,
+        mu: float = DEFAULT_MU,
+        extra_blocks: Sequence = (),
+        tables: EvaluationTables | None = None,
     ) -> None:
         if not isinstance(robot, CableRobot):
             raise ValueError(f"robot must be a CableRobot, got {type(robot).__name__}")
@@ -77,6 +84,12 @@ class FKObjective:
         self.robot = robot
         self.mu = check_mu(mu)
         self.extra_blocks = tuple(extra_blocks)
+        # the evaluation's constant tables, the objective's own (built once per robot)
+        self.tables = EvaluationTables.of(robot) if tables is None else tables
+
+    def with_blocks(self, extra_blocks: Sequence) -> FKObjective:
+        """This objective (robot, ``mu``, tables) with other extra blocks."""
+        return FKObjective(self.robot, self.mu, extra_blocks, self.tables)
 
     def __repr__(self) -> str:
         return f"FKObjective(mu={self.mu:g}, blocks={self.block_names})"
@@ -123,12 +136,16 @@ class FKObjective:
             ``(rho, J)``; ``|rho|^2 = L_hat``.
         """
         if not self.extra_blocks:
-            return evaluate(self.robot, pose, tensions, lengths, wrench, self.mu, jacobian)
+            return evaluate(
+                self.robot, pose, tensions, lengths, wrench, self.mu, jacobian, self.tables
+            )
         with shared_pose_geometry():
             return self._with_blocks(pose, tensions, lengths, wrench, jacobian, meas)
 
     def _with_blocks(self, pose, tensions, lengths, wrench, jacobian, meas):
-        rho, jac = evaluate(self.robot, pose, tensions, lengths, wrench, self.mu, jacobian)
+        rho, jac = evaluate(
+            self.robot, pose, tensions, lengths, wrench, self.mu, jacobian, self.tables
+        )
         rhos, jacs = [rho], [jac]
         for block in self.extra_blocks:
             if block.name not in meas:
@@ -142,6 +159,11 @@ class FKObjective:
                 jacs = [x.expand(batch + x.shape[-2:]) for x in (*jacs, j_b)]
         rho = torch.cat(rhos, -1)
         return rho, (torch.cat(jacs, -2) if jacobian else None)
+
+    def jacobian(self, pose, tensions, lengths, wrench=None, **meas) -> torch.Tensor:
+        """``d rho / d(s, t)`` (..., n, 6 + m) (eq. 10): rows the residuals, columns
+        ``(x, y, z, phi, theta, psi, t_1..t_m)``."""
+        return self.residuals_and_jacobian(pose, tensions, lengths, wrench, True, **meas)[1]
 
     def residuals(self, pose, tensions, lengths, wrench=None, **meas) -> torch.Tensor:
         """Residual vector ``rho`` (..., n), ``|rho|^2 = L_hat`` (eq. 10)."""
@@ -163,7 +185,7 @@ class FKObjective:
         Returns:
             ``((..., 6), (..., 6, 6 + m) or None)`` (dimensionless).
         """
-        return evaluate(self.robot, pose, tensions, None, wrench, 1.0, jacobian)
+        return evaluate(self.robot, pose, tensions, None, wrench, 1.0, jacobian, self.tables)
 
     def blocks(self, pose, tensions, lengths, wrench=None, jacobian: bool = True):
         """The core blocks unweighted, by name: ``{"lengths": (rho, J), "equilibrium": (rho, J)}``.
@@ -171,7 +193,7 @@ class FKObjective:
         ``lengths``: ``(l_hat - xi) / r`` (..., m); ``equilibrium``: ``(W t - w_e) / (m_E g)``
         (..., 6); Jacobians with respect to ``(s, t)`` (eq. 10 with ``mu = 1``).
         """
-        rho, jac = evaluate(self.robot, pose, tensions, lengths, wrench, 1.0, jacobian)
+        rho, jac = evaluate(self.robot, pose, tensions, lengths, wrench, 1.0, jacobian, self.tables)
         m = self.robot.num_cables
         return {
             "lengths": (rho[..., :m], None if jac is None else jac[..., :m, :]),

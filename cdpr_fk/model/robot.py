@@ -20,7 +20,6 @@ import torch
 
 from .cables import CableModel, RigidCable
 from .checks import as_tensor, check_numbers, check_sensor_offsets, check_sensor_std
-from .evaluation import DEFAULT_MU, evaluate
 from .geometry import gravity_torque, lever_arms, wrench_rows
 from .pulleys import Routing, check_pulleys, route_cables
 from .rotation import rotation_matrix
@@ -231,7 +230,7 @@ class CableRobot:
             "dtype": dtype,
             "device": device,
             "com_at_origin": bool((c == 0).all()),
-            "evaluation_cache": {},  # constant tables of the fast evaluation, built on first use
+            "_reach_gap": torch.cdist(a, a) - torch.cdist(b, b),
             "_r": float(r),
             "_weight": float(mass) * float(gravity),
             "_explicit_r": characteristic_length is not None,
@@ -259,6 +258,13 @@ class CableRobot:
     def weight(self) -> float:
         """Platform weight ``m_E g`` [N] (the force scale of eq. 10)."""
         return self._weight
+
+    @property
+    def reach_gap(self) -> torch.Tensor:
+        """``|a_i - a_j| - |b_i - b_j|`` (m, m) [m]: what two cables must span between them
+        through the platform (:func:`~cdpr_fk.model.statics.geometrically_unreachable`); a
+        property of the fixed points."""
+        return self._reach_gap
 
     def replace(self, **changes) -> CableRobot:
         """A copy with some constructor arguments changed, validated like a new robot.
@@ -489,50 +495,6 @@ class CableRobot:
         return torch.cat([w[..., :3], w[..., 3:] * self._r], dim=-1)
 
     # ------------------------------------------------------------------ objective
-    def residuals(
-        self, pose, tensions, lengths, wrench=None, mu: float = DEFAULT_MU
-    ) -> torch.Tensor:
-        """Residual vector of the homogenized objective, ``|rho|^2 = L_hat`` (eq. 10).
-
-        .. math::
-            \\rho = \\left[ \\frac{\\hat\\ell_a - \\xi(s, t)}{r} ;\\;
-                     \\sqrt{\\mu} \\frac{W(s) t - w_e}{m_E g} \\right]
-
-        Args:
-            pose: ``(..., 6)`` [m, rad].
-            tensions: ``(..., m)`` [N].
-            lengths: measured unstrained lengths ``l_hat_a`` (..., m) [m].
-            wrench: physical external wrench (..., 6) [N, N·m], base frame, about P; ``None``
-                means gravity alone, recomputed from the pose (it depends on it when the centre
-                of mass is off P).
-            mu: penalty weight of the equilibrium term (Table 1: 50).
-
-        Returns:
-            ``(..., m + 6)`` (dimensionless).
-        """
-        return evaluate(self, pose, tensions, lengths, wrench, mu, jacobian=False)[0]
-
-    def loss(self, pose, tensions, lengths, wrench=None, mu: float = DEFAULT_MU) -> torch.Tensor:
-        """Homogenized objective ``L_hat`` (eq. 10), shape ``(...)``; see :meth:`residuals`."""
-        rho = self.residuals(pose, tensions, lengths, wrench, mu)
-        return (rho * rho).sum(-1)
-
-    def jacobian(
-        self, pose, tensions, lengths, wrench=None, mu: float = DEFAULT_MU
-    ) -> torch.Tensor:
-        """Analytic Jacobian of :meth:`residuals` with respect to ``y = (s, t)``.
-
-        Returns:
-            ``(..., m + 6, m + 6)``: rows the residuals, columns ``(x, y, z, phi, theta, psi,
-            t_1..t_m)``.
-        """
-        return evaluate(self, pose, tensions, lengths, wrench, mu)[1]
-
-    def residuals_and_jacobian(
-        self, pose, tensions, lengths, wrench=None, mu: float = DEFAULT_MU
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(rho, d rho / d y)`` in one pass: shapes ``(..., m + 6)`` and ``(..., m + 6, m + 6)``."""
-        return evaluate(self, pose, tensions, lengths, wrench, mu)
 
 
 _ARGUMENTS = (

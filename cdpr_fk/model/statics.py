@@ -15,7 +15,6 @@ __all__ = [
     "geometrically_unreachable",
     "hanging_height",
     "least_squares_tensions",
-    "reach_gap",
     "tension_bound_violations",
 ]
 
@@ -109,17 +108,6 @@ def cold_start_pose(robot: CableRobot, lengths: torch.Tensor) -> torch.Tensor:
     return pose
 
 
-def reach_gap(robot: CableRobot) -> torch.Tensor:
-    """``|a_i - a_j| - |b_i - b_j|`` (m, m) [m]: what two cables must span between them
-    through the platform (:func:`geometrically_unreachable`); a property of the fixed points,
-    computed once per robot (a compiled kernel takes it as an input)."""
-    gap = robot.evaluation_cache.get("reach_gap")
-    if gap is None:
-        a, b = robot.exit_points, robot.anchor_points
-        gap = robot.evaluation_cache["reach_gap"] = torch.cdist(a, a) - torch.cdist(b, b)
-    return gap
-
-
 def geometrically_unreachable(robot: CableRobot, lengths: torch.Tensor) -> torch.Tensor:
     """Rows of lengths that no pose of a rigid-cable robot can reach, decided up front.
 
@@ -139,6 +127,6 @@ def geometrically_unreachable(robot: CableRobot, lengths: torch.Tensor) -> torch
     """
     if robot.cable.stiffness() is not None:
         return torch.zeros(lengths.shape[:-1], dtype=torch.bool, device=lengths.device)
-    gap = reach_gap(robot)
+    gap = robot.reach_gap
     reach = lengths[..., :, None] + lengths[..., None, :]
     return (reach < gap * (1.0 - 1e-12)).flatten(-2).any(-1)

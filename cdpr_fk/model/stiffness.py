@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import torch
 
-from .evaluation import _homogenizing_scale
+from .evaluation import homogenizing_scale
 from .linalg import matmul
 from .objective import FKObjective
 from .robot import CableRobot
@@ -32,7 +32,7 @@ def _angular_velocity_map(angles: torch.Tensor) -> torch.Tensor:
 
 
 def stiffness_matrix(
-    robot: CableRobot, pose, tensions, lengths, wrench=None
+    robot: CableRobot, pose, tensions, lengths, wrench=None, objective: FKObjective | None = None
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     """Scaled stiffness matrices of the platform in generalized (pose) coordinates.
 
@@ -47,6 +47,8 @@ def stiffness_matrix(
         pose: ``(..., 6)`` [m, rad]; tensions ``(..., m)`` [N]; lengths ``(..., m)`` unstrained
             [m]; wrench: physical ``(..., 6)`` [N, N·m] or ``None`` (gravity, recomputed from
             the pose).
+        objective: the :class:`~cdpr_fk.model.objective.FKObjective` of ``robot`` whose
+            blocks are differentiated (its evaluation tables), or ``None`` for the default.
 
     Returns:
         ``(K_fixed, K, A)``: ``K_fixed`` (..., 6, 6) the stiffness at fixed tensions (the
@@ -60,7 +62,8 @@ def stiffness_matrix(
     r = robot.characteristic_length
     taut = t > 0
     t_used = torch.where(taut, t, torch.zeros_like(t))
-    blocks = FKObjective(robot).blocks(s, t_used, lengths, wrench)
+    objective = FKObjective(robot) if objective is None else objective
+    blocks = objective.blocks(s, t_used, lengths, wrench)
     j_len, j_eq = blocks["lengths"][1], blocks["equilibrium"][1]
     weight = robot.weight  # J_eq = (1 / (m g)) d(W t - w_e)/d(s, t)
     j_ls = j_len[..., :6]  # d rho_len / d s = -(d xi / d l) grad l / r
@@ -76,7 +79,7 @@ def stiffness_matrix(
         dt_ds = torch.where(taut[..., None], dt_ds, torch.zeros_like(dt_ds))
         k_full = k_fixed + matmul(wmat, dt_ds)
     e_t = _angular_velocity_map(s[..., 3:]).transpose(-1, -2)
-    d = _homogenizing_scale(robot)  # (1, 1, 1, 1/r, 1/r, 1/r)
+    d = homogenizing_scale(robot)  # (1, 1, 1, 1/r, 1/r, 1/r)
 
     def congruence(k):
         # D G^T diag(1, r) K_h D = blockdiag(I, E^T) K_h D (the homogenized rows carry the 1/r)

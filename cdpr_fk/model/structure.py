@@ -26,12 +26,17 @@ import dataclasses
 import torch
 
 from .cables import ElasticCable, RigidCable
-from .evaluation import _gravity_wrench, tables
+from .evaluation import (
+    EvaluationTables,
+    gravity_wrench_homogenized,
+    homogenizing_scale,
+    tables,
+)
 from .linalg import sparse_columns
 from .robot import CableRobot
-from .statics import reach_gap
 
 __all__ = [
+    "objective_from_numbers",
     "objective_numbers",
     "robot_from_numbers",
     "robot_numbers",
@@ -86,7 +91,7 @@ def robot_numbers(robot: CableRobot, gravity: bool) -> dict[str, torch.Tensor]:
     [m], ``weight`` () [N], ``r`` () [m], ``table`` (K, P) the values of ``C`` at its structural
     non-zeros (``gravity``: the table with the gravity pseudo-cable, for solves without an
     external wrench), then ``compliance``, ``drum`` (m,) for an elastic cable, ``reach_gap``
-    (m, m) [m] for a rigid one (:func:`~cdpr_fk.model.statics.reach_gap`) and ``axis``, ``i``,
+    (m, m) [m] for a rigid one (:attr:`~cdpr_fk.model.robot.CableRobot.reach_gap`) and ``axis``, ``i``,
     ``j`` (P, 3), ``radius`` (P,) for swivel pulleys."""
     kw = {"dtype": robot.dtype, "device": robot.device}
     coef = tables(robot, gravity)[0]
@@ -101,19 +106,18 @@ def robot_numbers(robot: CableRobot, gravity: bool) -> dict[str, torch.Tensor]:
     if isinstance(robot.cable, ElasticCable):
         out["compliance"], out["drum"] = robot.cable._bound()
     else:  # the up-front reachability test of rigid cables reads it
-        out["reach_gap"] = reach_gap(robot)
+        out["reach_gap"] = robot.reach_gap
     if robot.pulleys is not None:
         for field in ("axis", "i", "j", "radius"):
             out[field] = getattr(robot.pulleys, field)
     return {k: v.contiguous() for k, v in out.items()}
 
 
-def robot_from_numbers(robot: CableRobot, numbers, gravity: bool) -> CableRobot:
+def robot_from_numbers(robot: CableRobot, numbers) -> CableRobot:
     """A copy of ``robot`` (same structure) whose numbers are the tensors ``numbers`` (the
     names of :func:`robot_numbers`): what a kernel is traced on. Not validated (the numbers are
     placeholders while tracing); ``sensor_std.<name>`` numbers (:func:`sensor_numbers`) replace
-    those deviations; its evaluation tables are built from ``numbers``, and it
-    treats its centre of mass as general."""
+    those deviations, and it treats its centre of mass as general."""
     n = dict(numbers)
     clone = object.__new__(CableRobot)
     fields = dict(vars(robot))
@@ -125,6 +129,8 @@ def robot_from_numbers(robot: CableRobot, numbers, gravity: bool) -> CableRobot:
         _weight=n["weight"],
         _r=n["r"],
     )
+    if "reach_gap" in n:
+        fields["_reach_gap"] = n["reach_gap"]
     if isinstance(robot.cable, ElasticCable):
         cable = copy.copy(robot.cable)
         cable._compliance, cable._drum = n["compliance"], n["drum"]
@@ -135,29 +141,29 @@ def robot_from_numbers(robot: CableRobot, numbers, gravity: bool) -> CableRobot:
     std = {k[len("sensor_std.") :]: v for k, v in n.items() if k.startswith("sensor_std.")}
     if std:  # the deviations of a sensor objective (sensor_numbers)
         fields["sensor_std"] = {**robot.sensor_std, **std}
-    fields["evaluation_cache"] = {}  # filled from the numbers: by the evaluation's own code
     for key, value in fields.items():
         object.__setattr__(clone, key, value)
-    _tables_from(robot, clone, n, gravity)
     return clone
 
 
-def _tables_from(robot: CableRobot, clone: CableRobot, n: dict, gravity: bool) -> None:
-    """The evaluation tables of ``clone`` (:func:`robot_from_numbers`) from the numbers: the
-    table ``C`` from its structural non-zeros, the reach gap given; the robot-independent ones
-    (the rotation's monomial tables) shared with ``robot``; the gravity wrench and the
-    homogenizing scale left to the evaluation, which derives them from the clone's ``m_E g``
-    and ``r``."""
-    coef, pick, sign = tables(robot, gravity)
-    _, rot27, _, one, (_, rot_columns) = robot.evaluation_cache[("fast", gravity)]
-    rows, values = _pattern(robot, gravity), n["table"]
-    dense = torch.zeros_like(coef).scatter(0, rows.T, values.T)  # eager use only
-    cache = clone.evaluation_cache
-    cache[gravity] = (dense, pick, sign)
-    sparse = ((rows, values), rot_columns)
-    cache[("fast", gravity)] = (dense, rot27, _gravity_wrench(clone), one, sparse)
-    if "reach_gap" in n:
-        cache["reach_gap"] = n["reach_gap"]
+def objective_from_numbers(objective, numbers, gravity: bool):
+    """A copy of ``objective`` (an :class:`~cdpr_fk.model.objective.FKObjective`: the same
+    blocks) on :func:`robot_from_numbers`, with ``mu`` and the evaluation tables from
+    ``numbers`` (:func:`robot_numbers`, :func:`objective_numbers`): the table ``C`` from its
+    structural non-zeros (``gravity``: the variant of solves without an external wrench), the
+    robot-independent rotation tables shared with ``objective``'s, the gravity wrench and the
+    homogenizing scale derived from the numbers' ``m_E g`` and ``r``."""
+    robot = robot_from_numbers(objective.robot, numbers)
+    w_h0, fast = gravity_wrench_homogenized(robot), {}
+    if gravity in objective.tables.fast:  # (a robot with swivel pulleys has none)
+        coef, rot27, _, one, (_, rot_columns) = objective.tables.fast[gravity]
+        rows, values = _pattern(objective.robot, gravity), numbers["table"]
+        dense = torch.zeros_like(coef).scatter(0, rows.T, values.T)  # eager use only
+        fast[gravity] = (dense, rot27, w_h0, one, ((rows, values), rot_columns))
+    clone = copy.copy(objective)
+    clone.robot, clone.mu = robot, numbers["mu"]
+    clone.tables = EvaluationTables(fast, w_h0, homogenizing_scale(robot))
+    return clone
 
 
 def sensor_numbers(robot: CableRobot, names) -> dict[str, torch.Tensor]:

@@ -69,8 +69,14 @@ from pathlib import Path
 
 import torch
 
+from ..model.objective import FKObjective
 from ..model.stiffness import stiffness_matrix
-from ..model.structure import objective_numbers, robot_from_numbers, robot_numbers, robot_spec
+from ..model.structure import (
+    objective_from_numbers,
+    objective_numbers,
+    robot_numbers,
+    robot_spec,
+)
 from .damping import FactorDamping, NielsenDamping
 from .stopping import StoppingRule
 
@@ -308,8 +314,7 @@ def _robot_inputs(objective, wrench: bool) -> dict:
 
 
 def _objective_from(objective, numbers: dict, wrench: bool):
-    robot = robot_from_numbers(objective.robot, numbers, not wrench)
-    return with_fields(objective, {"robot": robot, "mu": numbers["mu"]})
+    return objective_from_numbers(objective, numbers, not wrench)
 
 
 def kernel_for(lm, wrench: bool, sensors: tuple = ()) -> KernelRef | None:
@@ -487,13 +492,15 @@ def stiffness_kernel_for(robot, wrench: bool) -> KernelRef | None:
         *((torch.zeros(1, 6, **kw),) if wrench else ()),
     ]
 
-    template = robot.replace()  # the structure (a copy: the plan keeps no reference to robot)
+    # the structure (a copy: the plan keeps no reference to robot)
+    template = FKObjective(robot.replace())
 
     def bind(n):
-        clone = robot_from_numbers(template, n, not wrench)
+        objective = objective_from_numbers(template, {**n, "mu": template.mu}, not wrench)
+        clone = objective.robot
 
         def block(s, t, lengths, w, steps):
-            k_fixed, k_full, a = stiffness_matrix(clone, s, t, lengths, w)
+            k_fixed, k_full, a = stiffness_matrix(clone, s, t, lengths, w, objective)
             return (
                 k_fixed,
                 k_full,
@@ -503,7 +510,7 @@ def stiffness_kernel_for(robot, wrench: bool) -> KernelRef | None:
         return block
 
     def job():
-        return {"kind": "stiffness", "robot": template, "mu": 1.0, "wrench": bool(wrench)}
+        return {"kind": "stiffness", "robot": template.robot, "mu": 1.0, "wrench": bool(wrench)}
 
     plan = KernelPlan(
         "stiffness",

@@ -43,7 +43,7 @@ from ..model import (
     sensor_blocks,
 )
 from ..model.checks import checked_tensor
-from ..model.evaluation import DEFAULT_MU, tables
+from ..model.evaluation import DEFAULT_MU
 from ..model.linalg import matmul, spd_solve
 from ..model.shapes import broadcast_shapes
 from .damping import LAMBDA_MAX, DampingStrategy, NielsenDamping
@@ -140,10 +140,8 @@ class LevenbergMarquardt:
         self._path = None
         self._objectives = {(): (self.objective, self.stopping)}
         self._active = self._objectives[()]
-        # Build the model's and the stopping rule's constant tables now, eagerly, so that no
-        # compiled graph (torch.compile, a kernel's trace) is traced while they are filled in.
-        for gravity in (False, True):
-            tables(robot, gravity)
+        # The stopping rule's constant tables now, eagerly (the objective built the model's), so
+        # that no compiled graph (torch.compile, a kernel's trace) is traced while they are filled.
         for names in (("finite",), ("step_stop", "plateau", "stall")):
             decision_table(names, robot.device)
         if compile is True:
@@ -179,7 +177,7 @@ class LevenbergMarquardt:
             return self._objectives[requested]
         key = tuple(b.name for b in sensor_blocks(requested))
         if key not in self._objectives:
-            objective = FKObjective(self.robot, self.mu, sensor_blocks(key))
+            objective = self.objective.with_blocks(sensor_blocks(key))
             stopping = dataclasses.replace(self.stopping, unreachable_loss=math.inf)
             self._objectives[key] = (objective, stopping)
         self._objectives[requested] = self._objectives[key]
