@@ -4,14 +4,14 @@
 the waypoint solvers, and calls :func:`run_tracking` with those typed objects; everything after
 that (each solver along the path in the one path loop, the physical flags applied once, the
 tables ``waypoints.csv`` / ``cables.csv`` / ``summary.csv``, figures, TensorBoard) happens here,
-without any knowledge of Hydra.
+without any knowledge of Hydra. What the scripts do around it (checking the command line and the
+configs, torch's settings, the run's hparams, building its kernels ahead) is :mod:`cdpr_fk.cli`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
-import re
 import signal
 import threading
 from collections.abc import Callable, Mapping, Sequence
@@ -20,7 +20,6 @@ from pathlib import Path
 
 import pandas as pd
 import torch
-import yaml
 
 from .analysis import (
     LoggedMetrics,
@@ -39,21 +38,8 @@ from .data import PathData
 from .loops import PathTracker
 from .loops.progress import WaypointWriter
 from .model import CableRobot
-from .solvers import LevenbergMarquardt, UFKNNSolver
-from .solvers.kernels import stiffness_kernel_for
 
-__all__ = [
-    "TrackingRun",
-    "build_kernels",
-    "check_config_files",
-    "check_overrides",
-    "checked_robot",
-    "configure_torch",
-    "kernel_note",
-    "one_line",
-    "run_hparams",
-    "run_tracking",
-]
+__all__ = ["TrackingRun", "kernel_note", "run_tracking"]
 
 log = logging.getLogger(__name__)
 
@@ -116,106 +102,6 @@ class TrackingRun:
         return None if pd.isna(value) else float(value)
 
 
-def configure_torch(threads, seed) -> None:
-    """Set torch's intra-op threads (``None``: torch's default) and its global seed.
-
-    Raises:
-        ValueError: a thread count that is not an integer >= 1, a seed that is not an integer.
-    """
-    if threads is not None:
-        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-            raise ValueError(f"torch_threads must be null or an integer >= 1, got {threads!r}")
-        torch.set_num_threads(threads)
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise ValueError(f"seed must be an integer, got {seed!r}")
-    torch.manual_seed(seed)
-
-
-def checked_robot(robot) -> CableRobot:
-    """``robot`` if it is a :class:`~cdpr_fk.CableRobot`; else a ``ValueError`` that says why."""
-    if not isinstance(robot, CableRobot):
-        raise ValueError(
-            "the robot config must make a CableRobot (does it have '_target_: cdpr_fk.CableRobot'?)"
-            f", got {type(robot).__name__}"
-        )
-    return robot
-
-
-def check_overrides(overrides: Sequence[str], known: Sequence[str] | None = None) -> None:
-    """Refuse a ``solvers=[...]`` command-line override that names a solver twice (its results
-    would silently be kept once) or, given the ``known`` solver configs, one that has none."""
-    for item in overrides:
-        key, _, value = item.partition("=")
-        if key.lstrip("+~") != "solvers":
-            continue
-        for group in re.findall(r"\[([^\]]*)\]", value):  # a sweep has several lists
-            names = [n.strip() for n in group.split(",") if n.strip()]
-            twice = sorted({n for n in names if names.count(n) > 1})
-            if twice:
-                raise ValueError(f"solvers names {twice} more than once: {item}")
-            missing = [] if known is None else [n for n in names if n not in known]
-            if missing:
-                raise ValueError(
-                    f"solvers: no solver config {missing} (the solvers are {', '.join(known)})"
-                )
-
-
-def one_line(exc: BaseException) -> str:
-    """The innermost message of an exception chain on one line, with the config key a
-    composition or instantiation error names (``full_key: ...``) as ``(config: key)``."""
-    key = re.search(r"full_key: (\S+)", str(exc))
-    while exc.__cause__ is not None:
-        exc = exc.__cause__
-    text = " ".join(str(exc).split())
-    text = text if isinstance(exc, ValueError) else f"{type(exc).__name__}: {text}"
-    return f"{text} (config: {key.group(1)})" if key and key.group(1) not in text else text
-
-
-class _UniqueKeys(yaml.SafeLoader):
-    """A YAML loader that refuses a key given twice in one mapping (plain YAML keeps the last)."""
-
-
-def _mapping(loader: _UniqueKeys, node, deep: bool = False):
-    seen: dict = {}
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        line = key_node.start_mark.line + 1
-        if key in seen:
-            raise ValueError(f"key {key!r} appears twice (lines {seen[key]} and {line})")
-        seen[key] = line
-    return loader.construct_mapping(node, deep)
-
-
-_UniqueKeys.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
-
-
-def check_config_files(argv: Sequence[str], conf_dir: str | Path) -> None:
-    """Refuse, before Hydra composes, a command line that names an unknown solver or a solver
-    twice (:func:`check_overrides`), and a config file with a key given twice.
-
-    Checks every ``*.yaml`` under ``conf_dir`` and under the ``--config-dir`` / ``-cd`` of the
-    command line ``argv``.
-
-    Raises:
-        ValueError: ``<file>: key 'mass' appears twice (lines 4 and 33)``, or a YAML syntax
-            error with its file.
-    """
-    dirs = [Path(conf_dir)]
-    for i, arg in enumerate(argv):
-        if arg in ("--config-dir", "-cd") and i + 1 < len(argv):
-            dirs.append(Path(argv[i + 1]))
-        elif arg.startswith("--config-dir="):
-            dirs.append(Path(arg.split("=", 1)[1]))
-    known = sorted({p.stem for d in dirs for p in (d / "solvers").glob("*.yaml")})
-    check_overrides(argv, known)
-    for folder in dirs:
-        for path in sorted(folder.rglob("*.yaml")):
-            try:
-                yaml.load(path.read_text(), Loader=_UniqueKeys)  # a SafeLoader subclass
-            except (ValueError, yaml.YAMLError) as exc:
-                raise ValueError(f"{path}: {' '.join(str(exc).split())}") from None
-
-
 def kernel_note(activity: Mapping[str, str]) -> str:
     """One line per kernel a run's solvers looked for and did not use (``activity``: kernel ->
     state, the solvers' ``kernel_states()``); empty if every one was used."""
@@ -227,65 +113,6 @@ def kernel_note(activity: Mapping[str, str]) -> str:
         " times above are of those solves, no compile or load is in them):"
     )
     return "\n".join([head, *lines])
-
-
-def build_kernels(robot: CableRobot, solvers: Mapping, data: PathData) -> dict:
-    """Build (or find on disk) the compiled kernels that tracking ``data`` with ``solvers``
-    will use (:mod:`cdpr_fk.solvers.kernels`), so that the run itself compiles nothing.
-
-    Returns ``{solver name: kernel file, or None where it could not be built}`` for every
-    :class:`~cdpr_fk.solvers.LevenbergMarquardt` with ``compile="auto"`` (for the sensors
-    of ``data``, a recording's multi-sensor FK) and every
-    :class:`~cdpr_fk.UFKNNSolver` with ``compile="auto"`` and plain SGD or Gauss–Newton (the
-    others: none), and under ``"flags"`` the stiffness kernel of ``robot`` that the path loop's
-    trust check (the physical flags of each answer) uses.
-    """
-    out = {}
-    wrench = data.wrenches is not None
-    for name, solver in solvers.items():
-        if getattr(solver, "compile", None) != "auto":
-            continue
-        if isinstance(solver, LevenbergMarquardt):
-            kernel = solver.kernel(wrench, build=True, sensors=tuple(data.sensors or {}))
-        elif isinstance(solver, UFKNNSolver):
-            applies, kernel = solver.build_kernel(data.lengths, data.wrenches)
-            if not applies:  # another optimizer: no kernel to build
-                continue
-        else:
-            continue
-        out[name] = None if kernel is None else kernel.path
-    ref = stiffness_kernel_for(robot, wrench)
-    if ref is not None:
-        out["flags"] = None if ref.get(build=True) is None else ref.path
-    return out
-
-
-def run_hparams(robot: CableRobot, data: PathData, settings: Mapping) -> dict:
-    """The hparams of a run for TensorBoard: robot, source, size and every scalar setting.
-
-    Args:
-        robot, data: the run's robot and path.
-        settings: plain nested mappings (e.g. ``{"mu": 50, "lm": {"tol": 1e-10}}``); scalars
-            are kept under dotted keys (``lm.tol``), a nested component (an optimizer) as its
-            class name (``ufknn.optimizer: SGD``).
-
-    Returns:
-        ``{name: number | str | bool}``.
-    """
-    out: dict = {"robot": robot.name or "robot", "source": data.source, "num_waypoints": len(data)}
-
-    def walk(prefix: str, node: Mapping) -> None:
-        for key, value in node.items():
-            name = f"{prefix}{key}"
-            if isinstance(value, Mapping):
-                if "_target_" in value and prefix:  # a nested component: its class name
-                    out[name] = str(value["_target_"]).rsplit(".", 1)[-1]
-                walk(f"{name}.", value)
-            elif isinstance(value, (int, float, str, bool)) and not key.startswith("_"):
-                out[name] = value
-
-    walk("", settings)
-    return out
 
 
 def _tracker(solver, trust) -> Tracker:
@@ -338,7 +165,7 @@ def run_tracking(
             Callbacks with ``add_figure(tag, figure)`` also receive the figures.
         figures: draw and save the figures.
         flags: fill ``slack``, ``over_tension``, ``stable`` of every answer.
-        hparams: the run's settings for the loggers (see :func:`run_hparams`).
+        hparams: the run's settings for the loggers (see :func:`cdpr_fk.cli.run_hparams`).
         groups: column groups of the printed table, ``{label: [solver name, ...]}`` (e.g. the
             faithful reproduction and our improvements); ``None``: one group.
         trust: which solvers warm-start only from physical answers (retrying others from the

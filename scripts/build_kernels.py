@@ -19,7 +19,6 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from cdpr_fk import cli
-from cdpr_fk import experiment as ex
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
@@ -29,10 +28,10 @@ def main(overrides: list[str]) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = cli.merge_variants(compose(config_name="track", overrides=overrides))
-    robot = ex.checked_robot(instantiate(cfg.robot))
+    robot = cli.checked_robot(instantiate(cfg.robot))
     data = instantiate(cfg.dataset if cfg.get("dataset") is not None else cfg.path, robot=robot)
     solvers = {name: instantiate(c, robot=robot) for name, c in cfg.solvers.items()}
-    built = ex.build_kernels(robot, solvers, data)
+    built = cli.build_kernels(robot, solvers, data)
     for name, path in built.items():
         print(f"{name}: {path if path is not None else 'no kernel (the eager loop)'}")
     if not built:

@@ -17,14 +17,14 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from cdpr_fk import experiment as ex
+from cdpr_fk import cli
 from cdpr_fk.calibration import calibrate, calibration_summary, static_samples, write_calibration
 
 
 def run(cfg: DictConfig, output_dir):
     """Compose → instantiate → calibrate → write_calibration → print; returns the result."""
-    ex.configure_torch(cfg.torch_threads, 0)
-    robot = ex.checked_robot(instantiate(cfg.robot))
+    cli.configure_torch(cfg.torch_threads, 0)
+    robot = cli.checked_robot(instantiate(cfg.robot))
     data = instantiate(cfg.dataset, robot=robot)
     c = OmegaConf.to_container(cfg.calibrate, resolve=True)
     samples, speed, window = (c.pop(k) for k in ("samples", "static_speed", "static_window_s"))
@@ -47,13 +47,13 @@ def main(cfg: DictConfig):
     try:
         run(cfg, HydraConfig.get().runtime.output_dir)
     except (ValueError, HydraException, OmegaConfBaseException) as exc:
-        print(f"calibrate: {ex.one_line(exc).removeprefix('calibrate: ')}", file=sys.stderr)
+        print(f"calibrate: {cli.one_line(exc).removeprefix('calibrate: ')}", file=sys.stderr)
         sys.exit(2)
 
 
 if __name__ == "__main__":
     try:  # before Hydra composes: a YAML key given twice
-        ex.check_config_files(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+        cli.check_config_files(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     except ValueError as exc:
         print(f"calibrate: {exc}", file=sys.stderr)
         sys.exit(2)

@@ -18,23 +18,23 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from cdpr_fk import cli
-from cdpr_fk import experiment as ex
+from cdpr_fk.experiment import run_tracking
 
 
 def run(cfg: DictConfig, output_dir):
     """Compose → instantiate → :func:`cdpr_fk.experiment.run_tracking` → print → the metric."""
     cli.merge_variants(cfg)  # solver variants: their base's settings, then their own
-    ex.configure_torch(cfg.torch_threads, cfg.seed)
-    robot = ex.checked_robot(instantiate(cfg.robot))
+    cli.configure_torch(cfg.torch_threads, cfg.seed)
+    robot = cli.checked_robot(instantiate(cfg.robot))
     data = instantiate(cfg.dataset if cfg.get("dataset") is not None else cfg.path, robot=robot)
     if cfg.init_pose is not None:
         data = data.replace(init_pose=robot.as_tensor(list(cfg.init_pose), "init_pose"))
     solvers = {name: instantiate(c, robot=robot) for name, c in cfg.solvers.items()}
     loggers = {k: instantiate(v) for k, v in (cfg.logger or {}).items()} if cfg.tensorboard else {}
     plain = OmegaConf.to_container(cfg, resolve=True)
-    hp = ex.run_hparams(robot, data, {**plain["solvers"], "mu": cfg.mu, "seed": cfg.seed})
+    hp = cli.run_hparams(robot, data, {**plain["solvers"], "mu": cfg.mu, "seed": cfg.seed})
     opts = {k: plain[k] for k in ("figures", "flags", "trust")} | {"groups": plain["report_groups"]}
-    result = ex.run_tracking(robot, data, solvers, output_dir, loggers, hparams=hp, **opts)
+    result = run_tracking(robot, data, solvers, output_dir, loggers, hparams=hp, **opts)
     print(f"{robot!r}, {len(data)} waypoints ({data.source}); run dir {output_dir}")
     print(result.table)
     if result.kernel_note:
@@ -48,12 +48,12 @@ def main(cfg: DictConfig):
     try:
         return run(cfg, HydraConfig.get().runtime.output_dir)
     except (ValueError, HydraException, OmegaConfBaseException) as exc:
-        sys.exit(f"track.py: error: {ex.one_line(exc)}")
+        sys.exit(f"track.py: error: {cli.one_line(exc)}")
 
 
 if __name__ == "__main__":
     try:  # before Hydra composes: unknown or repeated solvers, a YAML key given twice
-        ex.check_config_files(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
+        cli.check_config_files(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
     except ValueError as exc:
         sys.exit(f"track.py: error: {exc}")
     main()

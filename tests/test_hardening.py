@@ -16,6 +16,7 @@ from conftest import ROOT, load_robot
 
 from cdpr_fk import ElasticCable, LevenbergMarquardt, PathTracker, RigidCable, Status
 from cdpr_fk.analysis import flag_result, trustworthy
+from cdpr_fk.cli import check_config_files, check_overrides, checked_robot, configure_torch
 from cdpr_fk.core import Callback
 from cdpr_fk.data import (
     DatasetError,
@@ -24,13 +25,7 @@ from cdpr_fk.data import (
     simulate_recording,
     spiral,
 )
-from cdpr_fk.experiment import (
-    check_config_files,
-    check_overrides,
-    checked_robot,
-    configure_torch,
-    run_tracking,
-)
+from cdpr_fk.experiment import run_tracking
 from cdpr_fk.model import geometrically_unreachable
 from cdpr_fk.solvers import StoppingRule, UFKNNSolver
 
