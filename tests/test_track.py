@@ -14,7 +14,7 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from cdpr_fk.analysis import PAPER_FIGURES, format_summary, load_run, summary_table
-from cdpr_fk.analysis.report import cable_table, waypoint_table
+from cdpr_fk.analysis.tables import cable_table, waypoint_table
 from cdpr_fk.core import FKResult, PathResult, Status
 from cdpr_fk.data import PathData, frame_centre, line_ground_truth, spiral_ground_truth
 

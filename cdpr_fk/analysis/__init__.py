@@ -1,4 +1,6 @@
-"""Analysis: accuracy metrics, physical validity flags, equilibria, reports and figures.
+"""Analysis: accuracy metrics, physical validity flags, equilibria, a run's tables (``tables``),
+their printed form beside the paper's figures (``paper``), its run directory (``rundir``) and
+figures.
 
 All computed with the one model; the flags are applied here, once, to what is reported
 (:func:`flag_result`), never inside a solver.
@@ -8,17 +10,9 @@ from .equilibria import Equilibria, enumerate_equilibria
 from .figures import make_figures, save_figures
 from .hardware import frame_size, hardware_errors, hardware_summary
 from .metrics import LoggedMetrics, waypoint_metrics
-from .report import (
-    PAPER_FIGURES,
-    RunTables,
-    cable_table,
-    format_summary,
-    latest_run,
-    load_run,
-    summary_table,
-    waypoint_table,
-    write_tables,
-)
+from .paper import PAPER_FIGURES, format_summary
+from .rundir import RunTables, latest_run, load_run, write_tables
+from .tables import cable_table, summary_table, waypoint_table
 from .validity import PhysicalFlags, flag_result, physical_flags, stiffness_matrix, trustworthy
 
 __all__ = [

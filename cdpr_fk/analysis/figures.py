@@ -1,6 +1,6 @@
 """Figures of a tracking run, the analogues of the paper's Fig. 5–7 plus pose errors and the path.
 
-Drawn from the run's tables (:mod:`cdpr_fk.analysis.report`), so a run directory read back with
+Drawn from the run's tables (:mod:`cdpr_fk.analysis.tables`), so a run directory read back with
 :func:`cdpr_fk.analysis.load_run` gives the same figures. Figures are
 :class:`matplotlib.figure.Figure` objects on an Agg canvas, made without pyplot: nothing here
 changes matplotlib's global backend, so it works headless, in worker processes and in notebooks.

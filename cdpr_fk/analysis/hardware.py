@@ -61,7 +61,7 @@ def hardware_errors(robot: CableRobot, pose, tensions, lengths, true_pose=None) 
 def hardware_summary(errors: dict) -> dict[str, float]:
     """Scalar hardware measures (paper §7) from :func:`hardware_errors`.
 
-    The tracking summary (:func:`cdpr_fk.analysis.report.summary_table`) takes its hardware
+    The tracking summary (:func:`cdpr_fk.analysis.tables.summary_table`) takes its hardware
     measures from here.
 
     Returns:
