@@ -1,6 +1,7 @@
 """Data: one shape for a path (:class:`PathData`), reference paths and their ground truth,
-hardware recordings and their simulation."""
+hardware recordings (their columns, their reading, marker registration) and their simulation."""
 
+from .columns import DatasetError
 from .dataset import PathData
 from .ground_truth import (
     GROUND_TRUTH_MODES,
@@ -10,7 +11,8 @@ from .ground_truth import (
     line_ground_truth,
     spiral_ground_truth,
 )
-from .hardware import DatasetError, load_recording, register_markers
+from .hardware import load_recording
+from .markers import register_markers
 from .paths import frame_centre, line, spiral
 from .simulate import SimulatedRecording, perturbed_robot, simulate_recording
 
