@@ -10,10 +10,11 @@ platform rests; :func:`write_calibration` writes a calibration run's files (with
 :func:`calibration_summary` is the short table of the estimates.
 """
 
+from .modes import Mode, identifiability
 from .parameters import PARAMETERS, WEAK_STD, ParameterLayout
 from .report import calibration_summary, identifiability_report, robot_yaml, write_calibration
 from .samples import static_samples
-from .solve import CalibrationResult, Mode, calibrate, identifiability
+from .solve import CalibrationResult, calibrate
 
 __all__ = [
     "PARAMETERS",
