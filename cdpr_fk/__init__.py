@@ -4,13 +4,19 @@ Implements Mishra et al., "Forward Kinematics for Suspended Under-Actuated Cable
 Robots with Elastic Cables: A Neural Network Approach" (UFKNN), and a batched
 Levenberg–Marquardt baseline, on one differentiable torch model.
 
-Layers, bottom up (no module imports from a layer above it):
+Packages, bottom up, each with the packages it imports (the module graph is a DAG; within a
+package anything goes; no import cycle; ``tests/test_architecture.py`` checks it):
 
-``model`` (geometry, cables, statics, the objective, the IGSP) → ``core`` (results, statuses,
-callback and solver protocols) → ``solvers`` (LM, UFKNN) → ``loops`` (the one path loop,
-loggers) → ``analysis`` (metrics, flags, equilibria, reports, figures) → ``data`` (paths,
-ground truth, recordings) → ``calibration`` → ``experiment`` (the tracking run) → ``cli`` (the
-scripts' layer: solver variants merged onto their base).
+- ``model`` (geometry, cables, statics, the objective, sensors, the IGSP): nothing
+- ``core`` (results, statuses, callback and solver protocols): nothing
+- ``solvers`` (LM, UFKNN, the compiled kernels): model, core
+- ``loops`` (the one path loop, loggers): model, core, solvers
+- ``analysis`` (metrics, flags, equilibria, a run's tables, figures): model, core, solvers
+- ``data`` (paths, ground truth, recordings, their simulation): model
+- ``calibration`` (self-calibration, identifiability): model, solvers, data
+- ``experiment`` (the tracking run): model, core, loops, analysis, data
+- ``cli`` (the scripts' toolbox, solver variants merged onto their base): model, solvers, data
+- ``cdpr_fk`` itself (the public names below): model, core, solvers, loops, analysis
 """
 
 from .analysis import Equilibria, enumerate_equilibria, flag_result, physical_flags

@@ -1,30 +1,34 @@
-"""The package layout is a picture of the architecture: layers, no upward import, no cycle.
+"""The package layout is a picture of the architecture: a DAG of packages, no cycle.
 
-Layers, bottom up: model → core (shared types) → solvers → loops → analysis → data →
-calibration → experiment → cli (the scripts' layer) → the package's ``__init__``. These tests parse the sources (nothing is imported),
-so they hold for every module, used or not.
+Each package of ``cdpr_fk`` (and its ``__init__``) imports only the packages :data:`IMPORTS`
+names for it: the real module graph, which the package docstring and the README draw too. These
+tests parse the sources (nothing is imported), so they hold for every module, used or not.
 """
 
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
 from conftest import ROOT
 
 PACKAGE = ROOT / "cdpr_fk"
-LAYERS = (
-    "model",
-    "core",
-    "solvers",
-    "loops",
-    "analysis",
-    "data",
-    "calibration",
-    "experiment",
-    "cli",
-)
+TOP = "cdpr_fk"  # the package's own __init__: its public names
+IMPORTS: dict[str, set[str]] = {
+    "model": set(),
+    "core": set(),
+    "solvers": {"model", "core"},
+    "loops": {"model", "core", "solvers"},
+    "analysis": {"model", "core", "solvers"},
+    "data": {"model"},
+    "calibration": {"model", "solvers", "data"},
+    "experiment": {"model", "core", "loops", "analysis", "data"},
+    "cli": {"model", "solvers", "data"},
+    TOP: {"model", "core", "solvers", "loops", "analysis"},
+}
+"""Package → the other packages its modules may import (within a package anything goes)."""
 MAX_FUNCTION_LINES = 80
 MAX_SCRIPT_LINES = {"track.py": 60, "calibrate.py": 60}
 
@@ -64,29 +68,85 @@ def _imports(module: str, path: Path) -> list[tuple[str, int, bool]]:
     return out
 
 
-def _layer(module: str) -> int:
+def _package(module: str) -> str:
+    """The package of :data:`IMPORTS` a module is in (``cdpr_fk.data.hardware`` → ``data``)."""
     parts = module.split(".")
-    if len(parts) == 1:
-        return len(LAYERS)  # the package's __init__: the top
-    return LAYERS.index(parts[1])
+    return parts[1] if len(parts) > 1 else TOP
 
 
-def test_every_module_belongs_to_a_layer():
+def _problems(module: str, path: Path) -> list[str]:
+    """Every import of ``path`` that :data:`IMPORTS` forbids or that is inside a function."""
+    out = []
+    for name, line, top in _imports(module, path):
+        where = f"{module}:{line} imports {name}"
+        if not top:
+            out.append(f"{where} inside a function")
+        package, imported = _package(module), _package(name)
+        if imported != package and imported not in IMPORTS.get(package, set()):
+            out.append(f"{where}, which {package} may not import")
+    return out
+
+
+def test_every_module_belongs_to_a_package_of_the_map():
     for module in _modules():
-        parts = module.split(".")
-        assert len(parts) == 1 or parts[1] in LAYERS, f"{module} is in no layer"
+        assert _package(module) in IMPORTS, f"{module} is in no package of IMPORTS"
 
 
-def test_no_upward_import_and_none_inside_a_function():
-    problems = []
-    for module, path in _modules().items():
-        for name, line, top in _imports(module, path):
-            where = f"{path.relative_to(ROOT)}:{line} imports {name}"
-            if not top:
-                problems.append(f"{where} inside a function")
-            elif _layer(name) > _layer(module):
-                problems.append(f"{where} from a layer above ({LAYERS[_layer(module)]})")
+def test_no_forbidden_import_and_none_inside_a_function():
+    problems = [p for module, path in _modules().items() for p in _problems(module, path)]
     assert problems == []
+
+
+def test_the_map_is_the_real_graph():
+    """Every edge of :data:`IMPORTS` is an import of some module: the map (and what the README
+    and the package docstring draw of it) shows the graph, not a permission nobody uses."""
+    used = {package: set() for package in IMPORTS}
+    for module, path in _modules().items():
+        for name, _, _ in _imports(module, path):
+            used[_package(module)].add(_package(name))
+    assert {p: used[p] - {p} for p in IMPORTS} == IMPORTS
+
+
+def _bottom_up(graph: dict[str, set[str]]) -> list[str]:
+    """The packages of ``graph`` in an order where each imports only those before it; a
+    ``ValueError`` naming the packages left when the graph has a cycle."""
+    order: list[str] = []
+    while len(order) < len(graph):
+        ready = sorted(p for p in graph if p not in order and graph[p] <= set(order))
+        if not ready:
+            raise ValueError(f"a cycle among {sorted(set(graph) - set(order))}")
+        order.extend(ready)
+    return order
+
+
+def test_the_map_is_a_dag():
+    assert _bottom_up(IMPORTS)[:2] == ["core", "model"]
+    cycle = {"model": set(), "data": {"model", "analysis"}, "analysis": {"model", "data"}}
+    with pytest.raises(ValueError, match=r"a cycle among \['analysis', 'data'\]"):
+        _bottom_up(cycle)
+
+
+def _drawn(text: str, pattern: str) -> dict[str, list[str]]:
+    """``{package: [what it imports]}`` of every line of ``text`` that ``pattern`` matches (its
+    groups: the package, then ``nothing`` or the comma-separated packages), in their order."""
+    out = {}
+    for m in re.finditer(pattern, text, flags=re.M):
+        out[m[1]] = [] if m[2] == "nothing" else m[2].split(", ")
+    return out
+
+
+def test_the_readme_and_the_package_docstring_draw_the_map():
+    readme = (ROOT / "README.md").read_text()
+    picture = readme.split("The packages and what each imports", 1)[1].split("```text\n", 1)[1]
+    top_down = _drawn(picture.split("```", 1)[0], r"^(\w+) +→ ([\w, ]+?)(?: {2,}|$)")
+    docstring = ast.get_docstring(ast.parse((PACKAGE / "__init__.py").read_text()))
+    bottom_up = _drawn(docstring, r"^- ``(\w+)``.*: (nothing|[\w, ]+)$")
+    for drawn in (top_down, bottom_up):
+        assert {p: set(i) for p, i in drawn.items()} == IMPORTS
+    # each line names only packages drawn below it (README) or above it (docstring)
+    for drawn, order in ((top_down, list(reversed(top_down))), (bottom_up, list(bottom_up))):
+        for package in order:
+            assert set(drawn[package]) <= set(order[: order.index(package)]), package
 
 
 def _owner(name: str, modules: dict[str, Path]) -> str:
@@ -125,14 +185,25 @@ def test_the_module_graph_has_no_cycle():
     assert cycle == []
 
 
-def test_the_layer_test_sees_an_upward_import(tmp_path):
-    src = tmp_path / "lm.py"
+def test_the_import_test_sees_a_forbidden_import(tmp_path):
+    """``data`` may import ``model`` but not ``analysis`` (a chain of layers would allow it) nor
+    anything inside a function."""
+    src = tmp_path / "cdpr_fk" / "data" / "hardware.py"
+    src.parent.mkdir(parents=True)
     src.write_text(
-        "from ..analysis.validity import flag_result\n\ndef f():\n    from ..loops import x\n"
+        "from ..model import CableRobot\nfrom ..analysis.tables import summary_table\n\n"
+        "def f():\n    from . import paths\n"
     )
-    found = _imports("cdpr_fk.solvers.lm", src)
-    assert found == [("cdpr_fk.analysis.validity", 1, True), ("cdpr_fk.loops", 4, False)]
-    assert _layer(found[0][0]) > _layer("cdpr_fk.solvers.lm")
+    found = _imports("cdpr_fk.data.hardware", src)
+    assert found == [
+        ("cdpr_fk.model", 1, True),
+        ("cdpr_fk.analysis.tables", 2, True),
+        ("cdpr_fk.data", 5, False),
+    ]
+    assert _problems("cdpr_fk.data.hardware", src) == [
+        "cdpr_fk.data.hardware:2 imports cdpr_fk.analysis.tables, which data may not import",
+        "cdpr_fk.data.hardware:5 imports cdpr_fk.data inside a function",
+    ]
 
 
 def _functions(path: Path):
