@@ -1,8 +1,9 @@
 """The package layout is a picture of the architecture: a DAG of packages, no cycle.
 
 Each package of ``cdpr_fk`` (and its ``__init__``) imports only the packages :data:`IMPORTS`
-names for it: the real module graph, which the package docstring and the README draw too. These
-tests parse the sources (nothing is imported), so they hold for every module, used or not.
+names for it: the real module graph, which the package docstring and docs/architecture.md draw
+too. These tests parse the sources (nothing is imported), so they hold for every module, used or
+not.
 """
 
 from __future__ import annotations
@@ -135,15 +136,15 @@ def _drawn(text: str, pattern: str) -> dict[str, list[str]]:
     return out
 
 
-def test_the_readme_and_the_package_docstring_draw_the_map():
-    readme = (ROOT / "README.md").read_text()
+def test_the_docs_and_the_package_docstring_draw_the_map():
+    readme = (ROOT / "docs" / "architecture.md").read_text()
     picture = readme.split("The packages and what each imports", 1)[1].split("```text\n", 1)[1]
     top_down = _drawn(picture.split("```", 1)[0], r"^(\w+) +→ ([\w, ]+?)(?: {2,}|$)")
     docstring = ast.get_docstring(ast.parse((PACKAGE / "__init__.py").read_text()))
     bottom_up = _drawn(docstring, r"^- ``(\w+)``.*: (nothing|[\w, ]+)$")
     for drawn in (top_down, bottom_up):
         assert {p: set(i) for p, i in drawn.items()} == IMPORTS
-    # each line names only packages drawn below it (README) or above it (docstring)
+    # each line names only packages drawn below it (docs) or above it (docstring)
     for drawn, order in ((top_down, list(reversed(top_down))), (bottom_up, list(bottom_up))):
         for package in order:
             assert set(drawn[package]) <= set(order[: order.index(package)]), package
