@@ -1,4 +1,5 @@
-# cdpr_fk: `make track` runs the main job, `make test` the test suite.
+# cdpr_fk: `make track` runs the main job, `make test` the fast tests (`make test-all`: every
+# test, the compiled-kernel builds, subprocess and notebook tests too; what CI runs).
 # Both create the virtual environment .venv when it is missing or older than its inputs. `make
 # track` never waits for a compiler: a solver whose compiled kernel is not on disk runs its eager
 # code at once and starts the kernel's build in a low-priority background process, for the next
@@ -10,7 +11,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 ARGS ?=
 
-.PHONY: test track kernels benchmark lint clean-venv
+.PHONY: test test-all track kernels benchmark lint clean-venv
 
 $(STAMP): pyproject.toml constraints.txt
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,6 +24,9 @@ kernels: $(STAMP)
 	$(call KERNELS,$(ARGS))
 
 test: $(STAMP)
+	$(PY) -m pytest -n auto --dist loadgroup -m "not slow"
+
+test-all: $(STAMP)
 	$(PY) -m pytest -n auto --dist loadgroup
 
 track: $(STAMP)
@@ -34,6 +38,7 @@ benchmark: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 clean-venv:
 	rm -rf $(VENV)

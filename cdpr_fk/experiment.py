@@ -189,13 +189,15 @@ def run_tracking(
         states = {}
         for solver in solvers.values():  # this run's solvers: whether each used its kernel
             states.update(getattr(solver, "kernel_states", dict)())
-        run = _report(robot, data, results, out, callbacks, figures, groups, kernels=states)
+        models = _objectives(robot, solvers)
+        run = _report(models, data, results, out, callbacks, figures, groups, kernels=states)
         writer.close()
         writer.path.unlink(missing_ok=True)
         return run
     except BaseException as exc:
         try:
-            _partial_report(robot, data, results, writer, trackers, out, groups, flags, exc)
+            models = _objectives(robot, solvers)
+            _partial_report(models, data, results, writer, trackers, out, groups, flags, exc)
         except Exception:  # never hide the original error behind one of the report's
             log.exception("the partial report of the interrupted run failed")
         raise
@@ -259,8 +261,20 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
 
 
-def _partial_report(robot, data, results, writer, trackers, out, groups, flags, exc) -> None:
+def _objectives(robot: CableRobot, solvers: Mapping) -> dict:
+    """``{solver name: the objective it minimised}`` (a tracker's solver's), the robot under
+    ``None`` for solvers without one: what the tables evaluate the answers with."""
+    out: dict = {None: robot}
+    for name, solver in solvers.items():
+        objective = getattr(getattr(solver, "solver", solver), "objective", None)
+        if objective is not None:
+            out[name] = objective
+    return out
+
+
+def _partial_report(models, data, results, writer, trackers, out, groups, flags, exc) -> None:
     """Write the tables of every finished waypoint, marked partial (the run was interrupted)."""
+    robot = models[None]
     partial = dict(results)
     for name in trackers:
         if name not in partial and (path := writer.path_result(name)) is not None:
@@ -275,7 +289,7 @@ def _partial_report(robot, data, results, writer, trackers, out, groups, flags, 
     done = ", ".join(f"{n} {len(p)}/{len(data)}" for n, p in partial.items())
     note = f"PARTIAL RUN ({reason}); waypoints finished: {done}"
     log.warning("%s; the tables of the finished waypoints are in %s", note, out)
-    _report(robot, data, partial, out, [], False, groups, note)
+    _report(models, data, partial, out, [], False, groups, note)
 
 
 def _callbacks(robot, data, out: Path, loggers: Mapping, hparams) -> list:
@@ -307,11 +321,13 @@ def _track(robot, data: PathData, name: str, tracker, callbacks, flags: bool) ->
 
 
 def _report(
-    robot, data, results, out, callbacks, figures, groups, note=None, kernels=None
+    models, data, results, out, callbacks, figures, groups, note=None, kernels=None
 ) -> TrackingRun:
+    robot = models[None]
     tables = [(name, r, data[: len(r)]) for name, r in results.items()]
     waypoints = pd.concat(
-        [waypoint_table(robot, d, name, r) for name, r, d in tables], ignore_index=True
+        [waypoint_table(models.get(name, robot), d, name, r) for name, r, d in tables],
+        ignore_index=True,
     )
     cables = pd.concat([cable_table(robot, d, name, r) for name, r, d in tables], ignore_index=True)
     summary = summary_table(waypoints, cables)

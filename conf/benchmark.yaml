@@ -15,6 +15,7 @@ defaults:
   - _self_
   - robot: craft4
   - path: spiral            # part 1 and 3 path: the paper's spiral, fixed-tension ground truth
+  - objective: default
   - lm: default
   - ufknn: default
   - solvers: [lm, ufknn]    # not used here; experiment=paper selects its solver rows in it

@@ -8,6 +8,7 @@ defaults:
   - _self_
   - robot: craft4
   - path: spiral            # the reference path and its ground truth (conf/path/)
+  - objective: default      # the FK objective (eq. 10) every solver minimises, weight mu
   - lm: default             # the Levenberg-Marquardt baseline's settings (lsqnonlin in the paper)
   - ufknn: default          # the unsupervised FK network's settings (Algorithm 1)
   - solvers: [lm, ufknn]    # which solvers run, in order (a mapping name -> solver); e.g. solvers=[lm]
@@ -18,7 +19,7 @@ defaults:
   - hydra: default          # run directories (outputs/track/<date_time>)
 
 seed: 1234                  # UFKNN initialisation (read by ufknn.seed)
-mu: 50.0                    # weight of the wrench term in the objective (eq. 10), both solvers
+mu: 50.0                    # weight of the wrench term in the objective (eq. 10, conf/objective/), every solver
 init_pose: null             # (6,) [m, rad] first initial guess; null = first ground-truth pose (the paper), else the cold start
 torch_threads: 1            # torch.set_num_threads for this run (1: fastest for one waypoint at a time); null = torch's default
 flags: true                 # fill slack / over_tension / stable of every answer (cdpr_fk.analysis.flag_result)

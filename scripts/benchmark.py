@@ -32,7 +32,7 @@ def main(cfg: DictConfig) -> float:
     path = instantiate(cfg.path, robot=robot)
 
     def make_lm(rob, **overrides):
-        return instantiate(cfg.lm, robot=rob, **overrides)
+        return instantiate(cfg.lm, objective=instantiate(cfg.objective, robot=rob), **overrides)
 
     def make_ufknn(optimizer: str, threshold: float, max_steps: int | None):
         # Re-compose so that the optimizer group's defaults and interpolations resolve as usual.
@@ -40,7 +40,7 @@ def main(cfg: DictConfig) -> float:
         if max_steps is not None:  # a cap holds for the warm-up too (Algorithm 1: up to 2e5)
             extra += [f"ufknn.max_steps={max_steps}", f"ufknn.warmup_max_steps={10 * max_steps}"]
         sub = compose(config_name="benchmark", overrides=[*task_overrides, *extra])
-        return instantiate(sub.ufknn, robot=robot)
+        return instantiate(sub.ufknn, objective=instantiate(sub.objective, robot=robot))
 
     rows = run_benchmark(
         robot,

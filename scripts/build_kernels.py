@@ -30,7 +30,8 @@ def main(overrides: list[str]) -> int:
         cfg = cli.merge_variants(compose(config_name="track", overrides=overrides))
     robot = cli.checked_robot(instantiate(cfg.robot))
     data = instantiate(cfg.dataset if cfg.get("dataset") is not None else cfg.path, robot=robot)
-    solvers = {name: instantiate(c, robot=robot) for name, c in cfg.solvers.items()}
+    objective = instantiate(cfg.objective, robot=robot)
+    solvers = {name: instantiate(c, objective=objective) for name, c in cfg.solvers.items()}
     built = cli.build_kernels(robot, solvers, data)
     for name, path in built.items():
         print(f"{name}: {path if path is not None else 'no kernel (the eager loop)'}")

@@ -29,7 +29,8 @@ def run(cfg: DictConfig, output_dir):
     data = instantiate(cfg.dataset if cfg.get("dataset") is not None else cfg.path, robot=robot)
     if cfg.init_pose is not None:
         data = data.replace(init_pose=robot.as_tensor(list(cfg.init_pose), "init_pose"))
-    solvers = {name: instantiate(c, robot=robot) for name, c in cfg.solvers.items()}
+    objective = instantiate(cfg.objective, robot=robot)  # once: every solver minimises it
+    solvers = {name: instantiate(c, objective=objective) for name, c in cfg.solvers.items()}
     loggers = {k: instantiate(v) for k, v in (cfg.logger or {}).items()} if cfg.tensorboard else {}
     plain = OmegaConf.to_container(cfg, resolve=True)
     hp = cli.run_hparams(robot, data, {**plain["solvers"], "mu": cfg.mu, "seed": cfg.seed})

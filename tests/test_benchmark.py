@@ -165,10 +165,14 @@ def test_default_config_composes_and_instantiates(overrides):
     robot = instantiate(cfg.robot)
     for variant in cfg.lm_variants.values():
         assert set(variant) <= {"flags", "overrides"}
-        instantiate(cfg.lm, robot=robot, **variant.get("overrides", {}))
+        instantiate(
+            cfg.lm,
+            objective=instantiate(cfg.objective, robot=robot),
+            **variant.get("overrides", {}),
+        )
     for opt in cfg.bench_ufknn.optimizers:
         sub = compose_config(*overrides, f"ufknn/optimizer={opt}", config_name="benchmark")
-        instantiate(sub.ufknn, robot=robot)
+        instantiate(sub.ufknn, objective=instantiate(sub.objective, robot=robot))
     assert len(cfg.bench_ufknn.max_steps) == len(cfg.bench_ufknn.thresholds)
 
 

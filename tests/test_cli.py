@@ -79,8 +79,9 @@ def test_a_component_of_another_class_replaces_the_base_one_whole():
 
 
 def test_interpolations_still_resolve_against_the_run():
-    cfg = compose_config("experiment=paper", "mu=7.0", "seed=5")
-    assert cfg.solvers.lm_paper_regime.mu == 7.0 and cfg.solvers.ufknn_gn.seed == 5
+    cfg = compose_config("experiment=paper", "mu=7.0", "seed=5", "lm.max_iters=${seed}")
+    assert cfg.objective.mu == 7.0 and cfg.solvers.ufknn_gn.seed == 5
+    assert cfg.solvers.lm_paper_regime.max_iters == 5
 
 
 @pytest.mark.parametrize(

@@ -170,7 +170,7 @@ def test_one_kernel_per_structure_not_per_number(craft4_paper, cache):
     irma = load_robot("irma4u")
     same = [
         LevenbergMarquardt(_other(craft4_paper)),  # another design, mass, centre of mass
-        LevenbergMarquardt(craft4_paper, mu=10.0),
+        LevenbergMarquardt(FKObjective(craft4_paper, 10.0)),
         LevenbergMarquardt(craft4_paper, tol=1e-12, max_iters=7),
         LevenbergMarquardt(craft4_paper, stopping=StoppingRule(residual_tol=1e-3)),
         LevenbergMarquardt(craft4_paper, damping=NielsenDamping(initial=1e-6)),
@@ -204,7 +204,9 @@ def _lm_state(robot, gen, wrench: bool):
 def test_the_traced_block_with_another_solvers_numbers_is_that_solvers_block(name, wrench):
     robot = load_robot(name)
     plan = kernel_for(LevenbergMarquardt(robot), wrench).plan
-    other = LevenbergMarquardt(_other(robot), mu=20.0, tol=1e-12, damping=NielsenDamping())
+    other = LevenbergMarquardt(
+        FKObjective(_other(robot), 20.0), tol=1e-12, damping=NielsenDamping()
+    )
     numbers = kernel_for(other, wrench).plan.numbers
     state = _lm_state(robot, torch.Generator().manual_seed(2), wrench)
     got = _Block(plan)(*state, *numbers.values())
@@ -224,7 +226,9 @@ def test_one_sensor_kernel_per_set_of_sensor_blocks():
     name = kernel_for(lm, False, SENSORS).plan.name
     same = [
         kernel_for(lm, False, SENSORS[::-1]),  # the blocks' order is the objective's
-        kernel_for(LevenbergMarquardt(_other(irma), mu=3.0), False, SENSORS),  # other deviations
+        kernel_for(
+            LevenbergMarquardt(FKObjective(_other(irma), 3.0)), False, SENSORS
+        ),  # deviations
     ]
     assert {ref.plan.name for ref in same} == {name}
     others = [
@@ -256,7 +260,7 @@ def _readings(robot, pose, tensions, gen, names=SENSORS):
 def test_the_traced_sensor_block_with_another_solvers_numbers_is_that_solvers_block(sensors):
     robot = load_robot("irma4u")
     plan = kernel_for(LevenbergMarquardt(robot), False, sensors).plan
-    other = LevenbergMarquardt(_other(robot), mu=20.0, tol=1e-12)
+    other = LevenbergMarquardt(FKObjective(_other(robot), 20.0), tol=1e-12)
     numbers = kernel_for(other, False, sensors).plan.numbers
     gen = torch.Generator().manual_seed(4)
     state = _lm_state(robot, gen, False)
@@ -446,8 +450,18 @@ def test_batches_use_the_eager_loop(craft4_paper, cache, policy, monkeypatch):
 
 
 # ---------------------------------------------------------------------------- built LM kernels
-pytestmark_lm = pytest.mark.xdist_group("kernels_lm")
-pytestmark_ufknn = pytest.mark.xdist_group("kernels_ufknn")
+def _built(group: str):
+    """The marks of a test that uses built kernels: ``slow`` (make test-all) and its xdist group
+    (the tests of one fixture's kernels on one worker)."""
+
+    def mark(test):
+        return pytest.mark.slow(pytest.mark.xdist_group(group)(test))
+
+    return mark
+
+
+pytestmark_lm = _built("kernels_lm")
+pytestmark_ufknn = _built("kernels_ufknn")
 
 
 @pytest.fixture(scope="module")
@@ -497,8 +511,10 @@ def lm_kernels(tmp_path_factory, craft4_paper):
         }
 
 
-def _solvers(robot, **kw):
-    return LevenbergMarquardt(robot, **kw), LevenbergMarquardt(robot, compile=False, **kw)
+def _solvers(robot, mu=None, **kw):
+    """The default (kernel) and the eager LM of ``robot``'s objective (weight ``mu``)."""
+    objective = FKObjective(robot) if mu is None else FKObjective(robot, mu)
+    return LevenbergMarquardt(objective, **kw), LevenbergMarquardt(objective, compile=False, **kw)
 
 
 @pytestmark_lm
@@ -708,9 +724,9 @@ def test_a_new_process_loads_the_kernel_from_disk(lm_kernels, craft4_paper, spir
 
 
 # ---------------------------------------------------------------------------- UFKNN's kernels
-def _ufknn(robot, **kw):
-    cfg = compose_config("experiment=paper")
-    return instantiate(cfg.solvers.ufknn, robot=robot, **kw)
+def _ufknn(robot, mu=None, **kw):
+    cfg = compose_config("experiment=paper", *(() if mu is None else (f"mu={mu}",)))
+    return instantiate(cfg.solvers.ufknn, objective=instantiate(cfg.objective, robot=robot), **kw)
 
 
 def _track(solver, gt, n):

@@ -43,7 +43,7 @@ devices = pytest.mark.parametrize("device", DEVICES)
 
 def lm_from_config(robot, *overrides):
     cfg = compose_config(*overrides)
-    return instantiate(cfg.lm, robot=robot), cfg
+    return instantiate(cfg.lm, objective=instantiate(cfg.objective, robot=robot)), cfg
 
 
 def track(lm, *args, **kwargs):
@@ -260,8 +260,6 @@ def test_bad_inputs_raise_naming_the_culprit(craft4, kwargs, match):
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(mu=0.0), "mu"),
-        (dict(mu=float("nan")), "mu"),
         (dict(tol=-1.0), "step_tol"),
         (dict(max_iters=0), "max_iters"),
         (dict(damping="nielsen"), "damping"),

@@ -221,7 +221,7 @@ def test_tensorboard_add_figure(tmp_path):
 @pytest.mark.parametrize("name", ["sgd", "adam", "lbfgs", "gauss_newton"])
 def test_optimizer_configs_instantiate_and_track(robot, path, name):
     cfg = compose_config(f"ufknn/optimizer={name}", "ufknn.max_steps=3", "ufknn.hidden=20")
-    solver = instantiate(cfg.ufknn, robot=robot)
+    solver = instantiate(cfg.ufknn, objective=instantiate(cfg.objective, robot=robot))
     assert isinstance(solver, UFKNNSolver)
     assert solver.hidden == 20 and solver.mu == cfg.mu and solver.seed == cfg.seed
     res = PathTracker(solver).track(

@@ -71,7 +71,7 @@ def test_every_experiment_config_composes_and_instantiates(experiment):
     rows = ["lm_paper_regime", "ufknn", "lm", "ufknn_closed_form", "ufknn_gn"]
     assert list(cfg.solvers) == rows
     for name, solver_cfg in cfg.solvers.items():
-        solver = instantiate(solver_cfg, robot=robot)
+        solver = instantiate(solver_cfg, objective=instantiate(cfg.objective, robot=robot))
         assert solver.name == name
     groups = OmegaConf.to_container(cfg.report_groups)
     assert groups == {

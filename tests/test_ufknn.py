@@ -442,7 +442,10 @@ def test_tracker_rejects_bad_input(paper_robot, path):
         tracker.track(path.lengths, path.wrenches[:3])
     with pytest.raises(ValueError, match="init_pose"):
         tracker.track(path.lengths, path.wrenches, init_pose=torch.zeros(5))
-    with pytest.raises(ValueError, match="robot"):
+    message = (
+        r"^a solver needs an FKObjective \(or a CableRobot for its default objective\), got str$"
+    )
+    with pytest.raises(ValueError, match=message):
         UFKNNTracker("craft4")
 
 

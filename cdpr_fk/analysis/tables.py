@@ -25,7 +25,7 @@ import pandas as pd
 import torch
 
 from ..core.results import PathResult
-from ..model import CableRobot, orientation_error, sensor_fit
+from ..model import CableRobot, as_objective, orientation_error, sensor_fit
 from .hardware import hardware_errors, hardware_summary
 from .metrics import waypoint_metrics
 
@@ -48,15 +48,16 @@ def _np(x: torch.Tensor):
     return x.detach().cpu().numpy()
 
 
-def _multisensor_columns(robot: CableRobot, data, res) -> dict:
+def _multisensor_columns(objective, data, res) -> dict:
     """A multi-sensor FK's columns: ``rms_<sensor>_<unit>`` and ``chi2_<sensor>`` per sensor
     (:func:`cdpr_fk.model.sensors.sensor_fit`), the reference pose ``<coordinate>_ref`` and the
     distance to it ``reference_position_m`` / ``reference_orientation_deg``, and the smallest
     tension ``tension_min_n``; none without sensor readings or a reference pose."""
     cols: dict[str, object] = {}
+    robot = objective.robot
     readings = getattr(data, "sensors", None)
     if readings:  # a multi-sensor FK: how well each answer fits each sensor
-        fit = sensor_fit(robot, res.pose, res.tensions, data.lengths, readings, data.wrenches)
+        fit = sensor_fit(objective, res.pose, res.tensions, data.lengths, readings, data.wrenches)
         for name, (residual, chi2) in fit.items():
             unit, scale = SENSOR_DISPLAY[name]
             rms = torch.sqrt((residual * residual).mean(-1)) * scale
@@ -78,7 +79,7 @@ def _multisensor_columns(robot: CableRobot, data, res) -> dict:
     return cols
 
 
-def waypoint_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd.DataFrame:
+def waypoint_table(model, data, solver: str, path: PathResult) -> pd.DataFrame:
     """One row per waypoint of one solver's path (the ``waypoints.csv`` rows).
 
     Accuracy measures come from :func:`cdpr_fk.analysis.waypoint_metrics` (the model, once):
@@ -87,15 +88,16 @@ def waypoint_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd
     ``orientation_error_deg`` [deg], ``tension_error_max_n`` [N].
 
     Args:
-        robot: the robot.
-        data: a :class:`cdpr_fk.data.PathData` (``lengths``, ``wrenches``, optional
-            ``poses``, ``tensions``, ``in_bounds``).
+        model: the solver's :class:`~cdpr_fk.model.FKObjective` (its ``mu`` weighs the
+            equilibrium's ``chi2``) or the robot; data: a :class:`cdpr_fk.data.PathData`.
         solver: the solver's name (the ``solver`` column).
         path: its :class:`~cdpr_fk.PathResult` (``N`` rows).
 
     Returns:
         DataFrame with ``N`` rows.
     """
+    objective = as_objective(model)
+    robot = objective.robot
     res = path.result
     m = robot.num_cables
     n = len(path)
@@ -141,7 +143,7 @@ def waypoint_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd
         if key in metrics:
             cols[key] = _np(metrics[key])
     cols["wrench_residual_normalized"] = _np(metrics["wrench_residual"] / robot.weight)
-    cols.update(_multisensor_columns(robot, data, res))
+    cols.update(_multisensor_columns(objective, data, res))
     if data.poses is not None:  # the per-axis errors of Fig. 11 (cdpr_fk.analysis.hardware)
         errors = hardware_errors(robot, res.pose, res.tensions, data.lengths, data.poses)
         dp, da = _np(errors["position_error_xyz_m"]), _np(errors["orientation_error_xyz_deg"])

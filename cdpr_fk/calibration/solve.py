@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import torch
 
 from ..data import PathData
-from ..model import FKObjective, sensor_blocks, sensor_fit
+from ..model import as_objective, sensor_blocks, sensor_fit
 from ..solvers import LevenbergMarquardt
 from ..solvers.damping import LAMBDA_MAX, NielsenDamping
 from .modes import identifiability
@@ -198,7 +198,7 @@ def _joint_lm(objective, layout, y, lengths, raw, prior, max_iters, tol):
 
 
 def calibrate(
-    robot,
+    objective,
     data: PathData,
     parameters: Sequence[str] = ("swivel_offsets",),
     sensors: Sequence[str] | None = None,
@@ -210,8 +210,10 @@ def calibrate(
     """Self-calibration of a robot's sensor offsets and geometry from its own static samples.
 
     Args:
-        robot: the :class:`~cdpr_fk.CableRobot` (its existing ``sensor_offsets`` are the
-            starting point; the estimate is added to them).
+        objective: the :class:`~cdpr_fk.model.FKObjective` of the robot (its ``mu``; the
+            sensors' blocks are added to it), or the :class:`~cdpr_fk.CableRobot` for its
+            default objective; the robot's existing ``sensor_offsets`` are the starting point
+            (the estimate is added to them).
         data: a :class:`~cdpr_fk.data.PathData` with sensor readings (a file of static poses,
             or a recording with :func:`cdpr_fk.calibration.static_samples` as ``samples``).
         parameters: any of :data:`~cdpr_fk.calibration.PARAMETERS`: ``length_offsets`` [m],
@@ -234,10 +236,12 @@ def calibrate(
             ``samples``, and a request with an unobservable combination and no prior covering
             it (the message names the combination).
     """
+    base = as_objective(objective)
+    robot = base.robot
     rows, lengths, raw, names = _problem(robot, data, sensors, samples)
     layout = ParameterLayout.build(robot, parameters, names)
-    objective = FKObjective(robot, extra_blocks=sensor_blocks(names))
-    first = LevenbergMarquardt(robot, compile=False).solve(lengths, sensors=raw or None)
+    objective = base.with_blocks(sensor_blocks(names))
+    first = LevenbergMarquardt(base, compile=False).solve(lengths, sensors=raw or None)
     y0 = torch.cat([first.pose, first.tensions], -1)
     dof = y0.shape[0] * objective.num_residuals - y0.numel() - layout.size
     prior_vec = _prior(layout, prior, robot)
@@ -258,7 +262,7 @@ def calibrate(
         tensions=y[:, 6:].detach(),
         samples=rows,
         modes=sorted(modes, key=lambda mode: -mode.std),
-        before=sensor_fit(robot, first.pose, first.tensions, lengths, raw),
+        before=sensor_fit(objective, first.pose, first.tensions, lengths, raw),
         after=after,
         loss_before=loss0,
         loss_after=data_loss,
@@ -273,7 +277,6 @@ def _analysis(problem):
     """At the joint solution: the data's loss, the modes (weak ones logged), the singular
     values, the deviations and each sample's sensor fit."""
     objective, layout, y, lengths, raw, theta, prior_vec, dof = problem
-    robot = objective.robot
     lhat, meas = layout.readings(theta, lengths, raw)
     data_loss = float(
         layout.objective_at(objective, theta).loss(y[:, :6], y[:, 6:], lhat, **meas).sum()
@@ -290,7 +293,7 @@ def _analysis(problem):
         std = torch.sqrt(torch.diagonal(cov).clamp_min(0))
     else:
         std = _prior_std(objective, layout, y, lengths, raw, theta, prior_vec, data_loss, dof)
-    after = sensor_fit(layout.robot_at(robot, theta), y[:, :6], y[:, 6:], lhat, meas)
+    after = sensor_fit(layout.objective_at(objective, theta), y[:, :6], y[:, 6:], lhat, meas)
     return data_loss, modes, sv, std, after
 
 

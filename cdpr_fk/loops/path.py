@@ -263,22 +263,23 @@ class PathTracker:
 
 
 class UFKNNTracker(PathTracker):
-    """The UFKNN solver in the path loop: ``PathTracker(UFKNNSolver(robot, ...))``.
+    """The UFKNN solver in the path loop: ``PathTracker(UFKNNSolver(objective, ...))``.
 
     Args:
-        robot: the :class:`~cdpr_fk.CableRobot`.
+        objective: the :class:`~cdpr_fk.model.FKObjective`, or a :class:`~cdpr_fk.CableRobot`
+            for its default objective.
         optimizer: the weight update (see :class:`~cdpr_fk.solvers.UFKNNSolver`).
         progress: tqdm bar over waypoints (``None``: only on a TTY), keyword only.
         **options: the other :class:`~cdpr_fk.solvers.UFKNNSolver` arguments (``hidden``,
-            ``threshold``, ``max_steps``, ``warmup_max_steps``, ``mu``, ``seed``,
+            ``threshold``, ``max_steps``, ``warmup_max_steps``, ``seed``,
             ``normalize``, ``name``), keyword only.
 
     Attributes:
         module: the :class:`~cdpr_fk.solvers.ufknn.UFKNNModule` of the last :meth:`track`.
     """
 
-    def __init__(self, robot: CableRobot, optimizer=None, *, progress=None, **options) -> None:
-        super().__init__(UFKNNSolver(robot, optimizer, **options), progress=progress)
+    def __init__(self, objective, optimizer=None, *, progress=None, **options) -> None:
+        super().__init__(UFKNNSolver(objective, optimizer, **options), progress=progress)
 
     @property
     def module(self):

@@ -18,7 +18,7 @@ from .cables import CableModel, ElasticCable, RigidCable
 from .evaluation import DEFAULT_MU
 from .igsp import IGSPResult, inverse_geometrico_static
 from .kinematics import anchor_derivatives, pose_geometry, shared_pose_geometry
-from .objective import FKObjective, ResidualBlock
+from .objective import FKObjective, ResidualBlock, as_objective
 from .pulleys import Routing
 from .robot import CableRobot
 from .rotation import (
@@ -46,6 +46,7 @@ __all__ = [
     "SENSORS",
     "SENSOR_DEFAULTS",
     "Routing",
+    "as_objective",
     "anchor_derivatives",
     "pose_geometry",
     "shared_pose_geometry",

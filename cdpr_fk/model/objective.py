@@ -26,7 +26,7 @@ from .kinematics import shared_pose_geometry
 from .robot import CableRobot
 from .shapes import broadcast_shapes
 
-__all__ = ["DEFAULT_MU", "FKObjective", "ResidualBlock", "check_mu"]
+__all__ = ["DEFAULT_MU", "FKObjective", "ResidualBlock", "as_objective", "check_mu"]
 
 CORE_BLOCKS = ("lengths", "equilibrium")
 
@@ -36,6 +36,24 @@ def check_mu(mu) -> float:
     if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not math.isfinite(mu) or mu <= 0:
         raise ValueError(f"mu must be a finite number > 0, got {mu!r}")
     return float(mu)
+
+
+def as_objective(objective) -> FKObjective:
+    """What a solver minimises: ``objective`` if it is an :class:`FKObjective`, the default
+    objective of a :class:`~cdpr_fk.model.robot.CableRobot` (``mu`` of Table 1, no extra
+    blocks: the short form ``LevenbergMarquardt(robot)``).
+
+    Raises:
+        ValueError: anything else, naming its type.
+    """
+    if isinstance(objective, FKObjective):
+        return objective
+    if isinstance(objective, CableRobot):
+        return FKObjective(objective)
+    raise ValueError(
+        f"a solver needs an FKObjective (or a CableRobot for its default objective), got"
+        f" {type(objective).__name__}"
+    )
 
 
 class ResidualBlock(Protocol):

@@ -48,6 +48,7 @@ from .checks import (
     check_sensor_std,
 )
 from .kinematics import anchor_derivatives, pose_geometry
+from .objective import as_objective
 from .rotation import rotation_and_derivatives, wrap_angle
 from .shapes import broadcast_shapes
 
@@ -252,15 +253,17 @@ def check_sensor_names(names, prefix: str = "") -> list[str]:
     return names
 
 
-def sensor_fit(robot, pose, tensions, lengths, sensors=None, wrench=None, mu: float = 50.0):
+def sensor_fit(objective, pose, tensions, lengths, sensors=None, wrench=None):
     """How well an answer fits each sensor: residuals in sensor units and ``chi^2 / k``.
 
     Args:
-        robot: the model; pose ``(..., 6)`` [m, rad]; tensions ``(..., m)`` [N]; lengths the
-            measured unstrained lengths ``(..., m)`` [m].
+        objective: the :class:`~cdpr_fk.model.objective.FKObjective` the answer minimised (its
+            robot; its ``mu``, the equilibrium weight, sets the equilibrium's effective
+            deviation, module docstring), or a :class:`~cdpr_fk.model.robot.CableRobot` for
+            its default objective; pose ``(..., 6)`` [m, rad]; tensions ``(..., m)`` [N];
+            lengths the measured unstrained lengths ``(..., m)`` [m].
         sensors: the other sensors' readings by name (as for the objective), or ``None``.
         wrench: physical ``(..., 6)`` [N, N·m] or ``None`` (gravity).
-        mu: the equilibrium weight (its effective deviation, module docstring).
 
     Returns:
         ``{name: (residual (..., k), chi2 (...))}`` for ``"lengths"`` (``xi(s, t) - l_hat`` [m]),
@@ -268,6 +271,8 @@ def sensor_fit(robot, pose, tensions, lengths, sensors=None, wrench=None, mu: fl
         [rad] or [N]); ``chi2`` is ``mean_k (residual / sigma)^2`` with the robot's deviations
         (for the equilibrium ``m_E g sigma_l / (r sqrt(mu))``).
     """
+    objective = as_objective(objective)
+    robot, mu = objective.robot, objective.mu
     s = robot.check_pose(pose)
     t = robot.check_per_cable(tensions, "tensions")
     lhat = robot.check_per_cable(lengths, "lengths")

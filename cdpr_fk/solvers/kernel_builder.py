@@ -35,7 +35,8 @@ def job_ref(job: dict) -> kernels.KernelRef | None:
     if job["kind"] == "stiffness":
         return kernels.stiffness_kernel_for(robot, wrench)
     if job["kind"] == "lm":
-        lm = LevenbergMarquardt(robot, mu, damping=job["damping"], stopping=job["stopping"])
+        objective = FKObjective(robot, mu)
+        lm = LevenbergMarquardt(objective, damping=job["damping"], stopping=job["stopping"])
         return kernels.kernel_for(lm, wrench, job.get("sensors", ()))
     module = UFKNNModule(FKObjective(robot, mu), UFKNN(robot, job["hidden"], mu=mu))
     if job["kind"] == "sgd":

@@ -37,13 +37,13 @@ from ..core.results import FKResult, Status
 from ..model import (
     CableRobot,
     FKObjective,
+    as_objective,
     cold_start_pose,
     geometrically_unreachable,
     least_squares_tensions,
     sensor_blocks,
 )
 from ..model.checks import checked_tensor
-from ..model.evaluation import DEFAULT_MU
 from ..model.linalg import matmul, spd_solve
 from ..model.shapes import broadcast_shapes
 from .damping import LAMBDA_MAX, DampingStrategy, NielsenDamping
@@ -77,8 +77,10 @@ class LevenbergMarquardt:
     defaults stop at roundoff).
 
     Args:
-        robot: the :class:`~cdpr_fk.CableRobot`.
-        mu: penalty weight of the equilibrium term of eq. 10 (Table 1: 50).
+        objective: the :class:`~cdpr_fk.model.FKObjective` to minimise (its robot and its
+            equilibrium weight ``mu``; a multi-sensor solve adds the sensors' blocks to it), or
+            a :class:`~cdpr_fk.CableRobot` for its default objective (``mu`` = 50, Table 1):
+            ``LevenbergMarquardt(robot)``.
         max_iters: overrides ``stopping.max_iters`` when given.
         tol: overrides ``stopping.step_tol`` when given.
         damping: a :class:`~cdpr_fk.solvers.damping.DampingStrategy`
@@ -97,14 +99,14 @@ class LevenbergMarquardt:
 
     Example:
         >>> lm = LevenbergMarquardt(robot)                      # doctest: +SKIP
+        >>> lm = LevenbergMarquardt(FKObjective(robot, mu=10.0))  # doctest: +SKIP
         >>> res = lm.solve(lengths, wrench, init_pose=previous)  # doctest: +SKIP
         >>> res.pose, res.tensions, res.converged, res.status_names
     """
 
     def __init__(
         self,
-        robot: CableRobot,
-        mu: float = DEFAULT_MU,
+        objective: FKObjective | CableRobot,
         max_iters: int | None = None,
         tol: float | None = None,
         damping: DampingStrategy | None = None,
@@ -112,7 +114,8 @@ class LevenbergMarquardt:
         compile: bool | str = "auto",
         name: str = "lm",
     ) -> None:
-        self.objective = FKObjective(robot, mu)
+        self.objective = as_objective(objective)
+        robot = self.objective.robot
         self.name = str(name)
         damping = NielsenDamping() if damping is None else damping
         if not isinstance(damping, DampingStrategy):

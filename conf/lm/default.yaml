@@ -1,8 +1,8 @@
 # The Levenberg-Marquardt baseline (the paper's lsqnonlin, Table 1), cdpr_fk.LevenbergMarquardt.
-# The robot is passed at instantiate time: instantiate(cfg.lm, robot=robot).
+# The objective (conf/objective/: the robot and mu) is passed at instantiate time:
+# instantiate(cfg.lm, objective=objective).
 #   python scripts/track.py lm.tol=1e-12 lm.max_iters=50 lm.compile=false
 _target_: cdpr_fk.LevenbergMarquardt
-mu: ${mu}                 # eq. 10 weight of the wrench term (Table 1: 50), shared with UFKNN
 max_iters: 2000           # cap on trial steps per waypoint (bounds a hopeless problem); experiment=paper: Table 1's 2e5
 tol: 1.0e-10              # Table 1: tol^lsq, relative accepted-step tolerance |h| <= tol (|y| + tol)
 compile: auto             # auto: B = 1 solves in compiled kernels kept on disk (cdpr_fk.solvers.kernels); false: eager; true: torch.compile in-process

@@ -217,7 +217,7 @@ torch.set_num_threads(1)
 robot = instantiate(cfg.robot)
 path = instantiate(cfg.path, robot=robot)
 t1 = time.perf_counter()
-lm = instantiate(cfg.lm, robot=robot)
+lm = instantiate(cfg.lm, objective=instantiate(cfg.objective, robot=robot))
 w = None if path.wrenches is None else path.wrenches[1]
 res = lm.solve(path.lengths[1], w, init_pose=path.poses[0], init_tensions=path.tensions[0])
 t_first = time.perf_counter() - t1

@@ -28,11 +28,11 @@ from ...core.results import FKResult, Status
 from ...model import (
     CableRobot,
     FKObjective,
+    as_objective,
     cold_start_pose,
     least_squares_tensions,
     sensor_blocks,
 )
-from ...model.evaluation import DEFAULT_MU
 from ..kernels import GN_TRIES, get_kernel_policy, gn_kernel_for, ref_states, sgd_kernel_for
 from ..threads import solver_threads
 from .module import OptimizerFactory, UFKNNModule, closed_form_applies
@@ -52,13 +52,14 @@ class UFKNNSolver:
     (eq. 10, :class:`~cdpr_fk.model.FKObjective`) until ``L_hat <= threshold``.
 
     Args:
-        robot: the :class:`~cdpr_fk.CableRobot`.
+        objective: the :class:`~cdpr_fk.model.FKObjective` to minimise (its robot and ``mu``,
+            which also sets the network's tension scale), or a :class:`~cdpr_fk.CableRobot` for
+            its default objective (``mu`` = 50, Table 1): ``UFKNNSolver(robot)``.
         optimizer: ``params -> torch.optim.Optimizer`` factory (Hydra ``_partial_``); default
             SGD with ``lr = 1e-4`` (the paper's alpha).
         hidden: hidden units ``h`` (Table 1: 160).
         threshold: ``L_hat`` threshold (Table 1: 0.0015).
         max_steps: step cap per waypoint ``k >= 1``; warmup_max_steps: step cap at waypoint 0.
-        mu: penalty weight of eq. 10 (Table 1: 50).
         seed: weight-initialisation seed.
         normalize: fixed input scaling / output de-scaling around eq. 18 (see
             :class:`~cdpr_fk.UFKNN`); ``False`` is the literal network.
@@ -81,20 +82,20 @@ class UFKNNSolver:
 
     def __init__(
         self,
-        robot: CableRobot,
+        objective: FKObjective | CableRobot,
         optimizer: OptimizerFactory | None = None,
         hidden: int = 160,
         threshold: float = 0.0015,
         max_steps: int = 5000,
         warmup_max_steps: int = 20000,
-        mu: float = DEFAULT_MU,
         seed: int = 0,
         normalize: bool = True,
         warmup: str = "closed_form",
         name: str = "ufknn",
         compile: bool | str = "auto",
     ) -> None:
-        self.objective = FKObjective(robot, mu)
+        self.objective = as_objective(objective)
+        robot = self.objective.robot
         for name_, value in (("hidden", hidden), ("seed", seed)):
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"{name_} must be an integer, got {value!r}")
@@ -160,7 +161,7 @@ class UFKNNSolver:
         readings = dict(sensors or {})
         objective = self.objective
         if readings:
-            objective = FKObjective(robot, self.mu, sensor_blocks(tuple(readings)))
+            objective = objective.with_blocks(sensor_blocks(tuple(readings)))
             readings = {
                 b.name: b.measurement(robot, readings[b.name]) for b in objective.extra_blocks
             }
