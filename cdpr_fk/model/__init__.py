@@ -8,7 +8,8 @@ fixed exit points and swivel pulleys), :mod:`~cdpr_fk.model.kinematics` (the pos
 its derivatives, shared by the evaluation, the sensors and the calibration),
 :mod:`~cdpr_fk.model.evaluation` (the fast
 residual + Jacobian of eq. 10), :mod:`~cdpr_fk.model.robot` (the immutable
-:class:`CableRobot`), :mod:`~cdpr_fk.model.statics` (least-squares tensions, bounds, cold
+:class:`CableRobot`) and :mod:`~cdpr_fk.model.robot_yaml` (its config written back as YAML),
+:mod:`~cdpr_fk.model.statics` (least-squares tensions, bounds, cold
 start), :mod:`~cdpr_fk.model.objective` (:class:`FKObjective`, named residual blocks),
 :mod:`~cdpr_fk.model.sensors` (the sensor blocks of a multi-sensor FK) and
 :mod:`~cdpr_fk.model.igsp` (inverse geometrico-static problem).
@@ -21,6 +22,7 @@ from .kinematics import anchor_derivatives, pose_geometry, shared_pose_geometry
 from .objective import FKObjective, ResidualBlock, as_objective
 from .pulleys import Routing
 from .robot import CableRobot
+from .robot_yaml import robot_yaml
 from .rotation import (
     POSE_CONVENTIONS,
     canonical_angles,
@@ -69,6 +71,7 @@ __all__ = [
     "least_squares_tensions",
     "orientation_error",
     "rotation_and_derivatives",
+    "robot_yaml",
     "rotation_matrix",
     "tension_bound_violations",
     "wrap_angle",
