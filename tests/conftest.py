@@ -23,7 +23,7 @@ from cdpr_fk.solvers import set_kernel_policy
 # tests start (make test runs one process per core with pytest-xdist).
 torch.set_num_threads(1)
 # The compiled kernels (cdpr_fk.solvers.kernels) are off in the suite and in the scripts it
-# starts: every test runs the eager loop, the reference, except tests/test_kernels.py, which builds
+# starts: every test runs the eager loop, the reference, except tests/solvers/test_kernels.py, which builds
 # its kernels in a temporary directory and checks them against it.
 os.environ["CDPR_FK_KERNELS"] = "off"
 set_kernel_policy("off")

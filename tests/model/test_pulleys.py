@@ -28,7 +28,7 @@ from cdpr_fk.model.sensors import (
 
 D = torch.float64
 dtypes = pytest.mark.parametrize("dtype", DTYPES, ids=lambda d: str(d).removeprefix("torch."))
-REFERENCE = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "irma4u"
+REFERENCE = Path(__file__).resolve().parents[2].parent / "shared" / "reference" / "irma4u"
 needs_reference = pytest.mark.skipif(
     not (REFERENCE / "targets_8.csv").is_file(),
     reason=f"IRMA4U reference data not found at {REFERENCE} (validation data, not in the repo)",

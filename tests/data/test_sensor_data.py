@@ -21,7 +21,7 @@ from cdpr_fk.model import convert_angles, sensor_blocks
 D = torch.float64
 ALL = ["swivels", "inclinometer", "yaw", "load_cells"]
 SWIVELS = ["swivel_1", "swivel_2", "swivel_3", "swivel_4"]
-IRMA4U_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "irma4u"
+IRMA4U_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "reference" / "irma4u"
 needs_irma4u_data = pytest.mark.skipif(
     not IRMA4U_DATA.is_dir(),
     reason=f"the real IRMA4U recordings are not here ({IRMA4U_DATA} is absent)",

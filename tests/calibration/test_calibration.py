@@ -17,7 +17,7 @@ from cdpr_fk.data import PathData, load_recording, simulate_recording
 from cdpr_fk.loops import PathTracker
 
 D = torch.float64
-IRMA4U_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "irma4u"
+IRMA4U_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "reference" / "irma4u"
 SWIVELS_PUBLISHED_DEG = (0.61, -0.10, 0.27, -0.54)  # an independent joint calibration
 
 

@@ -21,7 +21,7 @@ from cdpr_fk.model.evaluation import evaluate
 from cdpr_fk.solvers import UFKNNSolver
 
 D = torch.float64
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 IRMA4U_DATA = ROOT.parent / "shared" / "reference" / "irma4u"
 needs_irma4u_data = pytest.mark.skipif(
     not IRMA4U_DATA.is_dir(),
