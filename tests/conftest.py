@@ -79,6 +79,35 @@ def close(dtype: torch.dtype) -> dict:
     return {"atol": TOL[dtype]["atol"], "rtol": TOL[dtype]["rtol"]}
 
 
+def assert_close(actual, expected, *, atol=None, rtol=None, dtype=None, **kwargs) -> None:
+    """``torch.testing.assert_close`` with the tolerance (:data:`TOL`) of ``dtype``, by default
+    ``actual``'s dtype, unless ``atol`` / ``rtol`` are given: the one comparison of the suite
+    (deliberate exact or looser ones pass them explicitly; a result computed in float32 and
+    cast to float64 for the comparison passes ``dtype=torch.float32``)."""
+    if dtype is None:
+        dtype = actual.dtype if torch.is_tensor(actual) else torch.float64
+    default = TOL.get(dtype, TOL[torch.float64])
+    torch.testing.assert_close(
+        actual,
+        expected,
+        atol=default["atol"] if atol is None else atol,
+        rtol=default["rtol"] if rtol is None else rtol,
+        **kwargs,
+    )
+
+
+@pytest.fixture(params=DTYPES, ids=lambda d: str(d).removeprefix("torch."))
+def dtype(request) -> torch.dtype:
+    """Each floating dtype the model supports (float64, the default, and float32)."""
+    return request.param
+
+
+@pytest.fixture(params=DEVICES)
+def device(request) -> str:
+    """Each device here (the CPU; CUDA when present)."""
+    return request.param
+
+
 def compose_config(*overrides: str, config_name: str = "track", conf_dir=CONF, hydra_cfg=False):
     """The one config helper: compose ``conf/<config_name>.yaml`` with ``overrides``."""
     with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):

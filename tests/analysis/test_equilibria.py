@@ -6,7 +6,7 @@ import math
 
 import pytest
 import torch
-from conftest import CONF, TOL, close
+from conftest import CONF, TOL, assert_close
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
@@ -57,7 +57,7 @@ def test_every_row_is_an_equilibrium_with_its_own_flags(robot, level):
     assert r.stable.tolist() == flags.stable.tolist()
     assert r.slack.tolist() == flags.slack.tolist()
     assert r.over_tension.tolist() == flags.over_tension.tolist()
-    torch.testing.assert_close(eq.min_eigenvalue, flags.min_eigenvalue, **close(D))
+    assert_close(eq.min_eigenvalue, flags.min_eigenvalue)
 
 
 def test_rows_are_distinct_poses_and_hits_count_the_converged_starts(robot, level):
@@ -87,7 +87,7 @@ def test_same_seed_same_answer_and_a_given_wrench_is_used(robot, level):
     a = enumerate_equilibria(robot, lengths, num_starts=6, seed=3)
     b = enumerate_equilibria(robot, lengths, num_starts=6, seed=3)
     assert torch.equal(a.hits, b.hits)  # the same starts reach the same equilibria
-    torch.testing.assert_close(a.result.pose, b.result.pose, **close(D))
+    assert_close(a.result.pose, b.result.pose)
     # fixed-tension ground truth (§6): the wrench those tensions balance at a tilted pose
     pose = torch.tensor([0.3, -0.2, 1.1, 0.05, -0.08, 0.1], dtype=D)
     t = torch.tensor([30.0, 25.0, 35.0, 28.0], dtype=D)

@@ -14,7 +14,7 @@ import math
 
 import pytest
 import torch
-from conftest import CONF, TOL, close
+from conftest import CONF, TOL, assert_close
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
@@ -162,7 +162,7 @@ def test_rigid_reduced_hessian_by_hand_null_space():
     z = torch.linalg.svd(grads, full_matrices=True).Vh[4:].T  # 2 free motions
     expected = torch.linalg.eigvalsh(z.T @ hess @ z)[0]
     flags = physical_flags(robot, pose, t, lengths)
-    torch.testing.assert_close(flags.min_eigenvalue, expected, **close(D))
+    assert_close(flags.min_eigenvalue, expected)
     assert bool(flags.stable)
 
 

@@ -7,7 +7,7 @@ import math
 import pandas as pd
 import pytest
 import torch
-from conftest import TOL, close, compose_config, load_robot
+from conftest import TOL, assert_close, compose_config, load_robot
 from hydra.utils import instantiate
 
 from cdpr_fk import LevenbergMarquardt, PathTracker
@@ -42,7 +42,7 @@ def _markers_of(robot, poses):
 def test_markers_to_pose_exact(robot, gen):
     poses = _random_poses(gen, 64)
     est, res = register_markers(robot.markers, _markers_of(robot, poses))
-    torch.testing.assert_close(est, poses, **close(D))
+    assert_close(est, poses)
     assert float(res.max()) < TOL[D]["atol"]
 
 
@@ -93,7 +93,7 @@ def test_load_csv_and_parquet(robot, tmp_path):
     table, sim, _ = _table(robot)
     rec = load_recording(_csv(tmp_path, table), robot)
     assert len(rec) == 4 and rec.pose_source == "markers" and rec.wrenches is None
-    torch.testing.assert_close(rec.poses, sim.poses, **close(D))
+    assert_close(rec.poses, sim.poses)
     torch.testing.assert_close(
         rec.lengths, sim.true_robot.unstrained_lengths(sim.poses, sim.tensions)
     )

@@ -12,7 +12,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import torch
-from conftest import close, compose_config, load_robot
+from conftest import assert_close, compose_config, load_robot
 from hydra.utils import instantiate
 
 from cdpr_fk.data import DatasetError, PathData, load_recording, simulate_recording
@@ -97,7 +97,7 @@ def test_every_sensor_column_is_read(irma4u, noise_free, tmp_path):
         torch.testing.assert_close(rec.sensors[name], expected, atol=0, rtol=0)
     torch.testing.assert_close(rec.tensions, rec.sensors["load_cells"], atol=0, rtol=0)
     assert rec.reference_poses is None and rec.samples is None
-    torch.testing.assert_close(rec.poses, noise_free.poses, **close(D))
+    assert_close(rec.poses, noise_free.poses)
 
 
 def test_selection_picks_the_sensors_and_skips_the_others(irma4u, noise_free, tmp_path):
@@ -106,7 +106,7 @@ def test_selection_picks_the_sensors_and_skips_the_others(irma4u, noise_free, tm
     rec = load_recording(_csv(tmp_path, table), irma4u, sensors=["inclinometer", "yaw"])
     assert list(rec.sensors) == ["inclinometer", "yaw"]
     # the load cells still fill the tensions when they are not a sensor of the objective
-    torch.testing.assert_close(rec.tensions, noise_free.sensors["load_cells"], **close(D))
+    assert_close(rec.tensions, noise_free.sensors["load_cells"])
     none = load_recording(_csv(tmp_path, table), irma4u, sensors=[])
     assert none.sensors is None and none.tensions is not None
     # the order of the list does not matter: PathData.sensors follows SENSORS
@@ -172,13 +172,13 @@ def test_pose_columns_in_the_xyz_convention(irma4u, tmp_path):
     assert {"a", "b", "c"} <= set(sim.table) and "phi" not in sim.table
     path = _csv(tmp_path, sim.table)
     rec = load_recording(path, irma4u)
-    torch.testing.assert_close(rec.poses, sim.poses, **close(D))
+    assert_close(rec.poses, sim.poses)
     assert load_recording(path, irma4u, pose_convention="xyz").poses.equal(rec.poses)
     # a file that names xyz angles phi, theta, psi: read as such only when told
     renamed = sim.table.rename(columns={"a": "phi", "b": "theta", "c": "psi"})
     path = _csv(tmp_path, renamed, "renamed.csv")
     told = load_recording(path, irma4u, pose_convention="xyz")
-    torch.testing.assert_close(told.poses, sim.poses, **close(D))
+    assert_close(told.poses, sim.poses)
     raw = load_recording(path, irma4u)
     expected = torch.tensor(sim.table[["x", "y", "z", "a", "b", "c"]].to_numpy(), dtype=D)
     torch.testing.assert_close(raw.poses, expected, atol=0, rtol=0)
@@ -191,7 +191,7 @@ def test_reference_poses_are_converted_and_are_not_ground_truth(irma4u, noise_fr
         table[c] = ref[:, j].numpy()
     rec = load_recording(_csv(tmp_path, table), irma4u)
     assert rec.poses is None and rec.init_pose is None and rec.pose_source is None
-    torch.testing.assert_close(rec.reference_poses, noise_free.poses + 0.01, **close(D))
+    assert_close(rec.reference_poses, noise_free.poses + 0.01)
     ours = table.rename(columns={"a_ref": "phi_ref", "b_ref": "theta_ref", "c_ref": "psi_ref"})
     raw = load_recording(_csv(tmp_path, ours, "ours.csv"), irma4u)
     torch.testing.assert_close(raw.reference_poses, ref, atol=0, rtol=0)
@@ -422,8 +422,8 @@ def test_simulated_sensors_round_trip_to_the_model(irma4u, tmp_path):
     # the swivels are the robot's swivel angles, the inclinometer reads (phi, theta), the yaw psi
     swivels = irma4u.swivel_angles(exact.poses)[:, irma4u.pulleys.index]
     torch.testing.assert_close(rec.sensors["swivels"], swivels, atol=1e-12, rtol=0)
-    torch.testing.assert_close(rec.sensors["inclinometer"], exact.poses[:, 3:5], **close(D))
-    torch.testing.assert_close(rec.sensors["yaw"], exact.poses[:, 5:], **close(D))
+    assert_close(rec.sensors["inclinometer"], exact.poses[:, 3:5])
+    assert_close(rec.sensors["yaw"], exact.poses[:, 5:])
 
     # with noise: the same poses, readings off by the noise levels, seeded
     noisy = simulate_recording(irma4u, tmp_path / "noisy.csv", tension_noise=1.0, **kwargs)
@@ -517,7 +517,7 @@ def test_real_static_poses_and_their_reference(irma4u):
     assert list(rec.sensors) == ALL and rec.sensors["swivels"].shape == (8, 4)
     ref = torch.tensor(table[["x_ref", "y_ref", "z_ref", "a_ref", "b_ref", "c_ref"]].to_numpy())
     expected = torch.cat([ref[:, :3], convert_angles(ref[:, 3:], "xyz", "zyx")], -1)
-    torch.testing.assert_close(rec.reference_poses, expected, **close(D))
+    assert_close(rec.reference_poses, expected)
     # the model's swivel angles at the authors' estimate are within a degree of the encoders
     swivels = irma4u.swivel_angles(rec.reference_poses)
     assert float((swivels - rec.sensors["swivels"]).abs().max()) < math.radians(1.5)

@@ -7,7 +7,7 @@ import math
 
 import pytest
 import torch
-from conftest import TOL, close, load_robot
+from conftest import TOL, assert_close, close, load_robot
 
 from cdpr_fk import CableRobot, RigidCable
 from cdpr_fk.data import frame_centre, gravity_ground_truth, spiral
@@ -51,7 +51,7 @@ def test_symmetric_case_by_hand(craft4, z):
     """craft4 at (0, 0, z): level, four equal tensions m g / (4 cos alpha)."""
     sol = inverse_geometrico_static(craft4, [[0.0, 0.0, z]])
     assert bool(sol.converged.all())
-    torch.testing.assert_close(sol.poses[0, 3:], torch.zeros(3, dtype=D), **close(D))
+    assert_close(sol.poses[0, 3:], torch.zeros(3, dtype=D))
     # by hand from the config numbers: exit (2.12, 1.835, 2.76), anchor (0.14, 0.14, 0.10)
     dx, dy, dz = 2.12 - 0.14, 1.835 - 0.14, 2.76 - (z + 0.10)
     cos_alpha = dz / math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -59,7 +59,7 @@ def test_symmetric_case_by_hand(craft4, z):
     torch.testing.assert_close(sol.tensions[0], torch.full((4,), expected, dtype=D), **close(D))
     # a swapped sign convention (pitch for roll, or tilted) would not give equal tensions
     t = sol.tensions[0]
-    torch.testing.assert_close(t, t.mean().expand(4), **close(D))
+    assert_close(t, t.mean().expand(4))
 
 
 def test_craft4_measured_tensions_near_home(craft4_measured):
@@ -108,9 +108,9 @@ def test_three_cables_solve_yaw():
     assert "yaw" in sol.message
     assert float(_equilibrium_error(robot, sol)) <= 1e-10
     # symmetric position: untwisted, level, equal tensions
-    torch.testing.assert_close(sol.poses[0, 3:], torch.zeros(3, dtype=D), **close(D))
+    assert_close(sol.poses[0, 3:], torch.zeros(3, dtype=D))
     t = sol.tensions[0]
-    torch.testing.assert_close(t, t.mean().expand(3), **close(D))
+    assert_close(t, t.mean().expand(3))
 
 
 def test_off_centre_com_and_external_wrench(craft4):

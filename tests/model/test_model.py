@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import DEVICES, DTYPES, ROBOT_CONFIGS, TOL, close, jacrev_reference, load_robot
+from conftest import (
+    ROBOT_CONFIGS,
+    TOL,
+    assert_close,
+    close,
+    jacrev_reference,
+    load_robot,
+)
 
 from cdpr_fk import CableRobot, ElasticCable, RigidCable
 from cdpr_fk.model import FKObjective, rotation_and_derivatives, rotation_matrix
@@ -15,8 +22,6 @@ from cdpr_fk.model import FKObjective, rotation_and_derivatives, rotation_matrix
 D = torch.float64
 # Every model computation below runs in each dtype on each device (the robot built with
 # robot.to(device, dtype)); it is compared with the float64 reference to TOL[dtype].
-dtypes = pytest.mark.parametrize("dtype", DTYPES, ids=lambda d: str(d).removeprefix("torch."))
-devices = pytest.mark.parametrize("device", DEVICES)
 
 
 def on(x, device, dtype):
@@ -65,8 +70,6 @@ def three_cable_robot(mass=3.0, rigid=True):
 
 
 # ---------------------------------------------------------------- hand-computed cases
-@dtypes
-@devices
 def test_vertical_cable_above_anchor_at_p_has_unit_downward_column(dtype, device):
     robot = CableRobot(
         [[0, 0, 3], [2, 0, 3], [0, 2, 3]], [[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]], 1.0, RigidCable()
@@ -76,8 +79,6 @@ def test_vertical_cable_above_anchor_at_p_has_unit_downward_column(dtype, device
 
 
 @pytest.mark.parametrize("rigid", [True, False])
-@dtypes
-@devices
 def test_three_cables_share_weight_equally(rigid, dtype, device):
     robot = three_cable_robot(mass=3.0, rigid=rigid).to(device, dtype)
     pose = on([0, 0, 1.0, 0, 0, 0], device, dtype)
@@ -88,8 +89,6 @@ def test_three_cables_share_weight_equally(rigid, dtype, device):
     check(w @ t, we.cpu(), dtype, device)
 
 
-@dtypes
-@devices
 def test_symmetric_craft4_hangs_level_with_equal_tensions(craft4, dtype, device):
     robot = craft4.to(device, dtype)
     pose = on([0, 0, 1.0, 0, 0, 0], device, dtype)
@@ -129,8 +128,6 @@ def test_r_from_eq5_on_the_papers_anchor_square(craft4):
 
 
 # ---------------------------------------------------------------- rotation convention
-@dtypes
-@devices
 def test_rotation_is_rz_ry_rx_and_not_rx_ry_rz(craft4, dtype, device):
     phi, theta, psi = 0.3, -0.2, 0.7
     pose = on([0, 0, 1, phi, theta, psi], device, dtype)
@@ -140,21 +137,17 @@ def test_rotation_is_rz_ry_rx_and_not_rx_ry_rz(craft4, dtype, device):
     assert (got.cpu().to(D) - swapped).abs().max() > 1e-2
 
 
-@dtypes
-@devices
 def test_rotation_derivatives_match_autograd(gen, dtype, device):
     ang = on(0.5 * torch.randn(7, 3, generator=gen, dtype=D), device, dtype)
     stacked = rotation_and_derivatives(ang)
-    torch.testing.assert_close(stacked[:, 0], rotation_matrix(ang), **close(dtype))
+    assert_close(stacked[:, 0], rotation_matrix(ang))
     jac = torch.func.vmap(torch.func.jacrev(rotation_matrix))(ang)  # (7, 3, 3, 3 angles)
-    torch.testing.assert_close(stacked[:, 1:], jac.permute(0, 3, 1, 2), **close(dtype))
+    assert_close(stacked[:, 1:], jac.permute(0, 3, 1, 2))
     eye = torch.eye(3, dtype=dtype, device=device).expand(7, 3, 3)
     r = stacked[:, 0]
-    torch.testing.assert_close(r @ r.transpose(-1, -2), eye, **close(dtype))
+    assert_close(r @ r.transpose(-1, -2), eye)
 
 
-@dtypes
-@devices
 def test_anchor_uses_r_times_b(craft4, dtype, device):
     robot = craft4.to(device, dtype)
     pose64 = torch.tensor([0.1, -0.2, 1.3, 0.2, 0.1, -0.4], dtype=D)
@@ -167,8 +160,6 @@ def test_anchor_uses_r_times_b(craft4, dtype, device):
 
 
 # ---------------------------------------------------------------- cable models
-@dtypes
-@devices
 def test_elastic_elongation_eq2(craft4, gen, dtype, device):
     robot = craft4.to(device, dtype)
     pose = on(random_poses(gen, 16), device, dtype)
@@ -179,8 +170,6 @@ def test_elastic_elongation_eq2(craft4, gen, dtype, device):
     check(le - la, (t * la / ea).cpu(), dtype, device)  # eq. 2: dl = t l_a / EA
 
 
-@dtypes
-@devices
 def test_eq23_reduces_to_eq3_when_h_is_zero_and_matches_formula(gen, dtype, device):
     a = [[2, -2, 3], [2, 2, 3], [-2, 2, 3], [-2, -2, 3]]
     b = [[0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0], [-0.1, -0.1, 0]]
@@ -201,8 +190,6 @@ def test_eq23_reduces_to_eq3_when_h_is_zero_and_matches_formula(gen, dtype, devi
     check(rh.to(device, dtype).unstrained_lengths(pose, t), expected, dtype, device)
 
 
-@dtypes
-@devices
 def test_rigid_cable_and_per_cable_values(gen, dtype, device):
     a = [[2, -2, 3], [2, 2, 3], [-2, 2, 3], [-2, -2, 3]]
     b = [[0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0], [-0.1, -0.1, 0]]
@@ -219,8 +206,6 @@ def test_rigid_cable_and_per_cable_values(gen, dtype, device):
 
 
 # ---------------------------------------------------------------- objective and derivatives
-@dtypes
-@devices
 def test_residual_norm_is_eq10_term_by_term(craft4, gen, dtype, device):
     robot = craft4.to(device, dtype)
     pose64 = random_poses(gen, 5)
@@ -247,8 +232,6 @@ def test_residual_norm_is_eq10_term_by_term(craft4, gen, dtype, device):
     )
 
 
-@dtypes
-@devices
 def test_gravity_wrench_with_offset_com(dtype, device):
     robot = CableRobot(
         [[2, -2, 3], [2, 2, 3], [-2, 2, 3], [-2, -2, 3]],
@@ -281,8 +264,6 @@ def _robots_for_jacobian():
 @pytest.mark.parametrize("batch", [1, 32])
 @pytest.mark.parametrize("name", ["elastic_h_com", "rigid"])
 @pytest.mark.parametrize("with_wrench", [False, True])
-@dtypes
-@devices
 def test_analytic_jacobian_matches_jacrev(batch, name, with_wrench, gen, dtype, device):
     robot = _robots_for_jacobian()[name]
     m = robot.num_cables
@@ -298,7 +279,7 @@ def test_analytic_jacobian_matches_jacrev(batch, name, with_wrench, gen, dtype, 
     res, jac = FKObjective(robot).residuals_and_jacobian(pose, t, lhat, wrench)
     assert jac.shape == (batch, m + 6, m + 6)
     assert jac.dtype == dtype and jac.device.type == torch.device(device).type
-    torch.testing.assert_close(jac, ref, **close(dtype))
+    assert_close(jac, ref)
     torch.testing.assert_close(
         res, FKObjective(robot).residuals(pose, t, lhat, wrench), atol=0, rtol=0
     )
@@ -315,8 +296,6 @@ def test_gradcheck_loss(craft4, gen):
     assert torch.autograd.gradcheck(lambda s: craft4.wrench_matrix(s), (pose,))
 
 
-@dtypes
-@devices
 def test_batch_shapes_broadcast(craft4, gen, dtype, device):
     robot = craft4.to(device, dtype)
     pose = on(random_poses(gen, 6).reshape(2, 3, 6), device, dtype)
@@ -333,9 +312,9 @@ def test_batch_shapes_broadcast(craft4, gen, dtype, device):
     # batched equals one-by-one
     flat = pose.reshape(6, 6)
     one = torch.stack([FKObjective(robot).residuals(p, t, lhat) for p in flat])
-    torch.testing.assert_close(FKObjective(robot).residuals(flat, t, lhat), one, **close(dtype))
+    assert_close(FKObjective(robot).residuals(flat, t, lhat), one)
     one_jac = torch.stack([FKObjective(robot).jacobian(p, t, lhat) for p in flat])
-    torch.testing.assert_close(FKObjective(robot).jacobian(flat, t, lhat), one_jac, **close(dtype))
+    assert_close(FKObjective(robot).jacobian(flat, t, lhat), one_jac)
 
 
 def test_accepts_lists_numpy_tensors(craft4):
@@ -503,8 +482,8 @@ def test_wrap_angle():
     a = torch.tensor([0.0, math.pi / 2, 3 * math.pi / 2, -3 * math.pi, 7.0], dtype=D)
     w = wrap_angle(a)
     assert bool(((w >= -math.pi) & (w < math.pi)).all())
-    torch.testing.assert_close(torch.cos(w), torch.cos(a), **close(D))
-    torch.testing.assert_close(torch.sin(w), torch.sin(a), **close(D))
+    assert_close(torch.cos(w), torch.cos(a))
+    assert_close(torch.sin(w), torch.sin(a))
 
 
 def test_evaluate_tensor_fast_path_matches_checked_inputs(craft4):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import close
+from conftest import assert_close, close
 
 from cdpr_fk import FKObjective, LevenbergMarquardt, PathTracker
 from cdpr_fk.core import FKResult, Status
@@ -46,10 +46,10 @@ def test_the_blocks_split_the_residuals_and_the_jacobian_rows(craft4):
     torch.testing.assert_close(
         parts["equilibrium"], 50.0**0.5 * blocks["equilibrium"][0], **close(D)
     )
-    torch.testing.assert_close(rows["lengths"], blocks["lengths"][1], **close(D))
+    assert_close(rows["lengths"], blocks["lengths"][1])
     eq, d_eq = objective.equilibrium(POSE, T)
-    torch.testing.assert_close(eq, blocks["equilibrium"][0], **close(D))
-    torch.testing.assert_close(d_eq, blocks["equilibrium"][1], **close(D))
+    assert_close(eq, blocks["equilibrium"][0])
+    assert_close(d_eq, blocks["equilibrium"][1])
 
 
 def test_an_extra_block_is_appended_with_its_measurement(craft4):
@@ -66,7 +66,7 @@ def test_an_extra_block_is_appended_with_its_measurement(craft4):
         return objective.residuals(y[:6], y[6:], lengths, position=measured)
 
     auto = torch.func.jacrev(residuals)(torch.cat([POSE, T]))
-    torch.testing.assert_close(jac, auto, **close(D))
+    assert_close(jac, auto)
     with pytest.raises(ValueError, match=r"residual block 'position' needs its measurement"):
         objective.residuals(POSE, T, lengths)
     with pytest.raises(ValueError, match=r"residual block names must be distinct"):

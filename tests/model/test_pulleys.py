@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import DTYPES, TOL, close, jacrev_reference, load_robot
+from conftest import TOL, assert_close, jacrev_reference, load_robot
 
 import cdpr_fk
 from cdpr_fk import ElasticCable, FKObjective, RigidCable
@@ -27,7 +27,6 @@ from cdpr_fk.model.sensors import (
 )
 
 D = torch.float64
-dtypes = pytest.mark.parametrize("dtype", DTYPES, ids=lambda d: str(d).removeprefix("torch."))
 REFERENCE = Path(__file__).resolve().parents[2].parent / "shared" / "reference" / "irma4u"
 needs_reference = pytest.mark.skipif(
     not (REFERENCE / "targets_8.csv").is_file(),
@@ -164,12 +163,11 @@ def test_routed_evaluation_broadcasts_and_runs_unbatched(gen):
     flat = pose.reshape(6, 6)
     one = [FKObjective(robot).residuals_and_jacobian(p, t, lhat) for p in flat]
     assert one[0][0].shape == (10,) and one[0][1].shape == (10, 10)
-    torch.testing.assert_close(rho.reshape(6, 10), torch.stack([r for r, _ in one]), **close(D))
-    torch.testing.assert_close(jac.reshape(6, 10, 10), torch.stack([j for _, j in one]), **close(D))
+    assert_close(rho.reshape(6, 10), torch.stack([r for r, _ in one]))
+    assert_close(jac.reshape(6, 10, 10), torch.stack([j for _, j in one]))
     assert float(rho[0, 0, :4].abs().max()) <= 1e-15  # the lengths were taken at that pose
 
 
-@dtypes
 def test_routed_jacobian_in_each_dtype(dtype, gen):
     robot = ROBOTS["mixed_elastic"]
     pose64, t64 = random_poses(gen, 8), random_tensions(gen, 8)
@@ -180,8 +178,8 @@ def test_routed_jacobian_in_each_dtype(dtype, gen):
         *(x.to(dtype) for x in (pose64, t64, lhat64))
     )
     assert res.dtype == dtype and jac.dtype == dtype
-    torch.testing.assert_close(res.to(D), res64, **close(dtype))
-    torch.testing.assert_close(jac.to(D), jac64, **close(dtype))
+    assert_close(res.to(D), res64, dtype=dtype)
+    assert_close(jac.to(D), jac64, dtype=dtype)
 
 
 def test_elastic_cable_stretches_over_arc_straight_and_drum(gen):
@@ -190,13 +188,13 @@ def test_elastic_cable_stretches_over_arc_straight_and_drum(gen):
     length = robot.cable_lengths(pose)
     routing = robot.routing(pose)
     arc = 0.03 * (math.pi - routing.tangency)
-    torch.testing.assert_close(length, arc + routing.straight.norm(dim=-1), **close(D))
+    assert_close(length, arc + routing.straight.norm(dim=-1))
     la = robot.unstrained_lengths(pose, t)
     torch.testing.assert_close(la, robot.cable.unstrained(length, t), atol=0, rtol=0)
     ea = 100e9 * math.pi * 2e-3**2 / 4
     h = torch.tensor([0.5, 0.8, 1.1, 1.4], dtype=D)
     # eq. 23 on the whole length: l_e + ... = (l_a + H)(1 + t / EA) - H
-    torch.testing.assert_close((la + h) * (1 + t / ea) - h, length, **close(D))
+    assert_close((la + h) * (1 + t / ea) - h, length)
     assert bool((la < length).all())
 
 
@@ -285,7 +283,7 @@ def test_routing_shapes_and_fixed_rows(gen):
     fixed = [1, 3]
     vec = anchors[..., fixed, :] - robot.exit_points[fixed]
     torch.testing.assert_close(routing.straight[..., fixed, :], vec, atol=0, rtol=0)
-    torch.testing.assert_close(routing.length[..., fixed], vec.norm(dim=-1), **close(D))
+    assert_close(routing.length[..., fixed], vec.norm(dim=-1))
     exits = robot.cable_exit_points(pose)
     torch.testing.assert_close(exits[..., fixed, :], robot.exit_points[fixed].expand(2, 3, 2, 3))
     # swivel / tangency angles: NaN on the fixed cables, the pulleys' values on the others
@@ -301,7 +299,7 @@ def test_routing_shapes_and_fixed_rows(gen):
     perp = centre_dir - (centre_dir * k).sum(-1, keepdim=True) * k
     centre = d + 0.03 * perp / perp.norm(dim=-1, keepdim=True)
     radial = r_all.exit - centre
-    torch.testing.assert_close(radial.norm(dim=-1), torch.full_like(r_all.length, 0.03), **close(D))
+    assert_close(radial.norm(dim=-1), torch.full_like(r_all.length, 0.03))
     torch.testing.assert_close(
         (radial * r_all.direction).sum(-1), torch.zeros_like(r_all.length), atol=1e-15, rtol=0
     )
@@ -687,7 +685,6 @@ def test_replace_keeps_pulleys_and_sensors(irma):
     assert irma.replace(pulleys=None).pulleys is None
 
 
-@dtypes
 def test_pulley_robot_in_each_dtype(irma, dtype, gen):
     low = irma.to(dtype=dtype)
     assert low.dtype == dtype
@@ -704,7 +701,7 @@ def test_pulley_robot_in_each_dtype(irma, dtype, gen):
     ):
         got = getattr(low, name)(pose)
         assert got.dtype == dtype
-        torch.testing.assert_close(got.to(D), getattr(irma, name)(pose64), **close(dtype))
+        assert_close(got.to(D), getattr(irma, name)(pose64), dtype=dtype)
 
 
 # ---------------------------------------------------------------- IK -> FK round trips

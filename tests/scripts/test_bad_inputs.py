@@ -13,7 +13,7 @@ import shutil
 import pytest
 import torch
 import yaml
-from conftest import CONF, TOL, close, compose_config
+from conftest import CONF, TOL, assert_close, compose_config
 from hydra.errors import ConfigCompositionException, InstantiationException
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
@@ -382,7 +382,7 @@ def test_lm_tracking_keeps_going_past_a_corrupted_waypoint(rigid):
     fresh = lm.solve(
         lengths[4], gt.wrenches[4], init_pose=res.pose[2], init_tensions=res.tensions[2]
     )
-    torch.testing.assert_close(res.pose[4], fresh.pose, **close(D))
+    assert_close(res.pose[4], fresh.pose)
     assert int(res.iterations[4]) == int(fresh.iterations)
     assert bool(torch.isfinite(path.time_s).all())
 

@@ -9,12 +9,10 @@ import numpy as np
 import pytest
 import torch
 from conftest import (
-    DEVICES,
-    DTYPES,
     TOL,
     Recorder,
     assert_callback_order,
-    close,
+    assert_close,
     compose_config,
     load_robot,
 )
@@ -37,8 +35,6 @@ from cdpr_fk.solvers import FactorDamping, NielsenDamping, StoppingRule
 D = torch.float64
 # The accuracy tests run in each dtype on each device: the robot and the inputs are moved with
 # robot.to(device, dtype) / .to(device, dtype), the answers compared with the float64 truth.
-dtypes = pytest.mark.parametrize("dtype", DTYPES, ids=lambda d: str(d).removeprefix("torch."))
-devices = pytest.mark.parametrize("device", DEVICES)
 
 
 def lm_from_config(robot, *overrides):
@@ -96,8 +92,6 @@ def random_problems(robot, n, gen):
 
 
 # ---------------------------------------------------------------------------- accuracy targets
-@dtypes
-@devices
 def test_spiral_tracking_meets_targets_with_table1_config(craft4, spiral_gt, dtype, device):
     robot = craft4.to(device, dtype)
     lm, cfg = lm_from_config(robot)
@@ -182,8 +176,6 @@ def test_agrees_with_scipy_least_squares_on_random_problems_3_to_8_cables(gen):
 
 
 # ---------------------------------------------------------------------------- batching, inputs
-@dtypes
-@devices
 def test_batched_solve_equals_one_by_one(gen, dtype, device):
     robot = random_robot(5, gen)
     pose, t, lengths, wrench, gp, gt_ = random_problems(robot, 8, gen)
@@ -201,8 +193,8 @@ def test_batched_solve_equals_one_by_one(gen, dtype, device):
         assert int(one.status) == int(batch.status[i])
         if dtype == torch.float64:
             # the same iterates, to roundoff: the same answer after the same iterations
-            torch.testing.assert_close(one.pose, batch.pose[i], **close(dtype))
-            torch.testing.assert_close(one.tensions, batch.tensions[i], **close(dtype))
+            assert_close(one.pose, batch.pose[i])
+            assert_close(one.tensions, batch.tensions[i])
             assert int(one.iterations) == int(batch.iterations[i])
         else:
             # float32 solves end in roundoff noise (accepted / rejected trials decided by the

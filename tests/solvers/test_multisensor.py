@@ -10,7 +10,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import torch
-from conftest import close, load_robot, run_script
+from conftest import assert_close, load_robot, run_script
 
 from cdpr_fk import LevenbergMarquardt, enumerate_equilibria, flag_result
 from cdpr_fk.core.results import Status
@@ -213,9 +213,9 @@ def test_sensor_fit_units(irma4u, exact):
     sensors["load_cells"] = sensors["load_cells"] + 3.0
     fit = sensor_fit(irma4u, data.poses, data.tensions, data.lengths, sensors)
     residual, chi2 = fit["load_cells"]
-    torch.testing.assert_close(residual, torch.full_like(residual, -3.0), **close(D))
+    assert_close(residual, torch.full_like(residual, -3.0))
     expected = (3.0 / irma4u.sensor_std["load_cells"]) ** 2
-    torch.testing.assert_close(chi2, torch.full_like(chi2, expected), **close(D))
+    assert_close(chi2, torch.full_like(chi2, expected))
     assert Status.STEP_TOLERANCE.converged
 
 
