@@ -53,6 +53,7 @@ __all__ = [
     "merge_variants",
     "one_line",
     "run_hparams",
+    "unmerged_variant",
 ]
 
 BASE_KEY = "_base_"
@@ -71,6 +72,25 @@ def _merged(base, diff):
     for key, value in diff.items():
         out[key] = _merged(base[key], value) if key in base else value
     return out
+
+
+_UNMERGED = "cdpr_fk.cli.unmerged_variant"
+
+
+def unmerged_variant(**settings):
+    """The ``_target_`` a variant's file declares (``_target_: cdpr_fk.cli.unmerged_variant``):
+    instantiated without :func:`merge_variants` (its diff alone, e.g. a run's saved
+    ``.hydra/config.yaml`` composed again), it refuses instead of making a half-configured
+    solver.
+
+    Raises:
+        ValueError: always, naming the variant's base.
+    """
+    base = settings.get(BASE_KEY, "?")
+    raise ValueError(
+        f"this solver config is a variant of {base!r} (its {BASE_KEY} plus the keys it changes):"
+        " call cdpr_fk.cli.merge_variants(cfg) on the composed config before instantiating it"
+    )
 
 
 def merge_variants(cfg: DictConfig) -> DictConfig:
@@ -102,6 +122,8 @@ def merge_variants(cfg: DictConfig) -> DictConfig:
             raise ValueError(f"solvers.{name}: its base {base_name!r} is a variant itself")
         diff = OmegaConf.to_container(node, resolve=False)
         diff.pop(BASE_KEY)
+        if diff.get("_target_") == _UNMERGED:  # the guard against instantiating the diff alone
+            diff.pop("_target_")
         merged = _merged(OmegaConf.to_container(base, resolve=False), diff)
         with open_dict(solvers):
             solvers[name] = merged

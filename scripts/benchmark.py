@@ -48,7 +48,7 @@ def main(cfg: DictConfig) -> float:
         make_lm,
         make_ufknn,
         tol=float(cfg.scipy_tol),
-        mu=float(cfg.mu),
+        mu=float(cfg.objective.mu),  # the objective's weight, for scipy's residuals too
         seed=int(cfg.seed),
         parts=list(cfg.parts),
         b1_threads=cfg.b1_threads,

@@ -33,7 +33,7 @@ def run(cfg: DictConfig, output_dir):
     solvers = {name: instantiate(c, objective=objective) for name, c in cfg.solvers.items()}
     loggers = {k: instantiate(v) for k, v in (cfg.logger or {}).items()} if cfg.tensorboard else {}
     plain = OmegaConf.to_container(cfg, resolve=True)
-    hp = cli.run_hparams(robot, data, {**plain["solvers"], "mu": cfg.mu, "seed": cfg.seed})
+    hp = cli.run_hparams(robot, data, {**plain["solvers"], "mu": objective.mu, "seed": cfg.seed})
     opts = {k: plain[k] for k in ("figures", "flags", "trust")} | {"groups": plain["report_groups"]}
     result = run_tracking(robot, data, solvers, output_dir, loggers, hparams=hp, **opts)
     print(f"{robot!r}, {len(data)} waypoints ({data.source}); run dir {output_dir}")

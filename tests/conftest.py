@@ -34,7 +34,7 @@ CONF = ROOT / "conf"
 
 def jacrev_reference(robot, pose, tensions, lengths, wrench=None) -> torch.Tensor:
     """Autograd's Jacobian (``torch.func.jacrev``, vmapped over the batch) of
-    ``robot.residuals`` with respect to ``y = (s, t)``: ``(B, n, 6 + m)``, the reference the
+    ``FKObjective(robot).residuals`` with respect to ``y = (s, t)``: ``(B, n, 6 + m)``, the reference the
     analytic Jacobians are checked against."""
 
     def rho(y, lh, w):

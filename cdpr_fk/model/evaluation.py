@@ -15,8 +15,8 @@ kernels): :func:`evaluate`, :class:`EvaluationTables`, :func:`tables`, :data:`DE
 from __future__ import annotations
 
 import math
+import threading
 import weakref
-from dataclasses import dataclass
 
 import torch
 
@@ -88,56 +88,77 @@ def tables(robot, gravity: bool) -> tuple[torch.Tensor, ...]:
     )
 
 
-@dataclass(frozen=True)
 class EvaluationTables:
-    """The constants of :func:`evaluate` for one robot, built once; an
+    """The constants of :func:`evaluate` for one robot; an
     :class:`~cdpr_fk.model.objective.FKObjective` holds them (nothing is cached on the robot).
 
     Attributes:
-        fast: ``gravity -> (coef, rot27, w_h0, one, sparse)`` for solves with
-            (``gravity=False``) or without an external wrench: ``coef`` the table ``C`` of
-            :func:`tables` (108, K), ``rot27`` (27, 9) the dense form of its rotation pattern
-            (``R`` flattened is ``f @ rot27``: two monomials times ``+-1`` per entry, the rest
-            exact zeros, so the same sums), ``w_h0`` the homogenized gravity wrench of a centre
-            of mass at ``P``, ``one`` a (1,) one for the features and ``sparse`` the non-zeros
-            of ``coef`` and ``rot27`` by column (:func:`~cdpr_fk.model.linalg.sparse_columns`:
-            what a compiled graph multiplies by; ``coef`` is 95 % zeros). Empty for a robot
-            with swivel pulleys (its routed evaluation reads none of them).
         gravity_wrench: ``(0, 0, -m_E g, 0, 0, 0)`` [N] homogenized (centre of mass at ``P``).
         scale: ``(1, 1, 1, 1/r, 1/r, 1/r)``, the homogenization of a wrench (eq. 10).
+
+    :meth:`fast` gives, for solves with (``gravity=False``) or without an external wrench,
+    ``(coef, rot27, w_h0, one, sparse)``: ``coef`` the table ``C`` of :func:`tables` (108, K),
+    ``rot27`` (27, 9) the dense form of its rotation pattern (``R`` flattened is
+    ``f @ rot27``: two monomials times ``+-1`` per entry, the rest exact zeros, so the same
+    sums), ``w_h0`` the homogenized gravity wrench of a centre of mass at ``P``, ``one`` a (1,)
+    one for the features and ``sparse`` the non-zeros of ``coef`` and ``rot27`` by column
+    (:func:`~cdpr_fk.model.linalg.sparse_columns`: what a compiled graph multiplies by;
+    ``coef`` is 95 % zeros). Each variant is built on its first use (a robot with swivel
+    pulleys never needs one: its routed evaluation reads none); :meth:`prepare` builds both now,
+    before anything is traced or compiled.
     """
 
-    fast: dict
-    gravity_wrench: torch.Tensor
-    scale: torch.Tensor
+    def __init__(self, robot, fast: dict | None = None) -> None:
+        self._robot = weakref.ref(robot)
+        self._fast = dict(fast or {})
+        self._lock = threading.Lock()
+        self.gravity_wrench = gravity_wrench_homogenized(robot)
+        self.scale = homogenizing_scale(robot)
 
     @staticmethod
     def of(robot) -> EvaluationTables:
-        """The tables of ``robot`` (both variants), built on the first call for that robot and
-        shared by every objective of it afterwards (held weakly: the robot may go)."""
-        out = _TABLES.get(robot)
-        if out is None:
-            out = _TABLES[robot] = EvaluationTables.build(robot)
+        """The tables of ``robot``, made on the first call for that robot and shared by every
+        objective of it afterwards (held weakly: the robot may go; one per robot, also when
+        several threads ask at once)."""
+        with _TABLES_LOCK:
+            out = _TABLES.get(robot)
+            if out is None:
+                out = _TABLES[robot] = EvaluationTables(robot)
         return out
 
-    @staticmethod
-    def build(robot, variants=(False, True), table=None) -> EvaluationTables:
-        """The tables of ``robot`` computed now, for the ``variants`` (``gravity``) asked;
-        ``table(gravity) -> (coef, pick, sign)`` in place of :func:`tables` (a compiled
-        kernel's tables from its input numbers)."""
-        w_h0, scale = gravity_wrench_homogenized(robot), homogenizing_scale(robot)
-        fast = {}
-        for gravity in () if robot.pulleys is not None else variants:  # (routed: not read)
-            coef, pick, sign = (table or (lambda g: tables(robot, g)))(gravity)
-            rot27 = torch.zeros(27, 9, dtype=robot.dtype, device=robot.device)
-            cols = torch.arange(9, device=robot.device).repeat(2)
-            rot27.index_put_((pick, cols), sign.flatten().to(robot.dtype), accumulate=True)
-            one = torch.ones(1, dtype=robot.dtype, device=robot.device)
-            fast[gravity] = (coef, rot27, w_h0, one, (sparse_columns(coef), sparse_columns(rot27)))
-        return EvaluationTables(fast, w_h0, scale)
+    def fast(self, gravity: bool) -> tuple:
+        """The constants of one variant (class docstring), built on its first use."""
+        out = self._fast.get(gravity)
+        if out is None:
+            with self._lock:
+                out = self._fast.get(gravity)
+                if out is None:
+                    out = self._fast[gravity] = self._build(gravity)
+        return out
+
+    def prepare(self) -> EvaluationTables:
+        """Build every variant this robot uses now (none for swivel pulleys); returns self."""
+        robot = self._robot()
+        if robot is not None and robot.pulleys is None:
+            for gravity in (False, True):
+                self.fast(gravity)
+        return self
+
+    def _build(self, gravity: bool) -> tuple:
+        robot = self._robot()
+        if robot is None:  # pragma: no cover - an objective keeps its robot alive
+            raise RuntimeError("the robot of these evaluation tables is gone")
+        coef, pick, sign = tables(robot, gravity)
+        rot27 = torch.zeros(27, 9, dtype=robot.dtype, device=robot.device)
+        cols = torch.arange(9, device=robot.device).repeat(2)
+        rot27.index_put_((pick, cols), sign.flatten().to(robot.dtype), accumulate=True)
+        one = torch.ones(1, dtype=robot.dtype, device=robot.device)
+        sparse = (sparse_columns(coef), sparse_columns(rot27))
+        return (coef, rot27, self.gravity_wrench, one, sparse)
 
 
 _TABLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_TABLES_LOCK = threading.Lock()
 
 
 def gravity_wrench_homogenized(robot) -> torch.Tensor:
@@ -213,7 +234,7 @@ def evaluate(
         return _evaluate_routed(robot, s, t, lhat, w, mu, jacobian, tab)
     r = robot.characteristic_length
     gravity = wrench is None and not robot.com_at_origin
-    coef, rot27, w_h0, one, sparse = tab.fast[gravity]
+    coef, rot27, w_h0, one, sparse = tab.fast(gravity)
     mono, feats = _features(s, one, position=jacobian)
     rot = matmul_constant(mono, rot27, sparse[1]).unflatten(-1, (3, 3))  # R (..., 3, 3)
     rb = lever_arms(robot.anchor_points, rot)  # R b_i (..., m, 3)

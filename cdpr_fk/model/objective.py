@@ -106,8 +106,11 @@ class FKObjective:
         self.tables = EvaluationTables.of(robot) if tables is None else tables
 
     def with_blocks(self, extra_blocks: Sequence) -> FKObjective:
-        """This objective (robot, ``mu``, tables) with other extra blocks."""
-        return FKObjective(self.robot, self.mu, extra_blocks, self.tables)
+        """This objective (robot, ``mu``, tables, its own extra blocks) with ``extra_blocks``
+        added after its own (a block of a name it has already is its own: not added twice)."""
+        own = {b.name for b in self.extra_blocks}
+        added = [b for b in extra_blocks if b.name not in own]
+        return FKObjective(self.robot, self.mu, [*self.extra_blocks, *added], self.tables)
 
     def __repr__(self) -> str:
         return f"FKObjective(mu={self.mu:g}, blocks={self.block_names})"

@@ -54,6 +54,7 @@ from .shapes import broadcast_shapes
 
 __all__ = [
     "SENSORS",
+    "SENSOR_BLOCKS",
     "SENSOR_DEFAULTS",
     "SENSOR_UNITS",
     "Inclinometer",
@@ -223,7 +224,8 @@ class Yaw(_Block):
         return yaw, torch.nn.functional.pad(d, (3, robot.num_cables))[..., None, :]
 
 
-_BLOCKS = {cls.name: cls for cls in (SwivelEncoders, Inclinometer, Yaw, LoadCells)}
+SENSOR_BLOCKS = {cls.name: cls for cls in (SwivelEncoders, Inclinometer, Yaw, LoadCells)}
+"""The sensor block class of each sensor name."""
 
 
 def sensor_blocks(names: Sequence[str]) -> list:
@@ -234,7 +236,7 @@ def sensor_blocks(names: Sequence[str]) -> list:
         ValueError: an unknown or repeated sensor name.
     """
     names = check_sensor_names(names)
-    return [_BLOCKS[n]() for n in SENSORS if n in names]
+    return [SENSOR_BLOCKS[n]() for n in SENSORS if n in names]
 
 
 def check_sensor_names(names, prefix: str = "") -> list[str]:

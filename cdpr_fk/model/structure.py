@@ -26,12 +26,7 @@ import dataclasses
 import torch
 
 from .cables import ElasticCable, RigidCable
-from .evaluation import (
-    EvaluationTables,
-    gravity_wrench_homogenized,
-    homogenizing_scale,
-    tables,
-)
+from .evaluation import EvaluationTables, gravity_wrench_homogenized, tables
 from .linalg import sparse_columns
 from .robot import CableRobot
 
@@ -154,15 +149,16 @@ def objective_from_numbers(objective, numbers, gravity: bool):
     robot-independent rotation tables shared with ``objective``'s, the gravity wrench and the
     homogenizing scale derived from the numbers' ``m_E g`` and ``r``."""
     robot = robot_from_numbers(objective.robot, numbers)
-    w_h0, fast = gravity_wrench_homogenized(robot), {}
-    if gravity in objective.tables.fast:  # (a robot with swivel pulleys has none)
-        coef, rot27, _, one, (_, rot_columns) = objective.tables.fast[gravity]
+    fast = {}
+    if objective.robot.pulleys is None:  # (a robot with swivel pulleys reads no table)
+        coef, rot27, _, one, (_, rot_columns) = objective.tables.fast(gravity)
         rows, values = _pattern(objective.robot, gravity), numbers["table"]
         dense = torch.zeros_like(coef).scatter(0, rows.T, values.T)  # eager use only
+        w_h0 = gravity_wrench_homogenized(robot)
         fast[gravity] = (dense, rot27, w_h0, one, ((rows, values), rot_columns))
     clone = copy.copy(objective)
     clone.robot, clone.mu = robot, numbers["mu"]
-    clone.tables = EvaluationTables(fast, w_h0, homogenizing_scale(robot))
+    clone.tables = EvaluationTables(robot, fast)
     return clone
 
 

@@ -70,6 +70,7 @@ from pathlib import Path
 import torch
 
 from ..model.objective import FKObjective
+from ..model.sensors import SENSOR_BLOCKS
 from ..model.stiffness import stiffness_matrix
 from ..model.structure import (
     objective_from_numbers,
@@ -327,6 +328,9 @@ def kernel_for(lm, wrench: bool, sensors: tuple = ()) -> KernelRef | None:
     objective, stopping = lm.objective_for(tuple(sensors))
     names = tuple(b.name for b in objective.extra_blocks)
     try:
+        for block in objective.extra_blocks:  # a user's block: its code is unknown to a kernel
+            if type(block) is not SENSOR_BLOCKS.get(block.name):
+                raise TypeError(f"no kernel for the residual block {block.name!r}")
         spec = (
             "lm",
             robot_spec(lm.robot),

@@ -107,6 +107,7 @@ class LevenbergMarquardt:
     def __init__(
         self,
         objective: FKObjective | CableRobot,
+        *,
         max_iters: int | None = None,
         tol: float | None = None,
         damping: DampingStrategy | None = None,
@@ -143,8 +144,9 @@ class LevenbergMarquardt:
         self._path = None
         self._objectives = {(): (self.objective, self.stopping)}
         self._active = self._objectives[()]
-        # The stopping rule's constant tables now, eagerly (the objective built the model's), so
-        # that no compiled graph (torch.compile, a kernel's trace) is traced while they are filled.
+        # The model's and the stopping rule's constant tables now, eagerly, so that no compiled
+        # graph (torch.compile, a kernel's trace) is traced while they are filled in.
+        self.objective.tables.prepare()
         for names in (("finite",), ("step_stop", "plateau", "stall")):
             decision_table(names, robot.device)
         if compile is True:

@@ -5,6 +5,7 @@
 # with your lm.* overrides, is lm's.
 solvers:
   lm_paper_regime:
+    _target_: cdpr_fk.cli.unmerged_variant
     _base_: lm
     name: lm_paper_regime
     stopping:

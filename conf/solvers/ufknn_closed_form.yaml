@@ -4,6 +4,7 @@
 # setting, with your ufknn.* overrides, is ufknn's.
 solvers:
   ufknn_closed_form:
+    _target_: cdpr_fk.cli.unmerged_variant
     _base_: ufknn
     name: ufknn_closed_form
     warmup: closed_form

@@ -117,3 +117,41 @@ def test_the_path_loop_commits_good_waypoints_and_rolls_back_the_others(craft4):
     untrusting = PathTracker(lm, trust=lambda res, k: k != 1)
     path = untrusting.track(lengths, init_pose=POSE, init_tensions=T)
     assert path.extra["retried"] == [1]
+
+
+def test_a_solvers_sensor_blocks_are_added_to_the_objectives_own(craft4):
+    from conftest import load_robot
+
+    from cdpr_fk.model import sensor_blocks
+
+    irma = load_robot("irma4u")
+    own = FKObjective(irma, 10.0, sensor_blocks(["inclinometer"]))
+    both = own.with_blocks(sensor_blocks(["swivels", "inclinometer"]))
+    assert both.block_names == ("lengths", "equilibrium", "inclinometer", "swivels")
+    assert both.mu == 10.0 and both.tables is own.tables
+    lm = LevenbergMarquardt(own)
+    objective, _ = lm.objective_for(("swivels",))
+    assert objective.block_names == ("lengths", "equilibrium", "inclinometer", "swivels")
+
+
+def test_one_set_of_evaluation_tables_per_robot_across_threads(craft4):
+    import threading
+
+    robot = craft4.replace(mass=3.0)
+    got, barrier = [], threading.Barrier(8)
+
+    def make():
+        barrier.wait()
+        got.append(FKObjective(robot).tables)
+
+    threads = [threading.Thread(target=make) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(got) == 8 and all(t is got[0] for t in got)
+    assert not got[0]._fast  # built on first use only
+    rho = FKObjective(robot).residuals(
+        torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]), [20.0] * 4, [2.0] * 4
+    )
+    assert rho.shape == (10,) and set(got[0]._fast) == {False}  # gravity at P: one variant

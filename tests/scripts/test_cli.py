@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import pytest
+import torch
 import yaml
 from conftest import CONF, compose_config
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from cdpr_fk.cli import merge_variants
@@ -28,6 +31,7 @@ def _own_keys(variant: str) -> dict:
     text = yaml.safe_load((CONF / "solvers" / f"{variant}.yaml").read_text())
     diff = dict(text["solvers"][variant])
     assert diff.pop("_base_") == VARIANTS[variant]
+    assert diff.pop("_target_") == "cdpr_fk.cli.unmerged_variant"  # the guard, not a change
     return _leaves(diff)
 
 
@@ -69,13 +73,25 @@ def test_the_reported_case_reaches_the_ufknn_variants():
 def test_a_component_of_another_class_replaces_the_base_one_whole():
     cfg = compose_config("experiment=paper", "ufknn.optimizer.lr=0.5")
     gn = OmegaConf.to_container(cfg.solvers.ufknn_gn.optimizer)
-    assert gn == {
-        "_target_": "cdpr_fk.solvers.GaussNewton",
-        "_partial_": True,
-        "damping": 1e-6,
-        "max_tries": 20,
-    }
+    assert gn == {"_target_": "cdpr_fk.solvers.GaussNewton", "_partial_": True}  # no SGD lr
     assert cfg.solvers.ufknn_closed_form.optimizer.lr == 0.5  # the same class: merged
+    # the same class in the base: its settings reach the variant
+    gn_base = ("ufknn/optimizer=gauss_newton", "ufknn.optimizer.damping=1e-3")
+    cfg = compose_config("experiment=paper", *gn_base, "ufknn.optimizer.max_tries=5")
+    for name in ("ufknn_gn", "ufknn_closed_form"):
+        assert cfg.solvers[name].optimizer.damping == 1e-3
+        assert cfg.solvers[name].optimizer.max_tries == 5
+    optimizer = instantiate(cfg.solvers.ufknn_gn.optimizer)([torch.zeros(4, 3, requires_grad=True)])
+    assert optimizer.param_groups[0]["damping"] == 1e-3
+
+
+def test_an_unmerged_variant_refuses_to_instantiate():
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        raw = compose("track", overrides=["experiment=paper"])  # not merged
+    with pytest.raises(InstantiationException, match="call cdpr_fk.cli.merge_variants"):
+        instantiate(raw.solvers.lm_paper_regime)
 
 
 def test_interpolations_still_resolve_against_the_run():

@@ -948,3 +948,15 @@ def test_the_gn_block_hands_back_a_step_no_trial_accepts(craft4_paper, spiral_gt
     torch.testing.assert_close(lam_out, one[3], rtol=0, atol=0)  # the damping before step 2
     torch.testing.assert_close(nu_out, one[4], rtol=0, atol=0)
     assert float(loss) == float(one[2]) and float(history[1]) == float(one[2])
+
+
+def test_a_users_own_residual_block_solves_eagerly(craft4_paper, cache, policy):
+    from cdpr_fk.model.sensors import Inclinometer
+
+    class MyInclinometer(Inclinometer):  # a user's block: its code is unknown to a kernel
+        pass
+
+    policy("build")
+    objective = FKObjective(craft4_paper, extra_blocks=[MyInclinometer()])
+    assert kernel_for(LevenbergMarquardt(objective), False) is None
+    assert kernel_for(LevenbergMarquardt(craft4_paper), False, ("inclinometer",)) is not None

@@ -401,5 +401,5 @@ def test_compiled_solver_builds_every_table_before_compiling(craft4):
     # objective holds every variant from its construction, and nothing is cached on the robot
     robot = craft4.replace()
     lm = LevenbergMarquardt(robot, compile=True)
-    assert set(lm.objective.tables.fast) == {False, True}
+    assert set(lm.objective.tables._fast) == {False, True}
     assert not hasattr(robot, "evaluation_cache")

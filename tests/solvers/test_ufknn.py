@@ -122,7 +122,7 @@ def test_warmup_fit_reproduces_first_pose(paper_robot, path):
         torch.testing.assert_close(y[6:], path.tensions[0], atol=1e-9, rtol=0)
 
 
-def test_gradient_equals_autograd_through_robot_loss(paper_robot, path):
+def test_gradient_equals_autograd_through_the_objectives_loss(paper_robot, path):
     mod, _, x = _module(paper_robot, path)
     b = mod.make_batch(x[3], path.lengths[3], path.wrenches[3])
     loss = mod.training_step(b)
@@ -173,7 +173,7 @@ def _sgd_steps(robot, path, factory, n=5, hook=False):
 
 
 def _autograd_sgd_steps(robot, path, factory, n=5):
-    """The reference: autograd through robot.loss and optimizer.step()."""
+    """The reference: autograd through FKObjective.loss and optimizer.step()."""
     mod, opt, x = _module(robot, path, factory)
     net, losses = mod.net, []
     for _ in range(n):
@@ -217,7 +217,7 @@ def _zero_grad_of(p):
 
 def _steps_with(robot, path, factory, change, n=4):
     """``n`` optimizer steps after ``change(net)`` (a hook, a frozen parameter), and the same
-    by autograd through robot.loss: ``((losses, params), (ref_losses, ref_params))``."""
+    by autograd through FKObjective.loss: ``((losses, params), (ref_losses, ref_params))``."""
     out = []
     for use_module in (True, False):
         mod, opt, x = _module(robot, path, factory)

@@ -177,7 +177,7 @@ class UFKNNModule(nn.Module):
         optimizers the model's analytic Jacobian gives ``dL/dy = 2 J^T rho``, and
         :meth:`backward` pushes it through the network in closed form
         (:meth:`UFKNN.parameter_gradients`) — the same gradient as autograd through
-        ``robot.loss``, without a graph of the physics or of the network at every step.
+        ``FKObjective.loss``, without a graph of the physics or of the network at every step.
         """
         if self._second_order:
             with torch.no_grad():

@@ -84,6 +84,7 @@ class UFKNNSolver:
         self,
         objective: FKObjective | CableRobot,
         optimizer: OptimizerFactory | None = None,
+        *,
         hidden: int = 160,
         threshold: float = 0.0015,
         max_steps: int = 5000,
