@@ -23,7 +23,7 @@ import subprocess
 import pytest
 import torch
 import yaml
-from conftest import ROOT, Recorder, compose_config, load_robot, run_script
+from conftest import ROOT, Recorder, assert_close, compose_config, load_robot, run_script
 from hydra.utils import instantiate
 
 from cdpr_fk import UFKNN, FKObjective, LevenbergMarquardt, PathTracker, UFKNNSolver
@@ -290,7 +290,7 @@ def test_the_traced_stiffness_with_another_robots_numbers_is_that_robots(name, w
     for a, b in zip(got[:2], want[:2], strict=True):
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-9)
     if want[2] is not None:  # rigid cables: the taut cables' length gradients too
-        torch.testing.assert_close(got[2], want[2], rtol=1e-12, atol=1e-12)
+        assert_close(got[2], want[2])
 
 
 def test_the_stiffness_kernel_cache_lets_a_robot_go(craft4_paper, cache, policy):

@@ -7,6 +7,7 @@ import math
 
 import pytest
 import torch
+from conftest import assert_close
 
 import cdpr_fk
 from cdpr_fk import FKObjective, UFKNNTracker, flag_result
@@ -56,7 +57,7 @@ def test_literal_network_is_eq18_by_hand(craft4, gen):
         for j in range(7):
             pre = sum(W[j, i] * x[i] for i in range(10)) + B[j]
             y[u] += V[u, j] * (1.0 / (1.0 + math.exp(-float(pre))))
-    torch.testing.assert_close(net(x), y, atol=1e-12, rtol=1e-12)
+    assert_close(net(x), y)
     assert W.shape == (7, 10) and B.shape == (7,) and V.shape == (10, 7)
     assert {n for n, _ in net.named_parameters()} == {"W", "B", "V"}
 
@@ -74,7 +75,7 @@ def test_normalized_network_is_fixed_affine_around_eq18(paper_robot, gen):
     offset = torch.cat(
         [torch.arange(6, dtype=torch.float64) / 10, torch.full((4,), 20.0, dtype=torch.float64)]
     )
-    torch.testing.assert_close(net(x), offset + scale * raw, atol=1e-12, rtol=1e-12)
+    assert_close(net(x), offset + scale * raw)
     assert not any(b.requires_grad for b in net.buffers())
 
 
@@ -151,7 +152,7 @@ def test_closed_form_parameter_gradients_equal_autograd(paper_robot, gen, normal
     net(x).backward(grad_y)
     for g, p in zip(grads, (net.W, net.B, net.V), strict=True):
         assert g.shape == p.shape
-        torch.testing.assert_close(g, p.grad, atol=1e-12, rtol=1e-12)
+        assert_close(g, p.grad)
         if not batch_shape:  # one input: the very operations of autograd's backward
             assert torch.equal(g, p.grad)
 
