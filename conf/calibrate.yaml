@@ -7,6 +7,7 @@ defaults:
   - _self_
   - robot: irma4u
   - dataset: hardware       # a recording or a file of static poses: dataset.path=FILE is required
+  - objective: default      # the FK objective (eq. 10) of every sample, weight mu (below)
   - hydra: default          # run directories (outputs/calibrate/<date_time>)
 
 calibrate:
@@ -18,5 +19,6 @@ calibrate:
   prior: null               # {group: deviation}: a zero-mean prior that decides what the data cannot, e.g. {length_offsets: 0.005}
   max_iters: 100            # of the joint Levenberg-Marquardt
   tol: 1.0e-10              # its relative step tolerance
+mu: 50.0                    # weight of the equilibrium block of the objective (eq. 10), as in track.py
 tensorboard: true           # TensorBoard scalars in <run dir>/tensorboard
 torch_threads: 1            # torch.set_num_threads for this run; null = torch's default

@@ -32,7 +32,7 @@ def run(cfg: DictConfig, output_dir):
         samples = static_samples(data, speed, window)
     elif isinstance(samples, str):
         raise ValueError(f"calibrate.samples must be null, static or row indices, got {samples!r}")
-    result = calibrate(robot, data, samples=samples, **c)
+    result = calibrate(instantiate(cfg.objective, robot=robot), data, samples=samples, **c)
     ids = None if data.samples is None else data.samples[result.samples]
     files = write_calibration(result, output_dir, ids, tensorboard=cfg.tensorboard)
     print(f"{robot!r}, {len(result.samples)} of {len(data)} samples\n{calibration_summary(result)}")
