@@ -189,15 +189,15 @@ def run_tracking(
         states = {}
         for solver in solvers.values():  # this run's solvers: whether each used its kernel
             states.update(getattr(solver, "kernel_states", dict)())
-        models = _objectives(robot, solvers)
-        run = _report(models, data, results, out, callbacks, figures, groups, kernels=states)
+        models = _models(robot, solvers)
+        run = _report(robot, models, data, results, out, callbacks, figures, groups, states)
         writer.close()
         writer.path.unlink(missing_ok=True)
         return run
     except BaseException as exc:
         try:
-            models = _objectives(robot, solvers)
-            _partial_report(models, data, results, writer, trackers, out, groups, flags, exc)
+            models = _models(robot, solvers)
+            _partial_report(robot, models, data, results, writer, trackers, out, groups, flags, exc)
         except Exception:  # never hide the original error behind one of the report's
             log.exception("the partial report of the interrupted run failed")
         raise
@@ -261,20 +261,19 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
 
 
-def _objectives(robot: CableRobot, solvers: Mapping) -> dict:
-    """``{solver name: the objective it minimised}`` (a tracker's solver's), the robot under
-    ``None`` for solvers without one: what the tables evaluate the answers with."""
-    out: dict = {None: robot}
-    for name, solver in solvers.items():
-        objective = getattr(getattr(solver, "solver", solver), "objective", None)
-        if objective is not None:
-            out[name] = objective
-    return out
+def _models(robot: CableRobot, solvers: Mapping) -> dict:
+    """``{solver name: the objective it minimised}`` (a tracker's solver's; the robot, for its
+    default objective, where a solver has none): what the tables evaluate its answers with."""
+    return {
+        name: getattr(getattr(solver, "solver", solver), "objective", robot)
+        for name, solver in solvers.items()
+    }
 
 
-def _partial_report(models, data, results, writer, trackers, out, groups, flags, exc) -> None:
+def _partial_report(
+    robot, models, data, results, writer, trackers, out, groups, flags, exc
+) -> None:
     """Write the tables of every finished waypoint, marked partial (the run was interrupted)."""
-    robot = models[None]
     partial = dict(results)
     for name in trackers:
         if name not in partial and (path := writer.path_result(name)) is not None:
@@ -289,7 +288,7 @@ def _partial_report(models, data, results, writer, trackers, out, groups, flags,
     done = ", ".join(f"{n} {len(p)}/{len(data)}" for n, p in partial.items())
     note = f"PARTIAL RUN ({reason}); waypoints finished: {done}"
     log.warning("%s; the tables of the finished waypoints are in %s", note, out)
-    _report(models, data, partial, out, [], False, groups, note)
+    _report(robot, models, data, partial, out, [], False, groups, note=note)
 
 
 def _callbacks(robot, data, out: Path, loggers: Mapping, hparams) -> list:
@@ -321,9 +320,8 @@ def _track(robot, data: PathData, name: str, tracker, callbacks, flags: bool) ->
 
 
 def _report(
-    models, data, results, out, callbacks, figures, groups, note=None, kernels=None
+    robot, models, data, results, out, callbacks, figures, groups, kernels=None, note=None
 ) -> TrackingRun:
-    robot = models[None]
     tables = [(name, r, data[: len(r)]) for name, r in results.items()]
     waypoints = pd.concat(
         [waypoint_table(models.get(name, robot), d, name, r) for name, r, d in tables],

@@ -24,6 +24,7 @@ __all__ = [
     "check_sensor_offsets",
     "check_sensor_std",
     "checked_tensor",
+    "is_positive_number",
 ]
 
 _REFUSED_DTYPES = (torch.float16, torch.bfloat16, torch.bool)
@@ -59,6 +60,17 @@ def as_tensor(value, name: str, dtype: torch.dtype, device) -> torch.Tensor:
         return torch.as_tensor(value, dtype=dtype, device=device)
     except (TypeError, ValueError, RuntimeError) as exc:
         raise ValueError(f"{name} must be numeric: {exc}") from None
+
+
+def is_positive_number(value) -> bool:
+    """Whether ``value`` is a real number (an int or a float, not a bool), finite and > 0: the
+    rule of every positive setting (a deviation, a radius, ``mu``, a mass, a time limit)."""
+    return (
+        not isinstance(value, bool)
+        and isinstance(value, (int, float))
+        and math.isfinite(value)
+        and value > 0
+    )
 
 
 def check_finite(x: torch.Tensor, name: str) -> torch.Tensor:
@@ -118,12 +130,7 @@ def check_sensor_std(sensors) -> dict[str, float]:
     for key, value in sensors.items():
         if key not in SENSOR_DEFAULTS:
             raise ValueError(f"sensors: unknown sensor {key!r} (known: {list(SENSOR_DEFAULTS)})")
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, (int, float))
-            or not math.isfinite(value)
-            or value <= 0
-        ):
+        if not is_positive_number(value):
             raise ValueError(
                 f"sensors.{key} must be a finite standard deviation > 0"
                 f" [{SENSOR_UNITS[key]}], got {value!r}"

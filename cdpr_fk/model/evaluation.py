@@ -108,9 +108,9 @@ class EvaluationTables:
     before anything is traced or compiled.
     """
 
-    def __init__(self, robot, fast: dict | None = None) -> None:
+    def __init__(self, robot) -> None:
         self._robot = weakref.ref(robot)
-        self._fast = dict(fast or {})
+        self._fast: dict = {}
         self._lock = threading.Lock()
         self.gravity_wrench = gravity_wrench_homogenized(robot)
         self.scale = homogenizing_scale(robot)
@@ -135,6 +135,11 @@ class EvaluationTables:
                 if out is None:
                     out = self._fast[gravity] = self._build(gravity)
         return out
+
+    def set_fast(self, gravity: bool, constants: tuple) -> None:
+        """Give one variant's constants (:meth:`fast`) instead of building them: a compiled
+        kernel's, made from its input numbers."""
+        self._fast[gravity] = constants
 
     def prepare(self) -> EvaluationTables:
         """Build every variant this robot uses now (none for swivel pulleys); returns self."""

@@ -15,12 +15,12 @@ more blocks (a sensor's residuals) are objects with a ``name``, a ``size`` and a
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Protocol
 
 import torch
 
+from .checks import is_positive_number
 from .evaluation import DEFAULT_MU, EvaluationTables, evaluate
 from .kinematics import shared_pose_geometry
 from .robot import CableRobot
@@ -33,7 +33,7 @@ CORE_BLOCKS = ("lengths", "equilibrium")
 
 def check_mu(mu) -> float:
     """``mu`` (the equilibrium weight of eq. 10) as a float; ``ValueError`` unless finite and > 0."""
-    if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not math.isfinite(mu) or mu <= 0:
+    if not is_positive_number(mu):
         raise ValueError(f"mu must be a finite number > 0, got {mu!r}")
     return float(mu)
 

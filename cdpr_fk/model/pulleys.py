@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import torch
 
+from .checks import is_positive_number
 from .geometry import segments
 
 __all__ = ["PULLEY_FIELDS", "Pulleys", "Routing", "check_pulleys", "route_cables"]
@@ -130,12 +131,7 @@ def _check_one(spec, cable: int, dtype, device) -> dict:
                 f" {a}.{b} = {dot:.6g}"
             )
     radius = spec["radius"]
-    if (
-        isinstance(radius, bool)
-        or not isinstance(radius, (int, float))
-        or not math.isfinite(radius)
-        or radius <= 0
-    ):
+    if not is_positive_number(radius):
         raise ValueError(
             f"pulleys[{cable}].radius (cable {cable + 1}) must be a finite number > 0 [m],"
             f" got {radius!r}"

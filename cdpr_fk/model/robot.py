@@ -19,7 +19,13 @@ from collections.abc import Sequence
 import torch
 
 from .cables import CableModel, RigidCable
-from .checks import as_tensor, check_numbers, check_sensor_offsets, check_sensor_std
+from .checks import (
+    as_tensor,
+    check_numbers,
+    check_sensor_offsets,
+    check_sensor_std,
+    is_positive_number,
+)
 from .geometry import gravity_torque, lever_arms, wrench_rows
 from .pulleys import Routing, check_pulleys, route_cables
 from .rotation import rotation_matrix
@@ -84,9 +90,7 @@ def _check_distinct(name: str, points: torch.Tensor, tol: float = 1e-9) -> None:
 
 
 def _positive(name: str, value, unit: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a finite number > 0 [{unit}], got {value!r}")
-    if not math.isfinite(value) or value <= 0:
+    if not is_positive_number(value):
         raise ValueError(f"{name} must be a finite number > 0 [{unit}], got {value!r}")
     return float(value)
 
@@ -493,8 +497,6 @@ class CableRobot:
         """Inverse of :meth:`homogenize`: ``(f, r tau_h)`` (..., 6) [N, N·m]."""
         w = self.check_wrench(wrench)
         return torch.cat([w[..., :3], w[..., 3:] * self._r], dim=-1)
-
-    # ------------------------------------------------------------------ objective
 
 
 _ARGUMENTS = (

@@ -26,7 +26,7 @@ import dataclasses
 import torch
 
 from .cables import ElasticCable, RigidCable
-from .evaluation import EvaluationTables, gravity_wrench_homogenized, tables
+from .evaluation import EvaluationTables, tables
 from .linalg import sparse_columns
 from .robot import CableRobot
 
@@ -149,16 +149,15 @@ def objective_from_numbers(objective, numbers, gravity: bool):
     robot-independent rotation tables shared with ``objective``'s, the gravity wrench and the
     homogenizing scale derived from the numbers' ``m_E g`` and ``r``."""
     robot = robot_from_numbers(objective.robot, numbers)
-    fast = {}
+    tables = EvaluationTables(robot)  # its gravity wrench and scale from the numbers
     if objective.robot.pulleys is None:  # (a robot with swivel pulleys reads no table)
         coef, rot27, _, one, (_, rot_columns) = objective.tables.fast(gravity)
         rows, values = _pattern(objective.robot, gravity), numbers["table"]
         dense = torch.zeros_like(coef).scatter(0, rows.T, values.T)  # eager use only
-        w_h0 = gravity_wrench_homogenized(robot)
-        fast[gravity] = (dense, rot27, w_h0, one, ((rows, values), rot_columns))
+        sparse = ((rows, values), rot_columns)
+        tables.set_fast(gravity, (dense, rot27, tables.gravity_wrench, one, sparse))
     clone = copy.copy(objective)
-    clone.robot, clone.mu = robot, numbers["mu"]
-    clone.tables = EvaluationTables(robot, fast)
+    clone.robot, clone.mu, clone.tables = robot, numbers["mu"], tables
     return clone
 
 

@@ -511,12 +511,13 @@ class LevenbergMarquardt:
         limit = None if t_max is None else time.perf_counter() + t_max
         it0, carry = 0, None
         it = torch.zeros(1, dtype=torch.int64, device=device)
+        if kernel is not None:  # one problem: its fixed inputs, the sensor readings in block order
+            readings = tuple(meas[b.name] for b in self._active[0].extra_blocks)
+            fixed = (() if wrench is None else (wrench,)) + readings
         while rows.shape[0]:  # (no rows: nothing to solve)
             it.fill_(it0)
             if kernel is not None:  # one problem: copies of what is fed back or kept
-                extra = () if wrench is None else (wrench,)
-                readings = [meas[b.name] for b in self._active[0].extra_blocks]
-                out, steps = kernel.raw(y, lhat, lam, nu, it, *extra, *readings), kernel.steps
+                out, steps = kernel.raw(y, lhat, lam, nu, it, *fixed), kernel.steps
                 out = [x.clone() if i in (0, 2, 3) else x for i, x in enumerate(out)]
             else:
                 out, steps = self._block(y, lhat, wrench, lam, nu, it, 1, meas, carry), 1

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import torch
 
 from ..core.results import Status
+from ..model.checks import is_positive_number
 
 __all__ = ["StoppingRule"]
 
@@ -74,9 +75,7 @@ class StoppingRule:
             if not isinstance(v, (int, float)) or not (math.isfinite(v) or inf_ok) or v < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
         t = self.time_limit_s
-        if t is not None and (
-            isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0
-        ):
+        if t is not None and not is_positive_number(t):
             raise ValueError(f"time_limit_s must be null or a finite number > 0 [s], got {t!r}")
         if int(self.max_iters) != self.max_iters or self.max_iters < 1:
             raise ValueError(f"max_iters must be an integer >= 1, got {self.max_iters!r}")
