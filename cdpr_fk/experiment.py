@@ -22,6 +22,7 @@ import pandas as pd
 import torch
 
 from .analysis import (
+    MISFIT_CHI2,
     LoggedMetrics,
     cable_table,
     flag_result,
@@ -61,6 +62,9 @@ class TrackingRun:
         kernels: what became of the compiled kernels the run's solvers looked for, by kernel
             (``"used"``, or why not: missing, building in the background, failed): see
             :attr:`kernel_note`.
+        paper: the figures of the table's first columns (``None``: the paper's §6 figures,
+            :data:`cdpr_fk.analysis.paper.PAPER_FIGURES`; ``{}``, for a recording: none, the
+            paper's are of a simulated robot and path).
     """
 
     results: dict[str, PathResult]
@@ -71,6 +75,7 @@ class TrackingRun:
     files: dict[str, Path] = field(default_factory=dict)
     groups: dict[str, list[str]] | None = None
     kernels: dict[str, str] = field(default_factory=dict)
+    paper: dict | None = None
 
     @property
     def kernel_note(self) -> str:
@@ -82,7 +87,7 @@ class TrackingRun:
     def table(self) -> str:
         """The summary in the layout of the paper's §6: the paper's figures, then our solvers
         in their column groups (:func:`cdpr_fk.analysis.format_summary`)."""
-        return format_summary(self.summary, groups=self.groups)
+        return format_summary(self.summary, self.paper, self.groups)
 
     def metric(self, name: str, solver: str | None = None) -> float | None:
         """One summary value (``None`` when it is not available, e.g. no ground truth).
@@ -292,7 +297,8 @@ def _partial_report(
 
 
 def _callbacks(robot, data, out: Path, loggers: Mapping, hparams) -> list:
-    metrics = LoggedMetrics(robot, data.lengths, data.wrenches, data.poses, data.tensions)
+    truth = None if data.recorded else data.tensions  # load cells are no ground truth
+    metrics = LoggedMetrics(robot, data.lengths, data.wrenches, data.poses, truth)
     return [
         factory(log_dir=out / name, metrics=metrics, hparams=dict(hparams or {}))
         for name, factory in loggers.items()
@@ -329,10 +335,12 @@ def _report(
     )
     cables = pd.concat([cable_table(robot, d, name, r) for name, r, d in tables], ignore_index=True)
     summary = summary_table(waypoints, cables)
+    _warn_misfits(waypoints)
     if note is not None:
         summary["partial"] = True
     kernels = dict(kernels or {})
-    files = write_tables(out, waypoints, cables, summary, groups, note, kernel_note(kernels))
+    paper = {} if data.recorded else None  # the paper's §6 figures are of a simulated path
+    files = write_tables(out, waypoints, cables, summary, groups, note, kernel_note(kernels), paper)
     if figures:
         figs = make_figures(waypoints, cables)
         files.update(save_figures(figs, out / "figures"))
@@ -340,4 +348,28 @@ def _report(
             if hasattr(cb, "add_figure"):
                 for tag, fig in figs.items():
                     cb.add_figure(f"figures/{tag}", fig)
-    return TrackingRun(results, waypoints, cables, summary, out, files, groups, kernels)
+    return TrackingRun(results, waypoints, cables, summary, out, files, groups, kernels, paper)
+
+
+def _warn_misfits(waypoints: pd.DataFrame) -> None:
+    """A warning per solver whose answers a sensor misfits (``sensor_misfit``), naming the worst."""
+    if "sensor_misfit" not in waypoints:
+        return
+    for solver, w in waypoints.groupby("solver", sort=False):
+        bad = w[w["sensor_misfit"].astype(bool)]
+        if bad.empty:
+            continue
+        chi2 = bad.apply(lambda row: row[f"chi2_{row['misfit_sensor']}"], axis=1)
+        worst = bad.loc[chi2.idxmax()]
+        log.warning(
+            "%s: %d of %d answers misfit a sensor (chi^2/k > %g; worst: %s, chi^2/k %.3g at"
+            " waypoint %d): check that its readings and the robot's sensor_offsets are in the"
+            " documented units (radians, metres, newtons) and its sensors: deviations",
+            solver,
+            len(bad),
+            len(w),
+            MISFIT_CHI2,
+            worst["misfit_sensor"],
+            float(chi2.max()),
+            int(worst["waypoint"]),
+        )

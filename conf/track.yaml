@@ -13,8 +13,9 @@ defaults:
   - ufknn: default          # the unsupervised FK network's settings (Algorithm 1)
   - solvers: [lm, ufknn]    # which solvers run, in order (a mapping name -> solver); e.g. solvers=[lm]
   - logger: tensorboard     # callbacks of the path loop, each in <run dir>/<name>
-  - dataset: null           # dataset=hardware dataset.path=FILE tracks a recording instead of path
   - experiment: paper       # the faithful §6 reproduction beside our rows (r = 0.198 m, eq. 5); ~experiment: lm + ufknn, the robot's own r
+  - dataset: null           # dataset=hardware dataset.path=FILE tracks a recording instead of path
+  - optional limits: recording_${dataset}  # a recording's solver caps (conf/limits/recording_hardware.yaml), after the experiment's
   - hparams_search: null    # hparams_search=ufknn_optuna: an Optuna sweep
   - hydra: default          # run directories (outputs/track/<date_time>)
 

@@ -53,7 +53,7 @@ def fig_time_and_objective(waypoints: pd.DataFrame):
         positive = w[w["loss"] > 0]  # an exact zero (e.g. a warm-up fit) has no place on a log axis
         ax[0, 1].semilogy(positive["waypoint"], positive["loss"], "o-", ms=3, label=solver)
     _clip_log_axis(ax[0, 1], waypoints["loss"])
-    ax[0, 0].set(xlabel="waypoint", ylabel="time [ms]", title="(a) time per waypoint")
+    ax[0, 0].set(xlabel="waypoint", ylabel="time [ms]", title="(a) solve time per waypoint")
     ax[0, 1].set(xlabel="waypoint", ylabel="objective L_hat (eq. 10)", title="(b) objective")
     for a in ax[0]:
         a.grid(True, which="both", alpha=0.3)
@@ -84,6 +84,15 @@ def fig_length_errors(cables: pd.DataFrame):
 def fig_tension_errors(cables: pd.DataFrame):
     """Fig. 7 analogue: tension error ``t_i - t_true_i`` per cable [N], per solver."""
     return _per_cable(cables, "tension_error_n", 1.0, "tension error [N]", "tension error")
+
+
+def fig_load_cell_residuals(cables: pd.DataFrame):
+    """A recording's answer against its load cells: ``t_i - t_load_cell_i`` per cable [N], per
+    solver (a measurement, not ground truth; a fit residual when the load cells are in the
+    objective)."""
+    return _per_cable(
+        cables, "load_cell_residual_n", 1.0, "answer - load cell [N]", "answer - load cells"
+    )
 
 
 def fig_pose_errors(waypoints: pd.DataFrame):
@@ -175,7 +184,8 @@ def fig_pose_track(waypoints: pd.DataFrame):
 
 def fig_sensor_fit(waypoints: pd.DataFrame):
     """Each sensor's RMS residual along the path (model minus reading, in its unit), each solver:
-    which sensor disagrees with the answer, and where."""
+    which sensor disagrees with the answer, and where (red crosses: the answers flagged
+    ``sensor_misfit`` with that sensor the worst)."""
     columns = [c for c in waypoints.columns if c.startswith("rms_")]
     fig, ax = _figure(len(columns), 1, width=3.6, height=3.2)
     for a, column in zip(ax[0], columns, strict=True):
@@ -183,6 +193,9 @@ def fig_sensor_fit(waypoints: pd.DataFrame):
         for solver in _solvers(waypoints):
             w = waypoints[waypoints["solver"] == solver]
             a.plot(w["waypoint"], w[column], "-", lw=1, label=solver)
+            if "misfit_sensor" in w:  # the answers this sensor misfits (sensor_misfit)
+                bad = w[w["misfit_sensor"] == "_".join(stem)]
+                a.plot(bad["waypoint"], bad[column], "x", color="red", ms=5)
         a.set(
             xlabel="waypoint", ylabel=f"RMS [{'N' if unit == 'n' else unit}]", title="_".join(stem)
         )
@@ -195,8 +208,8 @@ def make_figures(waypoints: pd.DataFrame, cables: pd.DataFrame) -> dict:
     """All figures of a run, by name (the PNG file stem and TensorBoard tag).
 
     ``time_objective`` (Fig. 5), ``length_errors`` (Fig. 6), ``path_3d``, and with ground truth
-    ``tension_errors`` (Fig. 7), ``pose_errors`` and ``axis_errors`` (Fig. 11: errors per axis,
-    for recordings); ``pose_track`` (the pose along the path) and, for a multi-sensor FK,
+    ``tension_errors`` (Fig. 7; for a recording with load cells ``load_cell_residuals``),
+    ``pose_errors`` and ``axis_errors`` (Fig. 11: errors per axis, for recordings); ``pose_track`` (the pose along the path) and, for a multi-sensor FK,
     ``sensor_fit`` (each sensor's residual along the path).
 
     Args:
@@ -209,8 +222,10 @@ def make_figures(waypoints: pd.DataFrame, cables: pd.DataFrame) -> dict:
         "time_objective": fig_time_and_objective(waypoints),
         "length_errors": fig_length_errors(cables),
     }
-    if cables["tension_error_n"].notna().any():
+    if "tension_error_n" in cables and cables["tension_error_n"].notna().any():
         figs["tension_errors"] = fig_tension_errors(cables)
+    if "load_cell_residual_n" in cables and cables["load_cell_residual_n"].notna().any():
+        figs["load_cell_residuals"] = fig_load_cell_residuals(cables)
     if "position_error_m" in waypoints:
         figs["pose_errors"] = fig_pose_errors(waypoints)
     if "position_error_x_m" in waypoints:

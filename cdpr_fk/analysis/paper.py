@@ -57,14 +57,17 @@ _SENSOR_ROWS = tuple(
 _ROWS = (
     ("warmup_time_s", "warm-up time [s]", 1.0, "{:.3g}"),
     ("warmup_steps", "warm-up steps / iterations", 1.0, "{:.0f}"),
-    ("time_median_s", "time per waypoint, median [ms]", 1e3, "{:.4g}"),
-    ("time_mean_s", "time per waypoint, mean [ms]", 1e3, "{:.4g}"),
+    ("time_median_s", "solve time per waypoint, median [ms]", 1e3, "{:.4g}"),
+    ("time_mean_s", "solve time per waypoint, mean [ms]", 1e3, "{:.4g}"),
+    ("check_time_median_s", "trust test per waypoint, median [ms]", 1e3, "{:.4g}"),
     ("iterations_mean", "steps per waypoint, mean", 1.0, "{:.3g}"),
     ("loss_mean", "objective L_hat (eq. 10), mean", 1.0, "{:.2e}"),
     ("length_error_mean_m", "cable-length error, mean [mm]", 1e3, "{:.3g}"),
     ("length_error_max_m", "cable-length error, max [mm]", 1e3, "{:.3g}"),
     ("tension_error_mean_n", "tension error, mean [N]", 1.0, "{:.3g}"),
     ("tension_error_max_n", "tension error, max [N]", 1.0, "{:.3g}"),
+    ("load_cell_residual_mean_n", "answer - load cells, mean [N]", 1.0, "{:.3g}"),
+    ("load_cell_residual_max_n", "answer - load cells, max [N]", 1.0, "{:.3g}"),
     ("position_error_mean_m", "position error, mean [mm]", 1e3, "{:.3g}"),
     ("position_error_max_m", "position error, max [mm]", 1e3, "{:.3g}"),
     ("orientation_error_mean_deg", "orientation error, mean [deg]", 1.0, "{:.3g}"),
@@ -93,6 +96,7 @@ _ROWS = (
     ("slack", "slack answers", 1.0, "{:.0f}"),
     ("over_tension", "over-tension answers", 1.0, "{:.0f}"),
     ("unstable", "unstable answers", 1.0, "{:.0f}"),
+    ("sensor_misfit", "answers a sensor misfits (chi^2/k > 16)", 1.0, "{:.0f}"),
 )
 
 

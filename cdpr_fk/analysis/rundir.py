@@ -25,10 +25,12 @@ def write_tables(
     groups=None,
     note: str | None = None,
     footer: str = "",
+    paper: dict | None = None,
 ) -> dict[str, Path]:
     """Write ``waypoints.csv``, ``cables.csv``, ``summary.csv`` and ``summary.txt`` (the table,
     headed by ``note`` when given, e.g. that the run was interrupted, and followed by
-    ``footer``, e.g. what happened to the compiled kernels).
+    ``footer``, e.g. what happened to the compiled kernels); ``paper``: the figures of the
+    table's first columns (:func:`cdpr_fk.analysis.format_summary`; ``{}`` for none).
 
     Returns:
         file name → path.
@@ -48,7 +50,7 @@ def write_tables(
         "cables.csv": lambda f: cables.to_csv(f, index=False),
         "summary.csv": lambda f: summary.to_csv(f),
         "summary.txt": lambda f: f.write_text(
-            head + format_summary(summary, groups=groups) + "\n" + tail
+            head + format_summary(summary, paper, groups) + "\n" + tail
         ),
     }
     for name, write in writers.items():  # each file complete or absent, never truncated

@@ -27,7 +27,9 @@ class WaypointRecord:
         index: waypoint index ``k``.
         pose: ``(6,)`` [m, rad]; tensions: ``(m,)`` [N].
         loss: ``L_hat`` (eq. 10); iterations: steps used; converged: bool; status: Status code.
-        time_s: wall time [s].
+        time_s: wall time of the solve (and of a retry from the cold start) [s].
+        check_time_s: wall time of the loop's trust test of the answer (slack, over-tension,
+            stability; 0 without one) [s], not in ``time_s``.
     """
 
     solver: str
@@ -39,6 +41,7 @@ class WaypointRecord:
     converged: bool
     status: int
     time_s: float
+    check_time_s: float = 0.0
 
 
 class Callback:

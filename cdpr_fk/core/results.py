@@ -85,10 +85,12 @@ class PathResult:
     Attributes:
         solver: solver name (``"lm"``, ``"ufknn"``).
         result: :class:`FKResult` with batch dimension ``N`` (one row per waypoint).
-        time_s: ``(N,)`` wall time per waypoint [s].
+        time_s: ``(N,)`` wall time of each waypoint's solve [s].
         warmup_time_s: time spent fitting the first waypoint before tracking [s].
         warmup_steps: steps / iterations of that fit.
         extra: free-form per-solver information (e.g. loss histories).
+        check_time_s: ``(N,)`` wall time of the path loop's trust test of each answer [s]
+            (not in ``time_s``), or ``None`` where the loop ran none.
     """
 
     solver: str
@@ -97,6 +99,7 @@ class PathResult:
     warmup_time_s: float = 0.0
     warmup_steps: int = 0
     extra: dict = field(default_factory=dict)
+    check_time_s: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.time_s.shape[0])

@@ -160,6 +160,13 @@ class PathData:
         return self.poses is not None
 
     @property
+    def recorded(self) -> bool:
+        """True for a recording (:func:`cdpr_fk.data.load_recording`, ``source`` ``"hardware:..."``):
+        its ``tensions`` are load-cell readings, a measurement (and, when ``sensors`` has
+        ``"load_cells"``, an input of the multi-sensor objective), not ground truth."""
+        return self.source.startswith("hardware:")
+
+    @property
     def initial_pose(self) -> torch.Tensor | None:
         """The first guess of waypoint 0: ``init_pose``, else the first true pose, else None."""
         if self.init_pose is not None:

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import signal
+import threading
 from collections import defaultdict
 from collections.abc import Callable
 from pathlib import Path
@@ -20,13 +23,43 @@ WaypointMetrics = Callable[[WaypointRecord], dict]
 """``metrics(record) -> {tag: value}``: accuracy measures of one waypoint, in logged units."""
 
 
+_DEFERRED = (signal.SIGINT, signal.SIGTERM)
+_WARMUP_BATCH = 1000  # warm-up losses written to TensorBoard together (one uninterrupted write)
+
+
+@contextlib.contextmanager
+def _uninterrupted():
+    """Hold Ctrl-C (and a SIGTERM the run turned into one) until the block is done, then raise.
+
+    TensorBoard's writer hands each event to a worker thread through a queue; an interrupt
+    that lands inside that hand-over loses the worker's wake-up, and closing the writer then
+    waits up to its flush period (two minutes) before the interrupted run can end. Only the
+    main thread receives signals; only Python-level handlers are deferred (an ignored or
+    default signal keeps its meaning)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    previous = {s: signal.getsignal(s) for s in _DEFERRED}
+    held = [s for s, h in previous.items() if callable(h)]
+    for s in held:
+        signal.signal(s, lambda signum, frame: pending.append(signum))
+    try:
+        yield
+    finally:
+        for s in held:
+            signal.signal(s, previous[s])
+        if pending:  # the first signal's own handler now (it raises KeyboardInterrupt)
+            previous[pending[0]](pending[0], None)
+
+
 class TensorBoardLogger(Callback):
     """Write a tracked path to TensorBoard (``torch.utils.tensorboard.SummaryWriter``).
 
     Tags (``global_step`` = waypoint index ``k``, or the step for the warm-up):
 
     - ``<solver>/warmup_loss``: ``L_hat`` after each warm-up step (UFKNN; ``on_step_end`` with
-      ``index = -1``);
+      ``index = -1``; written in batches of 1000 and at the end of the waypoint);
     - per waypoint, per solver: ``<solver>/time_ms``, ``<solver>/iterations``,
       ``<solver>/loss`` and, with a ``metrics`` callable, one ``<solver>/<tag>`` per value it
       returns (e.g. :class:`cdpr_fk.analysis.LoggedMetrics`: ``length_error_max_mm``,
@@ -36,6 +69,9 @@ class TensorBoardLogger(Callback):
       with the final metrics of every solver seen: ``hparam/<solver>/mean_<metric>``,
       ``hparam/<solver>/max_<metric>`` over waypoints ``k >= 1``, ``.../median_time_ms``,
       ``.../mean_iterations``, ``.../converged_fraction``, ``.../warmup_time_s``.
+
+    Every write holds Ctrl-C / SIGTERM until it is done (then raises them): an interrupted run
+    closes its writer at once.
 
     Args:
         log_dir: run folder.
@@ -64,14 +100,28 @@ class TensorBoardLogger(Callback):
         self.metrics = metrics
         self._rows: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
         self._warmup: dict[str, float] = {}
+        self._warmup_losses: list[tuple[str, float, int]] = []
         self._closed = False
 
     # ------------------------------------------------------------------ hooks
     def on_step_end(self, loop, solver: str, index: int, step: int, loss: float) -> None:
         if index == -1:
-            self.writer.add_scalar(f"{solver}/warmup_loss", loss, step)
+            self._warmup_losses.append((f"{solver}/warmup_loss", loss, step))
+            if len(self._warmup_losses) >= _WARMUP_BATCH:
+                self._write_warmup()
+
+    def _write_warmup(self) -> None:
+        with _uninterrupted():
+            for tag, loss, step in self._warmup_losses:
+                self.writer.add_scalar(tag, loss, step)
+        self._warmup_losses.clear()
 
     def on_waypoint_end(self, loop, record: WaypointRecord) -> None:
+        self._write_warmup()
+        with _uninterrupted():
+            self._waypoint(record)
+
+    def _waypoint(self, record: WaypointRecord) -> None:
         k, name = record.index, record.solver
         rows = self._rows[name]
         values = {
@@ -91,12 +141,15 @@ class TensorBoardLogger(Callback):
 
     def on_fit_end(self, loop, result) -> None:
         self._warmup[result.solver] = float(result.warmup_time_s)
-        self.writer.flush()
+        self._write_warmup()
+        with _uninterrupted():
+            self.writer.flush()
 
     # ------------------------------------------------------------------ extras
     def add_figure(self, tag: str, figure, step: int | None = None, close: bool = True) -> None:
         """Add a matplotlib figure under ``tag`` (e.g. the tracking plots)."""
-        self.writer.add_figure(tag, figure, global_step=step, close=close)
+        with _uninterrupted():
+            self.writer.add_figure(tag, figure, global_step=step, close=close)
 
     def final_metrics(self) -> dict[str, float]:
         """Summary per solver over waypoints ``k >= 1`` (the warm-up excluded)."""
@@ -126,14 +179,16 @@ class TensorBoardLogger(Callback):
         if self._closed:
             return
         self._closed = True
+        self._write_warmup()
         metrics = {k: v for k, v in self.final_metrics().items() if math.isfinite(v)}
-        if metrics:
-            hp = {
-                k: v if isinstance(v, (int, float, str, bool)) else str(v)
-                for k, v in self.hparams.items()
-            }
-            self.writer.add_hparams(hp, metrics, run_name=".")
-        self.writer.close()
+        with _uninterrupted():
+            if metrics:
+                hp = {
+                    k: v if isinstance(v, (int, float, str, bool)) else str(v)
+                    for k, v in self.hparams.items()
+                }
+                self.writer.add_hparams(hp, metrics, run_name=".")
+            self.writer.close()
 
     def __enter__(self) -> TensorBoardLogger:
         return self

@@ -158,8 +158,9 @@ class PathTracker:
 
         Returns:
             :class:`~cdpr_fk.PathResult`: ``N`` raw (unflagged) rows, per-waypoint wall times
-            ``time_s`` (``time_s[0]`` is also ``warmup_time_s``, ``warmup_steps`` the steps of
-            waypoint 0), ``extra["loss_history"]``: per waypoint, the loss after each step, and
+            of the solve ``time_s`` (``time_s[0]`` is also ``warmup_time_s``, ``warmup_steps``
+            the steps of waypoint 0) and of the trust test ``check_time_s`` (with ``trust``),
+            ``extra["loss_history"]``: per waypoint, the loss after each step, and
             ``extra["retried"]``: the waypoints retried from the cold start.
         """
         solver, name = self.solver, self.solver.name
@@ -177,15 +178,16 @@ class PathTracker:
             solver.start_path(lhat, w_all, pose0, t0, sensors=readings)
         else:
             solver.start_path(lhat, w_all, pose0, t0)
-        rows, times, histories = [], [], []
+        rows, times, checks, histories = [], [], [], []
         self._retried = []
         show = sys.stderr.isatty() if self.progress is None else bool(self.progress)
         last_log = time.perf_counter()
         with tqdm(total=n_way, desc=name, disable=not show, leave=False) as bar:
             for k in range(n_way):
-                res, elapsed, history = self._waypoint(k, cbs)
+                res, elapsed, checked, history = self._waypoint(k, cbs)
                 rows.append(res)
                 times.append(elapsed)
+                checks.append(checked)
                 histories.append(history)
                 bar.update(1)
                 if not show and time.perf_counter() - last_log >= self.log_every_s:
@@ -199,16 +201,23 @@ class PathTracker:
             warmup_time_s=times[0],
             warmup_steps=int(result.iterations[0]),
             extra={"loss_history": histories, "retried": list(self._retried)},
+            check_time_s=None if self.trust is None else torch.tensor(checks, dtype=torch.float64),
         )
         cbs.on_fit_end(self, path)
         return path
 
-    def _trusted(self, res: FKResult, k: int) -> bool:
-        return bool(res.converged) and (self.trust is None or bool(self.trust(res, k)))
+    def _trusted(self, res: FKResult, k: int) -> tuple[bool, float]:
+        """Whether ``res`` may be warm-started from, and the seconds the trust test took."""
+        if not bool(res.converged) or self.trust is None:
+            return bool(res.converged), 0.0
+        start = time.perf_counter()
+        good = bool(self.trust(res, k))
+        return good, time.perf_counter() - start
 
     def _waypoint(self, k: int, cbs: CallbackList):
         """One waypoint: solve (and retry from the cold start when the answer is not
-        trustworthy), commit or roll back, report; ``(result, seconds, history)``."""
+        trustworthy), commit or roll back, report; ``(result, solve seconds, trust-test
+        seconds, history)``."""
         solver, name = self.solver, self.solver.name
         cbs.on_waypoint_start(self, name, k)
         history: list[float] = []
@@ -220,13 +229,14 @@ class PathTracker:
         start = time.perf_counter()
         res = solver.solve_waypoint(k, on_step)
         elapsed = time.perf_counter() - start
-        good = self._trusted(res, k)
+        good, checked = self._trusted(res, k)
         if not good and hasattr(solver, "retry_waypoint"):
             start = time.perf_counter()
             retry = solver.retry_waypoint(k, on_step)
             elapsed += time.perf_counter() - start
             self._retried.append(k)
-            retry_good = self._trusted(retry, k)
+            retry_good, seconds = self._trusted(retry, k)
+            checked += seconds
             if retry_good or not bool(res.converged):
                 res, good = retry, retry_good
         if good:
@@ -257,9 +267,10 @@ class PathTracker:
             converged=converged,
             status=int(res.status),
             time_s=elapsed,
+            check_time_s=checked,
         )
         cbs.on_waypoint_end(self, record)
-        return res, elapsed, history
+        return res, elapsed, checked, history
 
 
 class UFKNNTracker(PathTracker):

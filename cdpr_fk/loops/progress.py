@@ -1,7 +1,7 @@
 """A callback that never loses a solved waypoint: rows written as they are solved, flushed.
 
-:class:`WaypointWriter` appends one CSV row per finished waypoint (solver, waypoint, time,
-iterations, loss, converged, status, pose, tensions) to a file and keeps the records, so that a
+:class:`WaypointWriter` appends one CSV row per finished waypoint (solver, waypoint, solve
+time, trust-test time, iterations, loss, converged, status, pose, tensions) to a file and keeps the records, so that a
 run interrupted in the middle of a path (Ctrl-C, SIGTERM, a crash in a later solver) can still
 report every waypoint that finished (:meth:`WaypointWriter.path_result`).
 """
@@ -44,11 +44,13 @@ class WaypointWriter(Callback):
             self._file = self.path.open("w", newline="")
             self._writer = csv.writer(self._file)
             m = int(record.tensions.shape[-1])
-            head = ["solver", "waypoint", "time_s", "iterations", "loss", "converged", "status"]
+            head = ["solver", "waypoint", "time_s", "check_time_s", "iterations", "loss"]
+            head += ["converged", "status"]
             self._writer.writerow([*head, *_POSE, *(f"t_{i + 1}" for i in range(m))])
         values = [*record.pose.tolist(), *record.tensions.tolist()]
         self._writer.writerow(
-            [record.solver, record.index, record.time_s, record.iterations, record.loss]
+            [record.solver, record.index, record.time_s, record.check_time_s]
+            + [record.iterations, record.loss]
             + [record.converged, record.status, *values]
         )
         self._file.flush()
@@ -74,6 +76,7 @@ class WaypointWriter(Callback):
             time_s=times,
             warmup_time_s=float(times[0]),
             warmup_steps=rows[0].iterations,
+            check_time_s=torch.tensor([r.check_time_s for r in rows], dtype=torch.float64),
         )
 
     def close(self) -> None:

@@ -4,28 +4,32 @@ from __future__ import annotations
 
 import gzip
 import io
+import math
 import os
 import signal
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import pandas as pd
 import pytest
 import torch
-from conftest import ROOT, load_robot
+from conftest import ROOT, compose_config, load_robot
 
 from cdpr_fk import ElasticCable, LevenbergMarquardt, PathTracker, RigidCable, Status
-from cdpr_fk.analysis import flag_result, trustworthy
+from cdpr_fk.analysis import MISFIT_CHI2, flag_result, trustworthy
 from cdpr_fk.cli import check_config_files, check_overrides, checked_robot, configure_torch
-from cdpr_fk.core import Callback
+from cdpr_fk.core import Callback, WaypointRecord
 from cdpr_fk.data import (
     DatasetError,
+    PathData,
     fixed_tension_ground_truth,
     load_recording,
     simulate_recording,
     spiral,
 )
 from cdpr_fk.experiment import run_tracking
+from cdpr_fk.loops import TensorBoardLogger
 from cdpr_fk.model import geometrically_unreachable
 from cdpr_fk.solvers import StoppingRule, UFKNNSolver
 
@@ -135,6 +139,145 @@ def test_a_stationary_point_that_does_not_fit_is_a_local_minimum(craft4_paper, g
     res = lm.solve(gt.lengths[2], gt.wrenches[2], gt.poses[0])  # stops at once, far from the fit
     assert int(res.status) == Status.LOCAL_MINIMUM and not bool(res.converged)
     assert float(res.loss) > lm.stopping.unreachable_loss
+
+
+# ---------------------------------------------------------------------------- interrupts and reports
+class _SignallingWriter:
+    """A TensorBoard writer stand-in that receives Ctrl-C in the middle of every write."""
+
+    def __init__(self):
+        self.finished = []
+
+    def add_scalar(self, tag, value, step):
+        os.kill(os.getpid(), signal.SIGINT)  # delivered at once to the main thread's handler
+        self.finished.append((tag, step))
+
+    flush = close = lambda self: None
+
+
+def test_ctrl_c_inside_a_tensorboard_write_waits_for_the_write_then_interrupts(tmp_path):
+    """An interrupt landing inside the writer's queue hand-over stalled the close for up to its
+    two-minute flush period; it is held until the write is done, then raised."""
+    logger = TensorBoardLogger(tmp_path / "tb")
+    logger.writer.close()
+    logger.writer = _SignallingWriter()
+    record = WaypointRecord("lm", 1, torch.zeros(6), torch.ones(4), 0.5, 3, True, 1, 1e-3)
+    with pytest.raises(KeyboardInterrupt):
+        logger.on_waypoint_end(None, record)
+    done = [("lm/time_ms", 1), ("lm/iterations", 1), ("lm/loss", 1)]
+    assert logger.writer.finished == done  # the waypoint's writes ran to their end
+    for step in range(3):  # warm-up losses wait for the batch; the interrupt after it
+        logger.on_step_end(None, "ufknn", -1, step, 1.0)
+    with pytest.raises(KeyboardInterrupt):
+        logger.on_fit_end(None, SimpleNamespace(solver="ufknn", warmup_time_s=0.1))
+    assert logger.writer.finished[3:] == [("ufknn/warmup_loss", k) for k in range(3)]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def test_a_recording_keeps_the_default_caps_under_the_paper_experiment():
+    """Table 1's 2e5 trial steps are for the simulated path: a recording's glitch row (lengths
+    in millimetres: the platform hangs kilometres lower) ran ~15 min per solver under them."""
+    paper = compose_config()
+    assert paper.lm.max_iters == 200000 and paper.ufknn.warmup_max_steps == 200000
+    rec = compose_config("dataset=hardware", "dataset.path=rec.csv")
+    assert (rec.lm.max_iters, rec.ufknn.max_steps, rec.ufknn.warmup_max_steps) == (
+        2000,
+        5000,
+        20000,
+    )
+    assert (
+        compose_config("dataset=hardware", "dataset.path=r.csv", "lm.max_iters=7").lm.max_iters == 7
+    )
+
+
+@pytest.fixture(scope="module")
+def recorded_run(tmp_path_factory):
+    """A simulated recording with load cells, tracked as a recording and as a simulated path."""
+    robot = load_robot("craft4_measured")
+    folder = tmp_path_factory.mktemp("recorded")
+    sim = simulate_recording(robot, folder / "r.csv", num_poses=3, ground_truth="pose", seed=4)
+    data = load_recording(sim.path, robot)
+    truth = PathData(data.lengths, poses=sim.poses, tensions=sim.tensions, source="simulated")
+    runs = {}
+    for name, d in (("recording", data), ("simulation", truth)):
+        runs[name] = run_tracking(
+            robot, d, {"lm": LevenbergMarquardt(robot)}, folder / name, figures=True
+        )
+    return runs
+
+
+def test_a_recordings_report_does_not_compare_with_the_papers_simulation(recorded_run):
+    rec, sim = recorded_run["recording"], recorded_run["simulation"]
+    assert "paper §6" not in rec.table and "≈" not in rec.table
+    assert "paper §6" in sim.table and "≈ 1000" in sim.table
+    assert "paper §6" not in (rec.output_dir / "summary.txt").read_text()
+
+
+def test_a_recordings_load_cells_are_named_as_a_measurement_not_as_truth(recorded_run):
+    rec, sim = recorded_run["recording"], recorded_run["simulation"]
+    w, c = rec.waypoints, rec.cables
+    assert {"t_load_cell_1", "load_cell_residual_max_n"} <= set(w.columns)
+    assert not {"t_true_1", "tension_error_max_n"} & set(w.columns)
+    assert "load_cell_residual_n" in c and "tension_error_n" not in c
+    assert rec.metric("tension_error_mean_n") is None  # no ground truth of the tensions
+    residual = (c["tension_n"] - c["load_cell_residual_n"]).to_numpy()  # the readings back
+    readings = w[[f"t_load_cell_{i}" for i in range(1, 5)]].to_numpy().reshape(-1)
+    assert abs(residual - readings).max() <= 1e-9
+    assert rec.metric("load_cell_residual_max_n") == pytest.approx(
+        float(c["load_cell_residual_n"].abs().max())
+    )
+    assert "answer - load cells, max [N]" in rec.table and "tension error" not in rec.table
+    assert "figures/load_cell_residuals.png" in rec.files
+    assert "figures/tension_errors.png" not in rec.files
+    assert {"t_true_1", "tension_error_max_n"} <= set(sim.waypoints.columns)  # a simulation: truth
+    assert "tension error, max [N]" in sim.table
+
+
+def test_the_trust_test_is_timed_apart_from_the_solve(recorded_run, craft4_paper, gt):
+    w = recorded_run["simulation"].waypoints
+    assert (w["check_time_s"] > 0).all() and (w["time_s"] > 0).all()
+    summary = recorded_run["simulation"].summary
+    assert summary.loc["lm", "check_time_median_s"] == pytest.approx(
+        float(w["check_time_s"].iloc[1:].median())
+    )
+    text = recorded_run["simulation"].table
+    assert "solve time per waypoint, median [ms]" in text
+    assert "trust test per waypoint, median [ms]" in text
+    untrusted = PathTracker(LevenbergMarquardt(craft4_paper)).track(gt.lengths[:2], gt.wrenches[:2])
+    assert untrusted.check_time_s is None  # no trust test ran: none is reported
+
+
+def test_a_sample_whose_sensor_fit_is_far_beyond_its_deviation_is_flagged(tmp_path, caplog):
+    """A reading 20 degrees off (an offset in the wrong unit, a slipped encoder): the answer
+    converges, clean of physical flags, but the swivels' chi^2/k flags it, counted and named."""
+    robot = load_robot("irma4u")
+    kinds = ["swivels", "inclinometer", "yaw", "load_cells"]
+    sim = simulate_recording(
+        robot, tmp_path / "r.csv", num_poses=4, ground_truth="pose", sensors=kinds, seed=3
+    )
+    table = pd.read_csv(sim.path)
+    table.loc[2, "swivel_1"] += math.radians(20.0)
+    table.to_csv(sim.path, index=False)
+    data = load_recording(sim.path, robot)
+    with caplog.at_level("WARNING", logger="cdpr_fk.experiment"):
+        run = run_tracking(robot, data, {"lm": LevenbergMarquardt(robot)}, tmp_path / "run")
+    w = run.waypoints
+    assert w["sensor_misfit"].tolist() == [False, False, True, False]
+    assert w["misfit_sensor"].tolist() == ["", "", "swivels", ""]
+    assert w.loc[2, "chi2_swivels"] > MISFIT_CHI2 and w["converged"].all()
+    assert run.metric("sensor_misfit") == 1
+    assert "answers a sensor misfits (chi^2/k > 16)" in run.table
+    text = caplog.text
+    assert "lm: 1 of 4 answers misfit a sensor (chi^2/k > 16; worst: swivels" in text
+    assert "at waypoint 2" in text and "sensor_offsets are in the documented units" in text
+    lengths_only = run_tracking(
+        robot,
+        data.replace(sensors=None),
+        {"lm": LevenbergMarquardt(robot)},
+        tmp_path / "run2",
+        figures=False,
+    )
+    assert "sensor_misfit" not in lengths_only.waypoints  # no sensor, nothing to misfit
 
 
 # ---------------------------------------------------------------------------- inputs refused by name
