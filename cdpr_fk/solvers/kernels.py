@@ -45,8 +45,18 @@ A path loop looks for its kernel when the path starts (before any waypoint is ti
 the middle of a path: no waypoint time, warm-up time or sweep metric includes a kernel build or
 load. A build that fails leaves a ``.failed`` file with the error beside the kernel's name, so
 later processes solve eagerly without trying again until the code changes (delete it to
-retry); a kernel file that does not load is moved aside (``.broken``). A solver with a part a
-kernel does not know (a user's own damping, stopping rule or cable law) solves eagerly.
+retry). A solver with a part a kernel does not know (a user's own damping, stopping rule or
+cable law) solves eagerly.
+
+**A damaged file is never loaded.** A kernel file holds a shared library that is loaded into
+the process: a damaged one can crash it (a segmentation fault, which no ``try`` catches). So a
+build records the file's SHA-256 beside it (``<name>.sha256``, ``sha256sum``'s format, written
+before the file appears), and a file is loaded only if its SHA-256 is the one recorded; one
+that is not (``.damaged``), one without a recorded SHA-256 (``.unverified``: copied by hand,
+or its record deleted), one that is not a file or does not load (``.broken``) is moved aside
+with a warning naming it and why, the solve runs eagerly, and the kernel is built again as a
+missing one (policy ``"auto"``: in the background). A build loads its file once before it
+records it. Files of older versions of this package are never read (their names differ).
 """
 
 from __future__ import annotations
@@ -58,6 +68,7 @@ import hashlib
 import logging
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import threading
@@ -140,13 +151,21 @@ def _check_policy(policy) -> str:
 
 
 def _env_policy() -> str:
-    value = os.environ.get("CDPR_FK_KERNELS", "auto")
-    if value not in _POLICIES:
-        raise ValueError(f"CDPR_FK_KERNELS must be one of {list(_POLICIES)}, got {value!r}")
-    return value
+    """The policy ``$CDPR_FK_KERNELS`` names (unset or empty: ``"auto"``; case and surrounding
+    blanks do not matter). Raises ``ValueError`` naming the variable, its value and the
+    policies for any other value."""
+    value = os.environ.get("CDPR_FK_KERNELS", "")
+    policy = value.strip().lower() or "auto"
+    if policy not in _POLICIES:
+        raise ValueError(
+            f"CDPR_FK_KERNELS must be one of {', '.join(_POLICIES)} (or unset: auto), got {value!r}"
+        )
+    return policy
 
 
-_policy = _env_policy()
+# None: not chosen yet, $CDPR_FK_KERNELS is read at the first kernel lookup (a bad value then
+# refuses that lookup by name, and never the import of the package)
+_policy: str | None = None
 _loaded: dict = {}  # (folder, name) -> Kernel, or the time a miss was last looked at
 _children: list = []  # (process, marker, job) of the background builds this process started
 _exit_codes: list[int] = []  # of those that ended
@@ -155,15 +174,30 @@ _activity: dict[str, str] = {}  # kernel name -> why it is not loaded ("missing"
 _lock = threading.Lock()
 
 
-def set_kernel_policy(policy: str = "auto") -> str:
-    """Set when solvers use their compiled kernels (module docstring); returns the previous one."""
+def set_kernel_policy(policy: str | None = "auto") -> str | None:
+    """Set when solvers use their compiled kernels (module docstring; ``None``: the one
+    ``$CDPR_FK_KERNELS`` names, read at the next lookup); returns the previous one (``None``
+    while ``$CDPR_FK_KERNELS`` was not read yet or holds no policy)."""
     global _policy
-    previous, _policy = _policy, _check_policy(policy)
+    previous = _policy
+    if previous is None:
+        with contextlib.suppress(ValueError):
+            previous = _env_policy()
+    _policy = None if policy is None else _check_policy(policy)
     return previous
 
 
 def get_kernel_policy() -> str:
-    """The current kernel policy: ``"auto"``, ``"build"``, ``"cached"`` or ``"off"``."""
+    """The current kernel policy: ``"auto"``, ``"build"``, ``"cached"`` or ``"off"`` (until
+    :func:`set_kernel_policy` sets one, ``$CDPR_FK_KERNELS``'s).
+
+    Raises:
+        ValueError: ``$CDPR_FK_KERNELS`` holds no policy (it names the variable, its value and
+            the policies).
+    """
+    global _policy
+    if _policy is None:
+        _policy = _env_policy()
     return _policy
 
 
@@ -574,9 +608,10 @@ def find_kernel(plan: KernelPlan, build: bool | None = None) -> Kernel | None:
     """The kernel of ``plan`` from :func:`cache_dir`, loaded once per process; when it is
     missing: built here (``build=True`` or the policy ``"build"``), its background build
     started (policy ``"auto"``), or nothing (``"cached"``). ``None`` means the eager loop."""
-    if _policy == "off" and not build:
+    policy = get_kernel_policy()
+    if policy == "off" and not build:
         return None
-    build = _policy == "build" if build is None else bool(build)
+    build = policy == "build" if build is None else bool(build)
     folder, name = cache_dir(), plan.name
     path, failed = folder / f"{name}.pt2", folder / f"{name}.failed"
     with _lock:
@@ -596,13 +631,13 @@ def find_kernel(plan: KernelPlan, build: bool | None = None) -> Kernel | None:
                 with contextlib.suppress(OSError):
                     failed.write_text(error + "\n")
                 _activity[name] = f"build failed ({error})"
-        elif kernel is None and _policy == "auto":
+        elif kernel is None and policy == "auto":
             _reap()
             if (folder, name) not in _spawned:  # one background build per kernel and process
                 _spawned.add((folder, name))
                 _spawn(plan, folder, name)
         elif kernel is None:
-            _note(plan, "missing", logging.INFO, f"(policy {_policy!r}; {path})")
+            _note(plan, "missing", logging.INFO, f"(policy {policy!r}; {path})")
         _loaded[(folder, name)] = kernel if kernel is not None else time.monotonic()
         return kernel
 
@@ -616,20 +651,93 @@ def build_kernel(ref: KernelRef) -> Path | None:
 def _note(plan: KernelPlan, state: str, level, detail: str = "") -> None:
     """Why ``plan``'s kernel is not there (logged once per state)."""
     if _activity.get(plan.name) != state:
-        log.log(level, "no compiled %s: %s %s; solving eagerly", plan.what, state, detail)
+        why = f"{state} {detail}" if detail else state
+        log.log(level, "no compiled %s: %s; solving eagerly", plan.what, why)
     _activity[plan.name] = state
 
 
+def _digest_path(path: Path) -> Path:
+    """The file beside the kernel file ``path`` (``<name>.pt2``) that records its SHA-256,
+    written when its build finished (``<name>.sha256``, in ``sha256sum``'s format)."""
+    return path.with_suffix(".sha256")
+
+
+def _file_digest(path: Path) -> str:
+    """The SHA-256 of the file at ``path`` (hex)."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def _recorded_digest(path: Path) -> str | None:
+    """The SHA-256 recorded for the kernel file ``path``, ``None`` if none is (no
+    :func:`_digest_path`, unreadable, or not a digest of that file)."""
+    record = _digest_path(path)
+    try:
+        fields = record.read_text().split() if record.is_file() else []
+    except (OSError, UnicodeDecodeError):
+        return None
+    ok = len(fields) == 2 and fields[1] == path.name and len(fields[0]) == 64
+    return fields[0].lower() if ok else None
+
+
+def _write_digest(package: Path, path: Path) -> None:
+    """Record (atomically) the SHA-256 of ``package``, the build to be published as ``path``."""
+    partial = _digest_path(path).with_suffix(f".{os.getpid()}.partial.sha256")
+    try:
+        partial.write_text(f"{_file_digest(package)}  {path.name}\n")
+        os.replace(partial, _digest_path(path))
+    finally:
+        with contextlib.suppress(OSError):
+            partial.unlink()
+
+
+def _set_aside(path: Path, suffix: str, what: str, why: str) -> None:
+    """Move the kernel file ``path`` to ``<name><suffix>`` (replacing an earlier one), with a
+    warning naming it and ``why``."""
+    aside = path.with_suffix(suffix)
+    try:
+        if aside.is_dir() and not aside.is_symlink():
+            shutil.rmtree(aside)
+        elif os.path.lexists(aside):
+            aside.unlink()
+        os.replace(path, aside)
+        where = f"moved aside to {aside.name}"
+    except OSError as exc:
+        where = f"not used (it could not be moved aside: {exc})"
+    log.warning("the compiled %s at %s %s; %s; solving eagerly", what, path, why, where)
+
+
 def _load(path: Path, steps: int, what: str) -> Kernel | None:
-    """The kernel at ``path``, ``None`` if there is none or it does not load (moved aside)."""
+    """The kernel at ``path``; ``None`` if there is none, or if it is not a file, its SHA-256 is
+    not the one recorded when it was built (a damaged file: a damaged library inside would crash
+    the process that loads it; moved aside, ``.damaged``), none is recorded (unverified,
+    ``.unverified``) or it does not load (``.broken``): each logged, naming the file."""
+    if not os.path.lexists(path):
+        return None
     if not path.is_file():
+        _set_aside(path, ".broken", what, "is not a file")
+        return None
+    expected = _recorded_digest(path)
+    if expected is None:
+        why = f"is unverified (no SHA-256 of it recorded in {_digest_path(path).name})"
+        _set_aside(path, ".unverified", what, why)
+        return None
+    try:
+        actual = _file_digest(path)
+    except OSError as exc:
+        _set_aside(path, ".broken", what, f"cannot be read ({exc})")
+        return None
+    if actual != expected:
+        why = (
+            f"is damaged (its SHA-256 is {actual[:12]}..., not the {expected[:12]}... recorded"
+            " when it was built)"
+        )
+        _set_aside(path, ".damaged", what, why)
         return None
     try:
         return Kernel(path, steps)
     except Exception as exc:  # noqa: BLE001 - a broken file: set it aside, rebuild or go eager
-        log.warning("the compiled %s at %s does not load (%s): moved aside", what, path, exc)
-        with contextlib.suppress(OSError):
-            os.replace(path, path.with_suffix(".broken"))
+        _set_aside(path, ".broken", what, f"does not load ({' '.join(str(exc).split())})")
         return None
 
 
@@ -638,7 +746,7 @@ def _building(marker: Path) -> bool:
     for its whole life; a marker younger than a minute that nobody locks yet is being
     started). A marker left by a build that died is not locked: not building."""
     try:
-        fd = os.open(marker, os.O_RDONLY)
+        fd = os.open(marker, os.O_RDONLY | os.O_NONBLOCK)  # never waits (a FIFO there)
     except OSError:
         return False
     try:
@@ -661,10 +769,10 @@ os.nice(19)
 job = sys.argv[1]
 marker = open(job[: -len(".job")] + ".building", "a")
 fcntl.flock(marker, fcntl.LOCK_EX)
-queue = open(os.path.join(os.path.dirname(job), ".build.lock"), "w")
-fcntl.flock(queue, fcntl.LOCK_EX)
-sys.argv = ["kernel_builder", job]
 try:
+    queue = open(os.path.join(os.path.dirname(job), ".build.lock"), "w")
+    fcntl.flock(queue, fcntl.LOCK_EX)
+    sys.argv = ["kernel_builder", job]
     runpy.run_module("cdpr_fk.solvers.kernel_builder", run_name="__main__", alter_sys=True)
 except SystemExit:
     raise
@@ -680,16 +788,47 @@ except BaseException as exc:  # the builder did not even start: say why, for eve
 """
 
 
+def _cache_problem(folder: Path) -> str | None:
+    """Why kernels cannot be written to ``folder`` (made if missing), or ``None``."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        if folder.exists() and not folder.is_dir():
+            return f"cache {folder} is not a folder (CDPR_FK_KERNEL_CACHE names a file?)"
+        return f"cache {folder} cannot be made ({exc})"
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return f"cache {folder} is not writable"
+    return None
+
+
+def _remove_leftovers(folder: Path, name: str) -> None:
+    """Remove the partial files of ``name``'s builds whose process is gone (killed)."""
+    for partial in folder.glob(f"{name}.*.partial.*"):
+        pid = partial.name[len(name) + 1 :].split(".", 1)[0]
+        if not pid.isdigit():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            partial.unlink(missing_ok=True)
+        except OSError:
+            pass  # another user's live process
+
+
 def _spawn(plan: KernelPlan, folder: Path, name: str) -> None:
     """Start the background build of ``plan`` (one per kernel across processes: its
     ``.building`` marker), or note that one runs. The build (:data:`_LAUNCHER`, then
     :mod:`cdpr_fk.solvers.kernel_builder`) runs at low priority in its own session (it outlives
     this process), logging to ``build.log`` in the cache."""
     marker, job = folder / f"{name}.building", folder / f"{name}.job"
+    problem = _cache_problem(folder)
+    if problem is not None:
+        _note(plan, problem, logging.WARNING)
+        return
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        if marker.exists() and not _building(marker):
+        if os.path.lexists(marker) and not _building(marker):
             marker.unlink(missing_ok=True)  # a build that died
+            _remove_leftovers(folder, name)
         fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
     except FileExistsError:
         if not _activity.get(name, "").startswith("building in the background"):
@@ -701,6 +840,7 @@ def _spawn(plan: KernelPlan, folder: Path, name: str) -> None:
         return
     os.close(fd)
     try:
+        job.unlink(missing_ok=True)  # a killed build's (the marker is this process's now)
         torch.save({**plan.job(), "name": name}, job)
         env = {**os.environ, "CDPR_FK_KERNEL_CACHE": str(folder), "CDPR_FK_KERNELS": "build"}
         with open(folder / "build.log", "ab") as logfile:
@@ -769,7 +909,9 @@ def compile_package(module: torch.nn.Module, example, numbers: dict, path: Path,
     partial = path.with_suffix(f".{os.getpid()}.partial.pt2")
     inputs = (*example, *numbers.values())
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)  # an unwritable cache fails here, early
+        problem = _cache_problem(path.parent)  # an unwritable cache fails here, early
+        if problem is not None:
+            raise OSError(problem)
         log.warning("building the compiled %s, kept in %s", what, path.parent)
         started = time.perf_counter()
         with warnings.catch_warnings():
@@ -779,6 +921,8 @@ def compile_package(module: torch.nn.Module, example, numbers: dict, path: Path,
             program = torch.export.export(module, inputs, strict=False)
             with torch._inductor.config.patch(_INDUCTOR):
                 torch._inductor.aoti_compile_and_package(program, package_path=str(partial))
+            Kernel(partial, 1)  # it loads (one that crashes kills its background build)
+            _write_digest(partial, path)  # first: no reader finds the file without its digest
             os.replace(partial, path)  # atomic: a concurrent reader sees no half-written file
     except Exception as exc:  # noqa: BLE001 - any failure falls back to the eager loop
         error = f"{type(exc).__name__}: {exc}"

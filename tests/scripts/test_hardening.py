@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 import gzip
+import hashlib
 import io
+import json
+import logging
 import os
 import signal
 import subprocess
 import sys
+import time
+import types
+import zipfile
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -27,7 +34,7 @@ from cdpr_fk.data import (
 )
 from cdpr_fk.experiment import run_tracking
 from cdpr_fk.model import geometrically_unreachable
-from cdpr_fk.solvers import StoppingRule, UFKNNSolver
+from cdpr_fk.solvers import StoppingRule, UFKNNSolver, kernels
 
 D = torch.float64
 
@@ -317,3 +324,263 @@ def test_a_tiny_mass_and_an_empty_path_are_judged_right(craft4):
     assert float((res.pose - data.poses).abs().max()) <= 1e-9
     with pytest.raises(ValueError, match=r"lengths must have shape \(N, 4\), got \(0, 4\)"):
         PathTracker(LevenbergMarquardt(craft4)).track(torch.zeros(0, 4, dtype=D))
+
+
+# ---------------------------------------------------------------------------- the kernel cache
+def _package(library: bytes) -> bytes:
+    """The bytes of a kernel-shaped file (a zip in AOTInductor's package layout) whose model
+    library is ``library``."""
+    root = "kernel/data/aotinductor/model/"
+    files = {
+        "kernel/archive_format": b"pt2",
+        "kernel/archive_version": b"0",
+        "kernel/byteorder": b"little",
+        root + "model.wrapper.so": library,
+        root + "model.wrapper.cpp": b"",
+        root + "model.wrapper_metadata.json": b'{"AOTI_DEVICE_KEY": "cpu"}',
+    }
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as z:
+        for name, data in files.items():
+            z.writestr(zipfile.ZipInfo(name, (2026, 1, 1, 0, 0, 0)), data)
+    return buffer.getvalue()
+
+
+def _libraries() -> tuple[bytes, bytes]:
+    """A small shared library, intact, and with its program headers overwritten (a damaged
+    library: loading it crashes the process)."""
+    intact = Path(torch._C.__file__).read_bytes()
+    damaged = bytearray(intact)
+    damaged[64:128] = b"\xab" * 64
+    return intact, bytes(damaged)
+
+
+def _record(path, content: bytes) -> None:
+    """The SHA-256 a build records for the kernel file ``path`` whose bytes were ``content``."""
+    digest = hashlib.sha256(content).hexdigest()
+    path.with_suffix(".sha256").write_text(f"{digest}  {path.name}\n")
+
+
+class _Builder:
+    """Stands in for the background build's process (records that one was started)."""
+
+    started: list = []
+
+    def __init__(self, args, **kwargs):
+        self.pid = os.getpid()
+        _Builder.started.append(args)
+
+    def poll(self):
+        return None
+
+
+@pytest.fixture
+def kernel_cache(tmp_path, monkeypatch):
+    """An empty kernel cache, the policy "cached", the kernel module's memory cleared; a
+    background build is a stand-in (:class:`_Builder`)."""
+    folder = tmp_path / "kernels"
+    monkeypatch.setenv("CDPR_FK_KERNEL_CACHE", str(folder))
+    fake = types.SimpleNamespace(**{**vars(subprocess), "Popen": _Builder})
+    monkeypatch.setattr(kernels, "subprocess", fake)  # (this module's subprocess untouched)
+    monkeypatch.setattr(kernels, "_children", [])
+    _Builder.started = []
+    previous = kernels.set_kernel_policy("cached")
+    for memory in (kernels._loaded, kernels._spawned, kernels._activity):
+        memory.clear()
+    yield folder
+    kernels.set_kernel_policy(previous)
+    for memory in (kernels._loaded, kernels._spawned, kernels._activity):
+        memory.clear()
+
+
+_HOME = torch.tensor([0.02, -0.01, 1.0, 0.01, -0.02, 0.03], dtype=D)
+
+_SOLVE = """
+import sys; sys.path.insert(0, {tests!r})
+import json, torch
+from conftest import load_robot
+from cdpr_fk import LevenbergMarquardt
+from cdpr_fk.solvers import set_kernel_policy
+set_kernel_policy("cached")  # (conftest turns the kernels off)
+robot = load_robot("craft4_paper")
+home = torch.tensor({home}, dtype=torch.float64)
+res = LevenbergMarquardt(robot).solve(robot.cable_lengths(home))
+print(json.dumps(res.pose.tolist()))
+"""
+
+
+def _python(code: str, *args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    """``python -c code args`` with the repository on the path (and ``env`` on top)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT), **(env or {})}
+    return subprocess.run(
+        [sys.executable, "-c", code, *args], capture_output=True, text=True, env=env, timeout=240
+    )
+
+
+def _lm_kernel_file(robot, folder):
+    """The name and file of ``robot``'s LM kernel (no wrench) in ``folder``."""
+    name = kernels.kernel_for(LevenbergMarquardt(robot), False).plan.name
+    return name, folder / f"{name}.pt2"
+
+
+def test_a_kernel_file_with_a_damaged_library_is_moved_aside_never_loaded(
+    craft4_paper, kernel_cache, tmp_path, caplog
+):
+    """An intact zip whose library is damaged crashed every later run (rc 139): its SHA-256 is
+    not the one its build recorded, so it is moved aside, named, and the solve runs eagerly."""
+    intact, damaged = _package(_libraries()[0]), _package(_libraries()[1])
+    crashing = tmp_path / "crashing.pt2"
+    crashing.write_bytes(damaged)
+    load = "import sys, torch; torch._C._aoti.AOTIModelPackageLoader(*sys.argv[1:], False, 1, -1)"
+    crash = _python(load, str(crashing), "model")
+    assert crash.returncode < 0, crash.stderr[-1000:]  # a signal kills it (SIGSEGV: rc 139)
+    name, path = _lm_kernel_file(craft4_paper, kernel_cache)
+    kernel_cache.mkdir()
+    _record(path, intact)  # as built ...
+    path.write_bytes(damaged)  # ... then damaged: a valid zip, every CRC right
+    run = _python(_SOLVE.format(tests=str(ROOT / "tests"), home=_HOME.tolist()))
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert f"the compiled LM kernel for lm (robot craft4_paper) at {path} is damaged" in run.stderr
+    assert "(its SHA-256 is " in run.stderr and "recorded when it was built)" in run.stderr
+    assert f"moved aside to {name}.damaged; solving eagerly" in run.stderr
+    assert not path.exists() and path.with_suffix(".damaged").read_bytes() == damaged
+    want = LevenbergMarquardt(craft4_paper, compile=False).solve(craft4_paper.cable_lengths(_HOME))
+    got = torch.tensor(json.loads(run.stdout.strip().splitlines()[-1]), dtype=D)
+    torch.testing.assert_close(got, want.pose, rtol=0, atol=1e-12)
+    # in this process, with the default policy: the eager answer, and a new file's build started
+    kernels.set_kernel_policy("auto")
+    path.write_bytes(damaged)
+    lm = LevenbergMarquardt(craft4_paper)
+    with caplog.at_level(logging.WARNING, logger="cdpr_fk.solvers.kernels"):
+        res = lm.solve(craft4_paper.cable_lengths(_HOME))
+    assert f"at {path} is damaged (its SHA-256 is " in caplog.text
+    assert "solving eagerly; building in the background (pid" in caplog.text
+    assert len(_Builder.started) == 1 and not path.exists()
+    torch.testing.assert_close(res.pose, want.pose, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "damage, suffix, why",
+    [
+        ("truncated", ".damaged", "is damaged (its SHA-256 is "),
+        ("no record", ".unverified", "is unverified (no SHA-256 of it recorded in "),
+        ("not a zip", ".broken", "does not load (Failed to initialize zip archive: not a ZIP"),
+        ("a folder", ".broken", "is not a file"),
+    ],
+)
+def test_a_corrupt_kernel_file_is_named_moved_aside_and_solved_eagerly(
+    craft4_paper, kernel_cache, caplog, damage, suffix, why
+):
+    name, path = _lm_kernel_file(craft4_paper, kernel_cache)
+    kernel_cache.mkdir()
+    intact = _package(_libraries()[0])
+    if damage == "truncated":
+        _record(path, intact)
+        path.write_bytes(intact[: len(intact) // 2])
+    elif damage == "no record":  # a file copied in by hand, or its record deleted
+        path.write_bytes(intact)
+    elif damage == "not a zip":  # its record right: the file was written so
+        path.write_bytes(b"PK\x03\x04 not a kernel")
+        _record(path, path.read_bytes())
+    else:
+        path.mkdir()
+    lm = LevenbergMarquardt(craft4_paper)
+    with caplog.at_level(logging.WARNING, logger="cdpr_fk.solvers.kernels"):
+        res = lm.solve(craft4_paper.cable_lengths(_HOME))
+    assert f"at {path} {why}" in caplog.text
+    assert f"moved aside to {name}{suffix}; solving eagerly" in caplog.text
+    assert not path.exists() and path.with_suffix(suffix).exists()
+    want = LevenbergMarquardt(craft4_paper, compile=False).solve(craft4_paper.cable_lengths(_HOME))
+    torch.testing.assert_close(res.pose, want.pose, rtol=0, atol=1e-12)
+
+
+def test_a_cache_that_is_a_file_or_not_writable_is_named(craft4_paper, kernel_cache, caplog):
+    kernel_cache.parent.mkdir(exist_ok=True)
+    kernel_cache.write_text("")  # a file where the folder should be
+    lm = LevenbergMarquardt(craft4_paper)
+    kernels.set_kernel_policy("auto")
+    with caplog.at_level(logging.WARNING, logger="cdpr_fk.solvers.kernels"):
+        assert bool(lm.solve(craft4_paper.cable_lengths(_HOME)).converged)
+    problem = f"cache {kernel_cache} is not a folder (CDPR_FK_KERNEL_CACHE names a file?)"
+    assert f"no compiled LM kernel for lm (robot craft4_paper): {problem}; solving eagerly" in (
+        caplog.text
+    )
+    assert not _Builder.started
+    kernels._loaded.clear()
+    assert lm.kernel(False, build=True) is None  # a build here: refused before compiling
+    assert lm.kernel_states()[kernels.kernel_for(lm, False).plan.what] == (
+        f"build failed (OSError: {problem})"
+    )
+    if os.geteuid() != 0:  # (root writes anywhere)
+        kernel_cache.unlink()
+        kernel_cache.mkdir(mode=0o500)
+        kernels._loaded.clear()
+        assert lm.kernel(False) is None
+        assert f"cache {kernel_cache} is not writable; solving eagerly" in caplog.text
+
+
+def test_a_marker_left_by_a_killed_build_holds_nothing_up(craft4_paper, kernel_cache, caplog):
+    name, path = _lm_kernel_file(craft4_paper, kernel_cache)
+    kernel_cache.mkdir()
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        text=True,
+        capture_output=True,
+        check=True,
+    )
+    leftover = kernel_cache / f"{name}.{dead.stdout.strip()}.partial.pt2"
+    leftover.write_bytes(b"half a kernel")
+    mine = kernel_cache / f"{name}.{os.getpid()}.partial.pt2"  # a live process's build
+    mine.write_bytes(b"a kernel being written")
+    marker = kernel_cache / f"{name}.building"
+    os.mkfifo(marker)  # nobody holds it (and opening a FIFO to read would wait for a writer)
+    kernels.set_kernel_policy("auto")
+    lm = LevenbergMarquardt(craft4_paper)
+    with caplog.at_level(logging.INFO, logger="cdpr_fk.solvers.kernels"):
+        assert bool(lm.solve(craft4_paper.cable_lengths(_HOME)).converged)
+    assert "building in the background (started by another process" in caplog.text
+    assert not _Builder.started  # a young marker: a build being started, for a minute
+    old = time.time() - 120
+    os.utime(marker, (old, old))  # a minute later: the build died
+    kernels._loaded.clear()
+    kernels._spawned.clear()
+    assert bool(lm.solve(craft4_paper.cable_lengths(_HOME)).converged)
+    assert len(_Builder.started) == 1 and marker.is_file()  # a new build, a new marker
+    assert not leftover.exists() and mine.exists()
+
+
+@pytest.mark.parametrize(
+    "value, rc, out",
+    [
+        ("sometimes", 1, None),
+        ("", 0, "auto"),  # empty: unset
+        (" Off ", 0, "off"),
+    ],
+)
+def test_a_bad_kernel_policy_variable_never_breaks_the_import(value, rc, out):
+    code = (
+        "import cdpr_fk\nprint('imported', flush=True)\n"
+        "from cdpr_fk.solvers import get_kernel_policy\nprint(get_kernel_policy())\n"
+    )
+    run = _python(code, env={"CDPR_FK_KERNELS": value})
+    assert run.returncode == rc and run.stdout.splitlines()[0] == "imported"
+    if out is not None:
+        assert run.stdout.splitlines()[1] == out
+    else:
+        assert run.stderr.strip().splitlines()[-1] == (
+            "ValueError: CDPR_FK_KERNELS must be one of auto, build, cached, off (or unset:"
+            f" auto), got {value!r}"
+        )
+
+
+def test_a_bad_kernel_policy_variable_refuses_the_first_solve_by_name(
+    craft4, kernel_cache, monkeypatch
+):
+    monkeypatch.setenv("CDPR_FK_KERNELS", "of")
+    kernels.set_kernel_policy(None)  # as in a fresh process: the variable's
+    lm = LevenbergMarquardt(craft4)
+    match = r"CDPR_FK_KERNELS must be one of auto, build, cached, off \(or unset: auto\), got 'of'"
+    with pytest.raises(ValueError, match=match):
+        lm.solve(craft4.cable_lengths(_HOME))
+    assert kernels.set_kernel_policy("off") is None  # no policy was in force
+    assert bool(lm.solve(craft4.cable_lengths(_HOME)).converged)  # a policy set wins

@@ -15,10 +15,14 @@ from __future__ import annotations
 import contextlib
 import functools
 import gc
+import hashlib
 import json
 import logging
 import os
+import shutil
 import subprocess
+import sys
+import zipfile
 
 import pytest
 import torch
@@ -418,15 +422,53 @@ def test_failed_build_falls_back_to_the_eager_loop(craft4_paper, cache, monkeypa
     assert LevenbergMarquardt(craft4_paper).kernel(False, build=True) is None and len(calls) == 1
 
 
+def _record_digest(path, content=None):
+    """Record the SHA-256 of ``content`` (default: the file's) for the kernel file ``path``, as
+    a build does."""
+    content = path.read_bytes() if content is None else content
+    kernels._digest_path(path).write_text(f"{hashlib.sha256(content).hexdigest()}  {path.name}\n")
+
+
 def test_a_broken_kernel_file_is_set_aside(craft4_paper, cache, policy, caplog):
     policy("cached")
     lm = LevenbergMarquardt(craft4_paper)
     path = cache / f"{kernel_for(lm, False).plan.name}.pt2"
     path.write_bytes(b"PK\x03\x04 not a kernel")
+    _record_digest(path)  # intact as built: it does not load
     with caplog.at_level(logging.WARNING, logger="cdpr_fk.solvers.kernels"):
         assert lm.kernel(False) is None
-    assert "does not load" in caplog.text and not path.exists()
-    assert path.with_suffix(".broken").is_file()
+    assert f"at {path} does not load (Failed to initialize zip archive" in caplog.text
+    assert f"moved aside to {path.stem}.broken; solving eagerly" in caplog.text
+    assert not path.exists() and path.with_suffix(".broken").is_file()
+    caplog.clear()
+    kernels._loaded.clear()
+    path.mkdir()  # a folder where the file should be
+    with caplog.at_level(logging.WARNING, logger="cdpr_fk.solvers.kernels"):
+        assert lm.kernel(False) is None
+    assert f"at {path} is not a file; moved aside to {path.stem}.broken" in caplog.text
+    assert not path.exists() and path.with_suffix(".broken").is_dir()
+
+
+def test_a_kernel_file_without_its_recorded_digest_is_not_loaded(
+    craft4_paper, cache, policy, caplog
+):
+    policy("cached")
+    lm = LevenbergMarquardt(craft4_paper)
+    path = cache / f"{kernel_for(lm, False).plan.name}.pt2"
+    for record in (None, "not a digest\n", f"{'0' * 64}  another.pt2\n"):
+        path.write_bytes(b"PK\x05\x06" + bytes(18))  # an empty zip: loading it is not tried
+        if record is not None:
+            kernels._digest_path(path).write_text(record)
+        kernels._loaded.clear()
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="cdpr_fk.solvers.kernels"):
+            assert lm.kernel(False) is None
+        assert (
+            f"at {path} is unverified (no SHA-256 of it recorded in {path.stem}.sha256);"
+            f" moved aside to {path.stem}.unverified; solving eagerly"
+        ) in caplog.text
+        assert not path.exists() and path.with_suffix(".unverified").is_file()
+    assert bool(lm.solve(_lengths(craft4_paper)).converged)
 
 
 def test_a_solver_part_a_kernel_does_not_know_solves_eagerly(craft4_paper, cache, policy):
@@ -521,8 +563,12 @@ def _solvers(robot, mu=None, **kw):
 def test_the_background_build_wrote_its_kernel_and_left_nothing(lm_kernels, craft4_paper):
     assert lm_kernels["codes"] == [0, 0] and lm_kernels["irma4u"] is not None
     assert lm_kernels["sensors"] is not None
-    files = sorted(p.suffix for p in lm_kernels["path"].iterdir() if not p.name.startswith("."))
-    assert files == [".log", ".pt2", ".pt2", ".pt2", ".pt2"]  # no job, marker or partial file left
+    folder = lm_kernels["path"]
+    files = sorted(p.suffix for p in folder.iterdir() if not p.name.startswith("."))
+    assert files == [".log", *[".pt2"] * 4, *[".sha256"] * 4]  # no job, marker or partial file
+    for path in folder.glob("*.pt2"):  # each with the SHA-256 its build recorded
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        assert kernels._digest_path(path).read_text() == f"{digest}  {path.name}\n"
     assert "built lm_" in (lm_kernels["path"] / "build.log").read_text()
     with pytest.raises(ProcessLookupError):  # the builder is gone (and reaped)
         os.kill(lm_kernels["pid"], 0)
@@ -721,6 +767,53 @@ def test_a_new_process_loads_the_kernel_from_disk(lm_kernels, craft4_paper, spir
     assert out["kernel"] == str(lm.kernel(True).path)
     assert "building" not in proc.stderr
     torch.testing.assert_close(torch.tensor(out["pose"], dtype=D), want.pose, rtol=0, atol=1e-12)
+
+
+@pytestmark_lm
+def test_a_built_kernel_whose_library_is_damaged_is_never_loaded(lm_kernels, tmp_path):
+    """A real kernel file, its library's program headers overwritten inside an intact zip:
+    loading it kills the process; a run moves it aside, names it and solves eagerly."""
+    built = lm_kernels["irma4u"].path
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    damaged = cache / built.name
+    with zipfile.ZipFile(built) as zin, zipfile.ZipFile(damaged, "w") as zout:
+        for info in zin.infolist():
+            data = bytearray(zin.read(info))
+            if info.filename.endswith(".so"):
+                data[64:128] = b"\xab" * 64
+            zout.writestr(info, bytes(data))
+    shutil.copy(kernels._digest_path(built), kernels._digest_path(damaged))
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "CDPR_FK_KERNEL_CACHE": str(cache)}
+    load = "import sys, torch; torch._C._aoti.AOTIModelPackageLoader(*sys.argv[1:], False, 1, -1)"
+    crash = subprocess.run(
+        [sys.executable, "-c", load, str(damaged), "model"], capture_output=True, timeout=120
+    )
+    assert crash.returncode < 0  # a signal kills the process that loads it (SIGSEGV: rc 139)
+    code = (
+        f"import sys; sys.path.insert(0, {str(ROOT / 'tests')!r})\n"
+        "import json, torch\n"
+        "from conftest import load_robot\n"
+        "from cdpr_fk import LevenbergMarquardt\n"
+        "from cdpr_fk.solvers import set_kernel_policy\n"
+        "set_kernel_policy('cached')\n"
+        "robot = load_robot('irma4u')\n"
+        "home = torch.tensor([0.0, 0.0, 0.9, 0.0, 0.0, 0.0], dtype=torch.float64)\n"
+        "res = LevenbergMarquardt(robot).solve(robot.cable_lengths(home))\n"
+        "print(json.dumps(res.pose.tolist()))\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=240
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert f"at {damaged} is damaged (its SHA-256 is " in proc.stderr
+    assert f"moved aside to {damaged.stem}.damaged; solving eagerly" in proc.stderr
+    assert not damaged.exists() and damaged.with_suffix(".damaged").is_file()
+    robot = load_robot("irma4u")
+    home = torch.tensor([0.0, 0.0, 0.9, 0.0, 0.0, 0.0], dtype=D)
+    want = LevenbergMarquardt(robot, compile=False).solve(robot.cable_lengths(home))
+    got = torch.tensor(json.loads(proc.stdout.strip().splitlines()[-1]), dtype=D)
+    torch.testing.assert_close(got, want.pose, rtol=0, atol=1e-12)
 
 
 # ---------------------------------------------------------------------------- UFKNN's kernels
