@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gzip
 import hashlib
+import importlib.util
 import io
 import json
 import logging
@@ -584,3 +585,47 @@ def test_a_bad_kernel_policy_variable_refuses_the_first_solve_by_name(
         lm.solve(craft4.cable_lengths(_HOME))
     assert kernels.set_kernel_policy("off") is None  # no policy was in force
     assert bool(lm.solve(craft4.cable_lengths(_HOME)).converged)  # a policy set wins
+
+
+@pytest.fixture(scope="module")
+def build_script():
+    spec = importlib.util.spec_from_file_location(
+        "build_kernels", ROOT / "scripts" / "build_kernels.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_build_kernels_takes_a_config_dir(build_script, tmp_path, monkeypatch, capsys):
+    """``build_kernels.py --config-dir DIR`` was a traceback (Hydra's parser read the option as
+    an override): it builds the kernels of DIR's robot, as track.py with that folder would."""
+    robot_dir = tmp_path / "lab" / "robot"
+    robot_dir.mkdir(parents=True)
+    text = (ROOT / "conf" / "robot" / "craft4.yaml").read_text()
+    (robot_dir / "myrobot.yaml").write_text(text.replace("name: craft4", "name: myrobot"))
+    seen = []
+
+    def build(robot, solvers, data):  # what the script asks to build (no compiler here)
+        seen.append((robot.name, sorted(solvers), len(data)))
+        return {name: tmp_path / f"{name}.pt2" for name in solvers}
+
+    monkeypatch.setattr(build_script.cli, "build_kernels", build)
+    args = ["--config-dir", str(tmp_path / "lab"), "robot=myrobot", "solvers=[lm]"]
+    assert build_script.main(args) == 0
+    assert build_script.main([f"--config-dir={tmp_path / 'lab'}", "robot=myrobot"]) == 0
+    assert seen[0] == ("myrobot", ["lm"], 50) and seen[1][0] == "myrobot"
+    assert capsys.readouterr().out.splitlines()[0] == f"lm: {tmp_path / 'lm.pt2'}"
+    for argv, message in [
+        (["--config-dir", str(tmp_path / "none")], f"--config-dir {tmp_path / 'none'}: no such"),
+        (["--config-dir", str(tmp_path / "lab"), "robot=nosuch"], "Could not find 'robot/nosuch'"),
+        (["solvers=[lm,lm]"], "solvers names ['lm'] more than once"),
+    ]:
+        with pytest.raises(SystemExit) as exc:
+            build_script.main(argv)
+        assert str(exc.value.code).startswith("build_kernels.py: error: ")
+        assert message in str(exc.value.code) and "\n" not in str(exc.value.code)
+    assert not seen[2:]
+    with pytest.raises(SystemExit) as exc:
+        build_script.main(["--help"])
+    assert exc.value.code == 0 and "--config-dir DIR" in capsys.readouterr().out
