@@ -4,8 +4,8 @@ Started by :mod:`cdpr_fk.solvers.kernels` (policy ``"auto"``) when a solver's ke
 the solver solves eagerly at once, and this process — at the lowest CPU priority, in its own
 session, its ``.building`` marker locked while it lives, one build at a time per cache folder
 (a file lock taken before torch is imported) — rebuilds the solver from the job file (its
-robot, ``mu``, settings; for UFKNN the network width), compiles its kernel into the cache and
-removes the job and the marker; a failure leaves a ``.failed`` file with its reason. Its log
+robot, ``mu``, settings; for UFKNN the network width), compiles its kernel into the cache (its
+SHA-256 recorded beside it, :mod:`cdpr_fk.solvers.kernels`) and removes the job and the marker; a failure leaves a ``.failed`` file with its reason. Its log
 goes to ``build.log`` in the cache.
 """
 

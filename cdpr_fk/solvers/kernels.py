@@ -681,7 +681,9 @@ def _recorded_digest(path: Path) -> str | None:
 
 
 def _write_digest(package: Path, path: Path) -> None:
-    """Record (atomically) the SHA-256 of ``package``, the build to be published as ``path``."""
+    """Record (atomically) the SHA-256 of ``package``, the build to be published as ``path``
+    (before it is: a reader finds no file without its record; two builds of one kernel at once
+    can make a reader set the first one aside as damaged, then the second one is used)."""
     partial = _digest_path(path).with_suffix(f".{os.getpid()}.partial.sha256")
     try:
         partial.write_text(f"{_file_digest(package)}  {path.name}\n")

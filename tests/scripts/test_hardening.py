@@ -1,4 +1,5 @@
-"""Never lose a run, never a silent wrong answer: interruptions, collisions, glitch rows, statuses."""
+"""Never lose a run, never a silent wrong answer: interruptions, collisions, glitch rows, statuses,
+a damaged or misplaced kernel cache."""
 
 from __future__ import annotations
 
