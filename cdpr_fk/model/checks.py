@@ -3,21 +3,26 @@ the right shape with finite entries, a robot's ``sensors:`` deviations and ``sen
 
 Every check raises a ``ValueError`` that names the culprit (the argument, the entry, the key) —
 never a silent conversion: strings, booleans, complex or low-precision numbers are refused, a
-non-finite entry is reported with its index. :class:`~cdpr_fk.model.robot.CableRobot`, the
+non-finite entry is reported with its index, an offset beyond its physical range is refused
+(a swivel offset above 30 degrees, physically possible, is logged as a warning). :class:`~cdpr_fk.model.robot.CableRobot`, the
 sensor blocks, the LM's, the path loop's and the network's input checks all call these.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Mapping
 
 import torch
 
 __all__ = [
+    "MAX_INCLINOMETER_OFFSET",
+    "MAX_SWIVEL_OFFSET",
     "OFFSET_FIELDS",
     "SENSOR_DEFAULTS",
     "SENSOR_UNITS",
+    "SUSPICIOUS_SWIVEL_OFFSET",
     "as_tensor",
     "check_finite",
     "check_numbers",
@@ -26,6 +31,8 @@ __all__ = [
     "checked_tensor",
     "is_positive_number",
 ]
+
+log = logging.getLogger(__name__)
 
 _REFUSED_DTYPES = (torch.float16, torch.bfloat16, torch.bool)
 
@@ -148,7 +155,115 @@ OFFSET_FIELDS = {
 """Sensor calibration of a robot (``sensor_offsets:``): ``model value = raw reading + offset``
 for ``lengths`` ``(m,)`` [m], ``swivels`` ``(m,)`` [rad] (0 for cables without a pulley) and
 ``inclinometer`` ``(2,)`` [rad] (roll, pitch); ``tension = (1 + gain) x raw load-cell reading``
-for ``load_cell_gains`` ``(m,)``."""
+for ``load_cell_gains`` ``(m,)`` [dimensionless]. The yaw sensor has no offset (its zero is the
+heading at home)."""
+
+MAX_SWIVEL_OFFSET = math.pi
+"""Largest swivel offset [rad]: half a turn. An offset beyond it is the same correction as its
+equivalent in ``[-pi, pi]`` (the swivel residuals are wrapped), so a larger one is a typing or
+unit error (1 degree typed as radians reads 57 degrees, 180 degrees reads 3.2 turns)."""
+
+SUSPICIOUS_SWIVEL_OFFSET = math.pi / 6
+"""Swivel offsets [rad] above 30 degrees are accepted with a warning. The additive offset is exact
+for a rotation about the swivel axis, so any zero is physically possible; but the pulley's
+reference directions ``i, j`` should put the encoder's zero within a few degrees of the model's
+(a calibrated zero error: IRMA4U's are below 0.6 degrees), and an offset of 0.52 or more typed
+in radians is 30 degrees or more: most likely degrees typed as radians (0.5 degrees typed as 0.5
+reads 29 degrees), or ``i, j`` that do not match the encoder."""
+
+MAX_INCLINOMETER_OFFSET = math.pi / 6
+"""Largest inclinometer offset [rad], 30 degrees: the offset models a mounting tilt of the sensor
+on the platform by adding to roll and pitch, which is a small-angle approximation of the mounting
+rotation (its error grows as the product of the two tilts: about 0.2 degrees, the sensor's own
+deviation, at 5 degrees each). A mounting tilted by more than 30 degrees is beyond both that
+model and any levelled mounting: such an offset is a unit error (0.5 degrees typed as radians
+reads 29 degrees; 1 degree reads 57) or a sensor that must be remounted."""
+
+_warned: set = set()  # (key, values) of the suspicious offsets already logged
+
+
+def _offset_values(key: str, value, size: int) -> tuple[float, ...]:
+    """``sensor_offsets.<key>`` as ``size`` finite floats; ``ValueError`` naming the key and the
+    value for a string, a boolean (``True`` would read as 1 m), a wrong count or a non-finite
+    entry."""
+    unit = OFFSET_FIELDS[key]
+    if isinstance(value, (str, bytes)):
+        raise ValueError(
+            f"sensor_offsets.{key} must be a list of {size} numbers [{unit}], got the string"
+            f" {value!r}"
+        )
+    try:
+        entries = list(value)
+    except TypeError:
+        raise ValueError(
+            f"sensor_offsets.{key} must be a list of {size} numbers [{unit}], got {value!r}"
+        ) from None
+    values = []
+    for i, v in enumerate(entries, start=1):
+        kind = getattr(getattr(v, "dtype", None), "kind", None)
+        boolean = kind == "b" or getattr(v, "dtype", None) is torch.bool
+        if isinstance(v, (str, bytes, bool)) or boolean or kind in ("U", "S", "O"):
+            raise ValueError(
+                f"sensor_offsets.{key}: entry {i} is {v!r}, not a number [{unit}]"
+                f" (sensor_offsets.{key} = {_shown(entries)})"
+            )
+        try:
+            values.append(float(v))
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"sensor_offsets.{key}: entry {i} is {v!r}, not a number [{unit}]"
+            ) from None
+    if len(values) != size or not all(math.isfinite(v) for v in values):
+        raise ValueError(
+            f"sensor_offsets.{key} must be {size} finite numbers [{unit}], got {_shown(entries)}"
+        )
+    return tuple(values)
+
+
+def _shown(entries) -> list:
+    """The entries as plain Python values for a message."""
+    return [v.item() if hasattr(v, "item") else v for v in entries]
+
+
+def _check_offset_ranges(out: dict[str, tuple]) -> None:
+    """Refuse a load-cell gain <= -1 and angle offsets beyond their range
+    (:data:`MAX_SWIVEL_OFFSET`, :data:`MAX_INCLINOMETER_OFFSET`); warn once for a swivel offset
+    above :data:`SUSPICIOUS_SWIVEL_OFFSET`."""
+    bad = [(c, g) for c, g in enumerate(out["load_cell_gains"], start=1) if g <= -1.0]
+    if bad:
+        c, g = bad[0]
+        raise ValueError(
+            f"sensor_offsets.load_cell_gains: cable {c} has gain {g!r} <= -1: the tension"
+            f" (1 + gain) x reading would be zero or negative (a gain is a small scale"
+            f" correction, dimensionless: 0.02 is +2 %)"
+        )
+    names = ("roll", "pitch")
+    for i, v in enumerate(out["inclinometer"]):
+        if abs(v) > MAX_INCLINOMETER_OFFSET:
+            raise ValueError(
+                f"sensor_offsets.inclinometer: the {names[i]} offset {v!r} rad"
+                f" ({math.degrees(v):.4g} deg) is beyond 30 deg (pi/6), a mounting tilt the"
+                " additive offset cannot model: the offsets are in radians (degrees x pi/180)"
+            )
+    for c, v in enumerate(out["swivels"], start=1):
+        if abs(v) > MAX_SWIVEL_OFFSET:
+            raise ValueError(
+                f"sensor_offsets.swivels: cable {c} has offset {v!r} rad, beyond half a turn"
+                f" (|offset| <= pi): the offsets are in radians (degrees x pi/180)"
+            )
+    big = [
+        (c, v) for c, v in enumerate(out["swivels"], start=1) if abs(v) > SUSPICIOUS_SWIVEL_OFFSET
+    ]
+    if big and ("swivels", out["swivels"]) not in _warned:
+        _warned.add(("swivels", out["swivels"]))
+        log.warning(
+            "sensor_offsets.swivels: cable(s) %s have offsets %s rad (%s deg), above 30 deg: the"
+            " offsets are in radians (degrees x pi/180); a real encoder zero this far off is"
+            " better set by the pulley's reference directions i, j",
+            [c for c, _ in big],
+            [v for _, v in big],
+            [round(math.degrees(v), 2) for _, v in big],
+        )
 
 
 def check_sensor_offsets(offsets, num_cables: int, pulley_cables=None) -> dict[str, tuple]:
@@ -158,9 +273,18 @@ def check_sensor_offsets(offsets, num_cables: int, pulley_cables=None) -> dict[s
         offsets: the mapping, or ``None``; num_cables: ``m``; pulley_cables: the 0-based
             cables with a swivel pulley (a swivel offset elsewhere is refused).
 
+    Returns:
+        ``{key: tuple of floats}`` for every key of :data:`OFFSET_FIELDS` (``lengths``,
+        ``swivels``, ``load_cell_gains`` ``(m,)``, ``inclinometer`` ``(2,)``).
+
     Raises:
-        ValueError: an unknown key, a wrong count, a non-finite value, or a swivel offset of a
-            cable without a pulley, naming them.
+        ValueError: naming ``sensor_offsets.<key>`` and the value: an unknown key, a string
+            (``"1234"`` is not four offsets) or a boolean entry, a wrong count, a non-finite
+            value, a swivel offset of a cable without a pulley, a load-cell gain <= -1 (the
+            corrected tension would be zero or negative), a swivel offset beyond half a turn
+            (:data:`MAX_SWIVEL_OFFSET`) or an inclinometer offset beyond 30 degrees
+            (:data:`MAX_INCLINOMETER_OFFSET`). A swivel offset above 30 degrees
+            (:data:`SUSPICIOUS_SWIVEL_OFFSET`) is logged as a warning, once.
     """
     sizes = {
         "lengths": num_cables,
@@ -176,18 +300,7 @@ def check_sensor_offsets(offsets, num_cables: int, pulley_cables=None) -> dict[s
     for key, value in offsets.items():
         if key not in sizes:
             raise ValueError(f"sensor_offsets: unknown key {key!r} (known: {list(OFFSET_FIELDS)})")
-        try:
-            values = tuple(float(v) for v in value)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"sensor_offsets.{key} must be {sizes[key]} numbers, got {value!r}"
-            ) from None
-        if len(values) != sizes[key] or not all(math.isfinite(v) for v in values):
-            raise ValueError(
-                f"sensor_offsets.{key} must be {sizes[key]} finite numbers"
-                f" [{OFFSET_FIELDS[key]}], got {list(value)}"
-            )
-        out[key] = values
+        out[key] = _offset_values(key, value, sizes[key])
     pulleys = set(pulley_cables or ())
     stray = [c + 1 for c, v in enumerate(out["swivels"]) if v != 0.0 and c not in pulleys]
     if stray:
@@ -195,4 +308,5 @@ def check_sensor_offsets(offsets, num_cables: int, pulley_cables=None) -> dict[s
             f"sensor_offsets.swivels: cable(s) {stray} have no swivel pulley, their offset must"
             " be 0"
         )
+    _check_offset_ranges(out)
     return out

@@ -2,18 +2,21 @@
 returns a flagged (not converged / not valid) result — never a silent wrong answer.
 
 Sections: robot description, configs (YAML, Hydra), solver inputs, physically impossible
-inputs (flagged results), hardware recordings.
+inputs (flagged results), hardware recordings, sensor inputs (units and physical ranges of a
+recording's sensor columns and of a robot's ``sensor_offsets``).
 """
 
 from __future__ import annotations
 
+import logging
 import math
+import re
 import shutil
 
 import pytest
 import torch
 import yaml
-from conftest import CONF, TOL, assert_close, compose_config
+from conftest import CONF, TOL, assert_close, compose_config, load_robot
 from hydra.errors import ConfigCompositionException, InstantiationException
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
@@ -31,7 +34,7 @@ from cdpr_fk import (
 from cdpr_fk.analysis.validity import physical_flags
 from cdpr_fk.data import fixed_tension_ground_truth, line, spiral
 from cdpr_fk.data.hardware import DatasetError, load_recording
-from cdpr_fk.model import least_squares_tensions
+from cdpr_fk.model import checks, least_squares_tensions
 
 D = torch.float64
 LEVEL = torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], dtype=D)
@@ -64,6 +67,11 @@ def robot():
 @pytest.fixture(scope="module")
 def rigid(robot):
     return CableRobot(robot.exit_points, robot.anchor_points, robot.mass, RigidCable())
+
+
+@pytest.fixture(scope="module")
+def irma4u():
+    return load_robot("irma4u")
 
 
 @pytest.fixture(scope="module")
@@ -356,6 +364,82 @@ def test_good_recording_loads(robot, tmp_path):
     path.write_text(GOOD)
     rec = load_recording(path, robot)
     assert rec.lengths.shape == (3, 4) and rec.wrenches is None
+
+
+# ------------------------------------ sensor inputs: a robot's sensor_offsets
+
+
+OFFSET_CASES = {
+    "a string": (
+        {"lengths": "1234"},
+        "sensor_offsets.lengths must be a list of 4 numbers [m], got the string '1234'",
+    ),
+    "booleans": (
+        {"lengths": [True, False, False, False]},
+        "sensor_offsets.lengths: entry 1 is True, not a number [m] (sensor_offsets.lengths ="
+        " [True, False, False, False])",
+    ),
+    "a text entry": (
+        {"swivels": [0.01, "0.02", 0.0, 0.0]},
+        "sensor_offsets.swivels: entry 2 is '0.02', not a number [rad] (sensor_offsets.swivels"
+        " = [0.01, '0.02', 0.0, 0.0])",
+    ),
+    "gain -1": (
+        {"load_cell_gains": [0.0, -1, 0.0, 0.0]},
+        "sensor_offsets.load_cell_gains: cable 2 has gain -1.0 <= -1: the tension (1 + gain) x"
+        " reading would be zero or negative (a gain is a small scale correction, dimensionless:"
+        " 0.02 is +2 %)",
+    ),
+    "swivel offset beyond half a turn": (
+        {"swivels": [0.0, 0.0, 0.0, -3.5]},
+        "sensor_offsets.swivels: cable 4 has offset -3.5 rad, beyond half a turn (|offset| <="
+        " pi): the offsets are in radians (degrees x pi/180)",
+    ),
+    "inclinometer offset in degrees": (
+        {"inclinometer": [0.2, 0.6]},
+        "sensor_offsets.inclinometer: the pitch offset 0.6 rad (34.38 deg) is beyond 30 deg"
+        " (pi/6), a mounting tilt the additive offset cannot model: the offsets are in radians"
+        " (degrees x pi/180)",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(OFFSET_CASES))
+def test_bad_sensor_offsets_name_the_key_and_the_value(irma4u, case):
+    """Before: '1234' was read as (1, 2, 3, 4) m, [true, ...] as 1 m, a gain of -1 and any angle
+    were accepted."""
+    offsets, message = OFFSET_CASES[case]
+    with raises_exactly(ValueError, f"^{re.escape(message)}$"):
+        irma4u.replace(sensor_offsets=offsets)
+
+
+def test_bad_sensor_offsets_from_the_command_line():
+    for override, message in (
+        ("+robot.sensor_offsets.lengths='1234'", "got the string '1234'"),
+        ("+robot.sensor_offsets.lengths=[true,false,false,false]", "entry 1 is True"),
+    ):
+        cfg = compose_config("robot=irma4u", override)
+        with raises_exactly(InstantiationException, re.escape(message)):
+            instantiate(cfg.robot)
+
+
+def test_swivel_offsets_above_30_degrees_are_accepted_with_one_warning(irma4u, caplog, monkeypatch):
+    """A swivel zero may be anywhere (the offset is exact for a swivel), so 0.63 rad is kept;
+    but 36 deg is most likely degrees typed as radians: one warning names the cable. Degrees
+    typed as radians below 30 deg (-0.09, 0.36, -0.52) pass any range: the sensor fit shows
+    them."""
+    offsets = {"swivels": [0.63, -0.09, 0.36, -0.52]}
+    monkeypatch.setattr(checks, "_warned", set())  # once per process: start afresh
+    with caplog.at_level(logging.WARNING, logger="cdpr_fk.model.checks"):
+        robot = irma4u.replace(sensor_offsets=offsets)
+        robot.replace(name="again")
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert warnings == [
+        "sensor_offsets.swivels: cable(s) [1] have offsets [0.63] rad ([36.1] deg), above 30 deg:"
+        " the offsets are in radians (degrees x pi/180); a real encoder zero this far off is"
+        " better set by the pulley's reference directions i, j"
+    ]
+    assert robot.sensor_offsets["swivels"] == (0.63, -0.09, 0.36, -0.52)
 
 
 # ---------------------------------------------------------------- tracking past a bad waypoint
