@@ -238,15 +238,27 @@ def _check_arguments(robot: CableRobot, init_pose, pose_convention) -> torch.Ten
 
 
 def _calibrated(p: Path, robot: CableRobot, lengths, lay, tensor, tensions):
-    """Lengths, sensor readings and tensions corrected by the robot's ``sensor_offsets``."""
-    readings = {s: tensor(cols) for s, cols in lay.sensors.items()} or None
-    raw = lengths
-    lengths, readings = corrected_readings(robot, lengths, readings)
-    if lengths is not raw:
-        log.info("%s: the readings are corrected by the robot's sensor_offsets", p)
-        if tensions is not None:
-            tensions = tensions * (1.0 + robot.as_tensor(robot.sensor_offsets["load_cell_gains"]))
-    return lengths, readings, tensions
+    """Lengths, sensor readings and tensions corrected by the robot's ``sensor_offsets``
+    (:func:`~cdpr_fk.model.sensors.corrected_readings`); a DatasetError for a length that the
+    offsets make non-positive."""
+    raw = {s: tensor(cols) for s, cols in lay.sensors.items()}
+    if tensions is not None:
+        raw.setdefault("load_cells", tensions)
+    corrected_lengths, corrected = corrected_readings(robot, lengths, raw)
+    if corrected_lengths is lengths:
+        return lengths, {s: raw[s] for s in lay.sensors} or None, tensions
+    log.info("%s: the readings are corrected by the robot's sensor_offsets", p)
+    nonpos = (corrected_lengths <= 0).nonzero()
+    if len(nonpos):
+        i, j = nonpos[0].tolist()
+        raise DatasetError(
+            f"{p}: {_ROW.format(row=i + 1)}, column 'l_{j + 1}': length {float(lengths[i, j])!r}"
+            f" m plus the robot's sensor_offsets.lengths of cable {j + 1},"
+            f" {robot.sensor_offsets['lengths'][j]!r} m, is not positive (the offsets are in"
+            " metres)"
+        )
+    readings = {s: corrected[s] for s in lay.sensors} or None
+    return corrected_lengths, readings, None if tensions is None else corrected["load_cells"]
 
 
 def load_recording(
@@ -286,7 +298,8 @@ def load_recording(
             ``markers`` or with another count, degenerate marker sets, pose columns of both
             conventions, an incomplete inclinometer pair, a swivel column of a fixed-exit cable
             or of no cable, a sensor asked for whose columns are missing, a non-integer
-            ``sample``, a bad ``sensors`` / ``pose_convention`` / ``init_pose`` argument.
+            ``sample``, a bad ``sensors`` / ``pose_convention`` / ``init_pose`` argument, a
+            length that the robot's ``sensor_offsets`` make non-positive.
     """
     p = Path(path)
     guess = _check_arguments(robot, init_pose, pose_convention)

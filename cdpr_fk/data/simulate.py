@@ -9,6 +9,13 @@ cells the tensions with noise, and the other sensors of :mod:`cdpr_fk.model.sens
 model's readings at the true pose with noise: the swivel encoders of a robot with swivel pulleys
 (``swivel_i``), an inclinometer (``incl_roll, incl_pitch``: the tilt of ``g = R^T e_z``) and,
 when asked for, a yaw sensor (``incl_yaw``). Every random draw comes from one seeded generator.
+
+The columns are RAW readings, as a real robot's instruments give them: for a robot with
+``sensor_offsets`` (its calibration, ``model value = raw + offset``) the encoders, swivels and
+inclinometer read the model's value less the offset and the load cells the tension divided by
+``1 + gain`` (:func:`~cdpr_fk.model.sensors.raw_readings`, the inverse of the correction that
+:func:`~cdpr_fk.data.load_recording` applies), so that loading the simulation of a calibrated
+robot with that robot gives back the model's values.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from ..model import (
     sensor_blocks,
     tension_bound_violations,
 )
+from ..model.sensors import raw_readings
 from .paths import frame_centre
 
 __all__ = ["SimulatedRecording", "simulate_recording", "perturbed_robot"]
@@ -56,9 +64,11 @@ class SimulatedRecording:
         path: where it was written (``None`` if not written).
         poses: ``(N, 6)`` true poses [m, rad]; tensions: ``(N, m)`` true tensions [N].
         true_robot: the robot that made the data (perturbed exit points, drum length).
-        sensors: the noise-free sensor readings written (the sensor models of
-            :mod:`cdpr_fk.model.sensors` at the true poses and tensions of ``true_robot``),
-            keyed by sensor name: ``"load_cells"`` ``(N, m)`` [N], ``"swivels"`` ``(N, P)``,
+        sensors: the noise-free model values of the sensors (the sensor models of
+            :mod:`cdpr_fk.model.sensors` at the true poses and tensions of ``true_robot``):
+            what :func:`~cdpr_fk.data.load_recording` returns once the robot's
+            ``sensor_offsets`` have corrected the raw columns (the columns themselves are the
+            raw readings, these less the offsets, plus noise), keyed by sensor name: ``"load_cells"`` ``(N, m)`` [N], ``"swivels"`` ``(N, P)``,
             ``"inclinometer"`` ``(N, 2)``, ``"yaw"`` ``(N, 1)`` [rad].
     """
 
@@ -170,7 +180,9 @@ def _sensor_names(robot: CableRobot, sensors) -> list[str]:
 
 
 def _sensor_columns(true_robot, poses, tensions, names, noise, gen):
-    """The sensor columns (readings at the true poses plus noise) and the noise-free readings.
+    """The sensor columns (raw readings: the model's values at the true poses less the robot's
+    ``sensor_offsets``, :func:`~cdpr_fk.model.sensors.raw_readings`, plus the instruments'
+    noise) and the noise-free model values.
 
     The load-cell noise is drawn first (then the swivels, the inclinometer, the yaw), so that a
     recording without the other sensors draws what it always drew.
@@ -188,10 +200,10 @@ def _sensor_columns(true_robot, poses, tensions, names, noise, gen):
     }
     blocks = {b.name: b for b in sensor_blocks(names)}
     for name in ("load_cells", "swivels", "inclinometer", "yaw"):
-        if name not in blocks:
-            continue
-        value = blocks[name].predict(true_robot, poses, tensions, False)[0]
-        readings[name] = value
+        if name in blocks:
+            readings[name] = blocks[name].predict(true_robot, poses, tensions, False)[0]
+    _, raw = raw_readings(true_robot, None, readings)
+    for name, value in raw.items():
         noisy = value + noise[name] * torch.randn(value.shape, generator=gen, dtype=value.dtype)
         columns.update({c: noisy[:, j] for j, c in enumerate(headers[name])})
     return columns, readings
@@ -238,8 +250,10 @@ def _check_convention(pose_convention) -> None:
 
 
 def _length_columns(true_robot, poses, tensions, encoder_resolution, sample_period):
-    """The ``time`` [s] and encoder ``l_i`` [m] columns (rounded to ``encoder_resolution``)."""
-    lengths = true_robot.unstrained_lengths(poses, tensions)
+    """The ``time`` [s] and raw encoder ``l_i`` [m] columns: the unstrained lengths less the
+    robot's ``sensor_offsets.lengths`` (:func:`~cdpr_fk.model.sensors.raw_readings`), rounded to
+    ``encoder_resolution``."""
+    lengths, _ = raw_readings(true_robot, true_robot.unstrained_lengths(poses, tensions))
     if encoder_resolution > 0:
         lengths = torch.round(lengths / encoder_resolution) * encoder_resolution
     columns = {"time": sample_period * torch.arange(len(poses), dtype=torch.float64)}

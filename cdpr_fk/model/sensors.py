@@ -66,6 +66,7 @@ __all__ = [
     "check_sensor_offsets",
     "check_sensor_std",
     "corrected_readings",
+    "raw_readings",
     "sensor_blocks",
     "sensor_fit",
 ]
@@ -296,26 +297,51 @@ def sensor_fit(objective, pose, tensions, lengths, sensors=None, wrench=None):
 
 
 def corrected_readings(robot, lengths, sensors=None):
-    """Raw readings corrected by the robot's ``sensor_offsets`` (:data:`OFFSET_FIELDS`).
+    """Raw readings corrected by the robot's ``sensor_offsets`` (:data:`OFFSET_FIELDS`): what the
+    model sees, ``lengths + offset`` [m], ``swivels + offset`` and ``inclinometer + offset``
+    [rad], ``load_cells x (1 + gain)`` [N]; the yaw has no offset.
 
     Args:
-        robot: the model; lengths: raw ``(..., m)`` [m]; sensors: raw readings by name.
+        robot: the model; lengths: raw ``(..., m)`` [m], or ``None`` (only the sensors);
+            sensors: raw readings by name (``swivels`` ``(..., P)``, ``inclinometer``
+            ``(..., 2)``, ``yaw`` ``(..., 1)``, ``load_cells`` ``(..., m)``), or ``None``.
 
     Returns:
         ``(lengths, sensors)`` as the model sees them (inputs returned as they are when the
-        robot has no offsets).
+        robot has no offsets). :func:`raw_readings` is the inverse.
     """
+    return _offset_readings(robot, lengths, sensors, inverse=False)
+
+
+def raw_readings(robot, lengths, sensors=None):
+    """The raw readings that :func:`corrected_readings` turns into these model values: the
+    inverse correction ``lengths - offset`` [m], ``swivels - offset``, ``inclinometer - offset``
+    [rad], ``load_cells / (1 + gain)`` [N] (what the instruments of a robot with these
+    ``sensor_offsets`` read; the simulator writes them).
+
+    Args and returns: as :func:`corrected_readings`, model values in, raw readings out.
+    """
+    return _offset_readings(robot, lengths, sensors, inverse=True)
+
+
+def _offset_readings(robot, lengths, sensors, inverse: bool):
+    """The offset correction (``inverse=False``) or its inverse, once for both directions."""
     off = robot.sensor_offsets
-    lengths = robot.as_tensor(lengths, "lengths")
+    lengths = None if lengths is None else robot.as_tensor(lengths, "lengths")
     if not any(any(v) for v in off.values()):
         return lengths, sensors
     tensor = robot.as_tensor
+    sign = -1.0 if inverse else 1.0
     out = dict(sensors or {})
-    lengths = lengths + tensor(off["lengths"])
+    if lengths is not None:
+        lengths = lengths + sign * tensor(off["lengths"])
     if "swivels" in out and robot.pulleys is not None:
-        out["swivels"] = tensor(out["swivels"]) + tensor(off["swivels"])[robot.pulleys.index]
+        swivel = tensor(off["swivels"])[robot.pulleys.index]
+        out["swivels"] = tensor(out["swivels"]) + sign * swivel
     if "inclinometer" in out:
-        out["inclinometer"] = tensor(out["inclinometer"]) + tensor(off["inclinometer"])
+        out["inclinometer"] = tensor(out["inclinometer"]) + sign * tensor(off["inclinometer"])
     if "load_cells" in out:
-        out["load_cells"] = tensor(out["load_cells"]) * (1.0 + tensor(off["load_cell_gains"]))
+        scale = 1.0 + tensor(off["load_cell_gains"])
+        cells = tensor(out["load_cells"])
+        out["load_cells"] = cells / scale if inverse else cells * scale
     return lengths, (out if sensors is not None else None)

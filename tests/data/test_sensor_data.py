@@ -12,11 +12,13 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import torch
-from conftest import assert_close, compose_config, load_robot
+from conftest import TOL, assert_close, compose_config, load_robot
 from hydra.utils import instantiate
 
+from cdpr_fk import LevenbergMarquardt
 from cdpr_fk.data import DatasetError, PathData, load_recording, simulate_recording
 from cdpr_fk.model import convert_angles, sensor_blocks
+from cdpr_fk.model.sensors import corrected_readings, raw_readings
 
 D = torch.float64
 ALL = ["swivels", "inclinometer", "yaw", "load_cells"]
@@ -279,6 +281,23 @@ FILE_ERRORS = {
 }
 
 
+ROW = "data row {} (1-based, the first row after the header)"
+LOAD_CELLS = ["t_1", "t_2", "t_3", "t_4"]
+
+
+def test_offsets_that_make_a_length_non_positive_are_named(irma4u, noise_free, tmp_path):
+    robot = irma4u.replace(sensor_offsets={"lengths": [0.0, 0.0, -2.5, 0.0]})
+    path = _csv(tmp_path, noise_free.table)
+    first = float(noise_free.table["l_3"][0])
+    assert first < 2.5
+    message = (
+        f"{path}: {ROW.format(1)}, column 'l_3': length {first!r} m plus the robot's"
+        " sensor_offsets.lengths of cable 3, -2.5 m, is not positive (the offsets are in metres)"
+    )
+    with pytest.raises(DatasetError, match=f"^{re.escape(message)}$"):
+        load_recording(path, robot)
+
+
 @pytest.mark.parametrize("case", sorted(FILE_ERRORS))
 def test_recording_errors_name_file_row_and_column(irma4u, noise_free, tmp_path, case):
     edit, kwargs, message = FILE_ERRORS[case]
@@ -436,6 +455,86 @@ def test_simulated_sensors_round_trip_to_the_model(irma4u, tmp_path):
     assert 0.5 < float((got["load_cells"] - model["load_cells"]).std()) < 1.5
     again = simulate_recording(irma4u, None, tension_noise=1.0, **kwargs)
     pd.testing.assert_frame_equal(again.table, noisy.table)
+
+
+OFFSETS = {
+    "lengths": [1.5e-3, -2e-3, 0.7e-3, 2.5e-3],
+    "swivels": [0.01, -0.004, 0.008, -0.009],
+    "inclinometer": [0.005, -0.003],
+    "load_cell_gains": [0.04, -0.03, 0.02, 0.05],
+}
+
+
+def test_raw_readings_invert_the_correction(irma4u):
+    robot = irma4u.replace(sensor_offsets=OFFSETS)
+    gen = torch.Generator().manual_seed(4)
+    lengths = 1 + torch.rand(5, 4, generator=gen, dtype=D)
+    sensors = {
+        "swivels": torch.rand(5, 4, generator=gen, dtype=D),
+        "inclinometer": torch.rand(5, 2, generator=gen, dtype=D) - 0.5,
+        "yaw": torch.rand(5, 1, generator=gen, dtype=D),
+        "load_cells": 100 * torch.rand(5, 4, generator=gen, dtype=D),
+    }
+    raw_l, raw_s = raw_readings(robot, lengths, sensors)
+    torch.testing.assert_close(raw_l, lengths - torch.tensor(OFFSETS["lengths"], dtype=D))
+    gains = 1 + torch.tensor(OFFSETS["load_cell_gains"], dtype=D)
+    torch.testing.assert_close(raw_s["load_cells"], sensors["load_cells"] / gains)
+    assert raw_s["yaw"] is sensors["yaw"]  # the yaw has no offset
+    back_l, back_s = corrected_readings(robot, raw_l, raw_s)
+    torch.testing.assert_close(back_l, lengths, atol=1e-15, rtol=0)
+    for name, value in sensors.items():
+        torch.testing.assert_close(back_s[name], value, atol=1e-13, rtol=0)
+    # without offsets the readings pass through
+    assert raw_readings(irma4u, lengths, sensors)[1] is sensors
+
+
+def test_simulation_of_a_calibrated_robot_writes_raw_readings_and_round_trips(irma4u, tmp_path):
+    """The simulator writes what the instruments of a robot with sensor_offsets read (model
+    value less the offset, tension / (1 + gain)); the loader corrects them back, so the robot
+    finds its own simulated poses exactly. Before: the columns were the model values, and the
+    loader's correction moved the answers by the offsets (2.5-4.8 mm here)."""
+    robot = irma4u.replace(sensor_offsets=OFFSETS)
+    kwargs = dict(num_poses=5, ground_truth="pose", sensors=ALL, seed=3)
+    noise = dict(tension_noise=0.0, swivel_noise=0.0, inclinometer_noise=0.0, yaw_noise=0.0)
+    sim = simulate_recording(robot, tmp_path / "sim.csv", **kwargs, **noise)
+    model = _model(sim.true_robot, sim.poses, sim.tensions)
+    lengths = sim.true_robot.unstrained_lengths(sim.poses, sim.tensions)
+    table = sim.table
+    columns = {
+        "swivels": SWIVELS,
+        "inclinometer": ["incl_roll", "incl_pitch"],
+        "yaw": ["incl_yaw"],
+        "load_cells": LOAD_CELLS,
+    }
+    raw = {k: torch.tensor(table[c].to_numpy(), dtype=D) for k, c in columns.items()}
+    raw_lengths = torch.tensor(table[["l_1", "l_2", "l_3", "l_4"]].to_numpy(), dtype=D)
+    off = {k: torch.tensor(v, dtype=D) for k, v in OFFSETS.items()}
+    exact = dict(atol=1e-15, rtol=0)
+    torch.testing.assert_close(lengths - raw_lengths, off["lengths"].expand(5, 4), **exact)
+    torch.testing.assert_close(model["swivels"] - raw["swivels"], off["swivels"].expand(5, 4))
+    torch.testing.assert_close(
+        model["inclinometer"] - raw["inclinometer"], off["inclinometer"].expand(5, 2), **exact
+    )
+    torch.testing.assert_close(raw["yaw"], model["yaw"], atol=0, rtol=0)
+    torch.testing.assert_close(
+        model["load_cells"] / raw["load_cells"], (1 + off["load_cell_gains"]).expand(5, 4)
+    )
+    for name in ALL:  # SimulatedRecording.sensors are the model's values
+        torch.testing.assert_close(sim.sensors[name], model[name], atol=0, rtol=0)
+
+    rec = load_recording(sim.path, robot)
+    torch.testing.assert_close(rec.lengths, lengths, atol=1e-15, rtol=0)
+    torch.testing.assert_close(rec.tensions, sim.tensions, atol=1e-12, rtol=0)
+    for name in ALL:
+        torch.testing.assert_close(rec.sensors[name], model[name], atol=1e-12, rtol=0)
+    res = LevenbergMarquardt(robot).solve(rec.lengths, sensors=rec.sensors)
+    assert bool(res.converged.all())
+    error = torch.linalg.vector_norm(res.pose[:, :3] - sim.poses[:, :3], dim=-1)
+    assert float(error.max()) < TOL[D]["solve"], error
+    torch.testing.assert_close(res.pose, sim.poses, atol=TOL[D]["solve"], rtol=0)
+    # the robot without its calibration reads the raw columns: off by the offsets
+    plain = load_recording(sim.path, irma4u)
+    torch.testing.assert_close(plain.lengths, raw_lengths, atol=0, rtol=0)
 
 
 def test_simulator_sensor_options(craft4m, irma4u):
