@@ -7,7 +7,9 @@ A file is read as CSV (gzip-compressed or not, UTF-8, or UTF-16 with a byte-orde
 separated by ``,``, ``;`` or a tab) or parquet; every cell that is read must be a finite number.
 
 Every problem raises :class:`~cdpr_fk.data.columns.DatasetError` naming the file, the data row
-(1-based, the first row after the header is row 1) and the column.
+(1-based, the first row after the header is row 1) and the column, including readings in
+another unit than the model's (lengths in mm, angles in degrees, load cells in kilograms-force)
+as far as their physical ranges and the platform's weight can tell.
 """
 
 from __future__ import annotations
@@ -36,6 +38,43 @@ _UNIT_RATIO = 4.0  # a median length above this many frame sizes is in another u
 _TYPICAL_RATIO = 0.7  # median cable length / frame size of a suspended robot, in metres
 _UNITS = (("decimetres", 10), ("centimetres", 100), ("millimetres", 1000))
 _ROW = "data row {row} (1-based, the first row after the header)"
+
+# Physical ranges of the angle readings [rad] (the sensor models of cdpr_fk.model.sensors).
+# A swivel angle atan2(j.d, i.d) and a heading are angles of one turn: an encoder reports them in
+# [-pi, pi) or in [0, 2 pi), so |angle| <= 2 pi covers both. Roll atan2(g_y, g_z) lies in
+# [-pi, pi], pitch atan2(-g_x, |g_yz|) in [-pi/2, pi/2]: the tilt formulas give nothing else.
+# A reading beyond its range is no measurement of that angle; a column whose median |value| is
+# beyond it is in degrees (factor 180/pi = 57.3). _ANGLE_SLACK [rad] absorbs a CSV's rounding of
+# pi itself (3.14159265359 > math.pi).
+_ANGLE_RANGES = {
+    "swivels": 2 * math.pi,
+    "incl_roll": math.pi,
+    "incl_pitch": math.pi / 2,
+    "yaw": 2 * math.pi,
+}
+_ANGLE_WHAT = {
+    "swivels": "a swivel angle (one turn, |angle| <= 2 pi)",
+    "incl_roll": "a roll angle (|roll| <= pi)",
+    "incl_pitch": "a pitch angle (|pitch| <= pi/2)",
+    "yaw": "a heading (one turn, |yaw| <= 2 pi)",
+}
+_ANGLE_SLACK = 1e-6
+_DEGREES = 180.0 / math.pi
+
+# Load cells [N]. The cables hold the platform: sum_i t_i u_i = -f (f the external force, the
+# weight m g without wrench columns), and |u_i| = 1, so sum_i t_i >= |f| at every equilibrium.
+# A sum below _WEIGHT_RATIO |f| (median over the rows) needs every load cell to read less than
+# half of what it carries, far beyond a load cell's error; readings in kilograms-force are 9.81
+# times too small, caught as long as the cables' tensions sum to less than 9.81 x 0.5 = 4.9 |f|
+# (cables on average steeper than 12 degrees above the horizontal; IRMA4U's sum to 1.6-3.9 m g).
+_WEIGHT_RATIO = 0.5
+_KGF = 9.81  # [N per kilogram-force]
+# A cable cannot push: a reading below -_PUSH_SIGMAS x the robot's load-cell deviation
+# (sensors.load_cells, 15 N by default) is beyond the sensor's error. A reading above
+# _ABSURD_TENSION x the winch limit t_max is beyond the breaking load of a cable sized for it
+# (wire ropes are rated with a safety factor of 5 or so).
+_PUSH_SIGMAS = 3.0
+_ABSURD_TENSION = 10.0
 
 
 def _read_table(path: Path) -> tuple[list[str], dict[str, pd.Series]]:
@@ -237,6 +276,99 @@ def _check_arguments(robot: CableRobot, init_pose, pose_convention) -> torch.Ten
     return guess
 
 
+def _angle_columns(lay: _Layout) -> dict[str, list[str]]:
+    """The angle columns read, by their key of :data:`_ANGLE_RANGES`."""
+    out = {}
+    if "swivels" in lay.sensors:
+        out["swivels"] = lay.sensors["swivels"]
+    for c in lay.sensors.get("inclinometer", ()):
+        out[c] = [c]
+    if "yaw" in lay.sensors:
+        out["yaw"] = lay.sensors["yaw"]
+    return out
+
+
+def _check_angles(p: Path, lay: _Layout, num: dict[str, np.ndarray]) -> None:
+    """Refuse angle columns in degrees and angle readings beyond their physical range
+    (:data:`_ANGLE_RANGES`, the raw readings of the file)."""
+    for key, cols in _angle_columns(lay).items():
+        bound = _ANGLE_RANGES[key] + _ANGLE_SLACK
+        medians = {c: float(np.median(np.abs(num[c]))) for c in cols}
+        degrees = [c for c in cols if medians[c] > bound]
+        if degrees:
+            c = degrees[0]
+            others = f" (so do {degrees[1:]})" if len(degrees) > 1 else ""
+            raise DatasetError(
+                f"{p}: column {c!r}: median |value| {medians[c]:g} is beyond"
+                f" {_ANGLE_WHAT[key]} in radians: looks like degrees, factor {_DEGREES:.1f}"
+                f"{others}; the angles must be in radians (multiply by pi/180)"
+            )
+        for c in cols:
+            beyond = np.flatnonzero(np.abs(num[c]) > bound)
+            if len(beyond):
+                i = int(beyond[0])
+                v = float(num[c][i])
+                raise DatasetError(
+                    f"{p}: {_ROW.format(row=i + 1)}, column {c!r}: {v!r} is beyond"
+                    f" {_ANGLE_WHAT[key]} in radians ({v / _DEGREES:.4g} if it is in degrees):"
+                    f" not a reading of this angle; {len(beyond)} such row(s) in the column"
+                )
+
+
+def _check_load_cells(p: Path, robot: CableRobot, raw: torch.Tensor) -> None:
+    """Refuse load-cell readings ``(N, m)`` [N] (raw, as in the file) that push (below
+    ``-_PUSH_SIGMAS`` deviations) or exceed ``_ABSURD_TENSION`` x the winch limit."""
+    sigma = robot.sensor_std["load_cells"]
+    t_max = robot.tension_bounds[1]
+    low = -_PUSH_SIGMAS * sigma
+    for bad, why in (
+        (
+            raw < low,
+            f"a cable cannot push (a reading below {low:g} N, {_PUSH_SIGMAS:g} x the"
+            f" load cells' deviation sensors.load_cells = {sigma:g} N, is beyond their error)",
+        ),
+        (
+            raw > _ABSURD_TENSION * t_max,
+            f"more than {_ABSURD_TENSION:g} x the winch limit"
+            f" t_max = {t_max:g} N, beyond what a cable sized for it can carry",
+        ),
+    ):
+        where = bad.nonzero()
+        if len(where):
+            i, j = where[0].tolist()
+            raise DatasetError(
+                f"{p}: {_ROW.format(row=i + 1)}, column 't_{j + 1}': load cell reading"
+                f" {float(raw[i, j])!r} N: {why}"
+            )
+
+
+def _check_weight(p: Path, robot: CableRobot, tensions: torch.Tensor, wrenches) -> None:
+    """Refuse load cells ``(N, m)`` [N] (corrected) whose sum is far below the force the cables
+    hold (:data:`_WEIGHT_RATIO`): the hint names kilograms-force (factor 9.81)."""
+    if wrenches is None:
+        force = torch.full_like(tensions[..., 0], robot.weight)
+        what = f"the platform weight m g = {robot.weight:.4g} N"
+    else:
+        force = torch.linalg.vector_norm(wrenches[:, :3], dim=-1)
+        what = "the force of the wrench columns f_x, f_y, f_z"
+    held = force > 0
+    if not bool(held.any()):
+        return
+    ratio = float((tensions.sum(-1)[held] / force[held]).median())
+    if ratio >= _WEIGHT_RATIO:
+        return
+    m = tensions.shape[-1]
+    hint = (
+        f"looks like kilograms-force, factor {_KGF:.2f} (multiply by {_KGF})"
+        if ratio * _KGF >= _WEIGHT_RATIO
+        else "the load cells must be in newtons"
+    )
+    raise DatasetError(
+        f"{p}: columns t_1..t_{m}: the load cells sum to a median {ratio:.3g} x {what}; the"
+        f" cables hold that force, so their tensions sum to at least it: {hint}"
+    )
+
+
 def _calibrated(p: Path, robot: CableRobot, lengths, lay, tensor, tensions):
     """Lengths, sensor readings and tensions corrected by the robot's ``sensor_offsets``
     (:func:`~cdpr_fk.model.sensors.corrected_readings`); a DatasetError for a length that the
@@ -298,8 +430,17 @@ def load_recording(
             ``markers`` or with another count, degenerate marker sets, pose columns of both
             conventions, an incomplete inclinometer pair, a swivel column of a fixed-exit cable
             or of no cable, a sensor asked for whose columns are missing, a non-integer
-            ``sample``, a bad ``sensors`` / ``pose_convention`` / ``init_pose`` argument, a
-            length that the robot's ``sensor_offsets`` make non-positive.
+            ``sample``, a bad ``sensors`` / ``pose_convention`` / ``init_pose`` argument; and
+            readings beyond their physical range (thresholds and why: the module's constants):
+            an angle column whose median is beyond its range (swivel and yaw one turn,
+            ``|angle| <= 2 pi``; roll ``<= pi``; pitch ``<= pi/2``: "looks like degrees, factor
+            57.3"), one angle reading beyond it (the row, the column, the value), a load-cell
+            reading below ``-3`` deviations (a cable cannot push) or above ``10 t_max``, load
+            cells whose sum is below half the force they hold (median over the rows, the
+            weight ``m g`` without wrench columns: "looks like kilograms-force, factor 9.81"),
+            a length that the robot's ``sensor_offsets`` make non-positive. Readings in range
+            but in a wrong unit (an angle in degrees below 2 pi) cannot be told by a range;
+            the sensor fit (``chi^2 / k`` per sample) shows them.
     """
     p = Path(path)
     guess = _check_arguments(robot, init_pose, pose_convention)
@@ -325,11 +466,17 @@ def load_recording(
     tensions = tensor([f"t_{i}" for i in range(1, m + 1)]) if lay.tension_idx else None
     if guess is None and poses is not None:
         guess = poses[0]
+    _check_angles(p, lay, num)
+    if tensions is not None:
+        _check_load_cells(p, robot, tensions)
+    wrenches = tensor(WRENCH_COLUMNS) if lay.has_wrench else None
     lengths, readings, tensions = _calibrated(p, robot, lengths, lay, tensor, tensions)
+    if tensions is not None:
+        _check_weight(p, robot, tensions, wrenches)
     return PathData(
         source=f"hardware:{p.name}",
         lengths=lengths,
-        wrenches=tensor(WRENCH_COLUMNS) if lay.has_wrench else None,
+        wrenches=wrenches,
         poses=poses,
         tensions=tensions,
         time=robot.as_tensor(num["time"]) if "time" in num else None,

@@ -281,8 +281,134 @@ FILE_ERRORS = {
 }
 
 
-ROW = "data row {} (1-based, the first row after the header)"
+# ----------------------------------------------------------- units and physical ranges
+def _const(table, columns, value, row=None):
+    """``table`` with ``columns`` set to ``value`` (in every row, or in data row ``row``)."""
+    t = table.copy()
+    for c in columns:
+        if row is None:
+            t[c] = value
+        else:
+            t.loc[row - 1, c] = value
+    return t
+
+
 LOAD_CELLS = ["t_1", "t_2", "t_3", "t_4"]
+ROW = "data row {} (1-based, the first row after the header)"
+RANGE_ERRORS = {
+    "a swivel column in degrees": (
+        lambda t: _const(t, ["swivel_3"], -75.0),
+        {},
+        "column 'swivel_3': median |value| 75 is beyond a swivel angle (one turn, |angle| <= 2"
+        " pi) in radians: looks like degrees, factor 57.3; the angles must be in radians"
+        " (multiply by pi/180)",
+    ),
+    "one swivel reading beyond a turn": (
+        lambda t: _const(t, ["swivel_4"], 6.3, row=2),
+        {},
+        f"{ROW.format(2)}, column 'swivel_4': 6.3 is beyond a swivel angle (one turn, |angle| <="
+        " 2 pi) in radians (0.11 if it is in degrees): not a reading of this angle; 1 such"
+        " row(s) in the column",
+    ),
+    "a roll reading beyond pi": (
+        lambda t: _const(t, ["incl_roll"], 4.0, row=2),
+        {},
+        f"{ROW.format(2)}, column 'incl_roll': 4.0 is beyond a roll angle (|roll| <= pi) in"
+        " radians (0.06981 if it is in degrees): not a reading of this angle; 1 such row(s) in"
+        " the column",
+    ),
+    "a pitch column in degrees": (
+        lambda t: _const(t, ["incl_pitch"], 2.0),
+        {},
+        "column 'incl_pitch': median |value| 2 is beyond a pitch angle (|pitch| <= pi/2) in"
+        " radians: looks like degrees, factor 57.3; the angles must be in radians (multiply by"
+        " pi/180)",
+    ),
+    "a yaw column in degrees": (
+        lambda t: _const(t, ["incl_yaw"], 12.0),
+        {},
+        "column 'incl_yaw': median |value| 12 is beyond a heading (one turn, |yaw| <= 2 pi) in"
+        " radians: looks like degrees, factor 57.3; the angles must be in radians (multiply by"
+        " pi/180)",
+    ),
+    "load cells in kilograms-force": (
+        lambda t: _const(t, LOAD_CELLS, 2.0),
+        {},
+        "columns t_1..t_4: the load cells sum to a median 0.0628 x the platform weight m g ="
+        " 127.5 N; the cables hold that force, so their tensions sum to at least it: looks like"
+        " kilograms-force, factor 9.81 (multiply by 9.81)",
+    ),
+    "load cells in kilograms-force, not a sensor of the objective": (
+        lambda t: _const(t, LOAD_CELLS, 2.0),
+        {"sensors": ["swivels"]},
+        "columns t_1..t_4: the load cells sum to a median 0.0628 x the platform weight m g ="
+        " 127.5 N; the cables hold that force, so their tensions sum to at least it: looks like"
+        " kilograms-force, factor 9.81 (multiply by 9.81)",
+    ),
+    "load cells far below the weight": (
+        lambda t: _const(t, LOAD_CELLS, 0.5),
+        {},
+        "columns t_1..t_4: the load cells sum to a median 0.0157 x the platform weight m g ="
+        " 127.5 N; the cables hold that force, so their tensions sum to at least it: the load"
+        " cells must be in newtons",
+    ),
+    "a pushing load cell": (
+        lambda t: _const(t, ["t_2"], -46.0, row=4),
+        {},
+        f"{ROW.format(4)}, column 't_2': load cell reading -46.0 N: a cable cannot push (a"
+        " reading below -45 N, 3 x the load cells' deviation sensors.load_cells = 15 N, is"
+        " beyond their error)",
+    ),
+    "an absurd load cell": (
+        lambda t: _const(t, ["t_1"], 4001.0, row=1),
+        {},
+        f"{ROW.format(1)}, column 't_1': load cell reading 4001.0 N: more than 10 x the winch"
+        " limit t_max = 400 N, beyond what a cable sized for it can carry",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(RANGE_ERRORS))
+def test_sensor_columns_are_judged_against_their_range_and_the_weight(
+    irma4u, noise_free, tmp_path, case
+):
+    edit, kwargs, message = RANGE_ERRORS[case]
+    path = _csv(tmp_path, edit(noise_free.table))
+    with pytest.raises(DatasetError, match=f"^{re.escape(f'{path}: {message}')}$"):
+        load_recording(path, irma4u, **kwargs)
+
+
+def test_readings_at_the_edges_of_their_range_load(irma4u, noise_free, tmp_path):
+    """Encoders in [0, 2 pi), roll and pitch at their limits written with 12 digits, a slack
+    cable's 0 N and a small negative load-cell drift are readings."""
+    table = noise_free.table.copy()
+    table["swivel_2"] = table["swivel_2"] % (2 * math.pi)  # an encoder reporting [0, 2 pi)
+    table.loc[0, "incl_roll"] = 3.14159265359  # > math.pi by 2e-13
+    table.loc[1, "incl_pitch"] = -1.5707963268
+    table.loc[2, "t_4"] = 0.0
+    table.loc[3, "t_1"] = -44.0
+    rec = load_recording(_csv(tmp_path, table), irma4u)
+    assert float(rec.sensors["inclinometer"][0, 0]) == 3.14159265359
+    assert float(rec.sensors["load_cells"][3, 0]) == -44.0
+    assert float(rec.sensors["swivels"][:, 1].min()) >= 0.0
+
+
+def test_load_cells_are_judged_against_the_wrench_columns(irma4u, noise_free, tmp_path):
+    """With wrench columns the load cells must hold the wrench's force (gravity included)."""
+    force = 20 * irma4u.weight
+    table = noise_free.table.assign(f_x=0.0, f_y=0.0, f_z=-force, tau_x=0.0, tau_y=0.0, tau_z=0.0)
+    path = _csv(tmp_path, table)
+    ratio = float((torch.tensor(table[LOAD_CELLS].to_numpy()).sum(-1) / force).median())
+    assert 0.05 < ratio < 0.5
+    message = (
+        f"{path}: columns t_1..t_4: the load cells sum to a median {ratio:.3g} x the force of the"
+        " wrench columns f_x, f_y, f_z; the cables hold that force, so their tensions sum to at"
+        " least it: looks like kilograms-force, factor 9.81 (multiply by 9.81)"
+    )
+    with pytest.raises(DatasetError, match=f"^{re.escape(message)}$"):
+        load_recording(path, irma4u)
+    held = table.assign(f_z=-irma4u.weight)  # the platform's own weight: the cells hold it
+    assert load_recording(_csv(tmp_path, held), irma4u).wrenches.shape == (4, 6)
 
 
 def test_offsets_that_make_a_length_non_positive_are_named(irma4u, noise_free, tmp_path):

@@ -12,7 +12,9 @@ import logging
 import math
 import re
 import shutil
+from pathlib import Path
 
+import pandas as pd
 import pytest
 import torch
 import yaml
@@ -366,7 +368,98 @@ def test_good_recording_loads(robot, tmp_path):
     assert rec.lengths.shape == (3, 4) and rec.wrenches is None
 
 
-# ------------------------------------ sensor inputs: a robot's sensor_offsets
+# ------------------------------------ sensor inputs: units and physical ranges (IRMA4U's real file)
+IRMA4U_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "reference" / "irma4u"
+needs_irma4u_data = pytest.mark.skipif(
+    not IRMA4U_DATA.is_dir(),
+    reason=f"the real IRMA4U recordings are not here ({IRMA4U_DATA} is absent)",
+)
+SWIVEL_COLUMNS = ["swivel_1", "swivel_2", "swivel_3", "swivel_4"]
+LOAD_CELLS = ["t_1", "t_2", "t_3", "t_4"]
+ROW = "data row {} (1-based, the first row after the header)"
+
+
+def _scaled(table, columns, factor, row=None):
+    t = table.copy()
+    if row is None:
+        t[columns] = t[columns] * factor
+    else:
+        t.loc[row - 1, columns] = t.loc[row - 1, columns] * factor
+    return t
+
+
+SENSOR_UNIT_CASES = {
+    "swivels in degrees": (
+        lambda t: _scaled(t, SWIVEL_COLUMNS, 180 / math.pi),
+        "column 'swivel_1': median |value| 54.5656 is beyond a swivel angle (one turn, |angle| <="
+        " 2 pi) in radians: looks like degrees, factor 57.3 (so do ['swivel_2', 'swivel_3',"
+        " 'swivel_4']); the angles must be in radians (multiply by pi/180)",
+    ),
+    "one swivel reading in degrees": (
+        lambda t: _scaled(t, ["swivel_2"], 180 / math.pi, row=3),
+        f"{ROW.format(3)}, column 'swivel_2': -72.84429175854612 is beyond a swivel angle (one"
+        " turn, |angle| <= 2 pi) in radians (-1.271 if it is in degrees): not a reading of this"
+        " angle; 1 such row(s) in the column",
+    ),
+    "inclinometer in degrees": (
+        lambda t: _scaled(t, ["incl_roll", "incl_pitch"], 180 / math.pi),
+        "column 'incl_roll': median |value| 6.04988 is beyond a roll angle (|roll| <= pi) in"
+        " radians: looks like degrees, factor 57.3; the angles must be in radians (multiply by"
+        " pi/180)",
+    ),
+    "one pitch reading in degrees": (
+        lambda t: _scaled(t, ["incl_pitch"], 180 / math.pi, row=5),
+        f"{ROW.format(5)}, column 'incl_pitch': -7.679120000014498 is beyond a pitch angle"
+        " (|pitch| <= pi/2) in radians (-0.134 if it is in degrees): not a reading of this angle;"
+        " 1 such row(s) in the column",
+    ),
+    "load cells in kilograms-force": (
+        lambda t: _scaled(t, LOAD_CELLS, 1 / 9.81),
+        "columns t_1..t_4: the load cells sum to a median 0.185 x the platform weight m g ="
+        " 127.5 N; the cables hold that force, so their tensions sum to at least it: looks like"
+        " kilograms-force, factor 9.81 (multiply by 9.81)",
+    ),
+    "a pushing load cell": (
+        lambda t: t.assign(t_3=[t.t_3[0], -50.0, *t.t_3[2:]]),
+        f"{ROW.format(2)}, column 't_3': load cell reading -50.0 N: a cable cannot push (a"
+        " reading below -45 N, 3 x the load cells' deviation sensors.load_cells = 15 N, is"
+        " beyond their error)",
+    ),
+    "an absurd load cell": (
+        lambda t: t.assign(t_3=[t.t_3[0], 1e6, *t.t_3[2:]]),
+        f"{ROW.format(2)}, column 't_3': load cell reading 1000000.0 N: more than 10 x the winch"
+        " limit t_max = 400 N, beyond what a cable sized for it can carry",
+    ),
+}
+
+
+@needs_irma4u_data
+@pytest.mark.parametrize("case", sorted(SENSOR_UNIT_CASES))
+def test_sensor_columns_in_another_unit_or_beyond_their_range(irma4u, tmp_path, case):
+    """Before: every case loaded and tracked 'converged', 66-333 mm (degrees), 968 mm (1e6 N)
+    off; now the loader names the file, the row or column, the value and the unit."""
+    edit, message = SENSOR_UNIT_CASES[case]
+    path = tmp_path / "static.csv"
+    edit(pd.read_csv(IRMA4U_DATA / "static_8_final.csv")).to_csv(path, index=False)
+    with raises_exactly(DatasetError, f"^{re.escape(f'{path}: {message}')}$"):
+        load_recording(path, irma4u)
+
+
+@needs_irma4u_data
+def test_sensor_readings_in_range_load_as_they_are(irma4u, tmp_path):
+    """A slack cable's load cell reading 0 N is a reading; a yaw in degrees that stays below
+    one turn (IRMA4U's yaw is zeroed at home: |yaw| < 3.3 deg) cannot be told by its range and
+    loads as written: the per-sample sensor fit shows it."""
+    table = pd.read_csv(IRMA4U_DATA / "static_8_final.csv")
+    table.loc[1, "t_3"] = 0.0
+    table["incl_yaw"] = table["incl_yaw"] * 180 / math.pi
+    path = tmp_path / "static.csv"
+    table.to_csv(path, index=False)
+    rec = load_recording(path, irma4u)
+    assert float(rec.sensors["load_cells"][1, 2]) == 0.0
+    torch.testing.assert_close(
+        rec.sensors["yaw"][:, 0], torch.tensor(table["incl_yaw"].to_numpy()), atol=0, rtol=0
+    )
 
 
 OFFSET_CASES = {
