@@ -369,6 +369,32 @@ def _check_weight(p: Path, robot: CableRobot, tensions: torch.Tensor, wrenches) 
     )
 
 
+def _checked_readings(p: Path, robot: CableRobot, lengths, lay, num, tensions):
+    """The sensor readings of the file judged against their physical ranges, corrected by the
+    robot's ``sensor_offsets`` (:func:`_calibrated`), the load cells judged against the force
+    they hold (the wrench columns' or the weight): ``(lengths, readings, tensions, wrenches)``.
+
+    Raises:
+        DatasetError: an angle column in degrees or one angle beyond its range (swivel and yaw
+            ``2 pi``, roll ``pi``, pitch ``pi/2``: :func:`_check_angles`), a load cell below
+            ``-3`` deviations or above ``10 t_max`` (:func:`_check_load_cells`), load cells
+            summing below half the force they hold (kilograms-force: :func:`_check_weight`), a
+            length the offsets make non-positive; the module's constants say why each bound.
+    """
+
+    def tensor(cols) -> torch.Tensor:
+        return robot.as_tensor(np.stack([num[c] for c in cols], axis=-1))
+
+    _check_angles(p, lay, num)
+    if tensions is not None:
+        _check_load_cells(p, robot, tensions)
+    wrenches = tensor(WRENCH_COLUMNS) if lay.has_wrench else None
+    lengths, readings, tensions = _calibrated(p, robot, lengths, lay, tensor, tensions)
+    if tensions is not None:
+        _check_weight(p, robot, tensions, wrenches)
+    return lengths, readings, tensions, wrenches
+
+
 def _calibrated(p: Path, robot: CableRobot, lengths, lay, tensor, tensions):
     """Lengths, sensor readings and tensions corrected by the robot's ``sensor_offsets``
     (:func:`~cdpr_fk.model.sensors.corrected_readings`); a DatasetError for a length that the
@@ -425,22 +451,12 @@ def load_recording(
     Raises:
         DatasetError: missing file, empty file, missing or duplicate columns, more or fewer
             cables than the robot, non-numeric / NaN / infinite cells, non-positive lengths,
-            lengths in another unit (a median above 4 frame sizes: the message names dm, cm or
-            mm), text that is not UTF-8 / UTF-16, markers without the robot's
-            ``markers`` or with another count, degenerate marker sets, pose columns of both
-            conventions, an incomplete inclinometer pair, a swivel column of a fixed-exit cable
-            or of no cable, a sensor asked for whose columns are missing, a non-integer
-            ``sample``, a bad ``sensors`` / ``pose_convention`` / ``init_pose`` argument; and
-            readings beyond their physical range (thresholds and why: the module's constants):
-            an angle column whose median is beyond its range (swivel and yaw one turn,
-            ``|angle| <= 2 pi``; roll ``<= pi``; pitch ``<= pi/2``: "looks like degrees, factor
-            57.3"), one angle reading beyond it (the row, the column, the value), a load-cell
-            reading below ``-3`` deviations (a cable cannot push) or above ``10 t_max``, load
-            cells whose sum is below half the force they hold (median over the rows, the
-            weight ``m g`` without wrench columns: "looks like kilograms-force, factor 9.81"),
-            a length that the robot's ``sensor_offsets`` make non-positive. Readings in range
-            but in a wrong unit (an angle in degrees below 2 pi) cannot be told by a range;
-            the sensor fit (``chi^2 / k`` per sample) shows them.
+            lengths in another unit (a median above 4 frame sizes: named dm, cm or mm), text
+            that is not UTF-8 / UTF-16, markers without the robot's ``markers`` or with another
+            count, degenerate marker sets, pose columns of both conventions, an incomplete
+            inclinometer pair, a swivel column of a fixed-exit cable or of no cable, a sensor
+            asked for whose columns are missing, a non-integer ``sample``, a bad ``sensors`` /
+            ``pose_convention`` / ``init_pose``; readings out of range (:func:`_checked_readings`).
     """
     p = Path(path)
     guess = _check_arguments(robot, init_pose, pose_convention)
@@ -466,13 +482,7 @@ def load_recording(
     tensions = tensor([f"t_{i}" for i in range(1, m + 1)]) if lay.tension_idx else None
     if guess is None and poses is not None:
         guess = poses[0]
-    _check_angles(p, lay, num)
-    if tensions is not None:
-        _check_load_cells(p, robot, tensions)
-    wrenches = tensor(WRENCH_COLUMNS) if lay.has_wrench else None
-    lengths, readings, tensions = _calibrated(p, robot, lengths, lay, tensor, tensions)
-    if tensions is not None:
-        _check_weight(p, robot, tensions, wrenches)
+    lengths, readings, tensions, wrenches = _checked_readings(p, robot, lengths, lay, num, tensions)
     return PathData(
         source=f"hardware:{p.name}",
         lengths=lengths,

@@ -68,8 +68,9 @@ class SimulatedRecording:
             :mod:`cdpr_fk.model.sensors` at the true poses and tensions of ``true_robot``):
             what :func:`~cdpr_fk.data.load_recording` returns once the robot's
             ``sensor_offsets`` have corrected the raw columns (the columns themselves are the
-            raw readings, these less the offsets, plus noise), keyed by sensor name: ``"load_cells"`` ``(N, m)`` [N], ``"swivels"`` ``(N, P)``,
-            ``"inclinometer"`` ``(N, 2)``, ``"yaw"`` ``(N, 1)`` [rad].
+            raw readings, these less the offsets, plus noise), keyed by sensor name:
+            ``"load_cells"`` ``(N, m)`` [N], ``"swivels"`` ``(N, P)``, ``"inclinometer"``
+            ``(N, 2)``, ``"yaw"`` ``(N, 1)`` [rad].
     """
 
     table: pd.DataFrame

@@ -4,8 +4,9 @@ the right shape with finite entries, a robot's ``sensors:`` deviations and ``sen
 Every check raises a ``ValueError`` that names the culprit (the argument, the entry, the key) —
 never a silent conversion: strings, booleans, complex or low-precision numbers are refused, a
 non-finite entry is reported with its index, an offset beyond its physical range is refused
-(a swivel offset above 30 degrees, physically possible, is logged as a warning). :class:`~cdpr_fk.model.robot.CableRobot`, the
-sensor blocks, the LM's, the path loop's and the network's input checks all call these.
+(a swivel offset above 30 degrees, physically possible, is logged as a warning).
+:class:`~cdpr_fk.model.robot.CableRobot`, the sensor blocks, the LM's, the path loop's and the
+network's input checks all call these.
 """
 
 from __future__ import annotations
