@@ -12,11 +12,13 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import torch
-from conftest import assert_close, compose_config, load_robot
+from conftest import TOL, assert_close, compose_config, load_robot
 from hydra.utils import instantiate
 
+from cdpr_fk import LevenbergMarquardt
 from cdpr_fk.data import DatasetError, PathData, load_recording, simulate_recording
 from cdpr_fk.model import convert_angles, sensor_blocks
+from cdpr_fk.model.sensors import corrected_readings, raw_readings
 
 D = torch.float64
 ALL = ["swivels", "inclinometer", "yaw", "load_cells"]
@@ -279,6 +281,149 @@ FILE_ERRORS = {
 }
 
 
+# ----------------------------------------------------------- units and physical ranges
+def _const(table, columns, value, row=None):
+    """``table`` with ``columns`` set to ``value`` (in every row, or in data row ``row``)."""
+    t = table.copy()
+    for c in columns:
+        if row is None:
+            t[c] = value
+        else:
+            t.loc[row - 1, c] = value
+    return t
+
+
+LOAD_CELLS = ["t_1", "t_2", "t_3", "t_4"]
+ROW = "data row {} (1-based, the first row after the header)"
+RANGE_ERRORS = {
+    "a swivel column in degrees": (
+        lambda t: _const(t, ["swivel_3"], -75.0),
+        {},
+        "column 'swivel_3': median |value| 75 is beyond a swivel angle (one turn, |angle| <= 2"
+        " pi) in radians: looks like degrees, factor 57.3; the angles must be in radians"
+        " (multiply by pi/180)",
+    ),
+    "one swivel reading beyond a turn": (
+        lambda t: _const(t, ["swivel_4"], 6.3, row=2),
+        {},
+        f"{ROW.format(2)}, column 'swivel_4': 6.3 is beyond a swivel angle (one turn, |angle| <="
+        " 2 pi) in radians (0.11 if it is in degrees): not a reading of this angle; 1 such"
+        " row(s) in the column",
+    ),
+    "a roll reading beyond pi": (
+        lambda t: _const(t, ["incl_roll"], 4.0, row=2),
+        {},
+        f"{ROW.format(2)}, column 'incl_roll': 4.0 is beyond a roll angle (|roll| <= pi) in"
+        " radians (0.06981 if it is in degrees): not a reading of this angle; 1 such row(s) in"
+        " the column",
+    ),
+    "a pitch column in degrees": (
+        lambda t: _const(t, ["incl_pitch"], 2.0),
+        {},
+        "column 'incl_pitch': median |value| 2 is beyond a pitch angle (|pitch| <= pi/2) in"
+        " radians: looks like degrees, factor 57.3; the angles must be in radians (multiply by"
+        " pi/180)",
+    ),
+    "a yaw column in degrees": (
+        lambda t: _const(t, ["incl_yaw"], 12.0),
+        {},
+        "column 'incl_yaw': median |value| 12 is beyond a heading (one turn, |yaw| <= 2 pi) in"
+        " radians: looks like degrees, factor 57.3; the angles must be in radians (multiply by"
+        " pi/180)",
+    ),
+    "load cells in kilograms-force": (
+        lambda t: _const(t, LOAD_CELLS, 2.0),
+        {},
+        "columns t_1..t_4: the load cells sum to a median 0.0628 x the platform weight m g ="
+        " 127.5 N; the cables hold that force, so their tensions sum to at least it: looks like"
+        " kilograms-force, factor 9.81 (multiply by 9.81)",
+    ),
+    "load cells in kilograms-force, not a sensor of the objective": (
+        lambda t: _const(t, LOAD_CELLS, 2.0),
+        {"sensors": ["swivels"]},
+        "columns t_1..t_4: the load cells sum to a median 0.0628 x the platform weight m g ="
+        " 127.5 N; the cables hold that force, so their tensions sum to at least it: looks like"
+        " kilograms-force, factor 9.81 (multiply by 9.81)",
+    ),
+    "load cells far below the weight": (
+        lambda t: _const(t, LOAD_CELLS, 0.5),
+        {},
+        "columns t_1..t_4: the load cells sum to a median 0.0157 x the platform weight m g ="
+        " 127.5 N; the cables hold that force, so their tensions sum to at least it: the load"
+        " cells must be in newtons",
+    ),
+    "a pushing load cell": (
+        lambda t: _const(t, ["t_2"], -46.0, row=4),
+        {},
+        f"{ROW.format(4)}, column 't_2': load cell reading -46.0 N: a cable cannot push (a"
+        " reading below -45 N, 3 x the load cells' deviation sensors.load_cells = 15 N, is"
+        " beyond their error)",
+    ),
+    "an absurd load cell": (
+        lambda t: _const(t, ["t_1"], 4001.0, row=1),
+        {},
+        f"{ROW.format(1)}, column 't_1': load cell reading 4001.0 N: more than 10 x the winch"
+        " limit t_max = 400 N, beyond what a cable sized for it can carry",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(RANGE_ERRORS))
+def test_sensor_columns_are_judged_against_their_range_and_the_weight(
+    irma4u, noise_free, tmp_path, case
+):
+    edit, kwargs, message = RANGE_ERRORS[case]
+    path = _csv(tmp_path, edit(noise_free.table))
+    with pytest.raises(DatasetError, match=f"^{re.escape(f'{path}: {message}')}$"):
+        load_recording(path, irma4u, **kwargs)
+
+
+def test_readings_at_the_edges_of_their_range_load(irma4u, noise_free, tmp_path):
+    """Encoders in [0, 2 pi), roll and pitch at their limits written with 12 digits, a slack
+    cable's 0 N and a small negative load-cell drift are readings."""
+    table = noise_free.table.copy()
+    table["swivel_2"] = table["swivel_2"] % (2 * math.pi)  # an encoder reporting [0, 2 pi)
+    table.loc[0, "incl_roll"] = 3.14159265359  # > math.pi by 2e-13
+    table.loc[1, "incl_pitch"] = -1.5707963268
+    table.loc[2, "t_4"] = 0.0
+    table.loc[3, "t_1"] = -44.0
+    rec = load_recording(_csv(tmp_path, table), irma4u)
+    assert float(rec.sensors["inclinometer"][0, 0]) == 3.14159265359
+    assert float(rec.sensors["load_cells"][3, 0]) == -44.0
+    assert float(rec.sensors["swivels"][:, 1].min()) >= 0.0
+
+
+def test_load_cells_are_judged_against_the_wrench_columns(irma4u, noise_free, tmp_path):
+    """With wrench columns the load cells must hold the wrench's force (gravity included)."""
+    force = 20 * irma4u.weight
+    table = noise_free.table.assign(f_x=0.0, f_y=0.0, f_z=-force, tau_x=0.0, tau_y=0.0, tau_z=0.0)
+    path = _csv(tmp_path, table)
+    ratio = float((torch.tensor(table[LOAD_CELLS].to_numpy()).sum(-1) / force).median())
+    assert 0.05 < ratio < 0.5
+    message = (
+        f"{path}: columns t_1..t_4: the load cells sum to a median {ratio:.3g} x the force of the"
+        " wrench columns f_x, f_y, f_z; the cables hold that force, so their tensions sum to at"
+        " least it: looks like kilograms-force, factor 9.81 (multiply by 9.81)"
+    )
+    with pytest.raises(DatasetError, match=f"^{re.escape(message)}$"):
+        load_recording(path, irma4u)
+    held = table.assign(f_z=-irma4u.weight)  # the platform's own weight: the cells hold it
+    assert load_recording(_csv(tmp_path, held), irma4u).wrenches.shape == (4, 6)
+
+
+def test_offsets_that_make_a_length_non_positive_are_named(irma4u, noise_free, tmp_path):
+    robot = irma4u.replace(sensor_offsets={"lengths": [0.0, 0.0, -2.5, 0.0]})
+    path = _csv(tmp_path, noise_free.table)
+    first = float(noise_free.table["l_3"][0])
+    assert first < 2.5
+    message = (
+        f"{path}: {ROW.format(1)}, column 'l_3': length {first!r} m plus the robot's"
+        " sensor_offsets.lengths of cable 3, -2.5 m, is not positive (the offsets are in metres)"
+    )
+    with pytest.raises(DatasetError, match=f"^{re.escape(message)}$"):
+        load_recording(path, robot)
+
+
 @pytest.mark.parametrize("case", sorted(FILE_ERRORS))
 def test_recording_errors_name_file_row_and_column(irma4u, noise_free, tmp_path, case):
     edit, kwargs, message = FILE_ERRORS[case]
@@ -436,6 +581,86 @@ def test_simulated_sensors_round_trip_to_the_model(irma4u, tmp_path):
     assert 0.5 < float((got["load_cells"] - model["load_cells"]).std()) < 1.5
     again = simulate_recording(irma4u, None, tension_noise=1.0, **kwargs)
     pd.testing.assert_frame_equal(again.table, noisy.table)
+
+
+OFFSETS = {
+    "lengths": [1.5e-3, -2e-3, 0.7e-3, 2.5e-3],
+    "swivels": [0.01, -0.004, 0.008, -0.009],
+    "inclinometer": [0.005, -0.003],
+    "load_cell_gains": [0.04, -0.03, 0.02, 0.05],
+}
+
+
+def test_raw_readings_invert_the_correction(irma4u):
+    robot = irma4u.replace(sensor_offsets=OFFSETS)
+    gen = torch.Generator().manual_seed(4)
+    lengths = 1 + torch.rand(5, 4, generator=gen, dtype=D)
+    sensors = {
+        "swivels": torch.rand(5, 4, generator=gen, dtype=D),
+        "inclinometer": torch.rand(5, 2, generator=gen, dtype=D) - 0.5,
+        "yaw": torch.rand(5, 1, generator=gen, dtype=D),
+        "load_cells": 100 * torch.rand(5, 4, generator=gen, dtype=D),
+    }
+    raw_l, raw_s = raw_readings(robot, lengths, sensors)
+    torch.testing.assert_close(raw_l, lengths - torch.tensor(OFFSETS["lengths"], dtype=D))
+    gains = 1 + torch.tensor(OFFSETS["load_cell_gains"], dtype=D)
+    torch.testing.assert_close(raw_s["load_cells"], sensors["load_cells"] / gains)
+    assert raw_s["yaw"] is sensors["yaw"]  # the yaw has no offset
+    back_l, back_s = corrected_readings(robot, raw_l, raw_s)
+    torch.testing.assert_close(back_l, lengths, atol=1e-15, rtol=0)
+    for name, value in sensors.items():
+        torch.testing.assert_close(back_s[name], value, atol=1e-13, rtol=0)
+    # without offsets the readings pass through
+    assert raw_readings(irma4u, lengths, sensors)[1] is sensors
+
+
+def test_simulation_of_a_calibrated_robot_writes_raw_readings_and_round_trips(irma4u, tmp_path):
+    """The simulator writes what the instruments of a robot with sensor_offsets read (model
+    value less the offset, tension / (1 + gain)); the loader corrects them back, so the robot
+    finds its own simulated poses exactly. Before: the columns were the model values, and the
+    loader's correction moved the answers by the offsets (2.5-4.8 mm here)."""
+    robot = irma4u.replace(sensor_offsets=OFFSETS)
+    kwargs = dict(num_poses=5, ground_truth="pose", sensors=ALL, seed=3)
+    noise = dict(tension_noise=0.0, swivel_noise=0.0, inclinometer_noise=0.0, yaw_noise=0.0)
+    sim = simulate_recording(robot, tmp_path / "sim.csv", **kwargs, **noise)
+    model = _model(sim.true_robot, sim.poses, sim.tensions)
+    lengths = sim.true_robot.unstrained_lengths(sim.poses, sim.tensions)
+    table = sim.table
+    columns = {
+        "swivels": SWIVELS,
+        "inclinometer": ["incl_roll", "incl_pitch"],
+        "yaw": ["incl_yaw"],
+        "load_cells": LOAD_CELLS,
+    }
+    raw = {k: torch.tensor(table[c].to_numpy(), dtype=D) for k, c in columns.items()}
+    raw_lengths = torch.tensor(table[["l_1", "l_2", "l_3", "l_4"]].to_numpy(), dtype=D)
+    off = {k: torch.tensor(v, dtype=D) for k, v in OFFSETS.items()}
+    exact = dict(atol=1e-15, rtol=0)
+    torch.testing.assert_close(lengths - raw_lengths, off["lengths"].expand(5, 4), **exact)
+    torch.testing.assert_close(model["swivels"] - raw["swivels"], off["swivels"].expand(5, 4))
+    torch.testing.assert_close(
+        model["inclinometer"] - raw["inclinometer"], off["inclinometer"].expand(5, 2), **exact
+    )
+    torch.testing.assert_close(raw["yaw"], model["yaw"], atol=0, rtol=0)
+    torch.testing.assert_close(
+        model["load_cells"] / raw["load_cells"], (1 + off["load_cell_gains"]).expand(5, 4)
+    )
+    for name in ALL:  # SimulatedRecording.sensors are the model's values
+        torch.testing.assert_close(sim.sensors[name], model[name], atol=0, rtol=0)
+
+    rec = load_recording(sim.path, robot)
+    torch.testing.assert_close(rec.lengths, lengths, atol=1e-15, rtol=0)
+    torch.testing.assert_close(rec.tensions, sim.tensions, atol=1e-12, rtol=0)
+    for name in ALL:
+        torch.testing.assert_close(rec.sensors[name], model[name], atol=1e-12, rtol=0)
+    res = LevenbergMarquardt(robot).solve(rec.lengths, sensors=rec.sensors)
+    assert bool(res.converged.all())
+    error = torch.linalg.vector_norm(res.pose[:, :3] - sim.poses[:, :3], dim=-1)
+    assert float(error.max()) < TOL[D]["solve"], error
+    torch.testing.assert_close(res.pose, sim.poses, atol=TOL[D]["solve"], rtol=0)
+    # the robot without its calibration reads the raw columns: off by the offsets
+    plain = load_recording(sim.path, irma4u)
+    torch.testing.assert_close(plain.lengths, raw_lengths, atol=0, rtol=0)
 
 
 def test_simulator_sensor_options(craft4m, irma4u):
