@@ -1,7 +1,8 @@
 """The scripts' own layer: what ``scripts/*.py`` do around the one library function they call.
 
 Before Hydra composes, :func:`check_config_files` refuses an unknown or repeated solver on the
-command line (:func:`check_overrides`) and a config file with a key given twice; with the
+command line (:func:`check_overrides`), a config file with a key given twice or a number YAML
+misreads (``010``), and a user's config that a shipped one of the same name would shadow; with the
 composed config, :func:`merge_variants` merges the solver variants onto their base; with what it
 instantiates, :func:`configure_torch` sets torch's threads and seed, :func:`checked_robot` checks
 the robot, :func:`run_hparams` collects a run's settings for TensorBoard and
@@ -186,40 +187,129 @@ def one_line(exc: BaseException) -> str:
 
 
 class _UniqueKeys(yaml.SafeLoader):
-    """A YAML loader that refuses a key given twice in one mapping (plain YAML keeps the last)."""
+    """A YAML loader that refuses a key given twice in one mapping (plain YAML keeps the last)
+    and a number that YAML reads as another number than the one written (:func:`_misread`)."""
+
+
+_OCTAL = re.compile(r"[-+]?0[0-7_]+")  # YAML 1.1 (PyYAML, OmegaConf, Hydra): 010 is 8
+_BASE60 = re.compile(r"[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+(?:\.[0-9_]*)?")  # 1:30 is 90
+_NUMBER_TAGS = ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")
+_BOOL_TAG = "tag:yaml.org,2002:bool"
+
+
+def _misread(node) -> str | None:
+    """Why YAML reads the unquoted number ``node`` as another number than the one written, or
+    None: a leading zero (``010``: octal, 8) or colons (``1:30``: base 60, 90)."""
+    if not isinstance(node, yaml.ScalarNode) or node.tag not in _NUMBER_TAGS:
+        return None  # a quoted scalar is a string: its tag says so
+    text = node.value
+    if _OCTAL.fullmatch(text):
+        digits = text.replace("_", "")
+        if int(digits, 8) != int(digits, 10):
+            return (
+                f"{text}: a number with a leading zero is read as octal by YAML"
+                f" ({int(digits, 8)}); write {int(digits, 10)}"
+            )
+    elif _BASE60.fullmatch(text):
+        value = yaml.load(text, Loader=yaml.SafeLoader)
+        return (
+            f"{text}: a number with colons is read in base 60 by YAML ({value}); write the"
+            " number, or quote it if it is text"
+        )
+    return None
+
+
+def _misread_numbers(node, where: str):
+    """``(node, where, why)`` of every misread number (:func:`_misread`) in a mapping's value
+    ``node``, through its lists (``where``: the key, with ``[i]`` per list level), and of
+    every boolean in a list of numbers (``[2.1, -1.8, on]``: ``on`` is true, 1 as a number)."""
+    if isinstance(node, yaml.SequenceNode):
+        tags = [item.tag for item in node.value if isinstance(item, yaml.ScalarNode)]
+        numbers = any(tag in _NUMBER_TAGS for tag in tags)
+        for i, item in enumerate(node.value):
+            if numbers and isinstance(item, yaml.ScalarNode) and item.tag == _BOOL_TAG:
+                value = yaml.load(item.value, Loader=yaml.SafeLoader)
+                why = f"{item.value}: YAML reads it as the boolean {value} in a list of numbers"
+                yield item, f"{where}[{i}]", why + "; write the number"
+            yield from _misread_numbers(item, f"{where}[{i}]")
+    elif (why := _misread(node)) is not None:
+        yield node, where, why
 
 
 def _mapping(loader: _UniqueKeys, node, deep: bool = False):
     seen: dict = {}
-    for key_node, _ in node.value:
+    for key_node, value_node in node.value:
         key = loader.construct_object(key_node, deep=deep)
         line = key_node.start_mark.line + 1
         if key in seen:
             raise ValueError(f"key {key!r} appears twice (lines {seen[key]} and {line})")
         seen[key] = line
+        for bad, where, why in _misread_numbers(value_node, str(key)):
+            raise ValueError(f"line {bad.start_mark.line + 1}, {where}: {why}")
     return loader.construct_mapping(node, deep)
 
 
 _UniqueKeys.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
 
 
-def check_config_files(argv: Sequence[str], conf_dir: str | Path) -> None:
-    """Refuse, before Hydra composes, a command line that names an unknown solver or a solver
-    twice (:func:`check_overrides`), and a config file with a key given twice.
-
-    Checks every ``*.yaml`` under ``conf_dir`` and under the ``--config-dir`` / ``-cd`` of the
-    command line ``argv``.
-
-    Raises:
-        ValueError: ``<file>: key 'mass' appears twice (lines 4 and 33)``, or a YAML syntax
-            error with its file.
-    """
-    dirs = [Path(conf_dir)]
+def _user_config_dirs(argv: Sequence[str]) -> list[Path]:
+    """The config dirs a command line adds: ``--config-dir DIR`` / ``-cd DIR`` /
+    ``--config-dir=DIR`` and the ``file://`` (or plain) entries of ``hydra.searchpath=[...]``."""
+    dirs = []
     for i, arg in enumerate(argv):
         if arg in ("--config-dir", "-cd") and i + 1 < len(argv):
             dirs.append(Path(argv[i + 1]))
         elif arg.startswith("--config-dir="):
             dirs.append(Path(arg.split("=", 1)[1]))
+        key, _, value = arg.partition("=")
+        if key.lstrip("+") == "hydra.searchpath":
+            for item in value.strip().strip("[]").split(","):
+                item = item.strip().strip("'\"")
+                if item and not item.startswith("pkg://"):
+                    dirs.append(Path(item.removeprefix("file://")))
+    return dirs
+
+
+def _check_not_shadowed(user_dir: Path, conf_dir: Path) -> None:
+    """Refuse a config of ``user_dir`` that has the path of a shipped one in ``conf_dir``:
+    Hydra searches the scripts' own ``conf/`` first, so the shipped file would silently win."""
+    if not user_dir.is_dir() or user_dir.resolve() == conf_dir.resolve():
+        return
+    for path in sorted(user_dir.rglob("*.yaml")):
+        rel = path.relative_to(user_dir)
+        if not (conf_dir / rel).is_file():
+            continue
+        new = f"{rel.stem}_mine"
+        group = rel.parent.as_posix()
+        select = f"--config-name {new}" if group == "." else f"{group}={new}"
+        raise ValueError(
+            f"{path} has the name of the shipped {conf_dir / rel}, which Hydra reads first: yours"
+            f" would be silently ignored. Rename yours (e.g. {path.with_stem(new).name}) and"
+            f" select it by its new name ({select})"
+        )
+
+
+def check_config_files(argv: Sequence[str], conf_dir: str | Path) -> None:
+    """Refuse, before Hydra composes, a command line that names an unknown solver or a solver
+    twice (:func:`check_overrides`), a config file with a key given twice or a number that
+    YAML reads as another number (``mass: 010`` is octal, 8 kg; ``1:30`` is base 60, 90; a
+    ``yes`` / ``on`` / ``true`` in a list of numbers is 1), and a config of the user's config
+    dirs that a shipped one of the same name would shadow.
+
+    Checks every ``*.yaml`` under ``conf_dir`` and under the user's config dirs of the command
+    line ``argv``: ``--config-dir`` / ``-cd`` and ``hydra.searchpath=[...]``. (YAML also reads
+    ``.inf`` as infinity and ``yes`` / ``no`` / ``on`` / ``off`` as booleans: every numeric
+    setting refuses those by name; ``1e3`` and ``1.0e3`` are both the number 1000.)
+
+    Raises:
+        ValueError: ``<file>: key 'mass' appears twice (lines 4 and 33)``, ``<file>: line 27,
+            mass: 010: a number with a leading zero is read as octal by YAML (8); write 10``,
+            ``<DIR>/robot/irma4u.yaml has the name of the shipped conf/robot/irma4u.yaml, ...
+            Rename yours ...``, or a YAML syntax error with its file.
+    """
+    conf_dir = Path(conf_dir)
+    user = _user_config_dirs(argv)
+    dirs = [conf_dir, *user]
     known = sorted({p.stem for d in dirs for p in (d / "solvers").glob("*.yaml")})
     check_overrides(argv, known)
     for folder in dirs:
@@ -228,6 +318,8 @@ def check_config_files(argv: Sequence[str], conf_dir: str | Path) -> None:
                 yaml.load(path.read_text(), Loader=_UniqueKeys)  # a SafeLoader subclass
             except (ValueError, yaml.YAMLError) as exc:
                 raise ValueError(f"{path}: {' '.join(str(exc).split())}") from None
+    for folder in user:
+        _check_not_shadowed(folder, conf_dir)
 
 
 def build_kernels(robot: CableRobot, solvers: Mapping, data: PathData) -> dict:

@@ -5,7 +5,7 @@ Writes parameters.csv, poses.csv, residuals.csv, identifiability.txt, robot.yaml
 tensorboard/ to the run dir (calibrate.samples=static: a recording's rests); prints estimates
 and weak or unobservable modes; bad input exits 2 with one line. The calibrated robot, also
 <run dir>/conf/robot/<name>_calibrated.yaml, tracks with `python scripts/track.py --config-dir
-<run dir>/conf robot=<name>_calibrated ...` (or copy robot.yaml to DIR/robot/NAME.yaml: --config-dir DIR robot=NAME)."""
+<run dir>/conf robot=<name>_calibrated ...` (or copy robot.yaml to DIR/robot/NAME.yaml, NAME not a shipped robot's: --config-dir DIR robot=NAME)."""
 
 import sys
 from pathlib import Path

@@ -317,3 +317,144 @@ def test_a_tiny_mass_and_an_empty_path_are_judged_right(craft4):
     assert float((res.pose - data.poses).abs().max()) <= 1e-9
     with pytest.raises(ValueError, match=r"lengths must have shape \(N, 4\), got \(0, 4\)"):
         PathTracker(LevenbergMarquardt(craft4)).track(torch.zeros(0, 4, dtype=D))
+
+
+# ---------------------------------------------------------------------------- configs, run directories, sweeps
+# (scripts/track.py and cdpr_fk.cli: a user's robot file, YAML's misread numbers, a run directory
+# given twice, one bad job of a sweep, a sweep stopped by Ctrl-C)
+TRACK_TABLES = ("waypoints.csv", "cables.csv", "summary.csv", "summary.txt")
+CHEAP_RUN = ["solvers=[lm]", "path.num_waypoints=3", "figures=false", "tensorboard=false"]
+
+
+def _track(*args, cwd):
+    from conftest import run_script
+
+    return run_script(ROOT / "scripts" / "track.py", *args, cwd=cwd)
+
+
+def _user_robot(tmp_path, name: str, text: str | None = None):
+    """``tmp_path/lab/robot/<name>.yaml`` (IRMA4U's file unless ``text``): the lab config dir."""
+    folder = tmp_path / "lab" / "robot"
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / f"{name}.yaml").write_text(text or (ROOT / "conf/robot/irma4u.yaml").read_text())
+    return tmp_path / "lab", folder / f"{name}.yaml"
+
+
+@pytest.mark.parametrize("form", ["--config-dir", "--config-dir=", "-cd", "hydra.searchpath"])
+def test_a_users_robot_with_a_shipped_name_is_refused_naming_both(tmp_path, form):
+    lab, mine = _user_robot(tmp_path, "irma4u")
+    argv = {
+        "--config-dir": ["--config-dir", str(lab)],
+        "--config-dir=": [f"--config-dir={lab}"],
+        "-cd": ["-cd", str(lab)],
+        "hydra.searchpath": [f"hydra.searchpath=[file://{lab}]"],
+    }[form]
+    with pytest.raises(ValueError) as err:
+        check_config_files([*argv, "robot=irma4u"], ROOT / "conf")
+    assert str(err.value) == (
+        f"{mine} has the name of the shipped {ROOT / 'conf/robot/irma4u.yaml'}, which Hydra reads"
+        " first: yours would be silently ignored. Rename yours (e.g. irma4u_mine.yaml) and select"
+        " it by its new name (robot=irma4u_mine)"
+    )
+    mine.rename(mine.with_stem("irma4u_mine"))  # renamed: accepted
+    check_config_files([*argv, "robot=irma4u_mine"], ROOT / "conf")
+    check_config_files(["--config-dir", str(ROOT / "conf")], ROOT / "conf")  # the shipped dir
+
+
+@pytest.mark.slow
+def test_track_py_refuses_a_shadowed_robot_before_composing(tmp_path):
+    lab, mine = _user_robot(tmp_path, "irma4u")
+    proc = _track("--config-dir", str(lab), "robot=irma4u", *CHEAP_RUN, cwd=tmp_path)
+    assert proc.returncode == 1
+    assert proc.stderr.strip() == (
+        f"track.py: error: {mine} has the name of the shipped {ROOT / 'conf/robot/irma4u.yaml'},"
+        " which Hydra reads first: yours would be silently ignored. Rename yours (e.g."
+        " irma4u_mine.yaml) and select it by its new name (robot=irma4u_mine)"
+    )
+    assert not (tmp_path / "outputs").exists()  # no run started
+
+
+@pytest.mark.parametrize(
+    "old, new, message",
+    [
+        (
+            "mass: 12.992",
+            "mass: 010",
+            "line 28, mass: 010: a number with a leading zero is read as octal by YAML (8); write 10",
+        ),
+        (
+            "mass: 12.992",
+            "mass: -0_12",
+            "line 28, mass: -0_12: a number with a leading zero is read as octal by YAML (-10);"
+            " write -12",
+        ),
+        (
+            "mass: 12.992",
+            "mass: 1:30",
+            "line 28, mass: 1:30: a number with colons is read in base 60 by YAML (90); write the"
+            " number, or quote it if it is text",
+        ),
+        (
+            "  - [1.065, -1.155, 1.839]",
+            "  - [1.065, -1.155, 01234]",
+            "line 13, exit_points[0][2]: 01234: a number with a leading zero is read as octal by"
+            " YAML (668); write 1234",
+        ),
+        (
+            "radius: 0.03}\n  - {axis: [1.0, 0.0, 0.0], i: [0.0, 0.0, -1.0], j: [0.0, 1.0, 0.0], radius: 0.03}\n  - {axis: [-1.0",
+            "radius: 0.03}\n  - {axis: [1.0, 0.0, 0.0], i: [0.0, 0.0, -1.0], j: [0.0, 1.0, 0.0], radius: 1:30.5}\n  - {axis: [-1.0",
+            "line 25, radius: 1:30.5: a number with colons is read in base 60 by YAML (90.5); write the"
+            " number, or quote it if it is text",
+        ),
+        (
+            "  - [0.075, -0.075, 0.266]",
+            "  - [0.075, -0.075, on]",
+            "line 18, anchor_points[0][2]: on: YAML reads it as the boolean True in a list of"
+            " numbers; write the number",
+        ),
+    ],
+    ids=[
+        "octal-mass",
+        "octal-underscore",
+        "base60-mass",
+        "octal-in-list",
+        "base60-nested",
+        "bool-in-list",
+    ],
+)
+def test_a_number_yaml_misreads_is_refused_naming_file_line_and_key(tmp_path, old, new, message):
+    text = (ROOT / "conf/robot/irma4u.yaml").read_text()
+    assert old in text
+    lab, mine = _user_robot(tmp_path, "mine", text.replace(old, new))
+    with pytest.raises(ValueError) as err:
+        check_config_files(["--config-dir", str(lab), "robot=mine"], ROOT / "conf")
+    assert str(err.value) == f"{mine}: {message}"
+
+
+@pytest.mark.parametrize(
+    "mass, outcome",
+    [
+        ("'010'", r"mass must be a finite number > 0 \[kg\], got '010'"),  # quoted: text
+        ("07", 7.0),  # octal and decimal agree
+        ("1e1", 10.0),  # YAML 1.1 reads 1e1 as text; OmegaConf (and Hydra) as the number
+        ("1.0e1", 10.0),
+        ("1_0", 10.0),
+        (".inf", r"mass must be a finite number > 0 \[kg\], got inf"),
+        (".nan", r"mass must be a finite number > 0 \[kg\], got nan"),
+        ("yes", r"mass must be a finite number > 0 \[kg\], got True"),
+        ("off", r"mass must be a finite number > 0 \[kg\], got False"),
+    ],
+)
+def test_other_yaml_spellings_of_a_number_are_read_right_or_refused(tmp_path, mass, outcome):
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    text = (ROOT / "conf/robot/irma4u.yaml").read_text().replace("mass: 12.992", f"mass: {mass}")
+    lab, mine = _user_robot(tmp_path, "mine", text)
+    check_config_files(["--config-dir", str(lab)], ROOT / "conf")  # no misread number
+    cfg = OmegaConf.load(mine)  # the loader Hydra composes with
+    if isinstance(outcome, float):
+        assert instantiate(cfg).mass == outcome
+    else:
+        with pytest.raises(Exception, match=outcome):
+            instantiate(cfg)
