@@ -1,8 +1,12 @@
 """The scripts' own layer: what ``scripts/*.py`` do around the one library function they call.
 
-Before Hydra composes, :func:`check_config_files` refuses an unknown or repeated solver on the
-command line (:func:`check_overrides`), a config file with a key given twice or a number YAML
-misreads (``010``), and a user's config that a shipped one of the same name would shadow; with the
+A script's ``__main__`` is :func:`script_main`: before Hydra composes,
+:func:`check_config_files` refuses an unknown or repeated solver on the command line
+(:func:`check_overrides`), a config file with a key given twice or a number YAML misreads
+(``010``), and a user's config that a shipped one of the same name would shadow; the callback
+:class:`ClaimRunDirectory` claims the run's (sweep's) directory before Hydra writes to it; its
+Hydra task is :func:`run_job` (one failed job of a sweep does not stop the others); at the end
+:func:`script_main` names the failed jobs, and after Ctrl-C what each run left. With the
 composed config, :func:`merge_variants` merges the solver variants onto their base; with what it
 instantiates, :func:`configure_torch` sets torch's threads and seed, :func:`checked_robot` checks
 the robot, :func:`run_hparams` collects a run's settings for TensorBoard and
@@ -31,13 +35,21 @@ arguments leak into it.
 
 from __future__ import annotations
 
+import fcntl
+import logging
 import re
-from collections.abc import Mapping, Sequence
+import sys
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import torch
 import yaml
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import HydraException
+from hydra.experimental.callback import Callback
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf.errors import OmegaConfBaseException
 
 from .data import PathData
 from .model import CableRobot
@@ -46,6 +58,8 @@ from .solvers.kernels import stiffness_kernel_for
 
 __all__ = [
     "BASE_KEY",
+    "JOB_FAILED",
+    "ClaimRunDirectory",
     "build_kernels",
     "check_config_files",
     "check_overrides",
@@ -54,8 +68,12 @@ __all__ = [
     "merge_variants",
     "one_line",
     "run_hparams",
+    "run_job",
+    "script_main",
     "unmerged_variant",
 ]
+
+log = logging.getLogger(__name__)
 
 BASE_KEY = "_base_"
 """The key of a solver config that names its base config (see the module docstring)."""
@@ -320,6 +338,201 @@ def check_config_files(argv: Sequence[str], conf_dir: str | Path) -> None:
                 raise ValueError(f"{path}: {' '.join(str(exc).split())}") from None
     for folder in user:
         _check_not_shadowed(folder, conf_dir)
+
+
+# ---------------------------------------------------------------------------- run directories
+JOB_FAILED = "job_failed.txt"
+"""The file a failed job of a sweep leaves in its directory: its one-line error."""
+
+_STARTED: list[tuple[str, Path, str]] = []
+"""``(kind, directory, job name)`` of every run (``"run"``) and sweep (``"sweep"``) that
+:class:`ClaimRunDirectory` claimed in this process, for :func:`script_main`'s report."""
+
+_LOCKS: list = []
+"""The open lock files of the directories this process claimed: held until it exits."""
+
+
+def _claim(directory, kind: str, job_name: str) -> Path:
+    """Claim the ``kind`` (``run`` or ``sweep``) ``directory``, created if needed: take the
+    lock ``.hydra/run.lock`` for the life of this process (``flock``: released when it ends,
+    however it ends), then refuse a directory an earlier run or sweep left results in (its
+    ``.hydra/`` and something besides it and the job's log). The claimed directory, absolute;
+    else exits naming the directory and the setting to change."""
+    out = Path(str(directory)).absolute()
+    where = f"{job_name}.py: error: {kind} directory {out}"
+    change = f"give another hydra.{kind}.dir (by default each gets a new one)"
+    try:
+        earlier = (out / ".hydra").is_dir()
+        (out / ".hydra").mkdir(parents=True, exist_ok=True)
+        lock = (out / ".hydra" / "run.lock").open("a")
+    except OSError as exc:
+        reason = "a file is there" if out.exists() and not out.is_dir() else exc.strerror
+        raise SystemExit(f"{where} cannot be created: {reason}") from None
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        lock.close()
+        raise SystemExit(f"{where} is in use by a run or a sweep still running: {change}") from None
+    left = sorted(p.name for p in out.iterdir() if p.name not in (".hydra", f"{job_name}.log"))
+    if earlier and left:
+        lock.close()
+        shown = ", ".join(left[:4]) + (", ..." if len(left) > 4 else "")
+        raise SystemExit(
+            f"{where} already holds a run or a sweep that finished or stopped ({shown}): {change}"
+            " or delete that directory"
+        )
+    _LOCKS.append(lock)
+    return out
+
+
+class ClaimRunDirectory(Callback):
+    """A Hydra callback (``hydra.callbacks`` of ``conf/hydra/default.yaml``) that claims a
+    run's or a sweep's directory before Hydra writes anything to it, so that a run never
+    overwrites another's files (its ``.hydra/`` record, its log, its tables).
+
+    A second run given the directory of a run or sweep (``hydra.run.dir=DIR`` twice) exits
+    before it writes: ``<script>.py: error: run directory DIR is in use by a run or a sweep
+    still running: ...`` while the first runs (it holds the directory's lock), ``... already
+    holds a run or a sweep that finished or stopped (cables.csv, ...): ...`` after it. A
+    directory whose earlier run left nothing but Hydra's record and its log (bad input at the
+    start) may be used again.
+    """
+
+    def on_run_start(self, config: DictConfig, **kwargs) -> None:
+        """Claim ``hydra.run.dir``."""
+        name = config.hydra.job.name
+        _STARTED.append(("run", _claim(config.hydra.run.dir, "run", name), name))
+
+    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        """Claim ``hydra.sweep.dir`` (its jobs' directories are inside it)."""
+        name = config.hydra.job.name
+        _STARTED.append(("sweep", _claim(config.hydra.sweep.dir, "sweep", name), name))
+
+
+def run_job(run: Callable, cfg: DictConfig, prog: str):
+    """A script's Hydra task: ``run(cfg, output_dir)`` in the job's directory, its return value
+    returned.
+
+    Bad input (a ``ValueError`` or a Hydra / OmegaConf error) in a single run exits with one
+    line, ``<prog>: error: <reason>`` (exit status 1). In a sweep one job's error, bad input or
+    any other, does not stop the others: it is logged (with its traceback when it is not bad
+    input), written to ``<job dir>/job_failed.txt`` and the job returns None (a failed trial to
+    Optuna, which goes on); :func:`script_main` names every failed job at the end and exits 1.
+    """
+    hydra_cfg = HydraConfig.get()
+    out = hydra_cfg.runtime.output_dir
+    sweep = hydra_cfg.mode == RunMode.MULTIRUN
+    try:
+        return run(cfg, out)
+    except (ValueError, HydraException, OmegaConfBaseException) as exc:
+        reason = one_line(exc)
+        if not sweep:
+            sys.exit(f"{prog}: error: {reason}")
+        log.error("%s: error: %s", prog, reason)
+    except Exception as exc:
+        if not sweep:
+            raise
+        reason = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        log.exception("%s: this job failed", prog)
+    Path(out, JOB_FAILED).write_text(reason + "\n")
+    return None  # to Optuna a failed trial (not a number), which the search goes on past
+
+
+def _job_dirs(sweep: Path) -> list[Path]:
+    """The job directories of a sweep directory (each with its ``.hydra/``), in job order."""
+    jobs = [p.parent for p in sweep.rglob(".hydra") if p.parent != sweep]
+    key = lambda p: [int(x) if x.isdigit() else x for x in p.relative_to(sweep).parts]  # noqa: E731
+    return sorted(jobs, key=key)
+
+
+def _own_overrides(jobs: Sequence[Path]) -> dict[Path, list[str]]:
+    """Each job's command-line overrides that not every job of the sweep shares."""
+    lists = {}
+    for job in jobs:
+        path = job / ".hydra" / "overrides.yaml"
+        lists[job] = (
+            [str(o) for o in (yaml.safe_load(path.read_text()) or [])] if path.is_file() else []
+        )
+    common = set.intersection(*(set(v) for v in lists.values())) if lists else set()
+    return {job: [o for o in v if o not in common] for job, v in lists.items()}
+
+
+def _failed_jobs(sweep: Path) -> str:
+    """The report of a sweep's failed jobs (:data:`JOB_FAILED`), or ``""`` when none failed."""
+    jobs = _job_dirs(sweep)
+    failed = [j for j in jobs if (j / JOB_FAILED).is_file()]
+    if not failed:
+        return ""
+    own = _own_overrides(jobs)
+    others = len(jobs) - len(failed)
+    rest = f"the other {others} ran to the end" if others else "none ran to the end"
+    lines = [f"{len(failed)} of {len(jobs)} jobs failed ({rest}; sweep dir {sweep}):"]
+    for job in failed:
+        label = " ".join(own[job]) or "-"
+        reason = (job / JOB_FAILED).read_text().strip()
+        lines.append(f"  job {job.relative_to(sweep)} [{label}]: {reason}")
+    return "\n".join(lines)
+
+
+_LOG_FORMAT = logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
+
+
+def _interrupted(kind: str, directory: Path, job_name: str, outputs: Sequence[str]) -> str:
+    """What an interrupted run or sweep left: every run (job) directory missing some of
+    ``outputs`` is named with the missing files, and a line saying so is appended to its log
+    (``<dir>/<job name>.log``), whose earlier lines may name files it never wrote."""
+    runs = [directory] if kind == "run" else _job_dirs(directory)
+    runs = [r for r in runs if not (r / JOB_FAILED).is_file()]  # reported as failed
+    where = f"{kind} dir {directory}"
+    if not runs:
+        return f"{where}: no job had started"
+    lines = []
+    for run in runs:
+        missing = [name for name in outputs if not (run / name).is_file()]
+        if not missing:
+            continue
+        note = f"interrupted before writing {', '.join(missing)}"
+        if (run / "waypoints.partial.csv").is_file():
+            note += " (waypoints.partial.csv holds its finished waypoints)"
+        logfile = run / f"{job_name}.log"
+        if logfile.is_file():  # in the format of Hydra's job log
+            record = log.makeRecord(__name__, logging.WARNING, __file__, 0, note, (), None)
+            with logfile.open("a") as fh:
+                fh.write(_LOG_FORMAT.format(record) + "\n")
+        lines.append(f"  {run}: {note}")
+    if not lines:
+        return f"{where}: the tables of {'the run' if kind == 'run' else 'every job'} are there"
+    return f"{where}; {len(lines)} of {len(runs)} without all their tables:\n" + "\n".join(lines)
+
+
+def script_main(main: Callable, prog: str, conf_dir: str | Path, outputs: Sequence[str] = ()):
+    """A script's ``__main__``: :func:`check_config_files` on the command line, then its Hydra
+    ``main()``; exits with one line on bad config files (status 1), with the report of the
+    failed jobs after a sweep in which some failed (status 1, every job having run), and, on
+    Ctrl-C, with what the run or sweep left (status 130): each run directory that lacks some of
+    ``outputs`` (e.g. a job stopped while writing its tables) is named, with the missing files.
+    """
+    try:  # before Hydra composes: unknown or repeated solvers, a YAML key given twice, ...
+        check_config_files(sys.argv[1:], conf_dir)
+    except ValueError as exc:
+        sys.exit(f"{prog}: error: {exc}")
+    try:
+        main()
+    except KeyboardInterrupt:
+        report = "\n".join(_interrupted(*started, outputs) for started in _STARTED)
+        sys.stderr.write(f"{prog}: interrupted (Ctrl-C)" + (f"; {report}" if report else "") + "\n")
+        raise SystemExit(130) from None
+    except SystemExit:  # e.g. Optuna when no trial finished: the failed jobs first
+        if failed := _failed_sweeps():
+            sys.stderr.write(f"{prog}: {failed}\n")
+        raise
+    if failed := _failed_sweeps():
+        sys.exit(f"{prog}: {failed}")
+
+
+def _failed_sweeps() -> str:
+    """The failed jobs of every sweep of this process (:func:`_failed_jobs`), or ``""``."""
+    return "\n".join(filter(None, (_failed_jobs(d) for k, d, _ in _STARTED if k == "sweep")))
 
 
 def build_kernels(robot: CableRobot, solvers: Mapping, data: PathData) -> dict:

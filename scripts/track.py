@@ -5,20 +5,19 @@
     python scripts/track.py -m ufknn.hidden=40,160       # a sweep; hparams_search=ufknn_optuna
 
 Writes the tables, figures/ and tensorboard/ to the Hydra run dir, prints the summary table and
-returns ``optimized_metric``; bad input exits 1 with one line."""
+returns ``optimized_metric``; bad input exits 1 with one line; a sweep runs every job and names
+the failed ones at the end (exit 1); Ctrl-C names the run dirs left without their tables (130)."""
 
-import sys
 from pathlib import Path
 
 import hydra
-from hydra.core.hydra_config import HydraConfig
-from hydra.errors import HydraException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
 
 from cdpr_fk import cli
 from cdpr_fk.experiment import run_tracking
+
+TABLES = ("waypoints.csv", "cables.csv", "summary.csv", "summary.txt")  # a run's, in that order
 
 
 def run(cfg: DictConfig, output_dir):
@@ -45,16 +44,10 @@ def run(cfg: DictConfig, output_dir):
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="track")
 def main(cfg: DictConfig):
-    """Hydra entry point: :func:`run` in the run dir, bad input → exit 1 with a one-line reason."""
-    try:
-        return run(cfg, HydraConfig.get().runtime.output_dir)
-    except (ValueError, HydraException, OmegaConfBaseException) as exc:
-        sys.exit(f"track.py: error: {cli.one_line(exc)}")
+    """Hydra entry point: :func:`run` in the run dir; bad input exits 1 with one line (in a
+    sweep: the job fails, the others run, the failed ones are named at the end)."""
+    return cli.run_job(run, cfg, "track.py")
 
 
-if __name__ == "__main__":
-    try:  # before Hydra composes: unknown or repeated solvers, a YAML key given twice
-        cli.check_config_files(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
-    except ValueError as exc:
-        sys.exit(f"track.py: error: {exc}")
-    main()
+if __name__ == "__main__":  # config files checked first; Ctrl-C: what the run left, named
+    cli.script_main(main, "track.py", Path(__file__).resolve().parents[1] / "conf", TABLES)

@@ -7,3 +7,8 @@ sweep:
   subdir: ${hydra.job.num}
 job:
   chdir: false
+# A run's (a sweep's) directory is claimed before Hydra writes to it: one in use by a running run
+# or holding the results of an earlier one is refused, never written over (cdpr_fk.cli.ClaimRunDirectory)
+callbacks:
+  claim_run_directory:
+    _target_: cdpr_fk.cli.ClaimRunDirectory

@@ -1,4 +1,5 @@
-"""The scripts' layer (cdpr_fk.cli): solver variants declared as a base plus a diff, merged once."""
+"""The scripts' layer (cdpr_fk.cli): solver variants declared as a base plus a diff, merged once; a
+script's Hydra task in a single run and in a sweep."""
 
 from __future__ import annotations
 
@@ -133,3 +134,63 @@ def test_a_config_without_variants_is_unchanged():
         "solvers": {"lm": {"tol": 1.0}},
         "lm": {"tol": 2.0},
     }
+
+
+# ---------------------------------------------------------------------------- a script's Hydra task
+@pytest.fixture
+def hydra_job(tmp_path):
+    """Set Hydra's config of a job in ``tmp_path`` (``mode``: RUN or MULTIRUN), as Hydra does."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+    from omegaconf import read_write
+
+    def setup(mode: RunMode):
+        cfg = compose_config("solvers=[lm]", hydra_cfg=True)
+        with read_write(cfg.hydra):
+            cfg.hydra.mode = mode
+            cfg.hydra.runtime.output_dir = str(tmp_path)
+        HydraConfig.instance().set_config(cfg)
+        return cfg
+
+    yield setup
+    HydraConfig.instance().cfg = None
+
+
+def _fails(exc):
+    def run(cfg, output_dir):
+        raise exc
+
+    return run
+
+
+def test_a_single_runs_bad_input_exits_with_one_line(hydra_job, tmp_path):
+    from hydra.types import RunMode
+
+    from cdpr_fk.cli import run_job
+
+    cfg = hydra_job(RunMode.RUN)
+    assert run_job(lambda c, out: (c.seed, out), cfg, "track.py") == (1234, str(tmp_path))
+    with pytest.raises(SystemExit) as err:
+        run_job(_fails(ValueError("mass must be > 0")), cfg, "track.py")
+    assert err.value.code == "track.py: error: mass must be > 0"
+    with pytest.raises(RuntimeError, match="^boom$"):  # not bad input: its traceback
+        run_job(_fails(RuntimeError("boom")), cfg, "track.py")
+    assert not (tmp_path / "job_failed.txt").exists()
+
+
+@pytest.mark.parametrize(
+    "exc, reason",
+    [
+        (ValueError("mass must be > 0"), "mass must be > 0"),
+        (RuntimeError("boom"), "RuntimeError: boom"),
+    ],
+    ids=["bad-input", "other"],
+)
+def test_a_failed_sweep_job_returns_none_and_leaves_its_reason(hydra_job, tmp_path, exc, reason):
+    from hydra.types import RunMode
+
+    from cdpr_fk.cli import run_job
+
+    cfg = hydra_job(RunMode.MULTIRUN)
+    assert run_job(_fails(exc), cfg, "track.py") is None  # the sweep goes on
+    assert (tmp_path / "job_failed.txt").read_text() == reason + "\n"

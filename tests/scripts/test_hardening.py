@@ -458,3 +458,212 @@ def test_other_yaml_spellings_of_a_number_are_read_right_or_refused(tmp_path, ma
     else:
         with pytest.raises(Exception, match=outcome):
             instantiate(cfg)
+
+
+def _hydra_cfg(kind: str, directory) -> dict:
+    from omegaconf import OmegaConf
+
+    return OmegaConf.create({"hydra": {kind: {"dir": str(directory)}, "job": {"name": "track"}}})
+
+
+@pytest.fixture
+def started(monkeypatch):
+    """cdpr_fk.cli's record of the runs and sweeps of this process, empty for the test, and
+    their locks, released after it."""
+    from cdpr_fk import cli
+
+    monkeypatch.setattr(cli, "_STARTED", [])
+    monkeypatch.setattr(cli, "_LOCKS", [])
+    yield cli._STARTED
+    for lock in cli._LOCKS:
+        lock.close()
+
+
+def _refused(start, *args) -> str:
+    with pytest.raises(SystemExit) as err:
+        start(*args)
+    return err.value.code
+
+
+def test_a_run_directory_in_use_or_finished_is_refused_before_anything_is_written(
+    tmp_path, started
+):
+    from cdpr_fk import cli
+
+    claim = cli.ClaimRunDirectory()
+    run = tmp_path / "run"
+    claim.on_run_start(_hydra_cfg("run", run))  # a run: the directory is its own while it runs
+    assert (run / ".hydra" / "run.lock").is_file() and started == [("run", run, "track")]
+    for kind, start in (("run", claim.on_run_start), ("sweep", claim.on_multirun_start)):
+        assert _refused(start, _hydra_cfg(kind, run)) == (
+            f"track.py: error: {kind} directory {run} is in use by a run or a sweep still"
+            f" running: give another hydra.{kind}.dir (by default each gets a new one)"
+        )
+    assert [p.name for p in run.iterdir()] == [".hydra"] and len(started) == 1
+    cli._LOCKS.pop().close()  # the run ends, leaving its tables
+    for name in ("track.log", "waypoints.csv", "summary.csv"):
+        (run / name).write_text("x\n")
+    assert _refused(claim.on_run_start, _hydra_cfg("run", run)) == (
+        f"track.py: error: run directory {run} already holds a run or a sweep that finished or"
+        " stopped (summary.csv, waypoints.csv): give another hydra.run.dir (by default each gets"
+        " a new one) or delete that directory"
+    )
+    (run / "waypoints.csv").unlink()
+    (run / "summary.csv").unlink()  # a run refused at its start leaves .hydra/ and its log
+    claim.on_run_start(_hydra_cfg("run", run))  # which may be used again
+    (tmp_path / "file").write_text("")
+    assert _refused(claim.on_run_start, _hydra_cfg("run", tmp_path / "file")) == (
+        f"track.py: error: run directory {tmp_path / 'file'} cannot be created: a file is there"
+    )
+
+
+def test_of_runs_started_at_once_in_one_directory_exactly_one_gets_it(tmp_path, started):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from cdpr_fk.cli import ClaimRunDirectory
+
+    def start(_):
+        try:
+            ClaimRunDirectory().on_run_start(_hydra_cfg("run", tmp_path / "run"))
+            return "claimed"
+        except SystemExit as exc:
+            return exc.code
+
+    with ThreadPoolExecutor(8) as pool:
+        outcomes = list(pool.map(start, range(8)))
+    assert outcomes.count("claimed") == 1
+    assert all(
+        "is in use by a run or a sweep still running" in o for o in outcomes if o != "claimed"
+    )
+
+
+@pytest.mark.slow
+def test_a_second_run_in_the_same_run_dir_leaves_the_first_untouched(tmp_path):
+    run = tmp_path / "run"
+    first = _track(*CHEAP_RUN, f"hydra.run.dir={run}", cwd=tmp_path)
+    assert first.returncode == 0, first.stderr[-2000:]
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    second = _track(*CHEAP_RUN, "lm.tol=1e-12", f"hydra.run.dir={run}", cwd=tmp_path)
+    assert second.returncode == 1
+    assert second.stderr.strip() == (
+        f"track.py: error: run directory {run} already holds a run or a sweep that finished or"
+        " stopped (cables.csv, summary.csv, summary.txt, waypoints.csv): give another"
+        " hydra.run.dir (by default each gets a new one) or delete that directory"
+    )
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
+    assert "lm.tol=1e-12" not in (run / ".hydra" / "overrides.yaml").read_text()
+
+
+@pytest.mark.slow
+def test_one_bad_value_in_a_sweep_fails_its_job_alone_and_is_named_at_the_end(tmp_path):
+    sweep = tmp_path / "sweep"
+    proc = _track(
+        "-m", "lm.tol=1e-10,abc,1e-12", *CHEAP_RUN, f"hydra.sweep.dir={sweep}", cwd=tmp_path
+    )
+    assert proc.returncode == 1
+    reason = "step_tol must be a finite number >= 0, got 'abc' (config: lm)"
+    assert proc.stderr.strip().splitlines()[-2:] == [
+        f"track.py: 1 of 3 jobs failed (the other 2 ran to the end; sweep dir {sweep}):",
+        f"  job 1 [lm.tol=abc]: {reason}",
+    ]
+    for job in (0, 2):  # the jobs before and after the bad one ran to the end
+        assert len(pd.read_csv(sweep / str(job) / "waypoints.csv")) == 3
+        assert not (sweep / str(job) / "job_failed.txt").exists()
+    assert (sweep / "1" / "job_failed.txt").read_text() == reason + "\n"
+    assert not (sweep / "1" / "waypoints.csv").exists()
+    assert f"[ERROR] - track.py: error: {reason}" in (sweep / "1" / "track.log").read_text()
+
+
+def _fake_job(sweep, num: int, overrides: list[str], files=(), log: str = ""):
+    """A job directory of a sweep as Hydra and a run leave it: .hydra/overrides.yaml, the
+    job's log, ``files``."""
+    job = sweep / str(num)
+    (job / ".hydra").mkdir(parents=True)
+    (job / ".hydra" / "overrides.yaml").write_text("".join(f"- {o}\n" for o in overrides))
+    (job / "track.log").write_text(log)
+    for name in files:
+        (job / name).write_text("x\n")
+    return job
+
+
+def _script_main(main, monkeypatch):
+    from cdpr_fk.cli import script_main
+
+    monkeypatch.setattr(sys, "argv", ["track.py"])
+    with pytest.raises(SystemExit) as err:
+        script_main(main, "track.py", ROOT / "conf", TRACK_TABLES)
+    return err.value.code
+
+
+def test_a_sweep_stopped_by_ctrl_c_names_the_jobs_without_their_tables(
+    tmp_path, started, monkeypatch, capsys
+):
+    """A joblib sweep stopped by Ctrl-C: its workers are killed, one maybe after logging that
+    its tables are in its directory and before writing them."""
+    sweep = tmp_path / "sweep"
+    (sweep / ".hydra").mkdir(parents=True)
+    said = "[2026-01-01 00:00:00,000][cdpr_fk.experiment][WARNING] - PARTIAL RUN (KeyboardInterrupt); the tables of the finished waypoints are in ...\n"
+    _fake_job(sweep, 0, ["ufknn.hidden=40", "path.num_waypoints=3"], TRACK_TABLES)
+    one = _fake_job(
+        sweep, 1, ["ufknn.hidden=80", "path.num_waypoints=3"], ["waypoints.partial.csv"], said
+    )
+    two = _fake_job(sweep, 2, ["ufknn.hidden=160", "path.num_waypoints=3"], TRACK_TABLES[:3])
+    _fake_job(sweep, 3, ["ufknn.hidden=320", "path.num_waypoints=3"], ["job_failed.txt"])
+
+    def main():
+        started.append(("sweep", sweep, "track"))
+        raise KeyboardInterrupt
+
+    assert _script_main(main, monkeypatch) == 130
+    assert capsys.readouterr().err == (
+        f"track.py: interrupted (Ctrl-C); sweep dir {sweep}; 2 of 3 without all their tables:\n"
+        f"  {one}: interrupted before writing waypoints.csv, cables.csv, summary.csv, summary.txt"
+        " (waypoints.partial.csv holds its finished waypoints)\n"
+        f"  {two}: interrupted before writing summary.txt\n"
+    )
+    log = (one / "track.log").read_text().splitlines()
+    assert log[0] == said.strip()  # the log's last word corrects it
+    assert log[-1].endswith(
+        "[cdpr_fk.cli][WARNING] - interrupted before writing waypoints.csv, cables.csv,"
+        " summary.csv, summary.txt (waypoints.partial.csv holds its finished waypoints)"
+    )
+    assert (two / "track.log").read_text().endswith("interrupted before writing summary.txt\n")
+
+
+def test_a_run_stopped_by_ctrl_c_says_its_tables_are_there(tmp_path, started, monkeypatch, capsys):
+    run = tmp_path / "run"
+    run.mkdir()
+    for name in TRACK_TABLES:
+        (run / name).write_text("x\n")
+
+    def main():
+        started.append(("run", run, "track"))
+        raise KeyboardInterrupt
+
+    assert _script_main(main, monkeypatch) == 130
+    assert capsys.readouterr().err == (
+        f"track.py: interrupted (Ctrl-C); run dir {run}: the tables of the run are there\n"
+    )
+
+
+def test_the_failed_jobs_of_a_sweep_are_named_even_when_the_sweeper_gives_up(
+    tmp_path, started, monkeypatch, capsys
+):
+    """Optuna raises when no trial finished: the failed jobs are named before its error."""
+    sweep = tmp_path / "sweep"
+    (sweep / ".hydra").mkdir(parents=True)
+    for num in (0, 1):
+        _fake_job(
+            sweep, num, [f"ufknn.hidden={num + 4}", "ufknn.max_steps=abc"], ["job_failed.txt"]
+        )
+
+    def main():
+        started.append(("sweep", sweep, "track"))
+        raise SystemExit(1)
+
+    assert _script_main(main, monkeypatch) == 1
+    assert capsys.readouterr().err == (
+        f"track.py: 2 of 2 jobs failed (none ran to the end; sweep dir {sweep}):\n"
+        "  job 0 [ufknn.hidden=4]: x\n"
+        "  job 1 [ufknn.hidden=5]: x\n"
+    )
