@@ -292,8 +292,8 @@ def _partial_report(
     reason = f"{type(exc).__name__}: {exc}".rstrip(": ")
     done = ", ".join(f"{n} {len(p)}/{len(data)}" for n, p in partial.items())
     note = f"PARTIAL RUN ({reason}); waypoints finished: {done}"
-    log.warning("%s; the tables of the finished waypoints are in %s", note, out)
     _report(robot, models, data, partial, out, [], False, groups, note=note)
+    log.warning("%s; the tables of the finished waypoints are in %s", note, out)
 
 
 def _callbacks(robot, data, out: Path, loggers: Mapping, hparams) -> list:
