@@ -289,6 +289,32 @@ def test_a_sample_whose_sensor_fit_is_far_beyond_its_deviation_is_flagged(tmp_pa
     assert "sensor_misfit" not in lengths_only.waypoints  # no sensor, nothing to misfit
 
 
+IRMA4U_STATIC = (
+    Path(__file__).resolve().parents[2].parent / "shared/reference/irma4u/static_8_final.csv"
+)
+
+
+@pytest.mark.skipif(
+    not IRMA4U_STATIC.is_file(),
+    reason=f"the real IRMA4U static poses are not here ({IRMA4U_STATIC} is absent)",
+)
+def test_swivel_offsets_typed_in_degrees_flag_every_real_static_pose(tmp_path):
+    """The real IRMA4U: swivel offsets of 0.63, -0.09, 0.36, -0.52 degrees typed as radians put
+    the answers 21-237 mm from the authors' estimate, each converged with clean physical flags;
+    every one of them is now flagged sensor_misfit, and none with the right offsets."""
+    for offsets, flagged in (([0.63, -0.09, 0.36, -0.52], 8), ([0.0] * 4, 0)):
+        robot = load_robot("irma4u", f"+robot.sensor_offsets={{swivels:{offsets}}}")
+        data = load_recording(IRMA4U_STATIC, robot)
+        run = run_tracking(
+            robot, data, {"lm": LevenbergMarquardt(robot)}, tmp_path / str(flagged), figures=False
+        )
+        assert run.metric("sensor_misfit") == flagged
+        assert run.metric("converged") == 8 and run.metric("slack") == 0
+        if flagged:
+            assert set(run.waypoints["misfit_sensor"]) == {"swivels"}
+            assert run.waypoints["chi2_swivels"].min() > 100
+
+
 # ---------------------------------------------------------------------------- inputs refused by name
 @pytest.mark.parametrize(
     "value, match",
