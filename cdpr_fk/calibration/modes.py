@@ -7,6 +7,27 @@ eigenvectors are the combinations the data determines (:class:`Mode`), each with
 ``s / sqrt(lambda)`` (``s^2`` the residual variance): zero eigenvalues are unobservable
 combinations (refused unless a prior decides them), deviations above the scale are weak ones (a
 warning: their formal deviation understates how little the data says).
+
+**Correlated samples.** ``s / sqrt(lambda)`` holds for independent samples. Consecutive samples
+of a recording are not: along a slow path the residuals are a smooth function of the pose
+(systematic model error), and 1 280 samples of one path carry about the information of its
+dozen distinct poses. Linearised at the solution, the estimate along a mode ``v`` is
+``lambda^-1 sum_k c_k`` with ``c_k = v^T D z_k`` the sample's reduced score (``z_k = A_k^T rho_k
+- W_k^T U_k^-1 J_k^T rho_k``, ``D`` the scales), and ``Var(sum_k c_k) = tau K Var(c)`` with
+``tau = 1 + 2 sum_l rho_l`` the integrated autocorrelation time of the series ``c_k`` (samples in
+the data's row order, a recording's time order). Each mode's deviation is therefore
+``sqrt(tau s^2 / lambda)``, i.e. inflated by ``sqrt(K / K_eff)`` with the effective sample size
+``K_eff = K / tau``, and its verdict (observable / weak) is taken on that deviation.
+``tau`` sums the initial run of autocorrelations above Bartlett's band
+(:func:`autocorrelation_time`): unlike a fixed-bandwidth (Newey–West) window it follows a
+correlation of any length, it needs no time column, and samples whose correlation is
+indistinguishable from chance (a few distinct static poses, in any order) keep ``tau = 1``;
+``tau >= 1`` always: a correlation can only inflate a deviation, never shrink it. On IRMA4U's
+1 280-sample recording ``tau`` is 110–270 (8–12 effective samples: about its 8 rests), and its
+deviations match those of its 8 static poses. A sandwich (HAC) covariance would be the
+full-matrix version, but it is singular with fewer samples than parameters (8 static poses, 8
+offsets), so the correction stays per mode. What no correlation estimate sees: a model error
+common to every sample (it shifts the estimate without any trace in the residuals' order).
 """
 
 from __future__ import annotations
@@ -18,7 +39,7 @@ import torch
 
 from .normal import _normal
 
-__all__ = ["Mode", "identifiability"]
+__all__ = ["Mode", "autocorrelation_time", "identifiability"]
 
 UNOBSERVABLE = 1e-8  # eigenvalue of S relative to the information with known poses: none
 
@@ -33,6 +54,9 @@ class Mode:
         std: its deviation in scaled units (``inf`` when unobservable).
         kind: ``"observable"``, ``"weak"`` or ``"unobservable"``.
         words: the combination and the pose motion it trades with, in words.
+        correlation_time: ``tau >= 1``, the integrated autocorrelation time of the samples'
+            contributions to it (module docstring): ``std`` includes the factor ``sqrt(tau)``;
+            the effective number of samples is ``K / tau``.
     """
 
     vector: torch.Tensor
@@ -40,6 +64,38 @@ class Mode:
     std: float
     kind: str
     words: str
+    correlation_time: float = 1.0
+
+
+def autocorrelation_time(x: torch.Tensor) -> torch.Tensor:
+    """The integrated autocorrelation time ``tau = 1 + 2 sum_{l=1}^{L} rho_l`` of each column of
+    ``x``, summed over the initial run of lags whose sample autocorrelation ``rho_l`` (FFT, the
+    mean removed) exceeds ``2 / sqrt(K)``: Bartlett's band, two standard errors of ``rho_l``
+    for independent samples (M. S. Bartlett, J. R. Stat. Soc. Suppl. 8 (1946)). Independence
+    is the null: a correlation indistinguishable from chance does not inflate a deviation, so
+    a few distinct static poses keep ``tau = 1`` whatever their order, while the consecutive
+    samples of a slow recording (autocorrelations near 1 for tens of lags) get ``tau`` in the
+    hundreds. Like Geyer's initial positive sequence it stops where the correlation is spent,
+    and it needs no bandwidth. ``K / tau`` is the effective number of independent samples.
+
+    Args:
+        x: ``(K, c)`` ``c`` series of ``K`` samples each, in order (any unit).
+
+    Returns:
+        ``(c,)`` ``tau`` in ``[1, K]`` (1 for a constant series or ``K < 3``).
+    """
+    k, c = x.shape
+    if k < 3:
+        return torch.ones(c, dtype=x.dtype, device=x.device)
+    x = x - x.mean(0)
+    n = 1 << (2 * k - 1).bit_length()  # zero padding: the linear, not circular, correlation
+    spectrum = torch.fft.rfft(x, n=n, dim=0)
+    acov = torch.fft.irfft(spectrum * spectrum.conj(), n=n, dim=0)[:k]
+    var = acov[0]
+    rho = acov[1:] / torch.where(var > 0, var, torch.ones_like(var))
+    significant = torch.cumprod((rho > 2.0 / math.sqrt(k)).to(x.dtype), 0)
+    tau = 1.0 + 2.0 * (rho * significant).sum(0)
+    return torch.where(var > 0, tau.clamp(1.0, float(k)), torch.ones_like(tau))
 
 
 def _words(layout, vector: torch.Tensor, motion: torch.Tensor) -> str:
@@ -78,11 +134,20 @@ def _words(layout, vector: torch.Tensor, motion: torch.Tensor) -> str:
 def identifiability(objective, layout, y, lengths, raw, loss: float, dof: int, theta=None):
     """The modes of the parameters with the poses projected out (module docstring).
 
+    Args:
+        objective, layout: the stacked problem's objective and :class:`ParameterLayout`.
+        y: ``(K, 6 + m)`` poses and tensions, the samples in the data's row order (the order
+            their correlation is measured in).
+        lengths, raw: ``(K, m)`` raw lengths [m] and the raw sensor readings.
+        loss, dof: the data's loss and the degrees of freedom (residual variance ``loss / dof``).
+        theta: ``(p,)`` the parameters (default 0).
+
     Returns:
-        ``(modes, singular_values, cov)``: :class:`Mode` list (weakest first), the singular
-        values of the scaled reduced Jacobian (largest first) and the covariance of ``theta``
-        ``(p, p)`` [SI] (pseudo-inverse over the observable modes; ``nan`` rows for parameters
-        touching an unobservable one).
+        ``(modes, singular_values, cov)``: :class:`Mode` list (in the order of the
+        eigenvalues, smallest first), the singular values of the scaled reduced Jacobian
+        (largest first) and the covariance of ``theta`` ``(p, p)`` [SI] (pseudo-inverse over the
+        observable modes, each with its correlation time; ``nan`` rows for parameters touching
+        an unobservable one).
     """
     if theta is None:
         theta = torch.zeros(layout.size, dtype=y.dtype, device=y.device)
@@ -97,20 +162,23 @@ def identifiability(objective, layout, y, lengths, raw, loss: float, dof: int, t
     sigma2 = loss / max(dof, 1)
     # the reference: the information the readings would carry with the poses known
     top = float(torch.diagonal(scale[:, None] * blocks["V"] * scale[None, :]).max())
+    # each sample's reduced score, projected on the modes: its series' correlation time
+    score = blocks["gt_k"] - (uw.transpose(-1, -2) @ blocks["g"][..., None])[..., 0]
+    taus = autocorrelation_time((score * scale) @ evecs).tolist()
     modes, cov_n = [], torch.zeros_like(sn)
     for j in range(len(evals)):
-        e, vec = float(evals[j]), evecs[:, j]
+        e, vec, tau = float(evals[j]), evecs[:, j], taus[j]
         vec = vec * (1.0 if float(vec[vec.abs().argmax()]) > 0 else -1.0)
         if e <= UNOBSERVABLE * top:
             kind, std = "unobservable", math.inf
         else:
-            std = math.sqrt(sigma2 / e)
+            std = math.sqrt(tau * sigma2 / e)
             kind = "weak" if std > 1.0 else "observable"
-            cov_n = cov_n + torch.outer(vec, vec) * (sigma2 / e)
+            cov_n = cov_n + torch.outer(vec, vec) * (tau * sigma2 / e)
         # pose shift per unit of the mode: RMS over the samples, with the sign of the mean
         shift = -(uw @ (vec * scale))[:, :6]
         motion = torch.sqrt((shift * shift).mean(0)) * torch.where(shift.mean(0) < 0, -1.0, 1.0)
-        modes.append(Mode(vec, e, std, kind, _words(layout, vec, motion)))
+        modes.append(Mode(vec, e, std, kind, _words(layout, vec, motion), tau))
     cov = scale[:, None] * cov_n * scale[None, :]
     for mode in modes:
         if mode.kind == "unobservable":

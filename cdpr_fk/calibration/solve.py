@@ -16,27 +16,37 @@ Schur complement
 (``W_k = J_k^T A_k``, ``A_k = d rho_k / d theta``, ``V = sum_k A_k^T A_k``), batched over the
 samples: the cost is linear in their number (the blocks: :mod:`cdpr_fk.calibration.normal`).
 
-What the data can and cannot decide of ``theta``, at the solution: :mod:`cdpr_fk.calibration.modes`.
+What the data can and cannot decide of ``theta``, at the solution, and how far its deviations
+are inflated for correlated samples (consecutive samples of a recording):
+:mod:`cdpr_fk.calibration.modes`.
+
+The samples are taken in the data's row order; a row whose readings (lengths and every sensor
+used) repeat an earlier row's exactly is counted once, with a warning naming both rows: a
+repeated reading is no new measurement (a logger that wrote a sample twice, an encoder that did
+not change at a rest), and counted twice it would shrink the deviations by ``sqrt(2)``. Merging
+rather than refusing keeps a recording usable whose quantised readings repeat at the rests.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import torch
 
 from ..data import PathData
 from ..model import as_objective, sensor_blocks, sensor_fit
+from ..model.checks import is_positive_number
 from ..solvers import LevenbergMarquardt
 from ..solvers.damping import LAMBDA_MAX, NielsenDamping
 from .modes import identifiability
 from .normal import _normal
 from .parameters import ParameterLayout
 
-__all__ = ["CalibrationResult", "calibrate"]
+__all__ = ["CalibrationResult", "calibrate", "check_prior"]
 
 log = logging.getLogger(__name__)
 _NIELSEN = NielsenDamping()  # the LM's damping update, for the joint solve too
@@ -52,12 +62,14 @@ class CalibrationResult:
         layout: the parameters (:class:`ParameterLayout`).
         theta: ``(p,)`` the estimate [m, rad, -, kg] (added to the robot's existing offsets and
             geometry).
-        std: ``(p,)`` deviations from the Gauss–Newton covariance scaled by the residual
-            (``nan`` where a combination is unobservable and no prior decides it).
+        std: ``(p,)`` deviations from the Gauss–Newton covariance scaled by the residual, each
+            mode's inflated by its samples' correlation (``sqrt(tau)``,
+            :mod:`cdpr_fk.calibration.modes`; ``nan`` where a combination is unobservable and
+            no prior decides it).
         robot: the calibrated :class:`~cdpr_fk.CableRobot` (``replace`` of its offsets and
             geometry; with new anchors its ``r`` is held at the old robot's).
         poses, tensions: ``(K, 6)``, ``(K, m)`` the jointly estimated poses and tensions.
-        samples: ``(K,)`` the rows of the data used.
+        samples: ``(K,)`` the rows of the data used, ascending (without ``repeats``).
         modes: the identifiability analysis (:class:`~cdpr_fk.calibration.Mode` list,
             weakest first).
         before, after: :func:`cdpr_fk.model.sensor_fit` of each sample with the robot as given
@@ -66,6 +78,8 @@ class CalibrationResult:
         iterations, converged: the joint LM's.
         singular_values: of the scaled reduced parameter Jacobian, largest first.
         prior: the prior deviations used, by group (empty for none).
+        repeats: ``(R, 2)`` rows left out because their readings repeat an earlier row's
+            exactly: ``(row, the row it repeats)``, 0-based rows of the data.
     """
 
     layout: ParameterLayout
@@ -84,6 +98,7 @@ class CalibrationResult:
     converged: bool
     singular_values: torch.Tensor
     prior: dict = field(default_factory=dict)
+    repeats: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 2, dtype=torch.int64))
 
     def table(self) -> list[dict]:
         """Rows ``{name, index, value, std, unit}``, one per estimated value."""
@@ -108,11 +123,42 @@ def _problem(robot, data: PathData, sensors, samples):
     missing = [n for n in names if n not in present]
     if missing:
         raise ValueError(f"calibrate: the data has no {missing} readings (it has {list(present)})")
-    rows = torch.arange(len(data)) if samples is None else _rows(samples, len(data))
+    rows = torch.arange(len(data)) if samples is None else _rows(samples, len(data)).sort()[0]
     picked = data[rows]
+    lengths = robot.as_tensor(picked.lengths, "lengths")
     readings = {n: robot.as_tensor(picked.sensors[n], n) for n in names}
+    keep, repeats = _distinct(rows, lengths, readings, data)
+    if len(repeats):
+        rows, lengths = rows[keep], lengths[keep]
+        readings = {n: r[keep] for n, r in readings.items()}
     order = tuple(b.name for b in sensor_blocks(names))
-    return rows, robot.as_tensor(picked.lengths, "lengths"), readings, order
+    return rows, lengths, readings, order, repeats
+
+
+def _distinct(rows, lengths, readings, data):
+    """``(keep (K,) bool, repeats (R, 2))``: the first of every set of rows with identical
+    readings; the others, each with the row it repeats, are logged (1-based data rows)."""
+    table = torch.cat([lengths, *readings.values()], -1)
+    _, inverse = torch.unique(table, dim=0, return_inverse=True)
+    k = torch.arange(len(rows))
+    first = torch.full((int(inverse.max()) + 1,), len(rows)).scatter_reduce(0, inverse, k, "amin")[
+        inverse
+    ]
+    keep = first == k
+    repeats = torch.stack([rows[~keep], rows[first[~keep]]], -1)
+    if len(repeats):
+        where = f"{Path(data.path).name}: " if data.path else ""
+        pairs = [f"{a + 1} (= {b + 1})" for a, b in repeats[:10].tolist()]
+        more = f", ... ({len(repeats)} in all)" if len(repeats) > 10 else ""
+        log.warning(
+            "calibrate: %sdata rows %s%s (1-based, the first row after the header) repeat an"
+            " earlier row's readings exactly: each reading is counted once (a repeated row is no"
+            " new measurement; counted twice it would shrink the deviations)",
+            where,
+            ", ".join(pairs),
+            more,
+        )
+    return keep, repeats
 
 
 def _rows(samples, n: int) -> torch.Tensor:
@@ -223,9 +269,12 @@ def calibrate(
             ``(m, 3)`` [m], ``com`` ``(3,)`` [m], ``mass`` [kg] (derivatives:
             :mod:`cdpr_fk.calibration.geometry`).
         sensors: the sensors in the objective (default every sensor of ``data``).
-        samples: row indices of ``data`` to use (default all rows).
-        prior: optional deviations by parameter group (e.g. ``{"length_offsets": 0.005}``):
-            a zero-mean prior that decides combinations the data cannot.
+        samples: distinct row indices of ``data`` to use, in any order (default all rows);
+            they are used in the data's row order, rows repeating an earlier one's readings
+            counted once (module docstring).
+        prior: optional deviations by parameter group, in the group's unit (e.g.
+            ``{"length_offsets": 0.005}`` [m]): a zero-mean prior that decides combinations
+            the data cannot (:func:`check_prior`).
         max_iters, tol: of the joint Levenberg–Marquardt (relative step tolerance).
 
     Returns:
@@ -233,12 +282,13 @@ def calibrate(
 
     Raises:
         ValueError: unknown parameters or sensors, a parameter without its sensor, bad
-            ``samples``, and a request with an unobservable combination and no prior covering
-            it (the message names the combination).
+            ``samples``, a bad ``prior``, and a request with an unobservable combination and no
+            prior covering it (the message names the combination).
     """
+    prior = check_prior(prior, "calibrate: prior")
     base = as_objective(objective)
     robot = base.robot
-    rows, lengths, raw, names = _problem(robot, data, sensors, samples)
+    rows, lengths, raw, names, repeats = _problem(robot, data, sensors, samples)
     layout = ParameterLayout.build(robot, parameters, names)
     objective = base.with_blocks(sensor_blocks(names))
     first = LevenbergMarquardt(base, compile=False).solve(lengths, sensors=raw or None)
@@ -270,6 +320,7 @@ def calibrate(
         converged=converged,
         singular_values=sv,
         prior=dict(prior or {}),
+        repeats=repeats,
     )
 
 
@@ -292,14 +343,51 @@ def _analysis(problem):
     if prior_vec is None:
         std = torch.sqrt(torch.diagonal(cov).clamp_min(0))
     else:
-        std = _prior_std(objective, layout, y, lengths, raw, theta, prior_vec, data_loss, dof)
+        std = _prior_std(modes, layout, prior_vec, data_loss, dof)
     after = sensor_fit(layout.objective_at(objective, theta), y[:, :6], y[:, 6:], lhat, meas)
     return data_loss, modes, sv, std, after
 
 
+def check_prior(prior, key: str = "prior") -> dict | None:
+    """A calibration prior, checked: ``None`` (or empty) for none, else a mapping of parameter
+    group to a deviation, a finite number > 0 in the group's unit (m, rad, -, kg), e.g.
+    ``{"length_offsets": 0.005, "swivel_offsets": 0.002}``.
+
+    A single number is refused rather than applied to every group: the groups have different
+    units (a length offset of 0.01 m and a swivel offset of 0.01 rad are not one deviation).
+
+    Args:
+        prior: the prior as given (a dict, or a Hydra config's mapping).
+        key: how the message names it (``"calibrate.prior"`` for the script's config).
+
+    Returns:
+        a plain ``dict`` (``None`` for none).
+
+    Raises:
+        ValueError: not a mapping, or a deviation that is not a finite number > 0 (the
+            message names ``key``, the group and the value).
+    """
+    if prior is None or (isinstance(prior, Mapping) and not prior):
+        return None
+    if not isinstance(prior, Mapping):
+        raise ValueError(
+            f"{key} must be a mapping {{group: deviation}} in the group's unit, e.g."
+            f" {{length_offsets: 0.005}} [m] or {{swivel_offsets: 0.002}} [rad], or null;"
+            f" got {prior!r}"
+        )
+    for group, sigma in prior.items():
+        if not is_positive_number(sigma):
+            raise ValueError(
+                f"{key}.{group} must be a deviation, a finite number > 0 in the group's unit,"
+                f" got {sigma!r}"
+            )
+    return dict(prior)
+
+
 def _prior(layout, prior, robot):
     """``(p,)`` prior weights ``(sigma_l / r) / sigma_j`` (scaled like the sensor blocks), or
-    ``None``; ``ValueError`` for an unknown group or a deviation that is not > 0."""
+    ``None``; ``ValueError`` for a group that is not estimated (``prior`` already checked by
+    :func:`check_prior`)."""
     if not prior:
         return None
     weights = torch.zeros(layout.size, dtype=robot.dtype, device=robot.device)
@@ -309,8 +397,6 @@ def _prior(layout, prior, robot):
             raise ValueError(
                 f"calibrate: prior for {group!r}, which is not estimated ({list(layout.names)})"
             )
-        if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not sigma > 0:
-            raise ValueError(f"calibrate: prior.{group} must be a deviation > 0, got {sigma!r}")
         weights[layout.slices[group]] = scale / float(sigma)
     return weights
 
@@ -328,9 +414,14 @@ def _refuse_unobservable(modes, layout, prior_vec) -> None:
             )
 
 
-def _prior_std(objective, layout, y, lengths, raw, theta, prior_vec, loss, dof):
-    """Deviations with the prior: ``sqrt(diag((S + P)^-1)) s`` [SI]."""
-    _, blocks = _normal(objective, layout, theta, y, lengths, raw, prior_vec)
-    uw = torch.linalg.solve(blocks["U"], blocks["W"])
-    s = blocks["V"] - (blocks["W"].transpose(-1, -2) @ uw).sum(0)
-    return torch.sqrt(torch.diagonal(torch.linalg.inv(s)).clamp_min(0) * loss / max(dof, 1))
+def _prior_std(modes, layout, prior_vec, loss, dof):
+    """Deviations with the prior: ``sqrt(diag((S_eff + P)^-1)) s`` [SI], ``S_eff`` the data's
+    information with each mode's divided by its correlation time (``sum_v lambda_v / tau_v
+    v v^T`` in the scales)."""
+    scale = torch.tensor(layout.scales, dtype=prior_vec.dtype, device=prior_vec.device)
+    info = torch.zeros(layout.size, layout.size, dtype=prior_vec.dtype, device=prior_vec.device)
+    for mode in modes:
+        vec = mode.vector.to(prior_vec) / scale
+        info = info + torch.outer(vec, vec) * (max(mode.eigenvalue, 0.0) / mode.correlation_time)
+    info = info + torch.diag(prior_vec * prior_vec)
+    return torch.sqrt(torch.diagonal(torch.linalg.inv(info)).clamp_min(0) * loss / max(dof, 1))

@@ -1,5 +1,7 @@
 """Self-calibration: recovery of known offsets on a simulated pulley robot, honest
-identifiability (refusal, weak modes), and IRMA4U's real static poses (skipped without them)."""
+identifiability (refusal, weak modes), deviations that account for correlated samples and
+repeated rows, the prior's checks, and IRMA4U's real static poses and recording (skipped
+without them)."""
 
 from __future__ import annotations
 
@@ -7,13 +9,21 @@ import functools
 import math
 from pathlib import Path
 
+import pandas as pd
 import pytest
 import torch
 from conftest import load_robot
 
 from cdpr_fk import LevenbergMarquardt, flag_result
-from cdpr_fk.calibration import ParameterLayout, calibrate, static_samples
+from cdpr_fk.calibration import (
+    ParameterLayout,
+    autocorrelation_time,
+    calibrate,
+    check_prior,
+    static_samples,
+)
 from cdpr_fk.data import PathData, load_recording, simulate_recording
+from cdpr_fk.data.paths import frame_centre
 from cdpr_fk.loops import PathTracker
 
 D = torch.float64
@@ -154,6 +164,30 @@ def test_real_length_and_swivel_calibration_names_its_weak_modes(irma4u, static)
     assert any("common length offset" in m.words and " in z " in m.words for m in weak)
     # ... and those modes move the poses away from the authors' estimate
     assert _distance(res.poses, static.reference_poses) > 0.008
+
+
+@pytest.fixture(scope="module")
+def recording(irma4u, static):
+    return load_recording(IRMA4U_DATA / "recording_8_final.csv", irma4u)
+
+
+def test_a_recording_is_no_more_certain_than_its_static_poses(irma4u, static, recording):
+    """Every one of the recording's 1 280 consecutive samples (the default ``samples``) was
+    ±0.2 mm and "observable" for the length offsets, against ±2.7 mm and "weak" from its 8
+    static poses: the samples' correlation now counts (8-12 effective samples per mode)."""
+    params = ["swivel_offsets", "length_offsets"]
+    rec, sta = calibrate(irma4u, recording, params), calibrate(irma4u, static, params)
+    assert len(rec.samples) == 1280 and len(sta.samples) == 8
+    for res in (rec, sta):
+        assert [m.kind for m in res.modes] == ["weak"] * 3 + ["observable"] * 5
+        assert any("common length offset" in m.words for m in res.modes[:3])
+    ratio = rec.std / sta.std
+    assert float(ratio.min()) >= 0.8 and float(ratio.max()) <= 1.0, ratio  # was 0.08
+    assert float(rec.std[:4].min()) >= 2.2e-3  # length offsets [m]: was 0.20 mm
+    assert float(rec.std[4:].min()) >= math.radians(0.18)  # swivel offsets: was 0.016 deg
+    effective = [1280 / m.correlation_time for m in rec.modes]
+    assert 4.0 <= min(effective) and max(effective) <= 12.0, effective
+    assert [m.correlation_time for m in sta.modes] == [1.0] * 8
 
 
 def test_tracking_the_recording_with_the_calibrated_robot(irma4u, static):
@@ -314,3 +348,163 @@ def test_exit_points_need_a_prior_for_the_translations(irma4u, heavier):
     res = calibrate(irma4u, heavier, ["exit_points"], prior={"exit_points": 0.005})
     assert res.converged and sum(m.kind == "unobservable" for m in res.modes) == 3
     assert res.robot.exit_points.shape == (4, 3)
+
+
+# ---------------------------------------------------------------- correlated samples, repeats
+def test_the_autocorrelation_time_of_independent_and_correlated_series():
+    gen = torch.Generator().manual_seed(11)
+    white = torch.randn(4000, 6, generator=gen, dtype=D)
+    assert float(autocorrelation_time(white).max()) <= 1.1  # within Bartlett's band: 1
+    # AR(1) with phi = 0.9: tau = (1 + phi) / (1 - phi) = 19
+    noise = torch.randn(40000, 3, generator=gen, dtype=D)
+    ar = torch.zeros_like(noise)
+    for k in range(1, len(noise)):
+        ar[k] = 0.9 * ar[k - 1] + noise[k]
+    tau = autocorrelation_time(ar)
+    assert float((tau / 19.0 - 1.0).abs().max()) <= 0.15, tau
+    # a constant series, two samples: no correlation to measure
+    assert autocorrelation_time(torch.ones(50, 2, dtype=D)).tolist() == [1.0, 1.0]
+    assert autocorrelation_time(torch.randn(2, 3, generator=gen, dtype=D)).tolist() == [1.0] * 3
+    ramp = torch.arange(100, dtype=D)[:, None]  # one slow trend: every lag correlated
+    assert float(autocorrelation_time(ramp)) >= 30.0
+
+
+@pytest.fixture(scope="module")
+def slow_path(irma4u, tmp_path_factory):
+    """150 consecutive samples (10 Hz) of a slow path of irma4u whose exit points are 3 mm off
+    (a model error that changes smoothly along the path), with swivels, inclinometer and
+    load cells (their default noise)."""
+    cx, cy = frame_centre(irma4u)
+    u = torch.linspace(0, 1, 150, dtype=D)
+    positions = torch.stack([cx + 0.5 * (u - 0.5), cy + 0.3 * torch.sin(2 * math.pi * u)], -1)
+    positions = torch.cat([positions, (0.9 + 0.3 * u)[:, None]], -1)
+    path = tmp_path_factory.mktemp("path") / "path.csv"
+    sensors = ["swivels", "inclinometer", "load_cells"]
+    simulate_recording(
+        irma4u,
+        path,
+        positions=positions,
+        ground_truth="pose",
+        sensors=sensors,
+        calibration_error=0.003,
+        sample_period=0.1,
+        seed=1,
+    )
+    return load_recording(path, irma4u)
+
+
+def test_consecutive_samples_do_not_shrink_the_deviations(irma4u, slow_path):
+    every = calibrate(irma4u, slow_path, ["swivel_offsets"])
+    fifth = calibrate(irma4u, slow_path, ["swivel_offsets"], samples=torch.arange(0, 150, 5))
+    # the same path sampled 5 times as densely: about the same deviations, not sqrt(5) smaller
+    ratio = every.std / fifth.std
+    assert float(ratio.min()) >= 0.8 and float(ratio.max()) <= 1.4, ratio
+    taus = [m.correlation_time for m in every.modes]
+    assert max(taus) >= 20.0, taus  # ... because the samples' contributions are correlated
+    for mode in every.modes:  # each deviation is inflated by sqrt(tau), the verdict on that
+        independent = math.sqrt(every.loss_after / _dof(every, slow_path)) / math.sqrt(
+            mode.eigenvalue
+        )
+        assert mode.std == pytest.approx(math.sqrt(mode.correlation_time) * independent, rel=1e-9)
+        assert mode.kind == ("weak" if mode.std > 1.0 else "observable")
+
+
+def _dof(res, data):
+    """The joint problem's degrees of freedom (samples x residuals - unknowns)."""
+    k, n = len(res.samples), res.after["lengths"][0].shape[-1]
+    residuals = sum(r.shape[-1] for r, _ in res.after.values())
+    return k * residuals - k * (6 + n) - res.layout.size
+
+
+def test_independent_static_poses_keep_their_deviations(irma4u, simulated):
+    """27 random poses, exact model, independent noise: no correlation to find, except what
+    Bartlett's band lets through by chance (2.5 % a mode: here one of 8, tau 2.07)."""
+    _, raw, _, _ = simulated
+    res = calibrate(irma4u, raw, ["length_offsets", "swivel_offsets"])
+    taus = sorted(m.correlation_time for m in res.modes)
+    assert taus[:7] == [1.0] * 7 and taus[7] == pytest.approx(2.07, abs=0.01), taus
+
+
+def test_repeated_rows_are_counted_once_with_a_warning(irma4u, simulated, tmp_path, caplog):
+    _, raw, _, _ = simulated
+    once = calibrate(irma4u, raw, ["swivel_offsets"])
+    twice = raw[torch.cat([torch.arange(27), torch.tensor([3, 5])])]
+    with caplog.at_level("WARNING", logger="cdpr_fk.calibration.solve"):
+        res = calibrate(irma4u, twice, ["swivel_offsets"])
+    assert res.repeats.tolist() == [[27, 3], [28, 5]]
+    assert res.samples.tolist() == list(range(27))
+    torch.testing.assert_close(res.std, once.std, atol=0, rtol=1e-12)
+    torch.testing.assert_close(res.theta, once.theta, atol=1e-15, rtol=1e-12)
+    assert (
+        "data rows 28 (= 4), 29 (= 6) (1-based, the first row after the header) repeat an earlier"
+        " row's readings exactly: each reading is counted once" in caplog.text
+    )
+    # a file with a row written twice: its 1-based data rows, with the file's name
+    once = calibrate(irma4u, load_recording(raw.path, irma4u), ["swivel_offsets"])
+    table = pd.read_csv(raw.path)
+    path = tmp_path / "twice.csv"
+    pd.concat([table.iloc[:3], table.iloc[[2]], table.iloc[3:]]).to_csv(path, index=False)
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="cdpr_fk.calibration.solve"):
+        res = calibrate(irma4u, load_recording(path, irma4u), ["swivel_offsets"])
+    assert "calibrate: twice.csv: data rows 4 (= 3) (1-based" in caplog.text
+    assert res.repeats.tolist() == [[3, 2]] and len(res.samples) == 27
+    torch.testing.assert_close(res.theta, once.theta, atol=1e-12, rtol=0)
+    # only the readings used count: rows that differ in an unused sensor are repeats too
+    same = twice.replace(sensors={**twice.sensors, "load_cells": twice.sensors["load_cells"] + 1})
+    res = calibrate(irma4u, same, ["swivel_offsets"], sensors=["swivels"])
+    assert res.repeats.tolist() == [[27, 3], [28, 5]]
+
+
+@pytest.mark.parametrize(
+    ("prior", "message"),
+    [
+        (
+            [0.01],
+            "calibrate: prior must be a mapping {group: deviation} in the group's unit, e.g."
+            " {length_offsets: 0.005} [m] or {swivel_offsets: 0.002} [rad], or null; got [0.01]",
+        ),
+        (
+            0.01,
+            "calibrate: prior must be a mapping {group: deviation} in the group's unit, e.g."
+            " {length_offsets: 0.005} [m] or {swivel_offsets: 0.002} [rad], or null; got 0.01",
+        ),
+        (
+            "abc",
+            "calibrate: prior must be a mapping {group: deviation} in the group's unit, e.g."
+            " {length_offsets: 0.005} [m] or {swivel_offsets: 0.002} [rad], or null; got 'abc'",
+        ),
+        (
+            {"swivel_offsets": "abc"},
+            "calibrate: prior.swivel_offsets must be a deviation, a"
+            " finite number > 0 in the group's unit, got 'abc'",
+        ),
+        (
+            {"swivel_offsets": math.inf},
+            "calibrate: prior.swivel_offsets must be a deviation, a"
+            " finite number > 0 in the group's unit, got inf",
+        ),
+        (
+            {"swivel_offsets": True},
+            "calibrate: prior.swivel_offsets must be a deviation, a"
+            " finite number > 0 in the group's unit, got True",
+        ),
+    ],
+)
+def test_a_bad_prior_is_refused_naming_it(irma4u, simulated, prior, message):
+    _, raw, _, _ = simulated
+    with pytest.raises(ValueError) as err:
+        calibrate(irma4u, raw, ["swivel_offsets"], prior=prior)
+    assert str(err.value) == message
+    assert check_prior(None) is None and check_prior({}) is None
+    assert check_prior({"swivel_offsets": 1}, "calibrate.prior") == {"swivel_offsets": 1}
+
+
+def test_a_prior_with_correlated_samples(irma4u, slow_path):
+    """With a prior, each mode's information from the data is divided by its correlation
+    time too: a tight prior gives its own deviation, a loose one the data's."""
+    data = calibrate(irma4u, slow_path, ["swivel_offsets"])
+    loose = calibrate(irma4u, slow_path, ["swivel_offsets"], prior={"swivel_offsets": 1.0})
+    torch.testing.assert_close(loose.std, data.std, atol=0, rtol=1e-3)
+    tight = calibrate(irma4u, slow_path, ["swivel_offsets"], prior={"swivel_offsets": 1e-6})
+    assert float((tight.std / data.std).max()) <= 1e-3
