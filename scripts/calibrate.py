@@ -1,11 +1,8 @@
-"""Self-calibrate a robot's sensor offsets from its static samples (default robot=irma4u).
-
+"""Self-calibrate a robot's sensor offsets from its static samples (default robot=irma4u):
     python scripts/calibrate.py dataset.path=FILE calibrate.parameters=[swivel_offsets,length_offsets]
-Writes parameters.csv, poses.csv, residuals.csv, identifiability.txt, robot.yaml, figures/ and
-tensorboard/ to the run dir (calibrate.samples=static: a recording's rests); prints estimates
-and weak or unobservable modes; bad input exits 2 with one line. The calibrated robot, also
-<run dir>/conf/robot/<name>_calibrated.yaml, tracks with `python scripts/track.py --config-dir
-<run dir>/conf robot=<name>_calibrated ...` (or copy robot.yaml to DIR/robot/NAME.yaml: --config-dir DIR robot=NAME)."""
+Writes the tables, figures/, tensorboard/, then robot.yaml and conf/robot/<name>_calibrated.yaml
+(for track.py --config-dir <run dir>/conf); prints estimates [mm, deg, %] and robot.yaml's values
+[m, rad, -]; bad input exits 2, Ctrl-C 130, each with one line."""
 
 import sys
 from pathlib import Path
@@ -17,8 +14,8 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from cdpr_fk import calibration as cal
 from cdpr_fk import cli
-from cdpr_fk.calibration import calibrate, calibration_summary, static_samples, write_calibration
 
 
 def run(cfg: DictConfig, output_dir):
@@ -28,27 +25,30 @@ def run(cfg: DictConfig, output_dir):
     data = instantiate(cfg.dataset, robot=robot)
     c = OmegaConf.to_container(cfg.calibrate, resolve=True)
     samples, speed, window = (c.pop(k) for k in ("samples", "static_speed", "static_window_s"))
+    c["prior"] = cal.check_prior(c["prior"], "calibrate.prior")
     if samples == "static":
-        samples = static_samples(data, speed, window)
+        samples = cal.static_samples(data, speed, window)
     elif isinstance(samples, str):
         raise ValueError(f"calibrate.samples must be null, static or row indices, got {samples!r}")
-    result = calibrate(instantiate(cfg.objective, robot=robot), data, samples=samples, **c)
-    ids = None if data.samples is None else data.samples[result.samples]
-    files = write_calibration(result, output_dir, ids, tensorboard=cfg.tensorboard)
-    print(f"{robot!r}, {len(result.samples)} of {len(data)} samples\n{calibration_summary(result)}")
+    res = cal.calibrate(instantiate(cfg.objective, robot=robot), data, samples=samples, **c)
+    ids = None if data.samples is None else data.samples[res.samples]
+    files = cal.write_calibration(res, output_dir, ids, tensorboard=cfg.tensorboard)
+    print(f"{robot!r}, {len(res.samples)} of {len(data)} samples\n{cal.calibration_summary(res)}")
     name = next(Path(k).stem for k in files if k.startswith("conf/robot/"))
     print(f"run dir {output_dir}; track with: --config-dir {output_dir}/conf robot={name}")
-    return result
+    return res
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="calibrate")
-def main(cfg: DictConfig):
-    """Hydra entry point: :func:`run` in the run dir; bad input: exit 2, one line."""
+def main(cfg: DictConfig, output_dir=None):
+    """:func:`run` in the run dir; bad input: exit 2, Ctrl-C: exit 130, one line on stderr."""
     try:
-        run(cfg, HydraConfig.get().runtime.output_dir)
-    except (ValueError, HydraException, OmegaConfBaseException) as exc:
-        print(f"calibrate: {cli.one_line(exc).removeprefix('calibrate: ')}", file=sys.stderr)
-        sys.exit(2)
+        return run(cfg, output_dir or HydraConfig.get().runtime.output_dir)
+    except (ValueError, HydraException, OmegaConfBaseException, KeyboardInterrupt) as exc:
+        stop = isinstance(exc, KeyboardInterrupt)
+        text = "interrupted; no robot.yaml from an unfinished run" if stop else cli.one_line(exc)
+        print(f"calibrate: {text.removeprefix('calibrate: ')}", file=sys.stderr)
+        sys.exit(130 if stop else 2)
 
 
 if __name__ == "__main__":

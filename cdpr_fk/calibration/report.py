@@ -7,8 +7,10 @@ a :class:`~cdpr_fk.calibration.CalibrationResult`'s tables, its identifiability 
 (:func:`identifiability_report`), the calibrated robot's config, a residual figure and
 TensorBoard scalars; :func:`calibration_summary` is the short table a script prints.
 
-Display units: lengths in mm, angles in degrees, gains in %; the mode deviations are in units
-of the parameter scales (:data:`~cdpr_fk.calibration.WEAK_STD`: 1 mm, 0.25°, 2 %).
+Display units: lengths in mm, angles in degrees, gains in %, and every printed estimate says so,
+next to the value written to ``robot.yaml``'s ``sensor_offsets:`` in its unit (SI: m, rad, -),
+so that nobody types degrees where radians are read; the mode deviations are in units of the
+parameter scales (:data:`~cdpr_fk.calibration.WEAK_STD`: 1 mm, 0.25°, 2 %).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import os
 import re
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import torch
 
@@ -32,6 +35,20 @@ log = logging.getLogger(__name__)
 
 _DISPLAY = {"m": ("mm", 1e3), "rad": ("deg", 180.0 / math.pi), "-": ("%", 100.0), "N": ("N", 1.0)}
 _POSE = ("x", "y", "z", "phi", "theta", "psi")
+_OFFSET_KEY = {
+    "length_offsets": "lengths",
+    "swivel_offsets": "swivels",
+    "inclinometer_offsets": "inclinometer",
+    "load_cell_gains": "load_cell_gains",
+}
+_UNITS_NOTE = (
+    "shown in mm, deg, %; robot.yaml's sensor_offsets and parameters.csv are in SI: m, rad, -"
+)
+FIGURE_BARS = 40
+"""Up to this many samples the residual figure has a labelled bar pair per sample."""
+FIGURE_POINTS = 2000
+"""Above :data:`FIGURE_BARS` samples each curve of the residual figure has at most this many
+points: the largest RMS residual of each run of consecutive samples (a spike is never hidden)."""
 
 
 # ---------------------------------------------------------------------------- tables
@@ -41,15 +58,54 @@ def _display(value: float, unit: str) -> tuple[float, str]:
 
 
 def _estimates(result) -> list[str]:
-    """One line per estimated value: ``swivel_offsets[1]  +0.6275 ± 0.1840 deg``."""
+    """One line per estimated value, in display units, and for a sensor offset the value
+    ``robot.yaml`` holds in its own unit: ``swivel_offsets[1]  +0.6275 ± 0.1840 deg  ->
+    robot.yaml sensor_offsets.swivels[1] = +0.01095 rad``."""
     lines = []
+    offsets = result.robot.sensor_offsets
     for row in result.table():
         value, unit = _display(row["value"], row["unit"])
         std, _ = _display(row["std"], row["unit"])
         std_text = f"{std:.4f}" if math.isfinite(std) else "nan (not determined)"
         label = f"{row['name']}[{row['index']}]"
-        lines.append(f"  {label:<24} {value:+10.4f} ± {std_text} {unit}")
+        line = f"  {label:<24} {value:+10.4f} ± {std_text} {unit}"
+        key = _OFFSET_KEY.get(row["name"])
+        if key is not None:
+            written = offsets[key][row["index"] - 1]
+            line += f"  -> robot.yaml sensor_offsets.{key}[{row['index']}] = {written:+.6g}"
+            line += f" {row['unit']}"
+        lines.append(line)
     return lines
+
+
+def _effective(result) -> str:
+    """The effective number of samples of the modes (:mod:`cdpr_fk.calibration.modes`)."""
+    k = len(result.samples)
+    taus = [m.correlation_time for m in result.modes if m.kind != "unobservable"]
+    if not taus:
+        return f"effective samples: none of the {k} decides a mode"
+    if max(taus) == 1.0:
+        return f"effective samples: all {k} (no significant correlation between consecutive ones)"
+
+    def span(a: float, b: float) -> str:
+        return f"{a:.3g}" if f"{a:.3g}" == f"{b:.3g}" else f"{a:.3g}–{b:.3g}"
+
+    return (
+        f"effective samples per mode: {span(k / max(taus), k / min(taus))} of {k} (consecutive"
+        f" samples are correlated: deviations × {span(min(taus) ** 0.5, max(taus) ** 0.5)})"
+    )
+
+
+def _repeats_line(result) -> str | None:
+    """The rows left out as repeats (1-based data rows), or ``None``."""
+    if not len(result.repeats):
+        return None
+    pairs = [f"{a + 1} (= {b + 1})" for a, b in result.repeats[:10].tolist()]
+    more = f", ... ({len(result.repeats)} in all)" if len(result.repeats) > 10 else ""
+    return (
+        f"repeated readings counted once: data rows {', '.join(pairs)}{more} (1-based; each"
+        " repeats an earlier row exactly)"
+    )
 
 
 def _rms(residual: torch.Tensor) -> torch.Tensor:
@@ -78,21 +134,19 @@ def _pose_table(result, ids) -> pd.DataFrame:
 
 
 def _residual_table(result, ids) -> pd.DataFrame:
-    """Long format: ``sample, sensor, unit, rms_before, rms_after`` (SI units)."""
-    rows = []
-    rms = {name: (_rms(result.before[name][0]), _rms(r)) for name, (r, _) in result.after.items()}
-    for k, sample in enumerate(ids):
-        for name, (before, after) in rms.items():
-            rows.append(
-                {
-                    "sample": sample,
-                    "sensor": name,
-                    "unit": SENSOR_UNITS.get(name, ""),
-                    "rms_before": float(before[k]),
-                    "rms_after": float(after[k]),
-                }
-            )
-    return pd.DataFrame(rows, columns=["sample", "sensor", "unit", "rms_before", "rms_after"])
+    """Long format, sample-major: ``sample, sensor, unit, rms_before, rms_after`` (SI units)."""
+    names = list(result.after)
+    before = torch.stack([_rms(result.before[n][0]) for n in names], -1)  # (K, S)
+    after = torch.stack([_rms(result.after[n][0]) for n in names], -1)
+    return pd.DataFrame(
+        {
+            "sample": np.repeat(np.asarray(ids, dtype=np.int64), len(names)),
+            "sensor": np.tile(np.asarray(names, dtype=object), len(ids)),
+            "unit": np.tile(np.asarray([SENSOR_UNITS.get(n, "") for n in names]), len(ids)),
+            "rms_before": before.reshape(-1).numpy(),
+            "rms_after": after.reshape(-1).numpy(),
+        }
+    )
 
 
 def _medians(result) -> dict[str, tuple[float, float]]:
@@ -104,10 +158,15 @@ def _medians(result) -> dict[str, tuple[float, float]]:
 
 
 # ---------------------------------------------------------------------------- reports
-def _mode_lines(j: int, mode) -> list[str]:
+def _mode_lines(j: int, mode, k: int) -> list[str]:
     combination, _, trade = mode.words.partition(" ↔ ")
     std = "unbounded" if not math.isfinite(mode.std) else f"{mode.std:.3g}"
     lines = [f"  {j}. {mode.kind}, deviation {std}: {combination}"]
+    if mode.kind != "unobservable" and mode.correlation_time > 1.0:
+        lines.append(
+            f"     correlation time {mode.correlation_time:.3g}: {k / mode.correlation_time:.3g}"
+            f" effective samples of {k} (deviation × {math.sqrt(mode.correlation_time):.3g})"
+        )
     if trade:
         lines.append(f"     trades with the poses: {trade}")
     if mode.kind == "weak":
@@ -135,10 +194,11 @@ def _scales(result) -> str:
 
 def identifiability_report(result) -> str:
     """A readable report of a calibration: what was estimated, the joint solve, the singular
-    values, each mode with its kind, deviation (in units of the parameter scales) and words (a
-    sentence for a weak or unobservable one: the data cannot decide it, and what it trades
-    with), the estimates ± one standard deviation [mm, deg, %], the loss before and after and
-    each sensor's median RMS residual before and after [mm, deg, N].
+    values, each mode with its kind, deviation (in units of the parameter scales, with its
+    correlation time and effective number of samples) and words (a sentence for a weak or
+    unobservable one: the data cannot decide it, and what it trades with), the estimates ± one
+    standard deviation [mm, deg, %] with the value robot.yaml holds [m, rad, -], the loss
+    before and after and each sensor's median RMS residual before and after [mm, deg, N].
 
     Args:
         result: a :class:`~cdpr_fk.calibration.CalibrationResult`.
@@ -148,6 +208,7 @@ def identifiability_report(result) -> str:
     """
     robot, layout = result.robot, result.layout
     prior = ", ".join(f"{g} {s:g}" for g, s in result.prior.items()) or "none"
+    extra = [_effective(result), _repeats_line(result)]
     lines = [
         f"Self-calibration of {robot.name or 'the robot'}: {len(result.samples)} samples,"
         f" sensors {', '.join(result.after)}",
@@ -155,6 +216,7 @@ def identifiability_report(result) -> str:
         f"Joint Levenberg-Marquardt: {result.iterations} iterations,"
         f" {'converged' if result.converged else 'NOT converged'}",
         f"Loss (stacked objective): before {result.loss_before:.6g}, after {result.loss_after:.6g}",
+        *(line[0].upper() + line[1:] for line in filter(None, extra)),
         "",
         "Singular values of the scaled reduced parameter Jacobian (largest first):",
         "  " + "  ".join(f"{float(s):.4g}" for s in result.singular_values),
@@ -163,8 +225,8 @@ def identifiability_report(result) -> str:
         " above 1: weak; no information at all: unobservable):",
     ]
     for j, mode in enumerate(result.modes, start=1):
-        lines += _mode_lines(j, mode)
-    lines += ["", "Estimates (± one standard deviation):"] + _estimates(result)
+        lines += _mode_lines(j, mode, len(result.samples))
+    lines += ["", f"Estimates (± one standard deviation; {_UNITS_NOTE}):"] + _estimates(result)
     lines += ["", "Median RMS residual per sensor, before → after:"]
     for name, (before, after) in _medians(result).items():
         b, unit = _display(before, SENSOR_UNITS.get(name, ""))
@@ -174,8 +236,9 @@ def identifiability_report(result) -> str:
 
 
 def calibration_summary(result) -> str:
-    """The short table a script prints: each estimate ± std [mm, deg, %], the weak and
-    unobservable modes, and the loss before and after.
+    """The short table a script prints: each estimate ± std [mm, deg, %] with the value
+    robot.yaml holds [m, rad, -], the weak and unobservable modes, the effective number of
+    samples, the repeated rows counted once, and the loss before and after.
 
     Args:
         result: a :class:`~cdpr_fk.calibration.CalibrationResult`.
@@ -183,11 +246,12 @@ def calibration_summary(result) -> str:
     Returns:
         the text (no trailing newline).
     """
-    lines = [f"  {'parameter':<24} {'value':>10} ± std"] + _estimates(result)
+    lines = [f"  {'parameter':<24} {'value':>10} ± std ({_UNITS_NOTE})"] + _estimates(result)
     for mode in result.modes:
         if mode.kind != "observable":
             std = "unbounded" if not math.isfinite(mode.std) else f"{mode.std:.3g}"
             lines.append(f"{mode.kind} (deviation {std} of its scale): {mode.words}")
+    lines += [_effective(result), *filter(None, [_repeats_line(result)])]
     lines.append(
         f"loss {result.loss_before:.4g} → {result.loss_after:.4g} ({result.iterations}"
         f" iterations, {'converged' if result.converged else 'NOT converged'})"
@@ -196,8 +260,19 @@ def calibration_summary(result) -> str:
 
 
 # ---------------------------------------------------------------------------- files
+def _decimated(values: np.ndarray, step: int) -> np.ndarray:
+    """The largest of each run of ``step`` consecutive values (the last run may be shorter)."""
+    pad = (-len(values)) % step
+    padded = np.concatenate([values, np.full(pad, -np.inf)])
+    return padded.reshape(-1, step).max(1)
+
+
 def _residual_figure(result, ids):
-    """Per sensor: each sample's RMS residual before and after (bars) [mm, deg, N]."""
+    """Per sensor: each sample's RMS residual before and after [mm, deg, N] — labelled bars for
+    up to :data:`FIGURE_BARS` samples, else two curves of at most :data:`FIGURE_POINTS` points
+    (the largest of each run of consecutive samples). Vectorised: a few artists per axis,
+    whatever the number of samples (one bar and one tick label per sample took about 50 s for
+    1 280 samples)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -207,16 +282,31 @@ def _residual_figure(result, ids):
     fig = Figure(figsize=(5.0 * ncols, 3.6 * nrows))
     FigureCanvasAgg(fig)
     axes = fig.subplots(nrows, ncols, squeeze=False)
-    x = torch.arange(len(ids), dtype=torch.float64).numpy()
+    k = len(ids)
+    labels = np.asarray(ids, dtype=np.float64)
+    ordered = k < 2 or bool((np.diff(labels) > 0).all())
+    x = labels if ordered else np.arange(k, dtype=np.float64)
+    step = max(1, math.ceil(k / FIGURE_POINTS))
     for j, name in enumerate(names):
         ax = axes[j // ncols, j % ncols]
         unit = SENSOR_UNITS.get(name, "")
         before, shown = _display(_rms(result.before[name][0]).numpy(), unit)
         after, _ = _display(_rms(result.after[name][0]).numpy(), unit)
-        ax.bar(x - 0.2, before, width=0.4, label="before")
-        ax.bar(x + 0.2, after, width=0.4, label="after")
-        ax.set_xticks(x, [str(i) for i in ids], fontsize="small", rotation=45)
-        ax.set(title=name, xlabel="sample", ylabel=f"RMS residual [{shown}]")
+        title = name
+        if k <= FIGURE_BARS:
+            pos = np.arange(k, dtype=np.float64)
+            ax.bar(pos - 0.2, before, width=0.4, label="before")
+            ax.bar(pos + 0.2, after, width=0.4, label="after")
+            ax.set_xticks(pos, [str(i) for i in ids], fontsize="small", rotation=45)
+            xlabel = "sample"
+        else:
+            xs = x[::step]
+            ax.plot(xs, _decimated(before, step), lw=0.8, label="before")
+            ax.plot(xs, _decimated(after, step), lw=0.8, label="after")
+            xlabel = "sample" if ordered else "calibration sample (position)"
+            if step > 1:
+                title = f"{name} (largest of every {step} samples)"
+        ax.set(title=title, xlabel=xlabel, ylabel=f"RMS residual [{shown}]")
         ax.grid(True, axis="y", alpha=0.3)
         ax.legend(fontsize="small")
     for j in range(len(names), nrows * ncols):
@@ -245,11 +335,37 @@ def _tensorboard(result, directory: Path) -> None:
 
 
 def _write(path: Path, write) -> None:
-    """``write(tmp)`` then rename: the file is complete or absent, never truncated."""
+    """``write(tmp)`` then rename: the file is complete or absent, never truncated (an
+    interrupted write leaves no ``.tmp`` behind)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    os.replace(tmp, path)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _robot_texts(result, num_samples: int) -> dict[str, str]:
+    """The calibrated robot's two configs (``conf/robot/<name>_calibrated.yaml``, then
+    ``robot.yaml``, the last file written), their header naming any weak combination."""
+    name = result.robot.name or "robot"
+    calibrated = (re.sub(r"[^A-Za-z0-9_\-]+", "_", name).strip("_") or "robot") + "_calibrated"
+    header = (
+        f"{name}, calibrated ({', '.join(result.layout.names)}) from {num_samples} samples by"
+        " cdpr_fk.calibration"
+    )
+    weak = sum(mode.kind == "weak" for mode in result.modes)
+    if weak:
+        header += (
+            f"\nWARNING: {weak} weakly observable combination(s) of these values: see"
+            " identifiability.txt"
+        )
+    return {
+        f"conf/robot/{calibrated}.yaml": robot_yaml(result.robot.replace(name=calibrated), header),
+        "robot.yaml": robot_yaml(result.robot, header),
+    }
 
 
 def write_calibration(
@@ -269,10 +385,17 @@ def write_calibration(
       ``scripts/track.py --config-dir <output_dir>/conf robot=<name>_calibrated`` uses it (a
       folder of its own: Hydra would take the run dir's ``figures/`` and ``tensorboard/``
       for config groups);
-    * ``figures/residuals.png``: per sensor, each sample's RMS residual before and after;
+    * ``figures/residuals.png``: per sensor, each sample's RMS residual before and after
+      (bars up to :data:`FIGURE_BARS` samples, else curves of at most :data:`FIGURE_POINTS`
+      points, the largest of each run of consecutive samples);
     * with ``tensorboard``, scalars under ``tensorboard/``: ``calibrate/loss_before``,
       ``calibrate/loss_after``, ``calibrate/iterations``, ``calibrate/<group>_<index>`` and
       ``..._std`` [SI], ``calibrate/<sensor>_median_rms_before`` / ``_after`` [SI].
+
+    The calibrated robot's two files are removed first and written last, after every other
+    file: a ``robot.yaml`` in ``output_dir`` is always that of a finished write (an interrupted
+    one, Ctrl-C included, leaves none, nor an earlier run's next to this run's tables). Its
+    header names the weakly observable combinations, if any (their values are uncertain).
 
     Args:
         result: a :class:`~cdpr_fk.calibration.CalibrationResult`.
@@ -290,12 +413,9 @@ def write_calibration(
     """
     out = Path(output_dir)
     ids = _sample_ids(result, sample_ids)
-    name = result.robot.name or "robot"
-    calibrated = (re.sub(r"[^A-Za-z0-9_\-]+", "_", name).strip("_") or "robot") + "_calibrated"
-    header = (
-        f"{name}, calibrated ({', '.join(result.layout.names)}) from {len(ids)} samples by"
-        " cdpr_fk.calibration"
-    )
+    robots = _robot_texts(result, len(ids))
+    for rel in robots:
+        (out / rel).unlink(missing_ok=True)
     texts = {
         "parameters.csv": pd.DataFrame(
             result.table(), columns=["name", "index", "value", "std", "unit"]
@@ -303,18 +423,22 @@ def write_calibration(
         "poses.csv": _pose_table(result, ids).to_csv(index=False),
         "residuals.csv": _residual_table(result, ids).to_csv(index=False),
         "identifiability.txt": identifiability_report(result),
-        "robot.yaml": robot_yaml(result.robot, header),
-        f"conf/robot/{calibrated}.yaml": robot_yaml(result.robot.replace(name=calibrated), header),
     }
     files = {}
-    for rel, text in texts.items():
+
+    def write_text(rel: str, text: str) -> None:
         files[rel] = out / rel
-        _write(files[rel], lambda tmp, text=text: tmp.write_text(text, encoding="utf-8"))
+        _write(files[rel], lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+    for rel, text in texts.items():
+        write_text(rel, text)
     fig = _residual_figure(result, ids)
     files["figures/residuals.png"] = out / "figures" / "residuals.png"
     _write(files["figures/residuals.png"], lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
     if tensorboard:
         files["tensorboard"] = out / "tensorboard"
         _tensorboard(result, files["tensorboard"])
+    for rel, text in robots.items():
+        write_text(rel, text)
     log.info("calibration written to %s (%d files)", out, len(files))
     return files

@@ -1,10 +1,12 @@
 """A calibration run's files: the robot config round trip, write_calibration's files and columns,
-the report's words, and scripts/calibrate.py end to end (its one-line exit 2, tracking with the
-calibrated robot). Tests on IRMA4U's real static poses skip without them."""
+the report's words and units, the residual figure of many samples, an interrupted write, and
+scripts/calibrate.py (a bad prior: exit 2, Ctrl-C: exit 130, each with one line; end to end,
+tracking with the calibrated robot). Tests on IRMA4U's real static poses skip without them."""
 
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 
 import pandas as pd
@@ -21,7 +23,9 @@ from cdpr_fk.calibration import (
     calibrate,
     calibration_summary,
     identifiability_report,
+    report,
     robot_yaml,
+    solve,
     write_calibration,
 )
 from cdpr_fk.data import load_recording, simulate_recording
@@ -250,18 +254,149 @@ def test_the_report_says_what_the_data_cannot_decide(irma4u, simulated, result):
     assert summary.count("unobservable (deviation unbounded of its scale): ") == n
 
 
-def test_the_summary_is_in_mm_deg_and_percent(irma4u, result):
+def test_the_summary_is_in_mm_deg_and_percent_next_to_what_robot_yaml_holds(irma4u, result):
     theta = torch.tensor([1e-3, math.radians(0.5), 0.03], dtype=torch.float64)
     layout = dataclasses.replace(
         result.layout,
         labels=(("length_offsets", 1), ("swivel_offsets", 1), ("load_cell_gains", 1)),
         units=("m", "rad", "-"),
     )
-    fake = dataclasses.replace(result, layout=layout, theta=theta, std=theta / 10, modes=[])
+    offsets = {"lengths": [1e-3, 0, 0, 0], "swivels": [math.radians(0.5), 0, 0, 0]}
+    robot = irma4u.replace(sensor_offsets={**offsets, "load_cell_gains": [0.03, 0, 0, 0]})
+    fake = dataclasses.replace(
+        result, layout=layout, theta=theta, std=theta / 10, modes=[], robot=robot
+    )
     lines = calibration_summary(fake).splitlines()
-    assert lines[1].split() == ["length_offsets[1]", "+1.0000", "±", "0.1000", "mm"]
-    assert lines[2].split() == ["swivel_offsets[1]", "+0.5000", "±", "0.0500", "deg"]
-    assert lines[3].split() == ["load_cell_gains[1]", "+3.0000", "±", "0.3000", "%"]
+    assert lines[0].endswith(
+        "(shown in mm, deg, %; robot.yaml's sensor_offsets and parameters.csv are in SI: m, rad, -)"
+    )
+    assert (
+        lines[1].split()
+        == (
+            "length_offsets[1] +1.0000 ± 0.1000 mm -> robot.yaml sensor_offsets.lengths[1] = +0.001 m"
+        ).split()
+    )
+    assert (
+        lines[2].split()
+        == (
+            "swivel_offsets[1] +0.5000 ± 0.0500 deg -> robot.yaml sensor_offsets.swivels[1] ="
+            " +0.00872665 rad"
+        ).split()
+    )
+    assert (
+        lines[3].split()
+        == (
+            "load_cell_gains[1] +3.0000 ± 0.3000 % -> robot.yaml sensor_offsets.load_cell_gains[1] ="
+            " +0.03 -"
+        ).split()
+    )
+    text = identifiability_report(fake)
+    assert "\n".join(lines[1:4]) in text
+    assert "Estimates (± one standard deviation; shown in mm, deg, %; robot.yaml's" in text
+
+
+def test_the_report_gives_the_effective_samples_and_the_repeats(result):
+    summary = calibration_summary(result)
+    assert "effective samples: all 10 (no significant correlation between consecutive ones)" in (
+        summary
+    )
+    modes = [
+        dataclasses.replace(m, correlation_time=t)
+        for m, t in zip(result.modes, (4, 2, 1, 1), strict=True)
+    ]
+    repeated = dataclasses.replace(result, modes=modes, repeats=torch.tensor([[10, 2], [11, 4]]))
+    summary = calibration_summary(repeated)
+    assert (
+        "effective samples per mode: 2.5–10 of 10 (consecutive samples are correlated:"
+        " deviations × 1–2)" in summary
+    )
+    line = "data rows 11 (= 3), 12 (= 5) (1-based; each repeats an earlier row exactly)"
+    assert f"repeated readings counted once: {line}" in summary
+    text = identifiability_report(repeated)
+    assert f"Repeated readings counted once: {line}" in text
+    assert "correlation time 4: 2.5 effective samples of 10 (deviation × 2)" in text
+
+
+def _tiled(result, k):
+    """``result`` with its per-sample residuals repeated to ``k`` samples."""
+    reps = -(-k // len(result.samples))
+
+    def tile(fit):
+        return {n: (r.repeat(reps, 1)[:k], *rest) for n, (r, *rest) in fit.items()}
+
+    return dataclasses.replace(
+        result, samples=torch.arange(k), before=tile(result.before), after=tile(result.after)
+    )
+
+
+def test_the_figure_of_many_samples_is_a_few_curves_that_keep_every_spike(result):
+    k = 9001
+    many = _tiled(result, k)
+    spike = many.after["swivels"][0].clone()
+    spike[4321] = math.radians(3.0)  # one sample 3 deg off on every swivel
+    many.after["swivels"] = (spike, *many.after["swivels"][1:])
+    fig = report._residual_figure(many, list(range(k)))
+    axes = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(axes) == 5
+    step = math.ceil(k / report.FIGURE_POINTS)  # 5: the largest of every 5 samples
+    for ax in axes:
+        assert not ax.patches and len(ax.get_xticks()) < 20  # no bar, no label per sample
+        lines = ax.get_lines()
+        assert [line.get_label() for line in lines] == ["before", "after"]
+        assert all(len(line.get_xdata()) == math.ceil(k / step) for line in lines)
+        assert ax.get_title().endswith(f"(largest of every {step} samples)")
+    swivels = next(ax for ax in axes if ax.get_title().startswith("swivels"))
+    after = swivels.get_lines()[1]
+    assert max(after.get_ydata()) == pytest.approx(3.0, rel=1e-12)  # [deg]: the spike is kept
+    assert after.get_xdata()[4321 // step] == 4320  # at the first sample of its run
+    # few samples: a labelled bar pair per sample
+    fig = report._residual_figure(result, list(range(10)))
+    ax = fig.axes[0]
+    assert len(ax.patches) == 20 and [t.get_text() for t in ax.get_xticklabels()][:2] == ["0", "1"]
+
+
+def test_the_residual_table_of_many_samples(result):
+    many = _tiled(result, 25)
+    table = report._residual_table(many, list(range(100, 125)))
+    assert len(table) == 25 * 5 and table["sample"].tolist()[:6] == [100] * 5 + [101]
+    rms = torch.sqrt((many.after["load_cells"][0] ** 2).mean(-1))
+    got = table[table["sensor"] == "load_cells"]["rms_after"].to_numpy()
+    torch.testing.assert_close(torch.tensor(got), rms, atol=0, rtol=0)
+
+
+def test_an_interrupted_write_leaves_no_robot_yaml(result, tmp_path, monkeypatch):
+    """Not an earlier run's either: the calibrated robot's files are removed first and
+    written last; no ``.tmp`` is left."""
+    (tmp_path / "conf" / "robot").mkdir(parents=True)
+    for stale in ("robot.yaml", "conf/robot/irma4u_calibrated.yaml"):
+        (tmp_path / stale).write_text("# an earlier run's\n")
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report, "_residual_figure", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        write_calibration(result, tmp_path, tensorboard=False)
+    assert not (tmp_path / "robot.yaml").exists()
+    assert not (tmp_path / "conf" / "robot" / "irma4u_calibrated.yaml").exists()
+    assert (tmp_path / "parameters.csv").is_file() and not list(tmp_path.rglob("*.tmp"))
+    monkeypatch.undo()
+    # a write interrupted inside _write: neither the file nor its .tmp
+    monkeypatch.setattr(report.os, "replace", lambda *a: interrupt())
+    with pytest.raises(KeyboardInterrupt):
+        write_calibration(result, tmp_path / "again", tensorboard=False)
+    assert list((tmp_path / "again").rglob("*")) == []
+
+
+def test_a_weak_calibration_says_so_in_its_robot_yaml(result, tmp_path):
+    weak = Mode(torch.ones(4) / 2, 1e-3, 3.2, "weak", "common: +0.50 a ↔ poses move")
+    files = write_calibration(
+        dataclasses.replace(result, modes=[weak]), tmp_path, tensorboard=False
+    )
+    text = files["robot.yaml"].read_text()
+    assert "\n# WARNING: 1 weakly observable combination(s) of these values: see" in text
+    ok = write_calibration(result, tmp_path / "ok", tensorboard=False)["robot.yaml"]
+    assert "WARNING" not in ok.read_text()
 
 
 @needs_irma4u_data
@@ -282,6 +417,88 @@ def test_write_calibration_on_the_real_static_poses(irma4u, tmp_path):
 
 # ---------------------------------------------------------------------------- the script
 _run = run_script
+
+
+@pytest.fixture(scope="module")
+def script():
+    """scripts/calibrate.py as a module (its ``main.__wrapped__``: without Hydra, here)."""
+    spec = importlib.util.spec_from_file_location("calibrate_script", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+PRIOR_EXPECTED = (
+    "calibrate: calibrate.prior must be a mapping {group: deviation} in the group's unit, e.g."
+    " {length_offsets: 0.005} [m] or {swivel_offsets: 0.002} [rad], or null; got "
+)
+
+
+@pytest.mark.parametrize(
+    ("override", "shown"), [("[0.01]", "[0.01]"), ("0.01", "0.01"), ("abc", "'abc'")]
+)
+def test_a_bad_prior_exits_2_with_one_line(script, simulated, tmp_path, capsys, override, shown):
+    cfg = compose_config(
+        f"dataset.path={simulated[0]}", f"calibrate.prior={override}", config_name="calibrate"
+    )
+    with pytest.raises(SystemExit) as exit_:
+        script.main.__wrapped__(cfg, tmp_path)
+    assert exit_.value.code == 2
+    assert capsys.readouterr().err == PRIOR_EXPECTED + shown + "\n"
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_prior_number_in_a_config_file_exits_2_with_one_line(script, simulated, tmp_path, capsys):
+    text = (CONF / "calibrate.yaml").read_text()
+    assert "  prior: null " in text
+    (tmp_path / "mine.yaml").write_text(text.replace("  prior: null ", "  prior: 0.01 "))
+    cfg = compose_config(
+        f"hydra.searchpath=[file://{CONF}]",
+        f"dataset.path={simulated[0]}",
+        config_name="mine",
+        conf_dir=tmp_path,
+    )
+    assert cfg.calibrate.prior == 0.01
+    with pytest.raises(SystemExit) as exit_:
+        script.main.__wrapped__(cfg, tmp_path / "run")
+    assert exit_.value.code == 2 and capsys.readouterr().err == PRIOR_EXPECTED + "0.01\n"
+    # a mapping works: the prior is a deviation per group, in its unit
+    cfg = compose_config(
+        f"dataset.path={simulated[0]}",
+        "calibrate.prior={swivel_offsets:0.01}",
+        "tensorboard=false",
+        config_name="calibrate",
+    )
+    res = script.main.__wrapped__(cfg, tmp_path / "run")
+    assert res.prior == {"swivel_offsets": 0.01} and (tmp_path / "run" / "robot.yaml").is_file()
+    assert "-> robot.yaml sensor_offsets.swivels[1] = " in capsys.readouterr().out
+
+
+INTERRUPTED = "calibrate: interrupted; no robot.yaml from an unfinished run\n"
+
+
+@pytest.mark.parametrize("where", ["solve", "figure"])
+def test_ctrl_c_exits_130_with_one_line_and_no_robot_yaml(
+    script, simulated, tmp_path, capsys, monkeypatch, where
+):
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    module, name = (solve, "_step") if where == "solve" else (report, "_residual_figure")
+    monkeypatch.setattr(module, name, interrupt)
+    cfg = compose_config(
+        f"dataset.path={simulated[0]}", "tensorboard=false", config_name="calibrate"
+    )
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit) as exit_:
+        script.main.__wrapped__(cfg, out)
+    assert exit_.value.code == 130
+    assert capsys.readouterr().err == INTERRUPTED
+    assert not (out / "robot.yaml").exists() and not list(out.rglob("*.tmp"))
+    if where == "solve":
+        assert not out.exists()  # nothing written from an unfinished solve
+    else:
+        assert (out / "parameters.csv").is_file()
 
 
 def test_the_calibrate_config_defaults():
@@ -336,6 +553,30 @@ def test_an_unobservable_request_exits_2_with_one_line(simulated, tmp_path):
     assert proc.stderr.strip() == (
         "calibrate: calibrate.samples must be null, static or row indices, got 'resting'"
     )
+
+
+@pytest.mark.slow
+def test_the_script_refuses_a_bad_prior_and_stops_on_ctrl_c(simulated, tmp_path):
+    """Through the real entry (Hydra's main, in a fresh process): a list prior exits 2 with
+    one line; Ctrl-C in the joint solve (its step raising KeyboardInterrupt) exits 130 with
+    one line and writes nothing."""
+    args = [f"dataset.path={simulated[0]}", f"hydra.run.dir={tmp_path / 'run'}"]
+    proc = _run(SCRIPT, *args, "calibrate.prior=[0.01]", cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr == PRIOR_EXPECTED + "[0.01]\n"
+    wrapper = tmp_path / "interrupted.py"
+    wrapper.write_text(
+        "import runpy, sys\n"
+        "from cdpr_fk.calibration import solve\n"
+        "def interrupt(*args, **kwargs):\n"
+        "    raise KeyboardInterrupt\n"
+        "solve._step = interrupt\n"
+        f"sys.argv[0] = {str(SCRIPT)!r}\n"
+        f"runpy.run_path({str(SCRIPT)!r}, run_name='__main__')\n"
+    )
+    out = tmp_path / "stopped"
+    proc = _run(wrapper, f"dataset.path={simulated[0]}", f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 130 and proc.stderr == INTERRUPTED, proc.stderr[-2000:]
+    assert sorted(p.name for p in out.iterdir()) == [".hydra", "calibrate.log"]
 
 
 @pytest.mark.slow
