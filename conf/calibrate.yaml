@@ -13,10 +13,10 @@ defaults:
 calibrate:
   parameters: [swivel_offsets]  # any of length_offsets [m], swivel_offsets [rad], inclinometer_offsets (roll, pitch) [rad], load_cell_gains [-], exit_points, anchor_points, com [m], mass [kg]
   sensors: null             # the sensors in the objective: null = every sensor of the data; [] = lengths and equilibrium only
-  samples: null             # null = every row; static = one sample per rest of a recording (static_samples); or a list of row indices
+  samples: null             # null = every row (consecutive samples' correlation counts in the deviations; a row repeating an earlier one's readings counts once); static = one sample per rest of a recording (static_samples); or a list of row indices
   static_speed: 2.0e-3      # samples=static: largest cable speed of a static sample [m/s]
   static_window_s: 1.0      # samples=static: half-width of the window the speed is taken over [s]
-  prior: null               # {group: deviation}: a zero-mean prior that decides what the data cannot, e.g. {length_offsets: 0.005}
+  prior: null               # {group: deviation in its unit}: a zero-mean prior that decides what the data cannot, e.g. {length_offsets: 0.005} [m]; not a single number
   max_iters: 100            # of the joint Levenberg-Marquardt
   tol: 1.0e-10              # its relative step tolerance
 mu: 50.0                    # weight of the equilibrium block of the objective (eq. 10), as in track.py

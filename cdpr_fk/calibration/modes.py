@@ -21,9 +21,9 @@ the data's row order, a recording's time order). Each mode's deviation is theref
 ``tau`` sums the initial run of autocorrelations above Bartlett's band
 (:func:`autocorrelation_time`): unlike a fixed-bandwidth (Newey–West) window it follows a
 correlation of any length, it needs no time column, and samples whose correlation is
-indistinguishable from chance (a few distinct static poses, in any order) keep ``tau = 1``;
+indistinguishable from chance (such as a few distinct static poses) keep ``tau = 1``;
 ``tau >= 1`` always: a correlation can only inflate a deviation, never shrink it. On IRMA4U's
-1 280-sample recording ``tau`` is 110–270 (8–12 effective samples: about its 8 rests), and its
+1 280-sample recording ``tau`` is 110–270 (5–12 effective samples: about its 8 rests), and its
 deviations match those of its 8 static poses. A sandwich (HAC) covariance would be the
 full-matrix version, but it is singular with fewer samples than parameters (8 static poses, 8
 offsets), so the correction stays per mode. What no correlation estimate sees: a model error
@@ -73,9 +73,9 @@ def autocorrelation_time(x: torch.Tensor) -> torch.Tensor:
     mean removed) exceeds ``2 / sqrt(K)``: Bartlett's band, two standard errors of ``rho_l``
     for independent samples (M. S. Bartlett, J. R. Stat. Soc. Suppl. 8 (1946)). Independence
     is the null: a correlation indistinguishable from chance does not inflate a deviation, so
-    a few distinct static poses keep ``tau = 1`` whatever their order, while the consecutive
-    samples of a slow recording (autocorrelations near 1 for tens of lags) get ``tau`` in the
-    hundreds. Like Geyer's initial positive sequence it stops where the correlation is spent,
+    a few distinct static poses keep ``tau = 1`` (unless neighbouring rows are clearly alike),
+    while the consecutive samples of a slow recording (autocorrelations near 1 for tens of
+    lags) get ``tau`` in the hundreds. Like Geyer's initial positive sequence it stops where the correlation is spent,
     and it needs no bandwidth. ``K / tau`` is the effective number of independent samples.
 
     Args:

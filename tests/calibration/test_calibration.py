@@ -174,7 +174,7 @@ def recording(irma4u, static):
 def test_a_recording_is_no_more_certain_than_its_static_poses(irma4u, static, recording):
     """Every one of the recording's 1 280 consecutive samples (the default ``samples``) was
     ±0.2 mm and "observable" for the length offsets, against ±2.7 mm and "weak" from its 8
-    static poses: the samples' correlation now counts (8-12 effective samples per mode)."""
+    static poses: the samples' correlation now counts (5-12 effective samples per mode)."""
     params = ["swivel_offsets", "length_offsets"]
     rec, sta = calibrate(irma4u, recording, params), calibrate(irma4u, static, params)
     assert len(rec.samples) == 1280 and len(sta.samples) == 8
