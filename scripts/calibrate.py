@@ -52,10 +52,5 @@ def main(cfg: DictConfig, output_dir=None):
         sys.exit(130 if stop else 2)
 
 
-if __name__ == "__main__":
-    try:  # before Hydra composes: a YAML key given twice
-        cli.check_config_files(sys.argv[1:], Path(__file__).resolve().parents[1] / "conf")
-    except ValueError as exc:
-        print(f"calibrate: {exc}", file=sys.stderr)
-        sys.exit(2)
-    main()
+if __name__ == "__main__":  # config files checked first (a YAML key given twice, a shadowed robot)
+    cli.script_main(main, "calibrate", Path(__file__).resolve().parents[1] / "conf")
