@@ -362,7 +362,6 @@ def _claim(directory, kind: str, job_name: str) -> Path:
     where = f"{job_name}.py: error: {kind} directory {out}"
     change = f"give another hydra.{kind}.dir (by default each gets a new one)"
     try:
-        earlier = (out / ".hydra").is_dir()
         (out / ".hydra").mkdir(parents=True, exist_ok=True)
         lock = (out / ".hydra" / "run.lock").open("a")
     except OSError as exc:
@@ -373,6 +372,8 @@ def _claim(directory, kind: str, job_name: str) -> Path:
     except OSError:
         lock.close()
         raise SystemExit(f"{where} is in use by a run or a sweep still running: {change}") from None
+    # decided under the lock: an earlier run left Hydra's record (.hydra/*.yaml) beside the lock
+    earlier = any(p.name != "run.lock" for p in (out / ".hydra").iterdir())
     left = sorted(p.name for p in out.iterdir() if p.name not in (".hydra", f"{job_name}.log"))
     if earlier and left:
         lock.close()
@@ -505,9 +506,11 @@ def _interrupted(kind: str, directory: Path, job_name: str, outputs: Sequence[st
     return f"{where}; {len(lines)} of {len(runs)} without all their tables:\n" + "\n".join(lines)
 
 
-def script_main(main: Callable, prog: str, conf_dir: str | Path, outputs: Sequence[str] = ()):
+def script_main(
+    main: Callable, prog: str, conf_dir: str | Path, outputs: Sequence[str] = (), status: int = 1
+):
     """A script's ``__main__``: :func:`check_config_files` on the command line, then its Hydra
-    ``main()``; exits with one line on bad config files (status 1), with the report of the
+    ``main()``; exits with one line on bad config files (``status``, 1 by default), with the report of the
     failed jobs after a sweep in which some failed (status 1, every job having run), and, on
     Ctrl-C, with what the run or sweep left (status 130): each run directory that lacks some of
     ``outputs`` (e.g. a job stopped while writing its tables) is named, with the missing files.
@@ -515,7 +518,8 @@ def script_main(main: Callable, prog: str, conf_dir: str | Path, outputs: Sequen
     try:  # before Hydra composes: unknown or repeated solvers, a YAML key given twice, ...
         check_config_files(sys.argv[1:], conf_dir)
     except ValueError as exc:
-        sys.exit(f"{prog}: error: {exc}")
+        sys.stderr.write(f"{prog}: error: {exc}\n")
+        raise SystemExit(status) from None
     try:
         main()
     except KeyboardInterrupt:

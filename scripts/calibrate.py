@@ -53,4 +53,4 @@ def main(cfg: DictConfig, output_dir=None):
 
 
 if __name__ == "__main__":  # config files checked first (a YAML key given twice, a shadowed robot)
-    cli.script_main(main, "calibrate", Path(__file__).resolve().parents[1] / "conf")
+    cli.script_main(main, "calibrate", Path(__file__).resolve().parents[1] / "conf", status=2)

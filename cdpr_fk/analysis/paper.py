@@ -8,7 +8,7 @@ import math
 
 import pandas as pd
 
-from .tables import SENSOR_DISPLAY
+from .tables import MISFIT_CHI2, SENSOR_DISPLAY
 
 __all__ = ["PAPER_FIGURES", "format_summary"]
 
@@ -96,7 +96,7 @@ _ROWS = (
     ("slack", "slack answers", 1.0, "{:.0f}"),
     ("over_tension", "over-tension answers", 1.0, "{:.0f}"),
     ("unstable", "unstable answers", 1.0, "{:.0f}"),
-    ("sensor_misfit", "answers a sensor misfits (chi^2/k > 16)", 1.0, "{:.0f}"),
+    ("sensor_misfit", f"answers a sensor misfits (chi^2/k > {MISFIT_CHI2:g})", 1.0, "{:.0f}"),
 )
 
 

@@ -29,7 +29,7 @@ class WaypointRecord:
         loss: ``L_hat`` (eq. 10); iterations: steps used; converged: bool; status: Status code.
         time_s: wall time of the solve (and of a retry from the cold start) [s].
         check_time_s: wall time of the loop's trust test of the answer (slack, over-tension,
-            stability; 0 without one) [s], not in ``time_s``.
+            stability) [s], not in ``time_s``; ``None`` when the loop runs none.
     """
 
     solver: str
@@ -41,7 +41,7 @@ class WaypointRecord:
     converged: bool
     status: int
     time_s: float
-    check_time_s: float = 0.0
+    check_time_s: float | None = None
 
 
 class Callback:

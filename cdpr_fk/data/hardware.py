@@ -42,7 +42,8 @@ _ROW = "data row {row} (1-based, the first row after the header)"
 # Physical ranges of the angle readings [rad] (the sensor models of cdpr_fk.model.sensors).
 # A swivel angle atan2(j.d, i.d) and a heading are angles of one turn: an encoder reports them in
 # [-pi, pi) or in [0, 2 pi), so |angle| <= 2 pi covers both. Roll atan2(g_y, g_z) lies in
-# [-pi, pi], pitch atan2(-g_x, |g_yz|) in [-pi/2, pi/2]: the tilt formulas give nothing else.
+# [-pi, pi], pitch atan2(-g_x, |g_yz|) in [-pi/2, pi/2]: the tilt formulas give nothing else (a
+# roll column within [0, 2 pi] beyond pi is named as such: an inclinometer reporting one turn).
 # A reading beyond its range is no measurement of that angle; a column whose median |value| is
 # beyond it is in degrees (factor 180/pi = 57.3). _ANGLE_SLACK [rad] absorbs a CSV's rounding of
 # pi itself (3.14159265359 > math.pi).
@@ -69,12 +70,17 @@ _DEGREES = 180.0 / math.pi
 # (cables on average steeper than 12 degrees above the horizontal; IRMA4U's sum to 1.6-3.9 m g).
 _WEIGHT_RATIO = 0.5
 _KGF = 9.81  # [N per kilogram-force]
-# A cable cannot push: a reading below -_PUSH_SIGMAS x the robot's load-cell deviation
-# (sensors.load_cells, 15 N by default) is beyond the sensor's error. A reading above
+# A cable cannot push: a reading below -max(_PUSH_SIGMAS x the robot's load-cell deviation
+# (sensors.load_cells, 15 N by default), _PUSH_FRACTION x t_max) is beyond the sensor's error
+# and its zero drift (the real IRMA4U's slack cables read down to -4.7 N). A reading above
 # _ABSURD_TENSION x the winch limit t_max is beyond the breaking load of a cable sized for it
 # (wire ropes are rated with a safety factor of 5 or so).
 _PUSH_SIGMAS = 3.0
+_PUSH_FRACTION = 0.05
 _ABSURD_TENSION = 10.0
+# These load-cell checks refuse the file when the load cells are one of the sensors read (they
+# enter the objective); otherwise the readings only give the first guess and the report's
+# "answer - load cells", and the same findings are a warning.
 
 
 def _read_table(path: Path) -> tuple[list[str], dict[str, pd.Series]]:
@@ -297,6 +303,12 @@ def _check_angles(p: Path, lay: _Layout, num: dict[str, np.ndarray]) -> None:
         degrees = [c for c in cols if medians[c] > bound]
         if degrees:
             c = degrees[0]
+            if key == "incl_roll" and 0 <= num[c].min() and num[c].max() <= 2 * bound:
+                raise DatasetError(
+                    f"{p}: column {c!r}: median {medians[c]:g} is beyond a roll angle (|roll| <="
+                    " pi) but every value is within [0, 2 pi]: a roll reported as one turn;"
+                    " write it in [-pi, pi] (subtract 2 pi from the values above pi)"
+                )
             others = f" (so do {degrees[1:]})" if len(degrees) > 1 else ""
             raise DatasetError(
                 f"{p}: column {c!r}: median |value| {medians[c]:g} is beyond"
@@ -315,17 +327,27 @@ def _check_angles(p: Path, lay: _Layout, num: dict[str, np.ndarray]) -> None:
                 )
 
 
-def _check_load_cells(p: Path, robot: CableRobot, raw: torch.Tensor) -> None:
-    """Refuse load-cell readings ``(N, m)`` [N] (raw, as in the file) that push (below
-    ``-_PUSH_SIGMAS`` deviations) or exceed ``_ABSURD_TENSION`` x the winch limit."""
+def _refuse(p: Path, message: str, strict: bool) -> None:
+    """A load-cell finding: a DatasetError when the load cells are a sensor read (``strict``),
+    else a warning (they are not in the objective)."""
+    if strict:
+        raise DatasetError(message)
+    log.warning("%s (the load cells are not one of the sensors read: a warning)", message)
+
+
+def _check_load_cells(p: Path, robot: CableRobot, raw: torch.Tensor, strict: bool) -> None:
+    """Refuse (``strict``; else warn about) load-cell readings ``(N, m)`` [N] (raw, as in the
+    file) that push (below ``-max(3 sigma, 0.05 t_max)``) or exceed ``_ABSURD_TENSION`` x the
+    winch limit."""
     sigma = robot.sensor_std["load_cells"]
     t_max = robot.tension_bounds[1]
-    low = -_PUSH_SIGMAS * sigma
+    low = -max(_PUSH_SIGMAS * sigma, _PUSH_FRACTION * t_max)
     for bad, why in (
         (
             raw < low,
-            f"a cable cannot push (a reading below {low:g} N, {_PUSH_SIGMAS:g} x the"
-            f" load cells' deviation sensors.load_cells = {sigma:g} N, is beyond their error)",
+            f"a cable cannot push (a reading below {low:g} N, the larger of {_PUSH_SIGMAS:g} x"
+            f" the load cells' deviation sensors.load_cells = {sigma:g} N and"
+            f" {_PUSH_FRACTION:g} x t_max = {t_max:g} N, is beyond their error and drift)",
         ),
         (
             raw > _ABSURD_TENSION * t_max,
@@ -336,15 +358,18 @@ def _check_load_cells(p: Path, robot: CableRobot, raw: torch.Tensor) -> None:
         where = bad.nonzero()
         if len(where):
             i, j = where[0].tolist()
-            raise DatasetError(
+            message = (
                 f"{p}: {_ROW.format(row=i + 1)}, column 't_{j + 1}': load cell reading"
                 f" {float(raw[i, j])!r} N: {why}"
             )
+            _refuse(p, message, strict)
+            return
 
 
-def _check_weight(p: Path, robot: CableRobot, tensions: torch.Tensor, wrenches) -> None:
-    """Refuse load cells ``(N, m)`` [N] (corrected) whose sum is far below the force the cables
-    hold (:data:`_WEIGHT_RATIO`): the hint names kilograms-force (factor 9.81)."""
+def _check_weight(p: Path, robot: CableRobot, tensions: torch.Tensor, wrenches, strict) -> None:
+    """Refuse (``strict``; else warn about) load cells ``(N, m)`` [N] (corrected) whose sum is
+    far below the force the cables hold (:data:`_WEIGHT_RATIO`): the hint names
+    kilograms-force (factor 9.81)."""
     if wrenches is None:
         force = torch.full_like(tensions[..., 0], robot.weight)
         what = f"the platform weight m g = {robot.weight:.4g} N"
@@ -363,10 +388,11 @@ def _check_weight(p: Path, robot: CableRobot, tensions: torch.Tensor, wrenches) 
         if ratio * _KGF >= _WEIGHT_RATIO
         else "the load cells must be in newtons"
     )
-    raise DatasetError(
+    message = (
         f"{p}: columns t_1..t_{m}: the load cells sum to a median {ratio:.3g} x {what}; the"
         f" cables hold that force, so their tensions sum to at least it: {hint}"
     )
+    _refuse(p, message, strict)
 
 
 def _checked_readings(p: Path, robot: CableRobot, lengths, lay, num, tensions):
@@ -376,22 +402,24 @@ def _checked_readings(p: Path, robot: CableRobot, lengths, lay, num, tensions):
 
     Raises:
         DatasetError: an angle column in degrees or one angle beyond its range (swivel and yaw
-            ``2 pi``, roll ``pi``, pitch ``pi/2``: :func:`_check_angles`), a load cell below
-            ``-3`` deviations or above ``10 t_max`` (:func:`_check_load_cells`), load cells
-            summing below half the force they hold (kilograms-force: :func:`_check_weight`), a
-            length the offsets make non-positive; the module's constants say why each bound.
+            ``2 pi``, roll ``2 pi``, pitch ``pi/2``: :func:`_check_angles`); with the load cells
+            among the sensors read (else a warning), a load cell below ``-max(3 sigma, 0.05
+            t_max)`` or above ``10 t_max`` (:func:`_check_load_cells`), load cells summing below
+            half the force they hold (kilograms-force: :func:`_check_weight`); a length the
+            offsets make non-positive; the module's constants say why each bound.
     """
 
     def tensor(cols) -> torch.Tensor:
         return robot.as_tensor(np.stack([num[c] for c in cols], axis=-1))
 
     _check_angles(p, lay, num)
+    strict = "load_cells" in lay.sensors  # in the objective: refused, else warned about
     if tensions is not None:
-        _check_load_cells(p, robot, tensions)
+        _check_load_cells(p, robot, tensions, strict)
     wrenches = tensor(WRENCH_COLUMNS) if lay.has_wrench else None
     lengths, readings, tensions = _calibrated(p, robot, lengths, lay, tensor, tensions)
     if tensions is not None:
-        _check_weight(p, robot, tensions, wrenches)
+        _check_weight(p, robot, tensions, wrenches, strict)
     return lengths, readings, tensions, wrenches
 
 

@@ -267,7 +267,7 @@ class PathTracker:
             converged=converged,
             status=int(res.status),
             time_s=elapsed,
-            check_time_s=checked,
+            check_time_s=None if self.trust is None else checked,
         )
         cbs.on_waypoint_end(self, record)
         return res, elapsed, checked, history

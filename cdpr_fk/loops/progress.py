@@ -76,7 +76,9 @@ class WaypointWriter(Callback):
             time_s=times,
             warmup_time_s=float(times[0]),
             warmup_steps=rows[0].iterations,
-            check_time_s=torch.tensor([r.check_time_s for r in rows], dtype=torch.float64),
+            check_time_s=None  # no trust test ran (as PathTracker says it)
+            if all(r.check_time_s is None for r in rows)
+            else torch.tensor([r.check_time_s or 0.0 for r in rows], dtype=torch.float64),
         )
 
     def close(self) -> None:

@@ -19,6 +19,7 @@ import torch
 
 __all__ = [
     "MAX_INCLINOMETER_OFFSET",
+    "MAX_LOAD_CELL_GAIN",
     "MAX_SWIVEL_OFFSET",
     "OFFSET_FIELDS",
     "SENSOR_DEFAULTS",
@@ -172,6 +173,12 @@ reference directions ``i, j`` should put the encoder's zero within a few degrees
 in radians is 30 degrees or more: most likely degrees typed as radians (0.5 degrees typed as 0.5
 reads 29 degrees), or ``i, j`` that do not match the encoder."""
 
+MAX_LOAD_CELL_GAIN = 0.5
+"""Largest magnitude of a load-cell gain correction (dimensionless; tension = (1 + gain) x
+reading): a load cell calibrated to within a few percent needs gains of order 0.01; a gain of
+half the reading or more is no calibration of it (a gain typed in percent, 2 for +2 %, would
+triple the tensions) and one of -1 or less would make a tension zero or negative."""
+
 MAX_INCLINOMETER_OFFSET = math.pi / 6
 """Largest inclinometer offset [rad], 30 degrees: the offset models a mounting tilt of the sensor
 on the platform by adding to roll and pitch, which is a small-angle approximation of the mounting
@@ -192,6 +199,11 @@ def _offset_values(key: str, value, size: int) -> tuple[float, ...]:
         raise ValueError(
             f"sensor_offsets.{key} must be a list of {size} numbers [{unit}], got the string"
             f" {value!r}"
+        )
+    if isinstance(value, Mapping):  # a list() of it would be its keys
+        raise ValueError(
+            f"sensor_offsets.{key} must be a list of {size} numbers [{unit}], got a mapping"
+            f" {dict(value)!r}"
         )
     try:
         entries = list(value)
@@ -227,16 +239,19 @@ def _shown(entries) -> list:
 
 
 def _check_offset_ranges(out: dict[str, tuple]) -> None:
-    """Refuse a load-cell gain <= -1 and angle offsets beyond their range
+    """Refuse a load-cell gain of magnitude :data:`MAX_LOAD_CELL_GAIN` or more and angle offsets
+    beyond their range
     (:data:`MAX_SWIVEL_OFFSET`, :data:`MAX_INCLINOMETER_OFFSET`); warn once for a swivel offset
     above :data:`SUSPICIOUS_SWIVEL_OFFSET`."""
-    bad = [(c, g) for c, g in enumerate(out["load_cell_gains"], start=1) if g <= -1.0]
+    gains = enumerate(out["load_cell_gains"], start=1)
+    bad = [(c, g) for c, g in gains if abs(g) >= MAX_LOAD_CELL_GAIN]
     if bad:
         c, g = bad[0]
+        effect = "zero or negative" if g <= -1.0 else f"{1 + g:g} x the reading"
         raise ValueError(
-            f"sensor_offsets.load_cell_gains: cable {c} has gain {g!r} <= -1: the tension"
-            f" (1 + gain) x reading would be zero or negative (a gain is a small scale"
-            f" correction, dimensionless: 0.02 is +2 %)"
+            f"sensor_offsets.load_cell_gains: cable {c} has gain {g!r}, |gain| >="
+            f" {MAX_LOAD_CELL_GAIN:g}: the tension (1 + gain) x reading would be {effect} (a gain"
+            f" is a small scale correction, dimensionless: 0.02 is +2 %, not 2)"
         )
     names = ("roll", "pitch")
     for i, v in enumerate(out["inclinometer"]):
@@ -281,8 +296,8 @@ def check_sensor_offsets(offsets, num_cables: int, pulley_cables=None) -> dict[s
     Raises:
         ValueError: naming ``sensor_offsets.<key>`` and the value: an unknown key, a string
             (``"1234"`` is not four offsets) or a boolean entry, a wrong count, a non-finite
-            value, a swivel offset of a cable without a pulley, a load-cell gain <= -1 (the
-            corrected tension would be zero or negative), a swivel offset beyond half a turn
+            value, a swivel offset of a cable without a pulley, a load-cell gain of magnitude
+            0.5 or more (:data:`MAX_LOAD_CELL_GAIN`), a swivel offset beyond half a turn
             (:data:`MAX_SWIVEL_OFFSET`) or an inclinometer offset beyond 30 degrees
             (:data:`MAX_INCLINOMETER_OFFSET`). A swivel offset above 30 degrees
             (:data:`SUSPICIOUS_SWIVEL_OFFSET`) is logged as a warning, once.

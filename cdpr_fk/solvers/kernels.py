@@ -664,8 +664,11 @@ def _digest_path(path: Path) -> Path:
 
 def _file_digest(path: Path) -> str:
     """The SHA-256 of the file at ``path`` (hex)."""
+    digest = hashlib.sha256()  # in chunks (hashlib.file_digest is Python >= 3.11 only)
     with open(path, "rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()
+        while chunk := f.read(1 << 20):
+            digest.update(chunk)
+    return digest.hexdigest()
 
 
 def _recorded_digest(path: Path) -> str | None:
@@ -726,6 +729,9 @@ def _load(path: Path, steps: int, what: str) -> Kernel | None:
         return None
     try:
         actual = _file_digest(path)
+        if actual != expected:  # once more: a build of the same kernel may just have replaced
+            expected = _recorded_digest(path) or expected  # both the file and its record
+            actual = _file_digest(path)
     except OSError as exc:
         _set_aside(path, ".broken", what, f"cannot be read ({exc})")
         return None

@@ -338,12 +338,12 @@ RANGE_ERRORS = {
         " 127.5 N; the cables hold that force, so their tensions sum to at least it: looks like"
         " kilograms-force, factor 9.81 (multiply by 9.81)",
     ),
-    "load cells in kilograms-force, not a sensor of the objective": (
-        lambda t: _const(t, LOAD_CELLS, 2.0),
-        {"sensors": ["swivels"]},
-        "columns t_1..t_4: the load cells sum to a median 0.0628 x the platform weight m g ="
-        " 127.5 N; the cables hold that force, so their tensions sum to at least it: looks like"
-        " kilograms-force, factor 9.81 (multiply by 9.81)",
+    "a roll reported as one turn": (
+        lambda t: t.assign(incl_roll=t["incl_roll"] % (2 * math.pi)),
+        {},
+        "column 'incl_roll': median 6.23219 is beyond a roll angle (|roll| <= pi) but every value is"
+        " within [0, 2 pi]: a roll reported as one turn; write it in [-pi, pi] (subtract 2 pi"
+        " from the values above pi)",
     ),
     "load cells far below the weight": (
         lambda t: _const(t, LOAD_CELLS, 0.5),
@@ -356,8 +356,8 @@ RANGE_ERRORS = {
         lambda t: _const(t, ["t_2"], -46.0, row=4),
         {},
         f"{ROW.format(4)}, column 't_2': load cell reading -46.0 N: a cable cannot push (a"
-        " reading below -45 N, 3 x the load cells' deviation sensors.load_cells = 15 N, is"
-        " beyond their error)",
+        " reading below -45 N, the larger of 3 x the load cells' deviation sensors.load_cells ="
+        " 15 N and 0.05 x t_max = 400 N, is beyond their error and drift)",
     ),
     "an absurd load cell": (
         lambda t: _const(t, ["t_1"], 4001.0, row=1),
@@ -391,6 +391,34 @@ def test_readings_at_the_edges_of_their_range_load(irma4u, noise_free, tmp_path)
     assert float(rec.sensors["inclinometer"][0, 0]) == 3.14159265359
     assert float(rec.sensors["load_cells"][3, 0]) == -44.0
     assert float(rec.sensors["swivels"][:, 1].min()) >= 0.0
+
+
+def test_load_cells_outside_the_objective_are_only_warned_about(
+    irma4u, noise_free, tmp_path, caplog
+):
+    """Load cells in kilograms-force, or pushing, when they are not a sensor read: they give only
+    the first guess and the report's "answer - load cells", so a warning says it, naming them."""
+    table = _const(noise_free.table, LOAD_CELLS, 2.0)
+    table.loc[1, "t_3"] = -60.0
+    path = _csv(tmp_path, table)
+    with caplog.at_level("WARNING", logger="cdpr_fk.data.hardware"):
+        rec = load_recording(path, irma4u, sensors=["swivels"])
+    assert rec.tensions is not None and "load_cells" not in rec.sensors
+    tail = " (the load cells are not one of the sensors read: a warning)"
+    assert (
+        f"{path}: columns t_1..t_4: the load cells sum to a median 0.0628 x the platform weight"
+        " m g = 127.5 N; the cables hold that force, so their tensions sum to at least it: looks"
+        " like kilograms-force, factor 9.81 (multiply by 9.81)" + tail
+    ) in caplog.messages
+    assert any(
+        m.startswith(f"{path}: {ROW.format(2)}, column 't_3': load cell reading -60.0 N")
+        and m.endswith(tail)
+        for m in caplog.messages
+    )
+    with pytest.raises(
+        DatasetError, match="column .t_3.: load cell reading -60.0 N: a cable cannot push"
+    ):
+        load_recording(path, irma4u)  # with the load cells in the objective: refused
 
 
 def test_load_cells_are_judged_against_the_wrench_columns(irma4u, noise_free, tmp_path):

@@ -422,8 +422,8 @@ SENSOR_UNIT_CASES = {
     "a pushing load cell": (
         lambda t: t.assign(t_3=[t.t_3[0], -50.0, *t.t_3[2:]]),
         f"{ROW.format(2)}, column 't_3': load cell reading -50.0 N: a cable cannot push (a"
-        " reading below -45 N, 3 x the load cells' deviation sensors.load_cells = 15 N, is"
-        " beyond their error)",
+        " reading below -45 N, the larger of 3 x the load cells' deviation sensors.load_cells ="
+        " 15 N and 0.05 x t_max = 400 N, is beyond their error and drift)",
     ),
     "an absurd load cell": (
         lambda t: t.assign(t_3=[t.t_3[0], 1e6, *t.t_3[2:]]),
@@ -479,9 +479,20 @@ OFFSET_CASES = {
     ),
     "gain -1": (
         {"load_cell_gains": [0.0, -1, 0.0, 0.0]},
-        "sensor_offsets.load_cell_gains: cable 2 has gain -1.0 <= -1: the tension (1 + gain) x"
-        " reading would be zero or negative (a gain is a small scale correction, dimensionless:"
-        " 0.02 is +2 %)",
+        "sensor_offsets.load_cell_gains: cable 2 has gain -1.0, |gain| >= 0.5: the tension"
+        " (1 + gain) x reading would be zero or negative (a gain is a small scale correction,"
+        " dimensionless: 0.02 is +2 %, not 2)",
+    ),
+    "gain in percent": (
+        {"load_cell_gains": [0.0, 0.0, 2, 0.0]},
+        "sensor_offsets.load_cell_gains: cable 3 has gain 2.0, |gain| >= 0.5: the tension"
+        " (1 + gain) x reading would be 3 x the reading (a gain is a small scale correction,"
+        " dimensionless: 0.02 is +2 %, not 2)",
+    ),
+    "offsets as a mapping": (
+        {"lengths": {0: 0.002, 1: -0.001, 2: 0.0, 3: 0.001}},
+        "sensor_offsets.lengths must be a list of 4 numbers [m], got a mapping {0: 0.002, 1:"
+        " -0.001, 2: 0.0, 3: 0.001}",
     ),
     "swivel offset beyond half a turn": (
         {"swivels": [0.0, 0.0, 0.0, -3.5]},

@@ -854,6 +854,21 @@ def test_track_py_refuses_a_shadowed_robot_before_composing(tmp_path):
         " irma4u_mine.yaml) and select it by its new name (robot=irma4u_mine)"
     )
     assert not (tmp_path / "outputs").exists()  # no run started
+    from conftest import run_script
+
+    proc = run_script(  # calibrate.py the same, with its own exit status for bad input
+        ROOT / "scripts" / "calibrate.py",
+        "--config-dir",
+        str(lab),
+        "dataset.path=x.csv",
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "calibrate: error: " + (
+        f"{mine} has the name of the shipped {ROOT / 'conf/robot/irma4u.yaml'}, which Hydra reads"
+        " first: yours would be silently ignored. Rename yours (e.g. irma4u_mine.yaml) and select"
+        " it by its new name (robot=irma4u_mine)"
+    )
 
 
 @pytest.mark.parametrize(
@@ -982,8 +997,8 @@ def test_a_run_directory_in_use_or_finished_is_refused_before_anything_is_writte
             f" running: give another hydra.{kind}.dir (by default each gets a new one)"
         )
     assert [p.name for p in run.iterdir()] == [".hydra"] and len(started) == 1
-    cli._LOCKS.pop().close()  # the run ends, leaving its tables
-    for name in ("track.log", "waypoints.csv", "summary.csv"):
+    cli._LOCKS.pop().close()  # the run ends, leaving Hydra's record and its tables
+    for name in (".hydra/config.yaml", "track.log", "waypoints.csv", "summary.csv"):
         (run / name).write_text("x\n")
     assert _refused(claim.on_run_start, _hydra_cfg("run", run)) == (
         f"track.py: error: run directory {run} already holds a run or a sweep that finished or"
