@@ -3,7 +3,8 @@
 Writes the tables, figures/, tensorboard/, then robot.yaml and conf/robot/<name>_calibrated.yaml
 (track.py --config-dir <run dir>/conf robot=<name>_calibrated; a copy in DIR/robot/NAME.yaml needs
 a NAME no shipped robot has); prints estimates [mm, deg, %] and robot.yaml's values [m, rad, -];
-bad input exits 2, Ctrl-C 130, each with one line."""
+bad input or a robot the data cannot separate from the pose (without calibrate.force=true)
+exits 2, Ctrl-C 130, each with one line."""
 
 import sys
 from pathlib import Path
@@ -25,16 +26,14 @@ def run(cfg: DictConfig, output_dir):
     robot = cli.checked_robot(instantiate(cfg.robot))
     data = instantiate(cfg.dataset, robot=robot)
     c = OmegaConf.to_container(cfg.calibrate, resolve=True)
-    samples, speed, window = (c.pop(k) for k in ("samples", "static_speed", "static_window_s"))
-    c["prior"] = cal.check_prior(c["prior"], "calibrate.prior")
-    if samples == "static":
-        samples = cal.static_samples(data, speed, window)
-    elif isinstance(samples, str):
-        raise ValueError(f"calibrate.samples must be null, static or row indices, got {samples!r}")
+    static = [c.pop(k) for k in ("static_speed", "static_window_s", "static_rates")]
+    force, c["prior"] = c.pop("force"), cal.check_prior(c["prior"], "calibrate.prior")
+    samples = cal.pick_samples(data, c.pop("samples"), *static)
     res = cal.calibrate(instantiate(cfg.objective, robot=robot), data, samples=samples, **c)
     ids = None if data.samples is None else data.samples[res.samples]
-    files = cal.write_calibration(res, output_dir, ids, tensorboard=cfg.tensorboard)
     print(f"{robot!r}, {len(res.samples)} of {len(data)} samples\n{cal.calibration_summary(res)}")
+    key = "calibrate.force=true"
+    files = cal.write_calibration(res, output_dir, ids, cfg.tensorboard, force, key)
     name = next(Path(k).stem for k in files if k.startswith("conf/robot/"))
     print(f"run dir {output_dir}; track with: --config-dir {output_dir}/conf robot={name}")
     return res

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import torch
 
+from ..model.rotation import rotation_and_derivatives
 from .normal import _normal
 
 __all__ = ["Mode", "autocorrelation_time", "identifiability"]
@@ -57,6 +58,10 @@ class Mode:
         correlation_time: ``tau >= 1``, the integrated autocorrelation time of the samples'
             contributions to it (module docstring): ``std`` includes the factor ``sqrt(tau)``;
             the effective number of samples is ``K / tau``.
+        position_motion, orientation_motion: how far the poses move per unit of the
+            combination (the poses re-solved with it: ``-U_k^-1 W_k``), RMS over the samples of
+            the position shift's norm [m] and of the rotation angle [rad]; ``std`` times these
+            is the pose's deviation along the mode.
     """
 
     vector: torch.Tensor
@@ -65,6 +70,8 @@ class Mode:
     kind: str
     words: str
     correlation_time: float = 1.0
+    position_motion: float = 0.0
+    orientation_motion: float = 0.0
 
 
 def autocorrelation_time(x: torch.Tensor) -> torch.Tensor:
@@ -131,6 +138,15 @@ def _words(layout, vector: torch.Tensor, motion: torch.Tensor) -> str:
     return f"{head}{' '.join(parts) or '(spread over all)'} ↔ {coupling}"
 
 
+def _rotation_angles(angles: torch.Tensor, d_angles: torch.Tensor) -> torch.Tensor:
+    """``(K,)`` first-order rotation angle [rad] of the change ``d_angles`` (K, 3) of the
+    poses' angles ``angles`` (K, 3): ``|vee(R^T dR)|``."""
+    rd = rotation_and_derivatives(angles)  # (K, 4, 3, 3)
+    d_rot = (rd[:, 1:] * d_angles[:, :, None, None]).sum(1)
+    w = rd[:, 0].transpose(-1, -2) @ d_rot
+    return torch.stack([w[:, 2, 1], w[:, 0, 2], w[:, 1, 0]], -1).norm(dim=-1)
+
+
 def identifiability(objective, layout, y, lengths, raw, loss: float, dof: int, theta=None):
     """The modes of the parameters with the poses projected out (module docstring).
 
@@ -178,7 +194,11 @@ def identifiability(objective, layout, y, lengths, raw, loss: float, dof: int, t
         # pose shift per unit of the mode: RMS over the samples, with the sign of the mean
         shift = -(uw @ (vec * scale))[:, :6]
         motion = torch.sqrt((shift * shift).mean(0)) * torch.where(shift.mean(0) < 0, -1.0, 1.0)
-        modes.append(Mode(vec, e, std, kind, _words(layout, vec, motion), tau))
+        position = float(torch.sqrt((shift[:, :3] ** 2).sum(-1).mean()))
+        turn = _rotation_angles(y[:, 3:6], shift[:, 3:6])
+        orientation = float(torch.sqrt((turn * turn).mean()))
+        words = _words(layout, vec, motion)
+        modes.append(Mode(vec, e, std, kind, words, tau, position, orientation))
     cov = scale[:, None] * cov_n * scale[None, :]
     for mode in modes:
         if mode.kind == "unobservable":

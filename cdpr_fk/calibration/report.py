@@ -28,6 +28,7 @@ import torch
 from ..model.robot_yaml import robot_yaml
 from ..model.sensors import SENSOR_UNITS
 from .parameters import WEAK_STD
+from .verdict import CalibrationRefused, robot_verdict
 
 __all__ = ["calibration_summary", "identifiability_report", "robot_yaml", "write_calibration"]
 
@@ -192,6 +193,24 @@ def _scales(result) -> str:
     return ", ".join(parts)
 
 
+def _verdict_lines(result) -> list[str]:
+    """The pose move, what the deviations allow and whether the robot may be written
+    (:func:`~cdpr_fk.calibration.robot_verdict`)."""
+    verdict = robot_verdict(result)
+    line = verdict.line()
+    lines = [f"  {line[0].upper()}{line[1:]}."]
+    if verdict.refused:
+        lines.append(
+            "  Refused: the data cannot separate "
+            + verdict.message.partition(" + pose: ")[0]
+            + " from the pose; robot.yaml is written only with force (calibrate.force=true):"
+            f" {verdict.message}"
+        )
+    else:
+        lines.append("  Every combination that moves the poses is decided by the data.")
+    return lines
+
+
 def identifiability_report(result) -> str:
     """A readable report of a calibration: what was estimated, the joint solve, the singular
     values, each mode with its kind, deviation (in units of the parameter scales, with its
@@ -226,6 +245,7 @@ def identifiability_report(result) -> str:
     ]
     for j, mode in enumerate(result.modes, start=1):
         lines += _mode_lines(j, mode, len(result.samples))
+    lines += ["", "Writing the robot:", *_verdict_lines(result)]
     lines += ["", f"Estimates (± one standard deviation; {_UNITS_NOTE}):"] + _estimates(result)
     lines += ["", "Median RMS residual per sensor, before → after:"]
     for name, (before, after) in _medians(result).items():
@@ -252,6 +272,8 @@ def calibration_summary(result) -> str:
             std = "unbounded" if not math.isfinite(mode.std) else f"{mode.std:.3g}"
             lines.append(f"{mode.kind} (deviation {std} of its scale): {mode.words}")
     lines += [_effective(result), *filter(None, [_repeats_line(result)])]
+    verdict = robot_verdict(result)
+    lines.append(verdict.line() + ("" if not verdict.refused else "; not separated from the pose"))
     lines.append(
         f"loss {result.loss_before:.4g} → {result.loss_after:.4g} ({result.iterations}"
         f" iterations, {'converged' if result.converged else 'NOT converged'})"
@@ -347,9 +369,10 @@ def _write(path: Path, write) -> None:
         raise
 
 
-def _robot_texts(result, num_samples: int) -> dict[str, str]:
+def _robot_texts(result, num_samples: int, forced: str | None = None) -> dict[str, str]:
     """The calibrated robot's two configs (``conf/robot/<name>_calibrated.yaml``, then
-    ``robot.yaml``, the last file written), their header naming any weak combination."""
+    ``robot.yaml``, the last file written), their header naming any weak combination and, when
+    ``forced``, why it would have been refused."""
     name = result.robot.name or "robot"
     calibrated = (re.sub(r"[^A-Za-z0-9_\-]+", "_", name).strip("_") or "robot") + "_calibrated"
     header = (
@@ -362,14 +385,49 @@ def _robot_texts(result, num_samples: int) -> dict[str, str]:
             f"\nWARNING: {weak} weakly observable combination(s) of these values: see"
             " identifiability.txt"
         )
+    if forced:
+        header += f"\nWARNING: {forced}"
     return {
         f"conf/robot/{calibrated}.yaml": robot_yaml(result.robot.replace(name=calibrated), header),
         "robot.yaml": robot_yaml(result.robot, header),
     }
 
 
+def _tables(result, ids) -> dict[str, str]:
+    """The text files of a run but the robot's, by path."""
+    columns = ["name", "index", "value", "std", "unit"]
+    return {
+        "parameters.csv": pd.DataFrame(result.table(), columns=columns).to_csv(index=False),
+        "poses.csv": _pose_table(result, ids).to_csv(index=False),
+        "residuals.csv": _residual_table(result, ids).to_csv(index=False),
+        "identifiability.txt": identifiability_report(result),
+    }
+
+
+def _robots_or_refusal(result, num_samples: int, force, force_key: str):
+    """``(robot configs, refusal)``: the configs to write last (their header saying why they
+    would have been refused, when forced) and, when refused and not forced, ``(message,
+    verdict)`` to raise instead of writing them (else ``None``)."""
+    if not isinstance(force, bool):
+        raise ValueError(f"{force_key.split('=')[0]} must be true or false, got {force!r}")
+    verdict = robot_verdict(result)
+    forced, refusal = None, None
+    if verdict.refused and force:
+        forced = f"written with {force_key} although {verdict.message}"
+        log.warning("calibrate: robot.yaml %s", forced)
+    elif verdict.refused:
+        text = f"calibrate: {verdict.message}; not writing robot.yaml; {force_key} writes it anyway"
+        refusal = (text, verdict)
+    return _robot_texts(result, num_samples, forced), refusal
+
+
 def write_calibration(
-    result, output_dir, sample_ids=None, tensorboard: bool = True
+    result,
+    output_dir,
+    sample_ids=None,
+    tensorboard: bool = True,
+    force: bool = False,
+    force_key: str = "force=True",
 ) -> dict[str, Path]:
     """Write a calibration run's files to ``output_dir``.
 
@@ -395,7 +453,9 @@ def write_calibration(
     The calibrated robot's two files are removed first and written last, after every other
     file: a ``robot.yaml`` in ``output_dir`` is always that of a finished write (an interrupted
     one, Ctrl-C included, leaves none, nor an earlier run's next to this run's tables). Its
-    header names the weakly observable combinations, if any (their values are uncertain).
+    header names the weakly observable combinations, if any. A robot the data cannot separate
+    from the pose (:func:`~cdpr_fk.calibration.robot_verdict`) is written only with ``force``
+    (its header then says why it would have been refused).
 
     Args:
         result: a :class:`~cdpr_fk.calibration.CalibrationResult`.
@@ -403,6 +463,8 @@ def write_calibration(
         sample_ids: ``(K,)`` labels of the samples (e.g. a recording's ``sample`` column at
             ``result.samples``); default ``result.samples``, the rows of the data.
         tensorboard: also write the TensorBoard scalars.
+        force, force_key: write the robot even when the verdict refuses it; how the message
+            names it (``"calibrate.force=true"`` for the script's config).
 
     Returns:
         path relative to ``output_dir`` (e.g. ``"parameters.csv"``, ``"figures/residuals.png"``,
@@ -410,27 +472,22 @@ def write_calibration(
 
     Raises:
         ValueError: ``sample_ids`` of another length than ``result.samples``.
+        CalibrationRefused: (a ``ValueError``) refused and not ``force``, after every other
+            file: ``"calibrate: <verdict.message>; not writing robot.yaml; <force_key> writes
+            it anyway"``.
     """
     out = Path(output_dir)
     ids = _sample_ids(result, sample_ids)
-    robots = _robot_texts(result, len(ids))
+    robots, refusal = _robots_or_refusal(result, len(ids), force, force_key)
     for rel in robots:
         (out / rel).unlink(missing_ok=True)
-    texts = {
-        "parameters.csv": pd.DataFrame(
-            result.table(), columns=["name", "index", "value", "std", "unit"]
-        ).to_csv(index=False),
-        "poses.csv": _pose_table(result, ids).to_csv(index=False),
-        "residuals.csv": _residual_table(result, ids).to_csv(index=False),
-        "identifiability.txt": identifiability_report(result),
-    }
     files = {}
 
     def write_text(rel: str, text: str) -> None:
         files[rel] = out / rel
         _write(files[rel], lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
-    for rel, text in texts.items():
+    for rel, text in _tables(result, ids).items():
         write_text(rel, text)
     fig = _residual_figure(result, ids)
     files["figures/residuals.png"] = out / "figures" / "residuals.png"
@@ -438,6 +495,8 @@ def write_calibration(
     if tensorboard:
         files["tensorboard"] = out / "tensorboard"
         _tensorboard(result, files["tensorboard"])
+    if refusal is not None:
+        raise CalibrationRefused(refusal[0], files, refusal[1])
     for rel, text in robots.items():
         write_text(rel, text)
     log.info("calibration written to %s (%d files)", out, len(files))

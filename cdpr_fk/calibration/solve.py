@@ -80,6 +80,9 @@ class CalibrationResult:
         prior: the prior deviations used, by group (empty for none).
         repeats: ``(R, 2)`` rows left out because their readings repeat an earlier row's
             exactly: ``(row, the row it repeats)``, 0-based rows of the data.
+        poses_before: ``(K, 6)`` each sample's pose by FK with the robot as given (the
+            uncalibrated poses; :func:`~cdpr_fk.calibration.robot_verdict` compares ``poses``
+            with them), or ``None`` (unknown).
     """
 
     layout: ParameterLayout
@@ -99,6 +102,7 @@ class CalibrationResult:
     singular_values: torch.Tensor
     prior: dict = field(default_factory=dict)
     repeats: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 2, dtype=torch.int64))
+    poses_before: torch.Tensor | None = None
 
     def table(self) -> list[dict]:
         """Rows ``{name, index, value, std, unit}``, one per estimated value."""
@@ -321,6 +325,7 @@ def calibrate(
         singular_values=sv,
         prior=dict(prior or {}),
         repeats=repeats,
+        poses_before=first.pose.detach(),
     )
 
 

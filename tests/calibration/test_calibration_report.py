@@ -19,6 +19,7 @@ from omegaconf import OmegaConf
 
 from cdpr_fk import CableRobot, ElasticCable, RigidCable
 from cdpr_fk.calibration import (
+    CalibrationRefused,
     Mode,
     calibrate,
     calibration_summary,
@@ -403,7 +404,16 @@ def test_a_weak_calibration_says_so_in_its_robot_yaml(result, tmp_path):
 def test_write_calibration_on_the_real_static_poses(irma4u, tmp_path):
     data = load_recording(STATIC, irma4u)
     res = calibrate(irma4u, data, ["swivel_offsets", "length_offsets"])
-    files = write_calibration(res, tmp_path, data.samples[res.samples], tensorboard=False)
+    # the length offsets trade with the poses: refused without force (test_calibration_safety)
+    with pytest.raises(CalibrationRefused, match=r"^calibrate: length_offsets \+ pose: "):
+        write_calibration(res, tmp_path, data.samples[res.samples], tensorboard=False)
+    assert not (tmp_path / "robot.yaml").exists()
+    files = write_calibration(
+        res, tmp_path, data.samples[res.samples], tensorboard=False, force=True
+    )
+    assert "# WARNING: written with force=True although length_offsets + pose: " in (
+        files["robot.yaml"].read_text()
+    )
     table = pd.read_csv(STATIC)
     assert pd.read_csv(files["poses.csv"])["sample"].tolist() == table["sample"].tolist()
     text = files["identifiability.txt"].read_text()
@@ -510,6 +520,8 @@ def test_the_calibrate_config_defaults():
         "samples": None,
         "static_speed": 2e-3,
         "static_window_s": 1.0,
+        "static_rates": {"swivels": 2e-3, "inclinometer": 0.02, "yaw": 0.02, "load_cells": 5.0},
+        "force": False,
         "prior": None,
         "max_iters": 100,
         "tol": 1e-10,
