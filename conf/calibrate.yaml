@@ -11,7 +11,7 @@ defaults:
   - hydra: default          # run directories (outputs/calibrate/<date_time>)
 
 calibrate:
-  parameters: [swivel_offsets]  # any of length_offsets [m], swivel_offsets [rad], inclinometer_offsets (roll, pitch) [rad], load_cell_gains [-], exit_points, anchor_points, com [m], mass [kg]
+  parameters: [swivel_offsets]  # any of length_offsets [m], swivel_offsets [rad], inclinometer_offsets (roll, pitch) [rad], load_cell_gains [-], exit_points, anchor_points, com [m], mass [kg], cable_compliance (per cable) or common_cable_compliance 1/(E0 A0) [1/N]
   sensors: null             # the sensors in the objective: null = every sensor of the data; [] = lengths and equilibrium only
   samples: null             # null = every row (consecutive samples' correlation counts in the deviations; a row repeating an earlier one's readings counts once); static = one sample per rest of a recording (static_samples: lengths and every sensor below their rates); or a list of row indices
   static_speed: 2.0e-3      # samples=static: largest cable speed of a static sample [m/s]

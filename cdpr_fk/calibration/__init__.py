@@ -1,8 +1,9 @@
 """Self-calibration of a robot's sensors from its own static samples, with identifiability.
 
 :func:`calibrate` estimates chosen parameters (:data:`PARAMETERS`: length offsets, swivel
-offsets, inclinometer offsets, load-cell gains — ``model value = raw reading + offset`` — and the
-geometry: exit / pulley entry points, anchors, centre of mass, mass) jointly
+offsets, inclinometer offsets, load-cell gains — ``model value = raw reading + offset`` —, the
+geometry: exit / pulley entry points, anchors, centre of mass, mass, and the cables'
+compliance ``1 / (E0 A0)``) jointly
 with every pose and tension of the samples, and reports what the data can and cannot decide
 (:func:`identifiability`, with deviations that account for correlated samples:
 :func:`autocorrelation_time`). :func:`check_prior` checks a prior. :func:`static_samples` picks the samples of a recording where the

@@ -1,5 +1,7 @@
 """The calibration parameters: their layout, units, the sensor each needs and how each enters
-the readings (``model value = raw reading + offset``; load cells ``(1 + gain) x raw``)."""
+the readings (``model value = raw reading + offset``; load cells ``(1 + gain) x raw``), the
+geometry (:mod:`cdpr_fk.calibration.geometry`) or the cable law
+(:mod:`cdpr_fk.calibration.compliance`)."""
 
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ from dataclasses import dataclass
 import torch
 
 from ..model import FKObjective
+from .compliance import COMPLIANCE, calibrated_cable, compliance_columns, trial_cable
 from .geometry import GEOMETRY, geometry_columns
 
 __all__ = ["PARAMETERS", "ParameterLayout"]
@@ -20,16 +23,18 @@ PARAMETERS = (
     "inclinometer_offsets",
     "load_cell_gains",
     *GEOMETRY,
+    *COMPLIANCE,
 )
 """Selectable parameters, in the order of the parameter vector: the sensor offsets and gains,
-then the geometry (exit points or pulley entry points, anchors, centre of mass, mass)."""
+then the geometry (exit points or pulley entry points, anchors, centre of mass, mass), then the
+cables' compliance ``1 / (E0 A0)`` (one per cable, or one for all)."""
 
 _SENSOR = {
     "length_offsets": None,
     "swivel_offsets": "swivels",
     "inclinometer_offsets": "inclinometer",
     "load_cell_gains": "load_cells",
-    **{g: None for g in GEOMETRY},
+    **{g: None for g in GEOMETRY + COMPLIANCE},
 }
 _UNIT = {
     "length_offsets": "m",
@@ -40,6 +45,8 @@ _UNIT = {
     "anchor_points": "m",
     "com": "m",
     "mass": "kg",
+    "cable_compliance": "1/N",
+    "common_cable_compliance": "1/N",
 }
 WEAK_STD = {
     "length_offsets": 1e-3,
@@ -50,10 +57,13 @@ WEAK_STD = {
     "anchor_points": 1e-3,
     "com": 1e-3,
     "mass": 0.05,
+    "cable_compliance": 1e-5,
+    "common_cable_compliance": 1e-5,
 }
-"""The deviation [m, rad, -, kg] above which a parameter combination is called weakly
-observable (1 mm, 0.25°, 2 %, 1 mm for points, 50 g); also each parameter's scale in the
-identifiability analysis."""
+"""The deviation [m, rad, -, kg, 1/N] above which a parameter combination is called weakly
+observable (1 mm, 0.25°, 2 %, 1 mm for points, 50 g, a compliance of 1e-5 1/N: 1 mm of
+elongation at 100 N on a 1 m cable); also each parameter's scale in the identifiability
+analysis."""
 
 
 @dataclass(frozen=True)
@@ -91,6 +101,11 @@ class ParameterLayout:
             )
         if len(set(names)) != len(names) or not names:
             raise ValueError(f"calibrate: parameters must be distinct and not empty, got {names}")
+        if set(COMPLIANCE) <= set(names):
+            raise ValueError(
+                "calibrate: cable_compliance (one per cable) and common_cable_compliance (one for"
+                " all) are the same cables' compliance: choose one"
+            )
         for n in names:
             need = _SENSOR[n]
             if need is not None and need not in sensors:
@@ -111,6 +126,8 @@ class ParameterLayout:
             "anchor_points": [(f"anchor_points_{a}", i) for a, i in points],
             "com": [("com", 1), ("com", 2), ("com", 3)],
             "mass": [("mass", 1)],
+            "cable_compliance": [("cable_compliance", i) for i in cables],
+            "common_cable_compliance": [("common_cable_compliance", 1)],
         }
         labels, groups, slices = [], [], {}
         for n in PARAMETERS:
@@ -163,6 +180,8 @@ class ParameterLayout:
             k = torch.arange(cols.stop - cols.start, device=robot.device)
             if name in columns:
                 out[:, :, cols] = columns[name]
+            elif name in COMPLIANCE:
+                out[:, :, cols] = compliance_columns(objective, y, name)
             elif name == "length_offsets":
                 out[:, blocks["lengths"].start + k, cols.start + k] = 1.0 / r
             elif name == "load_cell_gains":
@@ -175,17 +194,20 @@ class ParameterLayout:
         return out
 
     def objective_at(self, objective, theta: torch.Tensor):
-        """The objective of the robot with the geometry of ``theta`` (the same objective when no
-        geometry is estimated)."""
-        if not any(n in GEOMETRY for n in self.names):
+        """The objective of the robot with the geometry and cable compliance of ``theta`` (the
+        same objective when neither is estimated)."""
+        if not any(n in GEOMETRY + COMPLIANCE for n in self.names):
             return objective
         robot = self.robot_at(objective.robot, theta, sensor_offsets=False)
         return FKObjective(robot, objective.mu, objective.extra_blocks)
 
     def robot_at(self, robot, theta: torch.Tensor, sensor_offsets: bool = True):
-        """``robot`` with the estimate ``theta`` applied: its geometry moved and (with
-        ``sensor_offsets``) its offsets composed (:meth:`offsets`); with new anchors ``r`` is
-        held at the robot's (written explicitly in its config)."""
+        """``robot`` with the estimate ``theta`` applied: its geometry moved, its cables'
+        compliance changed and (with ``sensor_offsets``: the calibrated robot) its offsets
+        composed (:meth:`offsets`); with new anchors ``r`` is held at the robot's (written
+        explicitly in its config). Without ``sensor_offsets`` (the solve's iterates) a
+        compliance may take any value; the calibrated robot's cable is an
+        :class:`~cdpr_fk.model.cables.ElasticCable` (``ValueError`` for a compliance <= 0)."""
         # new anchors would re-derive r (eq. 5) and with it the objective's weights: held
         changes = {}
         if "anchor_points" in self.slices:
@@ -202,6 +224,10 @@ class ParameterLayout:
                 changes[group] = (geometry[group] + th[self.slices[group]].reshape(shape)).cpu()
         if "mass" in self.slices:
             changes["mass"] = robot.mass + float(th[self.slices["mass"]][0])
+        for group in COMPLIANCE:
+            if group in self.slices:
+                cable = calibrated_cable if sensor_offsets else trial_cable
+                changes["cable"] = cable(robot, th[self.slices[group]], group)
         if sensor_offsets:
             changes["sensor_offsets"] = self.offsets(robot, theta)
         return robot.replace(**changes)

@@ -34,7 +34,13 @@ __all__ = ["calibration_summary", "identifiability_report", "robot_yaml", "write
 
 log = logging.getLogger(__name__)
 
-_DISPLAY = {"m": ("mm", 1e3), "rad": ("deg", 180.0 / math.pi), "-": ("%", 100.0), "N": ("N", 1.0)}
+_DISPLAY = {
+    "m": ("mm", 1e3),
+    "rad": ("deg", 180.0 / math.pi),
+    "-": ("%", 100.0),
+    "N": ("N", 1.0),
+    "1/N": ("mm/(kN m)", 1e6),  # a compliance: mm of elongation per kN on a 1 m cable
+}
 _POSE = ("x", "y", "z", "phi", "theta", "psi")
 _OFFSET_KEY = {
     "length_offsets": "lengths",
@@ -71,6 +77,9 @@ def _estimates(result) -> list[str]:
         label = f"{row['name']}[{row['index']}]"
         line = f"  {label:<24} {value:+10.4f} ± {std_text} {unit}"
         key = _OFFSET_KEY.get(row["name"])
+        if row["unit"] == "1/N":
+            ea = result.robot.cable.stiffness()[row["index"] - 1]
+            line += f"  -> robot.yaml cable: E0 A0 = {float(ea) / 1e3:.5g} kN"
         if key is not None:
             written = offsets[key][row["index"] - 1]
             line += f"  -> robot.yaml sensor_offsets.{key}[{row['index']}] = {written:+.6g}"

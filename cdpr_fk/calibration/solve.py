@@ -271,7 +271,9 @@ def calibrate(
             ``load_cell_gains`` [-] (each needs its sensor among ``sensors``) and the geometry
             ``exit_points`` (the pulley entry points of pulley cables) and ``anchor_points``
             ``(m, 3)`` [m], ``com`` ``(3,)`` [m], ``mass`` [kg] (derivatives:
-            :mod:`cdpr_fk.calibration.geometry`).
+            :mod:`cdpr_fk.calibration.geometry`), and the cables' compliance ``1 / (E0 A0)``
+            [1/N], ``cable_compliance`` (one per cable) or ``common_cable_compliance`` (one
+            for all; :mod:`cdpr_fk.calibration.compliance`).
         sensors: the sensors in the objective (default every sensor of ``data``).
         samples: distinct row indices of ``data`` to use, in any order (default all rows);
             they are used in the data's row order, rows repeating an earlier one's readings
@@ -286,8 +288,9 @@ def calibrate(
 
     Raises:
         ValueError: unknown parameters or sensors, a parameter without its sensor, bad
-            ``samples``, a bad ``prior``, and a request with an unobservable combination and no
-            prior covering it (the message names the combination).
+            ``samples``, a bad ``prior``, a request with an unobservable combination and no
+            prior covering it (the message names the combination), and a cable compliance
+            estimated ``<= 0`` (stiffer than inextensible: no cable law).
     """
     prior = check_prior(prior, "calibrate: prior")
     base = as_objective(objective)

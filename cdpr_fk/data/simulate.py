@@ -96,7 +96,9 @@ def perturbed_robot(
         a = a + calibration_error * torch.randn(a.shape, generator=generator, dtype=a.dtype)
     cable = robot.cable
     if isinstance(cable, ElasticCable):
-        cable = ElasticCable(cable.youngs_modulus, cable.diameter, drum_length)
+        cable = ElasticCable(
+            cable.youngs_modulus, cable.diameter, drum_length, cable.axial_stiffness
+        )
     elif isinstance(cable, RigidCable):
         if torch.as_tensor(drum_length).abs().max() > 0:
             raise ValueError("drum_length needs an elastic cable (eq. 23); the robot's is rigid")

@@ -98,32 +98,54 @@ class ElasticCable(CableModel):
         youngs_modulus: ``E0`` [Pa], scalar or per cable ``(m,)``; > 0.
         diameter: ``d0`` [m], scalar or ``(m,)``; > 0.
         drum_length: ``H`` [m], scalar or ``(m,)``; >= 0 (default 0).
+        axial_stiffness: ``E0 A0`` [N], scalar or ``(m,)``, > 0, instead of ``youngs_modulus``
+            and ``diameter`` (a measured or calibrated stiffness: only ``E0 A0`` enters the
+            model).
 
     Example:
         >>> ElasticCable(45e9, 0.7e-3)   # the paper's cables, E0 A0 ≈ 17.3 kN
+        >>> ElasticCable(axial_stiffness=17.3e3)   # the same
     """
 
     def __init__(
-        self, youngs_modulus: ArrayLike, diameter: ArrayLike, drum_length: ArrayLike = 0.0
+        self,
+        youngs_modulus: ArrayLike | None = None,
+        diameter: ArrayLike | None = None,
+        drum_length: ArrayLike = 0.0,
+        axial_stiffness: ArrayLike | None = None,
     ):
-        self.youngs_modulus = _as_positive("youngs_modulus", youngs_modulus)
-        self.diameter = _as_positive("diameter", diameter)
+        given = (youngs_modulus is not None, diameter is not None, axial_stiffness is not None)
+        if given not in ((True, True, False), (False, False, True)):
+            raise ValueError(
+                "ElasticCable needs youngs_modulus and diameter, or axial_stiffness (E0 A0 [N])"
+                " instead of both"
+            )
+        if axial_stiffness is None:
+            self.youngs_modulus = _as_positive("youngs_modulus", youngs_modulus)
+            self.diameter = _as_positive("diameter", diameter)
+            self.axial_stiffness = None
+        else:
+            self.youngs_modulus = self.diameter = None
+            self.axial_stiffness = _as_positive("axial_stiffness", axial_stiffness)
         self.drum_length = _as_positive("drum_length", drum_length, allow_zero=True)
         self._compliance: torch.Tensor | None = None
         self._drum: torch.Tensor | None = None
 
     def bind(self, num_cables: int, dtype: torch.dtype, device: torch.device) -> ElasticCable:
-        for name in ("youngs_modulus", "diameter", "drum_length"):
+        for name in ("youngs_modulus", "diameter", "axial_stiffness", "drum_length"):
             value = getattr(self, name)
-            if value.ndim == 1 and value.shape[0] != num_cables:
+            if value is not None and value.ndim == 1 and value.shape[0] != num_cables:
                 raise ValueError(
                     f"{name} has {value.shape[0]} values but the robot has {num_cables} cables"
                 )
         bound = ElasticCable.__new__(ElasticCable)
         bound.youngs_modulus = self.youngs_modulus
         bound.diameter = self.diameter
+        bound.axial_stiffness = self.axial_stiffness
         bound.drum_length = self.drum_length
-        ea = self.youngs_modulus * math.pi * self.diameter**2 / 4.0
+        ea = self.axial_stiffness
+        if ea is None:
+            ea = self.youngs_modulus * math.pi * self.diameter**2 / 4.0
         bound._compliance = (1.0 / ea).expand(num_cables).to(dtype=dtype, device=device).clone()
         bound._drum = self.drum_length.expand(num_cables).to(dtype=dtype, device=device).clone()
         return bound
@@ -134,9 +156,10 @@ class ElasticCable(CableModel):
         return self._compliance, self._drum
 
     @property
-    def cross_section(self) -> torch.Tensor:
-        """``A0 = pi d0^2 / 4`` [m^2], scalar or ``(m,)``."""
-        return math.pi * self.diameter**2 / 4.0
+    def cross_section(self) -> torch.Tensor | None:
+        """``A0 = pi d0^2 / 4`` [m^2], scalar or ``(m,)`` (``None`` for a cable given by its
+        ``axial_stiffness``)."""
+        return None if self.diameter is None else math.pi * self.diameter**2 / 4.0
 
     def stiffness(self) -> torch.Tensor:
         k, _ = self._bound()
@@ -155,6 +178,11 @@ class ElasticCable(CableModel):
         return d_l, d_t
 
     def __repr__(self) -> str:
+        if self.axial_stiffness is not None:
+            return (
+                f"ElasticCable(axial_stiffness={self.axial_stiffness.tolist()}, "
+                f"drum_length={self.drum_length.tolist()})"
+            )
         return (
             f"ElasticCable(youngs_modulus={self.youngs_modulus.tolist()}, "
             f"diameter={self.diameter.tolist()}, drum_length={self.drum_length.tolist()})"

@@ -54,8 +54,9 @@ def _cable_lines(cable) -> list[str]:
         return ["cable:", "  _target_: cdpr_fk.RigidCable"]
     if type(cable) is ElasticCable:
         lines = ["cable:", "  _target_: cdpr_fk.ElasticCable"]
-        for name in ("youngs_modulus", "diameter", "drum_length"):
-            lines.append(f"  {name}: {_value(getattr(cable, name).tolist())}")
+        for name in ("youngs_modulus", "diameter", "axial_stiffness", "drum_length"):
+            if getattr(cable, name) is not None:
+                lines.append(f"  {name}: {_value(getattr(cable, name).tolist())}")
         return lines
     raise ValueError(
         f"robot_yaml: cannot write a {type(cable).__name__} cable (RigidCable and ElasticCable"
