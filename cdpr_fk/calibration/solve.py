@@ -264,20 +264,18 @@ def calibrate(
             sensors' blocks are added to it), or the :class:`~cdpr_fk.CableRobot` for its
             default objective; the robot's existing ``sensor_offsets`` are the starting point
             (the estimate is added to them).
-        data: a :class:`~cdpr_fk.data.PathData` with sensor readings (a file of static poses,
-            or a recording with :func:`cdpr_fk.calibration.static_samples` as ``samples``).
+        data: a :class:`~cdpr_fk.data.PathData` with sensor readings (static poses, or a
+            recording with :func:`~cdpr_fk.calibration.static_samples` as ``samples``).
         parameters: any of :data:`~cdpr_fk.calibration.PARAMETERS`: ``length_offsets`` [m],
             ``swivel_offsets`` [rad], ``inclinometer_offsets`` (roll, pitch) [rad],
             ``load_cell_gains`` [-] (each needs its sensor among ``sensors``) and the geometry
             ``exit_points`` (the pulley entry points of pulley cables) and ``anchor_points``
-            ``(m, 3)`` [m], ``com`` ``(3,)`` [m], ``mass`` [kg] (derivatives:
-            :mod:`cdpr_fk.calibration.geometry`), and the cables' compliance ``1 / (E0 A0)``
-            [1/N], ``cable_compliance`` (one per cable) or ``common_cable_compliance`` (one
-            for all; :mod:`cdpr_fk.calibration.compliance`).
+            ``(m, 3)`` [m], ``com`` ``(3,)`` [m], ``mass`` [kg] (:mod:`.geometry`), the
+            cables' compliance ``1 / (E0 A0)`` [1/N] per cable (``cable_compliance``) or for
+            all (``common_cable_compliance``; :mod:`.compliance`).
         sensors: the sensors in the objective (default every sensor of ``data``).
-        samples: distinct row indices of ``data`` to use, in any order (default all rows);
-            they are used in the data's row order, rows repeating an earlier one's readings
-            counted once (module docstring).
+        samples: distinct row indices of ``data``, in any order (default all rows), used in
+            row order, a row repeating an earlier one's readings once (module docstring).
         prior: optional deviations by parameter group, in the group's unit (e.g.
             ``{"length_offsets": 0.005}`` [m]): a zero-mean prior that decides combinations
             the data cannot (:func:`check_prior`).
@@ -288,9 +286,8 @@ def calibrate(
 
     Raises:
         ValueError: unknown parameters or sensors, a parameter without its sensor, bad
-            ``samples``, a bad ``prior``, a request with an unobservable combination and no
-            prior covering it (the message names the combination), and a cable compliance
-            estimated ``<= 0`` (stiffer than inextensible: no cable law).
+            ``samples``, a bad ``prior``, an unobservable combination no prior covers (the
+            message names it), a cable compliance estimated ``<= 0``.
     """
     prior = check_prior(prior, "calibrate: prior")
     base = as_objective(objective)
