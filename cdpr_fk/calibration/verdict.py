@@ -4,7 +4,8 @@ data can tell its parameters from the poses.
 A calibration changes the robot, and with it every pose FK will compute: the calibrated poses
 (the joint estimate) move from the uncalibrated ones (per-sample FK with the robot as given).
 For a sound calibration that move is real: on a simulated pulley robot with length offsets of
-up to 5 mm, the poses move 2.9 mm (median), many deviations, towards the truth. What makes a
+up to 5 mm and swivel offsets up to 1° (12 poses), the poses move 3.6 mm (RMS), more than the
+2.4 mm of three deviations, from 2.9 to 0.5 mm of the truth. What makes a
 calibration *wrong* is a move that the data does not vouch for: a parameter combination the
 data cannot separate from the pose, which the solve then drives with whatever the model does
 not explain (a swinging platform, a sensor's systematic error), carrying the poses along.
@@ -25,8 +26,8 @@ from the uncalibrated ones (RMS over the samples) and how far the parameters' de
 being uncorrelated), and names the combination with the largest pose deviation.
 
 The move alone is not the test: a well-determined correction moves the poses by more than its
-own deviations allow (that is what makes it significant: 2.9 mm against ±0.5 mm in the example
-above), and refusing it would refuse every useful calibration. A weak combination that does
+own deviations allow (that is what makes it significant), and refusing it would refuse every
+useful calibration. A weak combination that does
 not move the poses (load-cell gains that trade with the tensions only) is not refused either:
 it is written, with a warning in the robot's header.
 """
@@ -167,11 +168,12 @@ def robot_verdict(result) -> RobotVerdict:
 
     Returns:
         :class:`RobotVerdict`; ``message`` (when refused), e.g. ``"length_offsets + pose: the
-        calibrated poses move 262 mm and 0.7 deg (RMS) from the uncalibrated ones; the
-        parameters' deviations allow at most 112 mm and 0.2 deg (3 deviations); the data cannot
-        separate them: 3 combinations move the poses by more than 1 mm or 0.25 deg per
-        deviation, the largest (weak, deviation 48.1 of its scale: ±37.3 mm, ±0.01 deg of pose)
-        common length offset: +0.46 length_offsets[1] ..."``.
+        calibrated poses move 263 mm and 0.635 deg (RMS) from the uncalibrated ones; the
+        parameters' deviations allow at most 119 mm and 0.214 deg (3 deviations); the data
+        cannot separate them: 3 combinations move the poses by more than 1 mm or 0.25 deg per
+        deviation, the largest (weak, deviation 51.1 of its scale: ±39.6 mm, ±0.00179 deg of
+        pose) common length offset: +0.46 length_offsets[1] ..."`` (a real platform's 40
+        samples at rest, swivel and length offsets).
     """
     prior = set(getattr(result, "prior", None) or {})
     tol_p, tol_r = POSE_TOLERANCE

@@ -151,16 +151,22 @@ def test_the_slow_recording_keeps_its_eight_rests(irma4u):
 
 
 # ---------------------------------------------------------------- refusing a wrong robot
+OFFSETS = {
+    "lengths": [5e-3, -3e-3, 2e-3, -4e-3],
+    "swivels": [math.radians(d) for d in (1.0, -0.5, 0.7, -1.0)],
+}
+
+
 @pytest.fixture(scope="module")
 def files(irma4u, tmp_path_factory):
     """Two simulated static files of irma4u (every sensor, the simulator's default noise):
-    12 poses spread over half the frame (well posed), 5 poses within 5 % of it (the common
-    length offset trades with the height)."""
+    12 poses spread over half the frame with raw readings off by :data:`OFFSETS` (well posed),
+    5 poses within 5 % of the frame (the common length offset trades with the height)."""
     out = tmp_path_factory.mktemp("safety")
     sensors = ["swivels", "inclinometer", "load_cells"]
-    for name, n, region, seed in (("spread", 12, 0.5, 4), ("huddled", 5, 0.05, 3)):
+    for name, n, region, seed in (("spread", 12, 0.5, 5), ("huddled", 5, 0.05, 3)):
         simulate_recording(
-            irma4u,
+            irma4u.replace(sensor_offsets=OFFSETS) if name == "spread" else irma4u,
             out / f"{name}.csv",
             num_poses=n,
             ground_truth="pose",
@@ -185,12 +191,19 @@ REFUSED = (
 
 
 def test_a_well_posed_calibration_writes_its_robot(irma4u, files, tmp_path):
-    res = calibrate(irma4u, load_recording(files[0], irma4u), PARAMS)
+    data = load_recording(files[0], irma4u)
+    res = calibrate(irma4u, data, PARAMS)
     verdict = robot_verdict(res)
     assert all(m.kind == "observable" for m in res.modes)
     assert not verdict.refused and verdict.message is None and verdict.coupled == ()
-    # a real correction moves the poses by more than a deviation: not a reason to refuse
-    assert 0.3e-3 < verdict.position_move < 5e-3 and verdict.position_allowed < 5e-3
+    truth = torch.tensor(OFFSETS["lengths"] + OFFSETS["swivels"], dtype=D)
+    assert float(((res.theta - truth) / res.std).abs().max()) <= 3.0
+    # a real correction moves the poses by more than 3 deviations, towards the truth: that
+    # is what makes it significant, not a reason to refuse
+    assert verdict.position_move > verdict.position_allowed > 1e-3
+    before = (res.poses_before[:, :3] - data.poses[:, :3]).norm(dim=-1).median()
+    after = (res.poses[:, :3] - data.poses[:, :3]).norm(dim=-1).median()
+    assert float(after) < 0.3 * float(before)
     written = write_calibration(res, tmp_path, tensorboard=False)
     assert "WARNING" not in written["robot.yaml"].read_text()
     assert "Every combination that moves the poses is decided by the data." in (
