@@ -209,11 +209,11 @@ def _verdict_lines(result) -> list[str]:
     line = verdict.line()
     lines = [f"  {line[0].upper()}{line[1:]}."]
     if verdict.refused:
+        groups = verdict.message.partition(" + pose: ")[0]
+        why = verdict.message.partition("the data cannot separate them: ")[2]
         lines.append(
-            "  Refused: the data cannot separate "
-            + verdict.message.partition(" + pose: ")[0]
-            + " from the pose; robot.yaml is written only with force (calibrate.force=true):"
-            f" {verdict.message}"
+            f"  Refused: the data cannot separate {groups} from the pose: {why}. robot.yaml is"
+            " written only with force (calibrate.force=true)."
         )
     else:
         lines.append("  Every combination that moves the poses is decided by the data.")

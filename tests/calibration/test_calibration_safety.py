@@ -232,7 +232,7 @@ def test_an_ill_posed_calibration_is_refused_unless_forced(irma4u, files, tmp_pa
         "figures/residuals.png",
     }
     assert not (tmp_path / "robot.yaml").exists() and not (tmp_path / "conf").exists()
-    assert "  Refused: the data cannot separate length_offsets from the pose;" in (
+    assert "  Refused: the data cannot separate length_offsets from the pose: 1 combination" in (
         (tmp_path / "identifiability.txt").read_text()
     )
     forced = write_calibration(res, tmp_path, tensorboard=False, force=True)
