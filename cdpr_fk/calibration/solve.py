@@ -80,6 +80,9 @@ class CalibrationResult:
         prior: the prior deviations used, by group (empty for none).
         repeats: ``(R, 2)`` rows left out because their readings repeat an earlier row's
             exactly: ``(row, the row it repeats)``, 0-based rows of the data.
+        poses_before: ``(K, 6)`` each sample's pose by FK with the robot as given (the
+            uncalibrated poses; :func:`~cdpr_fk.calibration.robot_verdict` compares ``poses``
+            with them), or ``None`` (unknown).
     """
 
     layout: ParameterLayout
@@ -99,6 +102,7 @@ class CalibrationResult:
     singular_values: torch.Tensor
     prior: dict = field(default_factory=dict)
     repeats: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 2, dtype=torch.int64))
+    poses_before: torch.Tensor | None = None
 
     def table(self) -> list[dict]:
         """Rows ``{name, index, value, std, unit}``, one per estimated value."""
@@ -260,18 +264,18 @@ def calibrate(
             sensors' blocks are added to it), or the :class:`~cdpr_fk.CableRobot` for its
             default objective; the robot's existing ``sensor_offsets`` are the starting point
             (the estimate is added to them).
-        data: a :class:`~cdpr_fk.data.PathData` with sensor readings (a file of static poses,
-            or a recording with :func:`cdpr_fk.calibration.static_samples` as ``samples``).
+        data: a :class:`~cdpr_fk.data.PathData` with sensor readings (static poses, or a
+            recording with :func:`~cdpr_fk.calibration.static_samples` as ``samples``).
         parameters: any of :data:`~cdpr_fk.calibration.PARAMETERS`: ``length_offsets`` [m],
             ``swivel_offsets`` [rad], ``inclinometer_offsets`` (roll, pitch) [rad],
             ``load_cell_gains`` [-] (each needs its sensor among ``sensors``) and the geometry
             ``exit_points`` (the pulley entry points of pulley cables) and ``anchor_points``
-            ``(m, 3)`` [m], ``com`` ``(3,)`` [m], ``mass`` [kg] (derivatives:
-            :mod:`cdpr_fk.calibration.geometry`).
+            ``(m, 3)`` [m], ``com`` ``(3,)`` [m], ``mass`` [kg] (:mod:`.geometry`), the
+            cables' compliance ``1 / (E0 A0)`` [1/N] per cable (``cable_compliance``) or for
+            all (``common_cable_compliance``; :mod:`.compliance`).
         sensors: the sensors in the objective (default every sensor of ``data``).
-        samples: distinct row indices of ``data`` to use, in any order (default all rows);
-            they are used in the data's row order, rows repeating an earlier one's readings
-            counted once (module docstring).
+        samples: distinct row indices of ``data``, in any order (default all rows), used in
+            row order, a row repeating an earlier one's readings once (module docstring).
         prior: optional deviations by parameter group, in the group's unit (e.g.
             ``{"length_offsets": 0.005}`` [m]): a zero-mean prior that decides combinations
             the data cannot (:func:`check_prior`).
@@ -282,8 +286,8 @@ def calibrate(
 
     Raises:
         ValueError: unknown parameters or sensors, a parameter without its sensor, bad
-            ``samples``, a bad ``prior``, and a request with an unobservable combination and no
-            prior covering it (the message names the combination).
+            ``samples``, a bad ``prior``, an unobservable combination no prior covers (the
+            message names it), a cable compliance estimated ``<= 0``.
     """
     prior = check_prior(prior, "calibrate: prior")
     base = as_objective(objective)
@@ -321,6 +325,7 @@ def calibrate(
         singular_values=sv,
         prior=dict(prior or {}),
         repeats=repeats,
+        poses_before=first.pose.detach(),
     )
 
 
