@@ -348,6 +348,7 @@ def test_craft_configs_have_expected_sizes():
         "craft4_table1",
         "craft8_measured",
         "irma4u",
+        "irma4u_lab3",
     ]
     assert load_robot("craft8_measured").num_cables == 8
     r4 = load_robot("craft4_measured")

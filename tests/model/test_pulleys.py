@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 import re
 from pathlib import Path
 
 import pytest
 import torch
+import yaml
 from conftest import TOL, assert_close, jacrev_reference, load_robot
 
 import cdpr_fk
@@ -32,6 +34,12 @@ needs_reference = pytest.mark.skipif(
     not (REFERENCE / "targets_8.csv").is_file(),
     reason=f"IRMA4U reference data not found at {REFERENCE} (validation data, not in the repo)",
 )
+LAB3 = REFERENCE / "freemotion02" / "geometry_lab3.json"
+needs_lab3 = pytest.mark.skipif(
+    not LAB3.is_file(),
+    reason=f"the IRMA4U FreeMotion02 geometry is not here ({LAB3} is absent)",
+)
+CONF_ROBOT = Path(__file__).resolve().parents[2] / "conf" / "robot"
 JAC_ATOL = 1e-10  # analytic vs autograd Jacobian, relative to the largest entry (>= 1)
 SENSOR_NAMES = ["swivels", "inclinometer", "yaw", "load_cells"]
 
@@ -470,6 +478,36 @@ def test_check_sensor_std_defaults_and_errors(irma):
         check_sensor_std([0.1])
     with raises_exactly("sensors.yaw must be a finite standard deviation > 0 [rad], got 0.0"):
         irma.replace(sensors={"yaw": 0.0})
+
+
+# ---------------------------------------------------------------- IRMA4U as in the motion-capture run
+@needs_lab3
+def test_irma4u_lab3_config_is_the_freemotion_geometry(irma):
+    geo = json.loads(LAB3.read_text())
+    lab3 = load_robot("irma4u_lab3")
+    assert lab3.name == "irma4u_lab3" and lab3.num_cables == 4
+    for name in ("exit_points", "anchor_points", "com"):
+        want = torch.tensor(geo[name], dtype=D)
+        torch.testing.assert_close(getattr(lab3, name), want, atol=0, rtol=0)
+    assert lab3.mass == geo["mass"] == 12.966
+    assert [dict(p) for p in lab3.pulleys.specs] == [
+        {
+            k: [float(x) for x in p[k]] if k != "radius" else p[k]
+            for k in ("axis", "i", "j", "radius")
+        }
+        for p in geo["pulleys"]
+    ]
+    assert lab3.pulleys.index.tolist() == [0, 1, 2, 3]
+    assert isinstance(lab3.cable, RigidCable) and lab3.sensor_std == irma.sensor_std
+    # the model has no inertia field yet: the config carries the matrix in a comment
+    text = (CONF_ROBOT / "irma4u_lab3.yaml").read_text()
+    line = next(x for x in text.splitlines() if x.lstrip("# ").startswith("inertia:"))
+    assert yaml.safe_load(line.lstrip("# "))["inertia"] == geo["inertia_matrix"]
+    # not the 2025 configuration: pulleys 2-3 mm further out, anchors 14 mm higher
+    assert float((lab3.anchor_points[:, 2] - irma.anchor_points[:, 2]).max()) == pytest.approx(
+        0.014
+    )
+    assert float((lab3.exit_points - irma.exit_points).abs().max()) == pytest.approx(0.003)
 
 
 # ---------------------------------------------------------------- IRMA4U reference targets
