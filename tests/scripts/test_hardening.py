@@ -170,6 +170,16 @@ def test_ctrl_c_inside_a_tensorboard_write_waits_for_the_write_then_interrupts(t
     logger = TensorBoardLogger(tmp_path / "tb")
     logger.writer.close()
     logger.writer = _SignallingWriter()
+    # Python's own Ctrl-C handler, whatever this process inherited (a shell's background job,
+    # as CI may start it, ignores SIGINT)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _interrupted_writes(logger)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _interrupted_writes(logger):
     record = WaypointRecord("lm", 1, torch.zeros(6), torch.ones(4), 0.5, 3, True, 1, 1e-3)
     with pytest.raises(KeyboardInterrupt):
         logger.on_waypoint_end(None, record)
