@@ -9,6 +9,7 @@ defaults:
   - robot: craft4
   - path: spiral            # the reference path and its ground truth (conf/path/)
   - objective: default      # the FK objective (eq. 10) every solver minimises, weight mu
+  - motion: static          # static: the platform at rest (eq. 10); moving: the equilibrium a 50 N force prior (swinging platforms)
   - lm: default             # the Levenberg-Marquardt baseline's settings (lsqnonlin in the paper)
   - ufknn: default          # the unsupervised FK network's settings (Algorithm 1)
   - solvers: [lm, ufknn]    # which solvers run, in order (a mapping name -> solver); e.g. solvers=[lm]

@@ -12,12 +12,13 @@ from .hardware import frame_size, hardware_errors, hardware_summary
 from .metrics import LoggedMetrics, waypoint_metrics
 from .paper import PAPER_FIGURES, format_summary
 from .rundir import RunTables, latest_run, load_run, write_tables
-from .tables import MISFIT_CHI2, cable_table, summary_table, waypoint_table
+from .tables import MISFIT_CHI2, MOVING_RESIDUAL, cable_table, summary_table, waypoint_table
 from .validity import PhysicalFlags, flag_result, physical_flags, stiffness_matrix, trustworthy
 
 __all__ = [
     "Equilibria",
     "MISFIT_CHI2",
+    "MOVING_RESIDUAL",
     "LoggedMetrics",
     "PAPER_FIGURES",
     "PhysicalFlags",

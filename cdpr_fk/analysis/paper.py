@@ -8,7 +8,7 @@ import math
 
 import pandas as pd
 
-from .tables import MISFIT_CHI2, SENSOR_DISPLAY
+from .tables import MISFIT_CHI2, MOVING_RESIDUAL, SENSOR_DISPLAY
 
 __all__ = ["PAPER_FIGURES", "format_summary"]
 
@@ -97,6 +97,7 @@ _ROWS = (
     ("over_tension", "over-tension answers", 1.0, "{:.0f}"),
     ("unstable", "unstable answers", 1.0, "{:.0f}"),
     ("sensor_misfit", f"answers a sensor misfits (chi^2/k > {MISFIT_CHI2:g})", 1.0, "{:.0f}"),
+    ("moving", f"answers not at rest (static residual > {MOVING_RESIDUAL:g} N)", 1.0, "{:.0f}"),
 )
 
 

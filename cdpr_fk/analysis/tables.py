@@ -29,11 +29,18 @@ import pandas as pd
 import torch
 
 from ..core.results import PathResult
-from ..model import CableRobot, as_objective, orientation_error, sensor_fit
+from ..model import CableRobot, as_objective, orientation_error, sensor_fit, static_residual
 from .hardware import hardware_errors, hardware_summary
 from .metrics import waypoint_metrics
 
-__all__ = ["MISFIT_CHI2", "SENSOR_DISPLAY", "cable_table", "summary_table", "waypoint_table"]
+__all__ = [
+    "MISFIT_CHI2",
+    "MOVING_RESIDUAL",
+    "SENSOR_DISPLAY",
+    "cable_table",
+    "summary_table",
+    "waypoint_table",
+]
 
 POSE_COLUMNS = ("x", "y", "z", "phi", "theta", "psi")
 
@@ -57,6 +64,17 @@ wrong unit (degrees for radians, kg for N) gives hundreds to thousands. For one 
 probability 6e-5. The equilibrium block is not a sensor and is left out."""
 
 
+MOVING_RESIDUAL = 2.0
+"""The static residual [N] above which an answer is flagged ``moving`` (not at rest): the wrench
+no tensions can balance at the answer's pose (:func:`cdpr_fk.model.static_residual`). On the
+real IRMA4U swung by hand with motion capture, it is 0.82 N median (1.2 N p95) at the rests and
+16.6 N median in the swing; above 2 N (1.6 % of its weight) 2 of its 93 rests are flagged (stops
+that still accelerate) and 97.9 % of the samples faster than 0.3 m/s. It is computed only with
+a kinematic sensor (swivels, inclinometer, yaw): without one the pose comes from the statics
+and is an equilibrium by construction."""
+KINEMATIC_SENSORS = ("swivels", "inclinometer", "yaw")
+
+
 def _recorded(data) -> bool:
     """Whether ``data``'s tensions are load-cell readings of a recording (not ground truth)."""
     return bool(getattr(data, "recorded", False))
@@ -69,7 +87,8 @@ def _np(x: torch.Tensor):
 def _multisensor_columns(objective, data, res) -> dict:
     """A multi-sensor FK's columns: ``rms_<sensor>_<unit>`` and ``chi2_<sensor>`` per sensor
     (:func:`cdpr_fk.model.sensors.sensor_fit`), the flag ``sensor_misfit`` and its
-    ``misfit_sensor`` (:func:`_misfit_columns`), the reference pose ``<coordinate>_ref`` and the
+    ``misfit_sensor`` (:func:`_misfit_columns`), with a kinematic sensor the static residual
+    ``static_residual_n`` [N] and the flag ``moving`` (:data:`MOVING_RESIDUAL`), the reference pose ``<coordinate>_ref`` and the
     distance to it ``reference_position_m`` / ``reference_orientation_deg``, and the smallest
     tension ``tension_min_n``; none without sensor readings or a reference pose."""
     cols: dict[str, object] = {}
@@ -83,6 +102,10 @@ def _multisensor_columns(objective, data, res) -> dict:
             cols[f"rms_{name}_{unit}"] = _np(rms)
             cols[f"chi2_{name}"] = _np(chi2)
         cols.update(_misfit_columns(fit))
+        if any(name in readings for name in KINEMATIC_SENSORS):  # rest or motion
+            residual = static_residual(robot, res.pose, data.wrenches)
+            cols["static_residual_n"] = _np(residual)
+            cols["moving"] = _np(residual > MOVING_RESIDUAL)
     reference = getattr(data, "reference_poses", None)
     if reference is not None:  # another estimate of the pose (not ground truth)
         ref = robot.as_tensor(reference, "reference_poses")
@@ -298,7 +321,8 @@ def summary_table(waypoints: pd.DataFrame, cables: pd.DataFrame) -> pd.DataFrame
     counts ``converged``, ``num_waypoints``, ``out_of_bounds`` (ground truth), ``slack``,
     ``over_tension``, ``unstable`` (NaN where not evaluated), ``sensor_misfit`` (a multi-sensor
     FK's answers that some sensor's ``chi^2 / k`` puts beyond :data:`MISFIT_CHI2`; NaN without
-    sensor readings), and with ground-truth poses the
+    sensor readings), ``moving`` (answers whose static residual is above :data:`MOVING_RESIDUAL`:
+    not at rest; NaN without a kinematic sensor), and with ground-truth poses the
     hardware measures of §7 / Fig. 11 (as :func:`cdpr_fk.analysis.hardware.hardware_summary`
     names them): ``position_error_rel_max_pct``, ``position_error_{max,mean}_m_<x|y|z>``,
     ``orientation_error_{max,mean}_deg_<x|y|z>``. Measures that need ground truth are NaN
@@ -351,6 +375,7 @@ def _summary_row(w: pd.DataFrame, c: pd.DataFrame) -> dict:
         "over_tension": _count(w, "over_tension"),
         "unstable": _count(w, "stable", negate=True),
         "sensor_misfit": _count(w, "sensor_misfit"),
+        "moving": _count(w, "moving"),
     }
     for key in w.columns:  # a multi-sensor FK (waypoint_table): medians and maxima
         for how in ("median", "max"):

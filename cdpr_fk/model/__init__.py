@@ -19,7 +19,15 @@ from .cables import CableModel, ElasticCable, RigidCable
 from .evaluation import DEFAULT_MU
 from .igsp import IGSPResult, inverse_geometrico_static
 from .kinematics import anchor_derivatives, pose_geometry, shared_pose_geometry
-from .objective import FKObjective, ResidualBlock, as_objective
+from .objective import (
+    MOVING_FORCE_STD,
+    FKObjective,
+    ResidualBlock,
+    as_objective,
+    equilibrium_std,
+    moving_objective,
+    mu_for_force_std,
+)
 from .pulleys import Routing
 from .robot import CableRobot
 from .robot_yaml import robot_yaml
@@ -39,6 +47,7 @@ from .statics import (
     geometrically_unreachable,
     hanging_height,
     least_squares_tensions,
+    static_residual,
     tension_bound_violations,
 )
 
@@ -49,6 +58,10 @@ __all__ = [
     "SENSOR_DEFAULTS",
     "Routing",
     "as_objective",
+    "equilibrium_std",
+    "moving_objective",
+    "mu_for_force_std",
+    "MOVING_FORCE_STD",
     "anchor_derivatives",
     "pose_geometry",
     "shared_pose_geometry",
@@ -69,6 +82,7 @@ __all__ = [
     "hanging_height",
     "inverse_geometrico_static",
     "least_squares_tensions",
+    "static_residual",
     "orientation_error",
     "rotation_and_derivatives",
     "robot_yaml",

@@ -15,6 +15,7 @@ more blocks (a sensor's residuals) are objects with a ``name``, a ``size`` and a
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Protocol
 
@@ -26,7 +27,24 @@ from .kinematics import shared_pose_geometry
 from .robot import CableRobot
 from .shapes import broadcast_shapes
 
-__all__ = ["DEFAULT_MU", "FKObjective", "ResidualBlock", "as_objective", "check_mu"]
+__all__ = [
+    "DEFAULT_MU",
+    "MOVING_FORCE_STD",
+    "FKObjective",
+    "ResidualBlock",
+    "as_objective",
+    "check_mu",
+    "equilibrium_std",
+    "moving_objective",
+    "mu_for_force_std",
+]
+
+MOVING_FORCE_STD = 50.0
+"""The equilibrium's force deviation [N] of :func:`moving_objective`: about the inertial force of
+a 13 kg platform swung by hand (median 2.6, p95 5.6 m/s^2). On the real IRMA4U swung with its
+winches locked, every deviation from 5 N to 200 N gives the same answers (3.3 mm / 1.1 degrees
+median from motion capture, against 22 mm / 12 degrees with Table 1's mu = 50); 50 N stays right
+with fewer sensors (swivels alone need >= 20 N)."""
 
 CORE_BLOCKS = ("lengths", "equilibrium")
 
@@ -36,6 +54,50 @@ def check_mu(mu) -> float:
     if not is_positive_number(mu):
         raise ValueError(f"mu must be a finite number > 0, got {mu!r}")
     return float(mu)
+
+
+def equilibrium_std(robot: CableRobot, mu) -> float:
+    """The force deviation [N] the equilibrium block of weight ``mu`` acts like (eq. 10, beside
+    the sensor blocks of :mod:`cdpr_fk.model.sensors`, which are scaled like a length sensor of
+    deviation ``sigma_l = sensors["lengths"]`` in the lengths block ``(l_hat - xi) / r``):
+
+    .. math:: \\sigma_F = \\frac{m_E g\\, \\sigma_l}{r \\sqrt{\\mu}}
+
+    (torques in ``sigma_F r``). Table 1's ``mu = 50`` is a ``sigma_F`` of about 0.1 N: the
+    platform held at rest."""
+    std = robot.sensor_std["lengths"]
+    return robot.weight * std / (robot.characteristic_length * math.sqrt(check_mu(mu)))
+
+
+def mu_for_force_std(robot: CableRobot, force_std) -> float:
+    """The weight ``mu`` of eq. 10 at which the equilibrium block is a force "sensor" of
+    deviation ``force_std`` [N] (the inverse of :func:`equilibrium_std`):
+    ``mu = (m_E g sigma_l / (r sigma_F))^2``.
+
+    Raises:
+        ValueError: ``force_std`` not a finite number > 0 [N].
+    """
+    if not is_positive_number(force_std):
+        raise ValueError(f"force_std must be a finite number > 0 [N], got {force_std!r}")
+    std = robot.sensor_std["lengths"]
+    return (robot.weight * std / (robot.characteristic_length * float(force_std))) ** 2
+
+
+def moving_objective(
+    robot: CableRobot, force_std=MOVING_FORCE_STD, extra_blocks=(), tables=None
+) -> FKObjective:
+    """The objective for a moving platform (``motion=moving``): eq. 10 with the equilibrium
+    block a soft force prior of deviation ``force_std`` [N] (:func:`mu_for_force_std`), so that
+    the inertial wrench of a swinging platform, which the static model leaves out, does not pull
+    the answer off what the kinematic sensors (swivels, inclinometer, yaw) measure. It needs
+    those sensors: with the lengths alone the pose of an under-constrained robot is fixed by the
+    statics, and the answer is the static one.
+
+    Args:
+        robot: the model; force_std: [N] (:data:`MOVING_FORCE_STD`); extra_blocks, tables: as
+            :class:`FKObjective`.
+    """
+    return FKObjective(robot, mu_for_force_std(robot, force_std), extra_blocks, tables)
 
 
 def as_objective(objective) -> FKObjective:

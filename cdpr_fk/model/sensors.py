@@ -35,7 +35,6 @@ dominates their noise.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import torch
@@ -48,7 +47,7 @@ from .checks import (
     check_sensor_std,
 )
 from .kinematics import anchor_derivatives, pose_geometry
-from .objective import as_objective
+from .objective import as_objective, equilibrium_std
 from .rotation import rotation_and_derivatives, wrap_angle
 from .shapes import broadcast_shapes
 
@@ -282,7 +281,7 @@ def sensor_fit(objective, pose, tensions, lengths, sensors=None, wrench=None):
     std = robot.sensor_std
     w = robot.gravity_wrench(s) if wrench is None else robot.check_wrench(wrench)
     eq = (robot.wrench_matrix(s) @ t[..., None])[..., 0] - robot.homogenize(w)
-    sigma_eq = robot.weight * std["lengths"] / (robot.characteristic_length * math.sqrt(mu))
+    sigma_eq = equilibrium_std(robot, mu)
     out = {
         "lengths": (robot.unstrained_lengths(s, t) - lhat, std["lengths"]),
         "equilibrium": (eq, sigma_eq),

@@ -15,6 +15,7 @@ __all__ = [
     "geometrically_unreachable",
     "hanging_height",
     "least_squares_tensions",
+    "static_residual",
     "tension_bound_violations",
 ]
 
@@ -39,6 +40,30 @@ def least_squares_tensions(robot: CableRobot, poses, wrench=None) -> torch.Tenso
     batch = torch.broadcast_shapes(wmat.shape[:-2], w_e.shape[:-1])
     wmat, w_e = wmat.expand(batch + wmat.shape[-2:]), w_e.expand(batch + (6,))
     return torch.linalg.lstsq(wmat, w_e[..., None]).solution[..., 0]
+
+
+def static_residual(robot: CableRobot, poses, wrench=None) -> torch.Tensor:
+    """How far from a static equilibrium a pose is, whatever the tensions: the wrench no
+    tensions can balance, ``min_t |W(s) t - w_e|`` (eq. 4 with the least-squares tensions of
+    :func:`least_squares_tensions`, unbounded) [N, homogenized: torques divided by ``r``].
+
+    Zero (to roundoff) at every static equilibrium; a platform that accelerates needs the
+    inertial wrench ``m (a - g), I alpha + omega x I omega``, which the cables of an
+    under-constrained robot cannot in general give at its pose: the part outside the span of
+    ``W(s)`` is this residual (the flag ``moving`` of a multi-sensor FK).
+
+    Args:
+        robot: the model; poses: ``(..., 6)`` [m, rad]; wrench: physical ``(..., 6)`` or
+            ``None`` (gravity).
+
+    Returns:
+        ``(...)`` [N].
+    """
+    s = robot.check_pose(poses, "poses")
+    w = robot.gravity_wrench(s) if wrench is None else robot.check_wrench(wrench)
+    t = least_squares_tensions(robot, s, w)
+    imbalance = (robot.wrench_matrix(s) @ t[..., None])[..., 0] - robot.homogenize(w)
+    return torch.linalg.vector_norm(imbalance, dim=-1)
 
 
 def tension_bound_violations(
