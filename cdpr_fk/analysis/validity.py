@@ -108,16 +108,21 @@ class PhysicalFlags:
 _STIFFNESS_KERNELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
+def _stiffness_ref(robot: CableRobot, wrench: bool):
+    """The robot's stiffness kernel handle (with or without a wrench), looked up once."""
+    refs = _STIFFNESS_KERNELS.setdefault(robot, {})
+    if wrench not in refs:
+        refs[wrench] = stiffness_kernel_for(robot, wrench)
+    return refs[wrench]
+
+
 def _stiffness(robot: CableRobot, s, t, lhat, w):
     """:func:`~cdpr_fk.model.stiffness.stiffness_matrix` of finite inputs; one problem on the
     CPU runs in its compiled kernel when there is one (:mod:`cdpr_fk.solvers.kernels`: the same
     code; a missing one is built by the kernel policy, meanwhile this is eager)."""
     if s.shape[:-1].numel() != 1 or s.device.type != "cpu" or get_kernel_policy() == "off":
         return stiffness_matrix(robot, s, t, lhat, w)
-    refs = _STIFFNESS_KERNELS.setdefault(robot, {})
-    if (w is not None) not in refs:
-        refs[w is not None] = stiffness_kernel_for(robot, w is not None)
-    ref = refs[w is not None]
+    ref = _stiffness_ref(robot, w is not None)
     kernel = None if ref is None else ref.get()
     if kernel is None:
         return stiffness_matrix(robot, s, t, lhat, w)
@@ -305,6 +310,12 @@ def trustworthy(robot: CableRobot, lengths, wrenches=None):
     Returns:
         ``trust(result, k) -> bool``.
     """
+
+    if robot.device.type == "cpu" and get_kernel_policy() != "off":
+        # its kernel looked up (loaded, or its build started) now, not in the first waypoint's
+        # trust test: check_time_s measures the test alone
+        if (ref := _stiffness_ref(robot, wrenches is not None)) is not None:
+            ref.get()
 
     def trust(result: FKResult, k: int) -> bool:
         w = None if wrenches is None else wrenches[k]

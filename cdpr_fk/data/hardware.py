@@ -182,13 +182,18 @@ def _numeric(path: Path, name: str, series: pd.Series) -> np.ndarray:
     return values
 
 
+def _first_cell(mask: torch.Tensor) -> tuple[int, int] | None:
+    """``(row, column)`` (0-based) of the first true cell of an ``(N, m)`` mask, else None."""
+    where = mask.nonzero()
+    return tuple(where[0].tolist()) if len(where) else None
+
+
 def _checked_lengths(p: Path, lengths: torch.Tensor, frame: float) -> torch.Tensor:
     """The ``(N, m)`` lengths, refused when not positive or in another unit than metres (a
     median far above the frame size ``frame`` [m]: the hint names dm, cm or mm)."""
     m = lengths.shape[-1]
-    nonpos = (lengths <= 0).nonzero()
-    if len(nonpos):
-        i, j = nonpos[0].tolist()
+    if (cell := _first_cell(lengths <= 0)) is not None:
+        i, j = cell
         raise DatasetError(
             f"{p}: {_ROW.format(row=i + 1)}, column 'l_{j + 1}': non-positive length "
             f"{float(lengths[i, j])!r} m"
@@ -355,9 +360,8 @@ def _check_load_cells(p: Path, robot: CableRobot, raw: torch.Tensor, strict: boo
             f" t_max = {t_max:g} N, beyond what a cable sized for it can carry",
         ),
     ):
-        where = bad.nonzero()
-        if len(where):
-            i, j = where[0].tolist()
+        if (cell := _first_cell(bad)) is not None:
+            i, j = cell
             message = (
                 f"{p}: {_ROW.format(row=i + 1)}, column 't_{j + 1}': load cell reading"
                 f" {float(raw[i, j])!r} N: {why}"
@@ -434,9 +438,8 @@ def _calibrated(p: Path, robot: CableRobot, lengths, lay, tensor, tensions):
     if corrected_lengths is lengths:
         return lengths, {s: raw[s] for s in lay.sensors} or None, tensions
     log.info("%s: the readings are corrected by the robot's sensor_offsets", p)
-    nonpos = (corrected_lengths <= 0).nonzero()
-    if len(nonpos):
-        i, j = nonpos[0].tolist()
+    if (cell := _first_cell(corrected_lengths <= 0)) is not None:
+        i, j = cell
         raise DatasetError(
             f"{p}: {_ROW.format(row=i + 1)}, column 'l_{j + 1}': length {float(lengths[i, j])!r}"
             f" m plus the robot's sensor_offsets.lengths of cable {j + 1},"
