@@ -79,8 +79,7 @@ def mu_for_force_std(robot: CableRobot, force_std) -> float:
     """
     if not is_positive_number(force_std):
         raise ValueError(f"force_std must be a finite number > 0 [N], got {force_std!r}")
-    std = robot.sensor_std["lengths"]
-    return (robot.weight * std / (robot.characteristic_length * float(force_std))) ** 2
+    return (equilibrium_std(robot, 1.0) / float(force_std)) ** 2  # sigma_F scales as mu^-1/2
 
 
 def moving_objective(
