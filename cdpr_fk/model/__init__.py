@@ -11,11 +11,13 @@ residual + Jacobian of eq. 10), :mod:`~cdpr_fk.model.robot` (the immutable
 :class:`CableRobot`) and :mod:`~cdpr_fk.model.robot_yaml` (its config written back as YAML),
 :mod:`~cdpr_fk.model.statics` (least-squares tensions, bounds, cold
 start), :mod:`~cdpr_fk.model.objective` (:class:`FKObjective`, named residual blocks),
-:mod:`~cdpr_fk.model.sensors` (the sensor blocks of a multi-sensor FK) and
-:mod:`~cdpr_fk.model.igsp` (inverse geometrico-static problem).
+:mod:`~cdpr_fk.model.sensors` (the sensor blocks of a multi-sensor FK),
+:mod:`~cdpr_fk.model.igsp` (inverse geometrico-static problem) and
+:mod:`~cdpr_fk.model.dynamics` (Newton–Euler of a moving platform, with the robot's inertia).
 """
 
 from .cables import CableModel, ElasticCable, RigidCable
+from .dynamics import inertial_wrench, net_wrench, platform_accelerations, pose_rates
 from .evaluation import DEFAULT_MU
 from .igsp import IGSPResult, inverse_geometrico_static
 from .kinematics import anchor_derivatives, pose_geometry, shared_pose_geometry
@@ -52,6 +54,10 @@ from .statics import (
 )
 
 __all__ = [
+    "inertial_wrench",
+    "net_wrench",
+    "platform_accelerations",
+    "pose_rates",
     "DEFAULT_MU",
     "POSE_CONVENTIONS",
     "SENSORS",

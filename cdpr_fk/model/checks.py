@@ -27,6 +27,7 @@ __all__ = [
     "SUSPICIOUS_SWIVEL_OFFSET",
     "as_tensor",
     "check_finite",
+    "check_inertia",
     "check_numbers",
     "check_sensor_offsets",
     "check_sensor_std",
@@ -103,6 +104,51 @@ def checked_tensor(value, name: str, dtype, device, last: int, what: str = "") -
         detail = f" ({what})" if what else ""
         raise ValueError(f"{name} must have shape (..., {last}){detail}, got {tuple(x.shape)}")
     return check_finite(x, name)
+
+
+def check_inertia(inertia, dtype, device) -> torch.Tensor | None:
+    """A platform's inertia tensor about its centre of mass, in platform axes, checked.
+
+    Args:
+        inertia: ``None`` (no inertia given), 3 principal moments ``(Ixx, Iyy, Izz)`` (a
+            diagonal tensor) or a symmetric ``(3, 3)`` matrix [kg m^2].
+
+    Returns:
+        ``(3, 3)`` of ``dtype`` on ``device``, or ``None``.
+
+    Raises:
+        ValueError: naming ``inertia`` and the value: not 3 or 3 x 3 finite numbers, not
+            symmetric (to 1e-9 of its largest entry), not positive definite, or principal
+            moments that break the triangle inequality ``I1 + I2 >= I3`` (no rigid body has
+            them: often a moment about another point, or a typo).
+    """
+    if inertia is None:
+        return None
+    check_numbers(inertia, "inertia")
+    i = as_tensor(inertia, "inertia", dtype, device)
+    if i.shape == (3,):
+        i = torch.diag(i)
+    if i.shape != (3, 3):
+        raise ValueError(
+            f"inertia must be 3 principal moments or a 3 x 3 matrix [kg m^2], got shape"
+            f" {tuple(i.shape)}"
+        )
+    check_finite(i, "inertia")
+    scale = float(i.abs().max())
+    if float((i - i.T).abs().max()) > 1e-9 * scale:
+        raise ValueError(f"inertia must be symmetric, got {i.tolist()}")
+    moments = torch.linalg.eigvalsh(i)
+    if float(moments[0]) <= 0.0:
+        raise ValueError(
+            f"inertia must be positive definite [kg m^2], got principal moments {moments.tolist()}"
+        )
+    if float(moments[0] + moments[1]) < float(moments[2]) * (1.0 - 1e-9):
+        raise ValueError(
+            f"inertia: principal moments {moments.tolist()} [kg m^2] break the triangle"
+            " inequality I1 + I2 >= I3 of a rigid body (a moment about another point than the"
+            " centre of mass?)"
+        )
+    return i
 
 
 # ---------------------------------------------------------------------------- a robot's sensors

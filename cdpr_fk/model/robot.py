@@ -21,6 +21,7 @@ import torch
 from .cables import CableModel, RigidCable
 from .checks import (
     as_tensor,
+    check_inertia,
     check_numbers,
     check_sensor_offsets,
     check_sensor_std,
@@ -148,6 +149,9 @@ class CableRobot:
             FK (:mod:`cdpr_fk.model.sensors`; keys ``lengths`` [m], ``swivels`` [rad],
             ``inclinometer`` [rad], ``yaw`` [rad], ``load_cells`` [N]); missing keys take the
             documented defaults.
+        inertia: optional inertia tensor of the platform about its centre of mass, in platform
+            axes, ``(3, 3)`` or principal moments ``(3,)`` [kg m^2]; only the dynamics of a
+            moving platform (:mod:`cdpr_fk.model.dynamics`, the swing simulator) read it.
         sensor_offsets: the robot's sensor calibration, ``model value = raw reading + offset``
             (keys ``lengths`` (m,) [m], ``swivels`` (m,) [rad], ``inclinometer`` (2,) [rad],
             ``load_cell_gains`` (m,): tension = (1 + gain) x raw); applied where raw readings
@@ -177,6 +181,7 @@ class CableRobot:
         sensors=None,
         sensor_offsets=None,
         name: str | None = None,
+        inertia=None,
         dtype: torch.dtype = torch.float64,
         device: torch.device | str | None = None,
     ) -> None:
@@ -214,13 +219,13 @@ class CableRobot:
         r = _characteristic_length(b, characteristic_length)
         mk = None if markers is None else _markers(markers, dtype, device)
         routing = check_pulleys(pulleys, m, dtype, device)
-
         fields = {
             "exit_points": a,
             "anchor_points": b,
             "mass": float(mass),
             "gravity": float(gravity),
             "com": c,
+            "inertia": check_inertia(inertia, dtype, device),
             "tension_bounds": (t_min, t_max),
             "markers": mk,
             "pulleys": routing,
@@ -301,6 +306,7 @@ class CableRobot:
             "sensors": dict(self.sensor_std),
             "sensor_offsets": {k: list(v) for k, v in self.sensor_offsets.items()},
             "name": self.name,
+            "inertia": None if self.inertia is None else self.inertia.cpu(),
             "dtype": self.dtype,
             "device": self.device,
         }
@@ -513,6 +519,7 @@ _ARGUMENTS = (
     "sensors",
     "sensor_offsets",
     "name",
+    "inertia",
     "dtype",
     "device",
 )

@@ -87,8 +87,8 @@ def robot_yaml(robot, header: str | None = None) -> str:
     """A robot config YAML (``_target_: cdpr_fk.CableRobot``) that instantiates to ``robot``.
 
     Every constructor argument is written: exit and anchor points [m], mass [kg], centre of
-    mass [m], the cable with its ``_target_`` and parameters (per-cable values as lists),
-    tension bounds [N], ``characteristic_length`` [m] (``null`` when the robot derives it),
+    mass [m], the inertia [kg m^2] when given, the cable with its ``_target_`` and parameters
+    (per-cable values as lists), tension bounds [N], ``characteristic_length`` [m] (``null`` when the robot derives it),
     gravity [m/s^2], markers [m], pulleys, sensor deviations, sensor offsets and the name.
     Floats are written as ``repr`` (exact; YAML 1.1 reads them as floats, e.g.
     ``45000000000.0``). ``dtype`` and ``device`` are not written (a config makes a float64
@@ -109,6 +109,8 @@ def robot_yaml(robot, header: str | None = None) -> str:
     lines += _rows("exit_points", robot.exit_points) + _rows("anchor_points", robot.anchor_points)
     lines += _pulley_lines(robot)
     lines += [f"mass: {_float(robot.mass)}", f"com: {_value(robot.com.tolist())}"]
+    if robot.inertia is not None:
+        lines += [f"inertia: {_value(robot.inertia.tolist())}"]
     lines += _cable_lines(robot.cable_spec)
     r = _float(robot.characteristic_length) if robot._explicit_r else "null"
     lines += [

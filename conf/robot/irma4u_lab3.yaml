@@ -6,9 +6,6 @@
 # pulley entry points at x = +-1.068 m (not 1.065 / 1.066), anchors 0.280 m above P (not 0.266),
 # mass 12.966 kg (not 12.992). Poses and angle conventions as in irma4u.yaml:
 # cdpr_fk's (x, y, z, phi, theta, psi), R = Rz(psi) Ry(theta) Rx(phi).
-# Inertia (EndEffector.Platform.InertialMatrix of the .mat file) [kg m^2], platform axes; the file
-# does not say about which point (most likely the centre of mass). The model has no inertia yet:
-#   inertia: [[0.18396111, 0.0, 0.0], [0.0, 0.11544751, 0.0], [0.0, 0.0, 0.1864344]]
 _target_: cdpr_fk.CableRobot
 name: irma4u_lab3
 # For a cable on a swivel pulley the exit-point row is the pulley's cable entry point D.
@@ -30,6 +27,10 @@ pulleys:
   - {axis: [-1.0, 0.0, 0.0], i: [0.0, 0.0, -1.0], j: [0.0, -1.0, 0.0], radius: 0.03}
 mass: 12.966
 com: [0.0, 0.0, 0.173]
+# Inertia (EndEffector.Platform.InertialMatrix of the .mat file) [kg m^2], platform axes; the file
+# does not say about which point: taken about the centre of mass, as the model reads it. Only the
+# dynamics (cdpr_fk.model.dynamics, the swing simulator) use it; FK does not.
+inertia: [[0.18396111, 0.0, 0.0], [0.0, 0.11544751, 0.0], [0.0, 0.0, 0.1864344]]
 cable:
   _target_: cdpr_fk.RigidCable   # the source has no cable elasticity (the run suggests ~2 mm per 100 N)
 # As irma4u: t_min 1 N (below it a cable is slack); t_max 400 N, about three times the platform

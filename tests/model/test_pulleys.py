@@ -10,7 +10,6 @@ from pathlib import Path
 
 import pytest
 import torch
-import yaml
 from conftest import TOL, assert_close, jacrev_reference, load_robot
 
 import cdpr_fk
@@ -499,10 +498,8 @@ def test_irma4u_lab3_config_is_the_freemotion_geometry(irma):
     ]
     assert lab3.pulleys.index.tolist() == [0, 1, 2, 3]
     assert isinstance(lab3.cable, RigidCable) and lab3.sensor_std == irma.sensor_std
-    # the model has no inertia field yet: the config carries the matrix in a comment
-    text = (CONF_ROBOT / "irma4u_lab3.yaml").read_text()
-    line = next(x for x in text.splitlines() if x.lstrip("# ").startswith("inertia:"))
-    assert yaml.safe_load(line.lstrip("# "))["inertia"] == geo["inertia_matrix"]
+    want = torch.tensor(geo["inertia_matrix"], dtype=D)
+    torch.testing.assert_close(lab3.inertia, want, atol=0, rtol=0)
     # not the 2025 configuration: pulleys 2-3 mm further out, anchors 14 mm higher
     assert float((lab3.anchor_points[:, 2] - irma.anchor_points[:, 2]).max()) == pytest.approx(
         0.014
