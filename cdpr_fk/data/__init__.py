@@ -15,6 +15,7 @@ from .hardware import load_recording
 from .markers import register_markers
 from .paths import frame_centre, line, spiral
 from .simulate import SimulatedRecording, perturbed_robot, simulate_recording
+from .swing import simulate_swing
 
 __all__ = [
     "DatasetError",
@@ -31,6 +32,7 @@ __all__ = [
     "perturbed_robot",
     "register_markers",
     "simulate_recording",
+    "simulate_swing",
     "spiral",
     "spiral_ground_truth",
 ]

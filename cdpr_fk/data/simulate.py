@@ -71,6 +71,9 @@ class SimulatedRecording:
             raw readings, these less the offsets, plus noise), keyed by sensor name:
             ``"load_cells"`` ``(N, m)`` [N], ``"swivels"`` ``(N, P)``, ``"inclinometer"``
             ``(N, 2)``, ``"yaw"`` ``(N, 1)`` [rad].
+        velocities: for a swing (:func:`~cdpr_fk.data.simulate_swing`) the true velocities
+            ``(N, 6)``: the centre of mass's [m/s] and the angular velocity [rad/s], base
+            frame; ``None`` for poses at rest.
     """
 
     table: pd.DataFrame
@@ -79,6 +82,7 @@ class SimulatedRecording:
     tensions: torch.Tensor
     true_robot: CableRobot
     sensors: dict[str, torch.Tensor] | None = None
+    velocities: torch.Tensor | None = None
 
 
 def perturbed_robot(
