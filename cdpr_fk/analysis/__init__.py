@@ -1,4 +1,5 @@
-"""Analysis: accuracy metrics, physical validity flags, equilibria, a run's tables (``tables``),
+"""Analysis: accuracy metrics, physical validity flags, equilibria, whether the platform is at
+rest (``motion``), a run's tables (``tables``),
 their printed form beside the paper's figures (``paper``), its run directory (``rundir``) and
 figures.
 
@@ -10,15 +11,18 @@ from .equilibria import Equilibria, enumerate_equilibria
 from .figures import make_figures, save_figures
 from .hardware import frame_size, hardware_errors, hardware_summary
 from .metrics import LoggedMetrics, waypoint_metrics
+from .motion import MOVING_RESIDUAL, kinematic_poses, rest_residual
 from .paper import PAPER_FIGURES, format_summary
 from .rundir import RunTables, latest_run, load_run, write_tables
-from .tables import MISFIT_CHI2, MOVING_RESIDUAL, cable_table, summary_table, waypoint_table
+from .tables import MISFIT_CHI2, cable_table, summary_table, waypoint_table
 from .validity import PhysicalFlags, flag_result, physical_flags, stiffness_matrix, trustworthy
 
 __all__ = [
     "Equilibria",
     "MISFIT_CHI2",
     "MOVING_RESIDUAL",
+    "kinematic_poses",
+    "rest_residual",
     "LoggedMetrics",
     "PAPER_FIGURES",
     "PhysicalFlags",

@@ -8,7 +8,8 @@ import math
 
 import pandas as pd
 
-from .tables import MISFIT_CHI2, MOVING_RESIDUAL, SENSOR_DISPLAY
+from .motion import MOVING_RESIDUAL
+from .tables import MISFIT_CHI2, SENSOR_DISPLAY
 
 __all__ = ["PAPER_FIGURES", "format_summary"]
 

@@ -29,9 +29,10 @@ import pandas as pd
 import torch
 
 from ..core.results import PathResult
-from ..model import CableRobot, as_objective, orientation_error, sensor_fit, static_residual
+from ..model import CableRobot, as_objective, orientation_error, sensor_fit
 from .hardware import hardware_errors, hardware_summary
 from .metrics import waypoint_metrics
+from .motion import MOVING_RESIDUAL, rest_residual
 
 __all__ = [
     "MISFIT_CHI2",
@@ -64,17 +65,6 @@ wrong unit (degrees for radians, kg for N) gives hundreds to thousands. For one 
 probability 6e-5. The equilibrium block is not a sensor and is left out."""
 
 
-MOVING_RESIDUAL = 2.0
-"""The static residual [N] above which an answer is flagged ``moving`` (not at rest): the wrench
-no tensions can balance at the answer's pose (:func:`cdpr_fk.model.static_residual`). On the
-real IRMA4U swung by hand with motion capture, it is 0.82 N median (1.2 N p95) at the rests and
-16.6 N median in the swing; above 2 N (1.6 % of its weight) 2 of its 93 rests are flagged (stops
-that still accelerate) and 97.9 % of the samples faster than 0.3 m/s. It is computed only with
-a kinematic sensor (swivels, inclinometer, yaw): without one the pose comes from the statics
-and is an equilibrium by construction."""
-KINEMATIC_SENSORS = ("swivels", "inclinometer", "yaw")
-
-
 def _recorded(data) -> bool:
     """Whether ``data``'s tensions are load-cell readings of a recording (not ground truth)."""
     return bool(getattr(data, "recorded", False))
@@ -88,8 +78,9 @@ def _multisensor_columns(objective, data, res) -> dict:
     """A multi-sensor FK's columns: ``rms_<sensor>_<unit>`` and ``chi2_<sensor>`` per sensor
     (:func:`cdpr_fk.model.sensors.sensor_fit`), the flag ``sensor_misfit`` and its
     ``misfit_sensor`` (:func:`_misfit_columns`), with a kinematic sensor the static residual
-    ``static_residual_n`` [N] and the flag ``moving`` (:data:`MOVING_RESIDUAL`), the reference pose ``<coordinate>_ref`` and the
-    distance to it ``reference_position_m`` / ``reference_orientation_deg``, and the smallest
+    ``static_residual_n`` [N] at the pose those sensors see and the flag ``moving``
+    (:func:`~cdpr_fk.analysis.motion.rest_residual`, :data:`MOVING_RESIDUAL`), the reference
+    pose ``<coordinate>_ref`` and the distance to it ``reference_position_m`` / ``reference_orientation_deg``, and the smallest
     tension ``tension_min_n``; none without sensor readings or a reference pose."""
     cols: dict[str, object] = {}
     robot = objective.robot
@@ -102,8 +93,9 @@ def _multisensor_columns(objective, data, res) -> dict:
             cols[f"rms_{name}_{unit}"] = _np(rms)
             cols[f"chi2_{name}"] = _np(chi2)
         cols.update(_misfit_columns(fit))
-        if any(name in readings for name in KINEMATIC_SENSORS):  # rest or motion
-            residual = static_residual(robot, res.pose, data.wrenches)
+        args = (res.pose, res.tensions, data.lengths, data.wrenches, readings)
+        residual = rest_residual(objective, *args)  # rest or motion (None: no kinematic sensor)
+        if residual is not None:
             cols["static_residual_n"] = _np(residual)
             cols["moving"] = _np(residual > MOVING_RESIDUAL)
     reference = getattr(data, "reference_poses", None)

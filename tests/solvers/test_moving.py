@@ -85,7 +85,7 @@ def test_on_a_platform_swung_by_hand_the_moving_mode_follows_the_motion_capture(
     """IRMA4U with its winches locked, swung by hand (up to 1.3 m/s, 380 deg/s): every sensor
     with Table 1's statics is 22 mm / 12 deg off the motion capture; with the equilibrium a 50 N
     force prior, 3.3 mm / 1.1 deg (medians, the whole half after the registration block). Here
-    every 12th sample after it, and the flag: the swing moving, the rests not."""
+    every 12th sample after it, and the flag in both modes: the swing moving, the rests not."""
     robot = load_robot("irma4u_lab3")
     vicon = pd.read_csv(FREEMOTION / "vicon_part1.csv")
     data = load_recording(FREEMOTION / "recording_part1.csv", robot)
@@ -103,11 +103,12 @@ def test_on_a_platform_swung_by_hand_the_moving_mode_follows_the_motion_capture(
         position = torch.linalg.vector_norm(pose[n:, :3] - truth[n:, :3], dim=-1)
         angle = orientation_error(pose[n:, 3:], truth[n:, 3:]) * 180 / math.pi
         errors[name] = (float(position.median()), float(angle.median()))
+        # the flag, in either mode (the static mode's answers tested at the moving mode's)
+        moving = torch.tensor(run.waypoints["moving"].to_numpy())
+        fast = torch.tensor(vicon["speed_m_s"].to_numpy())[rows] > 0.3
+        assert float(moving[:n].double().mean()) <= 0.1  # the rests: at rest
+        assert float(moving[fast].double().mean()) >= 0.9  # the swing: moving
         if name == "moving":
-            moving = torch.tensor(run.waypoints["moving"].to_numpy())
-            fast = torch.tensor(vicon["speed_m_s"].to_numpy())[rows] > 0.3
-            assert float(moving[:n].double().mean()) <= 0.1  # the rests: at rest
-            assert float(moving[fast].double().mean()) >= 0.9  # the swing: moving
             assert run.metric("slack") == 0
     assert errors["moving"][0] <= 4e-3 and errors["moving"][1] <= 1.3
     assert errors["static"][0] >= 3 * errors["moving"][0]
