@@ -30,7 +30,12 @@ from cdpr_fk import FKResult, LevenbergMarquardt, PathTracker, flag_result
 from cdpr_fk.analysis import waypoint_metrics
 from cdpr_fk.calibration import calibrate
 from cdpr_fk.data import PathData, frame_centre, load_recording, simulate_recording
-from cdpr_fk.model import CableRobot, least_squares_tensions, tension_bound_violations
+from cdpr_fk.model import (
+    CableRobot,
+    least_squares_tensions,
+    moving_objective,
+    tension_bound_violations,
+)
 from cdpr_fk.solvers import get_kernel_policy
 from cdpr_fk.solvers.threads import last_choice
 
@@ -412,8 +417,10 @@ def pulley_robot(name: str) -> CableRobot:
 
 def real_robot(robot: CableRobot, samples: int, calibration_samples: int, seed: int, out_dir):
     """Part 6: a swivel-pulley robot with sensors. Multi-sensor FK along a simulated path (the LM
-    in the path loop, every sensor vs the lengths alone) and the joint self-calibration of
-    ``calibration_samples`` simulated static samples with known offsets (one timed run)."""
+    in the path loop: every sensor, the lengths alone, and every sensor with the moving
+    platform's objective :func:`cdpr_fk.model.moving_objective`, timed on the same path at rest)
+    and the joint self-calibration of ``calibration_samples`` simulated static samples with
+    known offsets (one timed run)."""
     centre = frame_centre(robot)
     k = torch.arange(samples, dtype=torch.float64) / max(samples - 1, 1)
     line = torch.stack(
@@ -423,8 +430,13 @@ def real_robot(robot: CableRobot, samples: int, calibration_samples: int, seed: 
     simulate_recording(robot, out / "path.csv", positions=line, ground_truth="pose", seed=seed)
     path = load_recording(out / "path.csv", robot)
     rows = []
-    for case, sensors in (("every sensor", path.sensors), ("lengths alone", None)):
-        tracker = PathTracker(LevenbergMarquardt(robot), progress=False)
+    cases = (
+        ("every sensor", path.sensors, robot),
+        ("lengths alone", None, robot),
+        ("every sensor, motion=moving", path.sensors, moving_objective(robot)),
+    )
+    for case, sensors, objective in cases:
+        tracker = PathTracker(LevenbergMarquardt(objective), progress=False)
         pr = tracker.track(path.lengths, init_pose=path.poses[0], sensors=sensors)
         fields = dict(part="real_robot", case=f"{robot.name}: path, {case}", solver="lm", batch=1)
         summary = latency_summary(pr.time_s[1:].tolist())
