@@ -24,6 +24,7 @@ import torch
 from .analysis import (
     MISFIT_CHI2,
     LoggedMetrics,
+    at_rest_testable,
     cable_table,
     flag_result,
     format_summary,
@@ -38,7 +39,7 @@ from .core import PathResult, Tracker, WaypointSolver
 from .data import PathData
 from .loops import PathTracker
 from .loops.progress import WaypointWriter
-from .model import CableRobot
+from .model import MOVING_FORCE_STD, CableRobot, equilibrium_std
 
 __all__ = ["TrackingRun", "kernel_note", "run_tracking"]
 
@@ -226,6 +227,7 @@ def _trackers(robot, data, solvers, trust) -> dict:
     test = trustworthy(robot, data.lengths, data.wrenches)
     trusted = set(solvers) if trust is True else set() if trust is False else set(trust)
     trackers = {n: _tracker(s, test if n in trusted else None) for n, s in solvers.items()}
+    _warn_moving_without_sensors(robot, data, solvers)
     for name, tracker in trackers.items():
         if getattr(tracker, "name", name) != name:
             raise ValueError(
@@ -264,6 +266,25 @@ def _sigterm_as_interrupt():
         yield
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+
+
+def _warn_moving_without_sensors(robot: CableRobot, data: PathData, solvers: Mapping) -> None:
+    """A warning per solver in the moving mode (an equilibrium as soft as
+    :func:`~cdpr_fk.model.moving_objective`'s) on data without a kinematic sensor: the lengths
+    then fix the pose only through the statics, and its answers are the static mode's."""
+    if at_rest_testable(getattr(data, "sensors", None)):
+        return
+    for name, objective in _models(robot, solvers).items():
+        mu = getattr(objective, "mu", None)
+        if mu is not None and equilibrium_std(robot, mu) >= MOVING_FORCE_STD * (1.0 - 1e-12):
+            log.warning(
+                "%s: the moving mode (the equilibrium a %.3g N force prior) needs a kinematic"
+                " sensor (swivels, inclinometer, yaw) among the readings; without one the"
+                " lengths fix the pose through the statics alone and its answers are the static"
+                " mode's (use motion=static, or give the recording those sensors)",
+                name,
+                equilibrium_std(robot, mu),
+            )
 
 
 def _models(robot: CableRobot, solvers: Mapping) -> dict:

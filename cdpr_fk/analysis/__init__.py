@@ -11,7 +11,7 @@ from .equilibria import Equilibria, enumerate_equilibria
 from .figures import make_figures, save_figures
 from .hardware import frame_size, hardware_errors, hardware_summary
 from .metrics import LoggedMetrics, waypoint_metrics
-from .motion import MOVING_RESIDUAL, kinematic_poses, rest_residual
+from .motion import MOVING_RESIDUAL, at_rest_testable, kinematic_poses, rest_residual
 from .paper import PAPER_FIGURES, format_summary
 from .rundir import RunTables, latest_run, load_run, write_tables
 from .tables import MISFIT_CHI2, cable_table, summary_table, waypoint_table
@@ -21,6 +21,7 @@ __all__ = [
     "Equilibria",
     "MISFIT_CHI2",
     "MOVING_RESIDUAL",
+    "at_rest_testable",
     "kinematic_poses",
     "rest_residual",
     "LoggedMetrics",

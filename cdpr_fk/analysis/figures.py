@@ -44,6 +44,31 @@ def _solvers(waypoints: pd.DataFrame) -> list[str]:
     return list(dict.fromkeys(waypoints["solver"]))
 
 
+def moving_spans(waypoints: pd.DataFrame) -> list[tuple[float, float]]:
+    """The waypoint ranges ``(first - 0.5, last + 0.5)`` where the first solver's answers are
+    flagged ``moving`` (not at rest), contiguous runs merged; none without the column."""
+    if "moving" not in waypoints:
+        return []
+    w = waypoints[waypoints["solver"] == _solvers(waypoints)[0]]
+    spans: list[tuple[float, float]] = []
+    for k, flag in zip(w["waypoint"].to_numpy(), w["moving"].to_numpy(), strict=True):
+        if not bool(flag):
+            continue
+        if spans and k - 0.5 <= spans[-1][1]:
+            spans[-1] = (spans[-1][0], k + 0.5)
+        else:
+            spans.append((k - 0.5, k + 0.5))
+    return spans
+
+
+def _shade_moving(axes, waypoints: pd.DataFrame) -> None:
+    """Grey bands on ``axes`` (an iterable of axes) where the platform is flagged ``moving``."""
+    spans = moving_spans(waypoints)
+    for a in axes:
+        for k, (low, high) in enumerate(spans):
+            a.axvspan(low, high, color="0.85", lw=0, zorder=0, label="moving" if k == 0 else None)
+
+
 def fig_time_and_objective(waypoints: pd.DataFrame):
     """Fig. 5 analogue: (a) wall time per waypoint [ms] (waypoint 0 = warm-up), (b) objective L_hat."""
     fig, ax = _figure(2)
@@ -96,7 +121,8 @@ def fig_load_cell_residuals(cables: pd.DataFrame):
 
 
 def fig_pose_errors(waypoints: pd.DataFrame):
-    """Position error |p - p_true| [mm] and orientation error [deg] per waypoint, both solvers."""
+    """Position error |p - p_true| [mm] and orientation error [deg] per waypoint, both solvers
+    (grey: the samples flagged ``moving``)."""
     fig, ax = _figure(2)
     for solver in _solvers(waypoints):
         w = waypoints[waypoints["solver"] == solver]
@@ -104,6 +130,7 @@ def fig_pose_errors(waypoints: pd.DataFrame):
         ax[0, 1].plot(w["waypoint"], w["orientation_error_deg"], "o-", ms=3, label=solver)
     ax[0, 0].set(xlabel="waypoint", ylabel="position error [mm]", title="position error")
     ax[0, 1].set(xlabel="waypoint", ylabel="orientation error [deg]", title="orientation error")
+    _shade_moving(ax[0], waypoints)
     for a in ax[0]:
         a.grid(True, alpha=0.3)
         a.legend()
@@ -163,7 +190,8 @@ def fig_path_3d(waypoints: pd.DataFrame):
 
 def fig_pose_track(waypoints: pd.DataFrame):
     """The pose along the path, per coordinate (position [m], angles [deg]), each solver, with
-    the ground truth or the reference estimate where the run has one."""
+    the ground truth or the reference estimate where the run has one (grey: the samples flagged
+    ``moving``)."""
     fig, ax = _figure(3, 2, width=4.2, height=3.0)
     names = ("x", "y", "z", "phi", "theta", "psi")
     for j, name in enumerate(names):
@@ -178,6 +206,7 @@ def fig_pose_track(waypoints: pd.DataFrame):
                 a.plot(first["waypoint"], first[name + suffix] * scale, "k.", ms=2, label=label)
         a.set(xlabel="waypoint", ylabel=f"{name} [{'m' if j < 3 else 'deg'}]")
         a.grid(True, alpha=0.3)
+    _shade_moving(ax.flat, waypoints)
     ax[0, 0].legend(fontsize="small")
     return fig
 
@@ -185,7 +214,7 @@ def fig_pose_track(waypoints: pd.DataFrame):
 def fig_sensor_fit(waypoints: pd.DataFrame):
     """Each sensor's RMS residual along the path (model minus reading, in its unit), each solver:
     which sensor disagrees with the answer, and where (red crosses: the answers flagged
-    ``sensor_misfit`` with that sensor the worst)."""
+    ``sensor_misfit`` with that sensor the worst; grey: the samples flagged ``moving``)."""
     columns = [c for c in waypoints.columns if c.startswith("rms_")]
     fig, ax = _figure(len(columns), 1, width=3.6, height=3.2)
     for a, column in zip(ax[0], columns, strict=True):
@@ -200,6 +229,7 @@ def fig_sensor_fit(waypoints: pd.DataFrame):
             xlabel="waypoint", ylabel=f"RMS [{'N' if unit == 'n' else unit}]", title="_".join(stem)
         )
         a.grid(True, alpha=0.3)
+    _shade_moving(ax[0], waypoints)
     ax[0, 0].legend(fontsize="small")
     return fig
 

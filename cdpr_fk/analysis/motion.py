@@ -25,7 +25,13 @@ from ..model import (
 )
 from ..solvers import LevenbergMarquardt
 
-__all__ = ["KINEMATIC_SENSORS", "MOVING_RESIDUAL", "kinematic_poses", "rest_residual"]
+__all__ = [
+    "KINEMATIC_SENSORS",
+    "MOVING_RESIDUAL",
+    "at_rest_testable",
+    "kinematic_poses",
+    "rest_residual",
+]
 
 MOVING_RESIDUAL = 2.0
 """The static residual [N] above which an answer is flagged ``moving`` (not at rest): the wrench
@@ -37,6 +43,12 @@ a kinematic sensor (swivels, inclinometer, yaw): without one the pose comes from
 and is an equilibrium by construction."""
 
 KINEMATIC_SENSORS = ("swivels", "inclinometer", "yaw")
+
+
+def at_rest_testable(readings) -> bool:
+    """Whether ``readings`` (sensor readings by name, or ``None``) hold a kinematic sensor: what
+    the rest test and the moving mode need."""
+    return bool(readings) and any(name in readings for name in KINEMATIC_SENSORS)
 
 
 def kinematic_poses(
@@ -73,7 +85,7 @@ def rest_residual(
     Returns:
         ``(N,)`` [N, homogenized], or ``None``.
     """
-    if not readings or not any(name in readings for name in KINEMATIC_SENSORS):
+    if not at_rest_testable(readings):
         return None
     poses = kinematic_poses(objective, pose, tensions, lengths, wrenches, readings)
     return static_residual(objective.robot, poses, wrenches)

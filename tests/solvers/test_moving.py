@@ -4,6 +4,7 @@ with its winches locked, measured against motion capture."""
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from conftest import assert_close, compose_config, load_robot
 from hydra.utils import instantiate
 
 from cdpr_fk import FKObjective, LevenbergMarquardt
-from cdpr_fk.data import load_recording
+from cdpr_fk.data import load_recording, spiral_ground_truth
 from cdpr_fk.experiment import run_tracking
 from cdpr_fk.model import (
     equilibrium_std,
@@ -112,3 +113,26 @@ def test_on_a_platform_swung_by_hand_the_moving_mode_follows_the_motion_capture(
             assert run.metric("slack") == 0
     assert errors["moving"][0] <= 4e-3 and errors["moving"][1] <= 1.3
     assert errors["static"][0] >= 3 * errors["moving"][0]
+
+
+def test_the_moving_mode_without_a_kinematic_sensor_warns_it_gives_the_static_answers(
+    tmp_path, craft4, caplog
+):
+    gt = spiral_ground_truth(craft4, num_waypoints=3)
+    solvers = {
+        "static": LevenbergMarquardt(FKObjective(craft4), name="static"),
+        "moving": LevenbergMarquardt(moving_objective(craft4), name="moving"),
+    }
+    with caplog.at_level(logging.WARNING, logger="cdpr_fk.experiment"):
+        run = run_tracking(craft4, gt, solvers, tmp_path, figures=False)
+    warned = [r.getMessage() for r in caplog.records if "moving mode" in r.getMessage()]
+    assert warned == [
+        "moving: the moving mode (the equilibrium a 50 N force prior) needs a kinematic sensor"
+        " (swivels, inclinometer, yaw) among the readings; without one the lengths fix the pose"
+        " through the statics alone and its answers are the static mode's (use motion=static,"
+        " or give the recording those sensors)"
+    ]
+    # and so they are: the same answers as the static mode's, to the solver's tolerance
+    assert_close(
+        run.results["moving"].result.pose, run.results["static"].result.pose, atol=1e-7, rtol=0
+    )
