@@ -22,7 +22,7 @@ package anything goes; no import cycle; ``tests/test_architecture.py`` checks it
 from .analysis import Equilibria, enumerate_equilibria, flag_result, physical_flags
 from .core import FKResult, PathResult, Status
 from .loops import PathTracker, UFKNNTracker
-from .model import CableRobot, ElasticCable, FKObjective, RigidCable
+from .model import CableRobot, ElasticCable, FKObjective, RigidCable, SaggingCable
 from .solvers import UFKNN, LevenbergMarquardt, UFKNNSolver
 
 __all__ = [
@@ -35,6 +35,7 @@ __all__ = [
     "PathResult",
     "PathTracker",
     "RigidCable",
+    "SaggingCable",
     "Status",
     "UFKNN",
     "UFKNNSolver",

@@ -2,7 +2,8 @@
 
 Modules, bottom up: :mod:`~cdpr_fk.model.shapes`, :mod:`~cdpr_fk.model.checks` (input checks,
 once), :mod:`~cdpr_fk.model.rotation` (angle
-conventions), :mod:`~cdpr_fk.model.cables` (cable laws, eq. 2–3 / 23),
+conventions), :mod:`~cdpr_fk.model.cables` (cable laws, eq. 2–3 / 23; the elastic catenary of
+:mod:`~cdpr_fk.model.sag`),
 :mod:`~cdpr_fk.model.geometry` (eqs. 1, 5–7), :mod:`~cdpr_fk.model.pulleys` (cable routing:
 fixed exit points and swivel pulleys), :mod:`~cdpr_fk.model.kinematics` (the pose geometry and
 its derivatives, shared by the evaluation, the sensors and the calibration),
@@ -15,7 +16,7 @@ start), :mod:`~cdpr_fk.model.objective` (:class:`FKObjective`, named residual bl
 :mod:`~cdpr_fk.model.igsp` (inverse geometrico-static problem).
 """
 
-from .cables import CableModel, ElasticCable, RigidCable
+from .cables import CableModel, ElasticCable, RigidCable, SaggingCable
 from .evaluation import DEFAULT_MU
 from .igsp import IGSPResult, inverse_geometrico_static
 from .kinematics import anchor_derivatives, pose_geometry, shared_pose_geometry
@@ -75,6 +76,7 @@ __all__ = [
     "IGSPResult",
     "ResidualBlock",
     "RigidCable",
+    "SaggingCable",
     "canonical_angles",
     "cold_start_pose",
     "euler_from_rotation",

@@ -1,6 +1,9 @@
 """Cable models: how the unstrained (encoder) length follows from the elongated length.
 
 Massless cables, paper §3. ``RigidCable`` is the limit ``E0 A0 -> inf`` of ``ElasticCable``.
+``SaggingCable`` is a heavy elastic cable (the elastic catenary, :mod:`cdpr_fk.model.sag`): its
+unstrained length depends on the force ``(H, V)`` at the platform, not on one tension, and a
+robot with it is solved by the sag model (:mod:`cdpr_fk.model.sag_evaluation`).
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ import torch
 
 from .shapes import broadcast_shapes
 
-__all__ = ["CableModel", "RigidCable", "ElasticCable"]
+__all__ = ["CableModel", "RigidCable", "ElasticCable", "SaggingCable"]
 
 ArrayLike = float | Sequence[float] | torch.Tensor
 
@@ -187,3 +190,98 @@ class ElasticCable(CableModel):
             f"ElasticCable(youngs_modulus={self.youngs_modulus.tolist()}, "
             f"diameter={self.diameter.tolist()}, drum_length={self.drum_length.tolist()})"
         )
+
+
+class SaggingCable(CableModel):
+    """Heavy linear-elastic cable: the elastic catenary (Irvine), :mod:`cdpr_fk.model.sag`.
+
+    Each cable hangs in the vertical plane through its exit point and its platform anchor; the
+    force on the platform is along the cable's tangent there: ``H`` horizontal toward the exit,
+    ``V`` up (the unknowns of the sag model, :mod:`cdpr_fk.model.sag_evaluation`). The weight per
+    unstrained length is ``w = linear_density * g`` with the robot's ``gravity``; ``E0 A0`` as
+    :class:`ElasticCable`. As ``linear_density -> 0`` the model is the elastic straight cable.
+
+    Args:
+        youngs_modulus: ``E0`` [Pa], scalar or per cable ``(m,)``; > 0.
+        diameter: ``d0`` [m], scalar or ``(m,)``; > 0.
+        linear_density: mass per unstrained length [kg/m] (not N/m), scalar or ``(m,)``; >= 0.
+        drum_length: drum-to-exit length [m] (eq. 23), scalar or ``(m,)``; >= 0 (default 0):
+            that part is straight and pulled by the tension at the exit of a cable of the
+            measured length, ``T_d = |(H, V + w L0)|``, so that the hanging part's unstrained
+            length is ``L0 + c T_d H_d / (1 + c T_d)`` (eq. 23 at ``w = 0``).
+        axial_stiffness: ``E0 A0`` [N], scalar or ``(m,)``, > 0, instead of ``youngs_modulus``
+            and ``diameter``.
+
+    Example:
+        >>> SaggingCable(1.77e9, 0.014, 0.198)   # EXPO2015's cables: E A = 272 kN, 0.198 kg/m
+    """
+
+    def __init__(
+        self,
+        youngs_modulus: ArrayLike | None = None,
+        diameter: ArrayLike | None = None,
+        linear_density: ArrayLike | None = None,
+        drum_length: ArrayLike = 0.0,
+        axial_stiffness: ArrayLike | None = None,
+    ):
+        if linear_density is None:
+            raise ValueError("SaggingCable needs linear_density [kg/m] (mass per unstrained metre)")
+        self._elastic = ElasticCable(youngs_modulus, diameter, drum_length, axial_stiffness)
+        self.linear_density = _as_positive("linear_density", linear_density, allow_zero=True)
+        self._density: torch.Tensor | None = None
+
+    youngs_modulus = property(lambda self: self._elastic.youngs_modulus)
+    diameter = property(lambda self: self._elastic.diameter)
+    axial_stiffness = property(lambda self: self._elastic.axial_stiffness)
+    drum_length = property(lambda self: self._elastic.drum_length)
+    cross_section = property(lambda self: self._elastic.cross_section)
+
+    def bind(self, num_cables: int, dtype: torch.dtype, device: torch.device) -> SaggingCable:
+        d = self.linear_density
+        if d.ndim == 1 and d.shape[0] != num_cables:
+            raise ValueError(
+                f"linear_density has {d.shape[0]} values but the robot has {num_cables} cables"
+            )
+        bound = SaggingCable.__new__(SaggingCable)
+        bound._elastic = self._elastic.bind(num_cables, dtype, device)
+        bound.linear_density = d
+        bound._density = d.expand(num_cables).to(dtype=dtype, device=device).clone()
+        return bound
+
+    def _bound(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        if self._density is None:
+            raise RuntimeError("SaggingCable is used before CableRobot bound it to its cables")
+        k, h = self._elastic._bound()
+        return k, h, self._density
+
+    def compliance(self) -> torch.Tensor:
+        """``1 / (E0 A0)`` (m,) [1/N]."""
+        return self._bound()[0]
+
+    def drum(self) -> torch.Tensor:
+        """Drum-to-exit lengths ``H_d`` (m,) [m]."""
+        return self._bound()[1]
+
+    def weight_per_length(self, gravity: float) -> torch.Tensor:
+        """``w = linear_density * g`` (m,) [N/m] with the robot's ``gravity`` [m/s^2]."""
+        return self._bound()[2] * gravity
+
+    def stiffness(self) -> torch.Tensor:
+        return 1.0 / self.compliance()
+
+    def unstrained(self, elongated: torch.Tensor, tensions: torch.Tensor) -> torch.Tensor:
+        raise ValueError(_NOT_STRAIGHT)
+
+    def derivatives(self, elongated, tensions):
+        raise ValueError(_NOT_STRAIGHT)
+
+    def __repr__(self) -> str:
+        inner = repr(self._elastic)[len("ElasticCable(") : -1]
+        return f"SaggingCable({inner}, linear_density={self.linear_density.tolist()})"
+
+
+_NOT_STRAIGHT = (
+    "SaggingCable: a sagging cable's unstrained length depends on the force (H, V) at the"
+    " platform, not on one tension along a straight cable; this code path uses the straight"
+    " cable model (use cdpr_fk.model.sag_evaluation: sag_inverse_kinematics, the sag FKObjective)"
+)
