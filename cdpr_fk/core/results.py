@@ -52,6 +52,12 @@ class FKResult:
         slack: ``(B,)`` bool, any tension below the lower bound (``None`` if not evaluated).
         over_tension: ``(B,)`` bool, any tension above the upper bound.
         stable: ``(B,)`` bool, strict local minimum of the potential energy.
+        cable_forces: sagging cables only (:class:`~cdpr_fk.model.SaggingCable`): ``(B, m, 2)``
+            the force ``(H, V)`` [N] each cable exerts on the platform (``H`` horizontal toward
+            its exit, ``V`` up); ``tensions`` is then the tension at the platform end
+            ``|(H, V)|``. ``None`` for straight cables.
+        exit_tensions: sagging cables only: ``(B, m)`` tension at the exit [N] (what a load
+            cell at the exit reads), ``None`` otherwise.
     """
 
     pose: torch.Tensor
@@ -63,6 +69,8 @@ class FKResult:
     slack: torch.Tensor | None = None
     over_tension: torch.Tensor | None = None
     stable: torch.Tensor | None = None
+    cable_forces: torch.Tensor | None = None
+    exit_tensions: torch.Tensor | None = None
 
     @property
     def status_names(self) -> list[str]:

@@ -38,6 +38,7 @@ __all__ = ["PathTracker", "UFKNNTracker", "path_inputs"]
 log = logging.getLogger(__name__)
 
 _FIELDS = ("pose", "tensions", "loss", "iterations", "converged", "status")
+_SAG_FIELDS = ("cable_forces", "exit_tensions")  # a sagging robot's answers
 
 
 def _checked(robot: CableRobot, value, name: str, shape: tuple[int, ...], what: str):
@@ -193,7 +194,8 @@ class PathTracker:
                 if not show and time.perf_counter() - last_log >= self.log_every_s:
                     log.info("%s: %d/%d waypoints", name, k + 1, n_way)
                     last_log = time.perf_counter()
-        result = FKResult(**{f: torch.stack([getattr(r, f) for r in rows]) for f in _FIELDS})
+        sag = tuple(f for f in _SAG_FIELDS if rows and getattr(rows[0], f) is not None)
+        result = FKResult(**{f: torch.stack([getattr(r, f) for r in rows]) for f in _FIELDS + sag})
         path = PathResult(
             solver=name,
             result=result,

@@ -25,6 +25,15 @@ from .checks import is_positive_number
 from .evaluation import DEFAULT_MU, EvaluationTables, evaluate
 from .kinematics import shared_pose_geometry
 from .robot import CableRobot
+from .sag import end_tensions
+from .sag_evaluation import (
+    check_sag_robot,
+    evaluate_sag,
+    hanging_length,
+    is_sagging,
+    sag_geometry,
+    split_forces,
+)
 from .shapes import broadcast_shapes
 
 __all__ = [
@@ -163,6 +172,16 @@ class FKObjective:
         self.robot = robot
         self.mu = check_mu(mu)
         self.extra_blocks = tuple(extra_blocks)
+        # sagging cables (cdpr_fk.model.sag_evaluation): the unknowns are (s, H, V)
+        self.sagging = is_sagging(robot)
+        if self.sagging:
+            check_sag_robot(robot)
+            if self.extra_blocks:
+                raise ValueError(
+                    "a robot with a SaggingCable takes no extra residual blocks (sensors:"
+                    f" {[b.name for b in self.extra_blocks]}): the sag model solves with the"
+                    " lengths alone"
+                )
         # the evaluation's constant tables, the objective's own (built once per robot)
         self.tables = EvaluationTables.of(robot) if tables is None else tables
 
@@ -186,7 +205,7 @@ class FKObjective:
     def block_slices(self) -> dict[str, slice]:
         """Block name → its slice of the residual vector."""
         m = self.robot.num_cables
-        sizes = [m, 6, *(b.size(self.robot) for b in self.extra_blocks)]
+        sizes = [2 * m if self.sagging else m, 6, *(b.size(self.robot) for b in self.extra_blocks)]
         out, start = {}, 0
         for name, size in zip(self.block_names, sizes, strict=True):
             out[name] = slice(start, start + size)
@@ -217,6 +236,8 @@ class FKObjective:
         Returns:
             ``(rho, J)``; ``|rho|^2 = L_hat``.
         """
+        if self.sagging:
+            return evaluate_sag(self.robot, pose, tensions, lengths, wrench, self.mu, jacobian)
         if not self.extra_blocks:
             return evaluate(
                 self.robot, pose, tensions, lengths, wrench, self.mu, jacobian, self.tables
@@ -265,19 +286,76 @@ class FKObjective:
             jacobian: also return ``d / d(s, t)``.
 
         Returns:
-            ``((..., 6), (..., 6, 6 + m) or None)`` (dimensionless).
+            ``((..., 6), (..., 6, 6 + m) or None)`` (dimensionless). A sagging robot takes
+            the forces ``(..., 2m)`` ``(H, V)`` for ``tensions`` (``6 + 2m`` columns).
         """
+        if self.sagging:
+            return evaluate_sag(self.robot, pose, tensions, None, wrench, 1.0, jacobian)
         return evaluate(self.robot, pose, tensions, None, wrench, 1.0, jacobian, self.tables)
 
     def blocks(self, pose, tensions, lengths, wrench=None, jacobian: bool = True):
         """The core blocks unweighted, by name: ``{"lengths": (rho, J), "equilibrium": (rho, J)}``.
 
         ``lengths``: ``(l_hat - xi) / r`` (..., m); ``equilibrium``: ``(W t - w_e) / (m_E g)``
-        (..., 6); Jacobians with respect to ``(s, t)`` (eq. 10 with ``mu = 1``).
+        (..., 6); Jacobians with respect to ``(s, t)`` (eq. 10 with ``mu = 1``). A sagging
+        robot: ``tensions`` the forces ``(H, V)`` (..., 2m) and ``lengths`` its chord rows (2m).
         """
-        rho, jac = evaluate(self.robot, pose, tensions, lengths, wrench, 1.0, jacobian, self.tables)
-        m = self.robot.num_cables
+        if self.sagging:
+            rho, jac = evaluate_sag(self.robot, pose, tensions, lengths, wrench, 1.0, jacobian)
+        else:
+            rho, jac = evaluate(
+                self.robot, pose, tensions, lengths, wrench, 1.0, jacobian, self.tables
+            )
+        m = 2 * self.robot.num_cables if self.sagging else self.robot.num_cables
         return {
             "lengths": (rho[..., :m], None if jac is None else jac[..., :m, :]),
             "equilibrium": (rho[..., m:], None if jac is None else jac[..., m:, :]),
         }
+
+    # ------------------------------------------------------------------ the unknowns
+    @property
+    def num_forces(self) -> int:
+        """Force unknowns beside the pose: ``m`` tensions, or ``2m`` forces ``(H, V)`` for a
+        sagging robot (:mod:`cdpr_fk.model.sag_evaluation`)."""
+        return (2 if self.sagging else 1) * self.robot.num_cables
+
+    def start(self, pose: torch.Tensor, tensions: torch.Tensor) -> torch.Tensor:
+        """The unknowns ``y`` (..., 6 + num_forces) of a start at ``pose`` (..., 6) [m, rad]
+        with straight-cable tensions ``tensions`` (..., m) [N]: ``(s, t)``, or for a sagging
+        robot ``(s, H, V)`` with the tension along the straight chord (``H = t cos``, ``V = t
+        sin`` of its elevation)."""
+        if not self.sagging:
+            return torch.cat([pose, tensions], -1)
+        _, rho, height, *_ = sag_geometry(self.robot, pose, derivatives=False)
+        chord = torch.hypot(rho, height)
+        return torch.cat([pose, tensions * rho / chord, tensions * height / chord], -1)
+
+    def answer(self, y: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The :class:`~cdpr_fk.core.FKResult` fields of unknowns ``y`` (..., 6 + num_forces):
+        ``pose``, ``tensions`` (..., m) [N] and, for a sagging robot, ``tensions`` the tension at
+        the platform end ``|(H, V)|``, ``cable_forces`` (..., m, 2) ``(H, V)`` [N] and
+        (the tension at the exit needs the lengths: :meth:`exit_tensions`)."""
+        if not self.sagging:
+            return {"pose": y[..., :6], "tensions": y[..., 6:]}
+        h, v = split_forces(self.robot, y[..., 6:])
+        return {
+            "pose": y[..., :6],
+            "tensions": torch.hypot(h, v),
+            "cable_forces": torch.stack([h, v], -1),
+        }
+
+    def exit_tensions(self, result, lengths) -> torch.Tensor:
+        """Tensions at the exit ``|(H, V + w L_c)|`` (..., m) [N] of a sagging robot's
+        ``result`` at its unstrained lengths ``lengths`` (..., m) [m] (``L_c`` the hanging
+        part, :func:`~cdpr_fk.model.sag_evaluation.hanging_length`)."""
+        h, v = result.cable_forces[..., 0], result.cable_forces[..., 1]
+        lc, _ = hanging_length(self.robot, h, v, lengths)
+        return end_tensions(h, v, lc, self.robot.cable.weight_per_length(self.robot.gravity))[1]
+
+    def unknowns(self, result) -> torch.Tensor:
+        """The unknowns ``y`` of an :class:`~cdpr_fk.core.FKResult` (the inverse of
+        :meth:`answer`): ``(pose, tensions)`` or ``(pose, H, V)``."""
+        if not self.sagging:
+            return torch.cat([result.pose, result.tensions], -1)
+        f = result.cable_forces
+        return torch.cat([result.pose, f[..., 0], f[..., 1]], -1)

@@ -239,7 +239,7 @@ class LevenbergMarquardt:
             tensions = least_squares_tensions(self.robot, pose, wrench)
         else:
             tensions = init_tensions
-        return torch.cat([pose, tensions], -1)
+        return self.objective.start(pose, tensions)  # (s, t), or (s, H, V) for sagging cables
 
     # ------------------------------------------------------------------ public API
     def solve(
@@ -317,7 +317,7 @@ class LevenbergMarquardt:
         else:
             y0, warm = self._good, True
         res = self._solve_flat(lk, wk, y0, warm, on_step, meas, look=False)
-        self._last = torch.cat([res.pose, res.tensions], -1)
+        self._last = self.objective.unknowns(res)
         return res[0]
 
     def retry_waypoint(self, index: int, on_step) -> FKResult:
@@ -329,7 +329,7 @@ class LevenbergMarquardt:
         meas = {k: v[index : index + 1] for k, v in readings.items()}
         y0 = self._start(lk, wk, None, None)
         res = self._solve_flat(lk, wk, y0, False, on_step, meas, look=False)
-        self._last = torch.cat([res.pose, res.tensions], -1)
+        self._last = self.objective.unknowns(res)
         return res[0]
 
     def commit(self) -> None:
@@ -492,7 +492,10 @@ class LevenbergMarquardt:
         meas = meas or {}
         self._active = self.objective_for(tuple(meas))
         with solver_threads(y.shape[0], y.device):
-            return self._solve_rows(lhat, wrench, y, warm, on_iteration, meas, look)
+            res = self._solve_rows(lhat, wrench, y, warm, on_iteration, meas, look)
+        if self.objective.sagging:  # the exit's tension needs the lengths
+            res.exit_tensions = self.objective.exit_tensions(res, lhat)
+        return res
 
     def _solve_rows(self, lhat, wrench, y, warm: bool, on_iteration, meas, look) -> FKResult:
         """The LM loop of :meth:`_solve_flat`, the one driver: blocks of trial steps
@@ -555,12 +558,10 @@ class LevenbergMarquardt:
                 meas = {k: v[keep] for k, v in meas.items()}
         return self._result(y, torch.zeros_like(lam), rows, rows)  # no rows
 
-    @staticmethod
-    def _result(out_y, out_loss, out_iters, out_status) -> FKResult:
+    def _result(self, out_y, out_loss, out_iters, out_status) -> FKResult:
         converged = _converged_table(out_status.device)[out_status]
         return FKResult(
-            pose=out_y[:, :6],
-            tensions=out_y[:, 6:],
+            **self.objective.answer(out_y),  # pose, tensions (and a sagging cable's forces)
             loss=out_loss,
             iterations=out_iters,
             converged=converged,
