@@ -7,6 +7,7 @@ import math
 import torch
 
 from ..model import CableRobot, wrap_angle
+from ..model.sag_evaluation import sag_misfit
 
 __all__ = ["frame_size", "hardware_errors", "hardware_summary"]
 
@@ -27,13 +28,17 @@ def frame_size(robot: CableRobot) -> torch.Tensor:
     return torch.stack([ext[0], ext[1], z])
 
 
-def hardware_errors(robot: CableRobot, pose, tensions, lengths, true_pose=None) -> dict:
+def hardware_errors(
+    robot: CableRobot, pose, tensions, lengths, true_pose=None, forces=None
+) -> dict:
     """Per-sample errors of an FK answer, as in the paper's Fig. 11.
 
     Args:
         pose: ``(N, 6)`` the answer [m, rad]; tensions: ``(N, m)`` [N].
         lengths: ``(N, m)`` measured unstrained lengths [m].
         true_pose: ``(N, 6)`` ground truth (laser tracker), optional.
+        forces: a sagging robot's ``(H, V)`` ``(N, m, 2)`` [N]: ``length_error_m`` is then the
+            catenaries' chord miss (:func:`cdpr_fk.model.sag_evaluation.sag_misfit`).
 
     Returns:
         dict of tensors:
@@ -47,7 +52,11 @@ def hardware_errors(robot: CableRobot, pose, tensions, lengths, true_pose=None) 
     """
     s = robot.as_tensor(pose, "pose")
     t = robot.as_tensor(tensions, "tensions")
-    out = {"length_error_m": robot.unstrained_lengths(s, t) - robot.as_tensor(lengths, "lengths")}
+    lhat = robot.as_tensor(lengths, "lengths")
+    if forces is not None:
+        out = {"length_error_m": sag_misfit(robot, s, forces, lhat)[0]}
+    else:
+        out = {"length_error_m": robot.unstrained_lengths(s, t) - lhat}
     if true_pose is not None:
         st = robot.as_tensor(true_pose, "true_pose")
         dp = s[..., :3] - st[..., :3]

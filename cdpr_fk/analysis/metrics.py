@@ -8,12 +8,20 @@ import torch
 
 from ..core.callbacks import WaypointRecord
 from ..model import CableRobot, orientation_error
+from ..model.sag_evaluation import is_sagging, sag_misfit
 
 __all__ = ["LoggedMetrics", "waypoint_metrics"]
 
 
 def waypoint_metrics(
-    robot: CableRobot, pose, tensions, lengths, wrench=None, true_pose=None, true_tensions=None
+    robot: CableRobot,
+    pose,
+    tensions,
+    lengths,
+    wrench=None,
+    true_pose=None,
+    true_tensions=None,
+    forces=None,
 ) -> dict[str, torch.Tensor]:
     """Per-waypoint accuracy measures.
 
@@ -22,6 +30,9 @@ def waypoint_metrics(
         lengths: measured unstrained lengths ``(..., m)`` [m]; wrench: physical ``(..., 6)`` or
             ``None`` (gravity).
         true_pose, true_tensions: ground truth, optional.
+        forces: a sagging robot's ``(H, V)`` ``(..., m, 2)`` [N] (``FKResult.cable_forces``):
+            the fit is the catenary's (:func:`cdpr_fk.model.sag_evaluation.sag_misfit`; NaN
+            without them).
 
     Returns:
         dict of ``(...)`` tensors: ``length_error_max_m`` (max_i |xi_i(s, t) - l_hat_i|),
@@ -33,12 +44,20 @@ def waypoint_metrics(
     t = robot.as_tensor(tensions, "tensions")
     lhat = robot.as_tensor(lengths, "lengths")
     w = robot.gravity_wrench(s) if wrench is None else robot.as_tensor(wrench, "wrench")
-    out = {
-        "length_error_max_m": (robot.unstrained_lengths(s, t) - lhat).abs().amax(-1),
-        "wrench_residual": torch.linalg.vector_norm(
-            (robot.wrench_matrix(s) @ t[..., None])[..., 0] - robot.homogenize(w), dim=-1
-        ),
-    }
+    if is_sagging(robot):  # the catenary's fit (NaN without the answer's forces)
+        miss, wres = (
+            sag_misfit(robot, s, forces, lhat, w)
+            if forces is not None
+            else (torch.full_like(t, math.nan), torch.full_like(t[..., 0], math.nan))
+        )
+        out = {"length_error_max_m": miss.abs().amax(-1), "wrench_residual": wres}
+    else:
+        out = {
+            "length_error_max_m": (robot.unstrained_lengths(s, t) - lhat).abs().amax(-1),
+            "wrench_residual": torch.linalg.vector_norm(
+                (robot.wrench_matrix(s) @ t[..., None])[..., 0] - robot.homogenize(w), dim=-1
+            ),
+        }
     if true_pose is not None:
         st = robot.as_tensor(true_pose, "true_pose")
         out["position_error_m"] = torch.linalg.vector_norm(s[..., :3] - st[..., :3], dim=-1)

@@ -30,6 +30,7 @@ import torch
 
 from ..core.results import PathResult
 from ..model import CableRobot, as_objective, orientation_error, sensor_fit, static_residual
+from ..model.sag_evaluation import sag_misfit
 from .hardware import hardware_errors, hardware_summary
 from .metrics import waypoint_metrics
 
@@ -208,6 +209,7 @@ def _accuracy_columns(robot: CableRobot, data, res) -> dict:
         data.wrenches,
         true_pose=data.poses,
         true_tensions=data.tensions,
+        forces=res.cable_forces,
     )
     cols: dict[str, object] = {}
     if data.poses is not None:
@@ -233,7 +235,9 @@ def _accuracy_columns(robot: CableRobot, data, res) -> dict:
             cols[key] = _np(metrics[key])
     cols["wrench_residual_normalized"] = _np(metrics["wrench_residual"] / robot.weight)
     if data.poses is not None:  # the per-axis errors of Fig. 11 (cdpr_fk.analysis.hardware)
-        errors = hardware_errors(robot, res.pose, res.tensions, data.lengths, data.poses)
+        errors = hardware_errors(
+            robot, res.pose, res.tensions, data.lengths, data.poses, res.cable_forces
+        )
         dp, da = _np(errors["position_error_xyz_m"]), _np(errors["orientation_error_xyz_deg"])
         for j, axis in enumerate("xyz"):
             cols[f"position_error_{axis}_m"] = dp[:, j]
@@ -257,7 +261,10 @@ def cable_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd.Da
     res = path.result
     n, m = res.tensions.shape
     lengths = robot.as_tensor(data.lengths, "lengths")
-    length_err = robot.unstrained_lengths(res.pose, res.tensions) - lengths
+    if res.cable_forces is not None:  # sagging cables: the catenaries' chord miss
+        length_err = sag_misfit(robot, res.pose, res.cable_forces, lengths, data.wrenches)[0]
+    else:
+        length_err = robot.unstrained_lengths(res.pose, res.tensions) - lengths
     if data.tensions is not None:
         tension_err = res.tensions - robot.as_tensor(data.tensions, "tensions")
     else:

@@ -58,6 +58,7 @@ from ..model import CableRobot, tension_bound_violations
 from ..model.shapes import broadcast_shapes
 from ..model.stiffness import stiffness_matrix
 from ..solvers.kernels import get_kernel_policy, stiffness_kernel_for
+from .sag_validity import sag_physical_flags
 
 __all__ = [
     "PhysicalFlags",
@@ -280,7 +281,7 @@ def flag_result(robot: CableRobot, result: FKResult, lengths, wrench=None) -> FK
     Returns:
         a new :class:`FKResult` (the input is not modified).
     """
-    flags = physical_flags(robot, result.pose, result.tensions, lengths, wrench)
+    flags = _flags_of(robot, result, lengths, wrench)
     shape = result.pose.shape[:-1]
     if flags.stable.shape != shape:
         raise ValueError(
@@ -320,7 +321,16 @@ def trustworthy(robot: CableRobot, lengths, wrenches=None):
     def trust(result: FKResult, k: int) -> bool:
         w = None if wrenches is None else wrenches[k]
         with torch.no_grad():
-            flags = physical_flags(robot, result.pose, result.tensions, lengths[k], w)
+            flags = _flags_of(robot, result, lengths[k], w)
         return bool(flags.valid)
 
     return trust
+
+
+def _flags_of(robot: CableRobot, result: FKResult, lengths, wrench) -> PhysicalFlags:
+    """:func:`physical_flags` of an answer; for sagging cables (``result.cable_forces``) the
+    catenary's own flags (:func:`cdpr_fk.analysis.sag_validity.sag_physical_flags`)."""
+    if result.cable_forces is not None:
+        forces = result.cable_forces
+        return PhysicalFlags(**sag_physical_flags(robot, result.pose, forces, lengths, wrench))
+    return physical_flags(robot, result.pose, result.tensions, lengths, wrench)

@@ -24,8 +24,10 @@ from ..model import (
     least_squares_tensions,
     tension_bound_violations,
 )
+from ..model.sag_evaluation import is_sagging
 from .dataset import PathData
 from .paths import frame_centre, line, spiral
+from .sag_ground_truth import sag_ground_truth
 
 __all__ = [
     "GROUND_TRUTH_MODES",
@@ -158,6 +160,8 @@ def ground_truth(robot: CableRobot, poses, mode: str = "fixed_tension", tensions
     Returns:
         :class:`~cdpr_fk.data.PathData`.
     """
+    if is_sagging(robot):  # the catenary's own ground truth (gravity)
+        return sag_ground_truth(robot, poses, mode, tensions)
     if mode == "fixed_tension":
         return fixed_tension_ground_truth(robot, poses, tensions)
     if mode == "gravity":

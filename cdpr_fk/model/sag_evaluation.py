@@ -41,6 +41,7 @@ __all__ = [
     "hanging_length",
     "is_sagging",
     "sag_geometry",
+    "sag_misfit",
     "split_forces",
 ]
 
@@ -217,3 +218,26 @@ def _equilibrium_jacobian(robot, geo, h, v, force, e, ez, dw_e, cw):
     d_f = -torch.cat([col_h, col_v], -2).transpose(-1, -2)  # (..., 6, 2m)
     batch = torch.broadcast_shapes(d_pose.shape[:-2], d_f.shape[:-2])
     return cw * torch.cat([d_pose.expand(batch + (6, 6)), d_f.expand(batch + d_f.shape[-2:])], -1)
+
+
+def sag_misfit(robot, pose, forces, lengths, wrench=None):
+    """How well an answer of a sagging robot fits its measurement: ``(chord_miss, wrench)``,
+    the catenaries' chord length minus the geometric one (..., m) [m] (the analogue of
+    ``xi(s, t) - l_hat`` of straight cables) and ``|sum_i f_i^h + w_e|`` (...) [N, homogenized].
+
+    Args:
+        robot: a sagging robot; pose ``(..., 6)``; forces ``(..., m, 2)`` (an
+            :class:`~cdpr_fk.FKResult`'s ``cable_forces``) or ``(..., 2m)`` [N]; lengths
+            ``(..., m)`` [m]; wrench: physical ``(..., 6)`` or ``None`` (gravity).
+    """
+    m = robot.num_cables
+    f = robot.as_tensor(forces, "forces")
+    if f.shape[-2:] == (m, 2):
+        f = torch.cat([f[..., 0], f[..., 1]], -1)
+    rho, _ = evaluate_sag(robot, pose, f, lengths, wrench, mu=1.0, jacobian=False)
+    r = robot.characteristic_length
+    s = robot.check_pose(pose)
+    _, dist, height, *_ = sag_geometry(robot, s, derivatives=False)
+    x_h, z_h = dist + r * rho[..., :m], height + r * rho[..., m : 2 * m]
+    miss = torch.hypot(x_h, z_h) - torch.hypot(dist, height)
+    return miss, robot.weight * torch.linalg.vector_norm(rho[..., 2 * m :], dim=-1)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import pytest
 import torch
 
-from cdpr_fk import FKObjective, LevenbergMarquardt
+from cdpr_fk import FKObjective, LevenbergMarquardt, UFKNNSolver
+from cdpr_fk.analysis.sag_validity import sag_physical_flags
+from cdpr_fk.data import spiral_ground_truth
 from cdpr_fk.model import CableRobot, ElasticCable, SaggingCable
 from cdpr_fk.model.sag_igsp import sag_inverse_kinematics, straight_twin
 from cdpr_fk.solvers.kernels import kernel_for
@@ -124,3 +126,34 @@ def test_sagging_robot_is_solved_eagerly_and_refuses_what_it_cannot_do():
         LevenbergMarquardt(robot.replace(pulleys=pulleys))
     with pytest.raises(ValueError, match="needs a robot with a SaggingCable"):
         sag_inverse_kinematics(straight_twin(robot), torch.zeros(1, 6))
+
+
+def test_ufknn_refuses_a_sagging_robot():
+    with pytest.raises(ValueError, match="UFKNN does not support a robot with a SaggingCable"):
+        UFKNNSolver(_camera())
+
+
+@pytest.mark.parametrize(("com_height", "stable"), [(0.0, True), (3.0, False)])
+def test_flags_of_a_stable_and_an_unstable_sagging_equilibrium(com_height, stable):
+    # a centre of mass 3 m above the cables' anchors (0.3 m): an inverted pendulum
+    robot = _camera(com=[0.0, 0.0, com_height])
+    ik = sag_inverse_kinematics(robot, torch.tensor([[5.0, 2.0, 15.0, 0.0, 0.0, 0.0]]))
+    assert ik.converged.all()
+    flags = sag_physical_flags(robot, ik.poses, ik.forces, ik.lengths)
+    assert bool(flags["stable"].all()) is stable
+    assert not flags["slack"].any() and not flags["over_tension"].any()
+    loose = ik.forces.clone()
+    loose[:, 0] = 0.0  # cable 1 without horizontal force: vertical / loose, flagged slack
+    assert bool(sag_physical_flags(robot, ik.poses, loose, ik.lengths)["slack"].all())
+
+
+def test_sag_ground_truth_needs_the_gravity_mode():
+    robot = _camera()
+    with pytest.raises(ValueError, match="has only the gravity ground truth"):
+        spiral_ground_truth(robot, num_waypoints=3, z_start=10.0, z_end=12.0)
+    data = spiral_ground_truth(
+        robot, num_waypoints=3, radius=5.0, z_start=10.0, z_end=12.0, mode="gravity"
+    )
+    assert data.source == "gravity_sag" and data.in_bounds.all()
+    res = LevenbergMarquardt(robot, compile=False).solve(data.lengths, init_pose=data.poses)
+    assert float((res.pose - data.poses).abs().max()) <= 1e-9

@@ -96,6 +96,11 @@ class UFKNNSolver:
         compile: bool | str = "auto",
     ) -> None:
         self.objective = as_objective(objective)
+        if self.objective.sagging:  # its output layer has m tensions, not the 2m forces (H, V)
+            raise ValueError(
+                "UFKNN does not support a robot with a SaggingCable (its output is m tensions,"
+                " not the 2m cable forces (H, V) of the sag model); use solvers=[lm]"
+            )
         robot = self.objective.robot
         for name_, value in (("hidden", hidden), ("seed", seed)):
             if isinstance(value, bool) or not isinstance(value, int):
