@@ -347,10 +347,13 @@ def test_craft_configs_have_expected_sizes():
         "craft4_paper",
         "craft4_table1",
         "craft8_measured",
+        "expo2015",
         "irma4u",
         "irma4u_lab3",
+        "skycam4",
     ]
     assert load_robot("craft8_measured").num_cables == 8
+    assert load_robot("expo2015").num_cables == 8 and load_robot("skycam4").num_cables == 4
     r4 = load_robot("craft4_measured")
     r8 = load_robot("craft8_measured")
     torch.testing.assert_close(r4.exit_points, r8.exit_points[[0, 3, 4, 7]], atol=0, rtol=0)

@@ -123,12 +123,18 @@ def test_real_robot_part_times_multisensor_fk_and_calibration(tmp_path):
 
     robot = pulley_robot("irma4u")
     rows = real_robot(robot, samples=6, calibration_samples=30, seed=1, out_dir=tmp_path)
-    assert [r.solver for r in rows] == ["lm", "lm", "calibrate"]
+    assert [r.solver for r in rows] == ["lm", "lm", "lm", "calibrate"]
+    assert [r.case.split(", ", 1)[1] for r in rows[:3]] == [
+        "every sensor",
+        "lengths alone",
+        "every sensor, motion=moving",
+    ]
     assert all(r.converged_frac == 1.0 for r in rows)
     assert rows[1].max_pos_err_m <= 1e-9  # exact lengths alone: the truth
     assert rows[0].max_pos_err_m <= 2e-3  # noisy sensors: within millimetres
-    assert rows[2].batch == 30 and rows[2].median_us > 0
-    assert "length offsets recovered to" in rows[2].note
+    assert rows[2].max_pos_err_m <= 2e-3  # the moving mode on a path at rest: the sensors
+    assert rows[3].batch == 30 and rows[3].median_us > 0
+    assert "length offsets recovered to" in rows[3].note
 
 
 def test_table_files_and_markdown(tmp_path):
