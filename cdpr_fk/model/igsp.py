@@ -37,6 +37,7 @@ constrained: equilibria that need a negative tension are returned (and flagged b
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 from dataclasses import dataclass
@@ -129,6 +130,13 @@ class _Context:
         self.objective = FKObjective(robot)
         self.driver = "gelsd" if robot.device.type == "cpu" else None
 
+    def rows(self, idx: torch.Tensor) -> _Context:
+        """This batch's rows ``idx`` (the same robot, objective and unknowns)."""
+        sub = copy.copy(self)
+        sub.p, sub.psi = self.p[idx], self.psi[idx]
+        sub.w = None if self.w is None else self.w[idx]
+        return sub
+
     def pose(self, ang: torch.Tensor) -> torch.Tensor:
         lead = ang.shape[:-1]
         yaw = ang[..., 2:3] if self.solve_yaw else self.psi.expand(lead)[..., None]
@@ -142,43 +150,57 @@ class _Context:
 
 
 def _newton(ctx: _Context, angles, t, threshold: float, max_iters: int):
-    """Damped (backtracking) minimum-norm Newton iterations on ``W t - w_e = 0``, batched."""
-    k = ctx.k
+    """Damped (backtracking) minimum-norm Newton iterations on ``W t - w_e = 0``, batched.
+
+    Each iteration works on the rows still active only (a row leaves once converged, stalled or
+    not finite), so a few slow rows do not make the whole batch pay for their iterations."""
     n = angles.shape[0]
     iterations = torch.zeros(n, dtype=torch.long, device=angles.device)
+    angles, t = angles.clone(), t.clone()
     f, jac = ctx.equilibrium(angles, t, jac=True)
     res = torch.linalg.vector_norm(f, dim=-1)
     active = torch.isfinite(res) & (res > threshold)
     for _ in range(max_iters):
-        if not bool(active.any()):
+        idx = active.nonzero().flatten()
+        if idx.numel() == 0:
             break
-        # Minimum-norm least-squares step in scaled variables; for a square, regular system
-        # this is exactly the Newton step.
-        dz = -torch.linalg.lstsq(jac * ctx.scale, f[..., None], driver=ctx.driver).solution
-        dx = dz[..., 0] * ctx.scale
-        alpha = torch.ones(n, dtype=angles.dtype, device=angles.device)
-        pending = active.clone()
-        new_a, new_t, new_res = angles.clone(), t.clone(), res.clone()
-        for _ in range(_MAX_HALVINGS + 1):
-            trial_a = angles + alpha[:, None] * dx[:, :k]
-            trial_t = t + alpha[:, None] * dx[:, k:]
-            f_trial, _ = ctx.equilibrium(trial_a, trial_t, jac=False)
-            r_trial = torch.linalg.vector_norm(f_trial, dim=-1)
-            ok = pending & torch.isfinite(r_trial) & (r_trial < res)
-            new_a = torch.where(ok[:, None], trial_a, new_a)
-            new_t = torch.where(ok[:, None], trial_t, new_t)
-            new_res = torch.where(ok, r_trial, new_res)
-            pending = pending & ~ok
-            if not bool(pending.any()):
-                break
-            alpha = torch.where(pending, 0.5 * alpha, alpha)
-        iterations = iterations + active.long()
-        stalled = pending  # no decrease along the step: a stationary point of |W t - w_e|
-        angles, t = new_a, new_t
-        f, jac = ctx.equilibrium(angles, t, jac=True)
-        res = torch.linalg.vector_norm(f, dim=-1)
-        active = active & ~stalled & torch.isfinite(res) & (res > threshold)
+        sub = ctx.rows(idx)
+        a_new, t_new, stalled = _newton_step(sub, angles[idx], t[idx], f[idx], jac[idx], res[idx])
+        angles[idx], t[idx] = a_new, t_new
+        iterations[idx] += 1
+        f_new, jac_new = sub.equilibrium(a_new, t_new, jac=True)
+        f[idx], jac[idx] = f_new, jac_new
+        res[idx] = r_new = torch.linalg.vector_norm(f_new, dim=-1)
+        active[idx] = ~stalled & torch.isfinite(r_new) & (r_new > threshold)
     return angles, t, res, iterations
+
+
+def _newton_step(ctx: _Context, angles, t, f, jac, res):
+    """One minimum-norm Newton step with a backtracking line search on ``|W t - w_e|``: the new
+    angles and tensions of every row, and which rows found no decrease (stalled)."""
+    k, n = ctx.k, angles.shape[0]
+    # Minimum-norm least-squares step in scaled variables; for a square, regular system
+    # this is exactly the Newton step.
+    dz = -torch.linalg.lstsq(jac * ctx.scale, f[..., None], driver=ctx.driver).solution
+    dx = dz[..., 0] * ctx.scale
+    new_a, new_t = angles.clone(), t.clone()
+    pending = torch.arange(n, device=angles.device)  # rows without a decrease yet
+    alpha = 1.0
+    for _ in range(_MAX_HALVINGS + 1):
+        trial_a = angles[pending] + alpha * dx[pending, :k]
+        trial_t = t[pending] + alpha * dx[pending, k:]
+        f_trial, _ = ctx.rows(pending).equilibrium(trial_a, trial_t, jac=False)
+        r_trial = torch.linalg.vector_norm(f_trial, dim=-1)
+        ok = torch.isfinite(r_trial) & (r_trial < res[pending])
+        new_a[pending[ok]], new_t[pending[ok]] = trial_a[ok], trial_t[ok]
+        pending = pending[~ok]
+        if pending.numel() == 0:
+            break
+        alpha *= 0.5
+    # pending: no decrease along the step, a stationary point of |W t - w_e|
+    stalled = torch.zeros(n, dtype=torch.bool, device=angles.device)
+    stalled[pending] = True
+    return new_a, new_t, stalled
 
 
 def _grid_starts(ctx: _Context, angles):
@@ -311,6 +333,7 @@ def inverse_geometrico_static(
     tol: float = 1e-12,
     max_iters: int = 50,
     init_tensions=None,
+    restart: bool = True,
 ) -> IGSPResult:
     """Roll, pitch and tensions in static equilibrium at given positions and yaw (eq. 4).
 
@@ -331,6 +354,10 @@ def inverse_geometrico_static(
         max_iters: Newton iteration cap (default 50; typical use needs 4-8).
         init_tensions: starting tensions ``(m,)`` or ``(N, m)`` [N]; default the mid-range
             ``(t_min + t_max) / 2`` for every cable.
+        restart: restart the rows where Newton from the level pose fails from the angle grid
+            (module docstring; default). ``False`` returns them flagged (``converged = False``)
+            without it: far cheaper on a large batch, where such rows are mostly equilibria
+            that need a negative tension.
 
     Returns:
         :class:`IGSPResult` with ``(N, ...)`` tensors.
@@ -357,7 +384,7 @@ def inverse_geometrico_static(
     threshold = tol * weight
     angles, t, res, iterations = _newton(ctx, angles, t, threshold, int(max_iters))
     failed = ~((res <= threshold) & (angles[:, :2].abs() < _MAX_TILT).all(-1))
-    if bool(failed.any()):
+    if restart and bool(failed.any()):
         _restart(ctx, failed, angles, t, res, iterations, threshold, int(max_iters))
 
     poses = ctx.pose(angles)
