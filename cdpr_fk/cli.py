@@ -352,11 +352,12 @@ _LOCKS: list = []
 """The open lock files of the directories this process claimed: held until it exits."""
 
 
-def _claim(directory, kind: str, job_name: str) -> Path:
+def _claim(directory, kind: str, job_name: str, resume: bool = False) -> Path:
     """Claim the ``kind`` (``run`` or ``sweep``) ``directory``, created if needed: take the
     lock ``.hydra/run.lock`` for the life of this process (``flock``: released when it ends,
     however it ends), then refuse a directory an earlier run or sweep left results in (its
-    ``.hydra/`` and something besides it and the job's log). The claimed directory, absolute;
+    ``.hydra/`` and something besides it and the job's log) unless ``resume`` (a script's
+    ``resume=true``: it continues what that run left). The claimed directory, absolute;
     else exits naming the directory and the setting to change."""
     out = Path(str(directory)).absolute()
     where = f"{job_name}.py: error: {kind} directory {out}"
@@ -375,7 +376,7 @@ def _claim(directory, kind: str, job_name: str) -> Path:
     # decided under the lock: an earlier run left Hydra's record (.hydra/*.yaml) beside the lock
     earlier = any(p.name != "run.lock" for p in (out / ".hydra").iterdir())
     left = sorted(p.name for p in out.iterdir() if p.name not in (".hydra", f"{job_name}.log"))
-    if earlier and left:
+    if earlier and left and not resume:
         lock.close()
         shown = ", ".join(left[:4]) + (", ..." if len(left) > 4 else "")
         raise SystemExit(
@@ -396,13 +397,14 @@ class ClaimRunDirectory(Callback):
     still running: ...`` while the first runs (it holds the directory's lock), ``... already
     holds a run or a sweep that finished or stopped (cables.csv, ...): ...`` after it. A
     directory whose earlier run left nothing but Hydra's record and its log (bad input at the
-    start) may be used again.
+    start) may be used again, and so may any, by a script whose config says ``resume: true``
+    (it continues the run that directory holds).
     """
 
     def on_run_start(self, config: DictConfig, **kwargs) -> None:
         """Claim ``hydra.run.dir``."""
-        name = config.hydra.job.name
-        _STARTED.append(("run", _claim(config.hydra.run.dir, "run", name), name))
+        name, resume = config.hydra.job.name, config.get("resume") is True
+        _STARTED.append(("run", _claim(config.hydra.run.dir, "run", name, resume), name))
 
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
         """Claim ``hydra.sweep.dir`` (its jobs' directories are inside it)."""

@@ -354,10 +354,9 @@ def inverse_geometrico_static(
         max_iters: Newton iteration cap (default 50; typical use needs 4-8).
         init_tensions: starting tensions ``(m,)`` or ``(N, m)`` [N]; default the mid-range
             ``(t_min + t_max) / 2`` for every cable.
-        restart: restart the rows where Newton from the level pose fails from the angle grid
-            (module docstring; default). ``False`` returns them flagged (``converged = False``)
-            without it: far cheaper on a large batch, where such rows are mostly equilibria
-            that need a negative tension.
+        restart: restart the rows Newton from the level pose cannot solve from the angle grid
+            (default); ``False`` returns them flagged (``converged = False``): far cheaper on a
+            large batch, where such rows mostly need a negative tension.
 
     Returns:
         :class:`IGSPResult` with ``(N, ...)`` tensors.
