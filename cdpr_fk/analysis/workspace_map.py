@@ -110,8 +110,8 @@ def workspace_spec(
     yaw = bounds.get("yaw_deg")
     yaw = None if yaw is None else [math.radians(v) for v in _bound(yaw, "yaw_deg", ())]
     default = default_bounds(robot) if yaw is None else default_bounds(robot, yaw)
-    box = {k: _bound(bounds.get(k), k, default[k]) for k in ("x", "y", "z")}
-    box["psi"] = default["psi"]
+    box = {k: list(_bound(bounds.get(k), k, default[k])) for k in ("x", "y", "z")}
+    box["psi"] = list(default["psi"])  # lists: the spec is what its JSON file reads back
     return {
         "robot": robot.name,
         "robot_sha256": hashlib.sha256(robot_yaml(robot).encode()).hexdigest(),
