@@ -327,8 +327,12 @@ def format_summary(summary: dict, spec: dict) -> str:
         f"IGSP converged {summary['igsp_converged']:.2%}  feasible {summary['feasible']:.2%}"
         f"  stable {summary['stable']:.2%}  feasible and stable (valid) {summary['valid']:.2%}",
         f"cold-start LM returns the equilibrium: {summary['cold_start']:.2%} of the valid points",
-        f"unique (no other valid equilibrium, enumerate_equilibria): {summary['unique']:.2%}"
-        f" of {summary['enumerated']} valid points",
+        "unique (no other valid equilibrium, enumerate_equilibria): "
+        + (
+            f"{summary['unique']:.2%} of {summary['enumerated']} valid points"
+            if summary["enumerated"]
+            else "not enumerated (workspace.equilibria_points=0)"
+        ),
         "over the valid points (p5 / p50 / p95)        lengths alone         every sensor",
     ]
     for col, unit in (
