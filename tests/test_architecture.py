@@ -31,7 +31,7 @@ IMPORTS: dict[str, set[str]] = {
 }
 """Package → the other packages its modules may import (within a package anything goes)."""
 MAX_FUNCTION_LINES = 80
-MAX_SCRIPT_LINES = {"track.py": 60, "calibrate.py": 60}
+MAX_SCRIPT_LINES = {"track.py": 60, "calibrate.py": 60, "sag_effect.py": 60}
 
 
 def _module_name(path: Path) -> str:

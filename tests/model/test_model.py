@@ -345,6 +345,7 @@ def test_craft_configs_have_expected_sizes():
         "craft4",
         "craft4_measured",
         "craft4_paper",
+        "craft4_sag",
         "craft4_table1",
         "craft8_measured",
         "expo2015",
