@@ -60,6 +60,7 @@ __all__ = [
     "BASE_KEY",
     "JOB_FAILED",
     "ClaimRunDirectory",
+    "active_solvers",
     "build_kernels",
     "check_config_files",
     "check_overrides",
@@ -147,6 +148,29 @@ def merge_variants(cfg: DictConfig) -> DictConfig:
         with open_dict(solvers):
             solvers[name] = merged
     return cfg
+
+
+def active_solvers(cfg: DictConfig) -> dict:
+    """``cfg.solvers`` without the solvers set to null, ``{name: config}``; those left out are
+    logged. A robot's ``conf/robot_run/<path>_<robot>.yaml`` sets to null what cannot run on it
+    (UFKNN, which has no sag model, on a sagging robot); ``solvers.NAME=null`` does it by hand.
+
+    Raises:
+        ValueError: every solver of the run is null (it names them and why).
+    """
+    solvers = cfg.get("solvers") or {}
+    left_out = [name for name, c in solvers.items() if c is None]
+    active = {name: c for name, c in solvers.items() if c is not None}
+    robot = (cfg.get("robot") or {}).get("name")
+    if left_out and not active:
+        raise ValueError(
+            f"no solver left to run: {left_out} set to null (robot {robot}: a robot's"
+            " conf/robot_run/<path>_<robot>.yaml leaves out the solvers it cannot run, e.g. UFKNN"
+            " on a sagging robot); choose one that runs, e.g. solvers=[lm]"
+        )
+    if left_out:
+        log.warning("solvers left out (set to null for robot %s): %s", robot, ", ".join(left_out))
+    return active
 
 
 def configure_torch(threads, seed) -> None:

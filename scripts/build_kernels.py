@@ -74,7 +74,8 @@ def main(argv: list[str]) -> int:
         robot = cli.checked_robot(instantiate(cfg.robot))
         data = instantiate(cfg.dataset if cfg.get("dataset") is not None else cfg.path, robot=robot)
         objective = instantiate(cfg.objective, robot=robot)
-        solvers = {name: instantiate(c, objective=objective) for name, c in cfg.solvers.items()}
+        active = cli.active_solvers(cfg)  # without those set to null (conf/robot_run/)
+        solvers = {name: instantiate(c, objective=objective) for name, c in active.items()}
         built = cli.build_kernels(robot, solvers, data)
     except (ValueError, HydraException, OmegaConfBaseException) as exc:
         sys.exit(f"build_kernels.py: error: {cli.one_line(exc)}")

@@ -29,7 +29,7 @@ def run(cfg: DictConfig, output_dir):
     if cfg.init_pose is not None:
         data = data.replace(init_pose=robot.as_tensor(list(cfg.init_pose), "init_pose"))
     objective = instantiate(cfg.objective, robot=robot)  # once: every solver minimises it
-    solvers = {name: instantiate(c, objective=objective) for name, c in cfg.solvers.items()}
+    solvers = {n: instantiate(c, objective=objective) for n, c in cli.active_solvers(cfg).items()}
     loggers = {k: instantiate(v) for k, v in (cfg.logger or {}).items()} if cfg.tensorboard else {}
     plain = OmegaConf.to_container(cfg, resolve=True)
     hp = cli.run_hparams(robot, data, {**plain["solvers"], "mu": objective.mu, "seed": cfg.seed})

@@ -1,0 +1,49 @@
+"""track.py on a sagging robot without extra settings: conf/robot_run/ (gravity mode, path size,
+no UFKNN) and cli.active_solvers."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+from conftest import ROOT, compose_config, run_script
+
+from cdpr_fk import cli
+
+SCRIPT = ROOT / "scripts" / "track.py"
+
+
+@pytest.mark.parametrize(
+    ("robot", "radius", "z"), [("skycam4", 10.0, (10.0, 25.0)), ("expo2015", 0.5, (2.5, 3.5))]
+)
+def test_a_sagging_robot_brings_its_path_and_leaves_out_ufknn(robot, radius, z):
+    cfg = compose_config(f"robot={robot}")
+    assert cfg.path.mode == "gravity" and cfg.path.radius == radius
+    assert (cfg.path.z_start, cfg.path.z_end) == z
+    assert list(cli.active_solvers(cfg)) == ["lm_paper_regime", "lm"]
+    # the command line still wins
+    cfg = compose_config(f"robot={robot}", "path.radius=3.0", "solvers=[lm]")
+    assert cfg.path.radius == 3.0 and list(cli.active_solvers(cfg)) == ["lm"]
+
+
+def test_a_straight_robot_is_unchanged():
+    cfg = compose_config()
+    assert cfg.path.mode == "fixed_tension" and cfg.path.radius == 0.5
+    assert list(cli.active_solvers(cfg)) == list(cfg.solvers)
+
+
+def test_nothing_left_to_run_is_refused():
+    cfg = compose_config("robot=skycam4", "solvers=[ufknn]")
+    with pytest.raises(ValueError, match=r"no solver left to run: \['ufknn', 'ufknn_closed_form'"):
+        cli.active_solvers(cfg)
+
+
+def test_track_runs_on_skycam4_as_it_is(tmp_path):
+    run = tmp_path / "run"
+    args = ["robot=skycam4", "path.num_waypoints=4", "figures=false", "tensorboard=false"]
+    out = run_script(SCRIPT, *args, f"hydra.run.dir={run}", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "solvers left out (set to null for robot skycam4): ufknn" in out.stderr + out.stdout
+    summary = pd.read_csv(run / "summary.csv")
+    assert list(summary["solver"]) == ["lm_paper_regime", "lm"]
+    lm = summary.set_index("solver").loc["lm"]
+    assert lm["position_error_mean_m"] < 1e-9
