@@ -10,7 +10,10 @@
 #   python scripts/benchmark.py path.num_waypoints=4 latency.repeats=1 \
 #     batched.batch_sizes=[1,8] batched.repeats=1 batched.scipy_batch_sizes=[2] \
 #     bench_ufknn.optimizers=[adam] bench_ufknn.thresholds=[0.0015] \
-#     bench_ufknn.max_steps=[null] cuda.batch_sizes=[8] cuda.repeats=1 '~lm_variants.lm_compiled'
+#     bench_ufknn.max_steps=[null] cuda.batch_sizes=[8] cuda.repeats=1 '~lm_variants.lm_compiled' \
+#     sag.robots=[skycam4] sag.num_waypoints=3 sag.repeats=1 sag.batch_sizes=[2] \
+#     sag.batch_repeats=1 sag.scipy_batch=2
+#   python scripts/benchmark.py parts=[sag]     # the sagging-cable part alone
 defaults:
   - _self_
   - robot: craft4
@@ -33,7 +36,7 @@ kernels: ${oc.env:CDPR_FK_KERNELS,build}  # kernel policy (cdpr_fk.solvers.set_k
 load: false                 # true: load_parts again beside one busy process (a Python loop)
 load_parts: [latency, batched]
 load_max_s: 1800            # the busy process ends itself after this long [s]; killed after each part
-parts: [latency, batched, ufknn, cuda, real_robot, first_call]
+parts: [latency, batched, ufknn, cuda, real_robot, sag, first_call]
 
 # The project's LM variants timed in part 1: name -> {flags, overrides}.
 # flags: cdpr_fk.flag_result (slack, over-tension, stability) on every answer, inside the timing;
@@ -79,3 +82,11 @@ real_robot:                 # part 6: a swivel-pulley robot with sensors (simula
   robot: irma4u             # conf/robot/<robot>.yaml
   samples: 100              # waypoints of the multi-sensor FK path
   calibration_samples: 1000 # static samples of the timed self-calibration
+
+sag:                        # part 8: sagging cables (SaggingCable), the LM beside scipy on the same equations
+  robots: [skycam4, expo2015]   # conf/robot/<name>.yaml with their spiral conf/robot_run/spiral_<name>.yaml
+  num_waypoints: 50         # B = 1 along the spiral, warm-started
+  repeats: 5                # passes (LM and scipy alternate); a waypoint's time is its median
+  batch_sizes: [1, 100, 10000]  # batched: random static poses about the spiral, one solve each B
+  batch_repeats: 3          # best of
+  scipy_batch: 100          # scipy's loop over the first of them (time per problem)

@@ -17,15 +17,16 @@ import torch
 from cdpr_fk.solvers import get_thread_policy
 from cdpr_fk.solvers.threads import last_choice
 
-from . import suites
+from . import sag_suite, suites
 from .load import busy_process
 from .table import BenchRow
 from .timing import load_average, machine_info, torch_threads
 
 log = logging.getLogger(__name__)
 
-PARTS = ("latency", "batched", "ufknn", "cuda", "real_robot", "first_call")
+PARTS = ("latency", "batched", "ufknn", "cuda", "real_robot", "sag", "first_call")
 OPTIONS = ("lm_variants", "latency", "problems", "batched", "bench_ufknn", "cuda", "real_robot")
+OPTIONS += ("sag",)
 _B1_PARTS = ("latency", "ufknn")  # run with b1_threads torch threads
 LOAD_PARTS = ("latency", "batched")  # the parts that load=True repeats under load
 
@@ -112,6 +113,8 @@ def run_benchmark(
         if part == "ufknn":
             args = (uf.get("optimizers", ["adam"]), uf.get("thresholds", [0.0015]), robot, path)
             return suites.ufknn_tracking(make_ufknn, *args, uf.get("max_steps"))
+        if part == "sag":  # sagging cables: their own robots, paths and scipy baseline
+            return sag_suite.sag_rows(make_lm, tol, mu, seed, **opt["sag"])
         if part == "first_call":
             return suites.first_call(*fresh_process)
         if part == "real_robot":

@@ -15,6 +15,7 @@ SECTIONS = {
     "cuda": "5. Batched throughput on the GPU",
     "real_robot": "6. A swivel-pulley robot with sensors: multi-sensor FK and self-calibration",
     "first_call": "7. The default solver's first call in a fresh process",
+    "sag": "8. Sagging cables (elastic catenary): B = 1 along a spiral, batched; scipy on the same equations",
     "system": "4. Run, machine and libraries",
 }
 
@@ -111,6 +112,20 @@ _COLS = {
     ],
     "cuda": [("dtype", "dtype", "s"), *_BATCHED],
     "first_call": [_SOLVER, ("median_us", "first solve µs", ".0f"), _CONV, _NOTE],
+    "sag": [
+        ("case", "case", "s"),
+        _SOLVER,
+        ("median_us", "median µs per problem", ".0f"),
+        ("p90_us", "p90 µs", ".0f"),
+        ("iters_median", "iters (median)", ".0f"),
+        ("iters_max", "iters (max)", ".0f"),
+        ("ratio_vs_scipy_lm", "÷ scipy lm", ".3g"),
+        ("solves_per_s", "solves/s", ".3g"),
+        _CONV,
+        _POS,
+        _ORIENT,
+        _NOTE,
+    ],
     "real_robot": [
         ("case", "case", "s"),
         _SOLVER,

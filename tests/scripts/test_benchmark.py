@@ -46,6 +46,12 @@ TINY = [
     "real_robot.samples=5",
     "real_robot.calibration_samples=20",
     "~lm_variants.lm_compiled",  # skips the one-time compilation
+    "sag.robots=[skycam4]",
+    "sag.num_waypoints=3",
+    "sag.repeats=1",
+    "sag.batch_sizes=[2]",
+    "sag.batch_repeats=1",
+    "sag.scipy_batch=2",
 ]
 
 
