@@ -5,7 +5,9 @@ problem (eq. 4 + eq. 7) for the same unstrained lengths (Carricato & Merlet, IEE
 Abbasnejad & Carricato, IEEE T-RO 2015): some need negative tensions, some are unstable. A
 local solver finds the one its start leads to. :func:`enumerate_equilibria` runs the LM from many
 starts spread over orientations and the workspace, keeps the converged answers, merges those
-that are the same pose and flags each (:func:`cdpr_fk.analysis.validity.physical_flags`).
+that are the same pose and flags each (:func:`cdpr_fk.analysis.validity.physical_flags`; with
+sagging cables the LM solves the sag model, each answer carries its forces ``(H, V)`` and the
+flags are the catenaries', :func:`cdpr_fk.analysis.sag_validity.sag_physical_flags`).
 
 Multi-start is not a proof of completeness (interval analysis or homotopy continuation would
 be): more starts find more of the rare branches; ``hits`` says how often each one was reached.
@@ -22,7 +24,7 @@ import torch
 from ..core.results import FKResult
 from ..model import CableRobot, canonical_angles, hanging_height, orientation_error
 from ..solvers import LevenbergMarquardt, NielsenDamping
-from .validity import physical_flags
+from .validity import _flags_of
 
 __all__ = ["Equilibria", "enumerate_equilibria"]
 
@@ -180,7 +182,7 @@ def enumerate_equilibria(
     keep, hits = _distinct(pose, idx.tolist(), position_tol, angle_tol)
     found = res[torch.tensor(keep, dtype=torch.long, device=pose.device)]
     found.pose = pose[keep]
-    flags = physical_flags(robot, found.pose, found.tensions, lhat, w)
+    flags = _flags_of(robot, found, lhat, w)  # a sagging robot's: the catenaries' own flags
     height = found.pose[:, 2] + (robot.rotation(found.pose) @ robot.com)[:, 2]
     valid = ~flags.slack & ~flags.over_tension & flags.stable
     group = torch.where(valid, 0, torch.where(flags.stable, 1, 2))
