@@ -29,12 +29,15 @@ from .sag import end_tensions
 from .sag_evaluation import (
     check_sag_robot,
     evaluate_sag,
+    exit_tensions,
     hanging_length,
     is_sagging,
     sag_geometry,
     split_forces,
 )
 from .shapes import broadcast_shapes
+
+SAG_LOAD_CELLS = "load_cells"  # the one sensor block a sagging robot takes (at the exits)
 
 __all__ = [
     "DEFAULT_MU",
@@ -176,11 +179,12 @@ class FKObjective:
         self.sagging = is_sagging(robot)
         if self.sagging:
             check_sag_robot(robot)
-            if self.extra_blocks:
+            other = [b.name for b in self.extra_blocks if b.name != SAG_LOAD_CELLS]
+            if other:
                 raise ValueError(
-                    "a robot with a SaggingCable takes no extra residual blocks (sensors:"
-                    f" {[b.name for b in self.extra_blocks]}): the sag model solves with the"
-                    " lengths alone"
+                    "a robot with a SaggingCable takes no extra residual blocks but load_cells"
+                    f" (sensors: {other}): the sag model has no swivel pulleys, and its"
+                    " inclinometer and yaw blocks are not written"
                 )
         # the evaluation's constant tables, the objective's own (built once per robot)
         self.tables = EvaluationTables.of(robot) if tables is None else tables
@@ -237,7 +241,10 @@ class FKObjective:
             ``(rho, J)``; ``|rho|^2 = L_hat``.
         """
         if self.sagging:
-            return evaluate_sag(self.robot, pose, tensions, lengths, wrench, self.mu, jacobian)
+            rho, jac = evaluate_sag(self.robot, pose, tensions, lengths, wrench, self.mu, jacobian)
+            if not self.extra_blocks:
+                return rho, jac
+            return self._sag_load_cells(tensions, lengths, rho, jac, jacobian, meas)
         if not self.extra_blocks:
             return evaluate(
                 self.robot, pose, tensions, lengths, wrench, self.mu, jacobian, self.tables
@@ -262,6 +269,28 @@ class FKObjective:
                 jacs = [x.expand(batch + x.shape[-2:]) for x in (*jacs, j_b)]
         rho = torch.cat(rhos, -1)
         return rho, (torch.cat(jacs, -2) if jacobian else None)
+
+    def _sag_load_cells(self, forces, lengths, rho, jac, jacobian, meas):
+        """A sagging robot's residuals with its load cells' block appended: the cells read the
+        tension at the exit (:func:`~cdpr_fk.model.sag_evaluation.exit_tensions`), weighted as
+        the straight cable's load-cell block (:mod:`cdpr_fk.model.sensors`)."""
+        (block,) = self.extra_blocks
+        if block.name not in meas:
+            raise ValueError(f"residual block {block.name!r} needs its measurement {block.name}=")
+        z = block.measurement(self.robot, meas[block.name])
+        top, d_top = exit_tensions(self.robot, forces, lengths, jacobian)
+        c = block.weight(self.robot)
+        r_b = c * (top - z)
+        batch = broadcast_shapes(rho.shape[:-1], r_b.shape[:-1])
+        rho = torch.cat(
+            [rho.expand(batch + rho.shape[-1:]), r_b.expand(batch + r_b.shape[-1:])], -1
+        )
+        if not jacobian:
+            return rho, None
+        jb = c * d_top
+        return rho, torch.cat(
+            [jac.expand(batch + jac.shape[-2:]), jb.expand(batch + jb.shape[-2:])], -2
+        )
 
     def jacobian(self, pose, tensions, lengths, wrench=None, **meas) -> torch.Tensor:
         """``d rho / d(s, t)`` (..., n, 6 + m) (eq. 10): rows the residuals, columns

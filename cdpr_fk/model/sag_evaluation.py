@@ -38,6 +38,7 @@ from .linalg import matmul
 __all__ = [
     "check_sag_robot",
     "evaluate_sag",
+    "exit_tensions",
     "hanging_length",
     "is_sagging",
     "sag_geometry",
@@ -80,6 +81,29 @@ def hanging_length(robot, h, v, l0):
     grad = slope[..., None] * dt
     grad = grad + torch.tensor([0.0, 0.0, 1.0], dtype=grad.dtype, device=grad.device)
     return lc, grad
+
+
+def exit_tensions(robot, forces, lengths, jacobian: bool = True):
+    """The tension at each exit ``T_top = |(H, V + w L_c)|`` (..., m) [N] (what a load cell at
+    the exit reads; ``L_c`` the hanging part, :func:`hanging_length`) and, with ``jacobian``,
+    ``d T_top / d(s, H, V)`` (..., m, 6 + 2m) (no pose dependence at fixed ``(H, V)``).
+
+    Args:
+        robot: a sagging robot; forces: ``(..., 2m)`` ``(H_1..H_m, V_1..V_m)`` [N];
+            lengths: unstrained lengths ``(..., m)`` [m].
+    """
+    h, v = split_forces(robot, forces)
+    w = robot.cable.weight_per_length(robot.gravity)
+    lc, dlc = hanging_length(robot, h, v, lengths)
+    big_w = v + w * lc
+    top = torch.hypot(h, big_w)
+    if not jacobian:
+        return top, None
+    top_s = torch.where(top > 0, top, torch.ones_like(top))
+    d_h = (h + big_w * w * dlc[..., 0]) / top_s
+    d_v = big_w * (1.0 + w * dlc[..., 1]) / top_s
+    zeros = torch.zeros(top.shape + (6,), dtype=top.dtype, device=top.device)
+    return top, torch.cat([zeros, torch.diag_embed(d_h), torch.diag_embed(d_v)], -1)
 
 
 def sag_geometry(robot, s: torch.Tensor, derivatives: bool = True):
