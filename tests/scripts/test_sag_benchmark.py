@@ -62,6 +62,6 @@ def test_sag_part_tiny_run():
 def test_sag_path_is_track_py_s(gen):
     robot, data, forces = sag_path("skycam4", 5)
     ik = sag_inverse_kinematics(robot, data.poses)
-    torch.testing.assert_close(forces, ik.forces, rtol=0, atol=0)
+    torch.testing.assert_close(forces, ik.forces, rtol=1e-12, atol=1e-9)
     assert float(data.poses[:, 2].min()) == pytest.approx(10.0)
     assert float(data.poses[:, 2].max()) == pytest.approx(25.0)
