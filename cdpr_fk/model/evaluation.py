@@ -31,6 +31,7 @@ __all__ = [
     "DEFAULT_MU",
     "EvaluationTables",
     "evaluate",
+    "evaluate_batch_last",
     "gravity_wrench_homogenized",
     "homogenizing_scale",
     "tables",
@@ -442,3 +443,118 @@ def _multilinear_rotation(vx, vy, vz, derivatives: bool = False):
     if not derivatives:
         return e[:, 2] @ e[:, 1] @ e[:, 0]
     return _compose(e, de)
+
+
+# ---------------------------------------------------------------------- batch-last evaluation
+def evaluate_batch_last(robot, y, lengths, wrench=None, mu: float = DEFAULT_MU, tables=None):
+    """:func:`evaluate` for ``B`` problems stored *batch-last* (the batch the innermost,
+    contiguous axis): the same residuals (eq. 10) and Jacobian, for large batches.
+
+    Every quantity is a stack of ``(B,)`` rows, so each operation is one element-wise pass over
+    the batch. The pose derivatives come in closed form instead of the feature product of
+    :func:`evaluate`: with ``R = Rz Ry Rx`` the derivative of ``R b`` by an angle is
+    ``omega_j x R b``, ``omega = (R e_x, (-sin psi, cos psi, 0), e_z)`` (the rotation axes of
+    ``phi, theta, psi`` in the base frame), so ``d l_i / d angle_j = omega_j . (R b_i x u_i)``
+    and ``d(W t)/dq = sum_i k_i dV_i/dq - sum_i k_i w_i (dl_i/dq)^T`` (``k_i = t_i / l_i``,
+    ``V_i = [L_i ; R b_i x L_i / r]``) reduces to ``S = sum k_i R b_i`` and
+    ``G = sum k_i R b_i (p - a_i)^T``. The same model to roundoff (tested against
+    :func:`evaluate`); fixed exit points only (no swivel pulleys), the cable law the robot's.
+
+    Args:
+        robot: a :class:`~cdpr_fk.model.robot.CableRobot` without pulleys.
+        y: ``(6 + m, B)`` the unknowns ``(x, y, z, phi, theta, psi, t_1..t_m)`` [m, rad, N].
+        lengths: ``(m, B)`` measured unstrained lengths [m].
+        wrench: ``(6, B)`` physical external wrench [N, N·m], or ``None`` (gravity).
+        mu: penalty weight of the equilibrium rows; tables: the robot's
+            :class:`EvaluationTables` (``None``: :meth:`EvaluationTables.of`).
+
+    Returns:
+        ``(rho (m + 6, B), J (m + 6, 6 + m, B))``.
+    """
+    if robot.pulleys is not None:
+        raise ValueError("evaluate_batch_last needs fixed exit points (this robot has pulleys)")
+    tab = EvaluationTables.of(robot) if tables is None else tables
+    m, r = robot.num_cables, robot.characteristic_length
+    p, ang, t = y[:3], y[3:6], y[6:]
+    rt, omega = _rotation_batch_last(ang)
+    # R b_i (m, 3, B): one product of the anchors with R's columns
+    rb = (robot.anchor_points @ rt.flatten(1)).unflatten(1, (3, -1))
+    pa = p[None] - robot.exit_points[..., None]  # p - a_i (m, 3, B)
+    vec = rb + pa  # L_i (eq. 6)
+    length = (vec * vec).sum(1).sqrt()  # (m, B)
+    u = vec / length[:, None]
+    arm = torch.linalg.cross(rb, u, dim=1)  # R b_i x u_i (m, 3, B)
+    wcols = torch.cat([u, arm / r], 1)  # columns of W (eq. 5) (m, 6, B)
+    cw = _sqrt(mu) / robot.weight
+    wt = (t[:, None] * wcols).sum(0)  # W t (6, B)
+    gravity = wrench is None and not robot.com_at_origin
+    if wrench is not None:
+        w_h = wrench * tab.scale[:, None]
+    elif gravity:
+        rc = (robot.com @ rt.flatten(1)).unflatten(0, (3, -1))  # R c (3, B)
+        w_h = torch.cat(
+            [tab.gravity_wrench[:3, None].expand(3, rc.shape[-1]), _tau(rc, robot.weight, 0) / r]
+        )
+    else:
+        w_h = tab.gravity_wrench[:, None]
+    xi = robot.cable.unstrained(length.T, t.T).T
+    rho = torch.cat([(lengths - xi) / r, cw * (wt - w_h)], 0)
+    # the Jacobian: dl_i/dq = [u_i ; omega_j . (R b_i x u_i)] (m, 6, B)
+    dl = torch.cat([u, (omega * arm[:, None]).sum(2)], 1)
+    k = t / length
+    dwt = _sum_k_dv(k, rb, pa, omega, r)
+    kw = k[:, None] * wcols
+    for i in range(m):  # - sum_i k_i w_i dl_i^T, in place
+        dwt.addcmul_(kw[i, :, None], dl[i, None], value=-1.0)
+    if gravity:  # d w_e / d angle_j: the torque (omega_j x R c) x f / r
+        dtau = _tau(torch.linalg.cross(omega, rc[None].expand_as(omega), dim=1), robot.weight, 1)
+        dwt[3:, 3:] -= dtau.transpose(0, 1) / r
+    dxi_dl, dxi_dt = (x.T for x in robot.cable.derivatives(length.T, t.T))
+    jac = rho.new_zeros((m + 6, 6 + m) + rho.shape[1:])
+    jac[:m, :6] = (dxi_dl / -r)[:, None] * dl
+    cables = torch.arange(m, device=y.device)
+    jac[cables, cables + 6] = dxi_dt / -r
+    jac[m:, :6] = cw * dwt
+    jac[m:, 6:] = cw * wcols.transpose(0, 1)
+    return rho, jac
+
+
+def _rotation_batch_last(ang: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``R^T`` (3, 3, B) (row ``j`` the column ``j`` of ``R = Rz Ry Rx``, paper §4.2) and the
+    rotation axes ``omega`` (3 angles, 3, B) of ``(phi, theta, psi)`` (``(3, B)`` angles)."""
+    (cf, ct, cp), (sf, st, sp) = torch.cos(ang), torch.sin(ang)
+    cs, ss = cp * st, sp * st
+    rt = torch.stack(
+        [cp * ct, sp * ct, -st, cs * sf - sp * cf, ss * sf + cp * cf, ct * sf]
+        + [cs * cf + sp * sf, ss * cf - cp * sf, ct * cf]
+    ).unflatten(0, (3, 3))
+    zero, one = torch.zeros_like(cp), torch.ones_like(cp)
+    omega = torch.stack([rt[0], torch.stack([-sp, cp, zero]), torch.stack([zero, zero, one])])
+    return rt, omega
+
+
+def _tau(v: torch.Tensor, weight, dim: int) -> torch.Tensor:
+    """The torque ``v x f`` of gravity ``f = (0, 0, -m_E g)`` [N] at the lever ``v`` (its
+    components along ``dim``), as :func:`~cdpr_fk.model.geometry.gravity_torque`."""
+    f = torch.zeros_like(v)
+    f.select(dim, 2).fill_(-weight)
+    return torch.linalg.cross(v, f, dim=dim)
+
+
+def _sum_k_dv(k, rb, pa, omega, r) -> torch.Tensor:
+    """``sum_i k_i dV_i/dq`` (6, 6, B), ``V_i = [L_i ; R b_i x (p - a_i) / r]``, in closed form:
+    ``[[sum k I, omega_j x S], [[S]_x / r, (G - tr G) omega_j / r]]``."""
+    s = (k[:, None] * rb).sum(0)  # S (3, B)
+    g = ((k[:, None] * rb)[:, :, None] * pa[:, None]).sum(0)  # G (3, 3, B)
+    trace = g[0, 0] + g[1, 1] + g[2, 2]
+    turn = torch.linalg.cross(omega, s[None].expand_as(omega), dim=1)  # (3 angles, 3, B)
+    moment = (g[None] * omega[:, None]).sum(2) - trace * omega  # (3 angles, 3, B)
+    zero = torch.zeros_like(trace)
+    sk = k.sum(0)
+    skew = torch.stack([zero, -s[2], s[1], s[2], zero, -s[0], -s[1], s[0], zero]).unflatten(
+        0, (3, 3)
+    )
+    eye = torch.stack([sk, zero, zero, zero, sk, zero, zero, zero, sk]).unflatten(0, (3, 3))
+    top = torch.cat([eye, turn.transpose(0, 1)], 1)
+    bottom = torch.cat([skew / r, moment.transpose(0, 1) / r], 1)
+    return torch.cat([top, bottom], 0)

@@ -14,7 +14,15 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["matmul", "matmul_constant", "sparse_columns", "spd_solve"]
+__all__ = [
+    "gram_batch_last",
+    "matmul",
+    "matmul_constant",
+    "packed_lower",
+    "sparse_columns",
+    "spd_solve",
+    "spd_solve_batch_last",
+]
 
 
 def matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -97,3 +105,93 @@ def spd_solve(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Ten
         r = r - xj[..., None] * low[..., j, :]
         x[j] = xj
     return torch.stack(x, -1), ok
+
+
+# ---------------------------------------------------------------------- batch-last forms
+# For large batches the batch is the innermost, contiguous axis: a (n, n, B) stack of matrices
+# is n * n rows of B numbers, and each step of a small factorisation is one element-wise pass
+# over the batch (no per-matrix call, nothing strided). A symmetric matrix is kept as its
+# packed lower triangle: (n (n + 1) / 2, B), row i's entries j <= i at i (i + 1) / 2 + j.
+
+_PACKED: dict = {}
+
+
+def packed_lower(n: int, device) -> tuple[torch.Tensor, torch.Tensor, tuple]:
+    """``(rows, cols, columns)`` of the packed lower triangle of an ``n x n`` matrix: the row
+    and column of each packed entry (``(n (n + 1) / 2,)`` int64 each, row-major) and, for each
+    column ``j``, the packed indices of its entries ``i >= j`` (the first is the diagonal)."""
+    key = (n, device)
+    if key not in _PACKED:
+        rows, cols = torch.tril_indices(n, n)
+        index = torch.full((n, n), -1, dtype=torch.int64)
+        index[rows, cols] = torch.arange(rows.numel())
+        columns = tuple(index[j:, j].to(device) for j in range(n))
+        _PACKED[key] = (rows.to(device), cols.to(device), columns)
+    return _PACKED[key]
+
+
+def gram_batch_last(jac: torch.Tensor, rho: torch.Tensor | None = None):
+    """``J^T J`` (packed lower triangle) and, with ``rho``, ``J^T rho`` of batch-last stacks.
+
+    Args:
+        jac: ``(k, n, B)`` (``B`` matrices of ``k`` rows and ``n`` columns); rho: ``(k, B)``.
+
+    Returns:
+        ``(J^T J (n (n + 1) / 2, B), J^T rho (n, B) or None)``: row ``i`` of the lower triangle
+        is one product-and-sum over the rows of ``J`` (:func:`packed_lower` for the layout).
+    """
+    n = jac.shape[1]
+    out = jac.new_empty((n * (n + 1) // 2,) + jac.shape[2:])
+    rows = jac.unbind(0)  # J's rows (n, B): products accumulated in place, no temporaries
+    for i in range(n):
+        start = i * (i + 1) // 2
+        part = out[start : start + i + 1]
+        torch.mul(rows[0][: i + 1], rows[0][i], out=part)
+        for row in rows[1:]:
+            part.addcmul_(row[: i + 1], row[i])
+    if rho is None:
+        return out, None
+    grad = rows[0] * rho[0]
+    for row, r in zip(rows[1:], rho[1:], strict=True):
+        grad.addcmul_(row, r)
+    return out, grad
+
+
+def spd_solve_batch_last(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`spd_solve` of batch-last stacks: ``a x = b`` by the Cholesky factor of ``a``.
+
+    Args:
+        a: ``(n (n + 1) / 2, B)`` symmetric matrices as their packed lower triangles
+            (:func:`packed_lower`); b: ``(n, B)``.
+
+    Returns:
+        ``(x (n, B), ok (B,) bool)``: ``ok`` is ``False`` where a pivot is not > 0 or not
+        finite (``a`` not positive definite to working precision, LAPACK ``potrf``'s
+        ``info != 0``); ``x`` is meaningless there.
+
+    The factorisation column by column, ``L_{j:, j} = (a_{j:, j} - L_{j:, <j} L_{j, <j}) /
+    L_jj``, then ``L z = b`` and ``L^T x = z`` by columns, each step one element-wise pass
+    over ``B`` (a failed pivot is not replaced: the rest of that matrix is NaN, and flagged).
+    """
+    n = b.shape[0]
+    columns = packed_lower(n, a.device)[2]
+    low = a.new_empty((n, n) + a.shape[1:])  # L, its lower triangle only
+    diag = torch.empty_like(b)  # L_jj = sqrt(pivot_j)
+    for j in range(n):
+        col = low[j:, j]
+        torch.index_select(a, 0, columns[j], out=col)
+        for k in range(j):  # a_{j:, j} - L_{j:, <j} L_{j, <j}, in place
+            col.addcmul_(low[j:, k], low[j, k], value=-1.0)
+        torch.sqrt(col[0], out=diag[j])
+        col.div_(diag[j])
+    ok = ((diag > 0) & torch.isfinite(diag)).all(0)
+    x = b.clone()
+    for j in range(n):  # L z = b, by the columns of L
+        x[j].div_(diag[j])
+        if j < n - 1:
+            x[j + 1 :].addcmul_(low[j + 1 :, j], x[j], value=-1.0)
+    for j in range(n - 1, -1, -1):  # L^T x = z, by the rows of L
+        x[j].div_(diag[j])
+        if j:
+            x[:j].addcmul_(low[j, :j], x[j], value=-1.0)
+    return x, ok

@@ -56,8 +56,13 @@ class DampingStrategy:
         The damped system is ``(J^T J + lambda diag(D)) h = -J^T rho``, which makes the step
         invariant to the units of the unknowns (m, rad, N).
         """
-        d = jtj.diagonal(dim1=-2, dim2=-1)
-        return torch.maximum(d, DIAG_FLOOR * d.amax(-1, keepdim=True))
+        return DampingStrategy.diagonal_scaling(jtj.diagonal(dim1=-2, dim2=-1))
+
+    @staticmethod
+    def diagonal_scaling(diag: torch.Tensor, dim: int = -1) -> torch.Tensor:
+        """:meth:`scaling` from the diagonal of ``J^T J`` (its entries along ``dim``: ``-1``
+        for ``(..., n)``, ``0`` for the batch-last ``(n, B)``)."""
+        return torch.maximum(diag, DIAG_FLOOR * diag.amax(dim, keepdim=True))
 
     def update(self, lam, state, accepted, gain):
         """New ``(lambda, state)`` after a trial step; ``gain`` is the gain ratio (MNT eq. 2.18)."""

@@ -46,6 +46,7 @@ from ..model import (
 from ..model.checks import checked_tensor
 from ..model.linalg import matmul, spd_solve
 from ..model.shapes import broadcast_shapes
+from . import lm_batched
 from .damping import LAMBDA_MAX, DampingStrategy, NielsenDamping
 from .kernels import get_kernel_policy, kernel_for, ref_states
 from .stopping import StoppingRule, decision_table
@@ -277,8 +278,20 @@ class LevenbergMarquardt:
         lhat = flat["lengths"]
         meas = {k[7:]: v for k, v in flat.items() if k.startswith("sensor:")}
         with solver_threads(lhat.shape[0], lhat.device):
-            y0 = self._start(lhat, flat["wrench"], flat["init_pose"], flat["init_tensions"])
-            res = self._solve_flat(lhat, flat["wrench"], y0, warm=init_pose is not None, meas=meas)
+            if lm_batched.applies(self, lhat.shape[0], meas, None):  # a large batch
+                res = lm_batched.solve_batch_last(
+                    self,
+                    lhat,
+                    flat["wrench"],
+                    flat["init_pose"],
+                    flat["init_tensions"],
+                    warm=init_pose is not None,
+                )
+            else:
+                y0 = self._start(lhat, flat["wrench"], flat["init_pose"], flat["init_tensions"])
+                res = self._solve_flat(
+                    lhat, flat["wrench"], y0, warm=init_pose is not None, meas=meas
+                )
         if batch != (res.pose.shape[0],):
             res = FKResult(
                 **{

@@ -1,0 +1,181 @@
+"""The batch-last path of :class:`~cdpr_fk.solvers.lm.LevenbergMarquardt` for large batches.
+
+The same algorithm as the solver's eager loop (MNT 2004, Algorithm 3.16 with Marquardt's
+scaling; the same damping strategy, stopping rule and statuses), on the same model, stored
+*batch-last*: each unknown, residual and matrix entry is a row of ``B`` contiguous numbers, so
+that every operation of an iteration is one element-wise pass over the batch
+(:func:`~cdpr_fk.model.evaluation.evaluate_batch_last` for the residuals and Jacobian,
+:func:`~cdpr_fk.model.linalg.gram_batch_last` for ``J^T J`` and ``J^T rho``,
+:func:`~cdpr_fk.model.linalg.spd_solve_batch_last` for the damped normal equations) instead of
+many tiny batched matrix calls. At most :data:`CHUNK` problems are worked on at once (bounded
+memory for any ``B``: one working set, the answers of all): finished problems leave the working
+set after every iteration, as in the eager loop, and once it has shrunk to half, the next
+problems join it, so that the few slow problems of each chunk do not each cost a tail of
+near-empty iterations. Each problem's answer is the eager loop's to roundoff (its own
+operations, in another order; no problem's numbers depend on which others share its set).
+"""
+
+from __future__ import annotations
+
+import time
+
+import torch
+
+from ..core.results import FKResult, Status
+from ..model import ElasticCable, RigidCable
+from ..model.evaluation import evaluate_batch_last
+from ..model.linalg import gram_batch_last, packed_lower, spd_solve_batch_last
+from .damping import LAMBDA_MAX, DampingStrategy
+
+__all__ = ["CHUNK", "MIN_BATCH", "applies", "solve_batch_last"]
+
+MIN_BATCH = 64
+"""Batches of at least this many problems take the batch-last path (smaller ones the eager
+loop, one problem the compiled kernel)."""
+CHUNK = 8192
+"""The most problems worked on at once: large enough that each operation's fixed cost is small
+against its pass over the batch, small enough that the working set stays in the caches."""
+
+
+def applies(lm, batch: int, meas, on_iteration) -> bool:
+    """Whether ``lm`` solves ``batch`` problems on the batch-last path: ``compile="auto"``, at
+    least :data:`MIN_BATCH` problems, fixed exit points, a rigid or elastic cable, no sensor
+    blocks, Marquardt's scaling of :class:`DampingStrategy` and no per-iteration callback
+    (every other case runs the eager loop)."""
+    robot = lm.robot
+    return (
+        lm.compile == "auto"
+        and batch >= MIN_BATCH
+        and robot.pulleys is None
+        and type(robot.cable) in (RigidCable, ElasticCable)
+        and not meas
+        and not lm.objective.extra_blocks
+        and type(lm.damping).scaling is DampingStrategy.scaling
+        and on_iteration is None
+    )
+
+
+def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> FKResult:
+    """Solve ``B`` problems (flattened inputs ``lhat`` (B, m), ``wrench`` (B, 6) or ``None``,
+    first guesses (B, 6) / (B, m) or ``None``); the :class:`FKResult` of the eager loop.
+
+    ``lm``'s stopping rule's ``time_limit_s`` counts for the whole call: the problems still
+    running, or not started, when it is over get ``TIME_LIMIT``."""
+    lm._active = lm.objective_for(())
+    batch, n = lhat.shape[0], 6 + lhat.shape[1]
+    t_max = lm.stopping.time_limit_s
+    limit = None if t_max is None else time.perf_counter() + t_max
+    inputs = (lhat, wrench, init_pose, init_tensions)
+    out = _Answers(lhat, batch, n)
+    work, admitted = None, 0
+    while True:
+        if admitted < batch and (work is None or work["rows"].shape[0] <= CHUNK // 2):
+            size = CHUNK - (0 if work is None else work["rows"].shape[0])
+            block = slice(admitted, min(batch, admitted + size))
+            new = _admit(lm, inputs, block, warm, out)
+            admitted = block.stop
+            work = new if work is None else {k: _cat(work[k], v) for k, v in new.items()}
+        if work is None or not work["rows"].shape[0]:
+            if admitted < batch:
+                continue
+            return lm._result(out.y, out.loss, out.iters, out.status)
+        status = _iterate(lm, work)
+        if limit is not None and time.perf_counter() > limit:
+            status = torch.where(status != 0, status, int(Status.TIME_LIMIT))
+            out.retire(work, status)
+            out.expire(lm, inputs, admitted)
+            return lm._result(out.y, out.loss, out.iters, out.status)
+        work = out.retire(work, status)
+
+
+def _cat(a, b):
+    return None if a is None else torch.cat([a, b], -1)
+
+
+class _Answers:
+    """The answers by problem ``(y (B, n), loss, iterations, status)``, written as problems
+    finish."""
+
+    def __init__(self, lhat, batch: int, n: int) -> None:
+        self.y = lhat.new_empty(batch, n)
+        self.loss = lhat.new_zeros(batch)
+        self.iters = torch.zeros(batch, dtype=torch.int64, device=lhat.device)
+        self.status = torch.zeros(batch, dtype=torch.int64, device=lhat.device)
+
+    def retire(self, work: dict, status: torch.Tensor) -> dict:
+        """Write the problems of ``work`` whose ``status`` is set; the rest of ``work``."""
+        done = status != 0
+        n_done = int(done.sum())
+        if not n_done:
+            return work
+        idx = work["rows"][done]
+        self.y[idx] = work["y"][:, done].T
+        self.loss[idx], self.iters[idx] = work["loss"][done], work["its"][done]
+        self.status[idx] = status[done]
+        keep = (~done).nonzero()[:, 0]
+        return {k: None if v is None else v.index_select(-1, keep) for k, v in work.items()}
+
+    def expire(self, lm, inputs, admitted: int) -> None:
+        """The problems not started before the time limit: ``TIME_LIMIT`` at their start."""
+        for lo in range(admitted, self.y.shape[0], CHUNK):
+            part = slice(lo, min(lo + CHUNK, self.y.shape[0]))
+            self.y[part] = lm._start(*(None if x is None else x[part] for x in inputs))
+            self.status[part] = int(Status.TIME_LIMIT)
+
+
+def _admit(lm, inputs, block: slice, warm: bool, out: _Answers) -> dict:
+    """The working state of problems ``block`` at their start (the eager loop's ``_begin``:
+    ``J^T J``, ``J^T rho``, loss and the start's tests); those stopped by the tests are
+    written to ``out`` at once."""
+    objective, stopping = lm._active
+    lhat, wrench, pose, tens = (None if x is None else x[block] for x in inputs)
+    y = lm._start(lhat, wrench, pose, tens).T.contiguous()
+    lhat, wrench = lhat.T.contiguous(), None if wrench is None else wrench.T.contiguous()
+    rho, jac = evaluate_batch_last(lm.robot, y, lhat, wrench, objective.mu, objective.tables)
+    jtj, grad = gram_batch_last(jac, rho)
+    loss = (rho * rho).sum(0)
+    finite = torch.isfinite(loss) & torch.isfinite(jtj).all(0)
+    status = stopping.initial(loss, grad.abs().amax(0), finite)
+    if lm._rigid:
+        status = lm._unreachable(lhat.T, status)
+    lam, nu = lm.damping.start(y.shape[1], warm, y.dtype, y.device)
+    rows = torch.arange(block.start, block.stop, device=y.device)
+    its = torch.zeros_like(rows)
+    work = dict(rows=rows, its=its, y=y, jtj=jtj, grad=grad, loss=loss, lam=lam, nu=nu)
+    work.update(lhat=lhat, wrench=wrench)
+    return out.retire(work, status)
+
+
+def _iterate(lm, work: dict) -> torch.Tensor:
+    """One LM trial step of every problem of ``work`` (updated in place), the eager loop's
+    ``_iterate`` (MNT 2004, Algorithm 3.16, eq. 3.14 and 2.18) on batch-last stacks; returns
+    the status codes."""
+    objective, stopping = lm._active
+    y, jtj, grad, loss, lam = (work[k] for k in ("y", "jtj", "grad", "loss", "lam"))
+    diag = packed_lower(y.shape[0], y.device)[2]
+    diag = torch.stack([c[0] for c in diag])  # the packed diagonal's indices
+    lam_d = lam * DampingStrategy.diagonal_scaling(jtj[diag], 0)  # (n, B)
+    step, factored = spd_solve_batch_last(jtj.index_add(0, diag, lam_d), grad)  # h = -step
+    y_new = y - step
+    rho_new, jac_new = evaluate_batch_last(
+        lm.robot, y_new, work["lhat"], work["wrench"], objective.mu, objective.tables
+    )
+    loss_new = (rho_new * rho_new).sum(0)
+    decrease = loss - loss_new
+    predicted = (step * (lam_d * step + grad)).sum(0)
+    gain = decrease / predicted
+    accepted = factored & (predicted > 0) & (gain > 0)
+    work["lam"], work["nu"] = lm.damping.update(lam, work["nu"], accepted, gain)
+    plateau = accepted & (decrease <= stopping.loss_rtol * loss)
+    jtj_new, grad_new = gram_batch_last(jac_new, rho_new)
+    work["y"] = y = torch.where(accepted, y_new, y)
+    work["loss"] = loss = torch.where(accepted, loss_new, loss)
+    work["jtj"] = torch.where(accepted, jtj_new, jtj)
+    work["grad"] = grad = torch.where(accepted, grad_new, grad)
+    work["its"] = its = work["its"] + 1
+    tol = stopping.step_tol
+    small = (step * step).sum(0).sqrt() <= tol * ((y * y).sum(0).sqrt() + tol)
+    status = stopping.check(
+        loss, grad.abs().amax(0), accepted & small, plateau, work["lam"] >= LAMBDA_MAX
+    )
+    return stopping.cap(status, its)
