@@ -141,19 +141,17 @@ def gram_batch_last(jac: torch.Tensor, rho: torch.Tensor | None = None):
         is one product-and-sum over the rows of ``J`` (:func:`packed_lower` for the layout).
     """
     n = jac.shape[1]
-    out = jac.new_empty((n * (n + 1) // 2,) + jac.shape[2:])
-    rows = jac.unbind(0)  # J's rows (n, B): products accumulated in place, no temporaries
-    for i in range(n):
-        start = i * (i + 1) // 2
-        part = out[start : start + i + 1]
-        torch.mul(rows[0][: i + 1], rows[0][i], out=part)
-        for row in rows[1:]:
-            part.addcmul_(row[: i + 1], row[i])
+    out = jac.new_zeros((n * (n + 1) // 2,) + jac.shape[2:])
+    # row i of the triangle: the sum over J's rows r of J_ri J_r(:i+1), accumulated in place
+    # (no temporaries), all i of one r in one call (each call costs as much as a small pass)
+    parts = list(out.split(list(range(1, n + 1))))
+    rows = jac.unbind(0)
+    for row in rows:
+        torch._foreach_addcmul_(parts, [row[: i + 1] for i in range(n)], list(row.unbind(0)))
     if rho is None:
         return out, None
-    grad = rows[0] * rho[0]
-    for row, r in zip(rows[1:], rho[1:], strict=True):
-        grad.addcmul_(row, r)
+    grad = torch.zeros_like(jac[0])
+    torch._foreach_addcmul_([grad] * len(rows), list(rows), list(rho.unbind(0)))
     return out, grad
 
 
@@ -177,21 +175,26 @@ def spd_solve_batch_last(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor
     columns = packed_lower(n, a.device)[2]
     low = a.new_empty((n, n) + a.shape[1:])  # L, its lower triangle only
     diag = torch.empty_like(b)  # L_jj = sqrt(pivot_j)
+    cols, pivots = low.unbind(1), diag.unbind(0)  # the views once: each costs a small pass
+    entries = []  # entries[k][i]: L_ik
     for j in range(n):
-        col = low[j:, j]
+        col = cols[j][j:]
         torch.index_select(a, 0, columns[j], out=col)
         for k in range(j):  # a_{j:, j} - L_{j:, <j} L_{j, <j}, in place
-            col.addcmul_(low[j:, k], low[j, k], value=-1.0)
-        torch.sqrt(col[0], out=diag[j])
-        col.div_(diag[j])
+            col.addcmul_(cols[k][j:], entries[k][j], value=-1.0)
+        torch.sqrt(col[0], out=pivots[j])
+        col.div_(pivots[j])
+        entries.append(cols[j].unbind(0))
     ok = ((diag > 0) & torch.isfinite(diag)).all(0)
     x = b.clone()
+    xs = x.unbind(0)
     for j in range(n):  # L z = b, by the columns of L
-        x[j].div_(diag[j])
+        xs[j].div_(pivots[j])
         if j < n - 1:
-            x[j + 1 :].addcmul_(low[j + 1 :, j], x[j], value=-1.0)
+            x[j + 1 :].addcmul_(cols[j][j + 1 :], xs[j], value=-1.0)
+    rows = low.unbind(0)
     for j in range(n - 1, -1, -1):  # L^T x = z, by the rows of L
-        x[j].div_(diag[j])
+        xs[j].div_(pivots[j])
         if j:
-            x[:j].addcmul_(low[j, :j], x[j], value=-1.0)
+            x[:j].addcmul_(rows[j][:j], xs[j], value=-1.0)
     return x, ok

@@ -27,7 +27,7 @@ from ..model.evaluation import evaluate_batch_last
 from ..model.linalg import gram_batch_last, packed_lower, spd_solve_batch_last
 from .damping import LAMBDA_MAX, DampingStrategy
 
-__all__ = ["CHUNK", "MIN_BATCH", "applies", "solve_batch_last"]
+__all__ = ["CHUNK", "MIN_BATCH", "TAIL", "applies", "solve_batch_last"]
 
 MIN_BATCH = 64
 """Batches of at least this many problems take the batch-last path (smaller ones the eager
@@ -35,6 +35,9 @@ loop, one problem the compiled kernel)."""
 CHUNK = 8192
 """The most problems worked on at once: large enough that each operation's fixed cost is small
 against its pass over the batch, small enough that the working set stays in the caches."""
+TAIL = 256
+"""Once no problem is waiting and at most this many are still running, they finish on the
+eager loop's own step (batch-first), whose fixed cost per step is a fraction of this path's."""
 
 
 def applies(lm, batch: int, meas, on_iteration) -> bool:
@@ -75,10 +78,13 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
             new = _admit(lm, inputs, block, warm, out)
             admitted = block.stop
             work = new if work is None else {k: _cat(work[k], v) for k, v in new.items()}
-        if work is None or not work["rows"].shape[0]:
-            if admitted < batch:
-                continue
+        active = 0 if work is None else work["rows"].shape[0]
+        if admitted == batch and active <= TAIL:  # the last few: the eager loop's own steps
+            if active:
+                _finish_eager(lm, work, out, limit)
             return lm._result(out.y, out.loss, out.iters, out.status)
+        if not active:
+            continue
         status = _iterate(lm, work)
         if limit is not None and time.perf_counter() > limit:
             status = torch.where(status != 0, status, int(Status.TIME_LIMIT))
@@ -86,6 +92,40 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
             out.expire(lm, inputs, admitted)
             return lm._result(out.y, out.loss, out.iters, out.status)
         work = out.retire(work, status)
+
+
+def _finish_eager(lm, work: dict, out: _Answers, limit) -> None:
+    """Finish the problems of ``work`` with the eager loop's step
+    (:meth:`~cdpr_fk.solvers.lm.LevenbergMarquardt._block`, batch-first, from their state:
+    ``y``, damping, ``J^T J``, ``J^T rho``, loss, steps taken), whose fixed cost per step is a
+    fraction of the batch-last one's: the few slow problems of a batch cost little."""
+    rows, n = work["rows"], work["y"].shape[0]
+    low_r, low_c, _ = packed_lower(n, rows.device)
+    packed = work["jtj"].T
+    jtj = packed.new_empty(rows.shape[0], n, n)
+    jtj[:, low_r, low_c], jtj[:, low_c, low_r] = packed, packed
+    y, grad, lhat = (work[k].T.contiguous() for k in ("y", "grad", "lhat"))
+    wrench = None if work["wrench"] is None else work["wrench"].T.contiguous()
+    lam, nu, its, carry = work["lam"], work["nu"], work["its"], (jtj, grad, work["loss"])
+    while True:
+        y, loss, lam, nu, status, its, _, jtj, grad = lm._block(
+            y, lhat, wrench, lam, nu, its, 1, None, carry
+        )
+        if limit is not None and time.perf_counter() > limit:
+            status = torch.where(status != 0, status, int(Status.TIME_LIMIT))
+        done = status != 0
+        if bool(done.any()):
+            idx = rows[done]
+            out.y[idx], out.loss[idx], out.iters[idx] = y[done], loss[done], its[done]
+            out.status[idx] = status[done]
+            if bool(done.all()):
+                return
+            keep = ~done
+            rows, y, lhat, lam, nu, its, jtj, grad, loss = (
+                v[keep] for v in (rows, y, lhat, lam, nu, its, jtj, grad, loss)
+            )
+            wrench = None if wrench is None else wrench[keep]
+        carry = (jtj, grad, loss)
 
 
 def _cat(a, b):
