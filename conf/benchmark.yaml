@@ -9,6 +9,7 @@
 # A tiny run (the test uses these overrides; a few seconds of benchmarking):
 #   python scripts/benchmark.py path.num_waypoints=4 latency.repeats=1 \
 #     batched.batch_sizes=[1,8] batched.repeats=1 batched.scipy_batch_sizes=[2] \
+#     batched.large_batch_sizes=[100] \
 #     bench_ufknn.optimizers=[adam] bench_ufknn.thresholds=[0.0015] \
 #     bench_ufknn.max_steps=[null] cuda.batch_sizes=[8] cuda.repeats=1 '~lm_variants.lm_compiled'
 defaults:
@@ -59,6 +60,8 @@ problems:                   # parts 2 and 5: random feasible poses about the fra
 batched:                    # part 2
   batch_sizes: [1, 10, 100, 1000, 10000]
   repeats: 3                # best of
+  large_batch_sizes: [1000000]      # one pass each over fresh problems: the solver works on a
+                                    # bounded set at once (its peak memory in the note)
   scipy_batch_sizes: [1, 10, 100]   # scipy lm, a Python loop over the problems (one pass)
   lm_variant: lm            # which of lm_variants solves the batches (also part 5)
 

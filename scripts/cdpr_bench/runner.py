@@ -95,6 +95,7 @@ def run_benchmark(
 
     lms = {key: variant(robot, key) for key in specs}
     sizes, scipy_sizes = batched.get("batch_sizes", [1]), batched.get("scipy_batch_sizes", [])
+    large = batched.get("large_batch_sizes", [])
     need = [*sizes, *scipy_sizes] if "batched" in parts else [1]
     need += cuda.setdefault("batch_sizes", [1]) if "cuda" in parts else []
     gen = torch.Generator().manual_seed(int(seed))
@@ -106,9 +107,12 @@ def run_benchmark(
             return suites.latency_b1(robot, lms, path, tol, mu, **opt["latency"])
         if part == "batched":
             reps = batched.get("repeats", 3)
-            return suites.batched_throughput(
-                [robot], lambda _: lms[name], probs, sizes, reps, part=part, solver=name
-            ) + suites.scipy_throughput(robot, probs, scipy_sizes, tol, mu)
+            same = dict(part=part, solver=name)
+            return (
+                suites.batched_throughput([robot], lambda _: lms[name], probs, sizes, reps, **same)
+                + suites.chunked_throughput(robot, lms[name], large, gen, opt["problems"], **same)
+                + suites.scipy_throughput(robot, probs, scipy_sizes, tol, mu)
+            )
         if part == "ufknn":
             args = (uf.get("optimizers", ["adam"]), uf.get("thresholds", [0.0015]), robot, path)
             return suites.ufknn_tracking(make_ufknn, *args, uf.get("max_steps"))

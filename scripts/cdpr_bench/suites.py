@@ -36,7 +36,7 @@ from cdpr_fk.solvers.threads import last_choice
 
 from .scipy_baseline import NumpyResidual, check_against_model, scipy_solve
 from .table import BenchRow
-from .timing import best_of, latency_summary, timed
+from .timing import best_of, latency_summary, rss_sampler, timed
 
 log = logging.getLogger(__name__)
 
@@ -358,6 +358,44 @@ def batched_throughput(robots, make_variant, problems: Problems, batch_sizes, re
                 free = "" if choice.free_cores is None else f", free cores {choice.free_cores}"
                 note += f"; solver threads {choice.threads} (policy {choice.policy}{free})"
             rows.append(_row(robot, result, sub.truth, True, note=note, **_rate(b, sec), **fields))
+    return rows
+
+
+def _concat(parts: list[Problems]) -> Problems:
+    """One :class:`Problems` of ``parts`` in order."""
+    t = [p.truth for p in parts]
+    truth = PathData(
+        *(torch.cat([getattr(x, k) for x in t]) for k in ("lengths", "wrenches", "poses")),
+        torch.cat([x.tensions for x in t]),
+        torch.cat([x.in_bounds for x in t]),
+        source=t[0].source,
+    )
+    return Problems(
+        truth, *(torch.cat([getattr(p, k) for p in parts]) for k in Problems._fields[1:])
+    )
+
+
+def chunked_throughput(robot, variant, sizes, gen, problem_options, **fields) -> list[BenchRow]:
+    """Part 2's largest batches: one timed solve of ``B`` fresh random feasible problems (made
+    100 000 at a time) by the :class:`LMVariant` ``variant``, which works on a bounded set at
+    once (the note gives the process's peak memory during the solve and the inputs' size)."""
+    rows = []
+    for b in sizes:
+        step = 100_000
+        parts = [
+            random_feasible_problems(robot, min(step, b - k), gen, **problem_options)
+            for k in range(0, b, step)
+        ]
+        probs = _concat(parts)
+        data = (probs.truth.lengths, probs.truth.wrenches, probs.init_pose, probs.init_tensions)
+        with rss_sampler() as rss:
+            sec, result = timed(functools.partial(variant.solve, *data))
+        size = sum(x.numel() * x.element_size() for x in data) / 2**20
+        note = f"one pass; inputs {size:.0f} MiB"
+        if rss.peak_mib is not None:
+            note += f"; resident memory {rss.start_mib:.0f} MiB before, at most"
+            note += f" {rss.peak_mib:.0f} MiB during the solve"
+        rows.append(_row(robot, result, probs.truth, True, note=note, **_rate(b, sec), **fields))
     return rows
 
 

@@ -8,9 +8,11 @@ import os
 import platform
 import resource
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from importlib import metadata
+from pathlib import Path
 
 import torch
 
@@ -103,3 +105,42 @@ def machine_info() -> dict[str, str]:
         **{lib: _version(lib) for lib in ("numpy", "scipy", "cdpr_fk")},
         "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available() else "not available",
     }
+
+
+def _rss_mib() -> float | None:
+    """This process's resident memory now [MiB] (Linux ``/proc/self/statm``), or ``None``."""
+    with contextlib.suppress(OSError, ValueError, IndexError):
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+        return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+    return None
+
+
+class _Sampler:
+    start_mib: float | None = None
+    peak_mib: float | None = None
+
+
+@contextlib.contextmanager
+def rss_sampler(interval_s: float = 0.01) -> Iterator[_Sampler]:
+    """The resident memory [MiB] at the start of the block and its largest value inside it
+    (``peak_mib``, sampled every ``interval_s`` by a thread; ``None`` where ``/proc`` does not
+    tell)."""
+    out, stop = _Sampler(), threading.Event()
+    out.start_mib = out.peak_mib = _rss_mib()
+
+    def sample():
+        while not stop.wait(interval_s):
+            now = _rss_mib()
+            if now is not None and out.peak_mib is not None:
+                out.peak_mib = max(out.peak_mib, now)
+
+    thread = threading.Thread(target=sample, daemon=True)
+    thread.start()
+    try:
+        yield out
+    finally:
+        stop.set()
+        thread.join()
+        now = _rss_mib()
+        if now is not None and out.peak_mib is not None:
+            out.peak_mib = max(out.peak_mib, now)

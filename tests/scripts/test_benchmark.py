@@ -38,6 +38,7 @@ TINY = [
     "batched.batch_sizes=[1,8]",
     "batched.repeats=1",
     "batched.scipy_batch_sizes=[2]",
+    "batched.large_batch_sizes=[100]",
     "bench_ufknn.optimizers=[adam]",
     "bench_ufknn.thresholds=[0.0015]",
     "bench_ufknn.max_steps=[null]",
@@ -246,7 +247,7 @@ def test_benchmark_script_tiny_run(tmp_path):
         assert float(lat[s]["max_pos_err_m"]) < 1e-8
         assert float(lat[s]["median_us"]) > 0
     batched = {(r["solver"], int(r["batch"])) for r in by_part["batched"]}
-    assert batched == {("lm", 1), ("lm", 8), ("scipy-lm", 2)}
+    assert batched == {("lm", 1), ("lm", 8), ("lm", 100), ("scipy-lm", 2)}
     for r in by_part["batched"]:
         assert float(r["solves_per_s"]) > 0 and 0.0 <= float(r["converged_frac"]) <= 1.0
     (uf,) = by_part["ufknn"]
