@@ -483,7 +483,7 @@ def evaluate_batch_last(robot, y, lengths, wrench=None, mu: float = DEFAULT_MU, 
     vec = rb + pa  # L_i (eq. 6)
     length = (vec * vec).sum(1).sqrt()  # (m, B)
     u = vec / length[:, None]
-    arm = torch.linalg.cross(rb, u, dim=1)  # R b_i x u_i (m, 3, B)
+    arm = _cross(rb, u, 1)  # R b_i x u_i (m, 3, B)
     wcols = torch.cat([u, arm / r], 1)  # columns of W (eq. 5) (m, 6, B)
     cw = _sqrt(mu) / robot.weight
     wt = (t[:, None] * wcols).sum(0)  # W t (6, B)
@@ -507,15 +507,15 @@ def evaluate_batch_last(robot, y, lengths, wrench=None, mu: float = DEFAULT_MU, 
     for i in range(m):  # - sum_i k_i w_i dl_i^T, in place
         dwt.addcmul_(kw[i, :, None], dl[i, None], value=-1.0)
     if gravity:  # d w_e / d angle_j: the torque (omega_j x R c) x f / r
-        dtau = _tau(torch.linalg.cross(omega, rc[None].expand_as(omega), dim=1), robot.weight, 1)
+        dtau = _tau(_cross(omega, rc[None], 1), robot.weight, 1)
         dwt[3:, 3:] -= dtau.transpose(0, 1) / r
     dxi_dl, dxi_dt = (x.T for x in robot.cable.derivatives(length.T, t.T))
-    jac = rho.new_zeros((m + 6, 6 + m) + rho.shape[1:])
-    jac[:m, :6] = (dxi_dl / -r)[:, None] * dl
-    cables = torch.arange(m, device=y.device)
-    jac[cables, cables + 6] = dxi_dt / -r
-    jac[m:, :6] = cw * dwt
-    jac[m:, 6:] = cw * wcols.transpose(0, 1)
+    jac = rho.new_empty((m + 6, 6 + m) + rho.shape[1:])  # each block written once
+    torch.mul((dxi_dl / -r)[:, None], dl, out=jac[:m, :6])
+    jac[:m, 6:].zero_()
+    jac[:m, 6:].diagonal(0, 0, 1).copy_((dxi_dt / -r).T)
+    torch.mul(dwt, cw, out=jac[m:, :6])
+    torch.mul(wcols.transpose(0, 1), cw, out=jac[m:, 6:])
     return rho, jac
 
 
@@ -533,12 +533,27 @@ def _rotation_batch_last(ang: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]
     return rt, omega
 
 
+_ROLL: dict = {}
+
+
+def _cross(a: torch.Tensor, b: torch.Tensor, dim: int) -> torch.Tensor:
+    """``a x b`` along ``dim`` (broadcast), as ``a_{k+1} b_{k+2} - a_{k+2} b_{k+1}``: four
+    gathers and three passes, cheaper than :func:`torch.linalg.cross` over a batch-last axis."""
+    key = a.device
+    if key not in _ROLL:
+        _ROLL[key] = tuple(torch.tensor(i, device=a.device) for i in ([1, 2, 0], [2, 0, 1]))
+    one, two = _ROLL[key]
+    return a.index_select(dim, one) * b.index_select(dim, two) - a.index_select(
+        dim, two
+    ) * b.index_select(dim, one)
+
+
 def _tau(v: torch.Tensor, weight, dim: int) -> torch.Tensor:
     """The torque ``v x f`` of gravity ``f = (0, 0, -m_E g)`` [N] at the lever ``v`` (its
     components along ``dim``), as :func:`~cdpr_fk.model.geometry.gravity_torque`."""
     f = torch.zeros_like(v)
     f.select(dim, 2).fill_(-weight)
-    return torch.linalg.cross(v, f, dim=dim)
+    return _cross(v, f, dim)
 
 
 def _sum_k_dv(k, rb, pa, omega, r) -> torch.Tensor:
@@ -547,7 +562,7 @@ def _sum_k_dv(k, rb, pa, omega, r) -> torch.Tensor:
     s = (k[:, None] * rb).sum(0)  # S (3, B)
     g = ((k[:, None] * rb)[:, :, None] * pa[:, None]).sum(0)  # G (3, 3, B)
     trace = g[0, 0] + g[1, 1] + g[2, 2]
-    turn = torch.linalg.cross(omega, s[None].expand_as(omega), dim=1)  # (3 angles, 3, B)
+    turn = _cross(omega, s[None], 1)  # (3 angles, 3, B)
     moment = (g[None] * omega[:, None]).sum(2) - trace * omega  # (3 angles, 3, B)
     zero = torch.zeros_like(trace)
     sk = k.sum(0)

@@ -17,6 +17,8 @@ operations, in another order; no problem's numbers depend on which others share 
 
 from __future__ import annotations
 
+import concurrent.futures
+import itertools
 import time
 
 import torch
@@ -62,35 +64,64 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
     """Solve ``B`` problems (flattened inputs ``lhat`` (B, m), ``wrench`` (B, 6) or ``None``,
     first guesses (B, 6) / (B, m) or ``None``); the :class:`FKResult` of the eager loop.
 
-    ``lm``'s stopping rule's ``time_limit_s`` counts for the whole call: the problems still
-    running, or not started, when it is over get ``TIME_LIMIT``."""
+    With ``k > 1`` intra-op threads (:func:`~cdpr_fk.solvers.threads.solver_threads`' choice
+    for this batch) and at least ``k`` working sets of problems, ``k`` Python threads solve ``k``
+    contiguous parts of the batch, each on one intra-op thread (the operations are too small
+    to share; torch releases the interpreter lock inside each). ``lm``'s stopping rule's
+    ``time_limit_s`` counts for the whole call: the problems still running, or not started,
+    when it is over get ``TIME_LIMIT``."""
     lm._active = lm.objective_for(())
     batch, n = lhat.shape[0], 6 + lhat.shape[1]
     t_max = lm.stopping.time_limit_s
     limit = None if t_max is None else time.perf_counter() + t_max
     inputs = (lhat, wrench, init_pose, init_tensions)
     out = _Answers(lhat, batch, n)
-    work, admitted = None, 0
+    parts = max(1, min(torch.get_num_threads(), batch // CHUNK)) if lhat.is_cpu else 1
+    bounds = [batch * k // parts for k in range(parts + 1)]
+    if parts == 1:
+        _solve_range(lm, inputs, 0, batch, warm, out, limit)
+    else:
+        with concurrent.futures.ThreadPoolExecutor(parts) as pool:
+            jobs = [
+                pool.submit(_one_thread, lm, inputs, lo, hi, warm, out, limit)
+                for lo, hi in itertools.pairwise(bounds)
+            ]
+            for job in jobs:
+                job.result()
+    return lm._result(out.y, out.loss, out.iters, out.status)
+
+
+def _one_thread(*args) -> None:
+    """:func:`_solve_range` on one intra-op thread (this Python thread's setting)."""
+    torch.set_num_threads(1)
+    _solve_range(*args)
+
+
+def _solve_range(lm, inputs, lo: int, hi: int, warm: bool, out, limit) -> None:
+    """Problems ``lo:hi`` of ``inputs``, their answers written to ``out``: a working set of at
+    most :data:`CHUNK`, refilled when it has shrunk to half, the last :data:`TAIL` on the eager
+    loop's step."""
+    work, admitted = None, lo
     while True:
-        if admitted < batch and (work is None or work["rows"].shape[0] <= CHUNK // 2):
+        if admitted < hi and (work is None or work["rows"].shape[0] <= CHUNK // 2):
             size = CHUNK - (0 if work is None else work["rows"].shape[0])
-            block = slice(admitted, min(batch, admitted + size))
+            block = slice(admitted, min(hi, admitted + size))
             new = _admit(lm, inputs, block, warm, out)
             admitted = block.stop
             work = new if work is None else {k: _cat(work[k], v) for k, v in new.items()}
         active = 0 if work is None else work["rows"].shape[0]
-        if admitted == batch and active <= TAIL:  # the last few: the eager loop's own steps
+        if admitted == hi and active <= TAIL:  # the last few: the eager loop's own steps
             if active:
                 _finish_eager(lm, work, out, limit)
-            return lm._result(out.y, out.loss, out.iters, out.status)
+            return
         if not active:
             continue
         status = _iterate(lm, work)
         if limit is not None and time.perf_counter() > limit:
             status = torch.where(status != 0, status, int(Status.TIME_LIMIT))
             out.retire(work, status)
-            out.expire(lm, inputs, admitted)
-            return lm._result(out.y, out.loss, out.iters, out.status)
+            out.expire(lm, inputs, admitted, hi)
+            return
         work = out.retire(work, status)
 
 
@@ -155,10 +186,11 @@ class _Answers:
         keep = (~done).nonzero()[:, 0]
         return {k: None if v is None else v.index_select(-1, keep) for k, v in work.items()}
 
-    def expire(self, lm, inputs, admitted: int) -> None:
-        """The problems not started before the time limit: ``TIME_LIMIT`` at their start."""
-        for lo in range(admitted, self.y.shape[0], CHUNK):
-            part = slice(lo, min(lo + CHUNK, self.y.shape[0]))
+    def expire(self, lm, inputs, admitted: int, hi: int) -> None:
+        """Problems ``admitted:hi``, not started before the time limit: ``TIME_LIMIT`` at their
+        start."""
+        for lo in range(admitted, hi, CHUNK):
+            part = slice(lo, min(lo + CHUNK, hi))
             self.y[part] = lm._start(*(None if x is None else x[part] for x in inputs))
             self.status[part] = int(Status.TIME_LIMIT)
 

@@ -14,7 +14,7 @@ from cdpr_fk import CableRobot, ElasticCable, LevenbergMarquardt, RigidCable, St
 from cdpr_fk.model import FKObjective, least_squares_tensions
 from cdpr_fk.model.evaluation import evaluate, evaluate_batch_last
 from cdpr_fk.model.linalg import gram_batch_last, packed_lower, spd_solve_batch_last
-from cdpr_fk.solvers import StoppingRule, lm_batched
+from cdpr_fk.solvers import StoppingRule, lm_batched, thread_policy
 
 D = torch.float64
 ROUNDOFF = 1e-13  # relative to the largest entry: the same model, its operations reordered
@@ -176,3 +176,18 @@ def test_when_the_batch_last_path_applies(craft4):
 
 class _Block:
     name = "extra"
+
+
+def test_two_threads_give_the_one_thread_answers(craft4, gen, monkeypatch):
+    _, lengths, wrench, guess, tens = feasible_problems(craft4, 400, gen)
+    monkeypatch.setattr(lm_batched, "CHUNK", 64)
+    monkeypatch.setattr(lm_batched, "TAIL", 8)
+    lm = LevenbergMarquardt(craft4)
+    with thread_policy(1):
+        one = lm.solve(lengths, wrench, guess, tens)
+    with thread_policy(2):
+        two = lm.solve(lengths, wrench, guess, tens)  # two parts of 200, each its own thread
+    assert torch.get_num_threads() == 1  # the caller's setting is back
+    assert two.status.tolist() == one.status.tolist()
+    assert two.iterations.tolist() == one.iterations.tolist()
+    assert_close(two.pose, one.pose, rtol=0, atol=1e-12)
