@@ -29,14 +29,17 @@ from ..model.evaluation import evaluate_batch_last
 from ..model.linalg import gram_batch_last, packed_lower, spd_solve_batch_last
 from .damping import LAMBDA_MAX, DampingStrategy
 
-__all__ = ["CHUNK", "MIN_BATCH", "TAIL", "applies", "solve_batch_last"]
+__all__ = ["CHUNK", "GPU_CHUNK", "MIN_BATCH", "TAIL", "applies", "solve_batch_last"]
 
 MIN_BATCH = 64
 """Batches of at least this many problems take the batch-last path (smaller ones the eager
 loop, one problem the compiled kernel)."""
-CHUNK = 8192
-"""The most problems worked on at once: large enough that each operation's fixed cost is small
-against its pass over the batch, small enough that the working set stays in the caches."""
+CHUNK = 4096
+"""The most problems worked on at once on the CPU: large enough that each operation's fixed cost
+is small against its pass over the batch, small enough that the working set stays in the
+caches (measured: 4096 beats 2048 and 8192 by 15-25 % on a 2-core EPYC)."""
+GPU_CHUNK = 1 << 18
+"""The same on a GPU, where an operation's fixed cost is a kernel launch."""
 TAIL = 256
 """Once no problem is waiting and at most this many are still running, they finish on the
 eager loop's own step (batch-first), whose fixed cost per step is a fraction of this path's."""
@@ -77,13 +80,14 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
     inputs = (lhat, wrench, init_pose, init_tensions)
     out = _Answers(lhat, batch, n)
     parts = max(1, min(torch.get_num_threads(), batch // CHUNK)) if lhat.is_cpu else 1
+    chunk = CHUNK if lhat.is_cpu else GPU_CHUNK
     bounds = [batch * k // parts for k in range(parts + 1)]
     if parts == 1:
-        _solve_range(lm, inputs, 0, batch, warm, out, limit)
+        _solve_range(lm, inputs, 0, batch, warm, out, limit, chunk)
     else:
         with concurrent.futures.ThreadPoolExecutor(parts) as pool:
             jobs = [
-                pool.submit(_one_thread, lm, inputs, lo, hi, warm, out, limit)
+                pool.submit(_one_thread, lm, inputs, lo, hi, warm, out, limit, chunk)
                 for lo, hi in itertools.pairwise(bounds)
             ]
             for job in jobs:
@@ -97,14 +101,14 @@ def _one_thread(*args) -> None:
     _solve_range(*args)
 
 
-def _solve_range(lm, inputs, lo: int, hi: int, warm: bool, out, limit) -> None:
+def _solve_range(lm, inputs, lo: int, hi: int, warm: bool, out, limit, chunk: int) -> None:
     """Problems ``lo:hi`` of ``inputs``, their answers written to ``out``: a working set of at
-    most :data:`CHUNK`, refilled when it has shrunk to half, the last :data:`TAIL` on the eager
+    most ``chunk``, refilled when it has shrunk to half, the last :data:`TAIL` on the eager
     loop's step."""
     work, admitted = None, lo
     while True:
-        if admitted < hi and (work is None or work["rows"].shape[0] <= CHUNK // 2):
-            size = CHUNK - (0 if work is None else work["rows"].shape[0])
+        if admitted < hi and (work is None or work["rows"].shape[0] <= chunk // 2):
+            size = chunk - (0 if work is None else work["rows"].shape[0])
             block = slice(admitted, min(hi, admitted + size))
             new = _admit(lm, inputs, block, warm, out)
             admitted = block.stop
@@ -120,7 +124,7 @@ def _solve_range(lm, inputs, lo: int, hi: int, warm: bool, out, limit) -> None:
         if limit is not None and time.perf_counter() > limit:
             status = torch.where(status != 0, status, int(Status.TIME_LIMIT))
             out.retire(work, status)
-            out.expire(lm, inputs, admitted, hi)
+            out.expire(lm, inputs, admitted, hi, chunk)
             return
         work = out.retire(work, status)
 
@@ -186,11 +190,11 @@ class _Answers:
         keep = (~done).nonzero()[:, 0]
         return {k: None if v is None else v.index_select(-1, keep) for k, v in work.items()}
 
-    def expire(self, lm, inputs, admitted: int, hi: int) -> None:
+    def expire(self, lm, inputs, admitted: int, hi: int, chunk: int) -> None:
         """Problems ``admitted:hi``, not started before the time limit: ``TIME_LIMIT`` at their
-        start."""
-        for lo in range(admitted, hi, CHUNK):
-            part = slice(lo, min(lo + CHUNK, hi))
+        start (computed ``chunk`` at a time)."""
+        for lo in range(admitted, hi, chunk):
+            part = slice(lo, min(lo + chunk, hi))
             self.y[part] = lm._start(*(None if x is None else x[part] for x in inputs))
             self.status[part] = int(Status.TIME_LIMIT)
 
