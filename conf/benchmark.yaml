@@ -64,6 +64,8 @@ batched:                    # part 2
                                     # bounded set at once (its peak memory in the note)
   scipy_batch_sizes: [1, 10, 100]   # scipy lm, a Python loop over the problems (one pass)
   lm_variant: lm            # which of lm_variants solves the batches (also part 5)
+  reference_variant: lm_eager  # timed beside it at B >= 1000 (the eager loop: batches before
+                            # the batch-last path); null: none
 
 bench_ufknn:                # part 3 (the tracker itself is configured by ufknn above)
   optimizers: [sgd, adam, lbfgs, gauss_newton]   # conf/ufknn/optimizer/*.yaml

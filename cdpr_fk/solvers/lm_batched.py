@@ -40,7 +40,7 @@ is small against its pass over the batch, small enough that the working set stay
 caches (measured: 4096 beats 2048 and 8192 by 15-25 % on a 2-core EPYC)."""
 GPU_CHUNK = 1 << 18
 """The same on a GPU, where an operation's fixed cost is a kernel launch."""
-TAIL = 256
+TAIL = 128
 """Once no problem is waiting and at most this many are still running, they finish on the
 eager loop's own step (batch-first), whose fixed cost per step is a fraction of this path's."""
 

@@ -87,8 +87,10 @@ def run_benchmark(
     opt = {k: dict(options.get(k) or {}) for k in OPTIONS if k != "lm_variants"}
     batched, cuda, uf = opt["batched"], opt["cuda"], opt["bench_ufknn"]
     name = batched.pop("lm_variant", None) or next(iter(specs))
-    if name not in specs:
-        raise ValueError(f"batched.lm_variant {name!r} is not one of {sorted(specs)}")
+    for key in ("lm_variant", "reference_variant"):
+        chosen = name if key == "lm_variant" else batched.get(key)
+        if chosen is not None and chosen not in specs:
+            raise ValueError(f"batched.{key} {chosen!r} is not one of {sorted(specs)}")
 
     def variant(rob, key=name):
         return suites.LMVariant(make_lm(rob, **specs[key]["overrides"]), specs[key]["flags"])
@@ -108,8 +110,16 @@ def run_benchmark(
         if part == "batched":
             reps = batched.get("repeats", 3)
             same = dict(part=part, solver=name)
+            ref = batched.get("reference_variant")  # the eager loop beside it, large B only
+            ref_rows = []
+            if ref is not None:
+                big = [b for b in sizes if b >= 1000]
+                ref_rows = suites.batched_throughput(
+                    [robot], lambda _: lms[ref], probs, big, reps, part=part, solver=ref
+                )
             return (
                 suites.batched_throughput([robot], lambda _: lms[name], probs, sizes, reps, **same)
+                + ref_rows
                 + suites.chunked_throughput(robot, lms[name], large, gen, opt["problems"], **same)
                 + suites.scipy_throughput(robot, probs, scipy_sizes, tol, mu)
             )
