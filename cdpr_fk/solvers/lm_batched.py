@@ -31,9 +31,10 @@ from .damping import LAMBDA_MAX, DampingStrategy
 
 __all__ = ["CHUNK", "GPU_CHUNK", "MIN_BATCH", "TAIL", "applies", "solve_batch_last"]
 
-MIN_BATCH = 64
+MIN_BATCH = 256
 """Batches of at least this many problems take the batch-last path (smaller ones the eager
-loop, one problem the compiled kernel)."""
+loop, one problem the compiled kernel): at 256 both take the same time, at 1000 the batch-last
+path 1.5x less."""
 CHUNK = 4096
 """The most problems worked on at once on the CPU: large enough that each operation's fixed cost
 is small against its pass over the batch, small enough that the working set stays in the

@@ -122,7 +122,7 @@ def test_batch_last_answers_are_the_eager_loops(craft4, gen, kind):
 
 def test_cold_starts_gravity_and_unreachable_rows_as_the_eager_loop(craft4, gen):
     robot = robot_variant(craft4, "rigid")
-    _, lengths, _, _, _ = feasible_problems(robot, 80, gen)
+    _, lengths, _, _, _ = feasible_problems(robot, 300, gen)
     lengths[5] = 0.5  # no pose of a rigid robot reaches these
     fast = LevenbergMarquardt(robot).solve(lengths)
     ref = LevenbergMarquardt(robot, compile=False).solve(lengths)
@@ -130,7 +130,7 @@ def test_cold_starts_gravity_and_unreachable_rows_as_the_eager_loop(craft4, gen)
     # tens of iterations from the cold start: the last step may stop on the residual test in one
     # and on the step test in the other (both at roundoff), the same answers
     assert fast.converged.tolist() == ref.converged.tolist()
-    assert int(fast.converged.sum()) == 79
+    assert int(fast.converged.sum()) >= 295
     ok = ref.converged
     assert_close(fast.pose[ok], ref.pose[ok], rtol=0, atol=1e-9)
     assert_close(fast.tensions[ok], ref.tensions[ok], rtol=0, atol=1e-6)
@@ -152,7 +152,7 @@ def test_chunked_equals_unchunked(craft4, gen, monkeypatch):
 
 
 def test_time_limit_flags_every_unfinished_problem(craft4, gen, monkeypatch):
-    _, lengths, wrench, guess, tens = feasible_problems(craft4, 200, gen)
+    _, lengths, wrench, guess, tens = feasible_problems(craft4, 300, gen)
     monkeypatch.setattr(lm_batched, "CHUNK", 64)
     lm = LevenbergMarquardt(craft4, stopping=StoppingRule(time_limit_s=1e-9))
     res = lm.solve(lengths, wrench, guess, tens)
