@@ -110,16 +110,13 @@ def run_benchmark(
         if part == "batched":
             reps = batched.get("repeats", 3)
             same = dict(part=part, solver=name)
-            ref = batched.get("reference_variant")  # the eager loop beside it, large B only
-            ref_rows = []
-            if ref is not None:
-                big = [b for b in sizes if b >= 1000]
-                ref_rows = suites.batched_throughput(
-                    [robot], lambda _: lms[ref], probs, big, reps, part=part, solver=ref
-                )
+            ref = batched.get("reference_variant")  # the eager loop, in turn with it (B >= 1000)
+            big = [b for b in sizes if b >= 1000] if ref is not None else []
+            pair = {name: lms[name], ref: lms[ref]} if big else {}
+            small = [b for b in sizes if b not in big]
             return (
-                suites.batched_throughput([robot], lambda _: lms[name], probs, sizes, reps, **same)
-                + ref_rows
+                suites.batched_throughput([robot], lambda _: lms[name], probs, small, reps, **same)
+                + suites.alternating_throughput(robot, pair, probs, big, reps, part)
                 + suites.chunked_throughput(robot, lms[name], large, gen, opt["problems"], **same)
                 + suites.scipy_throughput(robot, probs, scipy_sizes, tol, mu)
             )

@@ -361,6 +361,32 @@ def batched_throughput(robots, make_variant, problems: Problems, batch_sizes, re
     return rows
 
 
+def alternating_throughput(robot, variants: dict, problems: Problems, batch_sizes, repeats, part):
+    """Part 2's comparison: for each ``B``, the :class:`LMVariant` s ``variants`` (name ->
+    variant) solve the same problems in turn, ``repeats`` rounds (each name first in one of
+    them), best of the rounds each; the note gives the ratio to the first variant's rate."""
+    rows = []
+    for b in batch_sizes:
+        sub = problems.head(b)
+        data = (sub.truth.lengths, sub.truth.wrenches, sub.init_pose, sub.init_tensions)
+        calls = {k: functools.partial(v.solve, *data) for k, v in variants.items()}
+        best = {k: (math.inf, call()) for k, call in calls.items()}  # untimed first calls
+        names = list(calls)
+        for rep in range(repeats):
+            for k in names[rep % len(names) :] + names[: rep % len(names)]:
+                sec, res = timed(calls[k])
+                best[k] = min(best[k], (sec, res), key=lambda x: x[0])
+        first = best[names[0]][0]
+        for k, (sec, res) in best.items():
+            note = f"best of {repeats}, alternating with {', '.join(n for n in names if n != k)}"
+            note += f"; {first / sec:.2f}x the rate of {names[0]}" if k != names[0] else ""
+            note += f"; torch threads {torch.get_num_threads()}"
+            rows.append(
+                _row(robot, res, sub.truth, True, note=note, part=part, solver=k, **_rate(b, sec))
+            )
+    return rows
+
+
 def _concat(parts: list[Problems]) -> Problems:
     """One :class:`Problems` of ``parts`` in order."""
     t = [p.truth for p in parts]
