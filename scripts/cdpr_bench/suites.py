@@ -372,15 +372,18 @@ def alternating_throughput(robot, variants: dict, problems: Problems, batch_size
         calls = {k: functools.partial(v.solve, *data) for k, v in variants.items()}
         best = {k: (math.inf, call()) for k, call in calls.items()}  # untimed first calls
         names = list(calls)
+        threads = {k: set() for k in names}
         for rep in range(repeats):
             for k in names[rep % len(names) :] + names[: rep % len(names)]:
                 sec, res = timed(calls[k])
                 best[k] = min(best[k], (sec, res), key=lambda x: x[0])
+                choice = last_choice()
+                threads[k] |= {choice.threads} if choice is not None else set()
         first = best[names[0]][0]
         for k, (sec, res) in best.items():
             note = f"best of {repeats}, alternating with {', '.join(n for n in names if n != k)}"
             note += f"; {first / sec:.2f}x the rate of {names[0]}" if k != names[0] else ""
-            note += f"; torch threads {torch.get_num_threads()}"
+            note += f"; solver threads {'/'.join(map(str, sorted(threads[k])))} over the rounds"
             rows.append(
                 _row(robot, res, sub.truth, True, note=note, part=part, solver=k, **_rate(b, sec))
             )
