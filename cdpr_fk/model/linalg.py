@@ -150,8 +150,9 @@ def gram_batch_last(jac: torch.Tensor, rho: torch.Tensor | None = None):
         torch._foreach_addcmul_(parts, [row[: i + 1] for i in range(n)], list(row.unbind(0)))
     if rho is None:
         return out, None
-    grad = torch.zeros_like(jac[0])
-    torch._foreach_addcmul_([grad] * len(rows), list(rows), list(rho.unbind(0)))
+    grad = rows[0] * rho[0]
+    for row, r in zip(rows[1:], rho.unbind(0)[1:], strict=True):  # one target: one at a time
+        grad.addcmul_(row, r)
     return out, grad
 
 
