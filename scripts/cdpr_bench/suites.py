@@ -6,6 +6,7 @@ accuracy measures are the package's own.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import functools
 import json
@@ -382,12 +383,22 @@ def alternating_throughput(robot, variants: dict, problems: Problems, batch_size
         first = best[names[0]][0]
         for k, (sec, res) in best.items():
             note = f"best of {repeats}, alternating with {', '.join(n for n in names if n != k)}"
+            note += f"; {_not_converged(res)}"
             note += f"; {first / sec:.2f}x the rate of {names[0]}" if k != names[0] else ""
             note += f"; solver threads {'/'.join(map(str, sorted(threads[k])))} over the rounds"
             rows.append(
                 _row(robot, res, sub.truth, True, note=note, part=part, solver=k, **_rate(b, sec))
             )
     return rows
+
+
+def _not_converged(result: FKResult) -> str:
+    """How many answers are not converged, by status (``"all converged"`` if none)."""
+    bad = result[~result.converged] if not bool(result.converged.all()) else None
+    if bad is None:
+        return "all converged"
+    names = collections.Counter(bad.status_names)
+    return f"{len(bad.status)} not converged: " + ", ".join(f"{k} {v}" for k, v in names.items())
 
 
 def _concat(parts: list[Problems]) -> Problems:
@@ -420,7 +431,7 @@ def chunked_throughput(robot, variant, sizes, gen, problem_options, **fields) ->
         with rss_sampler() as rss:
             sec, result = timed(functools.partial(variant.solve, *data))
         size = sum(x.numel() * x.element_size() for x in data) / 2**20
-        note = f"one pass; inputs {size:.0f} MiB"
+        note = f"one pass; inputs {size:.0f} MiB; {_not_converged(result)}"
         if rss.peak_mib is not None:
             note += f"; resident memory {rss.start_mib:.0f} MiB before, at most"
             note += f" {rss.peak_mib:.0f} MiB during the solve"
