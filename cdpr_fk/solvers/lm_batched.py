@@ -11,8 +11,10 @@ many tiny batched matrix calls. At most :data:`CHUNK` problems are worked on at 
 memory for any ``B``: one working set, the answers of all): finished problems leave the working
 set after every iteration, as in the eager loop, and once it has shrunk to half, the next
 problems join it, so that the few slow problems of each chunk do not each cost a tail of
-near-empty iterations. Each problem's answer is the eager loop's to roundoff (its own
-operations, in another order; no problem's numbers depend on which others share its set).
+near-empty iterations; the last :data:`TAIL` finish on the eager loop's own step. With ``k``
+solver threads, ``k`` Python threads solve ``k`` parts of the batch. Each problem's answer is
+the eager loop's to roundoff (its own operations, in another order; no problem's numbers
+depend on which others share its set).
 """
 
 from __future__ import annotations
@@ -38,7 +40,8 @@ path 1.5x less."""
 CHUNK = 4096
 """The most problems worked on at once on the CPU: large enough that each operation's fixed cost
 is small against its pass over the batch, small enough that the working set stays in the
-caches (measured: 4096 beats 2048 and 8192 by 15-25 % on a 2-core EPYC)."""
+caches (on a 2-core EPYC, B = 10 000: 2048 to 8192 within 15 % of each other, 1024 1.4x
+slower; from 8192 on, temporaries of several MiB come back from the allocator as fresh pages)."""
 GPU_CHUNK = 1 << 18
 """The same on a GPU, where an operation's fixed cost is a kernel launch."""
 TAIL = 128
