@@ -156,12 +156,16 @@ def gram_batch_last(jac: torch.Tensor, rho: torch.Tensor | None = None):
     return out, grad
 
 
-def spd_solve_batch_last(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`spd_solve` of batch-last stacks: ``a x = b`` by the Cholesky factor of ``a``.
+def spd_solve_batch_last(
+    a: torch.Tensor, b: torch.Tensor, shift: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`spd_solve` of batch-last stacks: ``(a + diag(shift)) x = b`` by the Cholesky
+    factor of ``a + diag(shift)``.
 
     Args:
         a: ``(n (n + 1) / 2, B)`` symmetric matrices as their packed lower triangles
-            (:func:`packed_lower`); b: ``(n, B)``.
+            (:func:`packed_lower`); b: ``(n, B)``; shift: ``(n, B)`` added to the diagonals
+            (a damping: ``a`` itself is not changed), or ``None``.
 
     Returns:
         ``(x (n, B), ok (B,) bool)``: ``ok`` is ``False`` where a pivot is not > 0 or not
@@ -181,6 +185,8 @@ def spd_solve_batch_last(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor
     for j in range(n):
         col = cols[j][j:]
         torch.index_select(a, 0, columns[j], out=col)
+        if shift is not None:
+            col[0].add_(shift[j])
         for k in range(j):  # a_{j:, j} - L_{j:, <j} L_{j, <j}, in place
             col.addcmul_(cols[k][j:], entries[k][j], value=-1.0)
         torch.sqrt(col[0], out=pivots[j])

@@ -226,16 +226,26 @@ def _admit(lm, inputs, block: slice, warm: bool, out: _Answers) -> dict:
     return out.retire(work, status)
 
 
+_DIAGONAL: dict = {}
+
+
+def _diagonal(n: int, device) -> torch.Tensor:
+    """The packed indices of the diagonal of an ``n x n`` matrix (:func:`packed_lower`)."""
+    key = (n, device)
+    if key not in _DIAGONAL:
+        _DIAGONAL[key] = torch.stack([c[0] for c in packed_lower(n, device)[2]])
+    return _DIAGONAL[key]
+
+
 def _iterate(lm, work: dict) -> torch.Tensor:
     """One LM trial step of every problem of ``work`` (updated in place), the eager loop's
     ``_iterate`` (MNT 2004, Algorithm 3.16, eq. 3.14 and 2.18) on batch-last stacks; returns
     the status codes."""
     objective, stopping = lm._active
     y, jtj, grad, loss, lam = (work[k] for k in ("y", "jtj", "grad", "loss", "lam"))
-    diag = packed_lower(y.shape[0], y.device)[2]
-    diag = torch.stack([c[0] for c in diag])  # the packed diagonal's indices
-    lam_d = lam * DampingStrategy.diagonal_scaling(jtj[diag], 0)  # (n, B)
-    step, factored = spd_solve_batch_last(jtj.index_add(0, diag, lam_d), grad)  # h = -step
+    diag = _diagonal(y.shape[0], y.device)
+    lam_d = lam * DampingStrategy.diagonal_scaling(jtj.index_select(0, diag), 0)  # (n, B)
+    step, factored = spd_solve_batch_last(jtj, grad, shift=lam_d)  # h = -step
     y_new = y - step
     rho_new, jac_new = evaluate_batch_last(
         lm.robot, y_new, work["lhat"], work["wrench"], objective.mu, objective.tables
@@ -248,10 +258,12 @@ def _iterate(lm, work: dict) -> torch.Tensor:
     work["lam"], work["nu"] = lm.damping.update(lam, work["nu"], accepted, gain)
     plateau = accepted & (decrease <= stopping.loss_rtol * loss)
     jtj_new, grad_new = gram_batch_last(jac_new, rho_new)
-    work["y"] = y = torch.where(accepted, y_new, y)
-    work["loss"] = loss = torch.where(accepted, loss_new, loss)
-    work["jtj"] = torch.where(accepted, jtj_new, jtj)
-    work["grad"] = grad = torch.where(accepted, grad_new, grad)
+    if bool(accepted.all()):  # (most steps near the answer): the new state as it is
+        y, loss, jtj, grad = y_new, loss_new, jtj_new, grad_new
+    else:
+        y, loss = torch.where(accepted, y_new, y), torch.where(accepted, loss_new, loss)
+        jtj, grad = torch.where(accepted, jtj_new, jtj), torch.where(accepted, grad_new, grad)
+    work.update(y=y, loss=loss, jtj=jtj, grad=grad)
     work["its"] = its = work["its"] + 1
     tol = stopping.step_tol
     small = (step * step).sum(0).sqrt() <= tol * ((y * y).sum(0).sqrt() + tol)
