@@ -91,6 +91,12 @@ def test_gram_and_cholesky_solve_against_torch(gen):
     x, ok = spd_solve_batch_last(packed, grad)
     assert bool(ok.all())
     assert_close(x.T, torch.linalg.solve(jtj, grad.T), rtol=1e-10, atol=1e-12)
+    shift = torch.rand(n, batch, generator=gen, dtype=D)  # a damping on the diagonal
+    before = packed.clone()
+    x, ok = spd_solve_batch_last(packed, grad, shift=shift)
+    damped = jtj + torch.diag_embed(shift.T)
+    assert bool(ok.all()) and torch.equal(packed, before)  # the matrix itself is not changed
+    assert_close(x.T, torch.linalg.solve(damped, grad.T), rtol=1e-10, atol=1e-12)
 
 
 def test_cholesky_flags_matrices_that_are_not_positive_definite():
