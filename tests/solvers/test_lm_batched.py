@@ -191,9 +191,13 @@ def test_two_threads_give_the_one_thread_answers(craft4, gen, monkeypatch):
     lm = LevenbergMarquardt(craft4)
     with thread_policy(1):
         one = lm.solve(lengths, wrench, guess, tens)
-    with thread_policy(2):
-        two = lm.solve(lengths, wrench, guess, tens)  # two parts of 200, each its own thread
-    assert torch.get_num_threads() == 1  # the caller's setting is back
+    torch.set_num_threads(3)
+    try:
+        with thread_policy(2):
+            two = lm.solve(lengths, wrench, guess, tens)  # two parts of 200, each a thread
+        assert torch.get_num_threads() == 3  # the caller's setting is back
+    finally:
+        torch.set_num_threads(1)
     assert two.status.tolist() == one.status.tolist()
     assert two.iterations.tolist() == one.iterations.tolist()
     assert_close(two.pose, one.pose, rtol=0, atol=1e-12)
