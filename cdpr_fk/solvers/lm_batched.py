@@ -100,7 +100,9 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
 
 
 def _one_thread(*args) -> None:
-    """:func:`_solve_range` on one intra-op thread (this Python thread's setting)."""
+    """:func:`_solve_range` on one intra-op thread (torch's count is process-wide: every part
+    sets one; :func:`~cdpr_fk.solvers.threads.solver_threads` restores the caller's after the
+    solve)."""
     torch.set_num_threads(1)
     _solve_range(*args)
 
