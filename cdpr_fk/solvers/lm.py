@@ -92,8 +92,11 @@ class LevenbergMarquardt:
             disk, one per robot structure — the robot's numbers, ``mu`` and the settings are
             its inputs; a missing one means the eager loop now and its build in the
             background, by :func:`~cdpr_fk.solvers.set_kernel_policy`; one kernel per set of
-            sensor blocks, their deviations inputs too); batches and other devices use the
-            eager loop. ``False``: always the eager loop (the reference). ``True``: each
+            sensor blocks, their deviations inputs too); batches of at least 256 problems
+            without sensors on a robot with fixed exit points run the same algorithm
+            batch-last (:mod:`~cdpr_fk.solvers.lm_batched`, each operation one pass over the
+            batch, at most 4096 problems at once), other batches and devices the eager loop.
+            ``False``: always the eager loop (the reference). ``True``: each
             iteration through ``torch.compile`` (inductor) in this process, compiled on the
             first call (and on the first call at a second batch size). Same results to roundoff.
         name: solver name in results and logs (e.g. ``"lm_paper_regime"`` for a variant).
