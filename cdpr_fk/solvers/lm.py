@@ -46,6 +46,7 @@ from ..model import (
 from ..model.checks import checked_tensor
 from ..model.linalg import matmul, spd_solve
 from ..model.shapes import broadcast_shapes
+from . import lm_batched
 from .damping import LAMBDA_MAX, DampingStrategy, NielsenDamping
 from .kernels import get_kernel_policy, kernel_for, ref_states
 from .stopping import StoppingRule, decision_table
@@ -91,8 +92,11 @@ class LevenbergMarquardt:
             disk, one per robot structure — the robot's numbers, ``mu`` and the settings are
             its inputs; a missing one means the eager loop now and its build in the
             background, by :func:`~cdpr_fk.solvers.set_kernel_policy`; one kernel per set of
-            sensor blocks, their deviations inputs too); batches and other devices use the
-            eager loop. ``False``: always the eager loop (the reference). ``True``: each
+            sensor blocks, their deviations inputs too); batches of at least 256 problems
+            without sensors on a robot with fixed exit points run the same algorithm
+            batch-last (:mod:`~cdpr_fk.solvers.lm_batched`, each operation one pass over the
+            batch, at most 4096 problems at once), other batches and devices the eager loop.
+            ``False``: always the eager loop (the reference). ``True``: each
             iteration through ``torch.compile`` (inductor) in this process, compiled on the
             first call (and on the first call at a second batch size). Same results to roundoff.
         name: solver name in results and logs (e.g. ``"lm_paper_regime"`` for a variant).
@@ -277,8 +281,20 @@ class LevenbergMarquardt:
         lhat = flat["lengths"]
         meas = {k[7:]: v for k, v in flat.items() if k.startswith("sensor:")}
         with solver_threads(lhat.shape[0], lhat.device):
-            y0 = self._start(lhat, flat["wrench"], flat["init_pose"], flat["init_tensions"])
-            res = self._solve_flat(lhat, flat["wrench"], y0, warm=init_pose is not None, meas=meas)
+            if lm_batched.applies(self, lhat.shape[0], meas, None):  # a large batch
+                res = lm_batched.solve_batch_last(
+                    self,
+                    lhat,
+                    flat["wrench"],
+                    flat["init_pose"],
+                    flat["init_tensions"],
+                    warm=init_pose is not None,
+                )
+            else:
+                y0 = self._start(lhat, flat["wrench"], flat["init_pose"], flat["init_tensions"])
+                res = self._solve_flat(
+                    lhat, flat["wrench"], y0, warm=init_pose is not None, meas=meas
+                )
         if batch != (res.pose.shape[0],):
             res = FKResult(
                 **{

@@ -88,14 +88,17 @@ def run_benchmark(
     opt = {k: dict(options.get(k) or {}) for k in OPTIONS if k != "lm_variants"}
     batched, cuda, uf = opt["batched"], opt["cuda"], opt["bench_ufknn"]
     name = batched.pop("lm_variant", None) or next(iter(specs))
-    if name not in specs:
-        raise ValueError(f"batched.lm_variant {name!r} is not one of {sorted(specs)}")
+    for key in ("lm_variant", "reference_variant"):
+        chosen = name if key == "lm_variant" else batched.get(key)
+        if chosen is not None and chosen not in specs:
+            raise ValueError(f"batched.{key} {chosen!r} is not one of {sorted(specs)}")
 
     def variant(rob, key=name):
         return suites.LMVariant(make_lm(rob, **specs[key]["overrides"]), specs[key]["flags"])
 
     lms = {key: variant(robot, key) for key in specs}
     sizes, scipy_sizes = batched.get("batch_sizes", [1]), batched.get("scipy_batch_sizes", [])
+    large = batched.get("large_batch_sizes", [])
     need = [*sizes, *scipy_sizes] if "batched" in parts else [1]
     need += cuda.setdefault("batch_sizes", [1]) if "cuda" in parts else []
     gen = torch.Generator().manual_seed(int(seed))
@@ -107,9 +110,17 @@ def run_benchmark(
             return suites.latency_b1(robot, lms, path, tol, mu, **opt["latency"])
         if part == "batched":
             reps = batched.get("repeats", 3)
-            return suites.batched_throughput(
-                [robot], lambda _: lms[name], probs, sizes, reps, part=part, solver=name
-            ) + suites.scipy_throughput(robot, probs, scipy_sizes, tol, mu)
+            same = dict(part=part, solver=name)
+            ref = batched.get("reference_variant")  # the eager loop, in turn with it (B >= 1000)
+            big = [b for b in sizes if b >= 1000] if ref is not None else []
+            pair = {name: lms[name], ref: lms[ref]} if big else {}
+            small = [b for b in sizes if b not in big]
+            return (
+                suites.batched_throughput([robot], lambda _: lms[name], probs, small, reps, **same)
+                + suites.alternating_throughput(robot, pair, probs, big, reps, part)
+                + suites.chunked_throughput(robot, lms[name], large, gen, opt["problems"], **same)
+                + suites.scipy_throughput(robot, probs, scipy_sizes, tol, mu)
+            )
         if part == "ufknn":
             args = (uf.get("optimizers", ["adam"]), uf.get("thresholds", [0.0015]), robot, path)
             return suites.ufknn_tracking(make_ufknn, *args, uf.get("max_steps"))

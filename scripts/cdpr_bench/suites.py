@@ -6,6 +6,7 @@ accuracy measures are the package's own.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import functools
 import json
@@ -41,7 +42,7 @@ from cdpr_fk.solvers.threads import last_choice
 
 from .scipy_baseline import NumpyResidual, check_against_model, scipy_solve
 from .table import BenchRow
-from .timing import best_of, latency_summary, timed
+from .timing import best_of, latency_summary, rss_sampler, timed
 
 log = logging.getLogger(__name__)
 
@@ -363,6 +364,83 @@ def batched_throughput(robots, make_variant, problems: Problems, batch_sizes, re
                 free = "" if choice.free_cores is None else f", free cores {choice.free_cores}"
                 note += f"; solver threads {choice.threads} (policy {choice.policy}{free})"
             rows.append(_row(robot, result, sub.truth, True, note=note, **_rate(b, sec), **fields))
+    return rows
+
+
+def alternating_throughput(robot, variants: dict, problems: Problems, batch_sizes, repeats, part):
+    """Part 2's comparison: for each ``B``, the :class:`LMVariant` s ``variants`` (name ->
+    variant) solve the same problems in turn, ``repeats`` rounds (each name first in one of
+    them), best of the rounds each; the note gives the ratio to the first variant's rate."""
+    rows = []
+    for b in batch_sizes:
+        sub = problems.head(b)
+        data = (sub.truth.lengths, sub.truth.wrenches, sub.init_pose, sub.init_tensions)
+        calls = {k: functools.partial(v.solve, *data) for k, v in variants.items()}
+        best = {k: (math.inf, call()) for k, call in calls.items()}  # untimed first calls
+        names = list(calls)
+        threads = {k: set() for k in names}
+        for rep in range(repeats):
+            for k in names[rep % len(names) :] + names[: rep % len(names)]:
+                sec, res = timed(calls[k])
+                best[k] = min(best[k], (sec, res), key=lambda x: x[0])
+                choice = last_choice()
+                threads[k] |= {choice.threads} if choice is not None else set()
+        first = best[names[0]][0]
+        for k, (sec, res) in best.items():
+            note = f"best of {repeats}, alternating with {', '.join(n for n in names if n != k)}"
+            note += f"; {_not_converged(res)}"
+            note += f"; {first / sec:.2f}x the rate of {names[0]}" if k != names[0] else ""
+            note += f"; solver threads {'/'.join(map(str, sorted(threads[k])))} over the rounds"
+            rows.append(
+                _row(robot, res, sub.truth, True, note=note, part=part, solver=k, **_rate(b, sec))
+            )
+    return rows
+
+
+def _not_converged(result: FKResult) -> str:
+    """How many answers are not converged, by status (``"all converged"`` if none)."""
+    bad = result[~result.converged] if not bool(result.converged.all()) else None
+    if bad is None:
+        return "all converged"
+    names = collections.Counter(bad.status_names)
+    return f"{len(bad.status)} not converged: " + ", ".join(f"{k} {v}" for k, v in names.items())
+
+
+def _concat(parts: list[Problems]) -> Problems:
+    """One :class:`Problems` of ``parts`` in order."""
+    t = [p.truth for p in parts]
+    truth = PathData(
+        *(torch.cat([getattr(x, k) for x in t]) for k in ("lengths", "wrenches", "poses")),
+        torch.cat([x.tensions for x in t]),
+        torch.cat([x.in_bounds for x in t]),
+        source=t[0].source,
+    )
+    return Problems(
+        truth, *(torch.cat([getattr(p, k) for p in parts]) for k in Problems._fields[1:])
+    )
+
+
+def chunked_throughput(robot, variant, sizes, gen, problem_options, **fields) -> list[BenchRow]:
+    """Part 2's largest batches: one timed solve of ``B`` fresh random feasible problems (made
+    100 000 at a time) by the :class:`LMVariant` ``variant``, which works on a bounded set at
+    once (the note gives the process's peak memory during the solve and the inputs' size)."""
+    rows = []
+    for b in sizes:
+        step = 100_000
+        parts = [
+            random_feasible_problems(robot, min(step, b - k), gen, **problem_options)
+            for k in range(0, b, step)
+        ]
+        probs = _concat(parts)
+        data = (probs.truth.lengths, probs.truth.wrenches, probs.init_pose, probs.init_tensions)
+        with rss_sampler() as rss:
+            sec, result = timed(functools.partial(variant.solve, *data))
+        size = sum(x.numel() * x.element_size() for x in data) / 2**20
+        note = f"one pass; inputs {size:.0f} MiB; {_not_converged(result)}"
+        if rss.peak_mib is not None:
+            note += f"; resident memory {rss.start_mib:.0f} MiB before, at most"
+            note += f" {rss.peak_mib:.0f} MiB during the solve"
+        rows.append(_row(robot, result, probs.truth, True, note=note, **_rate(b, sec), **fields))
     return rows
 
 
