@@ -21,8 +21,10 @@ u_i`` for a straight cable, which this is at ``w = 0``). With a drum-to-exit len
 part's unstrained length is ``L_c = L0 + c T_d H_d / (1 + c T_d)``
 (:class:`~cdpr_fk.model.cables.SaggingCable`).
 
-Swivel pulleys with sagging cables are refused (:func:`check_sag_robot`); the compiled kernels
-have no sag law (a sagging robot is solved by the eager LM).
+Swivel pulleys with sagging cables are refused (:func:`check_sag_robot`). A one-problem LM
+solve of a sagging robot runs this same evaluation inside its compiled kernel
+(:mod:`cdpr_fk.solvers.kernels`; the robot's numbers, cable densities and ``g`` among the
+kernel's inputs, :mod:`cdpr_fk.model.structure`).
 """
 
 from __future__ import annotations
@@ -183,7 +185,7 @@ def evaluate_sag(robot, pose, forces, lengths, wrench=None, mu: float = 50.0, ja
     force = h[..., None] * e + v[..., None] * ez  # on the platform (..., m, 3)
     moment = torch.linalg.cross(rb.expand_as(force), force, dim=-1)
     w_e, dw_e = _external(robot, wrench, geo[7])
-    cw = float(mu) ** 0.5 / robot.weight
+    cw = (mu if torch.is_tensor(mu) else float(mu)) ** 0.5 / robot.weight  # (a kernel's input)
     rho_eq = cw * (-torch.cat([force.sum(-2), moment.sum(-2) / r], -1) - w_e)
     jac_eq = None
     if jacobian:

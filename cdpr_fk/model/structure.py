@@ -4,11 +4,14 @@ it takes as inputs.
 A compiled kernel (:mod:`cdpr_fk.solvers.kernels`) runs the same evaluation of eq. 10 as the
 eager code (:func:`cdpr_fk.model.evaluation.evaluate`). What changes that code is the robot's
 *structure* (:func:`robot_spec`): the number of cables ``m``, each cable's routing (a fixed exit
-point or a swivel pulley), the cable law (rigid or elastic), the dtype and the device type.
+point or a swivel pulley), the cable law (rigid, elastic or sagging: a sagging robot's kernel runs
+:func:`cdpr_fk.model.sag_evaluation.evaluate_sag` instead, never a straight robot's evaluation,
+and the other way round), the dtype and the device type.
 Everything else is a *number* (:func:`robot_numbers`): exit and anchor points [m], the
 pulleys' axes, reference directions and radii, the centre of mass [m], the weight ``m_E g``
 [N], the characteristic length ``r`` [m], the cable compliances ``1 / (E0 A0)`` [1/N] and drum
-lengths [m], and the evaluation's constant table ``C`` (its structural non-zeros). A kernel
+lengths [m], and the evaluation's constant table ``C`` (its structural non-zeros; for sagging
+cables instead their linear densities [kg/m] and ``g`` [m/s^2]). A kernel
 traced on :func:`robot_from_numbers` — a copy of the robot whose numbers are the kernel's input
 tensors — runs for every robot of the same structure: two robots that differ only in numbers
 (another design, a calibrated robot, another mass) share one kernel file.
@@ -25,7 +28,7 @@ import dataclasses
 
 import torch
 
-from .cables import ElasticCable, RigidCable
+from .cables import ElasticCable, RigidCable, SaggingCable
 from .evaluation import EvaluationTables, tables
 from .linalg import sparse_columns
 from .robot import CableRobot
@@ -39,14 +42,15 @@ __all__ = [
     "sensor_numbers",
 ]
 
-_CABLE_LAWS = {RigidCable: "rigid", ElasticCable: "elastic"}
+_CABLE_LAWS = {RigidCable: "rigid", ElasticCable: "elastic", SaggingCable: "sagging"}
 _PATTERNS: dict = {}
 
 
 def robot_spec(robot: CableRobot) -> tuple:
-    """The structure of ``robot``: ``(m, routing per cable ("fixed" | "swivel"), cable law,
-    dtype, device type)``. ``TypeError`` for a cable law other than
-    :class:`~cdpr_fk.model.cables.RigidCable` / :class:`~cdpr_fk.model.cables.ElasticCable`
+    """The structure of ``robot``: ``(m, routing per cable ("fixed" | "swivel"), cable law
+    ("rigid" | "elastic" | "sagging"), dtype, device type)``. ``TypeError`` for a cable law
+    other than :class:`~cdpr_fk.model.cables.RigidCable`,
+    :class:`~cdpr_fk.model.cables.ElasticCable` and :class:`~cdpr_fk.model.cables.SaggingCable`
     (its code is unknown to a kernel: such a robot is solved eagerly)."""
     law = _CABLE_LAWS.get(type(robot.cable))
     if law is None:
@@ -85,22 +89,28 @@ def robot_numbers(robot: CableRobot, gravity: bool) -> dict[str, torch.Tensor]:
     robot's dtype and device: ``exit_points`` (m, 3), ``anchor_points`` (m, 3), ``com`` (3,)
     [m], ``weight`` () [N], ``r`` () [m], ``table`` (K, P) the values of ``C`` at its structural
     non-zeros (``gravity``: the table with the gravity pseudo-cable, for solves without an
-    external wrench), then ``compliance``, ``drum`` (m,) for an elastic cable, ``reach_gap``
-    (m, m) [m] for a rigid one (:attr:`~cdpr_fk.model.robot.CableRobot.reach_gap`) and ``axis``, ``i``,
-    ``j`` (P, 3), ``radius`` (P,) for swivel pulleys."""
+    external wrench; none for sagging cables, whose evaluation reads no table), then
+    ``compliance``, ``drum`` (m,) for an elastic cable, the same and ``density`` (m,) [kg/m],
+    ``gravity`` () [m/s^2] for a sagging one, ``reach_gap`` (m, m) [m] for a rigid one
+    (:attr:`~cdpr_fk.model.robot.CableRobot.reach_gap`) and ``axis``, ``i``, ``j`` (P, 3),
+    ``radius`` (P,) for swivel pulleys."""
     kw = {"dtype": robot.dtype, "device": robot.device}
-    coef = tables(robot, gravity)[0]
     out = {
         "exit_points": robot.exit_points,
         "anchor_points": robot.anchor_points,
         "com": robot.com,
         "weight": torch.tensor(robot.weight, **kw),
         "r": torch.tensor(robot.characteristic_length, **kw),
-        "table": torch.gather(coef, 0, _pattern(robot, gravity).T).T.contiguous(),
     }
+    if isinstance(robot.cable, SaggingCable):
+        out["compliance"], out["drum"], out["density"] = robot.cable._bound()
+        out["gravity"] = torch.tensor(robot.gravity, **kw)
+    else:
+        coef = tables(robot, gravity)[0]
+        out["table"] = torch.gather(coef, 0, _pattern(robot, gravity).T).T.contiguous()
     if isinstance(robot.cable, ElasticCable):
         out["compliance"], out["drum"] = robot.cable._bound()
-    else:  # the up-front reachability test of rigid cables reads it
+    elif isinstance(robot.cable, RigidCable):  # the up-front reachability test reads it
         out["reach_gap"] = robot.reach_gap
     if robot.pulleys is not None:
         for field in ("axis", "i", "j", "radius"):
@@ -130,6 +140,11 @@ def robot_from_numbers(robot: CableRobot, numbers) -> CableRobot:
         cable = copy.copy(robot.cable)
         cable._compliance, cable._drum = n["compliance"], n["drum"]
         fields["cable"] = cable
+    if isinstance(robot.cable, SaggingCable):
+        cable, elastic = copy.copy(robot.cable), copy.copy(robot.cable._elastic)
+        elastic._compliance, elastic._drum = n["compliance"], n["drum"]
+        cable._elastic, cable._density = elastic, n["density"]
+        fields["cable"], fields["gravity"] = cable, n["gravity"]
     if robot.pulleys is not None:
         changes = {f: n[f] for f in ("axis", "i", "j", "radius")}
         fields["pulleys"] = dataclasses.replace(robot.pulleys, **changes)
@@ -150,7 +165,8 @@ def objective_from_numbers(objective, numbers, gravity: bool):
     homogenizing scale derived from the numbers' ``m_E g`` and ``r``."""
     robot = robot_from_numbers(objective.robot, numbers)
     tables = EvaluationTables(robot)  # its gravity wrench and scale from the numbers
-    if objective.robot.pulleys is None:  # (a robot with swivel pulleys reads no table)
+    # (a robot with swivel pulleys or sagging cables reads no table)
+    if objective.robot.pulleys is None and "table" in numbers:
         coef, rot27, _, one, (_, rot_columns) = objective.tables.fast(gravity)
         rows, values = _pattern(objective.robot, gravity), numbers["table"]
         dense = torch.zeros_like(coef).scatter(0, rows.T, values.T)  # eager use only

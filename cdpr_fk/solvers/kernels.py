@@ -343,6 +343,15 @@ def _floats(prefix: str, values: dict, like: torch.Tensor) -> dict:
     }
 
 
+def _straight_spec(robot) -> tuple:
+    """:func:`robot_spec` of a robot with straight cables; ``TypeError`` for sagging ones (the
+    stiffness and UFKNN kernels have no sag model: its stiffness is computed eagerly)."""
+    spec = robot_spec(robot)
+    if spec[2] == "sagging":
+        raise TypeError("no kernel for a SaggingCable here (the straight-cable model's kernel)")
+    return spec
+
+
 def _robot_inputs(objective, wrench: bool) -> dict:
     """A kernel's robot and ``mu`` numbers (without a wrench: the gravity table)."""
     return {**robot_numbers(objective.robot, not wrench), **objective_numbers(objective)}
@@ -356,7 +365,8 @@ def kernel_for(lm, wrench: bool, sensors: tuple = ()) -> KernelRef | None:
     """The kernel handle of ``lm`` (a :class:`LevenbergMarquardt`) for solves with
     (``wrench=True``) or without an external wrench, with the residual blocks of ``sensors``
     (names, :meth:`LevenbergMarquardt.objective_for`: a multi-sensor FK) or none; ``None`` if a
-    part of ``lm`` has no kernel (logged). Inputs: state ``(y (1, 6+m), lhat (1, m), lam (1,),
+    part of ``lm`` has no kernel (logged). Inputs: state ``(y (1, 6+m), or (1, 6+2m) for
+    sagging cables (no sensor blocks then), lhat (1, m), lam (1,),
     nu (1,), it0 (1,) int64[, wrench (1, 6)], the readings (1, k) of each sensor block in the
     objective's order)``, then the numbers (the sensors' deviations among them)."""
     objective, stopping = lm.objective_for(tuple(sensors))
@@ -365,6 +375,8 @@ def kernel_for(lm, wrench: bool, sensors: tuple = ()) -> KernelRef | None:
         for block in objective.extra_blocks:  # a user's block: its code is unknown to a kernel
             if type(block) is not SENSOR_BLOCKS.get(block.name):
                 raise TypeError(f"no kernel for the residual block {block.name!r}")
+        if objective.sagging and names:
+            raise TypeError(f"no kernel for a sagging robot with sensor blocks {list(names)}")
         spec = (
             "lm",
             robot_spec(lm.robot),
@@ -377,7 +389,7 @@ def kernel_for(lm, wrench: bool, sensors: tuple = ()) -> KernelRef | None:
     except TypeError as exc:
         log.info("no compiled kernel for %s: %s; solving eagerly", lm.name, exc)
         return None
-    robot, m = lm.robot, lm.robot.num_cables
+    robot, m, n_forces = lm.robot, lm.robot.num_cables, objective.num_forces
     kw = {"dtype": robot.dtype, "device": robot.device}
     like = torch.ones((), **kw)
     numbers = _robot_inputs(objective, wrench)
@@ -385,7 +397,7 @@ def kernel_for(lm, wrench: bool, sensors: tuple = ()) -> KernelRef | None:
     numbers.update(_floats("stopping.", stopping.kernel_numbers(), like))
     n_state = 6 if wrench else 5
     example = [
-        torch.ones(1, 6 + m, **kw),
+        torch.ones(1, 6 + n_forces, **kw),
         torch.ones(1, m, **kw),
         torch.ones(1, **kw),
         torch.ones(1, **kw),
@@ -441,7 +453,7 @@ def _ufknn_plan(kind, module, wrench: bool, steps: int, middle, pack, extra=()) 
     B, V, in_scale, out_scale, out_offset, x, lengths, *middle, threshold, left[, wrench])``."""
     net, robot = module.net, module.robot
     m, kw = net.num_cables, {"dtype": net.W.dtype, "device": net.W.device}
-    spec = ("ufknn", kind, robot_spec(robot), net.hidden, bool(wrench), steps, *extra)
+    spec = ("ufknn", kind, _straight_spec(robot), net.hidden, bool(wrench), steps, *extra)
     example = [
         *(p.detach().clone() for p in (net.W, net.B, net.V)),
         *(b.clone() for b in net.scales()),
@@ -518,7 +530,7 @@ def stiffness_kernel_for(robot, wrench: bool) -> KernelRef | None:
     know. State inputs ``(pose (1, 6), tensions (1, m), lengths (1, m)[, wrench (1, 6)])``;
     outputs ``(K_fixed, K, A)`` (``A`` zeros for elastic cables)."""
     try:
-        spec = ("stiffness", robot_spec(robot), bool(wrench))
+        spec = ("stiffness", _straight_spec(robot), bool(wrench))
     except TypeError as exc:
         log.info("no compiled stiffness kernel: %s; computed eagerly", exc)
         return None
