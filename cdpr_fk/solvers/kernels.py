@@ -5,20 +5,24 @@ dispatch for a few flops: at ``B = 1`` (tracking a path waypoint by waypoint) th
 slower than scipy. A *kernel* is the same algorithm — :meth:`LevenbergMarquardt._block` (its
 :meth:`~LevenbergMarquardt._begin` and :data:`STEPS` calls of its
 :meth:`~LevenbergMarquardt._iterate`), the same model evaluation
-(:func:`cdpr_fk.model.evaluation.evaluate`) — traced once by :func:`torch.export.export` and
-compiled by AOTInductor into a shared library whose C++ loops fuse the operations
+(:func:`cdpr_fk.model.evaluation.evaluate`, or for sagging cables
+:func:`cdpr_fk.model.sag_evaluation.evaluate_sag` with its ``2m`` force unknowns) — traced once
+by :func:`torch.export.export` and compiled by AOTInductor into a shared library whose C++ loops
+fuse the operations
 (:mod:`cdpr_fk.model.linalg` writes the small matrix products, the Cholesky solve and the
 product by the model's constant table element-wise there). Results equal the eager loop's to
 roundoff (tested). Batches (``B > 1``) run the eager loop. The stiffness matrix of one answer,
-for its stability flag, has a kernel too (:func:`stiffness_kernel_for`).
+for its stability flag, has a kernel too (:func:`stiffness_kernel_for`; not for sagging cables,
+whose stiffness and sensor blocks run eagerly, nor UFKNN, which has no sag model).
 
 **One kernel per structure.** A kernel is specialised only on what changes its code
 (:func:`cdpr_fk.model.structure.robot_spec`: the number of cables, each cable's routing, the
-cable law, dtype; the damping strategy's class; whether an external wrench is given; for the
-LM the sensor blocks of a multi-sensor FK; for UFKNN the network width and, for Gauss–Newton,
-the trials per step). The robot's numbers (points, pulleys, mass, centre of mass, cable
-constants, its evaluation table, the sensors' deviations), ``mu``, the stopping
-rule's tolerances and cap, the damping's factors, and UFKNN's weights, scales, learning rates
+cable law — rigid, elastic or sagging: a sagging robot never runs a straight robot's kernel nor
+the other way round —, dtype; the damping strategy's class; whether an external wrench is
+given; for the LM the sensor blocks of a multi-sensor FK; for UFKNN the network width and, for
+Gauss–Newton, the trials per step). The robot's numbers (points, pulleys, mass, centre of mass,
+cable constants, its evaluation table, a sagging cable's density and ``g``, the sensors'
+deviations), ``mu``, the stopping rule's tolerances and cap, the damping's factors, and UFKNN's weights, scales, learning rates
 and threshold are its *inputs*: a sweep over ``mu``, a robot's geometry, a tolerance or a
 learning rate, and a freshly calibrated robot, reuse the one kernel file. Files live under
 :func:`cache_dir` (``$CDPR_FK_KERNEL_CACHE``, else ``$XDG_CACHE_HOME/cdpr_fk/kernels``, else

@@ -2,8 +2,9 @@
 equations (:mod:`~cdpr_bench.sag_baseline`, checked against the torch model first), one process.
 
 Per robot (``conf/robot/<name>.yaml``, its spiral ``conf/robot_run/spiral_<name>.yaml`` as
-``track.py`` runs it): B = 1 warm-started along the spiral (the LM in :class:`PathTracker`,
-scipy from its own last answer; passes alternate, a waypoint's time is its median over passes),
+``track.py`` runs it): B = 1 warm-started along the spiral (the LM in :class:`PathTracker`, in
+its compiled kernel and its eager loop, scipy from its own last answer; passes alternate, a
+waypoint's time is its median over passes),
 then batched: independent random static poses about the spiral (the sag IK's lengths), solved
 at once from perturbed starts, beside scipy's loop over the first of them.
 """
@@ -25,6 +26,7 @@ from cdpr_fk import PathTracker
 from cdpr_fk.data import PathData
 from cdpr_fk.model import least_squares_tensions, orientation_error
 from cdpr_fk.model.sag_igsp import sag_inverse_kinematics
+from cdpr_fk.solvers import get_kernel_policy
 
 from .sag_baseline import NumpySagResidual, check_sag_against_model
 from .suites import BASELINE_AGREEMENT, pulley_robot
@@ -91,42 +93,72 @@ def _errors(poses, truth) -> tuple[float, float]:
     return float(pos.max()), math.degrees(float(ang.max()))
 
 
+def _lm_row(name, run, times, repeats, truth, same, note):
+    """The row of one LM variant along the path (``times``: (passes, N - 1) [s])."""
+    med = np.median(np.array(times), 0)
+    res = run.result[1:]
+    err = _errors(res.pose, truth)
+    row = BenchRow(
+        solver=name,
+        **same,
+        **latency_summary(med.tolist()),
+        iters_median=float(res.iterations.median()),
+        iters_max=float(res.iterations.max()),
+        converged_frac=float(res.converged.double().mean()),
+        max_pos_err_m=err[0],
+        max_orient_err_deg=err[1],
+        note=f"median of {repeats} passes per waypoint; {note}",
+    )
+    return row, med
+
+
+def _kernel_note(lm) -> str:
+    """Whether the LM ran in its compiled kernel (or why it ran eagerly)."""
+    states = list(lm.kernel_states().values())
+    if states == ["used"]:
+        return "compiled kernel"
+    return f"eager loop (kernel: {', '.join(states) or f'policy {get_kernel_policy()!r}'})"
+
+
 def sag_latency(name: str, make_lm, num_waypoints: int, repeats: int, tol: float, mu: float):
-    """B = 1 along ``name``'s spiral: the project's LM in the path loop and scipy, alternating
-    passes; rows ``lm`` and ``scipy-lm`` (ratio: median over waypoints of LM ÷ scipy)."""
+    """B = 1 along ``name``'s spiral: the project's LM in the path loop (its compiled kernel
+    where there is one, the policy builds it before anything is timed), its eager loop and
+    scipy, alternating passes; rows ``lm (track loop)``, ``lm eager (track loop)`` and
+    ``scipy-lm`` (ratio: median over waypoints of LM ÷ scipy)."""
     robot, data, forces = sag_path(name, num_waypoints)
     gap = _checked(robot, data, forces, mu)
-    model, lm = NumpySagResidual(robot, mu), make_lm(robot)
+    model, lm, eager = NumpySagResidual(robot, mu), make_lm(robot), make_lm(robot, compile=False)
     y0 = torch.cat([data.poses[0], forces[0]]).numpy()
-    tracker = PathTracker(lm, progress=False)
-    track = functools.partial(tracker.track, data.lengths, data.wrenches, data.poses[0])
-    track(), _scipy_pass(model, data[:2], y0, tol)  # first calls out of the statistics
-    lm_t, sp_t = [], []
+    tracks = {
+        key: functools.partial(
+            PathTracker(s, progress=False).track, data.lengths, data.wrenches, data.poses[0]
+        )
+        for key, s in (("lm", lm), ("eager", eager))
+    }
+    for track in tracks.values():  # first calls (and the kernel's lookup) out of the statistics
+        track()
+    _scipy_pass(model, data[:2], y0, tol)
+    times, last = {"lm": [], "eager": [], "scipy": []}, {}
     for _ in range(repeats):
-        run = track()
-        lm_t.append(run.time_s[1:].tolist())
-        times, ys, ok, iters = _scipy_pass(model, data, y0, tol)
-        sp_t.append(times)
-    lm_med = np.median(np.array(lm_t), 0)
-    sp_med = np.median(np.array(sp_t), 0)
-    res = run.result[1:]
+        for key, track in tracks.items():
+            last[key] = track()
+            times[key].append(last[key].time_s[1:].tolist())
+        sec, ys, ok, iters = _scipy_pass(model, data, y0, tol)
+        times["scipy"].append(sec)
+    sp_med = np.median(np.array(times["scipy"]), 0)
     case = f"{name}: spiral, {len(data) - 1} waypoints, B=1"
     same = dict(part="sag", case=case, batch=1, n=len(data) - 1, device="cpu", dtype="float64")
-    lm_err = _errors(res.pose, data.poses[1:])
-    sp_err = _errors(torch.as_tensor(ys[:, :6]), data.poses[1:])
-    return [
-        BenchRow(
-            solver="lm (track loop)",
-            **same,
-            **latency_summary(lm_med.tolist()),
-            iters_median=float(res.iterations.median()),
-            iters_max=float(res.iterations.max()),
-            ratio_vs_scipy_lm=float(np.median(lm_med / sp_med)),
-            converged_frac=float(res.converged.double().mean()),
-            max_pos_err_m=lm_err[0],
-            max_orient_err_deg=lm_err[1],
-            note=f"median of {repeats} passes per waypoint; eager LM (no sag kernel)",
-        ),
+    truth = data.poses[1:]
+    rows = []
+    for key, solver, note in (
+        ("lm", "lm (track loop)", _kernel_note(lm)),
+        ("eager", "lm eager (track loop)", "the eager loop (compile=False)"),
+    ):
+        row, med = _lm_row(solver, last[key], times[key], repeats, truth, same, note)
+        row.ratio_vs_scipy_lm = float(np.median(med / sp_med))
+        rows.append(row)
+    sp_err = _errors(torch.as_tensor(ys[:, :6]), truth)
+    rows.append(
         BenchRow(
             solver="scipy-lm",
             **same,
@@ -138,8 +170,9 @@ def sag_latency(name: str, make_lm, num_waypoints: int, repeats: int, tol: float
             max_pos_err_m=sp_err[0],
             max_orient_err_deg=sp_err[1],
             note=f"numpy sag baseline, checked vs torch model: {gap:.1e}",
-        ),
-    ]
+        )
+    )
+    return rows
 
 
 def sag_problems(robot, data: PathData, num: int, gen: torch.Generator):

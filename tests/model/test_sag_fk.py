@@ -10,7 +10,6 @@ from cdpr_fk.analysis.sag_validity import sag_physical_flags
 from cdpr_fk.data import spiral_ground_truth
 from cdpr_fk.model import CableRobot, ElasticCable, SaggingCable
 from cdpr_fk.model.sag_igsp import sag_inverse_kinematics, straight_twin
-from cdpr_fk.solvers.kernels import kernel_for
 
 F64 = torch.float64
 FIELD = [[60, 40, 40], [-60, 40, 40], [-60, -40, 40], [60, -40, 40.0]]
@@ -115,10 +114,9 @@ def test_zero_density_is_the_elastic_straight_robot():
     torch.testing.assert_close(a.tensions, b.tensions, rtol=1e-8, atol=1e-8)
 
 
-def test_sagging_robot_is_solved_eagerly_and_refuses_what_it_cannot_do():
+def test_sagging_robot_refuses_what_it_cannot_do():
     robot = _camera()
-    lm = LevenbergMarquardt(robot)  # compile="auto": no kernel has the sag law
-    assert kernel_for(lm, False) is None and lm.kernel(False, build=True) is None
+    lm = LevenbergMarquardt(robot)  # (its kernels: tests/solvers/test_sag_kernels.py)
     with pytest.raises(ValueError, match="takes no extra residual blocks but load_cells"):
         lm.solve(torch.full((4,), 75.0), sensors={"yaw": torch.zeros(1)})
     pulleys = [{"axis": [1.0, 0, 0], "i": [0, 0, -1.0], "j": [0, 1.0, 0], "radius": 0.03}] * 4

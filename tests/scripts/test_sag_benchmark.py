@@ -50,11 +50,14 @@ def test_sag_part_tiny_run():
         sag={**sag, "scipy_batch": 2},
     )
     got = {(r.solver, r.batch): r for r in rows if r.part == "sag"}
-    assert set(got) == {("lm (track loop)", 1), ("scipy-lm", 1), ("scipy-lm", 2), ("lm", 2)}
+    want = {("lm (track loop)", 1), ("lm eager (track loop)", 1), ("scipy-lm", 1)}
+    assert set(got) == want | {("scipy-lm", 2), ("lm", 2)}
     for r in got.values():
         assert r.converged_frac == 1.0 and r.max_pos_err_m < 1e-8 and r.median_us > 0
     assert got[("scipy-lm", 1)].ratio_vs_scipy_lm == 1.0
     assert got[("lm (track loop)", 1)].ratio_vs_scipy_lm > 0
+    assert got[("lm eager (track loop)", 1)].ratio_vs_scipy_lm > 0
+    assert got[("lm (track loop)", 1)].note.endswith("eager loop (kernel: policy 'off')")
     assert got[("lm", 2)].ratio_vs_scipy_lm > 0
     assert "## 8. Sagging cables" in to_markdown(rows)
 
