@@ -369,10 +369,9 @@ def kernel_for(lm, wrench: bool, sensors: tuple = ()) -> KernelRef | None:
     """The kernel handle of ``lm`` (a :class:`LevenbergMarquardt`) for solves with
     (``wrench=True``) or without an external wrench, with the residual blocks of ``sensors``
     (names, :meth:`LevenbergMarquardt.objective_for`: a multi-sensor FK) or none; ``None`` if a
-    part of ``lm`` has no kernel (logged). Inputs: state ``(y (1, 6+m), or (1, 6+2m) for
-    sagging cables (no sensor blocks then), lhat (1, m), lam (1,),
-    nu (1,), it0 (1,) int64[, wrench (1, 6)], the readings (1, k) of each sensor block in the
-    objective's order)``, then the numbers (the sensors' deviations among them)."""
+    part of ``lm`` has no kernel (logged). Inputs: state ``(y (1, 6+m) (sag: 6+2m, no sensors),
+    lhat (1, m), lam (1,), nu (1,), it0 (1,) int64[, wrench (1, 6)], the readings (1, k) of each
+    sensor block in the objective's order)``, then the numbers (the sensors' deviations too)."""
     objective, stopping = lm.objective_for(tuple(sensors))
     names = tuple(b.name for b in objective.extra_blocks)
     try:
