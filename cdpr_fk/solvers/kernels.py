@@ -352,7 +352,7 @@ def _straight_spec(robot) -> tuple:
     stiffness and UFKNN kernels have no sag model: its stiffness is computed eagerly)."""
     spec = robot_spec(robot)
     if spec[2] == "sagging":
-        raise TypeError("no kernel for a SaggingCable here (the straight-cable model's kernel)")
+        raise TypeError("no kernel for a SaggingCable here (only the LM kernel has sag)")
     return spec
 
 
