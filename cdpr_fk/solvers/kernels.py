@@ -5,20 +5,24 @@ dispatch for a few flops: at ``B = 1`` (tracking a path waypoint by waypoint) th
 slower than scipy. A *kernel* is the same algorithm — :meth:`LevenbergMarquardt._block` (its
 :meth:`~LevenbergMarquardt._begin` and :data:`STEPS` calls of its
 :meth:`~LevenbergMarquardt._iterate`), the same model evaluation
-(:func:`cdpr_fk.model.evaluation.evaluate`) — traced once by :func:`torch.export.export` and
-compiled by AOTInductor into a shared library whose C++ loops fuse the operations
+(:func:`cdpr_fk.model.evaluation.evaluate`, or for sagging cables
+:func:`cdpr_fk.model.sag_evaluation.evaluate_sag` with its ``2m`` force unknowns) — traced once
+by :func:`torch.export.export` and compiled by AOTInductor into a shared library whose C++ loops
+fuse the operations
 (:mod:`cdpr_fk.model.linalg` writes the small matrix products, the Cholesky solve and the
 product by the model's constant table element-wise there). Results equal the eager loop's to
 roundoff (tested). Batches (``B > 1``) run the eager loop. The stiffness matrix of one answer,
-for its stability flag, has a kernel too (:func:`stiffness_kernel_for`).
+for its stability flag, has a kernel too (:func:`stiffness_kernel_for`; not for sagging cables,
+whose stiffness and sensor blocks run eagerly, nor UFKNN, which has no sag model).
 
 **One kernel per structure.** A kernel is specialised only on what changes its code
 (:func:`cdpr_fk.model.structure.robot_spec`: the number of cables, each cable's routing, the
-cable law, dtype; the damping strategy's class; whether an external wrench is given; for the
-LM the sensor blocks of a multi-sensor FK; for UFKNN the network width and, for Gauss–Newton,
-the trials per step). The robot's numbers (points, pulleys, mass, centre of mass, cable
-constants, its evaluation table, the sensors' deviations), ``mu``, the stopping
-rule's tolerances and cap, the damping's factors, and UFKNN's weights, scales, learning rates
+cable law — rigid, elastic or sagging: a sagging robot never runs a straight robot's kernel nor
+the other way round —, dtype; the damping strategy's class; whether an external wrench is
+given; for the LM the sensor blocks of a multi-sensor FK; for UFKNN the network width and, for
+Gauss–Newton, the trials per step). The robot's numbers (points, pulleys, mass, centre of mass,
+cable constants, its evaluation table, a sagging cable's density and ``g``, the sensors'
+deviations), ``mu``, the stopping rule's tolerances and cap, the damping's factors, and UFKNN's weights, scales, learning rates
 and threshold are its *inputs*: a sweep over ``mu``, a robot's geometry, a tolerance or a
 learning rate, and a freshly calibrated robot, reuse the one kernel file. Files live under
 :func:`cache_dir` (``$CDPR_FK_KERNEL_CACHE``, else ``$XDG_CACHE_HOME/cdpr_fk/kernels``, else
@@ -343,6 +347,15 @@ def _floats(prefix: str, values: dict, like: torch.Tensor) -> dict:
     }
 
 
+def _straight_spec(robot) -> tuple:
+    """:func:`robot_spec` of a robot with straight cables; ``TypeError`` for sagging ones (the
+    stiffness and UFKNN kernels have no sag model: its stiffness is computed eagerly)."""
+    spec = robot_spec(robot)
+    if spec[2] == "sagging":
+        raise TypeError("no kernel for a SaggingCable here (only the LM kernel has sag)")
+    return spec
+
+
 def _robot_inputs(objective, wrench: bool) -> dict:
     """A kernel's robot and ``mu`` numbers (without a wrench: the gravity table)."""
     return {**robot_numbers(objective.robot, not wrench), **objective_numbers(objective)}
@@ -356,15 +369,17 @@ def kernel_for(lm, wrench: bool, sensors: tuple = ()) -> KernelRef | None:
     """The kernel handle of ``lm`` (a :class:`LevenbergMarquardt`) for solves with
     (``wrench=True``) or without an external wrench, with the residual blocks of ``sensors``
     (names, :meth:`LevenbergMarquardt.objective_for`: a multi-sensor FK) or none; ``None`` if a
-    part of ``lm`` has no kernel (logged). Inputs: state ``(y (1, 6+m), lhat (1, m), lam (1,),
-    nu (1,), it0 (1,) int64[, wrench (1, 6)], the readings (1, k) of each sensor block in the
-    objective's order)``, then the numbers (the sensors' deviations among them)."""
+    part of ``lm`` has no kernel (logged). Inputs: state ``(y (1, 6+m) (sag: 6+2m, no sensors),
+    lhat (1, m), lam (1,), nu (1,), it0 (1,) int64[, wrench (1, 6)], the readings (1, k) of each
+    sensor block in the objective's order)``, then the numbers (the sensors' deviations too)."""
     objective, stopping = lm.objective_for(tuple(sensors))
     names = tuple(b.name for b in objective.extra_blocks)
     try:
         for block in objective.extra_blocks:  # a user's block: its code is unknown to a kernel
             if type(block) is not SENSOR_BLOCKS.get(block.name):
                 raise TypeError(f"no kernel for the residual block {block.name!r}")
+        if objective.sagging and names:
+            raise TypeError(f"no kernel for a sagging robot with sensor blocks {list(names)}")
         spec = (
             "lm",
             robot_spec(lm.robot),
@@ -377,7 +392,7 @@ def kernel_for(lm, wrench: bool, sensors: tuple = ()) -> KernelRef | None:
     except TypeError as exc:
         log.info("no compiled kernel for %s: %s; solving eagerly", lm.name, exc)
         return None
-    robot, m = lm.robot, lm.robot.num_cables
+    robot, m, n_forces = lm.robot, lm.robot.num_cables, objective.num_forces
     kw = {"dtype": robot.dtype, "device": robot.device}
     like = torch.ones((), **kw)
     numbers = _robot_inputs(objective, wrench)
@@ -385,7 +400,7 @@ def kernel_for(lm, wrench: bool, sensors: tuple = ()) -> KernelRef | None:
     numbers.update(_floats("stopping.", stopping.kernel_numbers(), like))
     n_state = 6 if wrench else 5
     example = [
-        torch.ones(1, 6 + m, **kw),
+        torch.ones(1, 6 + n_forces, **kw),
         torch.ones(1, m, **kw),
         torch.ones(1, **kw),
         torch.ones(1, **kw),
@@ -441,7 +456,7 @@ def _ufknn_plan(kind, module, wrench: bool, steps: int, middle, pack, extra=()) 
     B, V, in_scale, out_scale, out_offset, x, lengths, *middle, threshold, left[, wrench])``."""
     net, robot = module.net, module.robot
     m, kw = net.num_cables, {"dtype": net.W.dtype, "device": net.W.device}
-    spec = ("ufknn", kind, robot_spec(robot), net.hidden, bool(wrench), steps, *extra)
+    spec = ("ufknn", kind, _straight_spec(robot), net.hidden, bool(wrench), steps, *extra)
     example = [
         *(p.detach().clone() for p in (net.W, net.B, net.V)),
         *(b.clone() for b in net.scales()),
@@ -518,7 +533,7 @@ def stiffness_kernel_for(robot, wrench: bool) -> KernelRef | None:
     know. State inputs ``(pose (1, 6), tensions (1, m), lengths (1, m)[, wrench (1, 6)])``;
     outputs ``(K_fixed, K, A)`` (``A`` zeros for elastic cables)."""
     try:
-        spec = ("stiffness", robot_spec(robot), bool(wrench))
+        spec = ("stiffness", _straight_spec(robot), bool(wrench))
     except TypeError as exc:
         log.info("no compiled stiffness kernel: %s; computed eagerly", exc)
         return None
