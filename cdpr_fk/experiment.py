@@ -29,6 +29,7 @@ from .analysis import (
     flag_result,
     format_summary,
     make_figures,
+    paper_figures_for,
     save_figures,
     summary_table,
     trustworthy,
@@ -360,7 +361,7 @@ def _report(
     if note is not None:
         summary["partial"] = True
     kernels = dict(kernels or {})
-    paper = {} if data.recorded else None  # the paper's §6 figures are of a simulated path
+    paper = paper_figures_for(robot.name, data.recorded)  # §6's figures: CRAFT, simulated
     files = write_tables(out, waypoints, cables, summary, groups, note, kernel_note(kernels), paper)
     if figures:
         figs = make_figures(waypoints, cables)

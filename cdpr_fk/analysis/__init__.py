@@ -12,7 +12,7 @@ from .figures import make_figures, save_figures
 from .hardware import frame_size, hardware_errors, hardware_summary
 from .metrics import LoggedMetrics, waypoint_metrics
 from .motion import MOVING_RESIDUAL, at_rest_testable, kinematic_poses, rest_residual
-from .paper import PAPER_FIGURES, format_summary
+from .paper import PAPER_FIGURES, PAPER_ROBOTS, format_summary, paper_figures_for
 from .rundir import RunTables, latest_run, load_run, write_tables
 from .tables import MISFIT_CHI2, cable_table, summary_table, waypoint_table
 from .validity import PhysicalFlags, flag_result, physical_flags, stiffness_matrix, trustworthy
@@ -32,6 +32,8 @@ __all__ = [
     "enumerate_equilibria",
     "flag_result",
     "format_summary",
+    "paper_figures_for",
+    "PAPER_ROBOTS",
     "frame_size",
     "hardware_errors",
     "hardware_summary",

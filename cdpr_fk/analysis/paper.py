@@ -11,7 +11,20 @@ import pandas as pd
 from .motion import MOVING_RESIDUAL
 from .tables import MISFIT_CHI2, SENSOR_DISPLAY
 
-__all__ = ["PAPER_FIGURES", "format_summary"]
+__all__ = ["PAPER_FIGURES", "PAPER_ROBOTS", "format_summary", "paper_figures_for"]
+
+PAPER_ROBOTS = ("craft4", "craft4_paper", "craft4_table1", "craft4_measured")
+"""The robots whose runs the paper's §6 figures describe: the 4-cable CRAFT (its configs). The
+table of another robot (a larger one, a sagging one, a user's own) has no paper columns: the
+paper's figures would sit beside numbers of another robot."""
+
+
+def paper_figures_for(robot_name: str | None, recorded: bool) -> dict | None:
+    """The ``paper`` argument of the run's tables: ``None`` (the §6 figures,
+    :data:`PAPER_FIGURES`) for a simulated path of one of :data:`PAPER_ROBOTS`, else ``{}``
+    (none: a recording, or another robot)."""
+    return None if robot_name in PAPER_ROBOTS and not recorded else {}
+
 
 # The paper's §6 figures (craft4-like simulated robot, fixed-tension spiral, MATLAB on an
 # i7-7500U), keyed like summary.csv. The per-waypoint times are read off Fig. 5a (about 1 s for

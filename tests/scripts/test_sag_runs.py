@@ -47,3 +47,5 @@ def test_track_runs_on_skycam4_as_it_is(tmp_path):
     assert list(summary["solver"]) == ["lm_paper_regime", "lm"]
     lm = summary.set_index("solver").loc["lm"]
     assert lm["position_error_mean_m"] < 1e-9
+    # the paper's figures are of the CRAFT robot: not printed beside skycam4's numbers
+    assert "lsqnonlin" not in out.stdout and "position error, mean [mm]" in out.stdout

@@ -478,3 +478,13 @@ def test_a_users_own_robot_from_config_dir(tmp_path):
         c for c in w.columns if c.startswith("t_") and c[2:].isdigit()
     ]
     assert w["converged"].all() and w["position_error_m"].max() < 1e-9
+
+
+def test_the_paper_columns_are_for_the_craft_robot_on_a_simulated_path():
+    from cdpr_fk.analysis import paper_figures_for
+
+    assert paper_figures_for("craft4_paper", recorded=False) is None  # the §6 figures
+    assert paper_figures_for("craft4", recorded=False) is None
+    assert paper_figures_for("craft4", recorded=True) == {}  # a recording: none
+    for other in ("skycam4", "expo2015", "irma4u", "craft8_measured", "myrobot", None):
+        assert paper_figures_for(other, recorded=False) == {}, other
