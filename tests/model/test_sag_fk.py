@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from cdpr_fk import FKObjective, LevenbergMarquardt, UFKNNSolver
+from cdpr_fk import FKObjective, LevenbergMarquardt
 from cdpr_fk.analysis.sag_validity import sag_physical_flags
 from cdpr_fk.data import spiral_ground_truth
 from cdpr_fk.model import CableRobot, ElasticCable, SaggingCable
@@ -126,11 +126,6 @@ def test_sagging_robot_is_solved_eagerly_and_refuses_what_it_cannot_do():
         LevenbergMarquardt(robot.replace(pulleys=pulleys))
     with pytest.raises(ValueError, match="needs a robot with a SaggingCable"):
         sag_inverse_kinematics(straight_twin(robot), torch.zeros(1, 6))
-
-
-def test_ufknn_refuses_a_sagging_robot():
-    with pytest.raises(ValueError, match="UFKNN does not support a robot with a SaggingCable"):
-        UFKNNSolver(_camera())
 
 
 @pytest.mark.parametrize(("com_height", "stable"), [(0.0, True), (3.0, False)])

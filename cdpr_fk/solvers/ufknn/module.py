@@ -6,6 +6,10 @@ hooks, in the spirit of Lightning's "build your own trainer": :meth:`UFKNNModule
 (``L_hat`` at ``NN(x)``) and :meth:`~UFKNNModule.optimizer_step` (one weight update). Plain SGD
 (Algorithm 1's ``p -= lr * dL_hat/dp``) has one step function, :meth:`~UFKNNModule.sgd_block`,
 which the solver calls eagerly one step at a time or runs as a compiled kernel.
+
+Shapes below are written for straight cables, whose force unknowns are the ``m`` tensions: for a
+robot with sagging cables read ``6+2m`` for ``6+m`` in the output ``y`` and the Jacobian's columns
+(the forces ``(H, V)``, :attr:`cdpr_fk.model.FKObjective.num_forces`); the input stays ``(m+6,)``.
 """
 
 from __future__ import annotations
@@ -138,6 +142,11 @@ class UFKNNModule(nn.Module):
         if net.num_cables != robot.num_cables:
             raise ValueError(
                 f"net has {net.num_cables} cables but the robot has {robot.num_cables}"
+            )
+        if getattr(net, "num_forces", net.num_cables) != objective.num_forces:
+            raise ValueError(
+                f"net outputs {net.num_forces} force unknowns but the objective has"
+                f" {objective.num_forces} (a sagging robot's are the 2m forces (H, V))"
             )
         self.objective = objective
         self.robot = robot
@@ -428,7 +437,8 @@ class UFKNNModule(nn.Module):
         ``x`` and ``v*`` the de-scaled target.
 
         Args:
-            x: ``(m+6,)`` input; pose: ``(6,)`` [m, rad]; tensions: ``(m,)`` [N].
+            x: ``(m+6,)`` input; pose: ``(6,)`` [m, rad]; tensions: ``(m,)`` [N], or for
+                sagging cables the forces ``(H_1..H_m, V_1..V_m)`` ``(2m,)`` [N].
         """
         net = self.net
         target = torch.cat(

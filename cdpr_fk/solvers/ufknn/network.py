@@ -4,6 +4,11 @@
     y = V \\, \\sigma(W x + B), \\qquad x = (\\hat\\ell_a, w_e) \\in R^{m+6},
     \\quad y = (s, t) \\in R^{6+m}
 
+For a robot with sagging cables (:class:`~cdpr_fk.model.SaggingCable`) the output holds the
+objective's force unknowns instead of the tensions: ``y = (s, H, V) in R^{6+2m}``, the horizontal
+and vertical force of each catenary on the platform (:mod:`cdpr_fk.model.sag_evaluation`); the
+input is the same ``(l_hat_a, w_e)``.
+
 The only departure from eq. 18 is an optional fixed (non-trainable) affine scaling around it,
 ``x -> x * in_scale`` and ``y = out_offset + out_scale * (V sigma(W x_n + B))``, so that the
 trainable weights see numbers of order one whatever the robot's units: lengths in units of the
@@ -25,6 +30,7 @@ from ...model.checks import checked_tensor
 from ...model.evaluation import DEFAULT_MU
 from ...model.linalg import matmul
 from ...model.objective import check_mu
+from ...model.sag_evaluation import is_sagging
 from ...model.shapes import broadcast_shapes
 
 __all__ = ["UFKNN", "eq18_features", "eq18_gradients", "eq18_hidden"]
@@ -44,13 +50,16 @@ class UFKNN(nn.Module):
         init_scale: the entries of ``W``, ``B`` and ``V`` are drawn uniformly from
             ``±init_scale / sqrt(fan_in)`` (PyTorch's ``nn.Linear`` rule for ``init_scale=1``).
 
-    Attributes (trainable): ``W`` (h, m+6), ``B`` (h,), ``V`` (m+6, h).
-    Buffers (fixed): ``in_scale`` (m+6,), ``out_offset`` (6+m,), ``out_scale`` (6+m,).
+    Attributes (trainable): ``W`` (h, m+6), ``B`` (h,), ``V`` (6+k, h), with ``k`` =
+    :attr:`num_forces` (``m`` tensions, or ``2m`` forces ``(H, V)`` for sagging cables).
+    Buffers (fixed): ``in_scale`` (m+6,), ``out_offset`` (6+k,), ``out_scale`` (6+k,).
 
-    Shapes: :meth:`forward` maps ``x`` (..., m+6) to ``y`` (..., 6+m); the input is
+    Shapes: :meth:`forward` maps ``x`` (..., m+6) to ``y`` (..., 6+k); the input is
     ``(l_hat_a [m], w_e [N])`` with ``w_e`` the *homogenized* wrench ``(f, tau / r)`` of
     eq. 5 (:meth:`inputs` builds it from a physical wrench); the output is
-    ``(x, y, z [m], phi, theta, psi [rad], t_1..t_m [N])``.
+    ``(x, y, z [m], phi, theta, psi [rad], t_1..t_m [N])``, or for sagging cables
+    ``(x, y, z, phi, theta, psi, H_1..H_m, V_1..V_m [N])`` (the objective's unknowns,
+    :meth:`cdpr_fk.model.FKObjective.answer` reads them), the forces on the tension scale.
 
     Example:
         >>> net = UFKNN(robot, hidden=160, seed=0)            # doctest: +SKIP
@@ -73,7 +82,8 @@ class UFKNN(nn.Module):
         if not (math.isfinite(init_scale) and init_scale >= 0):
             raise ValueError(f"init_scale must be finite and >= 0, got {init_scale!r}")
         m = robot.num_cables
-        n_in = n_out = m + 6
+        self.num_forces = 2 * m if is_sagging(robot) else m
+        n_in, n_out = m + 6, 6 + self.num_forces
         self.robot = robot
         self.num_cables = m
         self.hidden = int(hidden)
@@ -93,7 +103,9 @@ class UFKNN(nn.Module):
         f64 = dict(dtype=dt, device=dev)
         if self.normalize:
             in_scale = torch.tensor([1.0 / r] * m + [1.0 / weight] * 6, **f64)
-            out_scale = torch.tensor([r] * 3 + [1.0] * 3 + [weight / math.sqrt(mu)] * m, **f64)
+            out_scale = torch.tensor(
+                [r] * 3 + [1.0] * 3 + [weight / math.sqrt(mu)] * self.num_forces, **f64
+            )
         else:
             in_scale = torch.ones(n_in, **f64)
             out_scale = torch.ones(n_out, **f64)
@@ -119,14 +131,17 @@ class UFKNN(nn.Module):
         return torch.cat([lhat.expand(batch + lhat.shape[-1:]), w_e.expand(batch + (6,))], -1)
 
     def split(self, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(pose (..., 6) [m, rad], tensions (..., m) [N])`` from an output ``y``."""
+        """``(pose (..., 6) [m, rad], tensions (..., m) [N])`` from an output ``y`` (for sagging
+        cables the forces ``(H, V)`` (..., 2m) [N] for the tensions)."""
         return y[..., :6], y[..., 6:]
 
     def set_reference(self, pose=None, tensions=None) -> None:
         """Set the output offset to a reference pose / tensions (no effect if not normalized).
 
         The paper feeds the first waypoint's pose and tensions to the algorithm; centring the
-        output de-scaling on them keeps the trainable part of ``y`` of order one.
+        output de-scaling on them keeps the trainable part of ``y`` of order one. ``pose``
+        (6,) [m, rad]; ``tensions`` (:attr:`num_forces`,) [N]: the tensions, or for sagging
+        cables the forces ``(H_1..H_m, V_1..V_m)``.
         """
         if not self.normalize:
             return
@@ -135,7 +150,7 @@ class UFKNN(nn.Module):
                 self.out_offset[:6] = self.robot.as_tensor(pose, "pose").reshape(6)
             if tensions is not None:
                 self.out_offset[6:] = self.robot.as_tensor(tensions, "tensions").reshape(
-                    self.num_cables
+                    self.num_forces
                 )
 
     # ------------------------------------------------------------------ eq. 18
@@ -152,7 +167,8 @@ class UFKNN(nn.Module):
             x: ``(..., m+6)`` input ``(l_hat_a [m], w_e [N])``.
 
         Returns:
-            ``(..., 6+m)`` output ``(s, t)`` [m, rad, N].
+            ``(..., 6+k)`` output ``(s, t)`` [m, rad, N] (``k`` = :attr:`num_forces`; ``t`` the
+            forces ``(H, V)`` for sagging cables).
         """
         self._check_input(x)
         return eq18_features((self.W, self.B, self.V), self.scales(), x)[0]
@@ -182,7 +198,7 @@ class UFKNN(nn.Module):
 
         Args:
             xn, h: the scaled input (..., m+6) and hidden features (..., h) of
-                :meth:`forward_features`; grad_y: ``dL/dy`` (..., 6+m).
+                :meth:`forward_features`; grad_y: ``dL/dy`` (..., 6+k), ``k`` = :attr:`num_forces`.
         """
         return eq18_gradients(self.V, self.out_scale, xn, h, grad_y)
 
@@ -194,7 +210,8 @@ class UFKNN(nn.Module):
             )
 
     def extra_repr(self) -> str:
-        return f"m={self.num_cables}, hidden={self.hidden}, normalize={self.normalize}"
+        forces = "" if self.num_forces == self.num_cables else f", forces={self.num_forces}"
+        return f"m={self.num_cables}{forces}, hidden={self.hidden}, normalize={self.normalize}"
 
 
 def eq18_hidden(w: torch.Tensor, b: torch.Tensor, in_scale: torch.Tensor, x: torch.Tensor):

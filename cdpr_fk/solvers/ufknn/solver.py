@@ -96,11 +96,6 @@ class UFKNNSolver:
         compile: bool | str = "auto",
     ) -> None:
         self.objective = as_objective(objective)
-        if self.objective.sagging:  # its output layer has m tensions, not the 2m forces (H, V)
-            raise ValueError(
-                "UFKNN does not support a robot with a SaggingCable (its output is m tensions,"
-                " not the 2m cable forces (H, V) of the sag model); use solvers=[lm]"
-            )
         robot = self.objective.robot
         for name_, value in (("hidden", hidden), ("seed", seed)):
             if isinstance(value, bool) or not isinstance(value, int):
@@ -144,7 +139,9 @@ class UFKNNSolver:
         """A fresh network for a path (see :class:`cdpr_fk.core.WaypointSolver`).
 
         ``init_pose`` ``None`` takes the LM's cold start (:func:`cdpr_fk.model.cold_start_pose`);
-        ``init_tensions`` ``None`` the least-squares tensions at the first pose. Without
+        ``init_tensions`` ``None`` the least-squares tensions at the first pose (for sagging
+        cables the first guess of the forces ``(H, V)`` is these tensions along the chords,
+        :meth:`~cdpr_fk.model.FKObjective.start`, as the LM's). Without
         ``wrenches`` the network input holds gravity at the first pose. ``sensors``: the other
         sensors' readings by name, each ``(N, k)``: their blocks join the objective (the
         network's input stays the lengths and the wrench; with more residuals than unknowns the
@@ -160,6 +157,8 @@ class UFKNNSolver:
         w0 = None if wrenches is None else wrenches[0]
         pose0 = cold_start_pose(robot, lengths[0]) if init_pose is None else init_pose
         t0 = least_squares_tensions(robot, pose0, w0) if init_tensions is None else init_tensions
+        pose0 = robot.as_tensor(pose0, "init_pose")
+        t0 = self.objective.start(pose0, robot.as_tensor(t0, "init_tensions"))[6:]  # sag: (H, V)
         net = UFKNN(robot, self.hidden, normalize=self.normalize, mu=self.mu, seed=self.seed)
         net.set_reference(pose0, t0)
         n_way = lengths.shape[0]
@@ -219,17 +218,24 @@ class UFKNNSolver:
                 value, steps = self._minimise(batch, self.warmup_max_steps, -1, on_step)
             else:
                 value, steps = self._minimise(batch, self.max_steps, index, on_step)
-            y = module.last_output
-            status = self._status(value)
-            dev = y.device
-            return FKResult(
-                pose=y[:6],
-                tensions=y[6:],
-                loss=torch.tensor(value, dtype=y.dtype, device=dev),
-                iterations=torch.tensor(steps, dtype=torch.int64, device=dev),
-                converged=torch.tensor(status is Status.THRESHOLD, device=dev),
-                status=torch.tensor(int(status), dtype=torch.int64, device=dev),
-            )
+            return self._result(module.last_output, value, steps, lengths[index])
+
+    def _result(self, y, value: float, steps: int, lengths) -> FKResult:
+        """The :class:`~cdpr_fk.core.FKResult` of one waypoint from the network's output ``y``
+        (6 + num_forces,): pose and tensions, and for sagging cables the forces ``(H, V)`` and
+        the tensions at the exits (at the waypoint's ``lengths`` (m,) [m]), as the LM gives."""
+        status = self._status(value)
+        dev = y.device
+        res = FKResult(
+            **self.objective.answer(y),
+            loss=torch.tensor(value, dtype=y.dtype, device=dev),
+            iterations=torch.tensor(steps, dtype=torch.int64, device=dev),
+            converged=torch.tensor(status is Status.THRESHOLD, device=dev),
+            status=torch.tensor(int(status), dtype=torch.int64, device=dev),
+        )
+        if self.objective.sagging:
+            res.exit_tensions = self.objective.exit_tensions(res, lengths)
+        return res
 
     def commit(self) -> None:
         """Keep the current weights as the last good state."""
