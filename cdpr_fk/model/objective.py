@@ -37,7 +37,8 @@ from .sag_evaluation import (
 )
 from .shapes import broadcast_shapes
 
-SAG_LOAD_CELLS = "load_cells"  # the one sensor block a sagging robot takes (at the exits)
+SAG_LOAD_CELLS = "load_cells"  # a sagging robot's load cells read the tension at the exits
+SAG_POSE_BLOCKS = ("inclinometer", "yaw")  # functions of the pose alone: as on any robot
 
 __all__ = [
     "DEFAULT_MU",
@@ -179,12 +180,13 @@ class FKObjective:
         self.sagging = is_sagging(robot)
         if self.sagging:
             check_sag_robot(robot)
-            other = [b.name for b in self.extra_blocks if b.name != SAG_LOAD_CELLS]
+            allowed = (SAG_LOAD_CELLS, *SAG_POSE_BLOCKS)
+            other = [b.name for b in self.extra_blocks if b.name not in allowed]
             if other:
                 raise ValueError(
-                    "a robot with a SaggingCable takes no extra residual blocks but load_cells"
-                    f" (sensors: {other}): the sag model has no swivel pulleys, and its"
-                    " inclinometer and yaw blocks are not written"
+                    "a robot with a SaggingCable takes no extra residual blocks but load_cells,"
+                    f" inclinometer and yaw (sensors: {other}): the sag model has no swivel"
+                    " pulleys"
                 )
         # the evaluation's constant tables, the objective's own (built once per robot)
         self.tables = EvaluationTables.of(robot) if tables is None else tables
@@ -244,7 +246,7 @@ class FKObjective:
             rho, jac = evaluate_sag(self.robot, pose, tensions, lengths, wrench, self.mu, jacobian)
             if not self.extra_blocks:
                 return rho, jac
-            return self._sag_load_cells(tensions, lengths, rho, jac, jacobian, meas)
+            return self._sag_blocks(pose, tensions, lengths, rho, jac, jacobian, meas)
         if not self.extra_blocks:
             return evaluate(
                 self.robot, pose, tensions, lengths, wrench, self.mu, jacobian, self.tables
@@ -270,27 +272,32 @@ class FKObjective:
         rho = torch.cat(rhos, -1)
         return rho, (torch.cat(jacs, -2) if jacobian else None)
 
-    def _sag_load_cells(self, forces, lengths, rho, jac, jacobian, meas):
-        """A sagging robot's residuals with its load cells' block appended: the cells read the
-        tension at the exit (:func:`~cdpr_fk.model.sag_evaluation.exit_tensions`), weighted as
-        the straight cable's load-cell block (:mod:`cdpr_fk.model.sensors`)."""
-        (block,) = self.extra_blocks
-        if block.name not in meas:
-            raise ValueError(f"residual block {block.name!r} needs its measurement {block.name}=")
-        z = block.measurement(self.robot, meas[block.name])
-        top, d_top = exit_tensions(self.robot, forces, lengths, jacobian)
-        c = block.weight(self.robot)
-        r_b = c * (top - z)
-        batch = broadcast_shapes(rho.shape[:-1], r_b.shape[:-1])
-        rho = torch.cat(
-            [rho.expand(batch + rho.shape[-1:]), r_b.expand(batch + r_b.shape[-1:])], -1
-        )
-        if not jacobian:
-            return rho, None
-        jb = c * d_top
-        return rho, torch.cat(
-            [jac.expand(batch + jac.shape[-2:]), jb.expand(batch + jb.shape[-2:])], -2
-        )
+    def _sag_blocks(self, pose, forces, lengths, rho, jac, jacobian, meas):
+        """A sagging robot's residuals with its sensor blocks appended, each weighted as on a
+        straight robot (:mod:`cdpr_fk.model.sensors`): the load cells read the tension at the
+        exit (:func:`~cdpr_fk.model.sag_evaluation.exit_tensions`), the inclinometer and yaw
+        their functions of the pose (their Jacobian's force columns, ``2m``, zero)."""
+        rhos, jacs = [rho], [jac]
+        for block in self.extra_blocks:
+            if block.name not in meas:
+                raise ValueError(
+                    f"residual block {block.name!r} needs its measurement {block.name}="
+                )
+            z = block.measurement(self.robot, meas[block.name])
+            c = block.weight(self.robot)
+            if block.name == SAG_LOAD_CELLS:
+                value, grad = exit_tensions(self.robot, forces, lengths, jacobian)
+            else:  # the pose alone: the block's own model, padded to the 2m force columns
+                value, grad = block.predict(self.robot, pose, None, jacobian)
+                if jacobian:
+                    grad = torch.nn.functional.pad(grad[..., :6], (0, forces.shape[-1]))
+            r_b = c * block.difference(value, z)
+            batch = broadcast_shapes(rhos[0].shape[:-1], r_b.shape[:-1])
+            rhos = [x.expand(batch + x.shape[-1:]) for x in (*rhos, r_b)]
+            if jacobian:
+                jacs = [x.expand(batch + x.shape[-2:]) for x in (*jacs, c * grad)]
+        rho = torch.cat(rhos, -1)
+        return rho, (torch.cat(jacs, -2) if jacobian else None)
 
     def jacobian(self, pose, tensions, lengths, wrench=None, **meas) -> torch.Tensor:
         """``d rho / d(s, t)`` (..., n, 6 + m) (eq. 10): rows the residuals, columns

@@ -119,8 +119,11 @@ def test_sagging_robot_is_solved_eagerly_and_refuses_what_it_cannot_do():
     robot = _camera()
     lm = LevenbergMarquardt(robot)  # compile="auto": no kernel has the sag law
     assert kernel_for(lm, False) is None and lm.kernel(False, build=True) is None
-    with pytest.raises(ValueError, match="takes no extra residual blocks but load_cells"):
-        lm.solve(torch.full((4,), 75.0), sensors={"yaw": torch.zeros(1)})
+    with pytest.raises(
+        ValueError,
+        match=r"takes no extra residual blocks but load_cells, inclinometer and yaw \(sensors: \[.swivels.\]\)",
+    ):
+        lm.solve(torch.full((4,), 75.0), sensors={"swivels": torch.zeros(1)})
     pulleys = [{"axis": [1.0, 0, 0], "i": [0, 0, -1.0], "j": [0, 1.0, 0], "radius": 0.03}] * 4
     with pytest.raises(ValueError, match="swivel pulleys with a SaggingCable: not supported"):
         LevenbergMarquardt(robot.replace(pulleys=pulleys))

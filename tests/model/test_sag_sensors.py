@@ -55,5 +55,6 @@ def test_the_cells_read_the_exit_tension():
 
 
 def test_other_sensor_blocks_are_refused():
-    with pytest.raises(ValueError, match=r"but load_cells \(sensors: \['inclinometer'\]\)"):
-        FKObjective(_robot(), extra_blocks=sensor_blocks(["load_cells", "inclinometer"]))
+    message = r"but load_cells, inclinometer and yaw \(sensors: \['swivels'\]\): the sag model"
+    with pytest.raises(ValueError, match=message):
+        FKObjective(_robot(), extra_blocks=sensor_blocks(["load_cells", "swivels"]))
