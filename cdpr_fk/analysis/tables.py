@@ -71,6 +71,14 @@ def _recorded(data) -> bool:
     return bool(getattr(data, "recorded", False))
 
 
+def _compared_tensions(data, res) -> torch.Tensor:
+    """The answer's tensions (N, m) [N] set against ``data.tensions``: those at the exit for a
+    recording of a sagging robot (its load cells read the exit), else ``res.tensions``."""
+    if _recorded(data) and res.exit_tensions is not None:
+        return res.exit_tensions
+    return res.tensions
+
+
 def _np(x: torch.Tensor):
     return x.detach().cpu().numpy()
 
@@ -87,7 +95,15 @@ def _multisensor_columns(objective, data, res) -> dict:
     robot = objective.robot
     readings = getattr(data, "sensors", None)
     if readings:  # a multi-sensor FK: how well each answer fits each sensor
-        fit = sensor_fit(objective, res.pose, res.tensions, data.lengths, readings, data.wrenches)
+        fit = sensor_fit(
+            objective,
+            res.pose,
+            res.tensions,
+            data.lengths,
+            readings,
+            data.wrenches,
+            forces=res.cable_forces,
+        )
         for name, (residual, chi2) in fit.items():
             unit, scale = SENSOR_DISPLAY[name]
             rms = torch.sqrt((residual * residual).mean(-1)) * scale
@@ -95,7 +111,8 @@ def _multisensor_columns(objective, data, res) -> dict:
             cols[f"chi2_{name}"] = _np(chi2)
         cols.update(_misfit_columns(fit))
         args = (res.pose, res.tensions, data.lengths, data.wrenches, readings)
-        residual = rest_residual(objective, *args)  # rest or motion (None: no kinematic sensor)
+        # rest or motion (None: no kinematic sensor; a sagging robot: no straight statics)
+        residual = None if objective.sagging else rest_residual(objective, *args)
         if residual is not None:
             cols["static_residual_n"] = _np(residual)
             cols["moving"] = _np(residual > MOVING_RESIDUAL)
@@ -196,7 +213,7 @@ def _accuracy_columns(robot: CableRobot, data, res) -> dict:
     metrics = waypoint_metrics(
         robot,
         res.pose,
-        res.tensions,
+        _compared_tensions(data, res),
         data.lengths,
         data.wrenches,
         true_pose=data.poses,
@@ -258,7 +275,7 @@ def cable_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd.Da
     else:
         length_err = robot.unstrained_lengths(res.pose, res.tensions) - lengths
     if data.tensions is not None:
-        tension_err = res.tensions - robot.as_tensor(data.tensions, "tensions")
+        tension_err = _compared_tensions(data, res) - robot.as_tensor(data.tensions, "tensions")
     else:
         tension_err = torch.full_like(res.tensions, math.nan)
     difference = "load_cell_residual_n" if _recorded(data) else "tension_error_n"

@@ -16,6 +16,13 @@ inclinometer read the model's value less the offset and the load cells the tensi
 ``1 + gain`` (:func:`~cdpr_fk.model.sensors.raw_readings`, the inverse of the correction that
 :func:`~cdpr_fk.data.load_recording` applies), so that loading the simulation of a calibrated
 robot with that robot gives back the model's values.
+
+A robot with sagging cables (:class:`~cdpr_fk.model.SaggingCable`) is simulated with its own
+model: the equilibria are the sag IK's (:func:`~cdpr_fk.model.sag_igsp.sag_inverse_kinematics`:
+for ``m < 6`` roll and pitch solved at the given position and yaw), the encoders read the
+catenaries' unstrained lengths, the load cells the tension at the exit ``|(H, V + w L_c)|`` and
+the inclinometer and yaw their functions of the pose; swivel pulleys are refused with a sagging
+cable, so there are no swivel columns.
 """
 
 from __future__ import annotations
@@ -34,11 +41,14 @@ from ..model import (
     CableRobot,
     ElasticCable,
     RigidCable,
+    SaggingCable,
     convert_angles,
     inverse_geometrico_static,
     sensor_blocks,
     tension_bound_violations,
 )
+from ..model.sag_evaluation import is_sagging
+from ..model.sag_igsp import sag_inverse_kinematics
 from ..model.sensors import raw_readings
 from .paths import frame_centre
 
@@ -62,7 +72,9 @@ class SimulatedRecording:
     Attributes:
         table: the recording as written (one row per pose).
         path: where it was written (``None`` if not written).
-        poses: ``(N, 6)`` true poses [m, rad]; tensions: ``(N, m)`` true tensions [N].
+        poses: ``(N, 6)`` true poses [m, rad]; tensions: ``(N, m)`` true tensions [N] (for
+            sagging cables at the platform end; the load cells read those at the exit,
+            ``sensors["load_cells"]``).
         true_robot: the robot that made the data (perturbed exit points, drum length).
         sensors: the noise-free model values of the sensors (the sensor models of
             :mod:`cdpr_fk.model.sensors` at the true poses and tensions of ``true_robot``):
@@ -74,6 +86,8 @@ class SimulatedRecording:
         velocities: for a swing (:func:`~cdpr_fk.data.simulate_swing`) the true velocities
             ``(N, 6)``: the centre of mass's [m/s] and the angular velocity [rad/s], base
             frame; ``None`` for poses at rest.
+        forces: for sagging cables the true ``(H, V)`` ``(N, m, 2)`` [N] of each catenary on
+            the platform; ``None`` otherwise.
     """
 
     table: pd.DataFrame
@@ -83,6 +97,7 @@ class SimulatedRecording:
     true_robot: CableRobot
     sensors: dict[str, torch.Tensor] | None = None
     velocities: torch.Tensor | None = None
+    forces: torch.Tensor | None = None
 
 
 def perturbed_robot(
@@ -92,14 +107,23 @@ def perturbed_robot(
     generator: torch.Generator | None = None,
 ) -> CableRobot:
     """The robot with exit points moved by ``N(0, calibration_error^2)`` per coordinate [m] and
-    cables with drum-to-exit length ``H = drum_length`` [m] (eq. 23)."""
+    cables with drum-to-exit length ``H = drum_length`` [m] (eq. 23; an elastic or sagging
+    cable)."""
     if not (math.isfinite(calibration_error) and calibration_error >= 0):
         raise ValueError(f"calibration_error must be >= 0 [m], got {calibration_error!r}")
     a = robot.exit_points.cpu()
     if calibration_error > 0:
         a = a + calibration_error * torch.randn(a.shape, generator=generator, dtype=a.dtype)
     cable = robot.cable
-    if isinstance(cable, ElasticCable):
+    if isinstance(cable, SaggingCable):
+        cable = SaggingCable(
+            cable.youngs_modulus,
+            cable.diameter,
+            cable.linear_density,
+            drum_length,
+            cable.axial_stiffness,
+        )
+    elif isinstance(cable, ElasticCable):
         cable = ElasticCable(
             cable.youngs_modulus, cable.diameter, drum_length, cable.axial_stiffness
         )
@@ -109,11 +133,65 @@ def perturbed_robot(
     return robot.replace(exit_points=a, cable=cable, name=f"{robot.name or 'robot'} (true)")
 
 
+@dataclass
+class _Equilibria:
+    """Static equilibria of the true robot: poses (N, 6) [m, rad], tensions (N, m) [N] (the
+    platform end for sagging cables), the encoders' unstrained lengths (N, m) [m], what the
+    load cells read (N, m) [N] (the exit for sagging cables), the sag forces ``(H, V)``
+    (N, m, 2) [N] or ``None``, which rows converged (N,) and a message."""
+
+    poses: torch.Tensor
+    tensions: torch.Tensor
+    lengths: torch.Tensor
+    cells: torch.Tensor
+    forces: torch.Tensor | None
+    converged: torch.Tensor
+    message: str
+
+    def rows(self, keep: torch.Tensor) -> _Equilibria:
+        """The rows ``keep`` (a mask or indices)."""
+        pick = {
+            k: None if v is None else v[keep]
+            for k, v in self.__dict__.items()
+            if torch.is_tensor(v) or v is None
+        }
+        return _Equilibria(**pick, message=self.message)
+
+    def in_bounds(self, robot) -> torch.Tensor:
+        """Converged rows with both ends' tensions within the robot's bounds (N,)."""
+        ok = self.converged.clone()
+        for t in (self.tensions, self.cells):
+            slack, over = tension_bound_violations(robot, t)
+            ok &= ~slack & ~over
+        return ok
+
+
+def _static_equilibria(true_robot, positions, yaw) -> _Equilibria:
+    """The gravity equilibria at ``positions`` (N, 3) [m] with ``yaw`` [rad]: the IGSP (eq. 4)
+    for straight cables, the sag IK for sagging ones (roll and pitch solved for ``m < 6``)."""
+    if not is_sagging(true_robot):
+        sol = inverse_geometrico_static(true_robot, positions, yaw=yaw)
+        lengths = true_robot.unstrained_lengths(sol.poses, sol.tensions)
+        return _Equilibria(
+            sol.poses, sol.tensions, lengths, sol.tensions, None, sol.converged, sol.message
+        )
+    pos = true_robot.as_tensor(positions, "positions").reshape(-1, 3)
+    psi = torch.as_tensor(yaw, dtype=pos.dtype, device=pos.device).expand(pos.shape[:1])
+    zeros = torch.zeros_like(psi)
+    ik = sag_inverse_kinematics(true_robot, torch.stack([*pos.unbind(-1), zeros, zeros, psi], -1))
+    m = true_robot.num_cables
+    forces = torch.stack([ik.forces[:, :m], ik.forces[:, m:]], -1)
+    message = f"sag IK: {int(ik.converged.sum())} of {len(ik.converged)} rows converged"
+    return _Equilibria(
+        ik.poses, ik.tensions, ik.lengths, ik.exit_tensions, forces, ik.converged, message
+    )
+
+
 def _sample_poses(true_robot, num_poses, region, z_range, yaw_range, gen, max_tries=50):
     """``num_poses`` gravity-equilibrium poses with tensions inside the bounds."""
     cx, cy = frame_centre(true_robot)
     ext = true_robot.exit_points.amax(0) - true_robot.exit_points.amin(0)
-    poses, tensions = [], []
+    found = []
     have = 0
     for _ in range(max_tries):
         k = 4 * num_poses
@@ -127,19 +205,28 @@ def _sample_poses(true_robot, num_poses, region, z_range, yaw_range, gen, max_tr
             -1,
         )
         yaw = yaw_range * (2 * u[:, 3] - 1)
-        sol = inverse_geometrico_static(true_robot, pos, yaw=yaw)
-        slack, over = tension_bound_violations(true_robot, sol.tensions)
-        ok = sol.converged & ~slack & ~over
-        poses.append(sol.poses[ok])
-        tensions.append(sol.tensions[ok])
+        eq = _static_equilibria(true_robot, pos, yaw)
+        ok = eq.in_bounds(true_robot)
+        found.append(eq.rows(ok))
         have += int(ok.sum())
         if have >= num_poses:
-            return torch.cat(poses)[:num_poses], torch.cat(tensions)[:num_poses]
+            return _concat(found).rows(slice(0, num_poses))
     t_min, t_max = true_robot.tension_bounds
     raise ValueError(
         f"found only {have} of {num_poses} equilibrium poses with tensions in [{t_min}, {t_max}] N"
         f" in region={region}, z_range={tuple(z_range)}: shrink the region or change z_range"
     )
+
+
+def _concat(parts: list[_Equilibria]) -> _Equilibria:
+    """The rows of ``parts`` one after the other."""
+    first = parts[0]
+    fields = {
+        k: None if v is None else torch.cat([getattr(p, k) for p in parts])
+        for k, v in first.__dict__.items()
+        if torch.is_tensor(v) or v is None
+    }
+    return _Equilibria(**fields, message=first.message)
 
 
 def _ground_truth_columns(
@@ -189,7 +276,8 @@ def _sensor_names(robot: CableRobot, sensors) -> list[str]:
 def _sensor_columns(true_robot, poses, tensions, names, noise, gen):
     """The sensor columns (raw readings: the model's values at the true poses less the robot's
     ``sensor_offsets``, :func:`~cdpr_fk.model.sensors.raw_readings`, plus the instruments'
-    noise) and the noise-free model values.
+    noise) and the noise-free model values; ``tensions`` (N, m) [N] are what the load cells
+    read (at the exit for sagging cables).
 
     The load-cell noise is drawn first (then the swivels, the inclinometer, the yaw), so that a
     recording without the other sensors draws what it always drew.
@@ -234,18 +322,18 @@ _NOISE_OPTIONS = {
 }
 
 
-def _equilibria(true_robot, positions, yaw, sampling, gen):
-    """``(poses (N, 6), tensions (N, m))``: equilibria at ``positions`` (with ``yaw``), else
-    ``sampling = (num_poses, region, z_range, yaw_range)`` random ones."""
+def _equilibria(true_robot, positions, yaw, sampling, gen) -> _Equilibria:
+    """The equilibria at ``positions`` (with ``yaw``), else ``sampling = (num_poses, region,
+    z_range, yaw_range)`` random ones."""
     if positions is None:
         return _sample_poses(true_robot, *sampling, gen)
-    sol = inverse_geometrico_static(true_robot, positions, yaw=yaw)
-    if not bool(sol.converged.all()):
+    eq = _static_equilibria(true_robot, positions, yaw)
+    if not bool(eq.converged.all()):
         raise ValueError(
             f"positions: no equilibrium at rows "
-            f"{(~sol.converged).nonzero().flatten().tolist()}: {sol.message}"
+            f"{(~eq.converged).nonzero().flatten().tolist()}: {eq.message}"
         )
-    return sol.poses, sol.tensions
+    return eq
 
 
 def _check_convention(pose_convention) -> None:
@@ -256,14 +344,17 @@ def _check_convention(pose_convention) -> None:
         )
 
 
-def _length_columns(true_robot, poses, tensions, encoder_resolution, sample_period):
-    """The ``time`` [s] and raw encoder ``l_i`` [m] columns: the unstrained lengths less the
-    robot's ``sensor_offsets.lengths`` (:func:`~cdpr_fk.model.sensors.raw_readings`), rounded to
+def _length_columns(true_robot, poses, tensions, encoder_resolution, sample_period, lengths=None):
+    """The ``time`` [s] and raw encoder ``l_i`` [m] columns: the unstrained lengths (``lengths``
+    (N, m) [m], else those of ``poses`` (N, 6) and ``tensions`` (N, m)) less the robot's
+    ``sensor_offsets.lengths`` (:func:`~cdpr_fk.model.sensors.raw_readings`), rounded to
     ``encoder_resolution``."""
-    lengths, _ = raw_readings(true_robot, true_robot.unstrained_lengths(poses, tensions))
+    if lengths is None:
+        lengths = true_robot.unstrained_lengths(poses, tensions)
+    lengths, _ = raw_readings(true_robot, lengths)
     if encoder_resolution > 0:
         lengths = torch.round(lengths / encoder_resolution) * encoder_resolution
-    columns = {"time": sample_period * torch.arange(len(poses), dtype=torch.float64)}
+    columns = {"time": sample_period * torch.arange(len(lengths), dtype=torch.float64)}
     columns.update({f"l_{i + 1}": lengths[:, i] for i in range(true_robot.num_cables)})
     return columns
 
@@ -356,16 +447,20 @@ def simulate_recording(
     gen = torch.Generator().manual_seed(int(seed))
     true_robot = perturbed_robot(robot, calibration_error, drum_length, gen)
     sampling = (int(num_poses), region, z_range, yaw_range)
-    poses, tensions = _equilibria(true_robot, positions, yaw, sampling, gen)
-    columns = _length_columns(true_robot, poses, tensions, encoder_resolution, sample_period)
+    eq = _equilibria(true_robot, positions, yaw, sampling, gen)
+    poses = eq.poses
+    resolution = (encoder_resolution, sample_period)
+    columns = _length_columns(true_robot, poses, eq.tensions, *resolution, lengths=eq.lengths)
     tracker = (tracker_noise, tracker_position)
     columns.update(
         _ground_truth_columns(true_robot, poses, ground_truth, *tracker, gen, pose_convention)
     )
-    sensor_columns, readings = _sensor_columns(true_robot, poses, tensions, names, noise, gen)
+    sensor_columns, readings = _sensor_columns(true_robot, poses, eq.cells, names, noise, gen)
     columns.update(sensor_columns)
     table = pd.DataFrame({k: v.cpu().numpy() for k, v in columns.items()})
     path = None if output is None else _write(table, Path(output))
     if path is not None:
         log.info("wrote %d samples of %s to %s", len(table), robot.name or "robot", path)
-    return SimulatedRecording(table, path, poses, tensions, true_robot, readings)
+    return SimulatedRecording(
+        table, path, poses, eq.tensions, true_robot, readings, forces=eq.forces
+    )

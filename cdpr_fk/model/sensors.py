@@ -49,6 +49,7 @@ from .checks import (
 from .kinematics import anchor_derivatives, pose_geometry
 from .objective import as_objective, equilibrium_std
 from .rotation import rotation_and_derivatives, wrap_angle
+from .sag_evaluation import exit_tensions, sag_misfit
 from .shapes import broadcast_shapes
 
 __all__ = [
@@ -255,7 +256,7 @@ def check_sensor_names(names, prefix: str = "") -> list[str]:
     return names
 
 
-def sensor_fit(objective, pose, tensions, lengths, sensors=None, wrench=None):
+def sensor_fit(objective, pose, tensions, lengths, sensors=None, wrench=None, forces=None):
     """How well an answer fits each sensor: residuals in sensor units and ``chi^2 / k``.
 
     Args:
@@ -266,6 +267,10 @@ def sensor_fit(objective, pose, tensions, lengths, sensors=None, wrench=None):
             lengths the measured unstrained lengths ``(..., m)`` [m].
         sensors: the other sensors' readings by name (as for the objective), or ``None``.
         wrench: physical ``(..., 6)`` [N, N·m] or ``None`` (gravity).
+        forces: for a robot with sagging cables, the answer's ``(H, V)`` ``(..., m, 2)`` [N]
+            (:class:`~cdpr_fk.FKResult`'s ``cable_forces``): the lengths' residual is then the
+            catenaries' chord miss [m], the load cells' model the tension at the exit
+            (:func:`_sag_fit`); ``tensions`` is not read.
 
     Returns:
         ``{name: (residual (..., k), chi2 (...))}`` for ``"lengths"`` (``xi(s, t) - l_hat`` [m]),
@@ -274,6 +279,8 @@ def sensor_fit(objective, pose, tensions, lengths, sensors=None, wrench=None):
         (for the equilibrium ``m_E g sigma_l / (r sqrt(mu))``).
     """
     objective = as_objective(objective)
+    if objective.sagging:
+        return _sag_fit(objective, pose, forces, lengths, sensors, wrench)
     robot, mu = objective.robot, objective.mu
     s = robot.check_pose(pose)
     t = robot.check_per_cable(tensions, "tensions")
@@ -292,6 +299,34 @@ def sensor_fit(objective, pose, tensions, lengths, sensors=None, wrench=None):
             block.difference(block.predict(robot, s, t, False)[0], z),
             std[block.name],
         )
+    return {k: (r, ((r / sigma) ** 2).mean(-1)) for k, (r, sigma) in out.items()}
+
+
+def _sag_fit(objective, pose, forces, lengths, sensors, wrench):
+    """:func:`sensor_fit` of a sagging robot's answer (forces ``(..., m, 2)`` ``(H, V)`` [N]):
+    the chord miss [m] (:func:`~cdpr_fk.model.sag_evaluation.sag_misfit`), the equilibrium of
+    the catenaries' forces [N, homogenized], the load cells against the exit tension, the
+    inclinometer and yaw against their functions of the pose."""
+    robot, mu = objective.robot, objective.mu
+    if forces is None:
+        raise ValueError("sensor_fit of a sagging robot needs the answer's forces= (H, V)")
+    f = robot.as_tensor(forces, "forces")
+    flat = torch.cat([f[..., 0], f[..., 1]], -1)  # (..., 2m): H then V
+    s, lhat, std = (
+        robot.check_pose(pose),
+        robot.check_per_cable(lengths, "lengths"),
+        robot.sensor_std,
+    )
+    miss = sag_misfit(robot, s, f, lhat, wrench)[0]
+    eq = objective.equilibrium(s, flat, wrench, jacobian=False)[0] * robot.weight
+    out = {"lengths": (miss, std["lengths"]), "equilibrium": (eq, equilibrium_std(robot, mu))}
+    for block in sensor_blocks(tuple(sensors or ())):
+        z = block.measurement(robot, sensors[block.name])
+        if block.name == "load_cells":
+            value = exit_tensions(robot, flat, lhat, False)[0]
+        else:  # the inclinometer, the yaw: the pose alone (FKObjective refuses the swivels)
+            value = block.predict(robot, s, None, False)[0]
+        out[block.name] = (block.difference(value, z), std[block.name])
     return {k: (r, ((r / sigma) ** 2).mean(-1)) for k, (r, sigma) in out.items()}
 
 
