@@ -153,7 +153,7 @@ def merge_variants(cfg: DictConfig) -> DictConfig:
 def active_solvers(cfg: DictConfig) -> dict:
     """``cfg.solvers`` without the solvers set to null, ``{name: config}``; those left out are
     logged. A robot's ``conf/robot_run/<path>_<robot>.yaml`` sets to null what cannot run on it
-    (UFKNN, which has no sag model, on a sagging robot); ``solvers.NAME=null`` does it by hand.
+    (UFKNN's SGD rows on a sagging robot); ``solvers.NAME=null`` does it by hand.
 
     Raises:
         ValueError: every solver of the run is null (it names them and why).
@@ -165,8 +165,8 @@ def active_solvers(cfg: DictConfig) -> dict:
     if left_out and not active:
         raise ValueError(
             f"no solver left to run: {left_out} set to null (robot {robot}: a robot's"
-            " conf/robot_run/<path>_<robot>.yaml leaves out the solvers it cannot run, e.g. UFKNN"
-            " on a sagging robot); choose one that runs, e.g. solvers=[lm]"
+            " conf/robot_run/<path>_<robot>.yaml leaves out the solvers it cannot run, e.g. UFKNN's"
+            " SGD rows on a sagging robot); choose one that runs, e.g. solvers=[lm]"
         )
     if left_out:
         log.warning("solvers left out (set to null for robot %s): %s", robot, ", ".join(left_out))

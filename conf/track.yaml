@@ -17,7 +17,7 @@ defaults:
   - experiment: paper       # the faithful §6 reproduction beside our rows (r = 0.198 m, eq. 5); ~experiment: lm + ufknn, the robot's own r
   - dataset: null           # dataset=hardware dataset.path=FILE tracks a recording instead of path
   - optional limits: recording_${dataset}  # a recording's solver caps (conf/limits/recording_hardware.yaml), after the experiment's
-  - optional robot_run: ${path}_${robot}  # what a robot needs on a path (conf/robot_run/, e.g. spiral_skycam4: gravity mode, its size, no UFKNN), after the experiment
+  - optional robot_run: ${path}_${robot}  # what a robot needs on a path (conf/robot_run/, e.g. spiral_skycam4: gravity mode, its size, UFKNN by Gauss-Newton only), after the experiment
   - hparams_search: null    # hparams_search=ufknn_optuna: an Optuna sweep
   - hydra: default          # run directories (outputs/track/<date_time>)
 

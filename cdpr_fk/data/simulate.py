@@ -448,9 +448,8 @@ def simulate_recording(
     true_robot = perturbed_robot(robot, calibration_error, drum_length, gen)
     sampling = (int(num_poses), region, z_range, yaw_range)
     eq = _equilibria(true_robot, positions, yaw, sampling, gen)
-    poses = eq.poses
-    resolution = (encoder_resolution, sample_period)
-    columns = _length_columns(true_robot, poses, eq.tensions, *resolution, lengths=eq.lengths)
+    poses, t = eq.poses, eq.tensions
+    columns = _length_columns(true_robot, poses, t, encoder_resolution, sample_period, eq.lengths)
     tracker = (tracker_noise, tracker_position)
     columns.update(
         _ground_truth_columns(true_robot, poses, ground_truth, *tracker, gen, pose_convention)
@@ -461,6 +460,4 @@ def simulate_recording(
     path = None if output is None else _write(table, Path(output))
     if path is not None:
         log.info("wrote %d samples of %s to %s", len(table), robot.name or "robot", path)
-    return SimulatedRecording(
-        table, path, poses, eq.tensions, true_robot, readings, forces=eq.forces
-    )
+    return SimulatedRecording(table, path, poses, t, true_robot, readings, forces=eq.forces)

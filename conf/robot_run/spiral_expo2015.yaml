@@ -6,7 +6,9 @@ path:
   radius: 0.5                # [m]: the paper's spiral about the frame's centre,
   z_start: 2.5               # [m]  at the height of the middle of its workspace
   z_end: 3.5                 # [m]  (the exits are 6-7 m up, the top anchors 1.15 m above P)
-solvers:                     # UFKNN has no sag model (its output is m tensions): left out
+# UFKNN runs with Gauss-Newton on its output layer (ufknn_gn, the 2m forces (H, V) as its
+# output); its SGD rows (Algorithm 1, lr 1e-4) are left out: on this robot SGD needs thousands of
+# steps a waypoint, minutes a run in the eager sag model (docs/sagging_cables.md).
+solvers:
   ufknn: null
   ufknn_closed_form: null
-  ufknn_gn: null

@@ -8,7 +8,9 @@ path:
   radius: 10.0               # [m]: a spiral of 10 m radius about the field's centre,
   z_start: 10.0              # [m]  from 10 m up
   z_end: 25.0                # [m]  to 25 m (the exits are 40 m up)
-solvers:                     # UFKNN has no sag model (its output is m tensions): left out
+# UFKNN runs with Gauss-Newton on its output layer (ufknn_gn, the 2m forces (H, V) as its
+# output); its SGD rows (Algorithm 1, lr 1e-4) are left out: on this robot's 100 m cables SGD at
+# that rate diverges (docs/sagging_cables.md).
+solvers:
   ufknn: null
   ufknn_closed_form: null
-  ufknn_gn: null

@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from cdpr_fk import LevenbergMarquardt
+from cdpr_fk import FKObjective, LevenbergMarquardt, PathTracker
+from cdpr_fk.analysis.tables import cable_table, waypoint_table
 from cdpr_fk.data import load_recording, perturbed_robot, simulate_recording
 from cdpr_fk.model import CableRobot, SaggingCable
 from cdpr_fk.model.sag_igsp import sag_inverse_kinematics
@@ -73,3 +74,21 @@ def test_a_drum_and_exit_point_error_in_the_true_robot(robot):
 def test_what_the_sag_model_cannot_simulate_is_refused(robot):
     with pytest.raises(ValueError, match="sensors: 'swivels' needs a robot with swivel pulleys"):
         _simulate(robot, None, sensors=["swivels"])
+
+
+def test_the_report_of_a_recording_reads_the_catenaries(robot, tmp_path):
+    sim = _simulate(robot, tmp_path / "rec.csv", positions=[[5, 2, 12.0], [-4, 3, 11.0]])
+    data = load_recording(tmp_path / "rec.csv", robot)
+    path = PathTracker(LevenbergMarquardt(robot, compile=False)).track(
+        data.lengths, data.wrenches, data.poses[0], sensors=data.sensors
+    )
+    objective = FKObjective(robot)
+    rows = waypoint_table(objective, data, "lm", path)
+    for column in ("rms_lengths_mm", "rms_load_cells_n", "rms_inclinometer_deg", "rms_yaw_deg"):
+        assert float(rows[column].max()) <= 1e-6, column
+    assert float(rows["load_cell_residual_max_n"].max()) <= 1e-6  # against the exit tension
+    assert float(rows["position_error_m"].max()) <= 1e-9
+    cables = cable_table(robot, data, "lm", path)
+    assert float(cables["load_cell_residual_n"].abs().max()) <= 1e-6
+    assert float(cables["length_error_m"].abs().max()) <= 1e-9  # the chord miss
+    assert bool((path.result.exit_tensions > sim.tensions).all())

@@ -1,5 +1,5 @@
 """track.py on a sagging robot without extra settings: conf/robot_run/ (gravity mode, path size,
-no UFKNN) and cli.active_solvers."""
+UFKNN with Gauss-Newton only) and cli.active_solvers."""
 
 from __future__ import annotations
 
@@ -15,11 +15,11 @@ SCRIPT = ROOT / "scripts" / "track.py"
 @pytest.mark.parametrize(
     ("robot", "radius", "z"), [("skycam4", 10.0, (10.0, 25.0)), ("expo2015", 0.5, (2.5, 3.5))]
 )
-def test_a_sagging_robot_brings_its_path_and_leaves_out_ufknn(robot, radius, z):
+def test_a_sagging_robot_brings_its_path_and_leaves_out_ufknns_sgd(robot, radius, z):
     cfg = compose_config(f"robot={robot}")
     assert cfg.path.mode == "gravity" and cfg.path.radius == radius
     assert (cfg.path.z_start, cfg.path.z_end) == z
-    assert list(cli.active_solvers(cfg)) == ["lm_paper_regime", "lm"]
+    assert list(cli.active_solvers(cfg)) == ["lm_paper_regime", "lm", "ufknn_gn"]
     # the command line still wins
     cfg = compose_config(f"robot={robot}", "path.radius=3.0", "solvers=[lm]")
     assert cfg.path.radius == 3.0 and list(cli.active_solvers(cfg)) == ["lm"]
@@ -44,6 +44,8 @@ def test_track_runs_on_skycam4_as_it_is(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "solvers left out (set to null for robot skycam4): ufknn" in out.stderr + out.stdout
     summary = pd.read_csv(run / "summary.csv")
-    assert list(summary["solver"]) == ["lm_paper_regime", "lm"]
-    lm = summary.set_index("solver").loc["lm"]
-    assert lm["position_error_mean_m"] < 1e-9
+    assert list(summary["solver"]) == ["lm_paper_regime", "lm", "ufknn_gn"]
+    rows = summary.set_index("solver")
+    assert rows.loc["lm", "position_error_mean_m"] < 1e-9
+    # UFKNN stops at the paper's threshold (0.0015): millimetres on a 120 m field
+    assert rows.loc["ufknn_gn", "position_error_mean_m"] < 0.02
