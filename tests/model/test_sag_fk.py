@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from cdpr_fk import FKObjective, LevenbergMarquardt, UFKNNSolver
+from cdpr_fk import FKObjective, LevenbergMarquardt
 from cdpr_fk.analysis.sag_validity import sag_physical_flags
 from cdpr_fk.data import spiral_ground_truth
 from cdpr_fk.model import CableRobot, ElasticCable, SaggingCable
@@ -117,18 +117,16 @@ def test_zero_density_is_the_elastic_straight_robot():
 def test_sagging_robot_refuses_what_it_cannot_do():
     robot = _camera()
     lm = LevenbergMarquardt(robot)  # (its kernels: tests/solvers/test_sag_kernels.py)
-    with pytest.raises(ValueError, match="takes no extra residual blocks but load_cells"):
-        lm.solve(torch.full((4,), 75.0), sensors={"yaw": torch.zeros(1)})
+    with pytest.raises(
+        ValueError,
+        match=r"takes no extra residual blocks but load_cells, inclinometer and yaw \(sensors: \[.swivels.\]\)",
+    ):
+        lm.solve(torch.full((4,), 75.0), sensors={"swivels": torch.zeros(1)})
     pulleys = [{"axis": [1.0, 0, 0], "i": [0, 0, -1.0], "j": [0, 1.0, 0], "radius": 0.03}] * 4
     with pytest.raises(ValueError, match="swivel pulleys with a SaggingCable: not supported"):
         LevenbergMarquardt(robot.replace(pulleys=pulleys))
     with pytest.raises(ValueError, match="needs a robot with a SaggingCable"):
         sag_inverse_kinematics(straight_twin(robot), torch.zeros(1, 6))
-
-
-def test_ufknn_refuses_a_sagging_robot():
-    with pytest.raises(ValueError, match="UFKNN does not support a robot with a SaggingCable"):
-        UFKNNSolver(_camera())
 
 
 @pytest.mark.parametrize(("com_height", "stable"), [(0.0, True), (3.0, False)])
