@@ -262,10 +262,13 @@ def cable_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd.Da
     ``length_error_m`` = ``xi_i(s, t) - l_hat_i`` [m] (eq. 7 + 3, signed), ``tension_n`` the
     answer's ``t_i`` [N], ``tension_error_n`` = ``t_i - t_true_i`` [N] (NaN without ground truth;
     for a recording ``load_cell_residual_n`` = ``t_i - t_load_cell_i``, the load cells being a
-    measurement, not ground truth).
+    measurement, not ground truth). For sagging cables ``tension_n`` is the tension at the
+    platform end and ``length_error_m`` the catenary's chord miss; ``horizontal_force_n`` /
+    ``vertical_force_n`` are the cable's force ``(H, V)`` on the platform [N] and
+    ``exit_tension_n`` its tension at the exit [N].
 
     Returns:
-        DataFrame with ``N * m`` rows: ``solver, waypoint, cable`` (1-based) and the three values.
+        DataFrame with ``N * m`` rows: ``solver, waypoint, cable`` (1-based) and the values.
     """
     res = path.result
     n, m = res.tensions.shape
@@ -279,16 +282,20 @@ def cable_table(robot: CableRobot, data, solver: str, path: PathResult) -> pd.Da
     else:
         tension_err = torch.full_like(res.tensions, math.nan)
     difference = "load_cell_residual_n" if _recorded(data) else "tension_error_n"
-    return pd.DataFrame(
-        {
-            "solver": [solver] * (n * m),
-            "waypoint": torch.arange(n).repeat_interleave(m).numpy(),
-            "cable": torch.arange(1, m + 1).repeat(n).numpy(),
-            "length_error_m": _np(length_err).reshape(-1),
-            "tension_n": _np(res.tensions).reshape(-1),
-            difference: _np(tension_err).reshape(-1),
-        }
-    )
+    columns = {
+        "solver": [solver] * (n * m),
+        "waypoint": torch.arange(n).repeat_interleave(m).numpy(),
+        "cable": torch.arange(1, m + 1).repeat(n).numpy(),
+        "length_error_m": _np(length_err).reshape(-1),
+        "tension_n": _np(res.tensions).reshape(-1),
+        difference: _np(tension_err).reshape(-1),
+    }
+    if res.cable_forces is not None:  # a catenary's force on the platform and its exit tension
+        columns["horizontal_force_n"] = _np(res.cable_forces[..., 0]).reshape(-1)
+        columns["vertical_force_n"] = _np(res.cable_forces[..., 1]).reshape(-1)
+        if res.exit_tensions is not None:
+            columns["exit_tension_n"] = _np(res.exit_tensions).reshape(-1)
+    return pd.DataFrame(columns)
 
 
 def _stat(series: pd.Series, how: str) -> float:

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import pandas as pd
 import pytest
-from conftest import ROOT, compose_config, run_script
+from conftest import ROOT, compose_config, load_robot, run_script
 
-from cdpr_fk import cli
+from cdpr_fk import LevenbergMarquardt, cli
+from cdpr_fk.data import spiral_ground_truth
+from cdpr_fk.experiment import run_tracking
 
 SCRIPT = ROOT / "scripts" / "track.py"
 
@@ -51,3 +53,27 @@ def test_track_runs_on_skycam4_as_it_is(tmp_path):
     assert rows.loc["ufknn_gn", "position_error_mean_m"] < 0.02
     # the paper's figures are of the CRAFT robot: not printed beside skycam4's numbers
     assert "lsqnonlin" not in out.stdout and "position error, mean [mm]" in out.stdout
+
+
+def test_a_sagging_runs_cable_table_has_the_catenary_forces(tmp_path):
+    robot = load_robot("skycam4")
+    gt = spiral_ground_truth(
+        robot, num_waypoints=3, radius=10.0, z_start=10.0, z_end=12.0, mode="gravity"
+    )
+    lm = LevenbergMarquardt(robot, compile=False)
+    run = run_tracking(robot, gt, {"lm": lm}, tmp_path, figures=False)
+    cables = pd.read_csv(tmp_path / "cables.csv")
+    forces = run.results["lm"].result.cable_forces  # (3, 4, 2)
+    assert len(cables) == 12
+    assert cables["horizontal_force_n"].to_numpy() == pytest.approx(
+        forces[..., 0].reshape(-1).numpy(), rel=1e-12
+    )
+    assert cables["vertical_force_n"].to_numpy() == pytest.approx(
+        forces[..., 1].reshape(-1).numpy(), rel=1e-12
+    )
+    # the tension at the platform end is |(H, V)|; at the exit it carries the cable's weight
+    assert cables["tension_n"].to_numpy() == pytest.approx(
+        forces.norm(dim=-1).reshape(-1).numpy(), rel=1e-12
+    )
+    assert bool((cables["exit_tension_n"] > cables["tension_n"]).all())
+    assert cables["length_error_m"].abs().max() < 1e-9
