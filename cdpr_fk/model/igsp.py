@@ -13,7 +13,8 @@ the model's: the residual and its Jacobian are the equilibrium block of the obje
 
 Unknowns and equations (6 equations, ``m`` tensions):
 
-* ``m = 4``: ``(phi, theta, t_1..t_4)``, 6 unknowns, a square system; Newton's method.
+* ``m = 4``: ``(phi, theta, t_1..t_4)``, 6 unknowns, a square system; Newton's method (each
+  step by LU; by least squares where the LU finds the Jacobian singular).
 * ``m > 4``: ``2 + m`` unknowns, under-determined (a family of tension distributions). Each step
   is the minimum-norm Newton step (least squares, SVD) in scaled variables
   ``z = (phi, theta, t / (m_E g))``, started from the level pose and mid-range tensions
@@ -52,7 +53,8 @@ __all__ = ["IGSPResult", "inverse_geometrico_static"]
 
 log = logging.getLogger(__name__)
 
-_MAX_HALVINGS = 12  # backtracking line search: step lengths 1, 1/2, ..., 2^-12
+_MAX_HALVINGS = 12  # backtracking line search: step lengths 1, 1/2, ..., 2^-12 ...
+_STEP_GROUPS = ((0,), (1, 2, 3), tuple(range(4, _MAX_HALVINGS + 1)))  # ... 2^-j tried in groups
 _GRID_TILT = 1.2  # restart grid: roll and pitch in [-1.2, 1.2] rad ...
 _GRID_NODES = 25  # ... with 25 nodes per angle (and 49 yaw nodes when m = 3);
 _GRID_STARTS = 6  # Newton restarts from the 6 lowest local minima of the grid residual
@@ -153,54 +155,82 @@ def _newton(ctx: _Context, angles, t, threshold: float, max_iters: int):
     """Damped (backtracking) minimum-norm Newton iterations on ``W t - w_e = 0``, batched.
 
     Each iteration works on the rows still active only (a row leaves once converged, stalled or
-    not finite), so a few slow rows do not make the whole batch pay for their iterations."""
+    not finite), so a few slow rows do not make the whole batch pay for their iterations; the
+    residual of a step comes from its line search and the Jacobian is evaluated for the rows
+    that go on only."""
     n = angles.shape[0]
     iterations = torch.zeros(n, dtype=torch.long, device=angles.device)
     angles, t = angles.clone(), t.clone()
     f, jac = ctx.equilibrium(angles, t, jac=True)
     res = torch.linalg.vector_norm(f, dim=-1)
-    active = torch.isfinite(res) & (res > threshold)
+    idx = (torch.isfinite(res) & (res > threshold)).nonzero().flatten()  # the active rows
+    f, jac = f[idx], jac[idx]  # theirs, in the order of idx
     for _ in range(max_iters):
-        idx = active.nonzero().flatten()
         if idx.numel() == 0:
             break
         sub = ctx.rows(idx)
-        a_new, t_new, stalled = _newton_step(sub, angles[idx], t[idx], f[idx], jac[idx], res[idx])
+        a_new, t_new, f_new, stalled = _newton_step(sub, angles[idx], t[idx], f, jac, res[idx])
         angles[idx], t[idx] = a_new, t_new
         iterations[idx] += 1
-        f_new, jac_new = sub.equilibrium(a_new, t_new, jac=True)
-        f[idx], jac[idx] = f_new, jac_new
         res[idx] = r_new = torch.linalg.vector_norm(f_new, dim=-1)
-        active[idx] = ~stalled & torch.isfinite(r_new) & (r_new > threshold)
+        go_on = (~stalled & torch.isfinite(r_new) & (r_new > threshold)).nonzero().flatten()
+        idx, f = idx[go_on], f_new[go_on]
+        if idx.numel():
+            _, jac = sub.rows(go_on).equilibrium(a_new[go_on], t_new[go_on], jac=True)
     return angles, t, res, iterations
+
+
+def _newton_direction(a: torch.Tensor, f: torch.Tensor, driver) -> torch.Tensor:
+    """The minimum-norm least-squares solution ``x`` (..., k) of ``a x = f`` (``a`` (..., 6, k),
+    ``f`` (..., 6)). A square system (``m = 4``; ``m = 3`` with the yaw) is solved by LU, the
+    same solution where ``a`` is regular; a row the LU finds singular (or not finite) and every
+    row of a non-square system by LAPACK's least squares (``driver``: ``gelsd`` on the CPU)."""
+    if a.shape[-1] != a.shape[-2]:
+        return torch.linalg.lstsq(a, f[..., None], driver=driver).solution[..., 0]
+    lu, pivots, info = torch.linalg.lu_factor_ex(a)
+    x = torch.linalg.lu_solve(lu, pivots, f[..., None])[..., 0]
+    bad = ((info != 0) | ~torch.isfinite(x).all(-1)).nonzero().flatten()
+    if bad.numel():
+        x[bad] = torch.linalg.lstsq(a[bad], f[bad, :, None], driver=driver).solution[..., 0]
+    return x
 
 
 def _newton_step(ctx: _Context, angles, t, f, jac, res):
     """One minimum-norm Newton step with a backtracking line search on ``|W t - w_e|``: the new
-    angles and tensions of every row, and which rows found no decrease (stalled)."""
+    angles, tensions and residual vectors of every row, and which rows found no decrease
+    (stalled; they keep their point).
+
+    The step lengths are tried in the order ``1, 1/2, ..., 2^-12`` and a row takes the first
+    that decreases its residual; the rows still pending try the lengths of each group of
+    :data:`_STEP_GROUPS` in one batched evaluation (the same answer as one by one)."""
     k, n = ctx.k, angles.shape[0]
     # Minimum-norm least-squares step in scaled variables; for a square, regular system
     # this is exactly the Newton step.
-    dz = -torch.linalg.lstsq(jac * ctx.scale, f[..., None], driver=ctx.driver).solution
-    dx = dz[..., 0] * ctx.scale
-    new_a, new_t = angles.clone(), t.clone()
+    dx = -_newton_direction(jac * ctx.scale, f, ctx.driver) * ctx.scale
+    new_a, new_t, new_f = angles.clone(), t.clone(), f.clone()
     pending = torch.arange(n, device=angles.device)  # rows without a decrease yet
-    alpha = 1.0
-    for _ in range(_MAX_HALVINGS + 1):
-        trial_a = angles[pending] + alpha * dx[pending, :k]
-        trial_t = t[pending] + alpha * dx[pending, k:]
-        f_trial, _ = ctx.rows(pending).equilibrium(trial_a, trial_t, jac=False)
+    for group in _STEP_GROUPS:
+        g = len(group)
+        alpha = torch.tensor([0.5**j for j in group], dtype=dx.dtype, device=dx.device)
+        trial_a = angles[pending, None] + alpha[:, None] * dx[pending, None, :k]  # (p, g, k)
+        trial_t = t[pending, None] + alpha[:, None] * dx[pending, None, k:]
+        rows = ctx.rows(pending.repeat_interleave(g)) if g > 1 else ctx.rows(pending)
+        f_trial, _ = rows.equilibrium(trial_a.flatten(0, 1), trial_t.flatten(0, 1), jac=False)
+        f_trial = f_trial.unflatten(0, (-1, g))
         r_trial = torch.linalg.vector_norm(f_trial, dim=-1)
-        ok = torch.isfinite(r_trial) & (r_trial < res[pending])
-        new_a[pending[ok]], new_t[pending[ok]] = trial_a[ok], trial_t[ok]
-        pending = pending[~ok]
+        ok = torch.isfinite(r_trial) & (r_trial < res[pending, None])  # (p, g)
+        found = ok.any(-1)
+        first = ok.to(torch.int8).argmax(-1)[found]  # the longest step that decreases
+        done, at = pending[found], found.nonzero().flatten()
+        new_a[done], new_t[done] = trial_a[at, first], trial_t[at, first]
+        new_f[done] = f_trial[at, first]
+        pending = pending[~found]
         if pending.numel() == 0:
             break
-        alpha *= 0.5
     # pending: no decrease along the step, a stationary point of |W t - w_e|
     stalled = torch.zeros(n, dtype=torch.bool, device=angles.device)
     stalled[pending] = True
-    return new_a, new_t, stalled
+    return new_a, new_t, new_f, stalled
 
 
 def _grid_starts(ctx: _Context, angles):

@@ -176,3 +176,49 @@ def test_gravity_ground_truth(craft4, caplog):
 def test_bad_input(craft4, kwargs, match):
     with pytest.raises(ValueError, match=match):
         inverse_geometrico_static(craft4, **kwargs)
+
+
+def _frame_points(robot, n, seed=0):
+    """``n`` positions [m] and yaws [rad] spread over the frame (many need a negative tension,
+    many defeat Newton from the level pose): the workspace map's kind of batch."""
+    gen = torch.Generator().manual_seed(seed)
+    lo, hi = robot.exit_points.amin(0), robot.exit_points.amax(0)
+    u = torch.rand(n, 4, generator=gen, dtype=D)
+    p = lo + (hi - lo) * u[:, :3]
+    p[:, 2] = hi[2] - 0.1 - 4.0 * u[:, 2]
+    return p, math.radians(5.0) * (2 * u[:, 3] - 1)
+
+
+def test_lu_newton_step_gives_the_least_squares_answers(craft4, monkeypatch):
+    """The square Newton step by LU finds the same equilibria as the minimum-norm least-squares
+    step (LAPACK gelsd) it replaced: the same rows converge, to the same poses (1e-12 rad) and
+    tensions (1e-9 N)."""
+    from cdpr_fk.model import igsp
+
+    p, yaw = _frame_points(craft4, 400)
+    new = inverse_geometrico_static(craft4, p, yaw, restart=False)
+
+    def least_squares(a, f, driver):
+        return torch.linalg.lstsq(a, f[..., None], driver=driver).solution[..., 0]
+
+    monkeypatch.setattr(igsp, "_newton_direction", least_squares)
+    old = inverse_geometrico_static(craft4, p, yaw, restart=False)
+    conv = new.converged
+    assert torch.equal(conv, old.converged) and 50 < int(conv.sum()) < 350
+    torch.testing.assert_close(new.poses[conv], old.poses[conv], rtol=0, atol=1e-12)
+    torch.testing.assert_close(new.tensions[conv], old.tensions[conv], rtol=0, atol=1e-9)
+
+
+def test_grouped_line_search_is_the_one_by_one_search(craft4, monkeypatch):
+    """The step lengths tried in batched groups give bit for bit the answers of trying them one
+    at a time (the residual does not depend on the batch)."""
+    from cdpr_fk.model import igsp
+
+    p, yaw = _frame_points(craft4, 300, seed=1)
+    grouped = inverse_geometrico_static(craft4, p, yaw, restart=False)
+    monkeypatch.setattr(igsp, "_STEP_GROUPS", tuple((j,) for j in range(igsp._MAX_HALVINGS + 1)))
+    single = inverse_geometrico_static(craft4, p, yaw, restart=False)
+    assert not bool(grouped.converged.all()) and bool(grouped.converged.any())
+    for a, b in ((grouped.poses, single.poses), (grouped.tensions, single.tensions)):
+        assert torch.equal(a.nan_to_num(7.0), b.nan_to_num(7.0))
+    assert torch.equal(grouped.iterations, single.iterations)
