@@ -166,7 +166,7 @@ def _igsp(robot: CableRobot, p, psi, restart: bool):
         quiet.setLevel(level)
 
 
-def fk_sensitivity(objective: FKObjective, pose, tensions, lengths) -> tuple:
+def fk_sensitivity(objective: FKObjective, pose, tensions, lengths, jacobian=None) -> tuple:
     """The first-order response of the FK answer to its readings, at an exact equilibrium.
 
     The objective's residuals (eq. 10, with its sensor blocks) vanish at ``(s, t)`` when the
@@ -177,6 +177,8 @@ def fk_sensitivity(objective: FKObjective, pose, tensions, lengths) -> tuple:
     Args:
         objective: the :class:`~cdpr_fk.model.FKObjective` (its robot, ``mu`` and sensors).
         pose: ``(N, 6)`` [m, rad]; tensions: ``(N, m)`` [N]; lengths: ``(N, m)`` unstrained [m].
+        jacobian: the objective's Jacobian ``(N, n, 6 + m)`` there, when it is at hand (e.g.
+            the first rows of one with more blocks); ``None``: evaluated here.
 
     Returns:
         ``(dpose_dl (N, 6, m) [m/m, rad/m], cov (N, 6, 6) [m^2, m rad, rad^2])``: the pose's
@@ -186,8 +188,7 @@ def fk_sensitivity(objective: FKObjective, pose, tensions, lengths) -> tuple:
     """
     robot = objective.robot
     m, r = robot.num_cables, robot.characteristic_length
-    meas = {b.name: b.predict(robot, pose, tensions, False)[0] for b in objective.extra_blocks}
-    jac = objective.jacobian(pose, tensions, lengths, **meas)  # (N, n, 6 + m)
+    jac = _model_jacobian(objective, pose, tensions, lengths) if jacobian is None else jacobian
     q, upper = torch.linalg.qr(jac)  # reduced: (N, n, 6 + m), (N, 6 + m, 6 + m)
     eq = objective.block_slices["equilibrium"]
     noisy = [i for i in range(jac.shape[-2]) if not eq.start <= i < eq.stop]
@@ -198,13 +199,20 @@ def fk_sensitivity(objective: FKObjective, pose, tensions, lengths) -> tuple:
     return dpose_dl, sigma**2 * (mmat @ mmat.transpose(-1, -2))
 
 
-def _sens_columns(objective, pose, t, lengths, ok, which: str) -> dict:
-    """``pos_sens, ang_sens, pos_std, ang_std`` of ``which`` FK (NaN where not ``ok``)."""
+def _model_jacobian(objective: FKObjective, pose, tensions, lengths) -> torch.Tensor:
+    """The objective's Jacobian ``(N, n, 6 + m)`` at exact readings (each sensor's prediction)."""
+    robot = objective.robot
+    meas = {b.name: b.predict(robot, pose, tensions, False)[0] for b in objective.extra_blocks}
+    return objective.jacobian(pose, tensions, lengths, **meas)
+
+
+def _sens_columns(objective, pose, t, lengths, idx, which: str, jacobian) -> dict:
+    """``pos_sens, ang_sens, pos_std, ang_std`` of ``which`` FK at the rows ``idx`` (the
+    objective's ``jacobian`` there, ``(len(idx), n, 6 + m)``), NaN elsewhere."""
     n = pose.shape[0]
     out = torch.full((4, n), math.nan, dtype=pose.dtype, device=pose.device)
-    idx = ok.nonzero().flatten()
     if idx.numel():
-        d, cov = fk_sensitivity(objective, pose[idx], t[idx], lengths[idx])
+        d, cov = fk_sensitivity(objective, pose[idx], t[idx], lengths[idx], jacobian)
         deg_per_mm = math.degrees(1.0) * 1e-3  # rad/m -> deg/mm
         diag = cov.diagonal(dim1=-2, dim2=-1)
         out[:, idx] = torch.stack(
@@ -297,9 +305,14 @@ def workspace_points(
     cols |= {"igsp_converged": conv} | flags
     ok = conv & torch.isfinite(torch.cat([pose, t, lengths], -1)).all(-1)  # no NaN into LAPACK
     plain = FKObjective(robot, mu)
-    cols |= _sens_columns(plain, pose, t, lengths, ok, "lengths")
     every = plain.with_blocks(sensor_blocks(robot_sensors(robot, sensors)))
-    cols |= _sens_columns(every, pose, t, lengths, ok, "sensors")
+    idx = ok.nonzero().flatten()
+    # one Jacobian: the lengths-alone objective's rows are the first of every sensor's
+    jac = _model_jacobian(every, pose[idx], t[idx], lengths[idx]) if idx.numel() else None
+    n_plain = plain.num_residuals
+    sub = None if jac is None else jac[..., :n_plain, :]
+    cols |= _sens_columns(plain, pose, t, lengths, idx, "lengths", sub)
+    cols |= _sens_columns(every, pose, t, lengths, idx, "sensors", jac)
     solver = LevenbergMarquardt(robot, compile=False) if solver is None else solver
     found, error = _cold_start(solver, robot, pose, lengths, ok, position_tol, angle_tol)
     cols |= {"cold_start": found, "cold_start_error": error}

@@ -280,10 +280,11 @@ def _finish(out: Path, jobs, spec: dict, tensorboard: bool, keep_parts: bool = F
     (out / "summary.txt").write_text(format_summary(summary, spec) + "\n")
     figures = workspace_figures(out / MAP_FILE, spec)
     (out / "figures").mkdir(exist_ok=True)
+    pngs = {name: out / "figures" / f"{name}.png" for name in figures}
     for name, fig in figures.items():
-        fig.savefig(out / "figures" / f"{name}.png", dpi=90)
+        fig.savefig(pngs[name], dpi=90)
     if tensorboard:
-        _tensorboard(out / "tensorboard", summary, figures)
+        _tensorboard(out / "tensorboard", summary, pngs)
     return summary
 
 
@@ -439,7 +440,9 @@ def workspace_figures(path, spec: dict) -> dict:
     return figs
 
 
-def _tensorboard(directory: Path, summary: dict, figures: dict) -> None:
+def _tensorboard(directory: Path, summary: dict, pngs: dict) -> None:
+    """The summary's numbers as scalars and the figures' PNG files (drawn once) as images."""
+    from matplotlib.image import imread
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(log_dir=str(directory))
@@ -447,7 +450,8 @@ def _tensorboard(directory: Path, summary: dict, figures: dict) -> None:
         for key, value in summary.items():
             if isinstance(value, float) and math.isfinite(value):
                 writer.add_scalar(f"workspace/{key}", value, 0)
-        for name, fig in figures.items():
-            writer.add_figure(f"workspace/{name}", fig, 0, close=False)
+        for name, path in pngs.items():
+            rgb = imread(path)[..., :3]  # (H, W, 3) in [0, 1]
+            writer.add_image(f"workspace/{name}", rgb, 0, dataformats="HWC")
     finally:
         writer.close()

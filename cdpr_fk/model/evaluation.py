@@ -371,12 +371,23 @@ def _features(s: torch.Tensor, one: torch.Tensor | None = None, position: bool =
     angle, and (``position=True``) the features ``F(s)`` (..., 108): those times ``w[d]``,
     ``w = (1, x, y, z)``; ``None`` in their place otherwise (the residuals need only R).
 
-    One gather of the factors and one product over them: ``((v_phi v_theta) v_psi) w``, the
-    products in the order of the outer-product form, so the same values."""
+    Eagerly as outer products ``((v_phi v_theta) v_psi) w``; compiling, as one gather of the
+    factors and one product over them in that order (one fused loop), the same values."""
     ang = s[..., 3:]
     if one is None:
         one = torch.ones(1, dtype=s.dtype, device=s.device)
     parts = [torch.cos(ang), torch.sin(ang), one.expand(s.shape[:-1] + (1,))]
+    if not torch.compiler.is_compiling():  # a gather on the last axis is slow eagerly
+        v = [
+            torch.cat([parts[2], parts[0][..., i, None], parts[1][..., i, None]], -1)
+            for i in range(3)
+        ]
+        mono = (v[0][..., :, None] * v[1][..., None, :]).flatten(-2)
+        mono = (mono[..., :, None] * v[2][..., None, :]).flatten(-2)
+        if not position:
+            return mono, None
+        w = torch.cat([parts[2], s[..., :3]], -1)
+        return mono, (mono[..., :, None] * w[..., None, :]).flatten(-2)
     if not position:
         g = torch.cat(parts, -1).index_select(-1, _idx(_MONO_IDX, s.device))
         return g.unflatten(-1, (3, 27)).prod(-2), None

@@ -120,6 +120,33 @@ def test_map_columns_equal_the_single_point_flags(case):
     assert bool(cols["cold_start"][-3])
 
 
+def test_map_sensitivities_are_each_objectives_own(case):
+    """The map evaluates one Jacobian (every sensor) and reads the lengths-alone rows from it:
+    the same columns as each objective's own :func:`fk_sensitivity` (to roundoff: a batch of
+    another size)."""
+    robot, pose, _, _ = case
+    cols = workspace_points(robot, torch.cat([pose[:, :3], pose[:, 5:]], -1))
+    ok = cols["igsp_converged"]
+    assert int(ok.sum()) >= 2
+    m = robot.num_cables
+    s = torch.stack([cols[c] for c in ("x", "y", "z", "phi", "theta", "psi")], -1)[ok]
+    t = torch.stack([cols[f"t_{i + 1}"] for i in range(m)], -1)[ok]
+    lengths = torch.stack([cols[f"l_{i + 1}"] for i in range(m)], -1)[ok]
+    plain = FKObjective(robot)
+    every = plain.with_blocks(sensor_blocks(robot_sensors(robot)))
+    for objective, which in ((plain, "lengths"), (every, "sensors")):
+        d, cov = fk_sensitivity(objective, s, t, lengths)
+        got = torch.stack([cols[f"{q}_{which}"][ok] for q in ("pos_sens", "ang_sens", "pos_std")])
+        want = torch.stack(
+            [
+                torch.linalg.matrix_norm(d[:, :3], ord=2),
+                torch.linalg.matrix_norm(d[:, 3:], ord=2) * math.degrees(1.0) * 1e-3,
+                cov.diagonal(dim1=-2, dim2=-1)[:, :3].sum(-1).sqrt(),
+            ]
+        )
+        torch.testing.assert_close(got, want, rtol=1e-12, atol=0, msg=which)
+
+
 def test_other_equilibria_at_the_centre_is_zero():
     robot = load_robot("craft4")
     res = inverse_geometrico_static(robot, POINTS["craft4"][:1], 0.0)

@@ -128,7 +128,15 @@ def test_the_equilibria_subsample_counts_other_equilibria(robot, tmp_path):
     wm.map_workspace(robot, spec, tmp_path, tensorboard=True, progress=False)
     other = _table(tmp_path).to_pandas()["other_equilibria"]
     assert (other >= 0).sum() == 2 and (other >= -1).all()
-    assert any((tmp_path / "tensorboard").iterdir())
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path / "tensorboard"))
+    events.Reload()
+    names = ("basin", "regions", "sensitivity")
+    assert sorted(events.Tags()["images"]) == [f"workspace/{n}" for n in names]
+    image = events.Images("workspace/regions")[0]  # the PNG of figures/, drawn once
+    assert image.encoded_image_string[:4] == b"\x89PNG" and image.width > 100
+    assert "workspace/valid" in events.Tags()["scalars"]
 
 
 @pytest.mark.parametrize(
