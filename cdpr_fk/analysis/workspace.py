@@ -20,8 +20,9 @@ computed batched with the one model:
   is a law, not a reading: no noise). ``pos_std_*`` is ``sqrt(trace Cov(p))`` [m] (the RMS of
   the position error), ``ang_std_*`` the same for the three angles [deg]. ``*_lengths``: FK from
   the lengths alone; ``*_sensors``: FK with every sensor of ``sensors`` as well;
-* whether the cold-start batched LM FK (:class:`~cdpr_fk.solvers.LevenbergMarquardt` from
-  :func:`~cdpr_fk.model.cold_start_pose`) from those lengths returns this equilibrium;
+* at a valid point (feasible and stable: a state the robot can sit in, whose lengths it can
+  read), whether the cold-start batched LM FK (:class:`~cdpr_fk.solvers.LevenbergMarquardt`
+  from :func:`~cdpr_fk.model.cold_start_pose`) from those lengths returns this equilibrium;
 * on request, how many other valid equilibria :func:`~cdpr_fk.analysis.enumerate_equilibria`
   finds at those lengths (:func:`other_equilibria`, one point at a time: a subsample).
 
@@ -80,7 +81,7 @@ COLUMN_DOCS = {
     " length deviation: sqrt(trace Cov(p)) [m], sqrt(trace Cov(angles)) [deg]",
     "pos_sens_sensors .. ang_std_sensors": "the same for FK with every sensor as well",
     "cold_start, cold_start_error": "the cold-start LM from l_1..l_m returns this equilibrium;"
-    " its position error [m]",
+    " its position error [m] (valid points only: False, NaN elsewhere)",
     "other_equilibria": "valid equilibria other than this one at l_1..l_m"
     " (enumerate_equilibria; -1 where not computed)",
 }
@@ -314,7 +315,8 @@ def workspace_points(
     cols |= _sens_columns(plain, pose, t, lengths, idx, "lengths", sub)
     cols |= _sens_columns(every, pose, t, lengths, idx, "sensors", jac)
     solver = LevenbergMarquardt(robot, compile=False) if solver is None else solver
-    found, error = _cold_start(solver, robot, pose, lengths, ok, position_tol, angle_tol)
+    valid = ok & flags["feasible"] & flags["stable"]  # FK of a state the robot can be in
+    found, error = _cold_start(solver, robot, pose, lengths, valid, position_tol, angle_tol)
     cols |= {"cold_start": found, "cold_start_error": error}
     return cols
 

@@ -355,56 +355,24 @@ def _expand(x: torch.Tensor, shape) -> torch.Tensor:
     return x if x.shape == shape else x.expand(shape)
 
 
-_MONO = torch.cartesian_prod(
-    torch.tensor([6, 0, 3]), torch.tensor([6, 1, 4]), torch.tensor([6, 2, 5])
-)
-# v (..., 10) = (cos phi, cos theta, cos psi, sin x3, 1, x, y, z): the factor indices of the
-# 27 angle monomials (a, b, c) and of the 108 features (a, b, c, d), row-major as in C
-_MONO_IDX = _MONO.T.contiguous()  # (3, 27)
-_FEAT_IDX = torch.cat(
-    [_MONO.repeat_interleave(4, 0), torch.tensor([6, 7, 8, 9]).repeat(27)[:, None]], 1
-).T.contiguous()  # (4, 108)
-
-
 def _features(s: torch.Tensor, one: torch.Tensor | None = None, position: bool = True):
     """Angle monomials (..., 27) ``v_phi[a] v_theta[b] v_psi[c]``, ``v = (1, cos, sin)`` of each
     angle, and (``position=True``) the features ``F(s)`` (..., 108): those times ``w[d]``,
     ``w = (1, x, y, z)``; ``None`` in their place otherwise (the residuals need only R).
 
-    Eagerly as outer products ``((v_phi v_theta) v_psi) w``; compiling, as one gather of the
-    factors and one product over them in that order (one fused loop), the same values."""
+    Outer products ``((v_phi v_theta) v_psi) w``, row-major as in ``C`` (a few broadcast
+    products, eagerly and in a compiled graph alike: a gather on the last axis is slow eagerly)."""
     ang = s[..., 3:]
     if one is None:
         one = torch.ones(1, dtype=s.dtype, device=s.device)
-    parts = [torch.cos(ang), torch.sin(ang), one.expand(s.shape[:-1] + (1,))]
-    if not torch.compiler.is_compiling():  # a gather on the last axis is slow eagerly
-        v = [
-            torch.cat([parts[2], parts[0][..., i, None], parts[1][..., i, None]], -1)
-            for i in range(3)
-        ]
-        mono = (v[0][..., :, None] * v[1][..., None, :]).flatten(-2)
-        mono = (mono[..., :, None] * v[2][..., None, :]).flatten(-2)
-        if not position:
-            return mono, None
-        w = torch.cat([parts[2], s[..., :3]], -1)
-        return mono, (mono[..., :, None] * w[..., None, :]).flatten(-2)
+    cos, sin, ones = torch.cos(ang), torch.sin(ang), one.expand(s.shape[:-1] + (1,))
+    v = [torch.cat([ones, cos[..., i, None], sin[..., i, None]], -1) for i in range(3)]
+    mono = (v[0][..., :, None] * v[1][..., None, :]).flatten(-2)
+    mono = (mono[..., :, None] * v[2][..., None, :]).flatten(-2)
     if not position:
-        g = torch.cat(parts, -1).index_select(-1, _idx(_MONO_IDX, s.device))
-        return g.unflatten(-1, (3, 27)).prod(-2), None
-    g = torch.cat([*parts, s[..., :3]], -1).index_select(-1, _idx(_FEAT_IDX, s.device))
-    feats = g.unflatten(-1, (4, 108)).prod(-2)
-    return feats[..., ::4], feats  # w[0] = 1: the monomials are every fourth feature
-
-
-_IDX_CACHE: dict = {}
-
-
-def _idx(idx: torch.Tensor, device) -> torch.Tensor:
-    key = (id(idx), device)
-    out = _IDX_CACHE.get(key)
-    if out is None:
-        out = _IDX_CACHE[key] = idx.flatten().to(device)
-    return out
+        return mono, None
+    w = torch.cat([ones, s[..., :3]], -1)
+    return mono, (mono[..., :, None] * w[..., None, :]).flatten(-2)
 
 
 def _multilinear_blocks(vx, vy, vz, w, a, b, com, weight, r):

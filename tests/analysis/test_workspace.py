@@ -11,6 +11,7 @@ from conftest import load_robot
 
 from cdpr_fk.analysis import physical_flags
 from cdpr_fk.analysis.workspace import (
+    _cold_start,
     default_bounds,
     fk_sensitivity,
     other_equilibria,
@@ -145,6 +146,26 @@ def test_map_sensitivities_are_each_objectives_own(case):
             ]
         )
         torch.testing.assert_close(got, want, rtol=1e-12, atol=0, msg=which)
+
+
+def test_cold_start_is_asked_at_the_valid_points_only(case):
+    """FK of a state the robot cannot sit in is not asked: ``cold_start`` is False and its error
+    NaN off the valid points; on them, the cold start of every converged point (the map's
+    earlier rule) gives the same flags and errors (1e-12 m: a batch of another size)."""
+    robot = case[0]
+    cols = workspace_points(robot, sample_points(default_bounds(robot), 0, 64, seed=5))
+    valid, conv = cols["feasible"] & cols["stable"], cols["igsp_converged"]
+    assert bool(valid.any()) and bool((conv & ~valid).any())
+    assert not bool(cols["cold_start"][~valid].any())
+    assert bool(cols["cold_start_error"][~valid].isnan().all())
+    m = robot.num_cables
+    pose = torch.stack([cols[c] for c in ("x", "y", "z", "phi", "theta", "psi")], -1)
+    lengths = torch.stack([cols[f"l_{i + 1}"] for i in range(m)], -1)
+    lm = LevenbergMarquardt(robot, compile=False)
+    found, error = _cold_start(lm, robot, pose, lengths, conv, 1e-6, 1e-6)
+    assert bool((found & conv & ~valid).any())  # what the map no longer computes
+    assert torch.equal(found[valid], cols["cold_start"][valid])
+    torch.testing.assert_close(error[valid], cols["cold_start_error"][valid], rtol=0, atol=1e-12)
 
 
 def test_other_equilibria_at_the_centre_is_zero():
