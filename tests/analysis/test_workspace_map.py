@@ -158,3 +158,9 @@ def test_bad_specs_name_their_key(robot, kw, match):
 def test_a_bad_part_is_refused(robot, tmp_path):
     with pytest.raises(ValueError, match=r"workspace.part must be an integer in \[0, 2\), got 2"):
         wm.map_workspace(robot, _spec(robot, 30), tmp_path, part=2, num_parts=2)
+
+
+def test_glibc_is_told_to_keep_freed_memory():
+    import platform
+
+    assert wm._reuse_freed_memory() == (platform.libc_ver()[0] == "glibc")
