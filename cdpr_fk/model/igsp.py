@@ -120,8 +120,7 @@ class _Context:
         m = robot.num_cables
         self.robot, self.p, self.psi, self.w, self.solve_yaw = robot, p, psi, w, solve_yaw
         self.k = 3 if solve_yaw else 2
-        cols = ([3, 4, 5] if solve_yaw else [3, 4]) + list(range(6, 6 + m))
-        self.cols = torch.tensor(cols, device=robot.device)
+        self.cols = (slice(3, 3 + self.k), slice(6, 6 + m))  # (angles, t) of the (s, t) columns
         # Scaled unknowns z = (angles [rad], t / (m_E g)): x = z * scale.
         self.scale = torch.cat(
             [
@@ -148,7 +147,9 @@ class _Context:
         """``(W t - w_e, d/d(angles, t))`` [N]: the objective's equilibrium block times m_E g."""
         weight = self.robot.weight
         f, jmat = self.objective.equilibrium(self.pose(ang), ten, self.w, jacobian=jac)
-        return f * weight, (jmat[..., self.cols] * weight if jac else None)
+        if not jac:
+            return f * weight, None
+        return f * weight, torch.cat([jmat[..., c] for c in self.cols], -1) * weight
 
 
 def _newton(ctx: _Context, angles, t, threshold: float, max_iters: int):
