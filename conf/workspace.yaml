@@ -28,4 +28,4 @@ workspace:
 resume: false                 # true: continue the unfinished map in hydra.run.dir
 tensorboard: true             # figures and summary also in <run dir>/tensorboard
 progress: null                # progress bar: null = on a terminal only
-torch_threads: 1              # torch.set_num_threads; 1 per job (small batched matrices; two jobs for two cores)
+torch_threads: 1              # torch.set_num_threads; 1 per job (small batched matrices: 2 threads made a map 10x slower; two jobs for two cores)
