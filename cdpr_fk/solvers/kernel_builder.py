@@ -19,7 +19,7 @@ from pathlib import Path
 import torch
 
 from ..model import FKObjective
-from . import kernels
+from . import kernels, lm_fused
 from .lm import LevenbergMarquardt
 from .ufknn.module import UFKNNModule
 from .ufknn.network import UFKNN
@@ -34,9 +34,11 @@ def job_ref(job: dict) -> kernels.KernelRef | None:
     robot, mu, wrench = job["robot"], job["mu"], job["wrench"]
     if job["kind"] == "stiffness":
         return kernels.stiffness_kernel_for(robot, wrench)
-    if job["kind"] == "lm":
+    if job["kind"] in ("lm", "lm_fused"):
         objective = FKObjective(robot, mu)
         lm = LevenbergMarquardt(objective, damping=job["damping"], stopping=job["stopping"])
+        if job["kind"] == "lm_fused":  # the batched LM's fused kernel (lm_fused)
+            return lm_fused.fused_kernel_for(lm, wrench)
         return kernels.kernel_for(lm, wrench, job.get("sensors", ()))
     module = UFKNNModule(FKObjective(robot, mu), UFKNN(robot, job["hidden"], mu=mu))
     if job["kind"] == "sgd":

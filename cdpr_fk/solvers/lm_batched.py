@@ -20,6 +20,7 @@ depend on which others share its set).
 from __future__ import annotations
 
 import concurrent.futures
+import functools
 import itertools
 import time
 
@@ -29,6 +30,7 @@ from ..core.results import FKResult, Status
 from ..model import ElasticCable, RigidCable
 from ..model.evaluation import evaluate_batch_last
 from ..model.linalg import gram_batch_last, packed_lower, spd_solve_batch_last
+from . import lm_fused
 from .damping import LAMBDA_MAX, DampingStrategy
 
 __all__ = ["CHUNK", "GPU_CHUNK", "MIN_BATCH", "TAIL", "applies", "solve_batch_last"]
@@ -86,12 +88,17 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
     parts = max(1, min(torch.get_num_threads(), batch // CHUNK)) if lhat.is_cpu else 1
     chunk = CHUNK if lhat.is_cpu else GPU_CHUNK
     bounds = [batch * k // parts for k in range(parts + 1)]
+    solve = _solve_range
+    if lhat.is_cpu and batch // parts >= lm_fused.SLOTS // 2:  # its working sets full
+        run = lm_fused.fused_kernel(lm, wrench is not None, parts)
+        if run is not None:
+            solve = functools.partial(_fused_range, run)
     if parts == 1:
-        _solve_range(lm, inputs, 0, batch, warm, out, limit, chunk)
+        solve(lm, inputs, 0, batch, warm, out, limit, chunk)
     else:
         with concurrent.futures.ThreadPoolExecutor(parts) as pool:
             jobs = [
-                pool.submit(_one_thread, lm, inputs, lo, hi, warm, out, limit, chunk)
+                pool.submit(_one_thread, solve, lm, inputs, lo, hi, warm, out, limit, chunk)
                 for lo, hi in itertools.pairwise(bounds)
             ]
             for job in jobs:
@@ -99,12 +106,18 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
     return lm._result(out.y, out.loss, out.iters, out.status)
 
 
-def _one_thread(*args) -> None:
-    """:func:`_solve_range` on one intra-op thread (torch's count is process-wide: every part
-    sets one; :func:`~cdpr_fk.solvers.threads.solver_threads` restores the caller's after the
-    solve)."""
+def _one_thread(solve, *args) -> None:
+    """``solve`` (:func:`_solve_range` or the fused kernel's) on one intra-op thread (torch's
+    count is process-wide: every part sets one; :func:`~cdpr_fk.solvers.threads.solver_threads`
+    restores the caller's after the solve)."""
     torch.set_num_threads(1)
-    _solve_range(*args)
+    solve(*args)
+
+
+def _fused_range(run, lm, inputs, lo: int, hi: int, warm: bool, out, limit, chunk: int) -> None:
+    """Problems ``lo:hi`` by the fused kernel ``run`` (:func:`~cdpr_fk.solvers.lm_fused.solve_fused`;
+    its working set is the kernel's, not ``chunk``)."""
+    lm_fused.solve_fused(lm, run, inputs, lo, hi, warm, out, limit)
 
 
 def _solve_range(lm, inputs, lo: int, hi: int, warm: bool, out, limit, chunk: int) -> None:

@@ -1,0 +1,445 @@
+"""The fused batch-last LM: one compiled call per iteration of a fixed-size working set.
+
+The batch-last path (:mod:`~cdpr_fk.solvers.lm_batched`) runs each LM iteration as about a
+thousand element-wise torch operations, each a pass over the working set: at ``B = 10 000``
+their fixed cost and their memory traffic are most of the time. Here one iteration of every
+problem of a working set of :data:`SLOTS` — the trial step from the damped normal equations
+(Cholesky), the model's residuals and Jacobian at the trial point (eq. 10, the closed form of
+:func:`~cdpr_fk.model.evaluation.evaluate_batch_last`), ``J^T J``, the gain ratio, the damping
+update, the stopping tests (MNT 2004, Algorithm 3.16, eq. 3.14, 2.18), or, in the slots just
+refilled, the start's evaluation and tests — is one graph of ``(B,)`` rows (:func:`fused_step`:
+no tensor of more than one row inside, so inductor keeps every intermediate in registers),
+compiled ahead of time into one kernel file by AOTInductor and kept on disk like the
+one-problem kernels (:mod:`cdpr_fk.solvers.kernels`: the same cache, SHA-256 record, policy
+``$CDPR_FK_KERNELS`` and background build; a missing kernel means the batch-last eager path now
+and its build in the background). The driver (:func:`solve_fused`) keeps the working set full:
+after every call, the problems that finished are written out and their slots take the next
+problems; the last :data:`~cdpr_fk.solvers.lm_batched.TAIL` finish on the eager loop's step.
+Answers equal the batch-last path's to roundoff (tested), statuses alike.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+import weakref
+
+import torch
+
+from ..core.results import Status
+from ..model.structure import robot_spec
+from . import kernels
+from .damping import LAMBDA_MAX, DampingStrategy, FactorDamping, NielsenDamping
+from .stopping import StoppingRule
+
+__all__ = ["SLOTS", "fused_kernel", "fused_kernel_for", "fused_step", "solve_fused"]
+
+log = logging.getLogger(__name__)
+
+SLOTS = 4096
+"""The working-set size of the fused kernel (its inputs' fixed batch size)."""
+
+
+def fused_step(lm, y, jtj, grad, loss, lam, nu, its, fresh, lhat, wrench=None):
+    """One LM trial step of every slot of a working set (the batch-last ``_iterate``), or, in
+    the slots where ``fresh`` is set, the start's evaluation and tests (``_admit``): the whole
+    iteration as one graph of tensor operations, no host synchronisation.
+
+    Shapes (batch-last): ``y (n, B)``, ``jtj (n (n + 1) / 2, B)``, ``grad (n, B)``, ``loss,
+    lam, nu (B,)``, ``its (B,)`` int64, ``fresh (B,)`` bool, ``lhat (m, B)``, ``wrench (6, B)``
+    or ``None``. Returns ``(y, jtj, grad, loss, lam, nu, its, status)``."""
+    objective, stopping = lm._active
+    n = y.shape[0]
+    a = jtj.unbind(0)
+    lam_d = lam * DampingStrategy.diagonal_scaling(torch.stack([a[_p(i, i)] for i in range(n)]), 0)
+    step, factored = _spd_solve(a, grad.unbind(0), lam_d.unbind(0))
+    step = torch.where(fresh, 0.0, step)
+    y_new = y - step
+    rho_new, jac_new = _evaluate_rows(
+        lm.robot, y_new.unbind(0), lhat.unbind(0), wrench, objective.mu, objective.tables
+    )
+    loss_new = _sum([r * r for r in rho_new])
+    decrease = loss - loss_new
+    predicted = (step * (lam_d * step + grad)).sum(0)
+    gain = decrease / predicted
+    accepted = factored & (predicted > 0) & (gain > 0)
+    lam_u, nu_u = lm.damping.update(lam, nu, accepted, gain)
+    plateau = accepted & (decrease <= stopping.loss_rtol * loss)
+    jtj_new, grad_new = _gram(jac_new, rho_new)
+    take = accepted | fresh
+    y_out = torch.where(take, y_new, y)
+    loss_out = torch.where(take, loss_new, loss)
+    jtj_out = torch.where(take, jtj_new, jtj)
+    grad_out = torch.where(take, grad_new, grad)
+    its_out = torch.where(fresh, its, its + 1)
+    tol = stopping.step_tol
+    small = (step * step).sum(0).sqrt() <= tol * ((y_out * y_out).sum(0).sqrt() + tol)
+    grad_inf = grad_out.abs().amax(0)
+    status = stopping.check(loss_out, grad_inf, accepted & small, plateau, lam_u >= LAMBDA_MAX)
+    status = stopping.cap(status, its_out)
+    finite = torch.isfinite(loss_new) & torch.isfinite(jtj_new).all(0)
+    status = torch.where(fresh, stopping.initial(loss_new, grad_inf, finite), status)
+    lam_out, nu_out = torch.where(fresh, lam, lam_u), torch.where(fresh, nu, nu_u)
+    return y_out, jtj_out, grad_out, loss_out, lam_out, nu_out, its_out, status
+
+
+def _p(i: int, j: int) -> int:
+    """The packed index of entry ``(i, j)``, ``j <= i``, of a lower triangle (row-major)."""
+    return i * (i + 1) // 2 + j
+
+
+def _sum(terms):
+    """The sum of a list of tensors, left to right."""
+    return sum(terms[1:], terms[0])
+
+
+def _gram(jac, rho):
+    """``J^T J`` (packed lower triangle, ``(n (n + 1) / 2, B)``) and ``J^T rho`` ``(n, B)`` of
+    ``J`` given as rows of entries ``(B,)`` (``None`` where an entry is zero by construction),
+    ``rho`` as ``(B,)`` entries."""
+    n = len(jac[0])
+
+    def dot(a, b):
+        return _sum([row[a] * row[b] for row in jac if row[a] is not None and row[b] is not None])
+
+    packed = [dot(i, j) for i in range(n) for j in range(i + 1)]
+    grad = [
+        _sum([row[c] * r for row, r in zip(jac, rho, strict=True) if row[c] is not None])
+        for c in range(n)
+    ]
+    return torch.stack(packed), torch.stack(grad)
+
+
+def _spd_solve(a, b, shift):
+    """``(A + diag(shift)) x = b`` by Cholesky, entry by entry: ``a`` the packed lower triangle
+    as ``n (n + 1) / 2`` rows ``(B,)``, ``b`` and ``shift`` ``n`` rows; ``(x (n, B), ok (B,))``,
+    ``ok`` where every pivot is finite and ``> 0`` (as
+    :func:`~cdpr_fk.model.linalg.spd_solve_batch_last`)."""
+    n = len(b)
+    low = [[None] * n for _ in range(n)]
+    pivots = []
+    for j in range(n):
+        d = a[_p(j, j)] + shift[j]
+        for k in range(j):
+            d = d - low[j][k] * low[j][k]
+        piv = d.sqrt()
+        pivots.append(piv)
+        for i in range(j + 1, n):
+            e = a[_p(i, j)]
+            for k in range(j):
+                e = e - low[i][k] * low[j][k]
+            low[i][j] = e / piv
+    diag = torch.stack(pivots)
+    ok = ((diag > 0) & torch.isfinite(diag)).all(0)
+    z = []
+    for i in range(n):
+        e = b[i]
+        for k in range(i):
+            e = e - low[i][k] * z[k]
+        z.append(e / pivots[i])
+    x = [None] * n
+    for i in range(n - 1, -1, -1):
+        e = z[i]
+        for k in range(n - 1, i, -1):  # (the order of spd_solve_batch_last)
+            e = e - low[k][i] * x[k]
+        x[i] = e / pivots[i]
+    return torch.stack(x), ok
+
+
+def _cross(a, b):
+    """``a x b`` of 3-vectors given as entries."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _evaluate_rows(robot, y, lengths, wrench, mu, tab):
+    """:func:`~cdpr_fk.model.evaluation.evaluate_batch_last` entry by entry: the residuals
+    (eq. 10) and their Jacobian as lists of ``(B,)`` rows (``None`` for the entries of the
+    length rows that are zero by construction), for fixed exit points. ``y``: ``6 + m`` rows
+    ``(x, y, z, phi, theta, psi, t_1..t_m)`` [m, rad, N]; ``lengths``: ``m`` rows [m];
+    ``wrench``: ``(6, B)`` or ``None``. The same closed form (R b_i's angle derivatives
+    ``omega_j x R b_i``; ``d(W t)/dq`` from ``S = sum k_i R b_i`` and
+    ``G = sum k_i R b_i (p - a_i)^T``), written without any tensor of more than one row."""
+    m, r = robot.num_cables, robot.characteristic_length
+    p, ang, t = y[:3], y[3:6], y[6:]
+    (cf, ct, cp), (sf, st, sp) = [a.cos() for a in ang], [a.sin() for a in ang]
+    cs, ss = cp * st, sp * st
+    cols = [  # the columns of R = Rz Ry Rx (paper §4.2)
+        [cp * ct, sp * ct, -st],
+        [cs * sf - sp * cf, ss * sf + cp * cf, ct * sf],
+        [cs * cf + sp * sf, ss * cf - cp * sf, ct * cf],
+    ]
+    zero, one = torch.zeros_like(cp), torch.ones_like(cp)
+    omega = [cols[0], [-sp, cp, zero], [zero, zero, one]]
+    anchors, exits = robot.anchor_points, robot.exit_points
+    rb, pa, length, u, arm = [], [], [], [], []
+    for i in range(m):
+        b = anchors[i]
+        rb.append([b[0] * cols[0][k] + b[1] * cols[1][k] + b[2] * cols[2][k] for k in range(3)])
+        pa.append([p[k] - exits[i, k] for k in range(3)])
+        vec = [rb[i][k] + pa[i][k] for k in range(3)]  # L_i (eq. 6)
+        length.append(_dot(vec, vec).sqrt())
+        u.append([v / length[i] for v in vec])
+        arm.append(_cross(rb[i], u[i]))
+    wcols = [u[i] + [a / r for a in arm[i]] for i in range(m)]  # columns of W (eq. 5)
+    wt = [_sum([t[i] * wcols[i][k] for i in range(m)]) for k in range(6)]
+    cw = math.sqrt(mu) / robot.weight if isinstance(mu, (int, float)) else mu.sqrt() / robot.weight
+    gravity = wrench is None and not robot.com_at_origin
+    if wrench is not None:
+        w_h = [w * tab.scale[k] for k, w in enumerate(wrench.unbind(0))]
+    elif gravity:
+        c = robot.com
+        rc = [c[0] * cols[0][k] + c[1] * cols[1][k] + c[2] * cols[2][k] for k in range(3)]
+        w_h = [tab.gravity_wrench[k] + zero for k in range(3)] + [
+            v / r for v in _tau(rc, robot.weight)
+        ]
+    else:
+        w_h = [tab.gravity_wrench[k] for k in range(6)]
+    lt, tt = torch.stack(length, -1), torch.stack(list(t), -1)  # (B, m): the cable law's shape
+    xi = robot.cable.unstrained(lt, tt).unbind(-1)
+    dxi_dl, dxi_dt = (d.unbind(-1) for d in robot.cable.derivatives(lt, tt))
+    rho = [(lengths[i] - xi[i]) / r for i in range(m)] + [cw * (wt[k] - w_h[k]) for k in range(6)]
+    dl = [u[i] + [_dot(omega[j], arm[i]) for j in range(3)] for i in range(m)]
+    kk = [t[i] / length[i] for i in range(m)]
+    dwt = _sum_k_dv_rows(kk, rb, pa, omega, r, zero)
+    for i in range(m):  # - sum_i k_i w_i dl_i^T
+        kw = [kk[i] * w for w in wcols[i]]
+        dwt = [[dwt[a][q] - kw[a] * dl[i][q] for q in range(6)] for a in range(6)]
+    if gravity:  # the torque (omega_j x R c) x f / r
+        dtau = [_tau(_cross(omega[j], rc), robot.weight) for j in range(3)]
+        for a in range(3):
+            for j in range(3):
+                dwt[3 + a][3 + j] = dwt[3 + a][3 + j] - dtau[j][a] / r
+    jac = []
+    for i in range(m):
+        row = [(dxi_dl[i] / -r) * dl[i][q] for q in range(6)] + [None] * m
+        row[6 + i] = dxi_dt[i] / -r
+        jac.append(row)
+    for a in range(6):
+        jac.append([dwt[a][q] * cw for q in range(6)] + [wcols[i][a] * cw for i in range(m)])
+    return rho, jac
+
+
+def _tau(v, weight):
+    """The torque ``v x f`` of gravity ``f = (0, 0, -m_E g)`` at the lever ``v``."""
+    return [-weight * v[1], weight * v[0], v[2] * 0.0]
+
+
+def _sum_k_dv_rows(k, rb, pa, omega, r, zero):
+    """``sum_i k_i dV_i/dq`` (6 x 6 entries), ``V_i = [L_i ; R b_i x (p - a_i) / r]``:
+    ``[[sum k I, omega_j x S], [[S]_x / r, (G - tr G) omega_j / r]]`` (as
+    :func:`~cdpr_fk.model.evaluation._sum_k_dv`)."""
+    m = len(k)
+    s = [_sum([k[i] * rb[i][a] for i in range(m)]) for a in range(3)]
+    g = [[_sum([k[i] * rb[i][a] * pa[i][b] for i in range(m)]) for b in range(3)] for a in range(3)]
+    trace = g[0][0] + g[1][1] + g[2][2]
+    turn = [_cross(omega[j], s) for j in range(3)]
+    moment = [[_dot(g[a], omega[j]) - trace * omega[j][a] for a in range(3)] for j in range(3)]
+    sk = _sum(k)
+    eye = [[sk if a == b else zero for b in range(3)] for a in range(3)]
+    skew = [[zero, -s[2], s[1]], [s[2], zero, -s[0]], [-s[1], s[0], zero]]
+    top = [eye[a] + [turn[j][a] for j in range(3)] for a in range(3)]
+    bottom = [[x / r for x in skew[a]] + [moment[j][a] / r for j in range(3)] for a in range(3)]
+    return top + bottom
+
+
+# ---------------------------------------------------------------------------- the kernel
+_STATE = ("y", "jtj", "grad", "loss", "lam", "nu", "its", "fresh", "lhat")
+
+
+def fused_kernel_for(lm, wrench: bool) -> kernels.KernelRef | None:
+    """The kernel handle of :func:`fused_step` for ``lm`` (a :class:`LevenbergMarquardt`),
+    with (``wrench=True``) or without an external wrench; ``None`` for a part a kernel does not
+    know (logged). State inputs ``(y (n, S), jtj (n (n + 1) / 2, S), grad (n, S), loss, lam,
+    nu (S,), its (S,) int64, fresh (S,) bool, lhat (m, S)[, wrench (6, S)])``, ``S`` =
+    :data:`SLOTS`; then the solver's numbers (robot, ``mu``, damping, stopping)."""
+    objective, stopping = lm.objective_for(())
+    try:
+        spec = (
+            "lm_fused",
+            robot_spec(lm.robot),
+            kernels._part_spec(lm.damping, (NielsenDamping, FactorDamping)),
+            kernels._part_spec(stopping, (StoppingRule,)),
+            bool(wrench),
+            SLOTS,
+        )
+    except TypeError as exc:
+        log.info("no fused kernel for %s: %s; the batch-last eager path", lm.name, exc)
+        return None
+    robot, m = lm.robot, lm.robot.num_cables
+    n, kw = 6 + m, {"dtype": robot.dtype, "device": robot.device}
+    like = torch.ones((), **kw)
+    numbers = kernels._robot_inputs(objective, wrench)
+    numbers.update(kernels._floats("damping.", lm.damping.kernel_numbers(), like))
+    numbers.update(kernels._floats("stopping.", stopping.kernel_numbers(), like))
+    example = _example(n, m, wrench, kw)
+
+    def bind(nums):
+        bound = kernels._objective_from(objective, nums, wrench)
+        damping = kernels.with_fields(lm.damping, kernels._prefixed(nums, "damping."))
+        rule = kernels.with_fields(stopping, kernels._prefixed(nums, "stopping."))
+        clone = lm.with_parts(bound, damping, rule)
+        return lambda *state_and_steps: fused_step(clone, *state_and_steps[:-1])
+
+    def pack(*state):
+        return state if wrench else (*state, None)
+
+    what = f"fused batch LM kernel for {lm.name} (robot {robot.name}{kernels._WRENCH[wrench]})"
+    job = {"kind": "lm_fused", "mu": lm.mu, "wrench": bool(wrench)}
+    return kernels.KernelRef(
+        kernels.KernelPlan(
+            "lmfused",
+            spec,
+            numbers,
+            example,
+            bind,
+            pack,
+            1,
+            what,
+            lambda: {**job, "robot": robot.replace(), "damping": lm.damping, "stopping": stopping},
+        )
+    )
+
+
+def _example(n: int, m: int, wrench: bool, kw: dict) -> list:
+    """Example state inputs of a kernel (a working set at its start)."""
+    s = SLOTS
+    out = [torch.ones(n, s, **kw), torch.ones(n * (n + 1) // 2, s, **kw), torch.ones(n, s, **kw)]
+    out += [torch.ones(s, **kw), torch.full((s,), 1e-3, **kw), torch.full((s,), 2.0, **kw)]
+    out += [torch.zeros(s, dtype=torch.int64, device=kw["device"])]
+    out += [torch.ones(s, dtype=torch.bool, device=kw["device"]), torch.ones(m, s, **kw)]
+    return out + ([torch.zeros(6, s, **kw)] if wrench else [])
+
+
+_REFS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_RUNNERS: dict = {}
+_RUNNERS_LOCK = threading.Lock()
+
+
+def fused_kernel(lm, wrench: bool, threads: int = 1):
+    """The fused kernel of ``lm`` as a function ``run(state) -> outputs`` (at most ``threads``
+    concurrent calls), or ``None`` (the batch-last eager path): looked for on disk and, by the
+    kernel policy, its build started (:meth:`~cdpr_fk.solvers.kernels.KernelRef.get`)."""
+    if lm.compile != "auto" or kernels.get_kernel_policy() == "off":
+        return None
+    refs = _REFS.setdefault(lm, {})
+    if wrench not in refs:
+        refs[wrench] = fused_kernel_for(lm, wrench)
+    ref = refs[wrench]
+    bound = None if ref is None else ref.get()
+    if bound is None:
+        return None
+    key = (str(bound.path), max(1, int(threads)))
+    with _RUNNERS_LOCK:  # one loader per file and thread count (its runners: concurrent calls)
+        if key not in _RUNNERS:
+            _RUNNERS[key] = torch._C._aoti.AOTIModelPackageLoader(
+                key[0], "model", False, key[1], -1
+            )
+    loader, numbers = _RUNNERS[key], bound.numbers
+    return lambda state: loader.boxed_run([*state, *numbers])
+
+
+# ---------------------------------------------------------------------------- the driver
+def solve_fused(lm, run, inputs, lo: int, hi: int, warm: bool, out, limit) -> None:
+    """Problems ``lo:hi`` of ``inputs`` (``lhat (B, m)``, ``wrench (B, 6)`` or ``None``, first
+    guesses or ``None``) by the fused kernel ``run`` (:func:`fused_kernel`), their answers
+    written to ``out`` (:class:`~cdpr_fk.solvers.lm_batched._Answers`): a full working set of
+    :data:`SLOTS`, each finished problem's slot refilled with the next problem at once, the
+    last :data:`~cdpr_fk.solvers.lm_batched.TAIL` on the eager loop's step; ``limit``: the
+    time limit (``perf_counter``), or ``None``."""
+    from .lm_batched import TAIL, _finish_eager
+
+    work = _Slots(lm, inputs, lo, hi, warm)
+    while True:
+        state = run(work.state())
+        status = state[7]
+        if lm._rigid:  # the up-front reachability test of rigid cables, at a problem's start
+            status = torch.where(work.fresh & (status == 0), work.pre, status)
+        work.take(state)
+        if limit is not None and time.perf_counter() > limit:
+            status = torch.where(status != 0, status, int(Status.TIME_LIMIT))
+            work.retire(status != 0, status, out)
+            out.expire(lm, inputs, work.admitted, hi, SLOTS)
+            return
+        idx, live = work.retire(status != 0, status, out)
+        if work.admitted == hi and live <= TAIL:
+            if live:
+                _finish_eager(lm, work.subset(work.rows >= 0), out, limit)
+            return
+        work.refill(idx)
+
+
+class _Slots:
+    """The working set of :func:`solve_fused`: the kernel's state by slot (batch-last), the
+    problem of each slot (``rows``, ``-1``: empty) and which were just filled (``fresh``)."""
+
+    def __init__(self, lm, inputs, lo: int, hi: int, warm: bool) -> None:
+        self.lm, self.inputs, self.admitted, self.hi = lm, inputs, lo, hi
+        lhat = inputs[0]
+        m, n, kw = lhat.shape[1], 6 + lhat.shape[1], {"dtype": lhat.dtype, "device": lhat.device}
+        s = SLOTS
+        self.y, self.grad = torch.zeros(n, s, **kw), torch.zeros(n, s, **kw)
+        self.jtj, self.loss = torch.zeros(n * (n + 1) // 2, s, **kw), torch.zeros(s, **kw)
+        self.lam0, self.nu0 = lm.damping.start(s, warm, lhat.dtype, lhat.device)
+        self.lam, self.nu = self.lam0.clone(), self.nu0.clone()
+        self.its = torch.zeros(s, dtype=torch.int64, device=lhat.device)
+        self.fresh = torch.zeros(s, dtype=torch.bool, device=lhat.device)
+        self.lhat = lhat[lo : lo + 1].T.expand(m, s).contiguous()  # empty slots: a real problem
+        wrench = inputs[1]
+        self.wrench = None if wrench is None else wrench[lo : lo + 1].T.expand(6, s).contiguous()
+        self.rows = torch.full((s,), -1, dtype=torch.int64, device=lhat.device)
+        self.pre = torch.zeros(s, dtype=torch.int64, device=lhat.device)
+        self.y[:] = lm._start(*(None if x is None else x[lo : lo + 1] for x in inputs)).T
+        self.refill(torch.arange(s, device=lhat.device))
+
+    def state(self) -> list:
+        """The kernel's state inputs."""
+        out = [self.y, self.jtj, self.grad, self.loss, self.lam, self.nu, self.its, self.fresh]
+        return out + [self.lhat] + ([] if self.wrench is None else [self.wrench])
+
+    def take(self, outputs) -> None:
+        """The kernel's outputs as the new state."""
+        self.y, self.jtj, self.grad, self.loss, self.lam, self.nu, self.its = outputs[:7]
+
+    def retire(self, done, status, out) -> tuple[torch.Tensor, int]:
+        """Write the problems of the ``done`` slots to ``out``; ``(those slots, problems still
+        running)``."""
+        idx = (done & (self.rows >= 0)).nonzero()[:, 0]
+        if idx.numel():
+            rows = self.rows[idx]
+            out.y[rows] = self.y[:, idx].T
+            out.loss[rows], out.iters[rows] = self.loss[idx], self.its[idx]
+            out.status[rows] = status[idx]
+            self.rows[idx] = -1
+        live = int((self.rows >= 0).sum())
+        return idx, live
+
+    def refill(self, idx: torch.Tensor) -> None:
+        """The next problems into the slots ``idx`` (as many as are left); none is fresh else."""
+        self.fresh.zero_()
+        k = min(idx.numel(), self.hi - self.admitted)
+        if not k:
+            return
+        lm, block = self.lm, slice(self.admitted, self.admitted + k)
+        part = [None if x is None else x[block] for x in self.inputs]
+        slots, self.admitted = idx[:k], block.stop
+        self.y[:, slots] = lm._start(*part).T
+        self.lhat[:, slots] = part[0].T
+        if self.wrench is not None:
+            self.wrench[:, slots] = part[1].T
+        self.lam[slots], self.nu[slots], self.its[slots] = self.lam0[:k], self.nu0[:k], 0
+        self.fresh[slots] = True
+        self.rows[slots] = torch.arange(block.start, block.stop, device=idx.device)
+        if lm._rigid:
+            zero = torch.zeros(k, dtype=torch.int64, device=idx.device)
+            self.pre[slots] = lm._unreachable(part[0], zero)
+
+    def subset(self, keep: torch.Tensor) -> dict:
+        """The slots ``keep`` as a working set of :mod:`~cdpr_fk.solvers.lm_batched`."""
+        names = ("y", "jtj", "grad", "loss", "lam", "nu", "its", "lhat", "wrench", "rows")
+        return {k: None if getattr(self, k) is None else getattr(self, k)[..., keep] for k in names}
