@@ -20,6 +20,7 @@ Answers equal the batch-last path's to roundoff (tested), statuses alike.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import threading
@@ -29,12 +30,20 @@ import weakref
 import torch
 
 from ..core.results import Status
+from ..model.cables import ElasticCable
 from ..model.structure import robot_spec
 from . import kernels
-from .damping import LAMBDA_MAX, DampingStrategy, FactorDamping, NielsenDamping
+from .damping import DIAG_FLOOR, LAMBDA_MAX, FactorDamping, NielsenDamping
 from .stopping import StoppingRule
 
-__all__ = ["SLOTS", "fused_kernel", "fused_kernel_for", "fused_step", "solve_fused"]
+__all__ = [
+    "SLOTS",
+    "fused_kernel",
+    "fused_kernel_for",
+    "fused_kernels",
+    "fused_step",
+    "solve_fused",
+]
 
 log = logging.getLogger(__name__)
 
@@ -45,44 +54,66 @@ SLOTS = 4096
 def fused_step(lm, y, jtj, grad, loss, lam, nu, its, fresh, lhat, wrench=None):
     """One LM trial step of every slot of a working set (the batch-last ``_iterate``), or, in
     the slots where ``fresh`` is set, the start's evaluation and tests (``_admit``): the whole
-    iteration as one graph of tensor operations, no host synchronisation.
+    iteration as one graph of element-wise operations on ``(B,)`` rows (no reduction over a
+    stacked axis, no gather: one loop over the batch when compiled), no host synchronisation.
 
     Shapes (batch-last): ``y (n, B)``, ``jtj (n (n + 1) / 2, B)``, ``grad (n, B)``, ``loss,
     lam, nu (B,)``, ``its (B,)`` int64, ``fresh (B,)`` bool, ``lhat (m, B)``, ``wrench (6, B)``
     or ``None``. Returns ``(y, jtj, grad, loss, lam, nu, its, status)``."""
     objective, stopping = lm._active
     n = y.shape[0]
-    a = jtj.unbind(0)
-    lam_d = lam * DampingStrategy.diagonal_scaling(torch.stack([a[_p(i, i)] for i in range(n)]), 0)
-    step, factored = _spd_solve(a, grad.unbind(0), lam_d.unbind(0))
-    step = torch.where(fresh, 0.0, step)
-    y_new = y - step
+    a, g, yr = jtj.unbind(0), grad.unbind(0), y.unbind(0)
+    diag = [a[_p(i, i)] for i in range(n)]
+    floor = _reduce(torch.maximum, diag) * DIAG_FLOOR  # Marquardt's scaling (MNT 2004 eq. 3.14)
+    lam_d = [lam * torch.maximum(d, floor) for d in diag]
+    step, factored = _spd_solve(a, g, lam_d)
+    step = [torch.where(fresh, 0.0, h) for h in step]  # the start: no step
+    y_new = [v - h for v, h in zip(yr, step, strict=True)]
     rho_new, jac_new = _evaluate_rows(
-        lm.robot, y_new.unbind(0), lhat.unbind(0), wrench, objective.mu, objective.tables
+        lm.robot, y_new, lhat.unbind(0), wrench, objective.mu, objective.tables
     )
     loss_new = _sum([r * r for r in rho_new])
     decrease = loss - loss_new
-    predicted = (step * (lam_d * step + grad)).sum(0)
-    gain = decrease / predicted
+    predicted = _sum([h * (ld * h + gi) for h, ld, gi in zip(step, lam_d, g, strict=True)])
+    gain = decrease / predicted  # MNT 2004 eq. 2.18
     accepted = factored & (predicted > 0) & (gain > 0)
     lam_u, nu_u = lm.damping.update(lam, nu, accepted, gain)
     plateau = accepted & (decrease <= stopping.loss_rtol * loss)
     jtj_new, grad_new = _gram(jac_new, rho_new)
     take = accepted | fresh
-    y_out = torch.where(take, y_new, y)
+    y_out = [torch.where(take, b, c) for b, c in zip(y_new, yr, strict=True)]
     loss_out = torch.where(take, loss_new, loss)
-    jtj_out = torch.where(take, jtj_new, jtj)
-    grad_out = torch.where(take, grad_new, grad)
+    jtj_out = [torch.where(take, b, c) for b, c in zip(jtj_new, a, strict=True)]
+    grad_out = [torch.where(take, b, c) for b, c in zip(grad_new, g, strict=True)]
     its_out = torch.where(fresh, its, its + 1)
-    tol = stopping.step_tol
-    small = (step * step).sum(0).sqrt() <= tol * ((y_out * y_out).sum(0).sqrt() + tol)
-    grad_inf = grad_out.abs().amax(0)
-    status = stopping.check(loss_out, grad_inf, accepted & small, plateau, lam_u >= LAMBDA_MAX)
+    tol = stopping.step_tol  # MNT 2004 eq. 3.2b
+    small = _sum([h * h for h in step]).sqrt() <= tol * (_sum([v * v for v in y_out]).sqrt() + tol)
+    grad_inf = _reduce(torch.maximum, [v.abs() for v in grad_out])
+    stall = lam_u >= LAMBDA_MAX
+    status = _decide(stopping, loss_out, grad_inf, None, accepted & small, plateau, stall)
     status = stopping.cap(status, its_out)
-    finite = torch.isfinite(loss_new) & torch.isfinite(jtj_new).all(0)
-    status = torch.where(fresh, stopping.initial(loss_new, grad_inf, finite), status)
+    finite = _reduce(torch.logical_and, [torch.isfinite(v) for v in [loss_new, *jtj_new]])
+    start = _decide(stopping, loss_new, grad_inf, finite, None, None, None)
+    status = torch.where(fresh, start, status)
     lam_out, nu_out = torch.where(fresh, lam, lam_u), torch.where(fresh, nu, nu_u)
-    return y_out, jtj_out, grad_out, loss_out, lam_out, nu_out, its_out, status
+    stack = torch.stack
+    return stack(y_out), stack(jtj_out), stack(grad_out), loss_out, lam_out, nu_out, its_out, status
+
+
+def _decide(stopping, loss, grad_inf, finite, step_stop, plateau, stall):
+    """The status codes of ``stopping`` (a :class:`StoppingRule`) element-wise: its
+    :meth:`~StoppingRule._decide`, of which its decision table is made (no table lookup)."""
+    unfit = loss > stopping.unreachable_loss
+    grad_small, resid = grad_inf <= stopping.gradient_tol, loss <= stopping.residual_tol
+    return stopping._decide(unfit, grad_small, resid, finite, step_stop, plateau, stall)
+
+
+def _reduce(op, terms):
+    """``op`` folded over a list of tensors, left to right."""
+    out = terms[0]
+    for t in terms[1:]:
+        out = op(out, t)
+    return out
 
 
 def _p(i: int, j: int) -> int:
@@ -109,7 +140,7 @@ def _gram(jac, rho):
         _sum([row[c] * r for row, r in zip(jac, rho, strict=True) if row[c] is not None])
         for c in range(n)
     ]
-    return torch.stack(packed), torch.stack(grad)
+    return packed, grad
 
 
 def _spd_solve(a, b, shift):
@@ -131,8 +162,7 @@ def _spd_solve(a, b, shift):
             for k in range(j):
                 e = e - low[i][k] * low[j][k]
             low[i][j] = e / piv
-    diag = torch.stack(pivots)
-    ok = ((diag > 0) & torch.isfinite(diag)).all(0)
+    ok = _reduce(torch.logical_and, [(d > 0) & torch.isfinite(d) for d in pivots])
     z = []
     for i in range(n):
         e = b[i]
@@ -145,7 +175,7 @@ def _spd_solve(a, b, shift):
         for k in range(n - 1, i, -1):  # (the order of spd_solve_batch_last)
             e = e - low[k][i] * x[k]
         x[i] = e / pivots[i]
-    return torch.stack(x), ok
+    return x, ok
 
 
 def _cross(a, b):
@@ -200,9 +230,13 @@ def _evaluate_rows(robot, y, lengths, wrench, mu, tab):
         ]
     else:
         w_h = [tab.gravity_wrench[k] for k in range(6)]
-    lt, tt = torch.stack(length, -1), torch.stack(list(t), -1)  # (B, m): the cable law's shape
-    xi = robot.cable.unstrained(lt, tt).unbind(-1)
-    dxi_dl, dxi_dt = (d.unbind(-1) for d in robot.cable.derivatives(lt, tt))
+    xi, dxi_dl, dxi_dt = [], [], []
+    for i in range(m):  # the cable law of cable i, on (B, 1)
+        law, li, ti = _cable(robot.cable, i), length[i][:, None], t[i][:, None]
+        d_l, d_t = law.derivatives(li, ti)
+        xi.append(law.unstrained(li, ti)[:, 0])
+        dxi_dl.append(d_l[:, 0])
+        dxi_dt.append(d_t[:, 0])
     rho = [(lengths[i] - xi[i]) / r for i in range(m)] + [cw * (wt[k] - w_h[k]) for k in range(6)]
     dl = [u[i] + [_dot(omega[j], arm[i]) for j in range(3)] for i in range(m)]
     kk = [t[i] / length[i] for i in range(m)]
@@ -223,6 +257,14 @@ def _evaluate_rows(robot, y, lengths, wrench, mu, tab):
     for a in range(6):
         jac.append([dwt[a][q] * cw for q in range(6)] + [wcols[i][a] * cw for i in range(m)])
     return rho, jac
+
+
+def _cable(cable, i: int):
+    """The cable law of cable ``i`` alone (an elastic cable's constants of that cable)."""
+    if isinstance(cable, ElasticCable):
+        k, h = cable._bound()
+        return kernels.with_fields(cable, {"_compliance": k[i : i + 1], "_drum": h[i : i + 1]})
+    return cable
 
 
 def _tau(v, weight):
@@ -317,6 +359,22 @@ def _example(n: int, m: int, wrench: bool, kw: dict) -> list:
 
 
 _REFS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_enabled = True
+
+
+@contextlib.contextmanager
+def fused_kernels(enabled: bool):
+    """A block in which batched solves use (``True``) or do not use (``False``: the batch-last
+    eager path, as without a kernel on disk) the fused kernel (process-wide; a benchmark's
+    comparison of the two in one process)."""
+    global _enabled
+    previous, _enabled = _enabled, bool(enabled)
+    try:
+        yield
+    finally:
+        _enabled = previous
+
+
 _RUNNERS: dict = {}
 _RUNNERS_LOCK = threading.Lock()
 
@@ -325,7 +383,7 @@ def fused_kernel(lm, wrench: bool, threads: int = 1):
     """The fused kernel of ``lm`` as a function ``run(state) -> outputs`` (at most ``threads``
     concurrent calls), or ``None`` (the batch-last eager path): looked for on disk and, by the
     kernel policy, its build started (:meth:`~cdpr_fk.solvers.kernels.KernelRef.get`)."""
-    if lm.compile != "auto" or kernels.get_kernel_policy() == "off":
+    if not _enabled or lm.compile != "auto" or kernels.get_kernel_policy() == "off":
         return None
     refs = _REFS.setdefault(lm, {})
     if wrench not in refs:
