@@ -46,6 +46,7 @@ lm_variants:
   lm: {flags: false, overrides: {}}
   lm+flags: {flags: true, overrides: {}}
   lm_eager: {flags: false, overrides: {compile: false}}     # the eager loop, the reference (no kernel)
+  lm_batch_last: {flags: false, overrides: {}, fused: false}  # batches: the batch-last eager path, no fused kernel
   lm_compiled: {flags: false, overrides: {compile: true}}   # torch.compile in-process; a one-time compilation
 
 latency:                    # part 1: B = 1 along the path, project LM vs scipy least_squares
@@ -67,8 +68,8 @@ batched:                    # part 2
                                     # bounded set at once (its peak memory in the note)
   scipy_batch_sizes: [1, 10, 100]   # scipy lm, a Python loop over the problems (one pass)
   lm_variant: lm            # which of lm_variants solves the batches (also part 5)
-  reference_variant: lm_eager  # timed beside it at B >= 1000 (the eager loop: batches before
-                            # the batch-last path); null: none
+  reference_variant: [lm_batch_last, lm_eager]  # timed in turn with it at B >= 1000 (the
+                            # batch-last eager path without the fused kernel; the eager loop); null: none
 
 bench_ufknn:                # part 3 (the tracker itself is configured by ufknn above)
   optimizers: [sgd, adam, lbfgs, gauss_newton]   # conf/ufknn/optimizer/*.yaml

@@ -285,6 +285,7 @@ class KernelPlan:
     what: str
     job: Callable[[], dict] = dict
     outputs: int | None = None  # the block's first outputs a kernel returns (None: all)
+    inductor: dict | None = None  # inductor settings over _INDUCTOR's (a batch kernel's)
 
     @property
     def name(self) -> str:
@@ -624,7 +625,9 @@ def find_kernel(plan: KernelPlan, build: bool | None = None) -> Kernel | None:
         if kernel is None and failed.is_file():
             _note(plan, f"failed before ({failed})", logging.INFO)
         elif kernel is None and build:
-            error = compile_package(_Block(plan), plan.example, plan.numbers, path, plan.what)
+            error = compile_package(
+                _Block(plan), plan.example, plan.numbers, path, plan.what, plan.inductor
+            )
             if error is None:
                 kernel = _load(path, plan.steps, plan.what)
             else:
@@ -909,10 +912,13 @@ def wait_for_builds(timeout: float | None = None) -> list[int]:
     return list(_exit_codes)
 
 
-def compile_package(module: torch.nn.Module, example, numbers: dict, path: Path, what: str):
+def compile_package(
+    module: torch.nn.Module, example, numbers: dict, path: Path, what: str, inductor=None
+):
     """Trace ``module`` on ``example`` (one problem's state) and ``numbers`` with
-    :func:`torch.export.export`, compile it with AOTInductor (settings ``_INDUCTOR``, one
-    thread) and save it at ``path`` (atomically); ``None`` on success, else the error (logged)."""
+    :func:`torch.export.export`, compile it with AOTInductor (settings ``_INDUCTOR``, updated
+    by ``inductor``; one thread) and save it at ``path`` (atomically); ``None`` on success,
+    else the error (logged)."""
     previous = torch.get_num_threads()
     partial = path.with_suffix(f".{os.getpid()}.partial.pt2")
     inputs = (*example, *numbers.values())
@@ -927,7 +933,7 @@ def compile_package(module: torch.nn.Module, example, numbers: dict, path: Path,
             torch.set_num_threads(1)  # one-thread C++ loops: no parallel region at B = 1
             module(*inputs)  # eagerly first: every lazily built table holds real tensors
             program = torch.export.export(module, inputs, strict=False)
-            with torch._inductor.config.patch(_INDUCTOR):
+            with torch._inductor.config.patch({**_INDUCTOR, **(inductor or {})}):
                 torch._inductor.aoti_compile_and_package(program, package_path=str(partial))
             Kernel(partial, 1)  # it loads (one that crashes kills its background build)
             _write_digest(partial, path)  # first: no reader finds the file without its digest

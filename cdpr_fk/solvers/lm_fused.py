@@ -49,6 +49,12 @@ log = logging.getLogger(__name__)
 
 SLOTS = 4096
 """The working-set size of the fused kernel (its inputs' fixed batch size)."""
+INDUCTOR = {
+    "cpp.simdlen": None,  # vector loops over the batch (the one-problem kernels' are scalar)
+    "aot_inductor.allow_stack_allocation": False,  # buffers of SLOTS rows: on the heap
+    "max_fusion_size": 100000,  # the whole step in one loop over the batch
+}
+"""Inductor settings of the fused kernel, over :mod:`~cdpr_fk.solvers.kernels`' own."""
 
 
 def fused_step(lm, y, jtj, grad, loss, lam, nu, its, fresh, lhat, wrench=None):
@@ -344,6 +350,7 @@ def fused_kernel_for(lm, wrench: bool) -> kernels.KernelRef | None:
             1,
             what,
             lambda: {**job, "robot": robot.replace(), "damping": lm.damping, "stopping": stopping},
+            inductor=INDUCTOR,
         )
     )
 

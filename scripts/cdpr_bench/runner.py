@@ -32,16 +32,21 @@ LOAD_PARTS = ("latency", "batched")  # the parts that load=True repeats under lo
 
 
 def _variants(lm_variants: dict | None) -> dict[str, dict]:
-    """``{name: {"flags": bool, "overrides": LM arguments}}`` (default: one plain ``lm``)."""
-    specs = {}
+    """``{name: {"flags": bool, "overrides": LM arguments, "fused": bool}}`` (default: one
+    plain ``lm``; ``fused: false``: batches without the fused kernel, the batch-last eager path)."""
+    specs, keys = {}, {"flags", "overrides", "fused"}
     for name, spec in ({"lm": {}} if lm_variants is None else lm_variants).items():
         spec = dict(spec or {})
-        if set(spec) - {"flags", "overrides"}:
+        if set(spec) - keys:
             raise ValueError(
-                f"lm_variants.{name}: unknown keys {sorted(set(spec) - {'flags', 'overrides'})};"
-                " a variant is {flags: bool, overrides: {LevenbergMarquardt arguments}}"
+                f"lm_variants.{name}: unknown keys {sorted(set(spec) - keys)}; a variant is"
+                " {flags: bool, overrides: {LevenbergMarquardt arguments}, fused: bool}"
             )
-        specs[name] = {"flags": bool(spec.get("flags")), "overrides": spec.get("overrides") or {}}
+        specs[name] = {
+            "flags": bool(spec.get("flags")),
+            "overrides": spec.get("overrides") or {},
+            "fused": bool(spec.get("fused", True)),
+        }
     if not specs:
         raise ValueError("lm_variants: give at least one variant")
     return specs
@@ -88,13 +93,15 @@ def run_benchmark(
     opt = {k: dict(options.get(k) or {}) for k in OPTIONS if k != "lm_variants"}
     batched, cuda, uf = opt["batched"], opt["cuda"], opt["bench_ufknn"]
     name = batched.pop("lm_variant", None) or next(iter(specs))
-    for key in ("lm_variant", "reference_variant"):
-        chosen = name if key == "lm_variant" else batched.get(key)
-        if chosen is not None and chosen not in specs:
+    refs = batched.get("reference_variant")  # timed in turn with it (B >= 1000): a name or list
+    refs = [] if refs is None else [refs] if isinstance(refs, str) else list(refs)
+    for key, chosen in [("lm_variant", name)] + [("reference_variant", r) for r in refs]:
+        if chosen not in specs:
             raise ValueError(f"batched.{key} {chosen!r} is not one of {sorted(specs)}")
 
     def variant(rob, key=name):
-        return suites.LMVariant(make_lm(rob, **specs[key]["overrides"]), specs[key]["flags"])
+        spec = specs[key]
+        return suites.LMVariant(make_lm(rob, **spec["overrides"]), spec["flags"], spec["fused"])
 
     lms = {key: variant(robot, key) for key in specs}
     sizes, scipy_sizes = batched.get("batch_sizes", [1]), batched.get("scipy_batch_sizes", [])
@@ -107,13 +114,13 @@ def run_benchmark(
 
     def run(part: str) -> list[BenchRow]:
         if part == "latency":
-            return suites.latency_b1(robot, lms, path, tol, mu, **opt["latency"])
+            b1 = {k: v for k, v in lms.items() if v.fused}  # (fused: batches only)
+            return suites.latency_b1(robot, b1, path, tol, mu, **opt["latency"])
         if part == "batched":
             reps = batched.get("repeats", 3)
             same = dict(part=part, solver=name)
-            ref = batched.get("reference_variant")  # the eager loop, in turn with it (B >= 1000)
-            big = [b for b in sizes if b >= 1000] if ref is not None else []
-            pair = {name: lms[name], ref: lms[ref]} if big else {}
+            big = [b for b in sizes if b >= 1000] if refs else []
+            pair = {k: lms[k] for k in [name, *refs]} if big else {}
             small = [b for b in sizes if b not in big]
             return (
                 suites.batched_throughput([robot], lambda _: lms[name], probs, small, reps, **same)

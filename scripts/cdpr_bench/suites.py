@@ -38,6 +38,7 @@ from cdpr_fk.model import (
     tension_bound_violations,
 )
 from cdpr_fk.solvers import get_kernel_policy
+from cdpr_fk.solvers.lm_fused import fused_kernels
 from cdpr_fk.solvers.threads import last_choice
 
 from .scipy_baseline import NumpyResidual, check_against_model, scipy_solve
@@ -52,14 +53,17 @@ OTHER_SOLUTION_M = 1e-3  # a converged answer this far from its ground truth [m]
 
 @dataclass
 class LMVariant:
-    """A project LM, and whether :func:`cdpr_fk.flag_result` runs on its answers (timed too)."""
+    """A project LM, whether :func:`cdpr_fk.flag_result` runs on its answers (timed too), and
+    whether its batches may use the fused kernel (``False``: the batch-last eager path)."""
 
     lm: object
     flags: bool = False
+    fused: bool = True
 
     def solve(self, lengths, wrench, init_pose, init_tensions) -> FKResult:
         """``lm.solve`` of ``(B, m)`` lengths [m] and tensions [N], ``(B, 6)`` wrenches, poses."""
-        res = self.lm.solve(lengths, wrench, init_pose=init_pose, init_tensions=init_tensions)
+        with fused_kernels(self.fused):
+            res = self.lm.solve(lengths, wrench, init_pose=init_pose, init_tensions=init_tensions)
         return flag_result(self.lm.robot, res, lengths, wrench) if self.flags else res
 
 
