@@ -38,7 +38,7 @@ def job_ref(job: dict) -> kernels.KernelRef | None:
         objective = FKObjective(robot, mu)
         lm = LevenbergMarquardt(objective, damping=job["damping"], stopping=job["stopping"])
         if job["kind"] == "lm_fused":  # the batched LM's fused kernel (lm_fused)
-            return lm_fused.fused_kernel_for(lm, wrench)
+            return lm_fused.fused_kernel_for(lm, wrench, job["slots"])
         return kernels.kernel_for(lm, wrench, job.get("sensors", ()))
     module = UFKNNModule(FKObjective(robot, mu), UFKNN(robot, job["hidden"], mu=mu))
     if job["kind"] == "sgd":

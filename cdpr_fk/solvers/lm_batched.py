@@ -92,7 +92,8 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
     if lhat.is_cpu and batch // parts >= lm_fused.SLOTS // 2:  # its working sets full
         run = lm_fused.fused_kernel(lm, wrench is not None, parts)
         if run is not None:
-            solve = functools.partial(_fused_range, run)
+            small = lm_fused.fused_kernel(lm, wrench is not None, parts, lm_fused.TAIL_SLOTS)
+            solve = functools.partial(_fused_range, (run, small))
     if parts == 1:
         solve(lm, inputs, 0, batch, warm, out, limit, chunk)
     else:
@@ -114,10 +115,11 @@ def _one_thread(solve, *args) -> None:
     solve(*args)
 
 
-def _fused_range(run, lm, inputs, lo: int, hi: int, warm: bool, out, limit, chunk: int) -> None:
-    """Problems ``lo:hi`` by the fused kernel ``run`` (:func:`~cdpr_fk.solvers.lm_fused.solve_fused`;
-    its working set is the kernel's, not ``chunk``)."""
-    lm_fused.solve_fused(lm, run, inputs, lo, hi, warm, out, limit)
+def _fused_range(runs, lm, inputs, lo: int, hi: int, warm: bool, out, limit, chunk: int) -> None:
+    """Problems ``lo:hi`` by the fused kernels ``runs`` (large, small or ``None``;
+    :func:`~cdpr_fk.solvers.lm_fused.solve_fused`; the working set is the kernels', not
+    ``chunk``)."""
+    lm_fused.solve_fused(lm, runs, inputs, lo, hi, warm, out, limit, (TAIL, _finish_eager))
 
 
 def _solve_range(lm, inputs, lo: int, hi: int, warm: bool, out, limit, chunk: int) -> None:

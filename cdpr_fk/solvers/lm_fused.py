@@ -38,6 +38,7 @@ from .stopping import StoppingRule
 
 __all__ = [
     "SLOTS",
+    "TAIL_SLOTS",
     "fused_kernel",
     "fused_kernel_for",
     "fused_kernels",
@@ -49,6 +50,10 @@ log = logging.getLogger(__name__)
 
 SLOTS = 4096
 """The working-set size of the fused kernel (its inputs' fixed batch size)."""
+TAIL_SLOTS = 256
+"""The working-set size of the second, small fused kernel, which finishes the last problems of
+a batch (the slowest, up to twenty-odd steps) once at most this many are running: a call costs
+a sixteenth of the large kernel's."""
 INDUCTOR = {
     "cpp.simdlen": None,  # vector loops over the batch (the one-problem kernels' are scalar)
     "aot_inductor.allow_stack_allocation": False,  # buffers of SLOTS rows: on the heap
@@ -300,13 +305,15 @@ def _sum_k_dv_rows(k, rb, pa, omega, r, zero):
 _STATE = ("y", "jtj", "grad", "loss", "lam", "nu", "its", "fresh", "lhat")
 
 
-def fused_kernel_for(lm, wrench: bool) -> kernels.KernelRef | None:
+def fused_kernel_for(lm, wrench: bool, slots: int | None = None) -> kernels.KernelRef | None:
     """The kernel handle of :func:`fused_step` for ``lm`` (a :class:`LevenbergMarquardt`),
     with (``wrench=True``) or without an external wrench; ``None`` for a part a kernel does not
     know (logged). State inputs ``(y (n, S), jtj (n (n + 1) / 2, S), grad (n, S), loss, lam,
     nu (S,), its (S,) int64, fresh (S,) bool, lhat (m, S)[, wrench (6, S)])``, ``S`` =
-    :data:`SLOTS`; then the solver's numbers (robot, ``mu``, damping, stopping)."""
+    ``slots`` (default :data:`SLOTS`); then the solver's numbers (robot, ``mu``, damping,
+    stopping)."""
     objective, stopping = lm.objective_for(())
+    slots = SLOTS if slots is None else int(slots)
     try:
         spec = (
             "lm_fused",
@@ -314,7 +321,7 @@ def fused_kernel_for(lm, wrench: bool) -> kernels.KernelRef | None:
             kernels._part_spec(lm.damping, (NielsenDamping, FactorDamping)),
             kernels._part_spec(stopping, (StoppingRule,)),
             bool(wrench),
-            SLOTS,
+            slots,
         )
     except TypeError as exc:
         log.info("no fused kernel for %s: %s; the batch-last eager path", lm.name, exc)
@@ -325,7 +332,7 @@ def fused_kernel_for(lm, wrench: bool) -> kernels.KernelRef | None:
     numbers = kernels._robot_inputs(objective, wrench)
     numbers.update(kernels._floats("damping.", lm.damping.kernel_numbers(), like))
     numbers.update(kernels._floats("stopping.", stopping.kernel_numbers(), like))
-    example = _example(n, m, wrench, kw)
+    example = _example(n, m, wrench, kw, slots)
 
     def bind(nums):
         bound = kernels._objective_from(objective, nums, wrench)
@@ -337,8 +344,9 @@ def fused_kernel_for(lm, wrench: bool) -> kernels.KernelRef | None:
     def pack(*state):
         return state if wrench else (*state, None)
 
-    what = f"fused batch LM kernel for {lm.name} (robot {robot.name}{kernels._WRENCH[wrench]})"
-    job = {"kind": "lm_fused", "mu": lm.mu, "wrench": bool(wrench)}
+    where = f"robot {robot.name}, {slots} slots{kernels._WRENCH[wrench]}"
+    what = f"fused batch LM kernel for {lm.name} ({where})"
+    job = {"kind": "lm_fused", "mu": lm.mu, "wrench": bool(wrench), "slots": slots}
     return kernels.KernelRef(
         kernels.KernelPlan(
             "lmfused",
@@ -355,9 +363,8 @@ def fused_kernel_for(lm, wrench: bool) -> kernels.KernelRef | None:
     )
 
 
-def _example(n: int, m: int, wrench: bool, kw: dict) -> list:
-    """Example state inputs of a kernel (a working set at its start)."""
-    s = SLOTS
+def _example(n: int, m: int, wrench: bool, kw: dict, s: int) -> list:
+    """Example state inputs of a kernel of ``s`` slots (a working set at its start)."""
     out = [torch.ones(n, s, **kw), torch.ones(n * (n + 1) // 2, s, **kw), torch.ones(n, s, **kw)]
     out += [torch.ones(s, **kw), torch.full((s,), 1e-3, **kw), torch.full((s,), 2.0, **kw)]
     out += [torch.zeros(s, dtype=torch.int64, device=kw["device"])]
@@ -386,16 +393,18 @@ _RUNNERS: dict = {}
 _RUNNERS_LOCK = threading.Lock()
 
 
-def fused_kernel(lm, wrench: bool, threads: int = 1):
-    """The fused kernel of ``lm`` as a function ``run(state) -> outputs`` (at most ``threads``
-    concurrent calls), or ``None`` (the batch-last eager path): looked for on disk and, by the
-    kernel policy, its build started (:meth:`~cdpr_fk.solvers.kernels.KernelRef.get`)."""
+def fused_kernel(lm, wrench: bool, threads: int = 1, slots: int | None = None):
+    """The fused kernel of ``lm`` of ``slots`` slots (default :data:`SLOTS`) as a function
+    ``run(state) -> outputs`` (at most ``threads`` concurrent calls; ``run.slots``), or
+    ``None`` (the batch-last eager path): looked for on disk and, by the kernel policy, its
+    build started (:meth:`~cdpr_fk.solvers.kernels.KernelRef.get`)."""
     if not _enabled or lm.compile != "auto" or kernels.get_kernel_policy() == "off":
         return None
+    slots = SLOTS if slots is None else int(slots)
     refs = _REFS.setdefault(lm, {})
-    if wrench not in refs:
-        refs[wrench] = fused_kernel_for(lm, wrench)
-    ref = refs[wrench]
+    if (wrench, slots) not in refs:
+        refs[wrench, slots] = fused_kernel_for(lm, wrench, slots)
+    ref = refs[wrench, slots]
     bound = None if ref is None else ref.get()
     if bound is None:
         return None
@@ -405,21 +414,32 @@ def fused_kernel(lm, wrench: bool, threads: int = 1):
             _RUNNERS[key] = torch._C._aoti.AOTIModelPackageLoader(
                 key[0], "model", False, key[1], -1
             )
-    loader, numbers = _RUNNERS[key], bound.numbers
-    return lambda state: loader.boxed_run([*state, *numbers])
+    return _Runner(_RUNNERS[key], bound.numbers, slots)
+
+
+class _Runner:
+    """A loaded fused kernel with a solver's numbers: ``run(state)``; ``slots`` its size."""
+
+    def __init__(self, loader, numbers, slots: int) -> None:
+        self.loader, self.numbers, self.slots = loader, numbers, slots
+
+    def __call__(self, state):
+        return self.loader.boxed_run([*state, *self.numbers])
 
 
 # ---------------------------------------------------------------------------- the driver
-def solve_fused(lm, run, inputs, lo: int, hi: int, warm: bool, out, limit) -> None:
+def solve_fused(lm, runs, inputs, lo: int, hi: int, warm: bool, out, limit, tail) -> None:
     """Problems ``lo:hi`` of ``inputs`` (``lhat (B, m)``, ``wrench (B, 6)`` or ``None``, first
-    guesses or ``None``) by the fused kernel ``run`` (:func:`fused_kernel`), their answers
-    written to ``out`` (:class:`~cdpr_fk.solvers.lm_batched._Answers`): a full working set of
-    :data:`SLOTS`, each finished problem's slot refilled with the next problem at once, the
-    last :data:`~cdpr_fk.solvers.lm_batched.TAIL` on the eager loop's step; ``limit``: the
-    time limit (``perf_counter``), or ``None``."""
-    from .lm_batched import TAIL, _finish_eager
-
-    work = _Slots(lm, inputs, lo, hi, warm)
+    guesses or ``None``) by the fused kernels ``runs`` (:func:`fused_kernel`: the large one and
+    the :data:`TAIL_SLOTS` one, or ``None``), their answers written to ``out``
+    (:class:`~cdpr_fk.solvers.lm_batched._Answers`): a full working set, each finished
+    problem's slot refilled with the next problem at once; once every problem has started, the
+    running ones move to the small kernel when they fit (and finish there); without it, at
+    most ``tail[0]`` running finish by ``tail[1](lm, work, out, limit)`` (the eager loop's
+    step, on a working set of :mod:`~cdpr_fk.solvers.lm_batched`). ``limit``: the time limit
+    (``perf_counter``), or ``None``."""
+    run, small = runs
+    work = _Slots(lm, inputs, lo, hi, warm, run.slots)
     while True:
         state = run(work.state())
         status = state[7]
@@ -429,13 +449,18 @@ def solve_fused(lm, run, inputs, lo: int, hi: int, warm: bool, out, limit) -> No
         if limit is not None and time.perf_counter() > limit:
             status = torch.where(status != 0, status, int(Status.TIME_LIMIT))
             work.retire(status != 0, status, out)
-            out.expire(lm, inputs, work.admitted, hi, SLOTS)
+            out.expire(lm, inputs, work.admitted, hi, run.slots)
             return
         idx, live = work.retire(status != 0, status, out)
-        if work.admitted == hi and live <= TAIL:
-            if live:
-                _finish_eager(lm, work.subset(work.rows >= 0), out, limit)
-            return
+        if work.admitted == hi:
+            if not live:
+                return
+            if small is not None and run is not small and live <= small.slots:
+                work, run = work.compact(small.slots), small
+                continue
+            if small is None and live <= tail[0]:
+                tail[1](lm, work.subset(work.rows >= 0), out, limit)
+                return
         work.refill(idx)
 
 
@@ -443,11 +468,10 @@ class _Slots:
     """The working set of :func:`solve_fused`: the kernel's state by slot (batch-last), the
     problem of each slot (``rows``, ``-1``: empty) and which were just filled (``fresh``)."""
 
-    def __init__(self, lm, inputs, lo: int, hi: int, warm: bool) -> None:
+    def __init__(self, lm, inputs, lo: int, hi: int, warm: bool, s: int) -> None:
         self.lm, self.inputs, self.admitted, self.hi = lm, inputs, lo, hi
         lhat = inputs[0]
         m, n, kw = lhat.shape[1], 6 + lhat.shape[1], {"dtype": lhat.dtype, "device": lhat.device}
-        s = SLOTS
         self.y, self.grad = torch.zeros(n, s, **kw), torch.zeros(n, s, **kw)
         self.jtj, self.loss = torch.zeros(n * (n + 1) // 2, s, **kw), torch.zeros(s, **kw)
         self.lam0, self.nu0 = lm.damping.start(s, warm, lhat.dtype, lhat.device)
@@ -503,6 +527,21 @@ class _Slots:
         if lm._rigid:
             zero = torch.zeros(k, dtype=torch.int64, device=idx.device)
             self.pre[slots] = lm._unreachable(part[0], zero)
+
+    def compact(self, s: int) -> _Slots:
+        """The running problems in a working set of ``s`` slots (at least as many), none fresh;
+        the empty slots hold a copy of the first."""
+        keep = (self.rows >= 0).nonzero()[:, 0]
+        pad = torch.cat([keep, keep[:1].expand(s - keep.numel())])
+        small = object.__new__(_Slots)
+        small.__dict__.update(self.__dict__)
+        for k in ("y", "jtj", "grad", "loss", "lam", "nu", "its", "lhat", "wrench", "pre"):
+            value = getattr(self, k)
+            setattr(small, k, None if value is None else value[..., pad].contiguous())
+        small.lam0, small.nu0 = self.lam0[:s], self.nu0[:s]
+        small.fresh = torch.zeros(s, dtype=torch.bool, device=keep.device)
+        small.rows = torch.cat([self.rows[keep], self.rows.new_full((s - keep.numel(),), -1)])
+        return small
 
     def subset(self, keep: torch.Tensor) -> dict:
         """The slots ``keep`` as a working set of :mod:`~cdpr_fk.solvers.lm_batched`."""

@@ -12,7 +12,7 @@ from test_lm_batched import feasible_problems, random_points, robot_variant
 from cdpr_fk import LevenbergMarquardt, Status
 from cdpr_fk.model import FKObjective
 from cdpr_fk.model.evaluation import EvaluationTables, evaluate
-from cdpr_fk.solvers import kernels, lm_batched, lm_fused, set_kernel_policy
+from cdpr_fk.solvers import StoppingRule, kernels, lm_batched, lm_fused, set_kernel_policy
 
 D = torch.float64
 ROUNDOFF = 1e-13  # relative to the largest entry: the same model, its operations reordered
@@ -76,22 +76,47 @@ def test_fused_step_is_the_batch_last_iteration(craft4, gen, kind, gravity):
     assert_close(step[0], work["y"], rtol=0, atol=1e-8)
 
 
-def eager_kernel(lm, wrench, threads):
-    """The fused step run eagerly, in place of the compiled kernel (the driver's test)."""
-    return lambda state: list(lm_fused.fused_step(lm, *state))
+class EagerKernel:
+    """The fused step run eagerly, in place of a compiled kernel of ``slots`` slots (the
+    driver's tests); ``calls`` counts the calls by size."""
+
+    calls: dict = {}
+
+    def __init__(self, lm, slots: int) -> None:
+        self.lm, self.slots = lm, slots
+
+    def __call__(self, state):
+        assert all(x.shape[-1] == self.slots for x in state)
+        EagerKernel.calls[self.slots] = EagerKernel.calls.get(self.slots, 0) + 1
+        return list(lm_fused.fused_step(self.lm, *state))
 
 
+def eager_kernels(small: bool):
+    """A stand-in for :func:`lm_fused.fused_kernel`: the large kernel and, with ``small``, the
+    small one."""
+
+    def fused_kernel(lm, wrench, threads=1, slots=None):
+        slots = lm_fused.SLOTS if slots is None else slots
+        return EagerKernel(lm, slots) if small or slots == lm_fused.SLOTS else None
+
+    return fused_kernel
+
+
+@pytest.mark.parametrize("small", [True, False])
 @pytest.mark.parametrize("kind", ["elastic", "rigid"])
-def test_fused_driver_answers_are_the_batch_last_paths(craft4, gen, monkeypatch, kind):
+def test_fused_driver_answers_are_the_batch_last_paths(craft4, gen, monkeypatch, kind, small):
     robot = robot_variant(craft4, kind)
     _, lengths, wrench, guess, tens = feasible_problems(robot, 300, gen)
     guess[7] = guess[7] + torch.tensor([0.5, -0.4, 0.3, 0.4, 0.0, 0.5], dtype=D)  # a slow one
     lm = LevenbergMarquardt(robot)
     ref = lm.solve(lengths, wrench, guess, tens)  # no kernel (policy off): batch-last eager
     monkeypatch.setattr(lm_fused, "SLOTS", 64)
+    monkeypatch.setattr(lm_fused, "TAIL_SLOTS", 16)
     monkeypatch.setattr(lm_batched, "TAIL", 8)
-    monkeypatch.setattr(lm_fused, "fused_kernel", eager_kernel)
+    monkeypatch.setattr(lm_fused, "fused_kernel", eager_kernels(small))
+    EagerKernel.calls = {}
     res = lm.solve(lengths, wrench, guess, tens)
+    assert EagerKernel.calls[64] >= 300 // 64 and (16 in EagerKernel.calls) == small
     assert res.status.tolist() == ref.status.tolist()
     assert bool(res.converged.all()), res.status_names
     assert int((res.iterations - ref.iterations).abs().max()) <= 1  # a test at its threshold
@@ -106,7 +131,8 @@ def test_fused_driver_cold_starts_and_unreachable_rows(craft4, gen, monkeypatch)
     lm = LevenbergMarquardt(robot)
     ref = lm.solve(lengths)
     monkeypatch.setattr(lm_fused, "SLOTS", 64)
-    monkeypatch.setattr(lm_fused, "fused_kernel", eager_kernel)
+    monkeypatch.setattr(lm_fused, "TAIL_SLOTS", 16)
+    monkeypatch.setattr(lm_fused, "fused_kernel", eager_kernels(True))
     res = lm.solve(lengths)
     assert int(res.status[5]) == int(ref.status[5]) == Status.UNREACHABLE
     assert res.converged.tolist() == ref.converged.tolist()
@@ -139,12 +165,25 @@ def test_compiled_fused_kernel_answers_are_the_batch_last_paths(craft4, gen, tmp
     lm = LevenbergMarquardt(craft4)
     ref = lm.solve(lengths, wrench, guess, tens)
     assert kernels.build_kernel(lm_fused.fused_kernel_for(lm, True)) is not None
-    set_kernel_policy("cached")
+    set_kernel_policy("cached")  # the large kernel only: the last problems on the eager step
     try:
         assert lm_fused.fused_kernel(lm, True) is not None
+        assert lm_fused.fused_kernel(lm, True, slots=lm_fused.TAIL_SLOTS) is None
         res = lm.solve(lengths, wrench, guess, tens)
     finally:
         set_kernel_policy("off")
     assert res.status.tolist() == ref.status.tolist()
     assert_close(res.pose, ref.pose, rtol=0, atol=1e-12)
     assert_close(res.tensions, ref.tensions, rtol=0, atol=1e-8)
+
+
+def test_fused_driver_time_limit_flags_every_unfinished_problem(craft4, gen, monkeypatch):
+    _, lengths, wrench, guess, tens = feasible_problems(craft4, 300, gen)
+    monkeypatch.setattr(lm_fused, "SLOTS", 64)
+    monkeypatch.setattr(lm_fused, "fused_kernel", eager_kernels(True))
+    lm = LevenbergMarquardt(craft4, stopping=StoppingRule(time_limit_s=1e-9))
+    res = lm.solve(lengths, wrench, guess, tens)
+    assert set(res.status.tolist()) == {int(Status.TIME_LIMIT)}
+    late = res.iterations == 0  # never started, or stopped at their start's evaluation
+    assert int(late.sum()) >= 300 - 64
+    assert_close(res.pose[64:], guess[64:], rtol=0, atol=0)
