@@ -89,11 +89,9 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
     chunk = CHUNK if lhat.is_cpu else GPU_CHUNK
     bounds = [batch * k // parts for k in range(parts + 1)]
     solve = _solve_range
-    if lhat.is_cpu and batch // parts >= lm_fused.SLOTS // 2:  # its working sets full
-        run = lm_fused.fused_kernel(lm, wrench is not None, parts)
-        if run is not None:
-            small = lm_fused.fused_kernel(lm, wrench is not None, parts, lm_fused.TAIL_SLOTS)
-            solve = functools.partial(_fused_range, (run, small))
+    runs = _fused_kernels(lm, wrench is not None, parts, batch // parts) if lhat.is_cpu else None
+    if runs is not None:
+        solve = functools.partial(_fused_range, runs)
     if parts == 1:
         solve(lm, inputs, 0, batch, warm, out, limit, chunk)
     else:
@@ -113,6 +111,21 @@ def _one_thread(solve, *args) -> None:
     restores the caller's after the solve)."""
     torch.set_num_threads(1)
     solve(*args)
+
+
+def _fused_kernels(lm, wrench: bool, parts: int, per_part: int):
+    """The fused kernels for parts of ``per_part`` problems (their working sets full): the large
+    one (from half its slots on) and the small one, or the small one alone (from its slots on;
+    then it also finishes the last problems), or ``None`` (the batch-last eager path)."""
+    if per_part < lm_fused.TAIL_SLOTS:
+        return None
+    small = lm_fused.fused_kernel(lm, wrench, parts, lm_fused.TAIL_SLOTS)
+    large = None
+    if per_part >= lm_fused.SLOTS // 2:
+        large = lm_fused.fused_kernel(lm, wrench, parts)
+    if large is not None:
+        return large, small
+    return None if small is None else (small, small)
 
 
 def _fused_range(runs, lm, inputs, lo: int, hi: int, warm: bool, out, limit, chunk: int) -> None:

@@ -434,7 +434,8 @@ def solve_fused(lm, runs, inputs, lo: int, hi: int, warm: bool, out, limit, tail
     the :data:`TAIL_SLOTS` one, or ``None``), their answers written to ``out``
     (:class:`~cdpr_fk.solvers.lm_batched._Answers`): a full working set, each finished
     problem's slot refilled with the next problem at once; once every problem has started, the
-    running ones move to the small kernel when they fit (and finish there); without it, at
+    running ones move to the small kernel when they fit (and finish there; ``runs`` may be the
+    small kernel twice: then it does all the work); without it, at
     most ``tail[0]`` running finish by ``tail[1](lm, work, out, limit)`` (the eager loop's
     step, on a working set of :mod:`~cdpr_fk.solvers.lm_batched`). ``limit``: the time limit
     (``perf_counter``), or ``None``."""

@@ -117,6 +117,11 @@ def test_fused_driver_answers_are_the_batch_last_paths(craft4, gen, monkeypatch,
     EagerKernel.calls = {}
     res = lm.solve(lengths, wrench, guess, tens)
     assert EagerKernel.calls[64] >= 300 // 64 and (16 in EagerKernel.calls) == small
+    check_answers(res, ref)
+
+
+def check_answers(res, ref):
+    """``res`` are the batch-last path's answers ``ref`` to roundoff, with the same statuses."""
     assert res.status.tolist() == ref.status.tolist()
     assert bool(res.converged.all()), res.status_names
     assert int((res.iterations - ref.iterations).abs().max()) <= 1  # a test at its threshold
@@ -138,6 +143,19 @@ def test_fused_driver_cold_starts_and_unreachable_rows(craft4, gen, monkeypatch)
     assert res.converged.tolist() == ref.converged.tolist()
     ok = ref.converged
     assert_close(res.pose[ok], ref.pose[ok], rtol=0, atol=1e-9)
+
+
+def test_small_batches_run_the_small_kernel_alone(craft4, gen, monkeypatch):
+    _, lengths, wrench, guess, tens = feasible_problems(craft4, 300, gen)
+    lm = LevenbergMarquardt(craft4)
+    ref = lm.solve(lengths, wrench, guess, tens)
+    monkeypatch.setattr(lm_fused, "SLOTS", 1024)  # 300 problems: too few for it
+    monkeypatch.setattr(lm_fused, "TAIL_SLOTS", 32)
+    monkeypatch.setattr(lm_fused, "fused_kernel", eager_kernels(True))
+    EagerKernel.calls = {}
+    res = lm.solve(lengths, wrench, guess, tens)
+    assert list(EagerKernel.calls) == [32]  # to the end, no eager tail
+    check_answers(res, ref)
 
 
 @pytest.mark.parametrize("policy", ["off", "cached"])
