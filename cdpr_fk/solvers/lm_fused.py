@@ -1,0 +1,550 @@
+"""The fused batch-last LM: one compiled call per iteration of a fixed-size working set.
+
+The batch-last path (:mod:`~cdpr_fk.solvers.lm_batched`) runs each LM iteration as about a
+thousand element-wise torch operations, each a pass over the working set: at ``B = 10 000``
+their fixed cost and their memory traffic are most of the time. Here one iteration of every
+problem of a working set of :data:`SLOTS` — the trial step from the damped normal equations
+(Cholesky), the model's residuals and Jacobian at the trial point (eq. 10, the closed form of
+:func:`~cdpr_fk.model.evaluation.evaluate_batch_last`), ``J^T J``, the gain ratio, the damping
+update, the stopping tests (MNT 2004, Algorithm 3.16, eq. 3.14, 2.18), or, in the slots just
+refilled, the start's evaluation and tests — is one graph of ``(B,)`` rows (:func:`fused_step`:
+no tensor of more than one row inside, so inductor keeps every intermediate in registers),
+compiled ahead of time into one kernel file by AOTInductor and kept on disk like the
+one-problem kernels (:mod:`cdpr_fk.solvers.kernels`: the same cache, SHA-256 record, policy
+``$CDPR_FK_KERNELS`` and background build; a missing kernel means the batch-last eager path now
+and its build in the background). The driver (:func:`solve_fused`) keeps the working set full:
+after every call, the problems that finished are written out and their slots take the next
+problems; the last :data:`~cdpr_fk.solvers.lm_batched.TAIL` finish on the eager loop's step.
+Answers equal the batch-last path's to roundoff (tested), statuses alike.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import threading
+import time
+import weakref
+
+import torch
+
+from ..core.results import Status
+from ..model.cables import ElasticCable
+from ..model.structure import robot_spec
+from . import kernels
+from .damping import DIAG_FLOOR, LAMBDA_MAX, FactorDamping, NielsenDamping
+from .stopping import StoppingRule
+
+__all__ = [
+    "SLOTS",
+    "TAIL_SLOTS",
+    "fused_kernel",
+    "fused_kernel_for",
+    "fused_kernels",
+    "fused_step",
+    "solve_fused",
+]
+
+log = logging.getLogger(__name__)
+
+SLOTS = 4096
+"""The working-set size of the fused kernel (its inputs' fixed batch size)."""
+TAIL_SLOTS = 256
+"""The working-set size of the second, small fused kernel, which finishes the last problems of
+a batch (the slowest, up to twenty-odd steps) once at most this many are running: a call costs
+a sixteenth of the large kernel's."""
+INDUCTOR = {
+    "cpp.simdlen": None,  # vector loops over the batch (the one-problem kernels' are scalar)
+    "aot_inductor.allow_stack_allocation": False,  # buffers of SLOTS rows: on the heap
+    "max_fusion_size": 100000,  # the whole step in one loop over the batch
+}
+"""Inductor settings of the fused kernel, over :mod:`~cdpr_fk.solvers.kernels`' own."""
+
+
+def fused_step(lm, y, jtj, grad, loss, lam, nu, its, fresh, lhat, wrench=None):
+    """One LM trial step of every slot of a working set (the batch-last ``_iterate``), or, in
+    the slots where ``fresh`` is set, the start's evaluation and tests (``_admit``): the whole
+    iteration as one graph of element-wise operations on ``(B,)`` rows (no reduction over a
+    stacked axis, no gather: one loop over the batch when compiled), no host synchronisation.
+
+    Shapes (batch-last): ``y (n, B)``, ``jtj (n (n + 1) / 2, B)``, ``grad (n, B)``, ``loss,
+    lam, nu (B,)``, ``its (B,)`` int64, ``fresh (B,)`` bool, ``lhat (m, B)``, ``wrench (6, B)``
+    or ``None``. Returns ``(y, jtj, grad, loss, lam, nu, its, status)``."""
+    objective, stopping = lm._active
+    n = y.shape[0]
+    a, g, yr = jtj.unbind(0), grad.unbind(0), y.unbind(0)
+    diag = [a[_p(i, i)] for i in range(n)]
+    floor = _reduce(torch.maximum, diag) * DIAG_FLOOR  # Marquardt's scaling (MNT 2004 eq. 3.14)
+    lam_d = [lam * torch.maximum(d, floor) for d in diag]
+    step, factored = _spd_solve(a, g, lam_d)
+    step = [torch.where(fresh, 0.0, h) for h in step]  # the start: no step
+    y_new = [v - h for v, h in zip(yr, step, strict=True)]
+    rho_new, jac_new = _evaluate_rows(
+        lm.robot, y_new, lhat.unbind(0), wrench, objective.mu, objective.tables
+    )
+    loss_new = _sum([r * r for r in rho_new])
+    decrease = loss - loss_new
+    predicted = _sum([h * (ld * h + gi) for h, ld, gi in zip(step, lam_d, g, strict=True)])
+    gain = decrease / predicted  # MNT 2004 eq. 2.18
+    accepted = factored & (predicted > 0) & (gain > 0)
+    lam_u, nu_u = lm.damping.update(lam, nu, accepted, gain)
+    plateau = accepted & (decrease <= stopping.loss_rtol * loss)
+    jtj_new, grad_new = _gram(jac_new, rho_new)
+    take = accepted | fresh
+    y_out = [torch.where(take, b, c) for b, c in zip(y_new, yr, strict=True)]
+    loss_out = torch.where(take, loss_new, loss)
+    jtj_out = [torch.where(take, b, c) for b, c in zip(jtj_new, a, strict=True)]
+    grad_out = [torch.where(take, b, c) for b, c in zip(grad_new, g, strict=True)]
+    its_out = torch.where(fresh, its, its + 1)
+    tol = stopping.step_tol  # MNT 2004 eq. 3.2b
+    small = _sum([h * h for h in step]).sqrt() <= tol * (_sum([v * v for v in y_out]).sqrt() + tol)
+    grad_inf = _reduce(torch.maximum, [v.abs() for v in grad_out])
+    stall = lam_u >= LAMBDA_MAX
+    status = _decide(stopping, loss_out, grad_inf, None, accepted & small, plateau, stall)
+    status = stopping.cap(status, its_out)
+    finite = _reduce(torch.logical_and, [torch.isfinite(v) for v in [loss_new, *jtj_new]])
+    start = _decide(stopping, loss_new, grad_inf, finite, None, None, None)
+    status = torch.where(fresh, start, status)
+    lam_out, nu_out = torch.where(fresh, lam, lam_u), torch.where(fresh, nu, nu_u)
+    stack = torch.stack
+    return stack(y_out), stack(jtj_out), stack(grad_out), loss_out, lam_out, nu_out, its_out, status
+
+
+def _decide(stopping, loss, grad_inf, finite, step_stop, plateau, stall):
+    """The status codes of ``stopping`` (a :class:`StoppingRule`) element-wise: its
+    :meth:`~StoppingRule._decide`, of which its decision table is made (no table lookup)."""
+    unfit = loss > stopping.unreachable_loss
+    grad_small, resid = grad_inf <= stopping.gradient_tol, loss <= stopping.residual_tol
+    return stopping._decide(unfit, grad_small, resid, finite, step_stop, plateau, stall)
+
+
+def _reduce(op, terms):
+    """``op`` folded over a list of tensors, left to right."""
+    out = terms[0]
+    for t in terms[1:]:
+        out = op(out, t)
+    return out
+
+
+def _p(i: int, j: int) -> int:
+    """The packed index of entry ``(i, j)``, ``j <= i``, of a lower triangle (row-major)."""
+    return i * (i + 1) // 2 + j
+
+
+def _sum(terms):
+    """The sum of a list of tensors, left to right."""
+    return sum(terms[1:], terms[0])
+
+
+def _gram(jac, rho):
+    """``J^T J`` (packed lower triangle, ``(n (n + 1) / 2, B)``) and ``J^T rho`` ``(n, B)`` of
+    ``J`` given as rows of entries ``(B,)`` (``None`` where an entry is zero by construction),
+    ``rho`` as ``(B,)`` entries."""
+    n = len(jac[0])
+
+    def dot(a, b):
+        return _sum([row[a] * row[b] for row in jac if row[a] is not None and row[b] is not None])
+
+    packed = [dot(i, j) for i in range(n) for j in range(i + 1)]
+    grad = [
+        _sum([row[c] * r for row, r in zip(jac, rho, strict=True) if row[c] is not None])
+        for c in range(n)
+    ]
+    return packed, grad
+
+
+def _spd_solve(a, b, shift):
+    """``(A + diag(shift)) x = b`` by Cholesky, entry by entry: ``a`` the packed lower triangle
+    as ``n (n + 1) / 2`` rows ``(B,)``, ``b`` and ``shift`` ``n`` rows; ``(x (n, B), ok (B,))``,
+    ``ok`` where every pivot is finite and ``> 0`` (as
+    :func:`~cdpr_fk.model.linalg.spd_solve_batch_last`)."""
+    n = len(b)
+    low = [[None] * n for _ in range(n)]
+    pivots = []
+    for j in range(n):
+        d = a[_p(j, j)] + shift[j]
+        for k in range(j):
+            d = d - low[j][k] * low[j][k]
+        piv = d.sqrt()
+        pivots.append(piv)
+        for i in range(j + 1, n):
+            e = a[_p(i, j)]
+            for k in range(j):
+                e = e - low[i][k] * low[j][k]
+            low[i][j] = e / piv
+    ok = _reduce(torch.logical_and, [(d > 0) & torch.isfinite(d) for d in pivots])
+    z = []
+    for i in range(n):
+        e = b[i]
+        for k in range(i):
+            e = e - low[i][k] * z[k]
+        z.append(e / pivots[i])
+    x = [None] * n
+    for i in range(n - 1, -1, -1):
+        e = z[i]
+        for k in range(n - 1, i, -1):  # (the order of spd_solve_batch_last)
+            e = e - low[k][i] * x[k]
+        x[i] = e / pivots[i]
+    return x, ok
+
+
+def _cross(a, b):
+    """``a x b`` of 3-vectors given as entries."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _evaluate_rows(robot, y, lengths, wrench, mu, tab):
+    """:func:`~cdpr_fk.model.evaluation.evaluate_batch_last` entry by entry: the residuals
+    (eq. 10) and their Jacobian as lists of ``(B,)`` rows (``None`` for the entries of the
+    length rows that are zero by construction), for fixed exit points. ``y``: ``6 + m`` rows
+    ``(x, y, z, phi, theta, psi, t_1..t_m)`` [m, rad, N]; ``lengths``: ``m`` rows [m];
+    ``wrench``: ``(6, B)`` or ``None``. The same closed form (R b_i's angle derivatives
+    ``omega_j x R b_i``; ``d(W t)/dq`` from ``S = sum k_i R b_i`` and
+    ``G = sum k_i R b_i (p - a_i)^T``), written without any tensor of more than one row."""
+    m, r = robot.num_cables, robot.characteristic_length
+    p, ang, t = y[:3], y[3:6], y[6:]
+    (cf, ct, cp), (sf, st, sp) = [a.cos() for a in ang], [a.sin() for a in ang]
+    cs, ss = cp * st, sp * st
+    cols = [  # the columns of R = Rz Ry Rx (paper §4.2)
+        [cp * ct, sp * ct, -st],
+        [cs * sf - sp * cf, ss * sf + cp * cf, ct * sf],
+        [cs * cf + sp * sf, ss * cf - cp * sf, ct * cf],
+    ]
+    zero, one = torch.zeros_like(cp), torch.ones_like(cp)
+    omega = [cols[0], [-sp, cp, zero], [zero, zero, one]]
+    anchors, exits = robot.anchor_points, robot.exit_points
+    rb, pa, length, u, arm = [], [], [], [], []
+    for i in range(m):
+        b = anchors[i]
+        rb.append([b[0] * cols[0][k] + b[1] * cols[1][k] + b[2] * cols[2][k] for k in range(3)])
+        pa.append([p[k] - exits[i, k] for k in range(3)])
+        vec = [rb[i][k] + pa[i][k] for k in range(3)]  # L_i (eq. 6)
+        length.append(_dot(vec, vec).sqrt())
+        u.append([v / length[i] for v in vec])
+        arm.append(_cross(rb[i], u[i]))
+    wcols = [u[i] + [a / r for a in arm[i]] for i in range(m)]  # columns of W (eq. 5)
+    wt = [_sum([t[i] * wcols[i][k] for i in range(m)]) for k in range(6)]
+    cw = math.sqrt(mu) / robot.weight if isinstance(mu, (int, float)) else mu.sqrt() / robot.weight
+    gravity = wrench is None and not robot.com_at_origin
+    if wrench is not None:
+        w_h = [w * tab.scale[k] for k, w in enumerate(wrench.unbind(0))]
+    elif gravity:
+        c = robot.com
+        rc = [c[0] * cols[0][k] + c[1] * cols[1][k] + c[2] * cols[2][k] for k in range(3)]
+        w_h = [tab.gravity_wrench[k] + zero for k in range(3)] + [
+            v / r for v in _tau(rc, robot.weight)
+        ]
+    else:
+        w_h = [tab.gravity_wrench[k] for k in range(6)]
+    xi, dxi_dl, dxi_dt = [], [], []
+    for i in range(m):  # the cable law of cable i, on (B, 1)
+        law, li, ti = _cable(robot.cable, i), length[i][:, None], t[i][:, None]
+        d_l, d_t = law.derivatives(li, ti)
+        xi.append(law.unstrained(li, ti)[:, 0])
+        dxi_dl.append(d_l[:, 0])
+        dxi_dt.append(d_t[:, 0])
+    rho = [(lengths[i] - xi[i]) / r for i in range(m)] + [cw * (wt[k] - w_h[k]) for k in range(6)]
+    dl = [u[i] + [_dot(omega[j], arm[i]) for j in range(3)] for i in range(m)]
+    kk = [t[i] / length[i] for i in range(m)]
+    dwt = _sum_k_dv_rows(kk, rb, pa, omega, r, zero)
+    for i in range(m):  # - sum_i k_i w_i dl_i^T
+        kw = [kk[i] * w for w in wcols[i]]
+        dwt = [[dwt[a][q] - kw[a] * dl[i][q] for q in range(6)] for a in range(6)]
+    if gravity:  # the torque (omega_j x R c) x f / r
+        dtau = [_tau(_cross(omega[j], rc), robot.weight) for j in range(3)]
+        for a in range(3):
+            for j in range(3):
+                dwt[3 + a][3 + j] = dwt[3 + a][3 + j] - dtau[j][a] / r
+    jac = []
+    for i in range(m):
+        row = [(dxi_dl[i] / -r) * dl[i][q] for q in range(6)] + [None] * m
+        row[6 + i] = dxi_dt[i] / -r
+        jac.append(row)
+    for a in range(6):
+        jac.append([dwt[a][q] * cw for q in range(6)] + [wcols[i][a] * cw for i in range(m)])
+    return rho, jac
+
+
+def _cable(cable, i: int):
+    """The cable law of cable ``i`` alone (an elastic cable's constants of that cable)."""
+    if isinstance(cable, ElasticCable):
+        k, h = cable._bound()
+        return kernels.with_fields(cable, {"_compliance": k[i : i + 1], "_drum": h[i : i + 1]})
+    return cable
+
+
+def _tau(v, weight):
+    """The torque ``v x f`` of gravity ``f = (0, 0, -m_E g)`` at the lever ``v``."""
+    return [-weight * v[1], weight * v[0], v[2] * 0.0]
+
+
+def _sum_k_dv_rows(k, rb, pa, omega, r, zero):
+    """``sum_i k_i dV_i/dq`` (6 x 6 entries), ``V_i = [L_i ; R b_i x (p - a_i) / r]``:
+    ``[[sum k I, omega_j x S], [[S]_x / r, (G - tr G) omega_j / r]]`` (as
+    :func:`~cdpr_fk.model.evaluation._sum_k_dv`)."""
+    m = len(k)
+    s = [_sum([k[i] * rb[i][a] for i in range(m)]) for a in range(3)]
+    g = [[_sum([k[i] * rb[i][a] * pa[i][b] for i in range(m)]) for b in range(3)] for a in range(3)]
+    trace = g[0][0] + g[1][1] + g[2][2]
+    turn = [_cross(omega[j], s) for j in range(3)]
+    moment = [[_dot(g[a], omega[j]) - trace * omega[j][a] for a in range(3)] for j in range(3)]
+    sk = _sum(k)
+    eye = [[sk if a == b else zero for b in range(3)] for a in range(3)]
+    skew = [[zero, -s[2], s[1]], [s[2], zero, -s[0]], [-s[1], s[0], zero]]
+    top = [eye[a] + [turn[j][a] for j in range(3)] for a in range(3)]
+    bottom = [[x / r for x in skew[a]] + [moment[j][a] / r for j in range(3)] for a in range(3)]
+    return top + bottom
+
+
+# ---------------------------------------------------------------------------- the kernel
+_STATE = ("y", "jtj", "grad", "loss", "lam", "nu", "its", "fresh", "lhat")
+
+
+def fused_kernel_for(lm, wrench: bool, slots: int | None = None) -> kernels.KernelRef | None:
+    """The kernel handle of :func:`fused_step` for ``lm`` (a :class:`LevenbergMarquardt`),
+    with (``wrench=True``) or without an external wrench; ``None`` for a part a kernel does not
+    know (logged). State inputs ``(y (n, S), jtj (n (n + 1) / 2, S), grad (n, S), loss, lam,
+    nu (S,), its (S,) int64, fresh (S,) bool, lhat (m, S)[, wrench (6, S)])``, ``S`` =
+    ``slots`` (default :data:`SLOTS`); then the solver's numbers (robot, ``mu``, damping,
+    stopping)."""
+    objective, stopping = lm.objective_for(())
+    slots = SLOTS if slots is None else int(slots)
+    try:
+        spec = (
+            "lm_fused",
+            robot_spec(lm.robot),
+            kernels._part_spec(lm.damping, (NielsenDamping, FactorDamping)),
+            kernels._part_spec(stopping, (StoppingRule,)),
+            bool(wrench),
+            slots,
+        )
+    except TypeError as exc:
+        log.info("no fused kernel for %s: %s; the batch-last eager path", lm.name, exc)
+        return None
+    robot, m = lm.robot, lm.robot.num_cables
+    n, kw = 6 + m, {"dtype": robot.dtype, "device": robot.device}
+    like = torch.ones((), **kw)
+    numbers = kernels._robot_inputs(objective, wrench)
+    numbers.update(kernels._floats("damping.", lm.damping.kernel_numbers(), like))
+    numbers.update(kernels._floats("stopping.", stopping.kernel_numbers(), like))
+    example = _example(n, m, wrench, kw, slots)
+
+    def bind(nums):
+        bound = kernels._objective_from(objective, nums, wrench)
+        damping = kernels.with_fields(lm.damping, kernels._prefixed(nums, "damping."))
+        rule = kernels.with_fields(stopping, kernels._prefixed(nums, "stopping."))
+        clone = lm.with_parts(bound, damping, rule)
+        return lambda *state_and_steps: fused_step(clone, *state_and_steps[:-1])
+
+    def pack(*state):
+        return state if wrench else (*state, None)
+
+    where = f"robot {robot.name}, {slots} slots{kernels._WRENCH[wrench]}"
+    what = f"fused batch LM kernel for {lm.name} ({where})"
+    job = {"kind": "lm_fused", "mu": lm.mu, "wrench": bool(wrench), "slots": slots}
+    return kernels.KernelRef(
+        kernels.KernelPlan(
+            "lmfused",
+            spec,
+            numbers,
+            example,
+            bind,
+            pack,
+            1,
+            what,
+            lambda: {**job, "robot": robot.replace(), "damping": lm.damping, "stopping": stopping},
+            inductor=INDUCTOR,
+        )
+    )
+
+
+def _example(n: int, m: int, wrench: bool, kw: dict, s: int) -> list:
+    """Example state inputs of a kernel of ``s`` slots (a working set at its start)."""
+    out = [torch.ones(n, s, **kw), torch.ones(n * (n + 1) // 2, s, **kw), torch.ones(n, s, **kw)]
+    out += [torch.ones(s, **kw), torch.full((s,), 1e-3, **kw), torch.full((s,), 2.0, **kw)]
+    out += [torch.zeros(s, dtype=torch.int64, device=kw["device"])]
+    out += [torch.ones(s, dtype=torch.bool, device=kw["device"]), torch.ones(m, s, **kw)]
+    return out + ([torch.zeros(6, s, **kw)] if wrench else [])
+
+
+_REFS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_enabled = True
+
+
+@contextlib.contextmanager
+def fused_kernels(enabled: bool):
+    """A block in which batched solves use (``True``) or do not use (``False``: the batch-last
+    eager path, as without a kernel on disk) the fused kernel (process-wide; a benchmark's
+    comparison of the two in one process)."""
+    global _enabled
+    previous, _enabled = _enabled, bool(enabled)
+    try:
+        yield
+    finally:
+        _enabled = previous
+
+
+_RUNNERS: dict = {}
+_RUNNERS_LOCK = threading.Lock()
+
+
+def fused_kernel(lm, wrench: bool, threads: int = 1, slots: int | None = None):
+    """The fused kernel of ``lm`` of ``slots`` slots (default :data:`SLOTS`) as a function
+    ``run(state) -> outputs`` (at most ``threads`` concurrent calls; ``run.slots``), or
+    ``None`` (the batch-last eager path): looked for on disk and, by the kernel policy, its
+    build started (:meth:`~cdpr_fk.solvers.kernels.KernelRef.get`)."""
+    if not _enabled or lm.compile != "auto" or kernels.get_kernel_policy() == "off":
+        return None
+    slots = SLOTS if slots is None else int(slots)
+    refs = _REFS.setdefault(lm, {})
+    if (wrench, slots) not in refs:
+        refs[wrench, slots] = fused_kernel_for(lm, wrench, slots)
+    ref = refs[wrench, slots]
+    bound = None if ref is None else ref.get()
+    if bound is None:
+        return None
+    key = (str(bound.path), max(1, int(threads)))
+    with _RUNNERS_LOCK:  # one loader per file and thread count (its runners: concurrent calls)
+        if key not in _RUNNERS:
+            _RUNNERS[key] = torch._C._aoti.AOTIModelPackageLoader(
+                key[0], "model", False, key[1], -1
+            )
+    return _Runner(_RUNNERS[key], bound.numbers, slots)
+
+
+class _Runner:
+    """A loaded fused kernel with a solver's numbers: ``run(state)``; ``slots`` its size."""
+
+    def __init__(self, loader, numbers, slots: int) -> None:
+        self.loader, self.numbers, self.slots = loader, numbers, slots
+
+    def __call__(self, state):
+        return self.loader.boxed_run([*state, *self.numbers])
+
+
+# ---------------------------------------------------------------------------- the driver
+def solve_fused(lm, runs, inputs, lo: int, hi: int, warm: bool, out, limit, tail) -> None:
+    """Problems ``lo:hi`` of ``inputs`` (``lhat (B, m)``, ``wrench (B, 6)`` or ``None``, first
+    guesses or ``None``) by the fused kernels ``runs`` (:func:`fused_kernel`: the large one and
+    the :data:`TAIL_SLOTS` one, or ``None``), their answers written to ``out``
+    (:class:`~cdpr_fk.solvers.lm_batched._Answers`): a full working set, each finished
+    problem's slot refilled with the next problem at once; once every problem has started, the
+    running ones move to the small kernel when they fit (and finish there; ``runs`` may be the
+    small kernel twice: then it does all the work); without it, at
+    most ``tail[0]`` running finish by ``tail[1](lm, work, out, limit)`` (the eager loop's
+    step, on a working set of :mod:`~cdpr_fk.solvers.lm_batched`). ``limit``: the time limit
+    (``perf_counter``), or ``None``."""
+    run, small = runs
+    work = _Slots(lm, inputs, lo, hi, warm, run.slots)
+    while True:
+        state = run(work.state())
+        status = state[7]
+        if lm._rigid:  # the up-front reachability test of rigid cables, at a problem's start
+            status = torch.where(work.fresh & (status == 0), work.pre, status)
+        work.take(state)
+        if limit is not None and time.perf_counter() > limit:
+            status = torch.where(status != 0, status, int(Status.TIME_LIMIT))
+            work.retire(status != 0, status, out)
+            out.expire(lm, inputs, work.admitted, hi, run.slots)
+            return
+        idx, live = work.retire(status != 0, status, out)
+        if work.admitted == hi:
+            if not live:
+                return
+            if small is not None and run is not small and live <= small.slots:
+                work, run = work.compact(small.slots), small
+                continue
+            if small is None and live <= tail[0]:
+                tail[1](lm, work.subset(work.rows >= 0), out, limit)
+                return
+        work.refill(idx)
+
+
+class _Slots:
+    """The working set of :func:`solve_fused`: the kernel's state by slot (batch-last), the
+    problem of each slot (``rows``, ``-1``: empty) and which were just filled (``fresh``)."""
+
+    def __init__(self, lm, inputs, lo: int, hi: int, warm: bool, s: int) -> None:
+        self.lm, self.inputs, self.admitted, self.hi = lm, inputs, lo, hi
+        lhat = inputs[0]
+        m, n, kw = lhat.shape[1], 6 + lhat.shape[1], {"dtype": lhat.dtype, "device": lhat.device}
+        self.y, self.grad = torch.zeros(n, s, **kw), torch.zeros(n, s, **kw)
+        self.jtj, self.loss = torch.zeros(n * (n + 1) // 2, s, **kw), torch.zeros(s, **kw)
+        self.lam0, self.nu0 = lm.damping.start(s, warm, lhat.dtype, lhat.device)
+        self.lam, self.nu = self.lam0.clone(), self.nu0.clone()
+        self.its = torch.zeros(s, dtype=torch.int64, device=lhat.device)
+        self.fresh = torch.zeros(s, dtype=torch.bool, device=lhat.device)
+        self.lhat = lhat[lo : lo + 1].T.expand(m, s).contiguous()  # empty slots: a real problem
+        wrench = inputs[1]
+        self.wrench = None if wrench is None else wrench[lo : lo + 1].T.expand(6, s).contiguous()
+        self.rows = torch.full((s,), -1, dtype=torch.int64, device=lhat.device)
+        self.pre = torch.zeros(s, dtype=torch.int64, device=lhat.device)
+        self.y[:] = lm._start(*(None if x is None else x[lo : lo + 1] for x in inputs)).T
+        self.refill(torch.arange(s, device=lhat.device))
+
+    def state(self) -> list:
+        """The kernel's state inputs."""
+        out = [self.y, self.jtj, self.grad, self.loss, self.lam, self.nu, self.its, self.fresh]
+        return out + [self.lhat] + ([] if self.wrench is None else [self.wrench])
+
+    def take(self, outputs) -> None:
+        """The kernel's outputs as the new state."""
+        self.y, self.jtj, self.grad, self.loss, self.lam, self.nu, self.its = outputs[:7]
+
+    def retire(self, done, status, out) -> tuple[torch.Tensor, int]:
+        """Write the problems of the ``done`` slots to ``out``; ``(those slots, problems still
+        running)``."""
+        idx = (done & (self.rows >= 0)).nonzero()[:, 0]
+        if idx.numel():
+            rows = self.rows[idx]
+            out.y[rows] = self.y[:, idx].T
+            out.loss[rows], out.iters[rows] = self.loss[idx], self.its[idx]
+            out.status[rows] = status[idx]
+            self.rows[idx] = -1
+        live = int((self.rows >= 0).sum())
+        return idx, live
+
+    def refill(self, idx: torch.Tensor) -> None:
+        """The next problems into the slots ``idx`` (as many as are left); none is fresh else."""
+        self.fresh.zero_()
+        k = min(idx.numel(), self.hi - self.admitted)
+        if not k:
+            return
+        lm, block = self.lm, slice(self.admitted, self.admitted + k)
+        part = [None if x is None else x[block] for x in self.inputs]
+        slots, self.admitted = idx[:k], block.stop
+        self.y[:, slots] = lm._start(*part).T
+        self.lhat[:, slots] = part[0].T
+        if self.wrench is not None:
+            self.wrench[:, slots] = part[1].T
+        self.lam[slots], self.nu[slots], self.its[slots] = self.lam0[:k], self.nu0[:k], 0
+        self.fresh[slots] = True
+        self.rows[slots] = torch.arange(block.start, block.stop, device=idx.device)
+        if lm._rigid:
+            zero = torch.zeros(k, dtype=torch.int64, device=idx.device)
+            self.pre[slots] = lm._unreachable(part[0], zero)
+
+    def compact(self, s: int) -> _Slots:
+        """The running problems in a working set of ``s`` slots (at least as many), none fresh;
+        the empty slots hold a copy of the first."""
+        keep = (self.rows >= 0).nonzero()[:, 0]
+        pad = torch.cat([keep, keep[:1].expand(s - keep.numel())])
+        small = object.__new__(_Slots)
+        small.__dict__.update(self.__dict__)
+        for k in ("y", "jtj", "grad", "loss", "lam", "nu", "its", "lhat", "wrench", "pre"):
+            value = getattr(self, k)
+            setattr(small, k, None if value is None else value[..., pad].contiguous())
+        small.lam0, small.nu0 = self.lam0[:s], self.nu0[:s]
+        small.fresh = torch.zeros(s, dtype=torch.bool, device=keep.device)
+        small.rows = torch.cat([self.rows[keep], self.rows.new_full((s - keep.numel(),), -1)])
+        return small
+
+    def subset(self, keep: torch.Tensor) -> dict:
+        """The slots ``keep`` as a working set of :mod:`~cdpr_fk.solvers.lm_batched`."""
+        names = ("y", "jtj", "grad", "loss", "lam", "nu", "its", "lhat", "wrench", "rows")
+        return {k: None if getattr(self, k) is None else getattr(self, k)[..., keep] for k in names}
