@@ -177,7 +177,7 @@ def test_default_config_composes_and_instantiates(overrides):
     assert cfg.scipy_tol == cfg.lm.tol
     robot = instantiate(cfg.robot)
     for variant in cfg.lm_variants.values():
-        assert set(variant) <= {"flags", "overrides"}
+        assert set(variant) <= {"flags", "overrides", "fused"}
         instantiate(
             cfg.lm,
             objective=instantiate(cfg.objective, robot=robot),
