@@ -14,13 +14,19 @@ from __future__ import annotations
 
 import torch
 
-from .evaluation import homogenizing_scale
+from .cables import ElasticCable, RigidCable
+from .evaluation import evaluate_batch_last, homogenizing_scale
 from .linalg import matmul
 from .objective import FKObjective
 from .robot import CableRobot
 from .rotation import rotation_and_derivatives
 
 __all__ = ["stiffness_matrix"]
+
+BATCH_LAST_MIN = 256
+"""From this many problems (fixed exit points, a rigid or elastic cable, the default
+objective) the blocks' Jacobian comes from the batch-last closed form
+(:func:`~cdpr_fk.model.evaluation.evaluate_batch_last`, the same model to roundoff)."""
 
 
 def _angular_velocity_map(angles: torch.Tensor) -> torch.Tensor:
@@ -29,6 +35,31 @@ def _angular_velocity_map(angles: torch.Tensor) -> torch.Tensor:
     omega = matmul(rots[..., 1:, :, :], rots[..., :1, :, :].transpose(-1, -2))  # (..., 3, 3, 3)
     vee = torch.stack([omega[..., 2, 1], omega[..., 0, 2], omega[..., 1, 0]], dim=-1)
     return vee.transpose(-1, -2)  # columns: angle j
+
+
+def _block_jacobians(objective: FKObjective, s, t, lengths, wrench):
+    """The Jacobians ``(..., m, 6 + m)`` of the length block and ``(..., 6, 6 + m)`` of the
+    equilibrium block (``(1 / m g) d(W t - w_e)/d(s, t)``, no ``sqrt(mu)``) at ``(s, t)``; a
+    large flat batch on the CPU or GPU by the batch-last closed form (eq. 4-6, 10)."""
+    robot, m = objective.robot, objective.robot.num_cables
+    fast = (
+        s.dim() == 2
+        and s.shape[0] >= BATCH_LAST_MIN
+        and robot.pulleys is None
+        and type(robot.cable) in (RigidCable, ElasticCable)
+        and not objective.extra_blocks
+        and not torch.compiler.is_compiling()
+    )
+    if not fast:
+        blocks = objective.blocks(s, t, lengths, wrench)
+        return blocks["lengths"][1], blocks["equilibrium"][1]
+    n = s.shape[0]
+    y = torch.cat([s, t.expand(n, m)], -1).T.contiguous()
+    lhat = torch.as_tensor(lengths, dtype=s.dtype, device=s.device).expand(n, m).T.contiguous()
+    w = None if wrench is None else wrench.expand(n, 6).T.contiguous()
+    _, jac = evaluate_batch_last(robot, y, lhat, w, mu=1.0, tables=objective.tables)
+    jac = jac.permute(2, 0, 1)  # (B, m + 6, 6 + m)
+    return jac[:, :m], jac[:, m:]
 
 
 def stiffness_matrix(
@@ -63,8 +94,7 @@ def stiffness_matrix(
     taut = t > 0
     t_used = torch.where(taut, t, torch.zeros_like(t))
     objective = FKObjective(robot) if objective is None else objective
-    blocks = objective.blocks(s, t_used, lengths, wrench)
-    j_len, j_eq = blocks["lengths"][1], blocks["equilibrium"][1]
+    j_len, j_eq = _block_jacobians(objective, s, t_used, lengths, wrench)
     weight = robot.weight  # J_eq = (1 / (m g)) d(W t - w_e)/d(s, t)
     j_ls = j_len[..., :6]  # d rho_len / d s = -(d xi / d l) grad l / r
     j_lt = j_len[..., 6:].diagonal(dim1=-2, dim2=-1)  # d rho_len / d t_i = -(d xi/d t_i) / r

@@ -281,6 +281,39 @@ def test_batched_flags_equal_row_by_row_and_non_finite_rows_are_flagged():
     assert bool(batched.stable[[0, 1, 3]].all())
 
 
+@pytest.mark.parametrize("cable", ["elastic", "rigid"])
+@pytest.mark.parametrize("gravity", [True, False])
+def test_large_batches_stiffness_by_the_batch_last_form_is_the_reference(
+    monkeypatch, cable, gravity
+):
+    # from BATCH_LAST_MIN problems the blocks' Jacobian is the batch-last closed form
+    from cdpr_fk.model import stiffness
+
+    robot = robot_from_yaml("craft8_measured")
+    if cable == "rigid":
+        robot = robot.replace(cable=RigidCable())
+    gen = torch.Generator().manual_seed(11)
+    n = stiffness.BATCH_LAST_MIN + 44
+    poses = CRAFT8_HOME + 0.2 * torch.rand(n, 6, generator=gen, dtype=D) - 0.1
+    t = 50.0 + 100.0 * torch.rand(n, 8, generator=gen, dtype=D)
+    t[:7, 3] = -2.0  # some non-taut cables: left out of both forms
+    lengths = robot.unstrained_lengths(poses, t.clamp_min(1.0))
+    wrench = None if gravity else torch.tensor([3.0, -2.0, -90.0, 1.0, 0.5, -0.2], dtype=D)
+    calls = []
+    batch_last = stiffness.evaluate_batch_last
+    monkeypatch.setattr(
+        stiffness, "evaluate_batch_last", lambda *a, **k: calls.append(1) or batch_last(*a, **k)
+    )
+    fast = stiffness.stiffness_matrix(robot, poses, t, lengths, wrench)
+    assert calls == [1]  # the batch-last form was used
+    monkeypatch.setattr(stiffness, "BATCH_LAST_MIN", n + 1)
+    ref = stiffness.stiffness_matrix(robot, poses, t, lengths, wrench)
+    assert (fast[2] is None) == (ref[2] is None) == (cable == "elastic")
+    for a, b in zip(fast, ref, strict=True):
+        if b is not None:
+            assert_close(a, b, rtol=0, atol=1e-13 * float(b.abs().max()))
+
+
 def test_leading_batch_dimensions_broadcast():
     robot = robot_from_yaml("craft4")
     t, lengths = equilibrium(robot, LEVEL)
