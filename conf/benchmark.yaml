@@ -9,7 +9,7 @@
 # A tiny run (the test uses these overrides; a few seconds of benchmarking):
 #   python scripts/benchmark.py path.num_waypoints=4 latency.repeats=1 \
 #     batched.batch_sizes=[1,8] batched.repeats=1 batched.scipy_batch_sizes=[2] \
-#     batched.large_batch_sizes=[100] \
+#     batched.large_batch_sizes=[100] batched.workspace_sizes=[64] \
 #     bench_ufknn.optimizers=[adam] bench_ufknn.thresholds=[0.0015] \
 #     bench_ufknn.max_steps=[null] cuda.batch_sizes=[8] cuda.repeats=1 '~lm_variants.lm_compiled' \
 #     sag.robots=[skycam4] sag.num_waypoints=3 sag.repeats=1 sag.batch_sizes=[2] \
@@ -67,6 +67,8 @@ batched:                    # part 2
   large_batch_sizes: [1000000]      # one pass each over fresh problems: the solver works on a
                                     # bounded set at once (its peak memory in the note)
   scipy_batch_sizes: [1, 10, 100]   # scipy lm, a Python loop over the problems (one pass)
+  workspace_sizes: [10000]  # the IGSP and the physical flags of this many workspace points
+                            # (scripts/workspace.py's Sobol points; points/s)
   lm_variant: lm            # which of lm_variants solves the batches (also part 5)
   reference_variant: [lm_batch_last, lm_eager]  # timed in turn with it at B >= 1000 (the
                             # batch-last eager path without the fused kernel; the eager loop); null: none

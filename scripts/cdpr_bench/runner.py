@@ -17,7 +17,7 @@ import torch
 from cdpr_fk.solvers import get_thread_policy
 from cdpr_fk.solvers.threads import last_choice
 
-from . import sag_suite, suites
+from . import sag_suite, suites, workspace_suite
 from .load import busy_process
 from .table import BenchRow
 from .timing import load_average, machine_info, torch_threads
@@ -127,6 +127,7 @@ def run_benchmark(
                 + suites.alternating_throughput(robot, pair, probs, big, reps, part)
                 + suites.chunked_throughput(robot, lms[name], large, gen, opt["problems"], **same)
                 + suites.scipy_throughput(robot, probs, scipy_sizes, tol, mu)
+                + workspace_suite.workspace_rows(robot, batched.get("workspace_sizes", []), reps)
             )
         if part == "ufknn":
             args = (uf.get("optimizers", ["adam"]), uf.get("thresholds", [0.0015]), robot, path)

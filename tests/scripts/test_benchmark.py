@@ -39,6 +39,7 @@ TINY = [
     "batched.repeats=1",
     "batched.scipy_batch_sizes=[2]",
     "batched.large_batch_sizes=[100]",
+    "batched.workspace_sizes=[64]",
     "bench_ufknn.optimizers=[adam]",
     "bench_ufknn.thresholds=[0.0015]",
     "bench_ufknn.max_steps=[null]",
@@ -258,10 +259,16 @@ def test_benchmark_script_tiny_run(tmp_path):
         assert float(lat[s]["converged_frac"]) == 1.0
         assert float(lat[s]["max_pos_err_m"]) < 1e-8
         assert float(lat[s]["median_us"]) > 0
-    batched = {(r["solver"], int(r["batch"])) for r in by_part["batched"]}
-    assert batched == {("lm", 1), ("lm", 8), ("lm", 100), ("scipy-lm", 2)}
+    flags = [r for r in by_part["batched"] if r["solver"] == "physical_flags"]
+    batched = {(r["solver"], int(r["batch"])) for r in by_part["batched"] if r not in flags}
+    assert batched == {("lm", 1), ("lm", 8), ("lm", 100), ("scipy-lm", 2), ("igsp", 64)}
     for r in by_part["batched"]:
-        assert float(r["solves_per_s"]) > 0 and 0.0 <= float(r["converged_frac"]) <= 1.0
+        assert float(r["solves_per_s"]) > 0
+        assert r in flags or 0.0 <= float(r["converged_frac"]) <= 1.0
+    (igsp,) = [r for r in by_part["batched"] if r["solver"] == "igsp"]
+    (flag,) = flags  # the flags of the IGSP's converged points
+    assert int(flag["batch"]) == round(64 * float(igsp["converged_frac"])) > 0
+    assert "stable" in flag["note"]
     (uf,) = by_part["ufknn"]
     assert uf["solver"] == "ufknn-adam" and uf["case"] == "threshold=0.0015"
     assert float(uf["warmup_s"]) > 0 and int(uf["warmup_steps"]) >= 0

@@ -1,0 +1,79 @@
+"""The benchmark's workspace rows (part 2): the IGSP and the physical flags of a batch of
+workspace points, as ``scripts/workspace.py`` computes them, in points per second.
+
+The points are the workspace map's (:func:`cdpr_fk.analysis.workspace.sample_points` in the
+robot's :func:`~cdpr_fk.analysis.workspace.default_bounds`, seed 0): the IGSP (roll, pitch and
+tensions of the gravity equilibrium at each ``(x, y, z, yaw)``, Newton from the level pose,
+no restart, :func:`cdpr_fk.model.inverse_geometrico_static`), then
+:func:`cdpr_fk.analysis.physical_flags` (slack, over-tension, stability) of the equilibria it
+found, at their unstrained lengths. Best of ``repeats`` calls each, after an untimed one.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+
+import torch
+
+from cdpr_fk.analysis import physical_flags
+from cdpr_fk.analysis.workspace import default_bounds, sample_points
+from cdpr_fk.model import inverse_geometrico_static
+
+from .table import BenchRow
+from .timing import best_of
+
+__all__ = ["workspace_rows"]
+
+
+def _quiet_igsp(robot, p, psi):
+    """The IGSP without its warning (it lists every unsolved row; the row counts them)."""
+    logger = logging.getLogger(inverse_geometrico_static.__module__)
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        return inverse_geometrico_static(robot, p, psi, restart=False)
+    finally:
+        logger.setLevel(level)
+
+
+def workspace_rows(robot, batch_sizes, repeats: int = 3) -> list[BenchRow]:
+    """Rows ``igsp`` and ``physical_flags`` of part 2 for each ``B`` of ``batch_sizes``
+    (``solves_per_s``: points per second; ``converged_frac``: the IGSP's converged fraction;
+    the flags' note: the stable fraction of the equilibria)."""
+    rows = []
+    bounds = default_bounds(robot)
+    same = dict(part="batched", device=str(robot.device), dtype=str(robot.dtype)[6:])
+    threads = f"torch threads {torch.get_num_threads()}"
+    for b in batch_sizes:
+        pts = sample_points(bounds, 0, int(b)).to(robot.device, robot.dtype)
+        p, psi = pts[:, :3], pts[:, 3]
+        call = functools.partial(_quiet_igsp, robot, p, psi)
+        call()
+        sec, res = best_of(call, repeats)
+        conv = res.converged
+        note = f"best of {repeats}; {threads}; workspace points, Newton from the level pose"
+        rows.append(_rate_row("igsp", b, sec, float(conv.double().mean()), note, **same))
+        pose, t = res.poses[conv], res.tensions[conv]
+        lengths = robot.unstrained_lengths(pose, t)
+        flag = functools.partial(physical_flags, robot, pose, t, lengths)
+        flag()
+        sec, flags = best_of(flag, repeats)
+        stable = float(flags.stable.double().mean()) if pose.shape[0] else float("nan")
+        note = f"best of {repeats}; {threads}; the IGSP's equilibria, {stable:.1%} stable"
+        rows.append(_rate_row("physical_flags", pose.shape[0], sec, None, note, **same))
+    return rows
+
+
+def _rate_row(solver: str, b: int, sec: float, frac, note: str, **fields) -> BenchRow:
+    return BenchRow(
+        solver=solver,
+        case=f"B={b}",
+        batch=int(b),
+        n=int(b),
+        median_us=sec * 1e6,
+        solves_per_s=b / sec if sec > 0 else None,
+        converged_frac=frac,
+        note=note,
+        **fields,
+    )
