@@ -74,9 +74,12 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
     first guesses (B, 6) / (B, m) or ``None``); the :class:`FKResult` of the eager loop.
 
     With ``k > 1`` intra-op threads (:func:`~cdpr_fk.solvers.threads.solver_threads`' choice
-    for this batch) and at least ``k`` working sets of problems, ``k`` Python threads solve ``k``
-    contiguous parts of the batch, each on one intra-op thread (the operations are too small
-    to share; torch releases the interpreter lock inside each). ``lm``'s stopping rule's
+    for this batch): by the fused kernels (:mod:`~cdpr_fk.solvers.lm_fused`, when on disk), one
+    driver whose kernel calls share their loop over the slots among the ``k`` threads (a call
+    holds the interpreter lock: Python threads would take turns); else, with at least ``k``
+    working sets of problems, ``k`` Python threads solve ``k`` contiguous parts of the batch,
+    each on one intra-op thread (the operations are too small to share; torch releases the
+    interpreter lock inside each). ``lm``'s stopping rule's
     ``time_limit_s`` counts for the whole call: the problems still running, or not started,
     when it is over get ``TIME_LIMIT``."""
     lm._active = lm.objective_for(())
@@ -85,13 +88,14 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
     limit = None if t_max is None else time.perf_counter() + t_max
     inputs = (lhat, wrench, init_pose, init_tensions)
     out = _Answers(lhat, batch, n)
-    parts = max(1, min(torch.get_num_threads(), batch // CHUNK)) if lhat.is_cpu else 1
+    threads = torch.get_num_threads()
+    parts = max(1, min(threads, batch // CHUNK)) if lhat.is_cpu else 1
     chunk = CHUNK if lhat.is_cpu else GPU_CHUNK
-    bounds = [batch * k // parts for k in range(parts + 1)]
     solve = _solve_range
-    runs = _fused_kernels(lm, wrench is not None, parts, batch // parts) if lhat.is_cpu else None
-    if runs is not None:
-        solve = functools.partial(_fused_range, runs)
+    runs = _fused_kernels(lm, wrench is not None, threads, batch) if lhat.is_cpu else None
+    if runs is not None:  # one driver; the kernel's loop over the slots on the threads
+        solve, parts = functools.partial(_fused_range, runs), 1
+    bounds = [batch * k // parts for k in range(parts + 1)]
     if parts == 1:
         solve(lm, inputs, 0, batch, warm, out, limit, chunk)
     else:
@@ -113,16 +117,17 @@ def _one_thread(solve, *args) -> None:
     solve(*args)
 
 
-def _fused_kernels(lm, wrench: bool, parts: int, per_part: int):
-    """The fused kernels for parts of ``per_part`` problems (their working sets full): the large
-    one (from half its slots on) and the small one, or the small one alone (from its slots on;
-    then it also finishes the last problems), or ``None`` (the batch-last eager path)."""
-    if per_part < lm_fused.TAIL_SLOTS:
+def _fused_kernels(lm, wrench: bool, threads: int, batch: int):
+    """The fused kernels for ``batch`` problems (their working sets full), each call's loop over
+    the slots on ``threads`` threads: the large one (from half its slots on) and the small one,
+    or the small one alone (from its slots on; then it also finishes the last problems), or
+    ``None`` (the batch-last eager path)."""
+    if batch < lm_fused.TAIL_SLOTS:
         return None
-    small = lm_fused.fused_kernel(lm, wrench, parts, lm_fused.TAIL_SLOTS)
+    small = lm_fused.fused_kernel(lm, wrench, threads, lm_fused.TAIL_SLOTS)
     large = None
-    if per_part >= lm_fused.SLOTS // 2:
-        large = lm_fused.fused_kernel(lm, wrench, parts)
+    if batch >= lm_fused.SLOTS // 2:
+        large = lm_fused.fused_kernel(lm, wrench, threads)
     if large is not None:
         return large, small
     return None if small is None else (small, small)

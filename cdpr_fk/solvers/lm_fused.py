@@ -9,12 +9,16 @@ problem of a working set of :data:`SLOTS` — the trial step from the damped nor
 update, the stopping tests (MNT 2004, Algorithm 3.16, eq. 3.14, 2.18), or, in the slots just
 refilled, the start's evaluation and tests — is one graph of ``(B,)`` rows (:func:`fused_step`:
 no tensor of more than one row inside, so inductor keeps every intermediate in registers),
-compiled ahead of time into one kernel file by AOTInductor and kept on disk like the
+compiled ahead of time into one kernel file by AOTInductor (its loop over the slots an OpenMP
+loop on the solver's threads: a call holds the interpreter lock, so Python threads would take
+turns) and kept on disk like the
 one-problem kernels (:mod:`cdpr_fk.solvers.kernels`: the same cache, SHA-256 record, policy
 ``$CDPR_FK_KERNELS`` and background build; a missing kernel means the batch-last eager path now
 and its build in the background). The driver (:func:`solve_fused`) keeps the working set full:
 after every call, the problems that finished are written out and their slots take the next
-problems; the last :data:`~cdpr_fk.solvers.lm_batched.TAIL` finish on the eager loop's step.
+problems; once every problem has started, the running ones move to the small kernel of
+:data:`TAIL_SLOTS` (without it, the last :data:`~cdpr_fk.solvers.lm_batched.TAIL` finish on the
+eager loop's step).
 Answers equal the batch-last path's to roundoff (tested), statuses alike.
 """
 
@@ -58,6 +62,8 @@ INDUCTOR = {
     "cpp.simdlen": None,  # vector loops over the batch (the one-problem kernels' are scalar)
     "aot_inductor.allow_stack_allocation": False,  # buffers of SLOTS rows: on the heap
     "max_fusion_size": 100000,  # the whole step in one loop over the batch
+    "cpp.threads": 2,  # that loop as an OpenMP parallel loop ...
+    "cpp.dynamic_threads": True,  # ... on the caller's thread count (torch.set_num_threads)
 }
 """Inductor settings of the fused kernel, over :mod:`~cdpr_fk.solvers.kernels`' own."""
 
@@ -322,6 +328,7 @@ def fused_kernel_for(lm, wrench: bool, slots: int | None = None) -> kernels.Kern
             kernels._part_spec(stopping, (StoppingRule,)),
             bool(wrench),
             slots,
+            tuple(sorted(INDUCTOR.items())),  # (a kernel of other settings is another file)
         )
     except TypeError as exc:
         log.info("no fused kernel for %s: %s; the batch-last eager path", lm.name, exc)
@@ -395,9 +402,10 @@ _RUNNERS_LOCK = threading.Lock()
 
 def fused_kernel(lm, wrench: bool, threads: int = 1, slots: int | None = None):
     """The fused kernel of ``lm`` of ``slots`` slots (default :data:`SLOTS`) as a function
-    ``run(state) -> outputs`` (at most ``threads`` concurrent calls; ``run.slots``), or
-    ``None`` (the batch-last eager path): looked for on disk and, by the kernel policy, its
-    build started (:meth:`~cdpr_fk.solvers.kernels.KernelRef.get`)."""
+    ``run(state) -> outputs`` (``run.slots``; each call's loop over the slots shared among
+    ``threads`` OpenMP threads, the caller's torch thread count restored after), or ``None``
+    (the batch-last eager path): looked for on disk and, by the kernel policy, its build
+    started (:meth:`~cdpr_fk.solvers.kernels.KernelRef.get`)."""
     if not _enabled or lm.compile != "auto" or kernels.get_kernel_policy() == "off":
         return None
     slots = SLOTS if slots is None else int(slots)
@@ -408,23 +416,29 @@ def fused_kernel(lm, wrench: bool, threads: int = 1, slots: int | None = None):
     bound = None if ref is None else ref.get()
     if bound is None:
         return None
-    key = (str(bound.path), max(1, int(threads)))
-    with _RUNNERS_LOCK:  # one loader per file and thread count (its runners: concurrent calls)
+    key = str(bound.path)
+    with _RUNNERS_LOCK:  # one loader per file (one call at a time: it holds the GIL)
         if key not in _RUNNERS:
-            _RUNNERS[key] = torch._C._aoti.AOTIModelPackageLoader(
-                key[0], "model", False, key[1], -1
-            )
-    return _Runner(_RUNNERS[key], bound.numbers, slots)
+            _RUNNERS[key] = torch._C._aoti.AOTIModelPackageLoader(key, "model", False, 1, -1)
+    return _Runner(_RUNNERS[key], bound.numbers, slots, max(1, int(threads)))
 
 
 class _Runner:
-    """A loaded fused kernel with a solver's numbers: ``run(state)``; ``slots`` its size."""
+    """A loaded fused kernel with a solver's numbers: ``run(state)`` on ``threads`` threads;
+    ``slots`` its size."""
 
-    def __init__(self, loader, numbers, slots: int) -> None:
-        self.loader, self.numbers, self.slots = loader, numbers, slots
+    def __init__(self, loader, numbers, slots: int, threads: int = 1) -> None:
+        self.loader, self.numbers, self.slots, self.threads = loader, numbers, slots, threads
 
     def __call__(self, state):
-        return self.loader.boxed_run([*state, *self.numbers])
+        before = torch.get_num_threads()
+        if before != self.threads:  # the kernel's OpenMP region takes torch's thread count
+            torch.set_num_threads(self.threads)
+        try:
+            return self.loader.boxed_run([*state, *self.numbers])
+        finally:
+            if before != self.threads:
+                torch.set_num_threads(before)
 
 
 # ---------------------------------------------------------------------------- the driver

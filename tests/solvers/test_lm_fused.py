@@ -205,3 +205,20 @@ def test_fused_driver_time_limit_flags_every_unfinished_problem(craft4, gen, mon
     late = res.iterations == 0  # never started, or stopped at their start's evaluation
     assert int(late.sum()) >= 300 - 64
     assert_close(res.pose[64:], guess[64:], rtol=0, atol=0)
+
+
+def test_a_kernel_call_runs_on_its_threads_and_restores_the_callers():
+    # the kernel's OpenMP loop takes torch's thread count: set for the call, restored after
+    seen = []
+
+    class Loader:
+        def boxed_run(self, inputs):
+            seen.append((torch.get_num_threads(), len(inputs)))
+            return inputs
+
+    before = torch.get_num_threads()
+    other = 2 if before != 2 else 1
+    run = lm_fused._Runner(Loader(), [torch.ones(1)], 8, threads=other)
+    out = run([torch.zeros(2), torch.zeros(3)])
+    assert seen == [(other, 3)] and len(out) == 3 and run.slots == 8
+    assert torch.get_num_threads() == before
