@@ -48,7 +48,6 @@ def _block_jacobians(objective: FKObjective, s, t, lengths, wrench):
         and robot.pulleys is None
         and type(robot.cable) in (RigidCable, ElasticCable)
         and not objective.extra_blocks
-        and not torch.compiler.is_compiling()
     )
     if not fast:
         blocks = objective.blocks(s, t, lengths, wrench)

@@ -151,7 +151,8 @@ def test_map_sensitivities_are_each_objectives_own(case):
 def test_cold_start_is_asked_at_the_valid_points_only(case):
     """FK of a state the robot cannot sit in is not asked: ``cold_start`` is False and its error
     NaN off the valid points; on them, the cold start of every converged point (the map's
-    earlier rule) gives the same flags and errors (1e-12 m: a batch of another size)."""
+    earlier rule) gives the same flags and errors (to 1e-9 m: in a batch of another size the LM
+    may stop one step apart, its answers within its tolerance)."""
     robot = case[0]
     cols = workspace_points(robot, sample_points(default_bounds(robot), 0, 64, seed=5))
     valid, conv = cols["feasible"] & cols["stable"], cols["igsp_converged"]
@@ -165,7 +166,7 @@ def test_cold_start_is_asked_at_the_valid_points_only(case):
     found, error = _cold_start(lm, robot, pose, lengths, conv, 1e-6, 1e-6)
     assert bool((found & conv & ~valid).any())  # what the map no longer computes
     assert torch.equal(found[valid], cols["cold_start"][valid])
-    torch.testing.assert_close(error[valid], cols["cold_start_error"][valid], rtol=0, atol=1e-12)
+    torch.testing.assert_close(error[valid], cols["cold_start_error"][valid], rtol=0, atol=1e-9)
 
 
 def test_other_equilibria_at_the_centre_is_zero():

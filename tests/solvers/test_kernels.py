@@ -536,13 +536,14 @@ def lm_kernels(tmp_path_factory, craft4_paper):
     in-process at the same time."""
     path = tmp_path_factory.mktemp("lm_kernels")
     with _kernel_cache(path, "auto"):
+        before = len(kernels.wait_for_builds(timeout=900))  # other tests' builds first
         LevenbergMarquardt(craft4_paper).kernel(True)  # missing: its background build starts
         kernels.stiffness_kernel_for(craft4_paper, True).get()  # the second, queued after it
         (child, _, _), *_ = kernels._children
         irma4u = LevenbergMarquardt(load_robot("irma4u"))
         built = irma4u.kernel(False, build=True)
         with_sensors = irma4u.kernel(False, build=True, sensors=SENSORS)
-        codes = kernels.wait_for_builds(timeout=600)
+        codes = kernels.wait_for_builds(timeout=600)[before:]  # these builds' alone
         set_kernel_policy("cached")
         yield {
             "path": path,

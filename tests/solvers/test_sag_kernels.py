@@ -182,8 +182,9 @@ def sag_kernel(tmp_path_factory, skycam4):
         mp.setenv("CDPR_FK_KERNEL_CACHE", str(path))
         kernels._loaded.clear()
         try:
+            before = len(kernels.wait_for_builds(timeout=900))  # other tests' builds first
             assert LevenbergMarquardt(skycam4).kernel(True) is None  # missing: its build starts
-            codes = kernels.wait_for_builds(timeout=900)
+            codes = kernels.wait_for_builds(timeout=900)[before:]  # this build's alone
             set_kernel_policy("cached")
             yield {"path": path, "codes": codes}
         finally:
