@@ -216,6 +216,10 @@ def map_workspace(
 ) -> dict | None:
     """Compute the map of ``spec`` (:func:`workspace_spec`) in ``directory`` chunk by chunk.
 
+    Under glibc this sets the process's ``malloc`` to keep freed blocks of up to 32 MiB and to
+    return free memory to the system only above 1 GiB (:func:`_reuse_freed_memory`; for the rest
+    of the process: a long session may hold up to that much freed heap after a map).
+
     Args:
         robot: the model of ``spec``; directory: the run directory.
         part, num_parts: this job computes chunks ``part, part + num_parts, ...`` only (and

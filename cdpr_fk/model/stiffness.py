@@ -40,21 +40,34 @@ def _angular_velocity_map(angles: torch.Tensor) -> torch.Tensor:
 def _block_jacobians(objective: FKObjective, s, t, lengths, wrench):
     """The Jacobians ``(..., m, 6 + m)`` of the length block and ``(..., 6, 6 + m)`` of the
     equilibrium block (``(1 / m g) d(W t - w_e)/d(s, t)``, no ``sqrt(mu)``) at ``(s, t)``; a
-    large flat batch on the CPU or GPU by the batch-last closed form (eq. 4-6, 10)."""
+    large flat batch of tensors (``(N, 6)`` poses, ``(N, m)`` or ``(m,)`` tensions and lengths,
+    ``(N, 6)`` or ``(6,)`` wrench) by the batch-last closed form (eq. 4-6, 10); anything else
+    by the general evaluation, which checks and broadcasts its inputs."""
     robot, m = objective.robot, objective.robot.num_cables
+    n = s.shape[0] if s.dim() == 2 else 0
+
+    def flat(x, k):  # a tensor of this robot's dtype, shape (n, k) or (k,)
+        return (
+            isinstance(x, torch.Tensor)
+            and x.dtype == s.dtype
+            and x.device == s.device
+            and x.shape in ((n, k), (k,))
+        )
+
     fast = (
-        s.dim() == 2
-        and s.shape[0] >= BATCH_LAST_MIN
+        n >= BATCH_LAST_MIN
+        and flat(t, m)
+        and flat(lengths, m)
+        and (wrench is None or flat(wrench, 6))
         and robot.pulleys is None
         and type(robot.cable) in (RigidCable, ElasticCable)
         and not objective.extra_blocks
     )
-    if not fast:
+    if not fast:  # (the general evaluation checks and broadcasts its inputs)
         blocks = objective.blocks(s, t, lengths, wrench)
         return blocks["lengths"][1], blocks["equilibrium"][1]
-    n = s.shape[0]
     y = torch.cat([s, t.expand(n, m)], -1).T.contiguous()
-    lhat = torch.as_tensor(lengths, dtype=s.dtype, device=s.device).expand(n, m).T.contiguous()
+    lhat = lengths.expand(n, m).T.contiguous()
     w = None if wrench is None else wrench.expand(n, 6).T.contiguous()
     _, jac = evaluate_batch_last(robot, y, lhat, w, mu=1.0, tables=objective.tables)
     jac = jac.permute(2, 0, 1)  # (B, m + 6, 6 + m)

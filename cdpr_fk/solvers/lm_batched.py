@@ -12,7 +12,9 @@ memory for any ``B``: one working set, the answers of all): finished problems le
 set after every iteration, as in the eager loop, and once it has shrunk to half, the next
 problems join it, so that the few slow problems of each chunk do not each cost a tail of
 near-empty iterations; the last :data:`TAIL` finish on the eager loop's own step. With ``k``
-solver threads, ``k`` Python threads solve ``k`` parts of the batch. Each problem's answer is
+solver threads, ``k`` Python threads solve ``k`` parts of the batch. Where its fused kernels
+are on disk (:mod:`~cdpr_fk.solvers.lm_fused`), one driver runs each iteration of a working set
+as one compiled call instead, its loop over the slots on the ``k`` threads. Each problem's answer is
 the eager loop's to roundoff (its own operations, in another order; no problem's numbers
 depend on which others share its set).
 """
@@ -73,11 +75,11 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
     """Solve ``B`` problems (flattened inputs ``lhat`` (B, m), ``wrench`` (B, 6) or ``None``,
     first guesses (B, 6) / (B, m) or ``None``); the :class:`FKResult` of the eager loop.
 
-    With ``k > 1`` intra-op threads (:func:`~cdpr_fk.solvers.threads.solver_threads`' choice
-    for this batch): by the fused kernels (:mod:`~cdpr_fk.solvers.lm_fused`, when on disk), one
-    driver whose kernel calls share their loop over the slots among the ``k`` threads (a call
-    holds the interpreter lock: Python threads would take turns); else, with at least ``k``
-    working sets of problems, ``k`` Python threads solve ``k`` contiguous parts of the batch,
+    With the fused kernels (:mod:`~cdpr_fk.solvers.lm_fused`, when on disk), one driver whose
+    kernel calls share their loop over the slots among the ``k`` intra-op threads
+    (:func:`~cdpr_fk.solvers.threads.solver_threads`' choice for this batch; a call holds the
+    interpreter lock, so Python threads would take turns). Without them, with ``k > 1`` and at
+    least ``k`` working sets of problems, ``k`` Python threads solve ``k`` contiguous parts of the batch,
     each on one intra-op thread (the operations are too small to share; torch releases the
     interpreter lock inside each). ``lm``'s stopping rule's
     ``time_limit_s`` counts for the whole call: the problems still running, or not started,
@@ -110,7 +112,7 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
 
 
 def _one_thread(solve, *args) -> None:
-    """``solve`` (:func:`_solve_range` or the fused kernel's) on one intra-op thread (torch's
+    """``solve`` (:func:`_solve_range`) on one intra-op thread (torch's
     count is process-wide: every part sets one; :func:`~cdpr_fk.solvers.threads.solver_threads`
     restores the caller's after the solve)."""
     torch.set_num_threads(1)
@@ -134,10 +136,21 @@ def _fused_kernels(lm, wrench: bool, threads: int, batch: int):
 
 
 def _fused_range(runs, lm, inputs, lo: int, hi: int, warm: bool, out, limit, chunk: int) -> None:
-    """Problems ``lo:hi`` by the fused kernels ``runs`` (large, small or ``None``;
-    :func:`~cdpr_fk.solvers.lm_fused.solve_fused`; the working set is the kernels', not
-    ``chunk``)."""
-    lm_fused.solve_fused(lm, runs, inputs, lo, hi, warm, out, limit, (TAIL, _finish_eager))
+    """Problems ``lo:hi`` by the fused kernels ``runs`` (``(large, small)``, ``(large, None)`` or
+    ``(small, small)``: :func:`~cdpr_fk.solvers.lm_fused.solve_fused`; the working set is the
+    kernels', not ``chunk``); without the small one, the last :data:`TAIL` on the eager step,
+    on one intra-op thread (its small operations gain nothing from more)."""
+    lm_fused.solve_fused(lm, runs, inputs, lo, hi, warm, out, limit, (TAIL, _finish_one_thread))
+
+
+def _finish_one_thread(lm, work, out, limit) -> None:
+    """:func:`_finish_eager` on one intra-op thread, the caller's count restored after."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        _finish_eager(lm, work, out, limit)
+    finally:
+        torch.set_num_threads(before)
 
 
 def _solve_range(lm, inputs, lo: int, hi: int, warm: bool, out, limit, chunk: int) -> None:

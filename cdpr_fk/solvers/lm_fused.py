@@ -27,7 +27,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import threading
 import time
 import weakref
 
@@ -396,10 +395,6 @@ def fused_kernels(enabled: bool):
         _enabled = previous
 
 
-_RUNNERS: dict = {}
-_RUNNERS_LOCK = threading.Lock()
-
-
 def fused_kernel(lm, wrench: bool, threads: int = 1, slots: int | None = None):
     """The fused kernel of ``lm`` of ``slots`` slots (default :data:`SLOTS`) as a function
     ``run(state) -> outputs`` (``run.slots``; each call's loop over the slots shared among
@@ -416,11 +411,8 @@ def fused_kernel(lm, wrench: bool, threads: int = 1, slots: int | None = None):
     bound = None if ref is None else ref.get()
     if bound is None:
         return None
-    key = str(bound.path)
-    with _RUNNERS_LOCK:  # one loader per file (one call at a time: it holds the GIL)
-        if key not in _RUNNERS:
-            _RUNNERS[key] = torch._C._aoti.AOTIModelPackageLoader(key, "model", False, 1, -1)
-    return _Runner(_RUNNERS[key], bound.numbers, slots, max(1, int(threads)))
+    # the loaded file's own loader (one call at a time: a call holds the interpreter lock)
+    return _Runner(bound.kernel._loader, bound.numbers, slots, max(1, int(threads)))
 
 
 class _Runner:

@@ -426,7 +426,8 @@ def _concat(parts: list[Problems]) -> Problems:
 
 def chunked_throughput(robot, variant, sizes, gen, problem_options, **fields) -> list[BenchRow]:
     """Part 2's largest batches: one timed solve of ``B`` fresh random feasible problems (made
-    100 000 at a time) by the :class:`LMVariant` ``variant``, which works on a bounded set at
+    100 000 at a time; after an untimed solve of the first 10 000, which finds or builds the
+    solver's kernels) by the :class:`LMVariant` ``variant``, which works on a bounded set at
     once (the note gives the process's peak memory during the solve and the inputs' size)."""
     rows = []
     for b in sizes:
@@ -437,6 +438,8 @@ def chunked_throughput(robot, variant, sizes, gen, problem_options, **fields) ->
         ]
         probs = _concat(parts)
         data = (probs.truth.lengths, probs.truth.wrenches, probs.init_pose, probs.init_tensions)
+        head = probs.head(min(b, 10_000))  # untimed first: its kernels found (or built) now
+        variant.solve(head.truth.lengths, head.truth.wrenches, head.init_pose, head.init_tensions)
         with rss_sampler() as rss:
             sec, result = timed(functools.partial(variant.solve, *data))
         size = sum(x.numel() * x.element_size() for x in data) / 2**20

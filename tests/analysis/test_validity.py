@@ -387,3 +387,21 @@ def test_flag_result_rejects_lengths_of_another_batch():
     result = _result(LEVEL, t, lengths, robot)
     with pytest.raises(ValueError, match="batch"):
         flag_result(robot, result, lengths.expand(3, 4))
+
+
+def test_large_batches_of_other_inputs_take_the_checked_general_path():
+    # a list wrench, broadcast tensions, lengths of the wrong width: as for a small batch
+    from cdpr_fk.model import stiffness
+
+    robot = robot_from_yaml("craft4")
+    n = stiffness.BATCH_LAST_MIN
+    pose = LEVEL.expand(n, 6).clone()
+    t, lengths = equilibrium(robot, LEVEL)
+    w = [0.0, 0.0, -robot.weight, 0.0, 0.0, 0.0]
+    listed = stiffness.stiffness_matrix(robot, pose, t, lengths, w)
+    tensor = stiffness.stiffness_matrix(robot, pose, t, lengths, torch.tensor(w, dtype=D))
+    assert_close(listed[1], tensor[1], rtol=0, atol=1e-12 * float(tensor[1].abs().max()))
+    two = stiffness.stiffness_matrix(robot, pose, t.expand(2, n, 4), lengths)
+    assert two[1].shape == (2, n, 6, 6)
+    with pytest.raises(ValueError, match=r"lengths must have shape \(\.\.\., 4\) for this 4-cable"):
+        stiffness.stiffness_matrix(robot, pose, t, lengths.expand(n, 4)[:, :3])
