@@ -20,6 +20,7 @@ import weakref
 
 import torch
 
+from .cables import ElasticCable, RigidCable
 from .geometry import cable_geometry, gravity_torque, lever_arms, wrench_rows
 from .kinematics import anchor_derivatives, pose_geometry
 from .linalg import matmul as _mm
@@ -31,6 +32,7 @@ __all__ = [
     "DEFAULT_MU",
     "EvaluationTables",
     "evaluate",
+    "batch_last_size",
     "evaluate_batch_last",
     "gravity_wrench_homogenized",
     "homogenizing_scale",
@@ -425,6 +427,40 @@ def _multilinear_rotation(vx, vy, vz, derivatives: bool = False):
 
 
 # ---------------------------------------------------------------------- batch-last evaluation
+BATCH_LAST_MIN = 256
+"""From this many problems the stiffness and the equilibrium block's Jacobian of a fixed-exit
+robot take the batch-last closed form (:func:`evaluate_batch_last`: the same model to
+roundoff, a quarter of the general form's time)."""
+
+
+def batch_last_size(robot, pose, per_cable=(), wrench=None) -> int:
+    """``N`` when :func:`evaluate_batch_last` can take these inputs as they are: ``pose`` a
+    flat ``(N, 6)`` tensor, ``N >= BATCH_LAST_MIN``, each of ``per_cable`` (tensions, lengths)
+    and ``wrench`` (or ``None``) a tensor of the pose's dtype and device of shape ``(N, k)`` or
+    ``(k,)``, fixed exit points and a rigid or elastic cable; else ``0`` (the general
+    evaluation, which checks and broadcasts its inputs)."""
+    if not (isinstance(pose, torch.Tensor) and pose.dim() == 2 and pose.shape[1] == 6):
+        return 0
+    n, m = pose.shape[0], robot.num_cables
+
+    def flat(x, k: int) -> bool:
+        return (
+            isinstance(x, torch.Tensor)
+            and x.dtype == pose.dtype
+            and x.device == pose.device
+            and x.shape in ((n, k), (k,))
+        )
+
+    ok = (
+        n >= BATCH_LAST_MIN
+        and all(flat(x, m) for x in per_cable)
+        and (wrench is None or flat(wrench, 6))
+        and robot.pulleys is None
+        and type(robot.cable) in (RigidCable, ElasticCable)
+    )
+    return n if ok else 0
+
+
 def evaluate_batch_last(robot, y, lengths, wrench=None, mu: float = DEFAULT_MU, tables=None):
     """:func:`evaluate` for ``B`` problems stored *batch-last* (the batch the innermost,
     contiguous axis): the same residuals (eq. 10) and Jacobian, for large batches.

@@ -22,7 +22,13 @@ from typing import Protocol
 import torch
 
 from .checks import is_positive_number
-from .evaluation import DEFAULT_MU, EvaluationTables, evaluate
+from .evaluation import (
+    DEFAULT_MU,
+    EvaluationTables,
+    batch_last_size,
+    evaluate,
+    evaluate_batch_last,
+)
 from .kinematics import shared_pose_geometry
 from .robot import CableRobot
 from .sag import end_tensions
@@ -323,10 +329,20 @@ class FKObjective:
 
         Returns:
             ``((..., 6), (..., 6, 6 + m) or None)`` (dimensionless). A sagging robot takes
-            the forces ``(..., 2m)`` ``(H, V)`` for ``tensions`` (``6 + 2m`` columns).
+            the forces ``(..., 2m)`` ``(H, V)`` for ``tensions`` (``6 + 2m`` columns). With
+            the Jacobian, a large flat batch (:func:`~cdpr_fk.model.evaluation.batch_last_size`)
+            takes the batch-last closed form (the same numbers to roundoff).
         """
         if self.sagging:
             return evaluate_sag(self.robot, pose, tensions, None, wrench, 1.0, jacobian)
+        n = batch_last_size(self.robot, pose, (tensions,), wrench) if jacobian else 0
+        if n:  # a large flat batch: the batch-last closed form, the same block to roundoff
+            m = self.robot.num_cables
+            y = torch.cat([pose, tensions.expand(n, m)], -1).T.contiguous()
+            lengths = torch.ones((m, n), dtype=pose.dtype, device=pose.device)  # (rows unused)
+            w = None if wrench is None else wrench.expand(n, 6).T.contiguous()
+            rho, jac = evaluate_batch_last(self.robot, y, lengths, w, 1.0, self.tables)
+            return rho[m:].T, jac[m:].permute(2, 0, 1)
         return evaluate(self.robot, pose, tensions, None, wrench, 1.0, jacobian, self.tables)
 
     def blocks(self, pose, tensions, lengths, wrench=None, jacobian: bool = True):

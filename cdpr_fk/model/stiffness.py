@@ -14,19 +14,13 @@ from __future__ import annotations
 
 import torch
 
-from .cables import ElasticCable, RigidCable
-from .evaluation import evaluate_batch_last, homogenizing_scale
+from .evaluation import batch_last_size, evaluate_batch_last, homogenizing_scale
 from .linalg import matmul
 from .objective import FKObjective
 from .robot import CableRobot
 from .rotation import rotation_and_derivatives
 
 __all__ = ["stiffness_matrix"]
-
-BATCH_LAST_MIN = 256
-"""From this many problems (fixed exit points, a rigid or elastic cable, the default
-objective) the blocks' Jacobian comes from the batch-last closed form
-(:func:`~cdpr_fk.model.evaluation.evaluate_batch_last`, the same model to roundoff)."""
 
 
 def _angular_velocity_map(angles: torch.Tensor) -> torch.Tensor:
@@ -44,26 +38,8 @@ def _block_jacobians(objective: FKObjective, s, t, lengths, wrench):
     ``(N, 6)`` or ``(6,)`` wrench) by the batch-last closed form (eq. 4-6, 10); anything else
     by the general evaluation, which checks and broadcasts its inputs."""
     robot, m = objective.robot, objective.robot.num_cables
-    n = s.shape[0] if s.dim() == 2 else 0
-
-    def flat(x, k):  # a tensor of this robot's dtype, shape (n, k) or (k,)
-        return (
-            isinstance(x, torch.Tensor)
-            and x.dtype == s.dtype
-            and x.device == s.device
-            and x.shape in ((n, k), (k,))
-        )
-
-    fast = (
-        n >= BATCH_LAST_MIN
-        and flat(t, m)
-        and flat(lengths, m)
-        and (wrench is None or flat(wrench, 6))
-        and robot.pulleys is None
-        and type(robot.cable) in (RigidCable, ElasticCable)
-        and not objective.extra_blocks
-    )
-    if not fast:  # (the general evaluation checks and broadcasts its inputs)
+    n = 0 if objective.extra_blocks else batch_last_size(robot, s, (t, lengths), wrench)
+    if not n:  # (the general evaluation checks and broadcasts its inputs)
         blocks = objective.blocks(s, t, lengths, wrench)
         return blocks["lengths"][1], blocks["equilibrium"][1]
     y = torch.cat([s, t.expand(n, m)], -1).T.contiguous()

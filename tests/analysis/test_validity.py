@@ -287,13 +287,13 @@ def test_large_batches_stiffness_by_the_batch_last_form_is_the_reference(
     monkeypatch, cable, gravity
 ):
     # from BATCH_LAST_MIN problems the blocks' Jacobian is the batch-last closed form
-    from cdpr_fk.model import stiffness
+    from cdpr_fk.model import evaluation, stiffness
 
     robot = robot_from_yaml("craft8_measured")
     if cable == "rigid":
         robot = robot.replace(cable=RigidCable())
     gen = torch.Generator().manual_seed(11)
-    n = stiffness.BATCH_LAST_MIN + 44
+    n = evaluation.BATCH_LAST_MIN + 44
     poses = CRAFT8_HOME + 0.2 * torch.rand(n, 6, generator=gen, dtype=D) - 0.1
     t = 50.0 + 100.0 * torch.rand(n, 8, generator=gen, dtype=D)
     t[:7, 3] = -2.0  # some non-taut cables: left out of both forms
@@ -306,7 +306,7 @@ def test_large_batches_stiffness_by_the_batch_last_form_is_the_reference(
     )
     fast = stiffness.stiffness_matrix(robot, poses, t, lengths, wrench)
     assert calls == [1]  # the batch-last form was used
-    monkeypatch.setattr(stiffness, "BATCH_LAST_MIN", n + 1)
+    monkeypatch.setattr(evaluation, "BATCH_LAST_MIN", n + 1)
     ref = stiffness.stiffness_matrix(robot, poses, t, lengths, wrench)
     assert (fast[2] is None) == (ref[2] is None) == (cable == "elastic")
     for a, b in zip(fast, ref, strict=True):
@@ -391,10 +391,10 @@ def test_flag_result_rejects_lengths_of_another_batch():
 
 def test_large_batches_of_other_inputs_take_the_checked_general_path():
     # a list wrench, broadcast tensions, lengths of the wrong width: as for a small batch
-    from cdpr_fk.model import stiffness
+    from cdpr_fk.model import evaluation, stiffness
 
     robot = robot_from_yaml("craft4")
-    n = stiffness.BATCH_LAST_MIN
+    n = evaluation.BATCH_LAST_MIN
     pose = LEVEL.expand(n, 6).clone()
     t, lengths = equilibrium(robot, LEVEL)
     w = [0.0, 0.0, -robot.weight, 0.0, 0.0, 0.0]

@@ -155,3 +155,38 @@ def test_one_set_of_evaluation_tables_per_robot_across_threads(craft4):
         torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]), [20.0] * 4, [2.0] * 4
     )
     assert rho.shape == (10,) and set(got[0]._fast) == {False}  # gravity at P: one variant
+
+
+@pytest.mark.parametrize("gravity", [True, False])
+@pytest.mark.parametrize("cable", ["elastic", "rigid", "com"])
+def test_a_large_batch_equilibrium_block_is_the_general_forms(craft4, monkeypatch, gravity, cable):
+    # from BATCH_LAST_MIN rows, with the Jacobian: the batch-last closed form, to roundoff
+    from cdpr_fk import RigidCable
+    from cdpr_fk.model import evaluation
+
+    robot = {
+        "elastic": craft4,
+        "rigid": craft4.replace(cable=RigidCable()),
+        "com": craft4.replace(com=torch.tensor([0.01, -0.02, -0.05], dtype=D)),
+    }[cable]
+    gen = torch.Generator().manual_seed(3)
+    n = evaluation.BATCH_LAST_MIN + 9
+    pose = torch.tensor([0.0, 0.0, 1.0, 0.0, 0.0, 0.0], dtype=D) + 0.2 * (
+        torch.rand(n, 6, generator=gen, dtype=D) - 0.5
+    )
+    t = 20.0 + 30.0 * torch.rand(n, 4, generator=gen, dtype=D)
+    wrench = None if gravity else torch.tensor([1.0, -2.0, -80.0, 0.3, -0.1, 0.2], dtype=D)
+    obj = FKObjective(robot)
+    calls = []
+    fast_form = evaluation.evaluate_batch_last
+    monkeypatch.setattr(
+        "cdpr_fk.model.objective.evaluate_batch_last",
+        lambda *a, **k: calls.append(1) or fast_form(*a, **k),
+    )
+    fast = obj.equilibrium(pose, t, wrench)
+    assert calls == [1]
+    monkeypatch.setattr(evaluation, "BATCH_LAST_MIN", n + 1)
+    ref = obj.equilibrium(pose, t, wrench)
+    for a, b in zip(fast, ref, strict=True):
+        assert a.shape == b.shape
+        assert_close(a, b, rtol=0, atol=1e-13 * float(b.abs().max()))
