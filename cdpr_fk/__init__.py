@@ -13,7 +13,7 @@ package anything goes; no import cycle; ``tests/test_architecture.py`` checks it
 - ``loops`` (the one path loop, loggers): model, core, solvers
 - ``analysis`` (metrics, flags, equilibria, a run's tables, figures): model, core, solvers
 - ``data`` (paths, ground truth, recordings, their simulation): model
-- ``calibration`` (self-calibration, identifiability): model, solvers, data
+- ``calibration`` (self-calibration, identifiability): model, core, solvers, data
 - ``experiment`` (the tracking run): model, core, loops, analysis, data
 - ``cli`` (the scripts' toolbox, solver variants merged onto their base): model, solvers, data
 - ``cdpr_fk`` itself (the public names below): model, core, solvers, loops, analysis

@@ -24,7 +24,7 @@ IMPORTS: dict[str, set[str]] = {
     "loops": {"model", "core", "solvers"},
     "analysis": {"model", "core", "solvers"},
     "data": {"model"},
-    "calibration": {"model", "solvers", "data"},
+    "calibration": {"model", "core", "solvers", "data"},
     "experiment": {"model", "core", "loops", "analysis", "data"},
     "cli": {"model", "solvers", "data"},
     TOP: {"model", "core", "solvers", "loops", "analysis"},

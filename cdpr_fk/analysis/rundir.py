@@ -6,12 +6,12 @@ The files are those of :mod:`cdpr_fk.analysis.tables`, with ``summary.txt`` the 
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
 
+from ..core.files import write_atomic
 from .paper import format_summary
 
 __all__ = ["RunTables", "latest_run", "load_run", "write_tables"]
@@ -54,9 +54,7 @@ def write_tables(
         ),
     }
     for name, write in writers.items():  # each file complete or absent, never truncated
-        tmp = files[name].with_name(name + ".tmp")
-        write(tmp)
-        os.replace(tmp, files[name])
+        write_atomic(files[name], write)
     return files
 
 

@@ -27,6 +27,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 import torch
 
+from ..core.files import write_atomic
 from ..model import DEFAULT_MU, CableRobot, robot_yaml
 from .figures import _figure
 from .workspace import (
@@ -138,17 +139,6 @@ def _chunks(spec: dict) -> list[tuple[int, int]]:
     return [(s, min(s + c, n)) for s in range(0, n, c)]
 
 
-def _write(path: Path, write) -> None:
-    """``write(tmp)`` then rename: ``path`` is complete or absent."""
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def _chunk_frame(robot: CableRobot, spec: dict, start: int, stop: int) -> pd.DataFrame:
     """One chunk's rows, ``other_equilibria`` on its first valid points (its share)."""
     pts = sample_points(
@@ -180,7 +170,7 @@ def _check_spec(directory: Path, spec: dict, resume: bool) -> None:
                 f" {', '.join(f'{k}={old.get(k)!r}' for k in diff)})"
             )
     else:
-        _write(path, lambda tmp: tmp.write_text(json.dumps(spec, indent=1) + "\n"))
+        write_atomic(path, lambda tmp: tmp.write_text(json.dumps(spec, indent=1) + "\n"))
 
 
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
@@ -251,7 +241,7 @@ def map_workspace(
     with tqdm(total=total, desc="workspace", unit="pt", disable=hide) as bar:
         for k, a, b in todo:
             frame = _chunk_frame(robot, spec, a, b)
-            _write(
+            write_atomic(
                 out / PARTS / f"chunk_{k:06d}.parquet",
                 lambda tmp, f=frame: f.to_parquet(tmp, index=False),
             )
@@ -277,7 +267,7 @@ def merge_workspace(sources, directory, tensorboard: bool = True) -> dict:
         )
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
-    _write(out / SPEC_FILE, lambda tmp: tmp.write_text(json.dumps(specs[0], indent=1) + "\n"))
+    write_atomic(out / SPEC_FILE, lambda tmp: tmp.write_text(json.dumps(specs[0], indent=1) + "\n"))
     return _finish(out, jobs, specs[0], tensorboard, keep_parts=True)
 
 
@@ -299,7 +289,7 @@ def _finish(out: Path, jobs, spec: dict, tensorboard: bool, keep_parts: bool = F
                 for f in files:
                     writer.write_table(pq.read_table(f))
 
-        _write(out / MAP_FILE, merge)
+        write_atomic(out / MAP_FILE, merge)
         if not keep_parts:
             shutil.rmtree(out / PARTS)
     summary = workspace_summary(out / MAP_FILE)

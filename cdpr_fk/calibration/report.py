@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import re
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from ..core.files import write_atomic
 from ..model.robot_yaml import robot_yaml
 from ..model.sensors import SENSOR_UNITS
 from .parameters import WEAK_STD
@@ -365,19 +365,6 @@ def _tensorboard(result, directory: Path) -> None:
         writer.close()
 
 
-def _write(path: Path, write) -> None:
-    """``write(tmp)`` then rename: the file is complete or absent, never truncated (an
-    interrupted write leaves no ``.tmp`` behind)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def _robot_texts(result, num_samples: int, forced: str | None = None) -> dict[str, str]:
     """The calibrated robot's two configs (``conf/robot/<name>_calibrated.yaml``, then
     ``robot.yaml``, the last file written), their header naming any weak combination and, when
@@ -493,14 +480,12 @@ def write_calibration(
     files = {}
 
     def write_text(rel: str, text: str) -> None:
-        files[rel] = out / rel
-        _write(files[rel], lambda tmp: tmp.write_text(text, encoding="utf-8"))
+        files[rel] = write_atomic(out / rel, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
     for rel, text in _tables(result, ids).items():
         write_text(rel, text)
-    fig = _residual_figure(result, ids)
-    files["figures/residuals.png"] = out / "figures" / "residuals.png"
-    _write(files["figures/residuals.png"], lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    fig, png = _residual_figure(result, ids), "figures/residuals.png"
+    files[png] = write_atomic(out / png, lambda t: fig.savefig(t, dpi=110, format="png"))
     if tensorboard:
         files["tensorboard"] = out / "tensorboard"
         _tensorboard(result, files["tensorboard"])

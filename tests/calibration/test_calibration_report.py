@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import math
+import os
 
 import pandas as pd
 import pytest
@@ -382,8 +383,8 @@ def test_an_interrupted_write_leaves_no_robot_yaml(result, tmp_path, monkeypatch
     assert not (tmp_path / "conf" / "robot" / "irma4u_calibrated.yaml").exists()
     assert (tmp_path / "parameters.csv").is_file() and not list(tmp_path.rglob("*.tmp"))
     monkeypatch.undo()
-    # a write interrupted inside _write: neither the file nor its .tmp
-    monkeypatch.setattr(report.os, "replace", lambda *a: interrupt())
+    # a write interrupted inside write_atomic: neither the file nor its .tmp
+    monkeypatch.setattr(os, "replace", lambda *a: interrupt())
     with pytest.raises(KeyboardInterrupt):
         write_calibration(result, tmp_path / "again", tensorboard=False)
     assert list((tmp_path / "again").rglob("*")) == []
