@@ -120,6 +120,28 @@ def load_robot(name: str, *overrides: str):
     return instantiate(compose_config(f"robot={name}", *overrides).robot)
 
 
+@pytest.fixture
+def policy():
+    """Set the kernel policy for one test (``policy("auto")``; restored after it, the
+    process's loaded kernels forgotten)."""
+    from cdpr_fk.solvers import get_kernel_policy, kernels
+
+    previous = get_kernel_policy()
+    yield set_kernel_policy
+    set_kernel_policy(previous)
+    kernels._loaded.clear()
+
+
+@pytest.fixture
+def cache(monkeypatch, tmp_path):
+    """An empty kernel cache of this test's own (``$CDPR_FK_KERNEL_CACHE``)."""
+    from cdpr_fk.solvers import kernels
+
+    monkeypatch.setenv("CDPR_FK_KERNEL_CACHE", str(tmp_path))
+    kernels._loaded.clear()
+    return tmp_path
+
+
 @pytest.fixture(scope="session")
 def craft4():
     return load_robot("craft4")

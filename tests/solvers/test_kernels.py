@@ -63,22 +63,6 @@ def compiling(monkeypatch):
     monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
 
 
-@pytest.fixture
-def policy():
-    """Set the kernel policy for one test (restored after it)."""
-    previous = kernels.get_kernel_policy()
-    yield set_kernel_policy
-    set_kernel_policy(previous)
-    kernels._loaded.clear()
-
-
-@pytest.fixture
-def cache(monkeypatch, tmp_path):
-    monkeypatch.setenv("CDPR_FK_KERNEL_CACHE", str(tmp_path))
-    kernels._loaded.clear()
-    return tmp_path
-
-
 @pytest.mark.parametrize("n", [10, 14])
 def test_spd_solve_compiled_form_matches_lapack(compiling, n):
     gen = torch.Generator().manual_seed(n)

@@ -36,21 +36,6 @@ def skycam4():
     return load_robot("skycam4")
 
 
-@pytest.fixture
-def policy():
-    previous = kernels.get_kernel_policy()
-    yield set_kernel_policy
-    set_kernel_policy(previous)
-    kernels._loaded.clear()
-
-
-@pytest.fixture
-def cache(monkeypatch, tmp_path):
-    monkeypatch.setenv("CDPR_FK_KERNEL_CACHE", str(tmp_path))
-    kernels._loaded.clear()
-    return tmp_path
-
-
 def _other(robot):
     """The same structure, other numbers: points, mass, centre of mass, cables, drums, ``g``."""
     cable = SaggingCable(40e9, 0.009, [0.05, 0.07, 0.08, 0.06], drum_length=[0.0, 4.0, 8.0, 2.0])
