@@ -14,6 +14,7 @@ kernels): :func:`evaluate`, :class:`EvaluationTables`, :func:`tables`, :data:`DE
 
 from __future__ import annotations
 
+import copy
 import math
 import threading
 import weakref
@@ -34,6 +35,7 @@ __all__ = [
     "evaluate",
     "batch_last_size",
     "evaluate_batch_last",
+    "evaluate_rows",
     "gravity_wrench_homogenized",
     "homogenizing_scale",
     "tables",
@@ -489,102 +491,131 @@ def evaluate_batch_last(robot, y, lengths, wrench=None, mu: float = DEFAULT_MU, 
     if robot.pulleys is not None:
         raise ValueError("evaluate_batch_last needs fixed exit points (this robot has pulleys)")
     tab = EvaluationTables.of(robot) if tables is None else tables
+    m = robot.num_cables
+    rho, jac = evaluate_rows(robot, y.unbind(0), lengths.unbind(0), wrench, mu, tab)
+    zero = torch.zeros_like(rho[0])
+    dense = [torch.stack([zero if e is None else e for e in row]) for row in jac]
+    return torch.stack(rho), torch.stack(dense).reshape(m + 6, 6 + m, -1)
+
+
+def _sum_rows(terms):
+    """The sum of a list of tensors, left to right."""
+    return sum(terms[1:], terms[0])
+
+
+def _cross_rows(a, b):
+    """``a x b`` of 3-vectors given as entries."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _dot_rows(a, b):
+    """``a . b`` of 3-vectors given as entries."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def evaluate_rows(robot, y, lengths, wrench, mu, tab):
+    """The closed form of :func:`evaluate_batch_last` entry by entry: the residuals (eq. 10)
+    and their Jacobian as lists of ``(B,)`` rows (``None`` for the entries of the
+    length rows that are zero by construction), for fixed exit points. ``y``: ``6 + m`` rows
+    ``(x, y, z, phi, theta, psi, t_1..t_m)`` [m, rad, N]; ``lengths``: ``m`` rows [m];
+    ``wrench``: ``(6, B)`` or ``None``. The same closed form (R b_i's angle derivatives
+    ``omega_j x R b_i``; ``d(W t)/dq`` from ``S = sum k_i R b_i`` and
+    ``G = sum k_i R b_i (p - a_i)^T``), written without any tensor of more than one row."""
     m, r = robot.num_cables, robot.characteristic_length
     p, ang, t = y[:3], y[3:6], y[6:]
-    rt, omega = _rotation_batch_last(ang)
-    # R b_i (m, 3, B): one product of the anchors with R's columns
-    rb = (robot.anchor_points @ rt.flatten(1)).unflatten(1, (3, -1))
-    pa = p[None] - robot.exit_points[..., None]  # p - a_i (m, 3, B)
-    vec = rb + pa  # L_i (eq. 6)
-    length = (vec * vec).sum(1).sqrt()  # (m, B)
-    u = vec / length[:, None]
-    arm = _cross(rb, u, 1)  # R b_i x u_i (m, 3, B)
-    wcols = torch.cat([u, arm / r], 1)  # columns of W (eq. 5) (m, 6, B)
-    cw = _sqrt(mu) / robot.weight
-    wt = (t[:, None] * wcols).sum(0)  # W t (6, B)
+    (cf, ct, cp), (sf, st, sp) = [a.cos() for a in ang], [a.sin() for a in ang]
+    cs, ss = cp * st, sp * st
+    cols = [  # the columns of R = Rz Ry Rx (paper §4.2)
+        [cp * ct, sp * ct, -st],
+        [cs * sf - sp * cf, ss * sf + cp * cf, ct * sf],
+        [cs * cf + sp * sf, ss * cf - cp * sf, ct * cf],
+    ]
+    zero, one = torch.zeros_like(cp), torch.ones_like(cp)
+    omega = [cols[0], [-sp, cp, zero], [zero, zero, one]]
+    anchors, exits = robot.anchor_points, robot.exit_points
+    rb, pa, length, u, arm = [], [], [], [], []
+    for i in range(m):
+        b = anchors[i]
+        rb.append([b[0] * cols[0][k] + b[1] * cols[1][k] + b[2] * cols[2][k] for k in range(3)])
+        pa.append([p[k] - exits[i, k] for k in range(3)])
+        vec = [rb[i][k] + pa[i][k] for k in range(3)]  # L_i (eq. 6)
+        length.append(_dot_rows(vec, vec).sqrt())
+        u.append([v / length[i] for v in vec])
+        arm.append(_cross_rows(rb[i], u[i]))
+    wcols = [u[i] + [a / r for a in arm[i]] for i in range(m)]  # columns of W (eq. 5)
+    wt = [_sum_rows([t[i] * wcols[i][k] for i in range(m)]) for k in range(6)]
+    cw = math.sqrt(mu) / robot.weight if isinstance(mu, (int, float)) else mu.sqrt() / robot.weight
     gravity = wrench is None and not robot.com_at_origin
     if wrench is not None:
-        w_h = wrench * tab.scale[:, None]
+        w_h = [w * tab.scale[k] for k, w in enumerate(wrench.unbind(0))]
     elif gravity:
-        rc = (robot.com @ rt.flatten(1)).unflatten(0, (3, -1))  # R c (3, B)
-        w_h = torch.cat(
-            [tab.gravity_wrench[:3, None].expand(3, rc.shape[-1]), _tau(rc, robot.weight, 0) / r]
-        )
+        c = robot.com
+        rc = [c[0] * cols[0][k] + c[1] * cols[1][k] + c[2] * cols[2][k] for k in range(3)]
+        w_h = [tab.gravity_wrench[k] + zero for k in range(3)] + [
+            v / r for v in _tau_rows(rc, robot.weight)
+        ]
     else:
-        w_h = tab.gravity_wrench[:, None]
-    xi = robot.cable.unstrained(length.T, t.T).T
-    rho = torch.cat([(lengths - xi) / r, cw * (wt - w_h)], 0)
-    # the Jacobian: dl_i/dq = [u_i ; omega_j . (R b_i x u_i)] (m, 6, B)
-    dl = torch.cat([u, (omega * arm[:, None]).sum(2)], 1)
-    k = t / length
-    dwt = _sum_k_dv(k, rb, pa, omega, r)
-    kw = k[:, None] * wcols
-    for i in range(m):  # - sum_i k_i w_i dl_i^T, in place
-        dwt.addcmul_(kw[i, :, None], dl[i, None], value=-1.0)
-    if gravity:  # d w_e / d angle_j: the torque (omega_j x R c) x f / r
-        dtau = _tau(_cross(omega, rc[None], 1), robot.weight, 1)
-        dwt[3:, 3:] -= dtau.transpose(0, 1) / r
-    dxi_dl, dxi_dt = (x.T for x in robot.cable.derivatives(length.T, t.T))
-    jac = rho.new_empty((m + 6, 6 + m) + rho.shape[1:])  # each block written once
-    torch.mul((dxi_dl / -r)[:, None], dl, out=jac[:m, :6])
-    jac[:m, 6:].zero_()
-    jac[:m, 6:].diagonal(0, 0, 1).copy_((dxi_dt / -r).T)
-    torch.mul(dwt, cw, out=jac[m:, :6])
-    torch.mul(wcols.transpose(0, 1), cw, out=jac[m:, 6:])
+        w_h = [tab.gravity_wrench[k] for k in range(6)]
+    xi, dxi_dl, dxi_dt = [], [], []
+    for i in range(m):  # the cable law of cable i, on (B, 1)
+        law, li, ti = _cable_law(robot.cable, i), length[i][:, None], t[i][:, None]
+        d_l, d_t = law.derivatives(li, ti)
+        xi.append(law.unstrained(li, ti)[:, 0])
+        dxi_dl.append(d_l[:, 0])
+        dxi_dt.append(d_t[:, 0])
+    rho = [(lengths[i] - xi[i]) / r for i in range(m)] + [cw * (wt[k] - w_h[k]) for k in range(6)]
+    dl = [u[i] + [_dot_rows(omega[j], arm[i]) for j in range(3)] for i in range(m)]
+    kk = [t[i] / length[i] for i in range(m)]
+    dwt = _sum_k_dv_rows(kk, rb, pa, omega, r, zero)
+    for i in range(m):  # - sum_i k_i w_i dl_i^T
+        kw = [kk[i] * w for w in wcols[i]]
+        dwt = [[dwt[a][q] - kw[a] * dl[i][q] for q in range(6)] for a in range(6)]
+    if gravity:  # the torque (omega_j x R c) x f / r
+        dtau = [_tau_rows(_cross_rows(omega[j], rc), robot.weight) for j in range(3)]
+        for a in range(3):
+            for j in range(3):
+                dwt[3 + a][3 + j] = dwt[3 + a][3 + j] - dtau[j][a] / r
+    jac = []
+    for i in range(m):
+        row = [(dxi_dl[i] / -r) * dl[i][q] for q in range(6)] + [None] * m
+        row[6 + i] = dxi_dt[i] / -r
+        jac.append(row)
+    for a in range(6):
+        jac.append([dwt[a][q] * cw for q in range(6)] + [wcols[i][a] * cw for i in range(m)])
     return rho, jac
 
 
-def _rotation_batch_last(ang: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``R^T`` (3, 3, B) (row ``j`` the column ``j`` of ``R = Rz Ry Rx``, paper §4.2) and the
-    rotation axes ``omega`` (3 angles, 3, B) of ``(phi, theta, psi)`` (``(3, B)`` angles)."""
-    (cf, ct, cp), (sf, st, sp) = torch.cos(ang), torch.sin(ang)
-    cs, ss = cp * st, sp * st
-    rt = torch.stack(
-        [cp * ct, sp * ct, -st, cs * sf - sp * cf, ss * sf + cp * cf, ct * sf]
-        + [cs * cf + sp * sf, ss * cf - cp * sf, ct * cf]
-    ).unflatten(0, (3, 3))
-    zero, one = torch.zeros_like(cp), torch.ones_like(cp)
-    omega = torch.stack([rt[0], torch.stack([-sp, cp, zero]), torch.stack([zero, zero, one])])
-    return rt, omega
+def _cable_law(cable, i: int):
+    """The cable law of cable ``i`` alone (an elastic cable's constants of that cable)."""
+    if isinstance(cable, ElasticCable):
+        k, h = cable._bound()
+        law = copy.copy(cable)  # (its constants may be a compiled kernel's input tensors)
+        object.__setattr__(law, "_compliance", k[i : i + 1])
+        object.__setattr__(law, "_drum", h[i : i + 1])
+        return law
+    return cable
 
 
-_ROLL: dict = {}
+def _tau_rows(v, weight):
+    """The torque ``v x f`` of gravity ``f = (0, 0, -m_E g)`` at the lever ``v``."""
+    return [-weight * v[1], weight * v[0], v[2] * 0.0]
 
 
-def _cross(a: torch.Tensor, b: torch.Tensor, dim: int) -> torch.Tensor:
-    """``a x b`` along ``dim`` (broadcast), as ``a_{k+1} b_{k+2} - a_{k+2} b_{k+1}``: four
-    gathers and three passes, cheaper than :func:`torch.linalg.cross` over a batch-last axis."""
-    key = a.device
-    if key not in _ROLL:
-        _ROLL[key] = tuple(torch.tensor(i, device=a.device) for i in ([1, 2, 0], [2, 0, 1]))
-    one, two = _ROLL[key]
-    return a.index_select(dim, one) * b.index_select(dim, two) - a.index_select(
-        dim, two
-    ) * b.index_select(dim, one)
-
-
-def _tau(v: torch.Tensor, weight, dim: int) -> torch.Tensor:
-    """The torque ``v x f`` of gravity ``f = (0, 0, -m_E g)`` [N] at the lever ``v`` (its
-    components along ``dim``), as :func:`~cdpr_fk.model.geometry.gravity_torque`."""
-    f = torch.zeros_like(v)
-    f.select(dim, 2).fill_(-weight)
-    return _cross(v, f, dim)
-
-
-def _sum_k_dv(k, rb, pa, omega, r) -> torch.Tensor:
-    """``sum_i k_i dV_i/dq`` (6, 6, B), ``V_i = [L_i ; R b_i x (p - a_i) / r]``, in closed form:
+def _sum_k_dv_rows(k, rb, pa, omega, r, zero):
+    """``sum_i k_i dV_i/dq`` (6 x 6 entries), ``V_i = [L_i ; R b_i x (p - a_i) / r]``:
     ``[[sum k I, omega_j x S], [[S]_x / r, (G - tr G) omega_j / r]]``."""
-    s = (k[:, None] * rb).sum(0)  # S (3, B)
-    g = ((k[:, None] * rb)[:, :, None] * pa[:, None]).sum(0)  # G (3, 3, B)
-    trace = g[0, 0] + g[1, 1] + g[2, 2]
-    turn = _cross(omega, s[None], 1)  # (3 angles, 3, B)
-    moment = (g[None] * omega[:, None]).sum(2) - trace * omega  # (3 angles, 3, B)
-    zero = torch.zeros_like(trace)
-    sk = k.sum(0)
-    skew = torch.stack([zero, -s[2], s[1], s[2], zero, -s[0], -s[1], s[0], zero]).unflatten(
-        0, (3, 3)
-    )
-    eye = torch.stack([sk, zero, zero, zero, sk, zero, zero, zero, sk]).unflatten(0, (3, 3))
-    top = torch.cat([eye, turn.transpose(0, 1)], 1)
-    bottom = torch.cat([skew / r, moment.transpose(0, 1) / r], 1)
-    return torch.cat([top, bottom], 0)
+    m = len(k)
+    s = [_sum_rows([k[i] * rb[i][a] for i in range(m)]) for a in range(3)]
+    g = [
+        [_sum_rows([k[i] * rb[i][a] * pa[i][b] for i in range(m)]) for b in range(3)]
+        for a in range(3)
+    ]
+    trace = g[0][0] + g[1][1] + g[2][2]
+    turn = [_cross_rows(omega[j], s) for j in range(3)]
+    moment = [[_dot_rows(g[a], omega[j]) - trace * omega[j][a] for a in range(3)] for j in range(3)]
+    sk = _sum_rows(k)
+    eye = [[sk if a == b else zero for b in range(3)] for a in range(3)]
+    skew = [[zero, -s[2], s[1]], [s[2], zero, -s[0]], [-s[1], s[0], zero]]
+    top = [eye[a] + [turn[j][a] for j in range(3)] for a in range(3)]
+    bottom = [[x / r for x in skew[a]] + [moment[j][a] / r for j in range(3)] for a in range(3)]
+    return top + bottom

@@ -4,8 +4,8 @@ The batch-last path (:mod:`~cdpr_fk.solvers.lm_batched`) runs each LM iteration 
 thousand element-wise torch operations, each a pass over the working set: at ``B = 10 000``
 their fixed cost and their memory traffic are most of the time. Here one iteration of every
 problem of a working set of :data:`SLOTS` — the trial step from the damped normal equations
-(Cholesky), the model's residuals and Jacobian at the trial point (eq. 10, the closed form of
-:func:`~cdpr_fk.model.evaluation.evaluate_batch_last`), ``J^T J``, the gain ratio, the damping
+(Cholesky), the model's residuals and Jacobian at the trial point (eq. 10,
+:func:`~cdpr_fk.model.evaluation.evaluate_rows`), ``J^T J``, the gain ratio, the damping
 update, the stopping tests (MNT 2004, Algorithm 3.16, eq. 3.14, 2.18), or, in the slots just
 refilled, the start's evaluation and tests — is one graph of ``(B,)`` rows (:func:`fused_step`:
 no tensor of more than one row inside, so inductor keeps every intermediate in registers),
@@ -26,14 +26,13 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import math
 import time
 import weakref
 
 import torch
 
 from ..core.results import Status
-from ..model.cables import ElasticCable
+from ..model.evaluation import evaluate_rows
 from ..model.structure import robot_spec
 from . import kernels
 from .damping import DIAG_FLOOR, LAMBDA_MAX, FactorDamping, NielsenDamping
@@ -85,7 +84,7 @@ def fused_step(lm, y, jtj, grad, loss, lam, nu, its, fresh, lhat, wrench=None):
     step, factored = _spd_solve(a, g, lam_d)
     step = [torch.where(fresh, 0.0, h) for h in step]  # the start: no step
     y_new = [v - h for v, h in zip(yr, step, strict=True)]
-    rho_new, jac_new = _evaluate_rows(
+    rho_new, jac_new = evaluate_rows(
         lm.robot, y_new, lhat.unbind(0), wrench, objective.mu, objective.tables
     )
     loss_new = _sum([r * r for r in rho_new])
@@ -192,118 +191,6 @@ def _spd_solve(a, b, shift):
             e = e - low[k][i] * x[k]
         x[i] = e / pivots[i]
     return x, ok
-
-
-def _cross(a, b):
-    """``a x b`` of 3-vectors given as entries."""
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-
-
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _evaluate_rows(robot, y, lengths, wrench, mu, tab):
-    """:func:`~cdpr_fk.model.evaluation.evaluate_batch_last` entry by entry: the residuals
-    (eq. 10) and their Jacobian as lists of ``(B,)`` rows (``None`` for the entries of the
-    length rows that are zero by construction), for fixed exit points. ``y``: ``6 + m`` rows
-    ``(x, y, z, phi, theta, psi, t_1..t_m)`` [m, rad, N]; ``lengths``: ``m`` rows [m];
-    ``wrench``: ``(6, B)`` or ``None``. The same closed form (R b_i's angle derivatives
-    ``omega_j x R b_i``; ``d(W t)/dq`` from ``S = sum k_i R b_i`` and
-    ``G = sum k_i R b_i (p - a_i)^T``), written without any tensor of more than one row."""
-    m, r = robot.num_cables, robot.characteristic_length
-    p, ang, t = y[:3], y[3:6], y[6:]
-    (cf, ct, cp), (sf, st, sp) = [a.cos() for a in ang], [a.sin() for a in ang]
-    cs, ss = cp * st, sp * st
-    cols = [  # the columns of R = Rz Ry Rx (paper §4.2)
-        [cp * ct, sp * ct, -st],
-        [cs * sf - sp * cf, ss * sf + cp * cf, ct * sf],
-        [cs * cf + sp * sf, ss * cf - cp * sf, ct * cf],
-    ]
-    zero, one = torch.zeros_like(cp), torch.ones_like(cp)
-    omega = [cols[0], [-sp, cp, zero], [zero, zero, one]]
-    anchors, exits = robot.anchor_points, robot.exit_points
-    rb, pa, length, u, arm = [], [], [], [], []
-    for i in range(m):
-        b = anchors[i]
-        rb.append([b[0] * cols[0][k] + b[1] * cols[1][k] + b[2] * cols[2][k] for k in range(3)])
-        pa.append([p[k] - exits[i, k] for k in range(3)])
-        vec = [rb[i][k] + pa[i][k] for k in range(3)]  # L_i (eq. 6)
-        length.append(_dot(vec, vec).sqrt())
-        u.append([v / length[i] for v in vec])
-        arm.append(_cross(rb[i], u[i]))
-    wcols = [u[i] + [a / r for a in arm[i]] for i in range(m)]  # columns of W (eq. 5)
-    wt = [_sum([t[i] * wcols[i][k] for i in range(m)]) for k in range(6)]
-    cw = math.sqrt(mu) / robot.weight if isinstance(mu, (int, float)) else mu.sqrt() / robot.weight
-    gravity = wrench is None and not robot.com_at_origin
-    if wrench is not None:
-        w_h = [w * tab.scale[k] for k, w in enumerate(wrench.unbind(0))]
-    elif gravity:
-        c = robot.com
-        rc = [c[0] * cols[0][k] + c[1] * cols[1][k] + c[2] * cols[2][k] for k in range(3)]
-        w_h = [tab.gravity_wrench[k] + zero for k in range(3)] + [
-            v / r for v in _tau(rc, robot.weight)
-        ]
-    else:
-        w_h = [tab.gravity_wrench[k] for k in range(6)]
-    xi, dxi_dl, dxi_dt = [], [], []
-    for i in range(m):  # the cable law of cable i, on (B, 1)
-        law, li, ti = _cable(robot.cable, i), length[i][:, None], t[i][:, None]
-        d_l, d_t = law.derivatives(li, ti)
-        xi.append(law.unstrained(li, ti)[:, 0])
-        dxi_dl.append(d_l[:, 0])
-        dxi_dt.append(d_t[:, 0])
-    rho = [(lengths[i] - xi[i]) / r for i in range(m)] + [cw * (wt[k] - w_h[k]) for k in range(6)]
-    dl = [u[i] + [_dot(omega[j], arm[i]) for j in range(3)] for i in range(m)]
-    kk = [t[i] / length[i] for i in range(m)]
-    dwt = _sum_k_dv_rows(kk, rb, pa, omega, r, zero)
-    for i in range(m):  # - sum_i k_i w_i dl_i^T
-        kw = [kk[i] * w for w in wcols[i]]
-        dwt = [[dwt[a][q] - kw[a] * dl[i][q] for q in range(6)] for a in range(6)]
-    if gravity:  # the torque (omega_j x R c) x f / r
-        dtau = [_tau(_cross(omega[j], rc), robot.weight) for j in range(3)]
-        for a in range(3):
-            for j in range(3):
-                dwt[3 + a][3 + j] = dwt[3 + a][3 + j] - dtau[j][a] / r
-    jac = []
-    for i in range(m):
-        row = [(dxi_dl[i] / -r) * dl[i][q] for q in range(6)] + [None] * m
-        row[6 + i] = dxi_dt[i] / -r
-        jac.append(row)
-    for a in range(6):
-        jac.append([dwt[a][q] * cw for q in range(6)] + [wcols[i][a] * cw for i in range(m)])
-    return rho, jac
-
-
-def _cable(cable, i: int):
-    """The cable law of cable ``i`` alone (an elastic cable's constants of that cable)."""
-    if isinstance(cable, ElasticCable):
-        k, h = cable._bound()
-        return kernels.with_fields(cable, {"_compliance": k[i : i + 1], "_drum": h[i : i + 1]})
-    return cable
-
-
-def _tau(v, weight):
-    """The torque ``v x f`` of gravity ``f = (0, 0, -m_E g)`` at the lever ``v``."""
-    return [-weight * v[1], weight * v[0], v[2] * 0.0]
-
-
-def _sum_k_dv_rows(k, rb, pa, omega, r, zero):
-    """``sum_i k_i dV_i/dq`` (6 x 6 entries), ``V_i = [L_i ; R b_i x (p - a_i) / r]``:
-    ``[[sum k I, omega_j x S], [[S]_x / r, (G - tr G) omega_j / r]]`` (as
-    :func:`~cdpr_fk.model.evaluation._sum_k_dv`)."""
-    m = len(k)
-    s = [_sum([k[i] * rb[i][a] for i in range(m)]) for a in range(3)]
-    g = [[_sum([k[i] * rb[i][a] * pa[i][b] for i in range(m)]) for b in range(3)] for a in range(3)]
-    trace = g[0][0] + g[1][1] + g[2][2]
-    turn = [_cross(omega[j], s) for j in range(3)]
-    moment = [[_dot(g[a], omega[j]) - trace * omega[j][a] for a in range(3)] for j in range(3)]
-    sk = _sum(k)
-    eye = [[sk if a == b else zero for b in range(3)] for a in range(3)]
-    skew = [[zero, -s[2], s[1]], [s[2], zero, -s[0]], [-s[1], s[0], zero]]
-    top = [eye[a] + [turn[j][a] for j in range(3)] for a in range(3)]
-    bottom = [[x / r for x in skew[a]] + [moment[j][a] / r for j in range(3)] for a in range(3)]
-    return top + bottom
 
 
 # ---------------------------------------------------------------------------- the kernel

@@ -11,7 +11,7 @@ from test_lm_batched import feasible_problems, random_points, robot_variant
 
 from cdpr_fk import LevenbergMarquardt, Status
 from cdpr_fk.model import FKObjective
-from cdpr_fk.model.evaluation import EvaluationTables, evaluate
+from cdpr_fk.model.evaluation import EvaluationTables, evaluate, evaluate_rows
 from cdpr_fk.solvers import StoppingRule, kernels, lm_batched, lm_fused, set_kernel_policy
 
 D = torch.float64
@@ -19,7 +19,7 @@ ROUNDOFF = 1e-13  # relative to the largest entry: the same model, its operation
 
 
 def dense(jac_rows):
-    """A Jacobian of :func:`lm_fused._evaluate_rows` as ``(B, k, n)`` (its ``None`` entries 0)."""
+    """A Jacobian of :func:`evaluate_rows` as ``(B, k, n)`` (its ``None`` entries 0)."""
     like = next(e for e in jac_rows[0] if e is not None)
     rows = [torch.stack([torch.zeros_like(like) if e is None else e for e in r]) for r in jac_rows]
     return torch.stack(rows).permute(2, 0, 1)
@@ -35,7 +35,7 @@ def test_row_evaluation_is_the_reference_to_roundoff(craft4, gen, kind, gravity)
     y = torch.cat([pose, t], -1).T.unbind(0)
     w = None if wrench is None else wrench.T.contiguous()
     tab = EvaluationTables.of(robot)
-    rho_f, jac_f = lm_fused._evaluate_rows(robot, y, lengths.T.unbind(0), w, 37.0, tab)
+    rho_f, jac_f = evaluate_rows(robot, y, lengths.T.unbind(0), w, 37.0, tab)
     assert len(rho_f) == 10 and len(jac_f) == 10 and len(jac_f[0]) == 10
     assert_close(torch.stack(rho_f).T, rho, rtol=0, atol=ROUNDOFF * float(rho.abs().max()))
     assert_close(dense(jac_f), jac, rtol=0, atol=ROUNDOFF * float(jac.abs().max()))
