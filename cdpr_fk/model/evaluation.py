@@ -480,7 +480,8 @@ def evaluate_batch_last(robot, y, lengths, wrench=None, mu: float = DEFAULT_MU, 
     Args:
         robot: a :class:`~cdpr_fk.model.robot.CableRobot` without pulleys.
         y: ``(6 + m, B)`` the unknowns ``(x, y, z, phi, theta, psi, t_1..t_m)`` [m, rad, N].
-        lengths: ``(m, B)`` measured unstrained lengths [m].
+        lengths: ``(m, B)`` measured unstrained lengths [m], or ``None``: the equilibrium
+            rows alone (``rho (6, B)``, ``J (6, 6 + m, B)``).
         wrench: ``(6, B)`` physical external wrench [N, N·m], or ``None`` (gravity).
         mu: penalty weight of the equilibrium rows; tables: the robot's
             :class:`EvaluationTables` (``None``: :meth:`EvaluationTables.of`).
@@ -492,10 +493,11 @@ def evaluate_batch_last(robot, y, lengths, wrench=None, mu: float = DEFAULT_MU, 
         raise ValueError("evaluate_batch_last needs fixed exit points (this robot has pulleys)")
     tab = EvaluationTables.of(robot) if tables is None else tables
     m = robot.num_cables
-    rho, jac = evaluate_rows(robot, y.unbind(0), lengths.unbind(0), wrench, mu, tab)
+    rows = None if lengths is None else lengths.unbind(0)
+    rho, jac = evaluate_rows(robot, y.unbind(0), rows, wrench, mu, tab)
     zero = torch.zeros_like(rho[0])
     dense = [torch.stack([zero if e is None else e for e in row]) for row in jac]
-    return torch.stack(rho), torch.stack(dense).reshape(m + 6, 6 + m, -1)
+    return torch.stack(rho), torch.stack(dense).reshape(len(rho), 6 + m, -1)
 
 
 def _sum_rows(terms):
@@ -517,8 +519,8 @@ def evaluate_rows(robot, y, lengths, wrench, mu, tab):
     """The closed form of :func:`evaluate_batch_last` entry by entry: the residuals (eq. 10)
     and their Jacobian as lists of ``(B,)`` rows (``None`` for the entries of the
     length rows that are zero by construction), for fixed exit points. ``y``: ``6 + m`` rows
-    ``(x, y, z, phi, theta, psi, t_1..t_m)`` [m, rad, N]; ``lengths``: ``m`` rows [m];
-    ``wrench``: ``(6, B)`` or ``None``. The same closed form (R b_i's angle derivatives
+    ``(x, y, z, phi, theta, psi, t_1..t_m)`` [m, rad, N]; ``lengths``: ``m`` rows [m], or
+    ``None`` (the equilibrium rows alone); ``wrench``: ``(6, B)`` or ``None``. The same closed form (R b_i's angle derivatives
     ``omega_j x R b_i``; ``d(W t)/dq`` from ``S = sum k_i R b_i`` and
     ``G = sum k_i R b_i (p - a_i)^T``), written without any tensor of more than one row."""
     m, r = robot.num_cables, robot.characteristic_length
@@ -556,15 +558,11 @@ def evaluate_rows(robot, y, lengths, wrench, mu, tab):
         ]
     else:
         w_h = [tab.gravity_wrench[k] for k in range(6)]
-    xi, dxi_dl, dxi_dt = [], [], []
-    for i in range(m):  # the cable law of cable i, on (B, 1)
-        law, li, ti = _cable_law(robot.cable, i), length[i][:, None], t[i][:, None]
-        d_l, d_t = law.derivatives(li, ti)
-        xi.append(law.unstrained(li, ti)[:, 0])
-        dxi_dl.append(d_l[:, 0])
-        dxi_dt.append(d_t[:, 0])
-    rho = [(lengths[i] - xi[i]) / r for i in range(m)] + [cw * (wt[k] - w_h[k]) for k in range(6)]
     dl = [u[i] + [_dot_rows(omega[j], arm[i]) for j in range(3)] for i in range(m)]
+    rho, jac = [], []
+    if lengths is not None:
+        rho, jac = _length_rows(robot, length, t, lengths, dl)
+    rho += [cw * (wt[k] - w_h[k]) for k in range(6)]
     kk = [t[i] / length[i] for i in range(m)]
     dwt = _sum_k_dv_rows(kk, rb, pa, omega, r, zero)
     for i in range(m):  # - sum_i k_i w_i dl_i^T
@@ -575,13 +573,23 @@ def evaluate_rows(robot, y, lengths, wrench, mu, tab):
         for a in range(3):
             for j in range(3):
                 dwt[3 + a][3 + j] = dwt[3 + a][3 + j] - dtau[j][a] / r
-    jac = []
-    for i in range(m):
-        row = [(dxi_dl[i] / -r) * dl[i][q] for q in range(6)] + [None] * m
-        row[6 + i] = dxi_dt[i] / -r
-        jac.append(row)
     for a in range(6):
         jac.append([dwt[a][q] * cw for q in range(6)] + [wcols[i][a] * cw for i in range(m)])
+    return rho, jac
+
+
+def _length_rows(robot, length, t, lengths, dl):
+    """The length block's rows ``(l_hat_i - xi_i) / r`` and their Jacobian rows (``None`` for
+    the tensions of the other cables), each cable's law on its own ``(B, 1)``."""
+    m, r = robot.num_cables, robot.characteristic_length
+    rho, jac = [], []
+    for i in range(m):
+        law, li, ti = _cable_law(robot.cable, i), length[i][:, None], t[i][:, None]
+        d_l, d_t = law.derivatives(li, ti)
+        rho.append((lengths[i] - law.unstrained(li, ti)[:, 0]) / r)
+        row = [(d_l[:, 0] / -r) * dl[i][q] for q in range(6)] + [None] * m
+        row[6 + i] = d_t[:, 0] / -r
+        jac.append(row)
     return rho, jac
 
 

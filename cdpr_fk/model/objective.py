@@ -339,10 +339,9 @@ class FKObjective:
         if n:  # a large flat batch: the batch-last closed form, the same block to roundoff
             m = self.robot.num_cables
             y = torch.cat([pose, tensions.expand(n, m)], -1).T.contiguous()
-            lengths = torch.ones((m, n), dtype=pose.dtype, device=pose.device)  # (rows unused)
             w = None if wrench is None else wrench.expand(n, 6).T.contiguous()
-            rho, jac = evaluate_batch_last(self.robot, y, lengths, w, 1.0, self.tables)
-            return rho[m:].T, jac[m:].permute(2, 0, 1)
+            rho, jac = evaluate_batch_last(self.robot, y, None, w, 1.0, self.tables)
+            return rho.T, jac.permute(2, 0, 1)
         return evaluate(self.robot, pose, tensions, None, wrench, 1.0, jacobian, self.tables)
 
     def blocks(self, pose, tensions, lengths, wrench=None, jacobian: bool = True):
