@@ -25,7 +25,7 @@ from .cables import ElasticCable, RigidCable
 from .geometry import cable_geometry, gravity_torque, lever_arms, wrench_rows
 from .kinematics import anchor_derivatives, pose_geometry
 from .linalg import matmul as _mm
-from .linalg import matmul_constant, sparse_columns
+from .linalg import matmul_constant, sparse_columns, sum_rows
 from .rotation import _compose, _elementary_homogeneous
 from .shapes import broadcast_shapes
 
@@ -500,11 +500,6 @@ def evaluate_batch_last(robot, y, lengths, wrench=None, mu: float = DEFAULT_MU, 
     return torch.stack(rho), torch.stack(dense).reshape(len(rho), 6 + m, -1)
 
 
-def _sum_rows(terms):
-    """The sum of a list of tensors, left to right."""
-    return sum(terms[1:], terms[0])
-
-
 def _cross_rows(a, b):
     """``a x b`` of 3-vectors given as entries."""
     return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
@@ -545,7 +540,7 @@ def evaluate_rows(robot, y, lengths, wrench, mu, tab):
         u.append([v / length[i] for v in vec])
         arm.append(_cross_rows(rb[i], u[i]))
     wcols = [u[i] + [a / r for a in arm[i]] for i in range(m)]  # columns of W (eq. 5)
-    wt = [_sum_rows([t[i] * wcols[i][k] for i in range(m)]) for k in range(6)]
+    wt = [sum_rows([t[i] * wcols[i][k] for i in range(m)]) for k in range(6)]
     cw = math.sqrt(mu) / robot.weight if isinstance(mu, (int, float)) else mu.sqrt() / robot.weight
     gravity = wrench is None and not robot.com_at_origin
     if wrench is not None:
@@ -613,15 +608,15 @@ def _sum_k_dv_rows(k, rb, pa, omega, r, zero):
     """``sum_i k_i dV_i/dq`` (6 x 6 entries), ``V_i = [L_i ; R b_i x (p - a_i) / r]``:
     ``[[sum k I, omega_j x S], [[S]_x / r, (G - tr G) omega_j / r]]``."""
     m = len(k)
-    s = [_sum_rows([k[i] * rb[i][a] for i in range(m)]) for a in range(3)]
+    s = [sum_rows([k[i] * rb[i][a] for i in range(m)]) for a in range(3)]
     g = [
-        [_sum_rows([k[i] * rb[i][a] * pa[i][b] for i in range(m)]) for b in range(3)]
+        [sum_rows([k[i] * rb[i][a] * pa[i][b] for i in range(m)]) for b in range(3)]
         for a in range(3)
     ]
     trace = g[0][0] + g[1][1] + g[2][2]
     turn = [_cross_rows(omega[j], s) for j in range(3)]
     moment = [[_dot_rows(g[a], omega[j]) - trace * omega[j][a] for a in range(3)] for j in range(3)]
-    sk = _sum_rows(k)
+    sk = sum_rows(k)
     eye = [[sk if a == b else zero for b in range(3)] for a in range(3)]
     skew = [[zero, -s[2], s[1]], [s[2], zero, -s[0]], [-s[1], s[0], zero]]
     top = [eye[a] + [turn[j][a] for j in range(3)] for a in range(3)]

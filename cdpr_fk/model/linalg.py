@@ -7,7 +7,9 @@ way. Inside a graph compiled by inductor (``torch.compile``, the ahead-of-time k
 with its neighbours, and at ``B = 1`` the calls cost more than the arithmetic; there the same
 operations are written as element-wise products and sums, which inductor fuses into its own
 loops. Each function picks its form with :func:`torch.compiler.is_compiling`; both forms are the
-same mathematics (tested against each other to roundoff).
+same mathematics (tested against each other to roundoff). The ``*_rows`` forms take each matrix
+entry as a ``(B,)`` row of its own (no tensor of more than one row: the fused batch kernel of
+:mod:`cdpr_fk.solvers.lm_fused`, whose graph inductor turns into one loop over the batch).
 """
 
 from __future__ import annotations
@@ -16,6 +18,11 @@ import torch
 
 __all__ = [
     "gram_batch_last",
+    "gram_rows",
+    "packed_index",
+    "reduce_rows",
+    "spd_solve_rows",
+    "sum_rows",
     "matmul",
     "matmul_constant",
     "packed_lower",
@@ -204,4 +211,77 @@ def spd_solve_batch_last(
         xs[j].div_(pivots[j])
         if j:
             x[:j].addcmul_(rows[j][:j], xs[j], value=-1.0)
+    return x, ok
+
+
+# ---------------------------------------------------------------------------- entries as rows
+def reduce_rows(op, terms):
+    """``op`` folded over a list of tensors, left to right."""
+    out = terms[0]
+    for t in terms[1:]:
+        out = op(out, t)
+    return out
+
+
+def packed_index(i: int, j: int) -> int:
+    """The packed index of entry ``(i, j)``, ``j <= i``, of a lower triangle (row-major)."""
+    return i * (i + 1) // 2 + j
+
+
+def sum_rows(terms):
+    """The sum of a list of tensors, left to right."""
+    return sum(terms[1:], terms[0])
+
+
+def gram_rows(jac, rho):
+    """``J^T J`` (packed lower triangle, ``(n (n + 1) / 2, B)``) and ``J^T rho`` ``(n, B)`` of
+    ``J`` given as rows of entries ``(B,)`` (``None`` where an entry is zero by construction),
+    ``rho`` as ``(B,)`` entries."""
+    n = len(jac[0])
+
+    def dot(a, b):
+        return sum_rows(
+            [row[a] * row[b] for row in jac if row[a] is not None and row[b] is not None]
+        )
+
+    packed = [dot(i, j) for i in range(n) for j in range(i + 1)]
+    grad = [
+        sum_rows([row[c] * r for row, r in zip(jac, rho, strict=True) if row[c] is not None])
+        for c in range(n)
+    ]
+    return packed, grad
+
+
+def spd_solve_rows(a, b, shift):
+    """``(A + diag(shift)) x = b`` by Cholesky, entry by entry: ``a`` the packed lower triangle
+    as ``n (n + 1) / 2`` rows ``(B,)``, ``b`` and ``shift`` ``n`` rows; ``(x (n, B), ok (B,))``,
+    ``ok`` where every pivot is finite and ``> 0`` (as
+    :func:`~cdpr_fk.model.linalg.spd_solve_batch_last`)."""
+    n = len(b)
+    low = [[None] * n for _ in range(n)]
+    pivots = []
+    for j in range(n):
+        d = a[packed_index(j, j)] + shift[j]
+        for k in range(j):
+            d = d - low[j][k] * low[j][k]
+        piv = d.sqrt()
+        pivots.append(piv)
+        for i in range(j + 1, n):
+            e = a[packed_index(i, j)]
+            for k in range(j):
+                e = e - low[i][k] * low[j][k]
+            low[i][j] = e / piv
+    ok = reduce_rows(torch.logical_and, [(d > 0) & torch.isfinite(d) for d in pivots])
+    z = []
+    for i in range(n):
+        e = b[i]
+        for k in range(i):
+            e = e - low[i][k] * z[k]
+        z.append(e / pivots[i])
+    x = [None] * n
+    for i in range(n - 1, -1, -1):
+        e = z[i]
+        for k in range(n - 1, i, -1):  # (the order of spd_solve_batch_last)
+            e = e - low[k][i] * x[k]
+        x[i] = e / pivots[i]
     return x, ok

@@ -33,6 +33,7 @@ import torch
 
 from ..core.results import Status
 from ..model.evaluation import evaluate_rows
+from ..model.linalg import gram_rows, packed_index, reduce_rows, spd_solve_rows, sum_rows
 from ..model.structure import robot_spec
 from . import kernels
 from .damping import DIAG_FLOOR, LAMBDA_MAX, FactorDamping, NielsenDamping
@@ -78,23 +79,23 @@ def fused_step(lm, y, jtj, grad, loss, lam, nu, its, fresh, lhat, wrench=None):
     objective, stopping = lm._active
     n = y.shape[0]
     a, g, yr = jtj.unbind(0), grad.unbind(0), y.unbind(0)
-    diag = [a[_p(i, i)] for i in range(n)]
-    floor = _reduce(torch.maximum, diag) * DIAG_FLOOR  # Marquardt's scaling (MNT 2004 eq. 3.14)
+    diag = [a[packed_index(i, i)] for i in range(n)]
+    floor = reduce_rows(torch.maximum, diag) * DIAG_FLOOR  # Marquardt's scaling (MNT 2004 eq. 3.14)
     lam_d = [lam * torch.maximum(d, floor) for d in diag]
-    step, factored = _spd_solve(a, g, lam_d)
+    step, factored = spd_solve_rows(a, g, lam_d)
     step = [torch.where(fresh, 0.0, h) for h in step]  # the start: no step
     y_new = [v - h for v, h in zip(yr, step, strict=True)]
     rho_new, jac_new = evaluate_rows(
         lm.robot, y_new, lhat.unbind(0), wrench, objective.mu, objective.tables
     )
-    loss_new = _sum([r * r for r in rho_new])
+    loss_new = sum_rows([r * r for r in rho_new])
     decrease = loss - loss_new
-    predicted = _sum([h * (ld * h + gi) for h, ld, gi in zip(step, lam_d, g, strict=True)])
+    predicted = sum_rows([h * (ld * h + gi) for h, ld, gi in zip(step, lam_d, g, strict=True)])
     gain = decrease / predicted  # MNT 2004 eq. 2.18
     accepted = factored & (predicted > 0) & (gain > 0)
     lam_u, nu_u = lm.damping.update(lam, nu, accepted, gain)
     plateau = accepted & (decrease <= stopping.loss_rtol * loss)
-    jtj_new, grad_new = _gram(jac_new, rho_new)
+    jtj_new, grad_new = gram_rows(jac_new, rho_new)
     take = accepted | fresh
     y_out = [torch.where(take, b, c) for b, c in zip(y_new, yr, strict=True)]
     loss_out = torch.where(take, loss_new, loss)
@@ -102,12 +103,14 @@ def fused_step(lm, y, jtj, grad, loss, lam, nu, its, fresh, lhat, wrench=None):
     grad_out = [torch.where(take, b, c) for b, c in zip(grad_new, g, strict=True)]
     its_out = torch.where(fresh, its, its + 1)
     tol = stopping.step_tol  # MNT 2004 eq. 3.2b
-    small = _sum([h * h for h in step]).sqrt() <= tol * (_sum([v * v for v in y_out]).sqrt() + tol)
-    grad_inf = _reduce(torch.maximum, [v.abs() for v in grad_out])
+    small = sum_rows([h * h for h in step]).sqrt() <= tol * (
+        sum_rows([v * v for v in y_out]).sqrt() + tol
+    )
+    grad_inf = reduce_rows(torch.maximum, [v.abs() for v in grad_out])
     stall = lam_u >= LAMBDA_MAX
     status = _decide(stopping, loss_out, grad_inf, None, accepted & small, plateau, stall)
     status = stopping.cap(status, its_out)
-    finite = _reduce(torch.logical_and, [torch.isfinite(v) for v in [loss_new, *jtj_new]])
+    finite = reduce_rows(torch.logical_and, [torch.isfinite(v) for v in [loss_new, *jtj_new]])
     start = _decide(stopping, loss_new, grad_inf, finite, None, None, None)
     status = torch.where(fresh, start, status)
     lam_out, nu_out = torch.where(fresh, lam, lam_u), torch.where(fresh, nu, nu_u)
@@ -121,76 +124,6 @@ def _decide(stopping, loss, grad_inf, finite, step_stop, plateau, stall):
     unfit = loss > stopping.unreachable_loss
     grad_small, resid = grad_inf <= stopping.gradient_tol, loss <= stopping.residual_tol
     return stopping._decide(unfit, grad_small, resid, finite, step_stop, plateau, stall)
-
-
-def _reduce(op, terms):
-    """``op`` folded over a list of tensors, left to right."""
-    out = terms[0]
-    for t in terms[1:]:
-        out = op(out, t)
-    return out
-
-
-def _p(i: int, j: int) -> int:
-    """The packed index of entry ``(i, j)``, ``j <= i``, of a lower triangle (row-major)."""
-    return i * (i + 1) // 2 + j
-
-
-def _sum(terms):
-    """The sum of a list of tensors, left to right."""
-    return sum(terms[1:], terms[0])
-
-
-def _gram(jac, rho):
-    """``J^T J`` (packed lower triangle, ``(n (n + 1) / 2, B)``) and ``J^T rho`` ``(n, B)`` of
-    ``J`` given as rows of entries ``(B,)`` (``None`` where an entry is zero by construction),
-    ``rho`` as ``(B,)`` entries."""
-    n = len(jac[0])
-
-    def dot(a, b):
-        return _sum([row[a] * row[b] for row in jac if row[a] is not None and row[b] is not None])
-
-    packed = [dot(i, j) for i in range(n) for j in range(i + 1)]
-    grad = [
-        _sum([row[c] * r for row, r in zip(jac, rho, strict=True) if row[c] is not None])
-        for c in range(n)
-    ]
-    return packed, grad
-
-
-def _spd_solve(a, b, shift):
-    """``(A + diag(shift)) x = b`` by Cholesky, entry by entry: ``a`` the packed lower triangle
-    as ``n (n + 1) / 2`` rows ``(B,)``, ``b`` and ``shift`` ``n`` rows; ``(x (n, B), ok (B,))``,
-    ``ok`` where every pivot is finite and ``> 0`` (as
-    :func:`~cdpr_fk.model.linalg.spd_solve_batch_last`)."""
-    n = len(b)
-    low = [[None] * n for _ in range(n)]
-    pivots = []
-    for j in range(n):
-        d = a[_p(j, j)] + shift[j]
-        for k in range(j):
-            d = d - low[j][k] * low[j][k]
-        piv = d.sqrt()
-        pivots.append(piv)
-        for i in range(j + 1, n):
-            e = a[_p(i, j)]
-            for k in range(j):
-                e = e - low[i][k] * low[j][k]
-            low[i][j] = e / piv
-    ok = _reduce(torch.logical_and, [(d > 0) & torch.isfinite(d) for d in pivots])
-    z = []
-    for i in range(n):
-        e = b[i]
-        for k in range(i):
-            e = e - low[i][k] * z[k]
-        z.append(e / pivots[i])
-    x = [None] * n
-    for i in range(n - 1, -1, -1):
-        e = z[i]
-        for k in range(n - 1, i, -1):  # (the order of spd_solve_batch_last)
-            e = e - low[k][i] * x[k]
-        x[i] = e / pivots[i]
-    return x, ok
 
 
 # ---------------------------------------------------------------------------- the kernel

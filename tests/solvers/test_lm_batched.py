@@ -13,7 +13,13 @@ from conftest import assert_close, load_robot
 from cdpr_fk import CableRobot, ElasticCable, LevenbergMarquardt, RigidCable, Status
 from cdpr_fk.model import FKObjective, least_squares_tensions
 from cdpr_fk.model.evaluation import evaluate, evaluate_batch_last
-from cdpr_fk.model.linalg import gram_batch_last, packed_lower, spd_solve_batch_last
+from cdpr_fk.model.linalg import (
+    gram_batch_last,
+    gram_rows,
+    packed_lower,
+    spd_solve_batch_last,
+    spd_solve_rows,
+)
 from cdpr_fk.solvers import StoppingRule, lm_batched, thread_policy
 
 D = torch.float64
@@ -201,3 +207,18 @@ def test_two_threads_give_the_one_thread_answers(craft4, gen, monkeypatch):
     assert two.status.tolist() == one.status.tolist()
     assert two.iterations.tolist() == one.iterations.tolist()
     assert_close(two.pose, one.pose, rtol=0, atol=1e-12)
+
+
+def test_the_row_forms_of_the_linear_algebra_are_the_batch_last_ones(gen):
+    # entry-by-entry J^T J, J^T rho and the damped Cholesky solve (the fused kernel's) to roundoff
+    jac = torch.rand(14, 10, 300, generator=gen, dtype=D)
+    rho = torch.rand(14, 300, generator=gen, dtype=D)
+    shift = torch.rand(10, 300, generator=gen, dtype=D)
+    a, g = gram_batch_last(jac, rho)
+    a_rows, g_rows = gram_rows([list(r.unbind(0)) for r in jac.unbind(0)], rho.unbind(0))
+    assert_close(torch.stack(a_rows), a, rtol=0, atol=1e-13 * float(a.abs().max()))
+    assert_close(torch.stack(g_rows), g, rtol=0, atol=1e-13 * float(g.abs().max()))
+    x, ok = spd_solve_batch_last(a, g, shift)
+    x_rows, ok_rows = spd_solve_rows(a.unbind(0), g.unbind(0), shift.unbind(0))
+    assert bool(ok.all()) and torch.equal(ok_rows, ok)
+    assert_close(torch.stack(x_rows), x, rtol=0, atol=1e-12 * float(x.abs().max()))
