@@ -13,11 +13,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import torch
 
-from cdpr_fk.model import CableRobot, FKObjective, SaggingCable
+from cdpr_fk.model import CableRobot, SaggingCable
 
-from .scipy_baseline import _rotation_and_derivatives
+from .scipy_baseline import _rotation_and_derivatives, check_against_model
 
 
 class NumpySagResidual:
@@ -108,22 +107,7 @@ class NumpySagResidual:
 
 
 def check_sag_against_model(robot: CableRobot, poses, forces, lengths, wrenches, mu=50.0):
-    """Largest ``|rho_np - rho|`` or ``|J_np - J|`` against :class:`FKObjective` (float64, a
-    sagging robot): poses (N, 6) [m, rad], forces (N, 2m) ``(H, V)`` [N], lengths (N, m) [m],
-    wrenches (N, 6) [N, N·m]."""
-    model = robot.to(dtype=torch.float64, device="cpu")
-    s = model.as_tensor(poses).reshape(-1, 6)
-    f = model.as_tensor(forces).reshape(s.shape[0], -1)
-    lhat = model.as_tensor(lengths).reshape(s.shape[0], -1)
-    w = model.as_tensor(wrenches).reshape(s.shape[0], 6)
-    rho, jac = FKObjective(model, mu).residuals_and_jacobian(s, f, lhat, w)
-    base, worst = NumpySagResidual(model, mu), 0.0
-    for k in range(s.shape[0]):
-        y = torch.cat([s[k], f[k]]).numpy()
-        lk, wk = lhat[k].numpy(), w[k].numpy()
-        worst = max(
-            worst,
-            float(np.abs(base.residuals(y, lk, wk) - rho[k].numpy()).max()),
-            float(np.abs(base.jacobian(y, lk) - jac[k].numpy()).max()),
-        )
-    return worst
+    """Largest ``|rho_np - rho|`` or ``|J_np - J|`` of :class:`NumpySagResidual` against
+    :class:`FKObjective` (float64, a sagging robot): poses (N, 6) [m, rad], forces (N, 2m)
+    ``(H, V)`` [N], lengths (N, m) [m], wrenches (N, 6) [N, N·m]."""
+    return check_against_model(robot, poses, forces, lengths, wrenches, mu, NumpySagResidual)

@@ -109,26 +109,29 @@ class NumpyResidual:
 
 
 def check_against_model(
-    robot: CableRobot, poses, tensions, lengths, wrenches, mu: float = 50.0
+    robot: CableRobot, poses, unknowns, lengths, wrenches, mu: float = 50.0, baseline=None
 ) -> float:
-    """Largest ``|rho_np - rho|`` or ``|J_np - J|`` against :class:`FKObjective`, float64.
+    """Largest ``|rho_np - rho|`` or ``|J_np - J|`` of the numpy ``baseline`` (a class of
+    ``(robot, mu)``: :class:`NumpyResidual` by default) against :class:`FKObjective`, float64.
 
-    Shapes: poses (N, 6) [m, rad], tensions (N, m) [N], lengths (N, m) [m], wrenches (N, 6).
+    Shapes: poses (N, 6) [m, rad], unknowns (N, k) the tensions (N, m) [N] (a sagging robot's
+    forces ``(H, V)`` (N, 2m)), lengths (N, m) [m], wrenches (N, 6).
     """
     model = robot.to(dtype=torch.float64, device="cpu")
     s = model.as_tensor(poses).reshape(-1, 6)
-    t = model.as_tensor(tensions).reshape(s.shape[0], -1)
+    t = model.as_tensor(unknowns).reshape(s.shape[0], -1)
     lhat = model.as_tensor(lengths).reshape(s.shape[0], -1)
     w = model.as_tensor(wrenches).reshape(s.shape[0], 6)
     rho, jac = FKObjective(model, mu).residuals_and_jacobian(s, t, lhat, w)
-    f, worst = NumpyResidual(model, mu), 0.0
+    f, worst = (NumpyResidual if baseline is None else baseline)(model, mu), 0.0
+    problem = getattr(f, "problem", lambda lk, wk: (lk, wk))  # its per-problem constants
     for k in range(s.shape[0]):
-        lk, wk = f.problem(lhat[k].numpy(), w[k].numpy())
+        lk, wk = problem(lhat[k].numpy(), w[k].numpy())
         y = torch.cat([s[k], t[k]]).numpy()
         worst = max(
             worst,
             float(np.abs(f.residuals(y, lk, wk) - rho[k].numpy()).max()),
-            float(np.abs(f.jacobian(y) - jac[k].numpy()).max()),
+            float(np.abs(f.jacobian(y, lk) - jac[k].numpy()).max()),
         )
     return worst
 
