@@ -541,7 +541,7 @@ def evaluate_rows(robot, y, lengths, wrench, mu, tab):
         arm.append(_cross_rows(rb[i], u[i]))
     wcols = [u[i] + [a / r for a in arm[i]] for i in range(m)]  # columns of W (eq. 5)
     wt = [sum_rows([t[i] * wcols[i][k] for i in range(m)]) for k in range(6)]
-    cw = math.sqrt(mu) / robot.weight if isinstance(mu, (int, float)) else mu.sqrt() / robot.weight
+    cw = _sqrt(mu) / robot.weight
     gravity = wrench is None and not robot.com_at_origin
     if wrench is not None:
         w_h = [w * tab.scale[k] for k, w in enumerate(wrench.unbind(0))]
