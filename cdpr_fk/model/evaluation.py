@@ -476,12 +476,14 @@ def evaluate_batch_last(robot, y, lengths, wrench=None, mu: float = DEFAULT_MU, 
     ``V_i = [L_i ; R b_i x L_i / r]``) reduces to ``S = sum k_i R b_i`` and
     ``G = sum k_i R b_i (p - a_i)^T``. The same model to roundoff (tested against
     :func:`evaluate`); fixed exit points only (no swivel pulleys), the cable law the robot's.
+    :func:`evaluate_rows` is the same closed form entry by entry (the compiled batch kernel's
+    layout; eagerly its ten times more operations cost 1.3-2x on an LM working set that
+    shrinks, so this stacked layout is the eager one; tested against each other).
 
     Args:
         robot: a :class:`~cdpr_fk.model.robot.CableRobot` without pulleys.
         y: ``(6 + m, B)`` the unknowns ``(x, y, z, phi, theta, psi, t_1..t_m)`` [m, rad, N].
-        lengths: ``(m, B)`` measured unstrained lengths [m], or ``None``: the equilibrium
-            rows alone (``rho (6, B)``, ``J (6, 6 + m, B)``).
+        lengths: ``(m, B)`` measured unstrained lengths [m].
         wrench: ``(6, B)`` physical external wrench [N, N·m], or ``None`` (gravity).
         mu: penalty weight of the equilibrium rows; tables: the robot's
             :class:`EvaluationTables` (``None``: :meth:`EvaluationTables.of`).
@@ -492,12 +494,105 @@ def evaluate_batch_last(robot, y, lengths, wrench=None, mu: float = DEFAULT_MU, 
     if robot.pulleys is not None:
         raise ValueError("evaluate_batch_last needs fixed exit points (this robot has pulleys)")
     tab = EvaluationTables.of(robot) if tables is None else tables
-    m = robot.num_cables
-    rows = None if lengths is None else lengths.unbind(0)
-    rho, jac = evaluate_rows(robot, y.unbind(0), rows, wrench, mu, tab)
-    zero = torch.zeros_like(rho[0])
-    dense = [torch.stack([zero if e is None else e for e in row]) for row in jac]
-    return torch.stack(rho), torch.stack(dense).reshape(len(rho), 6 + m, -1)
+    m, r = robot.num_cables, robot.characteristic_length
+    p, ang, t = y[:3], y[3:6], y[6:]
+    rt, omega = _rotation_batch_last(ang)
+    # R b_i (m, 3, B): one product of the anchors with R's columns
+    rb = (robot.anchor_points @ rt.flatten(1)).unflatten(1, (3, -1))
+    pa = p[None] - robot.exit_points[..., None]  # p - a_i (m, 3, B)
+    vec = rb + pa  # L_i (eq. 6)
+    length = (vec * vec).sum(1).sqrt()  # (m, B)
+    u = vec / length[:, None]
+    arm = _cross(rb, u, 1)  # R b_i x u_i (m, 3, B)
+    wcols = torch.cat([u, arm / r], 1)  # columns of W (eq. 5) (m, 6, B)
+    cw = _sqrt(mu) / robot.weight
+    wt = (t[:, None] * wcols).sum(0)  # W t (6, B)
+    gravity = wrench is None and not robot.com_at_origin
+    if wrench is not None:
+        w_h = wrench * tab.scale[:, None]
+    elif gravity:
+        rc = (robot.com @ rt.flatten(1)).unflatten(0, (3, -1))  # R c (3, B)
+        w_h = torch.cat(
+            [tab.gravity_wrench[:3, None].expand(3, rc.shape[-1]), _tau(rc, robot.weight, 0) / r]
+        )
+    else:
+        w_h = tab.gravity_wrench[:, None]
+    xi = robot.cable.unstrained(length.T, t.T).T
+    rho = torch.cat([(lengths - xi) / r, cw * (wt - w_h)], 0)
+    # the Jacobian: dl_i/dq = [u_i ; omega_j . (R b_i x u_i)] (m, 6, B)
+    dl = torch.cat([u, (omega * arm[:, None]).sum(2)], 1)
+    k = t / length
+    dwt = _sum_k_dv(k, rb, pa, omega, r)
+    kw = k[:, None] * wcols
+    for i in range(m):  # - sum_i k_i w_i dl_i^T, in place
+        dwt.addcmul_(kw[i, :, None], dl[i, None], value=-1.0)
+    if gravity:  # d w_e / d angle_j: the torque (omega_j x R c) x f / r
+        dtau = _tau(_cross(omega, rc[None], 1), robot.weight, 1)
+        dwt[3:, 3:] -= dtau.transpose(0, 1) / r
+    dxi_dl, dxi_dt = (x.T for x in robot.cable.derivatives(length.T, t.T))
+    jac = rho.new_empty((m + 6, 6 + m) + rho.shape[1:])  # each block written once
+    torch.mul((dxi_dl / -r)[:, None], dl, out=jac[:m, :6])
+    jac[:m, 6:].zero_()
+    jac[:m, 6:].diagonal(0, 0, 1).copy_((dxi_dt / -r).T)
+    torch.mul(dwt, cw, out=jac[m:, :6])
+    torch.mul(wcols.transpose(0, 1), cw, out=jac[m:, 6:])
+    return rho, jac
+
+
+def _rotation_batch_last(ang: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``R^T`` (3, 3, B) (row ``j`` the column ``j`` of ``R = Rz Ry Rx``, paper §4.2) and the
+    rotation axes ``omega`` (3 angles, 3, B) of ``(phi, theta, psi)`` (``(3, B)`` angles)."""
+    (cf, ct, cp), (sf, st, sp) = torch.cos(ang), torch.sin(ang)
+    cs, ss = cp * st, sp * st
+    rt = torch.stack(
+        [cp * ct, sp * ct, -st, cs * sf - sp * cf, ss * sf + cp * cf, ct * sf]
+        + [cs * cf + sp * sf, ss * cf - cp * sf, ct * cf]
+    ).unflatten(0, (3, 3))
+    zero, one = torch.zeros_like(cp), torch.ones_like(cp)
+    omega = torch.stack([rt[0], torch.stack([-sp, cp, zero]), torch.stack([zero, zero, one])])
+    return rt, omega
+
+
+_ROLL: dict = {}
+
+
+def _cross(a: torch.Tensor, b: torch.Tensor, dim: int) -> torch.Tensor:
+    """``a x b`` along ``dim`` (broadcast), as ``a_{k+1} b_{k+2} - a_{k+2} b_{k+1}``: four
+    gathers and three passes, cheaper than :func:`torch.linalg.cross` over a batch-last axis."""
+    key = a.device
+    if key not in _ROLL:
+        _ROLL[key] = tuple(torch.tensor(i, device=a.device) for i in ([1, 2, 0], [2, 0, 1]))
+    one, two = _ROLL[key]
+    return a.index_select(dim, one) * b.index_select(dim, two) - a.index_select(
+        dim, two
+    ) * b.index_select(dim, one)
+
+
+def _tau(v: torch.Tensor, weight, dim: int) -> torch.Tensor:
+    """The torque ``v x f`` of gravity ``f = (0, 0, -m_E g)`` [N] at the lever ``v`` (its
+    components along ``dim``), as :func:`~cdpr_fk.model.geometry.gravity_torque`."""
+    f = torch.zeros_like(v)
+    f.select(dim, 2).fill_(-weight)
+    return _cross(v, f, dim)
+
+
+def _sum_k_dv(k, rb, pa, omega, r) -> torch.Tensor:
+    """``sum_i k_i dV_i/dq`` (6, 6, B), ``V_i = [L_i ; R b_i x (p - a_i) / r]``, in closed form:
+    ``[[sum k I, omega_j x S], [[S]_x / r, (G - tr G) omega_j / r]]``."""
+    s = (k[:, None] * rb).sum(0)  # S (3, B)
+    g = ((k[:, None] * rb)[:, :, None] * pa[:, None]).sum(0)  # G (3, 3, B)
+    trace = g[0, 0] + g[1, 1] + g[2, 2]
+    turn = _cross(omega, s[None], 1)  # (3 angles, 3, B)
+    moment = (g[None] * omega[:, None]).sum(2) - trace * omega  # (3 angles, 3, B)
+    zero = torch.zeros_like(trace)
+    sk = k.sum(0)
+    skew = torch.stack([zero, -s[2], s[1], s[2], zero, -s[0], -s[1], s[0], zero]).unflatten(
+        0, (3, 3)
+    )
+    eye = torch.stack([sk, zero, zero, zero, sk, zero, zero, zero, sk]).unflatten(0, (3, 3))
+    top = torch.cat([eye, turn.transpose(0, 1)], 1)
+    bottom = torch.cat([skew / r, moment.transpose(0, 1) / r], 1)
+    return torch.cat([top, bottom], 0)
 
 
 def _cross_rows(a, b):

@@ -160,7 +160,7 @@ def test_one_set_of_evaluation_tables_per_robot_across_threads(craft4):
 @pytest.mark.parametrize("gravity", [True, False])
 @pytest.mark.parametrize("cable", ["elastic", "rigid", "com"])
 def test_a_large_batch_equilibrium_block_is_the_general_forms(craft4, monkeypatch, gravity, cable):
-    # from BATCH_LAST_MIN rows, with the Jacobian: the batch-last closed form, to roundoff
+    # from BATCH_LAST_MIN rows, with the Jacobian: the closed form entry by entry, to roundoff
     from cdpr_fk import RigidCable
     from cdpr_fk.model import evaluation
 
@@ -178,9 +178,9 @@ def test_a_large_batch_equilibrium_block_is_the_general_forms(craft4, monkeypatc
     wrench = None if gravity else torch.tensor([1.0, -2.0, -80.0, 0.3, -0.1, 0.2], dtype=D)
     obj = FKObjective(robot)
     calls = []
-    fast_form = evaluation.evaluate_batch_last
+    fast_form = evaluation.evaluate_rows
     monkeypatch.setattr(
-        "cdpr_fk.model.objective.evaluate_batch_last",
+        "cdpr_fk.model.objective.evaluate_rows",
         lambda *a, **k: calls.append(1) or fast_form(*a, **k),
     )
     fast = obj.equilibrium(pose, t, wrench)
