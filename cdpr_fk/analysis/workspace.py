@@ -5,7 +5,9 @@ For a batch of sample points ``(x, y, z, psi)`` (position [m] and yaw [rad]) eve
 computed batched with the one model:
 
 * the equilibrium (the IGSP, eq. 4: :func:`cdpr_fk.model.inverse_geometrico_static`): roll,
-  pitch, tensions, and the unstrained lengths that hold it (eq. 3, 7);
+  pitch, tensions, and the unstrained lengths that hold it (eq. 3, 7), its Newton iterations
+  in one compiled kernel per call of a working set where that kernel is on disk
+  (:class:`~cdpr_fk.solvers.FusedNewton`; missing, it is built in the background);
 * feasibility (tensions within the bounds) and stability (smallest eigenvalue of the stiffness,
   the energy Hessian): :func:`cdpr_fk.analysis.validity.physical_flags`;
 * the FK sensitivity by the implicit-function theorem on the objective (eq. 10): at the
@@ -47,7 +49,7 @@ from ..model import (
     orientation_error,
     sensor_blocks,
 )
-from ..solvers import LevenbergMarquardt
+from ..solvers import FusedNewton, LevenbergMarquardt
 from .equilibria import enumerate_equilibria
 from .validity import physical_flags
 
@@ -145,13 +147,14 @@ def sample_points(bounds: dict, start: int, count: int, seed: int = 0) -> torch.
 
 
 def _igsp(robot: CableRobot, p, psi, restart: bool):
-    """The IGSP of the rows; a batch on which the model raises (e.g. an anchor inside a swivel
+    """The IGSP of the rows (its Newton in the fused kernel where one is on disk,
+    :class:`~cdpr_fk.solvers.igsp_fused.FusedNewton`); a batch on which the model raises (e.g. an anchor inside a swivel
     pulley at a trial pose) is split in halves, and a single such row is returned unsolved."""
     quiet = logging.getLogger(inverse_geometrico_static.__module__)
     level = quiet.level
     quiet.setLevel(logging.ERROR)  # its warning lists every row: the map counts them instead
     try:
-        res = inverse_geometrico_static(robot, p, psi, restart=restart)
+        res = inverse_geometrico_static(robot, p, psi, restart=restart, newton=FusedNewton())
         return res.poses, res.tensions, res.converged
     except ValueError as exc:
         n, m = p.shape[0], robot.num_cables

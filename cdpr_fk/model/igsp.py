@@ -49,7 +49,7 @@ from .objective import FKObjective
 from .robot import CableRobot
 from .statics import least_squares_tensions
 
-__all__ = ["IGSPResult", "inverse_geometrico_static"]
+__all__ = ["IGSPBatch", "IGSPResult", "inverse_geometrico_static", "newton_iterations"]
 
 log = logging.getLogger(__name__)
 
@@ -113,8 +113,12 @@ def _per_row(robot: CableRobot, value, n: int, name: str) -> torch.Tensor:
     return v.clone()
 
 
-class _Context:
-    """The fixed data of one IGSP batch and its equilibrium residual ``W t - w_e`` [N]."""
+class IGSPBatch:
+    """The fixed data of one IGSP batch and its equilibrium residual ``W t - w_e`` [N]: the
+    robot, the positions ``p`` (N, 3) [m], the yaws ``psi`` (N,) [rad], the physical wrench
+    ``w`` (N, 6) [N, N·m] or ``None`` (gravity), whether the yaw is solved (``solve_yaw``,
+    ``m = 3``) and the number of angles solved ``k`` (2 or 3). What a Newton of
+    :func:`inverse_geometrico_static` (its argument ``newton``) is given."""
 
     def __init__(self, robot: CableRobot, p, psi, w, solve_yaw: bool) -> None:
         m = robot.num_cables
@@ -131,7 +135,7 @@ class _Context:
         self.objective = FKObjective(robot)
         self.driver = "gelsd" if robot.device.type == "cpu" else None
 
-    def rows(self, idx: torch.Tensor) -> _Context:
+    def rows(self, idx: torch.Tensor) -> IGSPBatch:
         """This batch's rows ``idx`` (the same robot, objective and unknowns)."""
         sub = copy.copy(self)
         sub.p, sub.psi = self.p[idx], self.psi[idx]
@@ -152,8 +156,19 @@ class _Context:
         return f * weight, torch.cat([jmat[..., c] for c in self.cols], -1) * weight
 
 
-def _newton(ctx: _Context, angles, t, threshold: float, max_iters: int):
-    """Damped (backtracking) minimum-norm Newton iterations on ``W t - w_e = 0``, batched.
+def newton_iterations(ctx: IGSPBatch, angles, t, threshold: float, max_iters: int):
+    """Damped (backtracking) minimum-norm Newton iterations on ``W t - w_e = 0`` (eq. 4),
+    batched, eager: the default Newton of :func:`inverse_geometrico_static`.
+
+    Args:
+        ctx: the batch (:class:`IGSPBatch`, ``N`` rows); angles: ``(N, k)`` starting roll,
+            pitch (and yaw) [rad]; t: ``(N, m)`` starting tensions [N]; threshold: a row has
+            converged at ``|W t - w_e| <= threshold`` [N]; max_iters: steps at most per row.
+
+    Returns:
+        ``(angles (N, k), t (N, m), res (N,) [N], iterations (N,) int64)``: the last point of
+        each row, its residual and the steps it took (a step whose line search finds no
+        decrease counts, and ends the row).
 
     Each iteration works on the rows still active only (a row leaves once converged, stalled or
     not finite), so a few slow rows do not make the whole batch pay for their iterations; the
@@ -196,7 +211,7 @@ def _newton_direction(a: torch.Tensor, f: torch.Tensor, driver) -> torch.Tensor:
     return x
 
 
-def _newton_step(ctx: _Context, angles, t, f, jac, res):
+def _newton_step(ctx: IGSPBatch, angles, t, f, jac, res):
     """One minimum-norm Newton step with a backtracking line search on ``|W t - w_e|``: the new
     angles, tensions and residual vectors of every row, and which rows found no decrease
     (stalled; they keep their point).
@@ -234,7 +249,7 @@ def _newton_step(ctx: _Context, angles, t, f, jac, res):
     return new_a, new_t, new_f, stalled
 
 
-def _grid_starts(ctx: _Context, angles):
+def _grid_starts(ctx: IGSPBatch, angles):
     """Starts from an angle grid (variable projection): ``t`` by least squares at each node.
 
     For ``m = 4`` (and ``m = 3``) the tensions enter eq. 4 linearly, so at fixed angles the best
@@ -254,7 +269,7 @@ def _grid_starts(ctx: _Context, angles):
         cand = grid[None] + torch.cat([torch.zeros_like(angles[:, :2]), angles[:, 2:]], -1)[:, None]
     else:
         cand = grid[None].expand(n, -1, -1)
-    ctx_g = _Context(
+    ctx_g = IGSPBatch(
         robot,
         ctx.p[:, None],
         ctx.psi[:, None],
@@ -278,7 +293,9 @@ def _grid_starts(ctx: _Context, angles):
     return cand[rows, best], t[rows, best]
 
 
-def _restart(ctx: _Context, failed, angles, t, res, iterations, threshold: float, max_iters: int):
+def _restart(
+    ctx: IGSPBatch, failed, angles, t, res, iterations, threshold: float, max_iters, newton
+):
     """Restart the ``failed`` rows from an angle grid; better answers are written in place.
 
     Newton from the level pose stalls or flips the platform far from the frame centre, where
@@ -287,17 +304,17 @@ def _restart(ctx: _Context, failed, angles, t, res, iterations, threshold: float
     """
     robot, p, psi, w, solve_yaw = ctx.robot, ctx.p, ctx.psi, ctx.w, ctx.solve_yaw
     idx = failed.nonzero().flatten()
-    sub = _Context(robot, p[idx], psi[idx], None if w is None else w[idx], solve_yaw)
+    sub = IGSPBatch(robot, p[idx], psi[idx], None if w is None else w[idx], solve_yaw)
     a0, t0 = _grid_starts(sub, angles[idx])  # (f, K, k), (f, K, m)
     nf, kk = a0.shape[:2]
-    rep = _Context(
+    rep = IGSPBatch(
         robot,
         sub.p.repeat_interleave(kk, 0),
         sub.psi.repeat_interleave(kk, 0),
         None if sub.w is None else sub.w.repeat_interleave(kk, 0),
         solve_yaw,
     )
-    a1, t1, r1, it1 = _newton(rep, a0.flatten(0, 1), t0.flatten(0, 1), threshold, max_iters)
+    a1, t1, r1, it1 = newton(rep, a0.flatten(0, 1), t0.flatten(0, 1), threshold, max_iters)
     a1, t1, r1 = a1.unflatten(0, (nf, kk)), t1.unflatten(0, (nf, kk)), r1.unflatten(0, (nf, kk))
     # Among the restarts: a converged, hanging (tilt < 90 deg) one with the least tilt, else
     # the smallest residual.
@@ -340,6 +357,15 @@ def _wrench_and_tensions(robot: CableRobot, n: int, wrench, init_tensions):
     return w, t
 
 
+def _check_limits(tol, max_iters) -> None:
+    """``ValueError`` for a ``tol`` that is not a finite number > 0 or a ``max_iters`` that is
+    not an integer >= 1."""
+    if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
+        raise ValueError(f"tol must be a finite number > 0, got {tol!r}")
+    if int(max_iters) != max_iters or max_iters < 1:
+        raise ValueError(f"max_iters must be an integer >= 1, got {max_iters!r}")
+
+
 def _message(m: int, n: int, converged, res, threshold: float) -> str:
     """One line on how the IGSP was solved and how many rows converged."""
     solve_yaw = m == 3
@@ -365,6 +391,7 @@ def inverse_geometrico_static(
     max_iters: int = 50,
     init_tensions=None,
     restart: bool = True,
+    newton=None,
 ) -> IGSPResult:
     """Roll, pitch and tensions in static equilibrium at given positions and yaw (eq. 4).
 
@@ -388,6 +415,10 @@ def inverse_geometrico_static(
         restart: restart the rows Newton from the level pose cannot solve from the angle grid
             (default); ``False`` returns them flagged (``converged = False``): far cheaper on a
             large batch, where such rows mostly need a negative tension.
+        newton: the Newton iterations, ``newton(batch, angles, t, threshold, max_iters) ->
+            (angles, t, res, iterations)`` (:func:`newton_iterations`, the default); e.g.
+            :class:`cdpr_fk.solvers.igsp_fused.FusedNewton`, the same iterations in one
+            compiled kernel per line-search trial of a large batch.
 
     Returns:
         :class:`IGSPResult` with ``(N, ...)`` tensors.
@@ -396,26 +427,21 @@ def inverse_geometrico_static(
         >>> res = inverse_geometrico_static(robot, [[0.0, 0.0, 1.0]])   # doctest: +SKIP
         >>> res.tensions                                                 # 4 equal tensions
     """
-    if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
-        raise ValueError(f"tol must be a finite number > 0, got {tol!r}")
-    if int(max_iters) != max_iters or max_iters < 1:
-        raise ValueError(f"max_iters must be an integer >= 1, got {max_iters!r}")
+    _check_limits(tol, max_iters)
     p = _positions(robot, positions)
     n, m = p.shape[0], robot.num_cables
     psi = _per_row(robot, yaw, n, "yaw")
     w, t = _wrench_and_tensions(robot, n, wrench, init_tensions)
-    weight = robot.weight
-    solve_yaw = m == 3
-    k = 3 if solve_yaw else 2
-    angles = torch.zeros(n, k, dtype=robot.dtype, device=robot.device)
-    if solve_yaw:
-        angles[:, 2] = psi
-    ctx = _Context(robot, p, psi, w, solve_yaw)
-    threshold = tol * weight
-    angles, t, res, iterations = _newton(ctx, angles, t, threshold, int(max_iters))
+    ctx = IGSPBatch(robot, p, psi, w, m == 3)
+    angles = torch.zeros(n, ctx.k, dtype=robot.dtype, device=robot.device)
+    if ctx.solve_yaw:
+        angles[:, 2] = psi  # the start
+    threshold = tol * robot.weight
+    newton = newton_iterations if newton is None else newton
+    angles, t, res, iterations = newton(ctx, angles, t, threshold, int(max_iters))
     failed = ~((res <= threshold) & (angles[:, :2].abs() < _MAX_TILT).all(-1))
     if restart and bool(failed.any()):
-        _restart(ctx, failed, angles, t, res, iterations, threshold, int(max_iters))
+        _restart(ctx, failed, angles, t, res, iterations, threshold, int(max_iters), newton)
 
     poses = ctx.pose(angles)
     converged = (
@@ -428,11 +454,4 @@ def inverse_geometrico_static(
     if not bool(converged.all()):
         bad = (~converged).nonzero().flatten().tolist()
         log.warning("IGSP did not converge at rows %s: %s", bad, message)
-    return IGSPResult(
-        poses=poses,
-        tensions=t,
-        residual=res,
-        converged=converged,
-        iterations=iterations,
-        message=message,
-    )
+    return IGSPResult(poses, t, res, converged, iterations, message)

@@ -19,6 +19,7 @@ import torch
 __all__ = [
     "gram_batch_last",
     "gram_rows",
+    "lu_solve_rows",
     "packed_index",
     "reduce_rows",
     "spd_solve_rows",
@@ -284,4 +285,39 @@ def spd_solve_rows(a, b, shift):
         for k in range(n - 1, i, -1):  # (the order of spd_solve_batch_last)
             e = e - low[k][i] * x[k]
         x[i] = e / pivots[i]
+    return x, ok
+
+
+def lu_solve_rows(a, b):
+    """``A x = b`` by Gaussian elimination with partial pivoting, entry by entry: ``a`` the
+    ``n x n`` entries as a list of rows of ``(B,)`` tensors, ``b`` ``n`` entries; ``(x (n
+    entries), ok (B,))``, ``ok`` where every pivot is non-zero and ``x`` finite (as LAPACK's
+    ``getrf``/``getrs``, :func:`torch.linalg.lu_factor_ex` and :func:`torch.linalg.lu_solve`,
+    to roundoff). The row exchanges are element-wise selections: the candidate of largest
+    magnitude is swapped up one row at a time, so no row is gathered."""
+    n = len(b)
+    rows = [list(r) + [e] for r, e in zip(a, b, strict=True)]  # the augmented matrix [A | b]
+    ok = None
+    for j in range(n):
+        for i in range(j + 1, n):  # the largest |a_ij| (the first of equals) to row j
+            swap = rows[i][j].abs() > rows[j][j].abs()
+            rows[j], rows[i] = (
+                [torch.where(swap, u, v) for u, v in zip(rows[i], rows[j], strict=True)],
+                [torch.where(swap, v, u) for u, v in zip(rows[i], rows[j], strict=True)],
+            )
+        piv = rows[j][j]
+        good = piv != 0
+        ok = good if ok is None else ok & good
+        for i in range(j + 1, n):
+            f = rows[i][j] / piv
+            rows[i] = rows[i][: j + 1] + [
+                u - f * v for u, v in zip(rows[i][j + 1 :], rows[j][j + 1 :], strict=True)
+            ]
+    x = [None] * n
+    for i in range(n - 1, -1, -1):
+        e = rows[i][n]
+        for k in range(i + 1, n):
+            e = e - rows[i][k] * x[k]
+        x[i] = e / rows[i][i]
+    ok = ok & reduce_rows(torch.logical_and, [torch.isfinite(v) for v in x])
     return x, ok

@@ -5,10 +5,13 @@ raw typed results (:class:`~cdpr_fk.core.FKResult`), flagged afterwards by the a
 Their CPU solves choose their own intra-op threads (:mod:`~cdpr_fk.solvers.threads`: one for
 small batches, the free cores for large ones; :func:`set_thread_policy` changes the rule). On the
 CPU the LM runs its trial steps in ahead-of-time compiled kernels (:mod:`~cdpr_fk.solvers.kernels`,
-:func:`set_kernel_policy`).
+:func:`set_kernel_policy`); so do the batched LM's iterations of a large batch
+(:mod:`~cdpr_fk.solvers.lm_fused`) and the IGSP's Newton iterations of a large batch
+(:class:`FusedNewton`, :mod:`~cdpr_fk.solvers.igsp_fused`).
 """
 
 from .damping import DampingStrategy, FactorDamping, NielsenDamping
+from .igsp_fused import FusedNewton
 from .kernels import get_kernel_policy, set_kernel_policy
 from .lm import LevenbergMarquardt
 from .stopping import StoppingRule
@@ -18,6 +21,7 @@ from .ufknn import UFKNN, GaussNewton, UFKNNModule, UFKNNSolver
 __all__ = [
     "DampingStrategy",
     "FactorDamping",
+    "FusedNewton",
     "GaussNewton",
     "LevenbergMarquardt",
     "NielsenDamping",

@@ -19,7 +19,7 @@ from pathlib import Path
 import torch
 
 from ..model import FKObjective
-from . import kernels, lm_fused
+from . import igsp_fused, kernels, lm_fused
 from .lm import LevenbergMarquardt
 from .ufknn.module import UFKNNModule
 from .ufknn.network import UFKNN
@@ -34,6 +34,8 @@ def job_ref(job: dict) -> kernels.KernelRef | None:
     robot, mu, wrench = job["robot"], job["mu"], job["wrench"]
     if job["kind"] == "stiffness":
         return kernels.stiffness_kernel_for(robot, wrench)
+    if job["kind"] == "igsp_fused":  # the IGSP's fused kernel (igsp_fused)
+        return igsp_fused.igsp_kernel_for(robot, wrench, job["slots"])
     if job["kind"] in ("lm", "lm_fused"):
         objective = FKObjective(robot, mu)
         lm = LevenbergMarquardt(objective, damping=job["damping"], stopping=job["stopping"])

@@ -290,6 +290,7 @@ class KernelPlan:
     job: Callable[[], dict] = dict
     outputs: int | None = None  # the block's first outputs a kernel returns (None: all)
     inductor: dict | None = None  # inductor settings over _INDUCTOR's (a batch kernel's)
+    batch_axes: tuple | None = None  # per state input, its batch axis (None: none): dynamic
 
     @property
     def name(self) -> str:
@@ -641,7 +642,13 @@ def find_kernel(plan: KernelPlan, build: bool | None = None) -> Kernel | None:
             _note(plan, f"failed before ({failed})", logging.INFO)
         elif kernel is None and build:
             error = compile_package(
-                _Block(plan), plan.example, plan.numbers, path, plan.what, plan.inductor
+                _Block(plan),
+                plan.example,
+                plan.numbers,
+                path,
+                plan.what,
+                plan.inductor,
+                plan.batch_axes,
             )
             if error is None:
                 kernel = _load(path, plan.steps, plan.what)
@@ -927,13 +934,35 @@ def wait_for_builds(timeout: float | None = None) -> list[int]:
     return list(_exit_codes)
 
 
+MIN_DYNAMIC_BATCH = 8
+"""The smallest batch of a kernel of dynamic batch size (a working set is padded to it)."""
+
+
+def _dynamic_shapes(batch_axes, n_numbers: int):
+    """``torch.export``'s ``dynamic_shapes`` of a kernel's inputs (state, then numbers): one
+    symbolic batch size on each state input's batch axis; ``None`` (static) without axes."""
+    if batch_axes is None:
+        return None
+    batch = torch.export.Dim("batch", min=MIN_DYNAMIC_BATCH, max=1 << 24)
+    state = [None if axis is None else {axis: batch} for axis in batch_axes]
+    return ((*state, *([None] * n_numbers)),)
+
+
 def compile_package(
-    module: torch.nn.Module, example, numbers: dict, path: Path, what: str, inductor=None
+    module: torch.nn.Module,
+    example,
+    numbers: dict,
+    path: Path,
+    what: str,
+    inductor=None,
+    batch_axes=None,
 ):
     """Trace ``module`` on ``example`` (one problem's state) and ``numbers`` with
     :func:`torch.export.export`, compile it with AOTInductor (settings ``_INDUCTOR``, updated
     by ``inductor``; one thread) and save it at ``path`` (atomically); ``None`` on success,
-    else the error (logged)."""
+    else the error (logged). ``batch_axes``: per state input its batch axis or ``None``; the
+    kernel then takes any batch size from :data:`MIN_DYNAMIC_BATCH` on along those axes (one
+    symbolic size), else only the example's shapes."""
     previous = torch.get_num_threads()
     partial = path.with_suffix(f".{os.getpid()}.partial.pt2")
     inputs = (*example, *numbers.values())
@@ -947,7 +976,8 @@ def compile_package(
             warnings.simplefilter("ignore")  # export's deprecation notes meant for torch's devs
             torch.set_num_threads(1)  # one-thread C++ loops: no parallel region at B = 1
             module(*inputs)  # eagerly first: every lazily built table holds real tensors
-            program = torch.export.export(module, inputs, strict=False)
+            dynamic = _dynamic_shapes(batch_axes, len(numbers))
+            program = torch.export.export(module, inputs, strict=False, dynamic_shapes=dynamic)
             with torch._inductor.config.patch({**_INDUCTOR, **(inductor or {})}):
                 torch._inductor.aoti_compile_and_package(program, package_path=str(partial))
             Kernel(partial, 1)  # it loads (one that crashes kills its background build)

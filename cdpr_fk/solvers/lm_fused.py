@@ -40,8 +40,10 @@ from .damping import DIAG_FLOOR, LAMBDA_MAX, FactorDamping, NielsenDamping
 from .stopping import StoppingRule
 
 __all__ = [
+    "KernelRunner",
     "SLOTS",
     "TAIL_SLOTS",
+    "fused_enabled",
     "fused_kernel",
     "fused_kernel_for",
     "fused_kernels",
@@ -215,6 +217,11 @@ def fused_kernels(enabled: bool):
         _enabled = previous
 
 
+def fused_enabled() -> bool:
+    """Whether batched solves may use fused kernels now (:func:`fused_kernels`)."""
+    return _enabled
+
+
 def fused_kernel(lm, wrench: bool, threads: int = 1, slots: int | None = None):
     """The fused kernel of ``lm`` of ``slots`` slots (default :data:`SLOTS`) as a function
     ``run(state) -> outputs`` (``run.slots``; each call's loop over the slots shared among
@@ -232,12 +239,12 @@ def fused_kernel(lm, wrench: bool, threads: int = 1, slots: int | None = None):
     if bound is None:
         return None
     # the loaded file's own loader (one call at a time: a call holds the interpreter lock)
-    return _Runner(bound.kernel._loader, bound.numbers, slots, max(1, int(threads)))
+    return KernelRunner(bound.kernel._loader, bound.numbers, slots, max(1, int(threads)))
 
 
-class _Runner:
+class KernelRunner:
     """A loaded fused kernel with a solver's numbers: ``run(state)`` on ``threads`` threads;
-    ``slots`` its size."""
+    ``slots`` its size (the fused LM's and the fused IGSP's, :mod:`~.igsp_fused`)."""
 
     def __init__(self, loader, numbers, slots: int, threads: int = 1) -> None:
         self.loader, self.numbers, self.slots, self.threads = loader, numbers, slots, threads

@@ -4,9 +4,11 @@ workspace points, as ``scripts/workspace.py`` computes them, in points per secon
 The points are the workspace map's (:func:`cdpr_fk.analysis.workspace.sample_points` in the
 robot's :func:`~cdpr_fk.analysis.workspace.default_bounds`, seed 0): the IGSP (roll, pitch and
 tensions of the gravity equilibrium at each ``(x, y, z, yaw)``, Newton from the level pose,
-no restart, :func:`cdpr_fk.model.inverse_geometrico_static`), then
-:func:`cdpr_fk.analysis.physical_flags` (slack, over-tension, stability) of the equilibria it
-found, at their unstrained lengths. Best of ``repeats`` calls each, after an untimed one.
+no restart, :func:`cdpr_fk.model.inverse_geometrico_static`) with its Newton in the fused
+kernel (row ``igsp``, :class:`cdpr_fk.solvers.FusedNewton`; the kernel built before, untimed)
+and eager (row ``igsp_eager``), then :func:`cdpr_fk.analysis.physical_flags` (slack,
+over-tension, stability) of the equilibria it found, at their unstrained lengths. Best of
+``repeats`` calls each, after an untimed one.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import torch
 from cdpr_fk.analysis import physical_flags
 from cdpr_fk.analysis.workspace import default_bounds, sample_points
 from cdpr_fk.model import inverse_geometrico_static
+from cdpr_fk.solvers import FusedNewton
 
 from .table import BenchRow
 from .timing import best_of
@@ -26,19 +29,39 @@ from .timing import best_of
 __all__ = ["workspace_rows"]
 
 
-def _quiet_igsp(robot, p, psi):
+def _quiet_igsp(robot, p, psi, newton=None):
     """The IGSP without its warning (it lists every unsolved row; the row counts them)."""
     logger = logging.getLogger(inverse_geometrico_static.__module__)
     level = logger.level
     logger.setLevel(logging.ERROR)
     try:
-        return inverse_geometrico_static(robot, p, psi, restart=False)
+        return inverse_geometrico_static(robot, p, psi, restart=False, newton=newton)
     finally:
         logger.setLevel(level)
 
 
+def _igsp_rows(robot, p, psi, repeats: int, same: dict, threads: str) -> tuple[list, object]:
+    """Rows ``igsp`` (the fused Newton; eager, and noted so, where its kernel could not be
+    built) and ``igsp_eager`` of one batch, and the fused one's answer."""
+    rows, b = [], p.shape[0]
+    fused = FusedNewton(build=True)
+    compiled = fused.kernel(robot, False, b) is not None  # built here, untimed
+    how = "the fused kernel" if compiled else "eager: no fused kernel for this robot/batch"
+    result = None
+    for solver, newton, what in (("igsp", fused, how), ("igsp_eager", None, "eager")):
+        call = functools.partial(_quiet_igsp, robot, p, psi, newton)
+        call()
+        sec, res = best_of(call, repeats)
+        result = res if result is None else result
+        note = f"best of {repeats}; {threads}; workspace points, Newton from the level pose; {what}"
+        frac = float(res.converged.double().mean())
+        rows.append(_rate_row(solver, b, sec, frac, note, **same))
+    return rows, result
+
+
 def workspace_rows(robot, batch_sizes, repeats: int = 3) -> list[BenchRow]:
-    """Rows ``igsp`` and ``physical_flags`` of part 2 for each ``B`` of ``batch_sizes``
+    """Rows ``igsp``, ``igsp_eager`` and ``physical_flags`` of part 2 for each ``B`` of
+    ``batch_sizes``
     (``solves_per_s``: points per second; ``converged_frac``: the IGSP's converged fraction;
     the flags' note: the stable fraction of the equilibria)."""
     rows = []
@@ -47,13 +70,9 @@ def workspace_rows(robot, batch_sizes, repeats: int = 3) -> list[BenchRow]:
     threads = f"torch threads {torch.get_num_threads()}"
     for b in batch_sizes:
         pts = sample_points(bounds, 0, int(b)).to(robot.device, robot.dtype)
-        p, psi = pts[:, :3], pts[:, 3]
-        call = functools.partial(_quiet_igsp, robot, p, psi)
-        call()
-        sec, res = best_of(call, repeats)
+        igsp, res = _igsp_rows(robot, pts[:, :3], pts[:, 3], repeats, same, threads)
+        rows += igsp
         conv = res.converged
-        note = f"best of {repeats}; {threads}; workspace points, Newton from the level pose"
-        rows.append(_rate_row("igsp", b, sec, float(conv.double().mean()), note, **same))
         pose, t = res.poses[conv], res.tensions[conv]
         lengths = robot.unstrained_lengths(pose, t)
         flag = functools.partial(physical_flags, robot, pose, t, lengths)

@@ -261,11 +261,19 @@ def test_benchmark_script_tiny_run(tmp_path):
         assert float(lat[s]["median_us"]) > 0
     flags = [r for r in by_part["batched"] if r["solver"] == "physical_flags"]
     batched = {(r["solver"], int(r["batch"])) for r in by_part["batched"] if r not in flags}
-    assert batched == {("lm", 1), ("lm", 8), ("lm", 100), ("scipy-lm", 2), ("igsp", 64)}
+    assert batched == {
+        ("lm", 1),
+        ("lm", 8),
+        ("lm", 100),
+        ("scipy-lm", 2),
+        ("igsp", 64),
+        ("igsp_eager", 64),
+    }
     for r in by_part["batched"]:
         assert float(r["solves_per_s"]) > 0
         assert r in flags or 0.0 <= float(r["converged_frac"]) <= 1.0
     (igsp,) = [r for r in by_part["batched"] if r["solver"] == "igsp"]
+    assert "eager: no fused kernel" in igsp["note"]  # 64 points: below the fused Newton's batch
     (flag,) = flags  # the flags of the IGSP's converged points
     assert int(flag["batch"]) == round(64 * float(igsp["converged_frac"])) > 0
     assert "stable" in flag["note"]

@@ -218,7 +218,7 @@ def test_a_kernel_call_runs_on_its_threads_and_restores_the_callers():
 
     before = torch.get_num_threads()
     other = 2 if before != 2 else 1
-    run = lm_fused._Runner(Loader(), [torch.ones(1)], 8, threads=other)
+    run = lm_fused.KernelRunner(Loader(), [torch.ones(1)], 8, threads=other)
     out = run([torch.zeros(2), torch.zeros(3)])
     assert seen == [(other, 3)] and len(out) == 3 and run.slots == 8
     assert torch.get_num_threads() == before
