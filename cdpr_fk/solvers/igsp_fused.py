@@ -1,26 +1,28 @@
-"""The IGSP's Newton iterations as one compiled call per line-search trial of a working set.
+"""The IGSP's Newton iterations as one compiled call per few line-search trials of a working set.
 
 The eager Newton of :func:`cdpr_fk.model.inverse_geometrico_static`
 (:func:`~cdpr_fk.model.igsp.newton_iterations`) runs each step and each group of line-search
 trials as some hundred torch operations on the rows still active: on a workspace map's batch
-their fixed cost is most of the time. Here every slot of a working set of :data:`SLOTS` does
-one trial per call (:func:`igsp_step`: the trial point ``z + alpha d``, the model's equilibrium
-block and its Jacobian there (eq. 4-5, :func:`~cdpr_fk.model.evaluation.evaluate_rows`), the
-decrease test, and at an accepted point the next Newton direction and the stopping tests), one
-graph of ``(B,)`` rows compiled ahead of time into one kernel file like the fused LM's
-(:mod:`~cdpr_fk.solvers.lm_fused`: the same cache, policy, background build and OpenMP loop
-over the slots). A slot whose problem finished takes the next one; the last running problems
-finish on a kernel of :data:`TAIL_SLOTS` slots.
+their fixed cost is most of the time. Here every slot of a working set of up to :data:`SLOTS`
+rows takes :data:`TRIALS` line-search trials per call (:func:`igsp_step`: the residual at each
+trial step length, and at the first that decreases it the model's equilibrium block and its
+Jacobian (eq. 4-5, :func:`~cdpr_fk.model.evaluation.evaluate_rows`), the next Newton direction
+and the stopping tests), one graph of ``(B,)`` rows compiled ahead of time into one kernel file
+like the fused LM's (:mod:`~cdpr_fk.solvers.lm_fused`: the same cache, policy, background build
+and OpenMP loop over the slots). The kernel takes any working-set size (one symbolic batch size,
+from :data:`~cdpr_fk.solvers.kernels.MIN_DYNAMIC_BATCH` on): a slot whose row ended takes the
+next row, and once every row has started the working set shrinks to the rows still running.
 
 The iterations are the eager ones: the minimum-norm Newton step in the scaled unknowns
 ``z = (angles, t / (m_E g))`` (by Gaussian elimination with partial pivoting for a square
-system, ``m = 4`` and ``m = 3`` with the yaw; by ``J J^T`` for ``m > 4``), the step lengths
+system, ``m = 4`` and ``m = 3`` with the yaw; through ``J J^T`` for ``m > 4``), the step lengths
 ``1, 1/2, ..., 2^-12`` in that order, the first that decreases ``|W t - w_e|`` taken; a row
 ends converged, stalled (no decrease), not finite or at ``max_iters`` steps, as eagerly; a row
 whose Newton matrix is singular finishes on the eager Newton (its least-squares step). Answers
-equal the eager ones to roundoff (tested). A robot a kernel does not know (swivel pulleys,
-sagging cables), a batch of fewer than :data:`TAIL_SLOTS` rows, or a missing kernel (its build
-then starts in the background, by the kernel policy) take the eager Newton.
+equal the eager ones to roundoff, and so do the rows' outcomes (tested). A robot a kernel does
+not know (swivel pulleys, sagging cables), a batch of fewer than :data:`MIN_BATCH` rows, a GPU,
+or a missing kernel (its build then starts in the background, by the kernel policy) take the
+eager Newton.
 """
 
 from __future__ import annotations
