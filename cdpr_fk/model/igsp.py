@@ -53,8 +53,8 @@ __all__ = ["IGSPBatch", "IGSPResult", "inverse_geometrico_static", "newton_itera
 
 log = logging.getLogger(__name__)
 
-_MAX_HALVINGS = 12  # backtracking line search: step lengths 1, 1/2, ..., 2^-12 ...
-_STEP_GROUPS = ((0,), (1, 2, 3), tuple(range(4, _MAX_HALVINGS + 1)))  # ... 2^-j tried in groups
+MAX_HALVINGS = 12  # backtracking line search (the fused Newton's too): 1, 1/2, ..., 2^-12 ...
+_STEP_GROUPS = ((0,), (1, 2, 3), tuple(range(4, MAX_HALVINGS + 1)))  # ... 2^-j tried in groups
 _GRID_TILT = 1.2  # restart grid: roll and pitch in [-1.2, 1.2] rad ...
 _GRID_NODES = 25  # ... with 25 nodes per angle (and 49 yaw nodes when m = 3);
 _GRID_STARTS = 6  # Newton restarts from the 6 lowest local minima of the grid residual
@@ -143,6 +143,8 @@ class IGSPBatch:
         return sub
 
     def pose(self, ang: torch.Tensor) -> torch.Tensor:
+        """The poses ``(..., 6)`` [m, rad] of the angles ``ang`` ``(..., k)`` [rad] at this
+        batch's positions (and yaws, unless the yaw is solved)."""
         lead = ang.shape[:-1]
         yaw = ang[..., 2:3] if self.solve_yaw else self.psi.expand(lead)[..., None]
         return torch.cat([self.p.expand(lead + (3,)), ang[..., :2], yaw], dim=-1)
@@ -417,8 +419,8 @@ def inverse_geometrico_static(
             large batch, where such rows mostly need a negative tension.
         newton: the Newton iterations, ``newton(batch, angles, t, threshold, max_iters) ->
             (angles, t, res, iterations)`` (:func:`newton_iterations`, the default); e.g.
-            :class:`cdpr_fk.solvers.igsp_fused.FusedNewton`, the same iterations in one
-            compiled kernel per line-search trial of a large batch.
+            :class:`cdpr_fk.solvers.FusedNewton`, the same iterations in one compiled kernel
+            per few line-search trials of a large batch.
 
     Returns:
         :class:`IGSPResult` with ``(N, ...)`` tensors.

@@ -291,10 +291,12 @@ def spd_solve_rows(a, b, shift):
 def lu_solve_rows(a, b):
     """``A x = b`` by Gaussian elimination with partial pivoting, entry by entry: ``a`` the
     ``n x n`` entries as a list of rows of ``(B,)`` tensors, ``b`` ``n`` entries; ``(x (n
-    entries), ok (B,))``, ``ok`` where every pivot is non-zero and ``x`` finite (as LAPACK's
-    ``getrf``/``getrs``, :func:`torch.linalg.lu_factor_ex` and :func:`torch.linalg.lu_solve`,
-    to roundoff). The row exchanges are element-wise selections: the candidate of largest
-    magnitude is swapped up one row at a time, so no row is gathered."""
+    entries), ok (B,))``, ``ok`` where every pivot is non-zero and ``x`` finite. The row
+    exchanges are element-wise selections: each candidate of larger magnitude is swapped up in
+    turn, so no row is gathered. In exact arithmetic this is the solution of LAPACK's
+    ``getrf``/``getrs`` (:func:`torch.linalg.lu_factor_ex`, :func:`torch.linalg.lu_solve`);
+    the rows below the pivot are left in another order, so a tie in a later column may pick
+    another pivot, and the results agree to roundoff."""
     n = len(b)
     rows = [list(r) + [e] for r, e in zip(a, b, strict=True)]  # the augmented matrix [A | b]
     ok = None

@@ -15,11 +15,14 @@ next row, and once every row has started the working set shrinks to the rows sti
 
 The iterations are the eager ones: the minimum-norm Newton step in the scaled unknowns
 ``z = (angles, t / (m_E g))`` (by Gaussian elimination with partial pivoting for a square
-system, ``m = 4`` and ``m = 3`` with the yaw; through ``J J^T`` for ``m > 4``), the step lengths
+system, ``m = 4`` and ``m = 3`` with the yaw, as the eager LU; for ``m > 4`` through the
+Cholesky factor of ``J J^T``, where the eager Newton calls LAPACK's ``gelsd``: the same step
+where ``J`` is well conditioned, a less accurate one near a rank-deficient ``J``), the step lengths
 ``1, 1/2, ..., 2^-12`` in that order, the first that decreases ``|W t - w_e|`` taken; a row
 ends converged, stalled (no decrease), not finite or at ``max_iters`` steps, as eagerly; a row
 whose Newton matrix is singular finishes on the eager Newton (its least-squares step). Answers
-equal the eager ones to roundoff, and so do the rows' outcomes (tested). A robot a kernel does
+equal the eager ones to roundoff, and so does nearly every row's outcome (tested; a row on a
+marginal Newton path may take another step count, or end the other way). A robot a kernel does
 not know (swivel pulleys, sagging cables), a batch of fewer than :data:`MIN_BATCH` rows, a GPU,
 or a missing kernel (its build then starts in the background, by the kernel policy) take the
 eager Newton.
@@ -34,8 +37,8 @@ import torch
 
 from ..model import FKObjective
 from ..model.evaluation import evaluate_rows
-from ..model.igsp import IGSPBatch, newton_iterations
-from ..model.linalg import lu_solve_rows, spd_solve_rows, sum_rows
+from ..model.igsp import MAX_HALVINGS, IGSPBatch, newton_iterations
+from ..model.linalg import lu_solve_rows, reduce_rows, spd_solve_rows, sum_rows
 from ..model.structure import objective_from_numbers, robot_numbers, robot_spec
 from . import kernels, lm_fused
 
@@ -47,8 +50,6 @@ SLOTS = 4096
 """The largest working set (its size shrinks with the running rows once all have started)."""
 MIN_BATCH = 256
 """A batch of fewer rows takes the eager Newton."""
-MAX_HALVINGS = 12
-"""The line search's shortest step, ``2^-12`` (as the eager Newton's)."""
 TRIALS = 4
 """The step lengths a kernel call tries (residuals alone; the Jacobian at the one taken)."""
 
@@ -126,8 +127,11 @@ def igsp_step(
 
 
 def _equilibrium(robot, tab, k: int, z, p, psi, wrench):
-    """``W t - w_e`` [N] (6 rows) and the model's Jacobian rows of its equilibrium block at the
-    unknowns ``z`` (``k`` angles, then the tensions) of the positions ``p`` and yaws ``psi``."""
+    """``W t - w_e`` [N] (6 rows ``(B,)``) and the model's Jacobian rows of its equilibrium
+    block (6 rows of ``6 + m`` entries ``(B,)``, per unit of ``m_E g``) at the unknowns ``z``
+    (``k + m`` rows ``(B,)``: ``k`` angles [rad], then the tensions [N]), positions ``p`` ``(3,
+    B)`` [m], yaws ``psi`` ``(B,)`` [rad] (unused when ``k = 3``) and ``wrench`` ``(6, B)`` or
+    ``None``."""
     yaw = z[2] if k == 3 else psi
     rho, jac = evaluate_rows(robot, [*p.unbind(0), z[0], z[1], yaw, *z[k:]], None, wrench, 1.0, tab)
     return [v * robot.weight for v in rho], jac
@@ -143,7 +147,8 @@ def _min_norm(a, f):
     gram = [sum_rows([a[i][c] * a[j][c] for c in range(n)]) for i in range(6) for j in range(i + 1)]
     zero = torch.zeros_like(f[0])
     v, ok = spd_solve_rows(gram, f, [zero] * 6)
-    return [sum_rows([a[i][c] * v[i] for i in range(6)]) for c in range(n)], ok
+    x = [sum_rows([a[i][c] * v[i] for i in range(6)]) for c in range(n)]
+    return x, ok & reduce_rows(torch.logical_and, [torch.isfinite(e) for e in x])
 
 
 # ---------------------------------------------------------------------------- the kernel
@@ -230,9 +235,10 @@ class FusedNewton:
     Args:
         threads: the OpenMP threads of each call's loop over the slots (default: torch's
             thread count when called).
-        build: ``True``: build a missing kernel here, now (a benchmark's, untimed); ``None``
-            (default): the kernel policy (``"auto"``: the eager Newton now, the build in the
-            background).
+        build: ``True``: build a missing kernel here, now (a benchmark's, untimed), unless the
+            kernel policy is ``"off"`` or an earlier build of it failed (its ``.failed`` file
+            in the cache says why); ``None`` (default): the kernel policy (``"auto"``: the
+            eager Newton now, the build in the background).
     """
 
     def __init__(self, threads: int | None = None, build: bool | None = None) -> None:
@@ -291,6 +297,9 @@ class _Work:
         self.refill(torch.arange(s, device=angles.device))
 
     def state(self) -> list:
+        """The kernel's state inputs, in :func:`igsp_kernel_for`'s order: ``z, d (n, S), res,
+        alpha, halvings, its, fresh (S,), p (3, S), psi (S,)[, wrench (6, S)], threshold,
+        max_iters ()``."""
         out = [self.z, self.d, self.res, self.alpha, self.halv, self.its, self.fresh, self.p]
         return out + [self.psi] + ([] if self.w is None else [self.w]) + self.limits
 

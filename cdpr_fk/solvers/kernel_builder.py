@@ -35,7 +35,7 @@ def job_ref(job: dict) -> kernels.KernelRef | None:
     if job["kind"] == "stiffness":
         return kernels.stiffness_kernel_for(robot, wrench)
     if job["kind"] == "igsp_fused":  # the IGSP's fused kernel (igsp_fused)
-        return igsp_fused.igsp_kernel_for(robot, wrench, job["slots"])
+        return igsp_fused.igsp_kernel_for(robot, wrench)
     if job["kind"] in ("lm", "lm_fused"):
         objective = FKObjective(robot, mu)
         lm = LevenbergMarquardt(objective, damping=job["damping"], stopping=job["stopping"])

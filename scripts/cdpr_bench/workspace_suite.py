@@ -21,7 +21,7 @@ import torch
 from cdpr_fk.analysis import physical_flags
 from cdpr_fk.analysis.workspace import default_bounds, sample_points
 from cdpr_fk.model import inverse_geometrico_static
-from cdpr_fk.solvers import FusedNewton
+from cdpr_fk.solvers import FusedNewton, igsp_fused
 
 from .table import BenchRow
 from .timing import best_of
@@ -46,7 +46,12 @@ def _igsp_rows(robot, p, psi, repeats: int, same: dict, threads: str) -> tuple[l
     rows, b = [], p.shape[0]
     fused = FusedNewton(build=True)
     compiled = fused.kernel(robot, False, b) is not None  # built here, untimed
-    how = "the fused kernel" if compiled else "eager: no fused kernel for this robot/batch"
+    if compiled:
+        how = "the fused kernel"
+    elif b < igsp_fused.MIN_BATCH:
+        how = f"eager: fewer than {igsp_fused.MIN_BATCH} points"
+    else:  # a robot no kernel knows, the policy "off", or a build that failed (its .failed file)
+        how = "eager: no fused kernel (the robot, the kernel policy or a failed build)"
     result = None
     for solver, newton, what in (("igsp", fused, how), ("igsp_eager", None, "eager")):
         call = functools.partial(_quiet_igsp, robot, p, psi, newton)

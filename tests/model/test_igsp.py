@@ -216,7 +216,7 @@ def test_grouped_line_search_is_the_one_by_one_search(craft4, monkeypatch):
 
     p, yaw = _frame_points(craft4, 300, seed=1)
     grouped = inverse_geometrico_static(craft4, p, yaw, restart=False)
-    monkeypatch.setattr(igsp, "_STEP_GROUPS", tuple((j,) for j in range(igsp._MAX_HALVINGS + 1)))
+    monkeypatch.setattr(igsp, "_STEP_GROUPS", tuple((j,) for j in range(igsp.MAX_HALVINGS + 1)))
     single = inverse_geometrico_static(craft4, p, yaw, restart=False)
     assert not bool(grouped.converged.all()) and bool(grouped.converged.any())
     for a, b in ((grouped.poses, single.poses), (grouped.tensions, single.tensions)):

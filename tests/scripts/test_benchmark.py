@@ -273,7 +273,7 @@ def test_benchmark_script_tiny_run(tmp_path):
         assert float(r["solves_per_s"]) > 0
         assert r in flags or 0.0 <= float(r["converged_frac"]) <= 1.0
     (igsp,) = [r for r in by_part["batched"] if r["solver"] == "igsp"]
-    assert "eager: no fused kernel" in igsp["note"]  # 64 points: below the fused Newton's batch
+    assert "eager: fewer than 256 points" in igsp["note"]  # below the fused Newton's batch
     (flag,) = flags  # the flags of the IGSP's converged points
     assert int(flag["batch"]) == round(64 * float(igsp["converged_frac"])) > 0
     assert "stable" in flag["note"]

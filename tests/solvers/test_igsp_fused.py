@@ -11,7 +11,7 @@ from cdpr_fk import CableRobot, RigidCable
 from cdpr_fk.analysis.workspace import default_bounds, sample_points
 from cdpr_fk.model import inverse_geometrico_static
 from cdpr_fk.model.linalg import lu_solve_rows
-from cdpr_fk.solvers import FusedNewton, igsp_fused, set_kernel_policy
+from cdpr_fk.solvers import FusedNewton, igsp_fused, kernel_builder, set_kernel_policy
 
 D = torch.float64
 
@@ -28,6 +28,22 @@ class EagerKernel:
     def __call__(self, state):
         self.calls += 1
         return self.step(*self.pack(*state), 1)
+
+
+class EagerSpy:
+    """``newton_iterations`` in the fused driver, counting the rows handed to it and the step
+    budgets they had left."""
+
+    def __init__(self, monkeypatch) -> None:
+        self.rows, self.budgets = 0, []
+        eager = igsp_fused.newton_iterations
+
+        def spy(ctx, angles, t, threshold, max_iters):
+            self.rows += angles.shape[0]
+            self.budgets.append(max_iters)
+            return eager(ctx, angles, t, threshold, max_iters)
+
+        monkeypatch.setattr(igsp_fused, "newton_iterations", spy)
 
 
 def _points(robot, n: int):
@@ -68,7 +84,7 @@ def test_lu_solve_rows_is_torchs_solve(gen):
     single = a.clone()
     single[5] = single[4]  # two equal rows: singular
     _, ok = lu_solve_rows([list(r.unbind(0)) for r in single.unbind(0)], list(b.unbind(0)))
-    assert not bool(ok[:100].any())
+    assert not bool(ok.any())
 
 
 @pytest.mark.parametrize("case", ["craft4", "craft4_wrench", "craft8_measured", "tripod"])
@@ -83,31 +99,62 @@ def test_fused_driver_is_the_eager_newton(craft4, monkeypatch, case):
         p = p * torch.tensor([0.3, 0.3, 1.0], dtype=D)
     kernel = EagerKernel(robot, wrench is not None)
     monkeypatch.setattr(FusedNewton, "kernel", lambda self, robot, wrench, batch: kernel)
+    spy = EagerSpy(monkeypatch)
     fused = _solve(robot, p, psi, FusedNewton(), wrench)
+    assert spy.rows == 0  # the kernel did all the work: no row went on eagerly
+    assert kernel.calls > 600 // 64 + 10  # refills, then the slowest rows' calls
     eager = _solve(robot, p, psi, None, wrench)
-    assert kernel.calls > 600 // 64  # the kernel did the work
     _assert_same(robot, fused, eager, 0.95)
 
 
 def test_rows_with_a_singular_newton_matrix_go_on_eagerly(craft4, monkeypatch):
-    min_norm = igsp_fused._min_norm
+    # from the third call on, every other slot's Newton matrix is "singular": those rows go on
+    # eagerly with the steps they have left (some taken in the kernel already)
+    monkeypatch.setattr(igsp_fused, "SLOTS", 64)
+    min_norm, calls = igsp_fused._min_norm, []
 
-    def flaky(a, f):  # every other row's matrix "singular"
+    def flaky(a, f):
         x, ok = min_norm(a, f)
-        return x, ok & (torch.arange(ok.numel()) % 2 == 0)
+        calls.append(1)
+        return x, ok & ((torch.arange(ok.numel()) % 2 == 0) | (len(calls) < 3))
 
     monkeypatch.setattr(igsp_fused, "_min_norm", flaky)
     kernel = EagerKernel(craft4, False)
     monkeypatch.setattr(FusedNewton, "kernel", lambda self, robot, wrench, batch: kernel)
+    spy = EagerSpy(monkeypatch)
     p, psi = _points(craft4, 300)
     fused = _solve(craft4, p, psi, FusedNewton())
+    assert spy.rows > 30 and min(spy.budgets) < 50 - 1  # rows handed on after some steps
     eager = _solve(craft4, p, psi, None)
-    _assert_same(craft4, fused, eager, 0.9)
+    _assert_same(craft4, fused, eager, 0.95)
 
 
-@pytest.mark.parametrize("policy", ["off", "cached"])
-def test_no_fused_kernel_without_one_on_disk(craft4, cache, policy):
-    set_kernel_policy(policy)
+def test_the_background_build_rebuilds_this_kernel(craft4):
+    for wrench in (False, True):
+        plan = igsp_fused.igsp_kernel_for(craft4, wrench).plan
+        job = {**plan.job(), "name": plan.name}
+        assert job["kind"] == "igsp_fused" and job["wrench"] is wrench
+        assert kernel_builder.job_ref(job).plan.name == plan.name
+
+
+def test_no_kernel_is_looked_for_when_off_or_for_a_small_batch(craft4, monkeypatch):
+    looked = []
+    monkeypatch.setattr(igsp_fused, "_kernel", lambda *args: looked.append(args))
+    set_kernel_policy("auto")
+    try:
+        assert FusedNewton().kernel(craft4, False, igsp_fused.MIN_BATCH - 1) is None
+        assert looked == []  # too small a batch: the eager Newton, nothing looked for
+        FusedNewton().kernel(craft4, False, igsp_fused.MIN_BATCH)
+        assert len(looked) == 1  # from MIN_BATCH on, the kernel is looked for
+        set_kernel_policy("off")
+        assert FusedNewton(build=True).kernel(craft4, False, 10_000) is None
+        assert len(looked) == 1  # off: not even looked for
+    finally:
+        set_kernel_policy("off")
+
+
+def test_no_kernel_without_one_on_disk(craft4, cache):
+    set_kernel_policy("cached")
     try:
         assert FusedNewton().kernel(craft4, False, 10_000) is None
     finally:
@@ -115,15 +162,9 @@ def test_no_fused_kernel_without_one_on_disk(craft4, cache, policy):
     assert list(cache.iterdir()) == []  # nothing built, no background build started
 
 
-def test_where_no_kernel_applies(craft4):
-    irma4u = load_robot("irma4u")  # swivel pulleys
-    assert igsp_fused.igsp_kernel_for(irma4u, False) is None
+def test_where_no_kernel_applies():
+    assert igsp_fused.igsp_kernel_for(load_robot("irma4u"), False) is None  # swivel pulleys
     assert igsp_fused.igsp_kernel_for(load_robot("craft4_sag"), False) is None
-    set_kernel_policy("auto")
-    try:  # too small a batch: the eager Newton, no kernel looked for
-        assert FusedNewton().kernel(craft4, False, igsp_fused.MIN_BATCH - 1) is None
-    finally:
-        set_kernel_policy("off")
 
 
 @pytest.mark.slow
