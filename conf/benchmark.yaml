@@ -39,9 +39,10 @@ load_parts: [latency, batched]
 load_max_s: 1800            # the busy process ends itself after this long [s]; killed after each part
 parts: [latency, batched, ufknn, cuda, real_robot, sag, first_call]
 
-# The project's LM variants timed in part 1: name -> {flags, overrides}.
+# The project's LM variants: name -> {flags, overrides[, fused]}; part 1 times all but `fused: false`.
 # flags: cdpr_fk.flag_result (slack, over-tension, stability) on every answer, inside the timing;
-# overrides: of the lm config above (LevenbergMarquardt arguments).
+# overrides: of the lm config above (LevenbergMarquardt arguments); fused: false: part 2's
+# batches on the batch-last eager path (no fused kernel).
 lm_variants:
   lm: {flags: false, overrides: {}}
   lm+flags: {flags: true, overrides: {}}

@@ -78,14 +78,15 @@ def rest_residual(
     objective: FKObjective, pose, tensions, lengths, wrenches, readings
 ) -> torch.Tensor | None:
     """The static residual [N] at the poses the kinematic sensors see (:func:`kinematic_poses`),
-    ``None`` without a kinematic sensor among ``readings`` (see the module doc).
+    ``None`` without a kinematic sensor among ``readings`` (see the module doc) or on a sagging
+    robot (its statics are not the straight cables' wrench balance: not tested).
 
     Args: as :func:`kinematic_poses`.
 
     Returns:
         ``(N,)`` [N, homogenized], or ``None``.
     """
-    if not at_rest_testable(readings):
+    if objective.sagging or not at_rest_testable(readings):
         return None
     poses = kinematic_poses(objective, pose, tensions, lengths, wrenches, readings)
     return static_residual(objective.robot, poses, wrenches)

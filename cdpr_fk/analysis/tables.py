@@ -111,8 +111,7 @@ def _multisensor_columns(objective, data, res) -> dict:
             cols[f"chi2_{name}"] = _np(chi2)
         cols.update(_misfit_columns(fit))
         args = (res.pose, res.tensions, data.lengths, data.wrenches, readings)
-        # rest or motion (None: no kinematic sensor; a sagging robot: no straight statics)
-        residual = None if objective.sagging else rest_residual(objective, *args)
+        residual = rest_residual(objective, *args)  # rest or motion (None: not tested)
         if residual is not None:
             cols["static_residual_n"] = _np(residual)
             cols["moving"] = _np(residual > MOVING_RESIDUAL)

@@ -61,6 +61,7 @@ __all__ = [
     "robot_sensors",
     "sample_points",
     "workspace_columns",
+    "workspace_igsp",
     "workspace_points",
 ]
 
@@ -146,15 +147,17 @@ def sample_points(bounds: dict, start: int, count: int, seed: int = 0) -> torch.
     return lo + (hi - lo) * u
 
 
-def _igsp(robot: CableRobot, p, psi, restart: bool):
-    """The IGSP of the rows (its Newton in the fused kernel where one is on disk,
-    :class:`~cdpr_fk.solvers.igsp_fused.FusedNewton`); a batch on which the model raises (e.g. an anchor inside a swivel
-    pulley at a trial pose) is split in halves, and a single such row is returned unsolved."""
-    quiet = logging.getLogger(inverse_geometrico_static.__module__)
-    level = quiet.level
-    quiet.setLevel(logging.ERROR)  # its warning lists every row: the map counts them instead
+def workspace_igsp(robot: CableRobot, p, psi, restart: bool = False, newton=None):
+    """The IGSP (eq. 4) of a map's points as :func:`workspace_points` computes it: positions
+    ``p`` ``(N, 3)`` [m], yaws ``psi`` ``(N,)`` [rad] -> ``(poses (N, 6), tensions (N, m),
+    converged (N,))``, no warning for the unconverged (the map counts them). ``newton``: the
+    IGSP's Newton (default :class:`~cdpr_fk.solvers.FusedNewton`: the fused kernel where one is
+    on disk; pass :func:`~cdpr_fk.model.igsp.newton_iterations` for the eager one). A batch on
+    which the model raises (e.g. an anchor inside a swivel pulley at a trial pose) is split in
+    halves, and a single such row is returned unsolved."""
+    newton = FusedNewton() if newton is None else newton
     try:
-        res = inverse_geometrico_static(robot, p, psi, restart=restart, newton=FusedNewton())
+        res = inverse_geometrico_static(robot, p, psi, restart=restart, newton=newton, warn=False)
         return res.poses, res.tensions, res.converged
     except ValueError as exc:
         n, m = p.shape[0], robot.num_cables
@@ -164,10 +167,10 @@ def _igsp(robot: CableRobot, p, psi, restart: bool):
             nan[0, :3], nan[0, 5] = p[0], psi[0]
             return nan[:, :6], nan[:, 6:], torch.zeros(1, dtype=torch.bool, device=p.device)
         h = n // 2
-        first, second = _igsp(robot, p[:h], psi[:h], restart), _igsp(robot, p[h:], psi[h:], restart)
-        return tuple(torch.cat([a, b]) for a, b in zip(first, second, strict=True))
-    finally:
-        quiet.setLevel(level)
+        halves = [
+            workspace_igsp(robot, p[k], psi[k], restart, newton) for k in (slice(h), slice(h, n))
+        ]
+        return tuple(torch.cat([a, b]) for a, b in zip(*halves, strict=True))
 
 
 def fk_sensitivity(objective: FKObjective, pose, tensions, lengths, jacobian=None) -> tuple:
@@ -297,7 +300,7 @@ def workspace_points(
             f"points must be finite with shape (N, 4) (x, y, z, psi), got {tuple(pts.shape)}"
         )
     m = robot.num_cables
-    pose, t, conv = _igsp(robot, pts[:, :3], pts[:, 3], igsp_restart)
+    pose, t, conv = workspace_igsp(robot, pts[:, :3], pts[:, 3], igsp_restart)
     nan = torch.tensor(math.nan, dtype=pose.dtype, device=pose.device)
     pose = torch.cat([pts[:, :3], torch.where(conv[:, None], pose[:, 3:5], nan), pts[:, 3:]], -1)
     t = torch.where(conv[:, None], t, nan)

@@ -224,7 +224,8 @@ def map_workspace(
     from tqdm.auto import tqdm
 
     _count(num_parts, "num_parts", 1)
-    log.debug("glibc keeps freed memory: %s", _reuse_freed_memory())
+    kept = _reuse_freed_memory()  # (process-wide: malloc keeps freed blocks for the next chunk)
+    log.debug("glibc keeps freed memory: %s", kept)
     if not (isinstance(part, int) and 0 <= part < num_parts):
         raise ValueError(f"workspace.part must be an integer in [0, {num_parts}), got {part!r}")
     out = Path(directory)

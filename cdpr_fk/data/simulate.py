@@ -47,6 +47,7 @@ from ..model import (
     sensor_blocks,
     tension_bound_violations,
 )
+from ..model.igsp import positions_and_yaw
 from ..model.sag_evaluation import is_sagging
 from ..model.sag_igsp import sag_inverse_kinematics
 from ..model.sensors import raw_readings
@@ -175,8 +176,7 @@ def _static_equilibria(true_robot, positions, yaw) -> _Equilibria:
         return _Equilibria(
             sol.poses, sol.tensions, lengths, sol.tensions, None, sol.converged, sol.message
         )
-    pos = true_robot.as_tensor(positions, "positions").reshape(-1, 3)
-    psi = torch.as_tensor(yaw, dtype=pos.dtype, device=pos.device).expand(pos.shape[:1])
+    pos, psi = positions_and_yaw(true_robot, positions, yaw)  # (the IGSP's checks)
     zeros = torch.zeros_like(psi)
     ik = sag_inverse_kinematics(true_robot, torch.stack([*pos.unbind(-1), zeros, zeros, psi], -1))
     m = true_robot.num_cables

@@ -35,6 +35,7 @@ __all__ = [
     "evaluate",
     "batch_last_size",
     "evaluate_batch_last",
+    "evaluate_flat",
     "evaluate_rows",
     "gravity_wrench_homogenized",
     "homogenizing_scale",
@@ -483,13 +484,14 @@ def evaluate_batch_last(robot, y, lengths, wrench=None, mu: float = DEFAULT_MU, 
     Args:
         robot: a :class:`~cdpr_fk.model.robot.CableRobot` without pulleys.
         y: ``(6 + m, B)`` the unknowns ``(x, y, z, phi, theta, psi, t_1..t_m)`` [m, rad, N].
-        lengths: ``(m, B)`` measured unstrained lengths [m].
+        lengths: ``(m, B)`` measured unstrained lengths [m], or ``None`` (the equilibrium
+            rows alone).
         wrench: ``(6, B)`` physical external wrench [N, N·m], or ``None`` (gravity).
         mu: penalty weight of the equilibrium rows; tables: the robot's
             :class:`EvaluationTables` (``None``: :meth:`EvaluationTables.of`).
 
     Returns:
-        ``(rho (m + 6, B), J (m + 6, 6 + m, B))``.
+        ``(rho (m + 6, B), J (m + 6, 6 + m, B))`` (``6`` rows without lengths).
     """
     if robot.pulleys is not None:
         raise ValueError("evaluate_batch_last needs fixed exit points (this robot has pulleys)")
@@ -517,8 +519,10 @@ def evaluate_batch_last(robot, y, lengths, wrench=None, mu: float = DEFAULT_MU, 
         )
     else:
         w_h = tab.gravity_wrench[:, None]
-    xi = robot.cable.unstrained(length.T, t.T).T
-    rho = torch.cat([(lengths - xi) / r, cw * (wt - w_h)], 0)
+    rho = cw * (wt - w_h)
+    if lengths is not None:
+        xi = robot.cable.unstrained(length.T, t.T).T
+        rho = torch.cat([(lengths - xi) / r, rho], 0)
     # the Jacobian: dl_i/dq = [u_i ; omega_j . (R b_i x u_i)] (m, 6, B)
     dl = torch.cat([u, (omega * arm[:, None]).sum(2)], 1)
     k = t / length
@@ -529,14 +533,30 @@ def evaluate_batch_last(robot, y, lengths, wrench=None, mu: float = DEFAULT_MU, 
     if gravity:  # d w_e / d angle_j: the torque (omega_j x R c) x f / r
         dtau = _tau(_cross(omega, rc[None], 1), robot.weight, 1)
         dwt[3:, 3:] -= dtau.transpose(0, 1) / r
-    dxi_dl, dxi_dt = (x.T for x in robot.cable.derivatives(length.T, t.T))
-    jac = rho.new_empty((m + 6, 6 + m) + rho.shape[1:])  # each block written once
-    torch.mul((dxi_dl / -r)[:, None], dl, out=jac[:m, :6])
-    jac[:m, 6:].zero_()
-    jac[:m, 6:].diagonal(0, 0, 1).copy_((dxi_dt / -r).T)
-    torch.mul(dwt, cw, out=jac[m:, :6])
-    torch.mul(wcols.transpose(0, 1), cw, out=jac[m:, 6:])
+    jac = rho.new_empty((rho.shape[0], 6 + m) + rho.shape[1:])  # each block written once
+    if lengths is not None:
+        dxi_dl, dxi_dt = (x.T for x in robot.cable.derivatives(length.T, t.T))
+        torch.mul((dxi_dl / -r)[:, None], dl, out=jac[:m, :6])
+        jac[:m, 6:].zero_()
+        jac[:m, 6:].diagonal(0, 0, 1).copy_((dxi_dt / -r).T)
+    eq = jac[-6:]
+    torch.mul(dwt, cw, out=eq[:, :6])
+    torch.mul(wcols.transpose(0, 1), cw, out=eq[:, 6:])
     return rho, jac
+
+
+def evaluate_flat(robot, pose, tensions, lengths, wrench=None, mu: float = 1.0, tables=None):
+    """:func:`evaluate_batch_last` of ``N`` problems given batch-first: ``pose (N, 6)`` [m,
+    rad], ``tensions (N, m)`` or ``(m,)`` [N], ``lengths (N, m)``, ``(m,)`` [m] or ``None``
+    (the equilibrium rows alone), ``wrench (N, 6)``, ``(6,)`` [N, N·m] or ``None`` (gravity);
+    ``(rho (N, k), J (N, k, 6 + m))``, ``k = m + 6`` (``6`` without lengths). The eager
+    large-batch form of :func:`evaluate` (:func:`batch_last_size` says when it applies)."""
+    n, m = pose.shape[0], robot.num_cables
+    y = torch.cat([pose, tensions.expand(n, m)], -1).T.contiguous()
+    lhat = None if lengths is None else lengths.expand(n, m).T.contiguous()
+    w = None if wrench is None else wrench.expand(n, 6).T.contiguous()
+    rho, jac = evaluate_batch_last(robot, y, lhat, w, mu=mu, tables=tables)
+    return rho.T, jac.permute(2, 0, 1)
 
 
 def _rotation_batch_last(ang: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -612,7 +632,10 @@ def evaluate_rows(robot, y, lengths, wrench, mu, tab):
     ``(x, y, z, phi, theta, psi, t_1..t_m)`` [m, rad, N]; ``lengths``: ``m`` rows [m], or
     ``None`` (the equilibrium rows alone); ``wrench``: ``(6, B)`` or ``None``. The same closed form (R b_i's angle derivatives
     ``omega_j x R b_i``; ``d(W t)/dq`` from ``S = sum k_i R b_i`` and
-    ``G = sum k_i R b_i (p - a_i)^T``), written without any tensor of more than one row."""
+    ``G = sum k_i R b_i (p - a_i)^T``), written without any tensor of more than one row: the
+    compiled batch kernels' layout. Eagerly the stacked :func:`evaluate_batch_last` (and
+    :func:`evaluate_flat`) is faster (the equilibrium rows with their Jacobian of 300 / 10 000
+    problems: 0.68 / 6.5 ms against 2.2 / 9.2 ms on one thread)."""
     m, r = robot.num_cables, robot.characteristic_length
     p, ang, t = y[:3], y[3:6], y[6:]
     (cf, ct, cp), (sf, st, sp) = [a.cos() for a in ang], [a.sin() for a in ang]

@@ -49,7 +49,13 @@ from .objective import FKObjective
 from .robot import CableRobot
 from .statics import least_squares_tensions
 
-__all__ = ["IGSPBatch", "IGSPResult", "inverse_geometrico_static", "newton_iterations"]
+__all__ = [
+    "IGSPBatch",
+    "IGSPResult",
+    "inverse_geometrico_static",
+    "newton_iterations",
+    "positions_and_yaw",
+]
 
 log = logging.getLogger(__name__)
 
@@ -100,6 +106,18 @@ def _positions(robot: CableRobot, positions) -> torch.Tensor:
         row = int((~torch.isfinite(p)).any(-1).nonzero()[0])
         raise ValueError(f"positions must be finite, row {row} is {p[row].tolist()}")
     return p
+
+
+def positions_and_yaw(robot: CableRobot, positions, yaw) -> tuple[torch.Tensor, torch.Tensor]:
+    """The checked inputs of an IGSP: ``positions`` ``(N, 3)`` (or ``(3,)``) [m] and ``yaw`` a
+    float or ``(N,)`` [rad] -> ``(p (N, 3), psi (N,))`` in the robot's dtype and device.
+
+    Raises:
+        ValueError: naming the input: not ``(N, 3)`` (e.g. ``(N, 6)`` poses), empty, not
+            finite (with its first bad row), or a yaw of another shape.
+    """
+    p = _positions(robot, positions)
+    return p, _per_row(robot, yaw, p.shape[0], "yaw")
 
 
 def _per_row(robot: CableRobot, value, n: int, name: str) -> torch.Tensor:
@@ -368,6 +386,16 @@ def _check_limits(tol, max_iters) -> None:
         raise ValueError(f"max_iters must be an integer >= 1, got {max_iters!r}")
 
 
+def _warn_unconverged(converged: torch.Tensor, message: str, shown: int = 10) -> None:
+    """The warning of rows that did not converge: how many, the first ``shown`` of them."""
+    if bool(converged.all()) or not log.isEnabledFor(logging.WARNING):
+        return
+    bad = (~converged).nonzero().flatten()
+    rows = bad[:shown].tolist()
+    more = f" and {bad.numel() - shown} more" if bad.numel() > shown else ""
+    log.warning("IGSP did not converge at rows %s%s: %s", rows, more, message)
+
+
 def _message(m: int, n: int, converged, res, threshold: float) -> str:
     """One line on how the IGSP was solved and how many rows converged."""
     solve_yaw = m == 3
@@ -394,6 +422,7 @@ def inverse_geometrico_static(
     init_tensions=None,
     restart: bool = True,
     newton=None,
+    warn: bool = True,
 ) -> IGSPResult:
     """Roll, pitch and tensions in static equilibrium at given positions and yaw (eq. 4).
 
@@ -421,6 +450,8 @@ def inverse_geometrico_static(
             (angles, t, res, iterations)`` (:func:`newton_iterations`, the default); e.g.
             :class:`cdpr_fk.solvers.FusedNewton`, the same iterations in one compiled kernel
             per few line-search trials of a large batch.
+        warn: log a warning naming the first unconverged rows (default); ``False`` for a
+            caller that counts them itself (a workspace map, where most may not converge).
 
     Returns:
         :class:`IGSPResult` with ``(N, ...)`` tensors.
@@ -430,9 +461,8 @@ def inverse_geometrico_static(
         >>> res.tensions                                                 # 4 equal tensions
     """
     _check_limits(tol, max_iters)
-    p = _positions(robot, positions)
+    p, psi = positions_and_yaw(robot, positions, yaw)
     n, m = p.shape[0], robot.num_cables
-    psi = _per_row(robot, yaw, n, "yaw")
     w, t = _wrench_and_tensions(robot, n, wrench, init_tensions)
     ctx = IGSPBatch(robot, p, psi, w, m == 3)
     angles = torch.zeros(n, ctx.k, dtype=robot.dtype, device=robot.device)
@@ -453,7 +483,6 @@ def inverse_geometrico_static(
         & torch.isfinite(t).all(-1)
     )
     message = _message(m, n, converged, res, threshold)
-    if not bool(converged.all()):
-        bad = (~converged).nonzero().flatten().tolist()
-        log.warning("IGSP did not converge at rows %s: %s", bad, message)
+    if warn:
+        _warn_unconverged(converged, message)
     return IGSPResult(poses, t, res, converged, iterations, message)

@@ -234,10 +234,10 @@ def sum_rows(terms):
     return sum(terms[1:], terms[0])
 
 
-def gram_rows(jac, rho):
+def gram_rows(jac, rho=None):
     """``J^T J`` (packed lower triangle, ``(n (n + 1) / 2, B)``) and ``J^T rho`` ``(n, B)`` of
     ``J`` given as rows of entries ``(B,)`` (``None`` where an entry is zero by construction),
-    ``rho`` as ``(B,)`` entries."""
+    ``rho`` as ``(B,)`` entries (``None``: ``J^T J`` alone, ``(packed, None)``)."""
     n = len(jac[0])
 
     def dot(a, b):
@@ -246,6 +246,8 @@ def gram_rows(jac, rho):
         )
 
     packed = [dot(i, j) for i in range(n) for j in range(i + 1)]
+    if rho is None:
+        return packed, None
     grad = [
         sum_rows([row[c] * r for row, r in zip(jac, rho, strict=True) if row[c] is not None])
         for c in range(n)

@@ -27,7 +27,7 @@ from .evaluation import (
     EvaluationTables,
     batch_last_size,
     evaluate,
-    evaluate_rows,
+    evaluate_flat,
 )
 from .kinematics import shared_pose_geometry
 from .robot import CableRobot
@@ -331,18 +331,14 @@ class FKObjective:
             ``((..., 6), (..., 6, 6 + m) or None)`` (dimensionless). A sagging robot takes
             the forces ``(..., 2m)`` ``(H, V)`` for ``tensions`` (``6 + 2m`` columns). With
             the Jacobian, a large flat batch (:func:`~cdpr_fk.model.evaluation.batch_last_size`)
-            takes the closed form entry by entry (:func:`~cdpr_fk.model.evaluation.evaluate_rows`,
+            takes the batch-last closed form (:func:`~cdpr_fk.model.evaluation.evaluate_flat`,
             its equilibrium rows alone; the same numbers to roundoff).
         """
         if self.sagging:
             return evaluate_sag(self.robot, pose, tensions, None, wrench, 1.0, jacobian)
         n = batch_last_size(self.robot, pose, (tensions,), wrench) if jacobian else 0
         if n:  # a large flat batch: the batch-last closed form, the same block to roundoff
-            m = self.robot.num_cables
-            y = torch.cat([pose, tensions.expand(n, m)], -1).T.contiguous()
-            w = None if wrench is None else wrench.expand(n, 6).T.contiguous()
-            rho, jac = evaluate_rows(self.robot, y.unbind(0), None, w, 1.0, self.tables)
-            return torch.stack(rho, -1), torch.stack([torch.stack(r, -1) for r in jac], -2)
+            return evaluate_flat(self.robot, pose, tensions, None, wrench, 1.0, self.tables)
         return evaluate(self.robot, pose, tensions, None, wrench, 1.0, jacobian, self.tables)
 
     def blocks(self, pose, tensions, lengths, wrench=None, jacobian: bool = True):

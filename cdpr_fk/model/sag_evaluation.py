@@ -33,6 +33,7 @@ import torch
 
 from . import sag
 from .cables import SaggingCable
+from .evaluation import _sqrt
 from .geometry import gravity_torque
 from .kinematics import anchor_derivatives, pose_geometry
 from .linalg import matmul
@@ -185,7 +186,7 @@ def evaluate_sag(robot, pose, forces, lengths, wrench=None, mu: float = 50.0, ja
     force = h[..., None] * e + v[..., None] * ez  # on the platform (..., m, 3)
     moment = torch.linalg.cross(rb.expand_as(force), force, dim=-1)
     w_e, dw_e = _external(robot, wrench, geo[7])
-    cw = (mu if torch.is_tensor(mu) else float(mu)) ** 0.5 / robot.weight  # (a kernel's input)
+    cw = _sqrt(mu) / robot.weight  # (mu may be a kernel's input)
     rho_eq = cw * (-torch.cat([force.sum(-2), moment.sum(-2) / r], -1) - w_e)
     jac_eq = None
     if jacobian:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import torch
 
-from .evaluation import batch_last_size, evaluate_batch_last, homogenizing_scale
+from .evaluation import batch_last_size, evaluate_flat, homogenizing_scale
 from .linalg import matmul
 from .objective import FKObjective
 from .robot import CableRobot
@@ -42,11 +42,7 @@ def _block_jacobians(objective: FKObjective, s, t, lengths, wrench):
     if not n:  # (the general evaluation checks and broadcasts its inputs)
         blocks = objective.blocks(s, t, lengths, wrench)
         return blocks["lengths"][1], blocks["equilibrium"][1]
-    y = torch.cat([s, t.expand(n, m)], -1).T.contiguous()
-    lhat = lengths.expand(n, m).T.contiguous()
-    w = None if wrench is None else wrench.expand(n, 6).T.contiguous()
-    _, jac = evaluate_batch_last(robot, y, lhat, w, mu=1.0, tables=objective.tables)
-    jac = jac.permute(2, 0, 1)  # (B, m + 6, 6 + m)
+    _, jac = evaluate_flat(robot, s, t, lengths, wrench, 1.0, objective.tables)  # (N, m + 6, 6 + m)
     return jac[:, :m], jac[:, m:]
 
 

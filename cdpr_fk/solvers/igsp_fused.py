@@ -38,9 +38,10 @@ import torch
 from ..model import FKObjective
 from ..model.evaluation import evaluate_rows
 from ..model.igsp import MAX_HALVINGS, IGSPBatch, newton_iterations
-from ..model.linalg import lu_solve_rows, reduce_rows, spd_solve_rows, sum_rows
+from ..model.linalg import gram_rows, lu_solve_rows, reduce_rows, spd_solve_rows, sum_rows
 from ..model.structure import objective_from_numbers, robot_numbers, robot_spec
 from . import kernels, lm_fused
+from .working_set import WorkingSet
 
 __all__ = ["MIN_BATCH", "SLOTS", "FusedNewton", "igsp_kernel_for", "igsp_step"]
 
@@ -144,7 +145,7 @@ def _min_norm(a, f):
     n = len(a[0])
     if n == len(a):
         return lu_solve_rows(a, f)
-    gram = [sum_rows([a[i][c] * a[j][c] for c in range(n)]) for i in range(6) for j in range(i + 1)]
+    gram, _ = gram_rows([list(col) for col in zip(*a, strict=True)])  # a a^T, packed
     zero = torch.zeros_like(f[0])
     v, ok = spd_solve_rows(gram, f, [zero] * 6)
     x = [sum_rows([a[i][c] * v[i] for i in range(6)]) for c in range(n)]
@@ -259,7 +260,7 @@ class FusedNewton:
             return newton_iterations(ctx, angles, t, threshold, max_iters)
         work = _Work(ctx, angles, t, threshold, max_iters)
         work.run(run)
-        return work.finish(ctx, threshold, max_iters)
+        return work.answers(ctx, threshold, max_iters)
 
 
 def _size(rows: int) -> int:
@@ -267,11 +268,12 @@ def _size(rows: int) -> int:
     return max(kernels.MIN_DYNAMIC_BATCH, -(-rows // 8) * 8)
 
 
-class _Work:
+class _Work(WorkingSet):
     """One fused Newton of a batch: the working set's state by slot (batch-last), the row of
-    each slot (``-1``: empty), the answers by row."""
+    each slot and which were just filled (:class:`~.working_set.WorkingSet`), the answers by
+    row."""
 
-    _SLOT_STATE = ("z", "d", "res", "alpha", "halv", "its", "p", "psi", "w")
+    SLOT_STATE = ("z", "d", "res", "alpha", "halv", "its", "p", "psi", "w")
 
     def __init__(self, ctx: IGSPBatch, angles, t, threshold: float, max_iters: int) -> None:
         kw = {"dtype": angles.dtype, "device": angles.device}
@@ -282,18 +284,16 @@ class _Work:
         self.its_all, self.status_all = torch.zeros(n_rows, **ints), torch.zeros(n_rows, **ints)
         self.p_all, self.psi_all, self.w_all = ctx.p, ctx.psi, ctx.w
         self.limits = [torch.tensor(float(threshold), **kw), torch.tensor(float(max_iters), **kw)]
-        self.admitted = 0
         s = _size(min(n_rows, SLOTS))
+        self._start_slots(s, 0, n_rows, angles.device)
         self.z, self.d = torch.zeros(n, s, **kw), torch.zeros(n, s, **kw)
         self.res, self.alpha = torch.ones(s, **kw), torch.ones(s, **kw)
         self.halv, self.its = torch.zeros(s, **ints), torch.zeros(s, **ints)
-        self.fresh = torch.zeros(s, dtype=torch.bool, device=angles.device)
         # empty slots hold a copy of row 0 (a real problem: no spurious non-finite numbers)
         self.p = self.p_all[:1].T.expand(3, s).contiguous()
         self.psi = self.psi_all[:1].expand(s).contiguous()
         self.w = None if self.w_all is None else self.w_all[:1].T.expand(6, s).contiguous()
         self.z[:] = self.z_all[:1].T
-        self.rows = torch.full((s,), -1, **ints)
         self.refill(torch.arange(s, device=angles.device))
 
     def state(self) -> list:
@@ -305,57 +305,38 @@ class _Work:
 
     def refill(self, slots: torch.Tensor) -> None:
         """The next rows into ``slots`` (as many as are left); no other slot is fresh."""
-        self.fresh.zero_()
-        k = min(slots.numel(), self.z_all.shape[0] - self.admitted)
-        if not k:
+        admitted = self.admit(slots)
+        if admitted is None:
             return
-        block = slice(self.admitted, self.admitted + k)
-        slots, self.admitted = slots[:k], block.stop
+        block, slots = admitted
         self.z[:, slots] = self.z_all[block].T
         self.p[:, slots], self.psi[slots] = self.p_all[block].T, self.psi_all[block]
         if self.w is not None:
             self.w[:, slots] = self.w_all[block].T
         self.halv[slots], self.its[slots] = 0, 0
-        self.fresh[slots] = True
-        self.rows[slots] = torch.arange(block.start, block.stop, device=slots.device)
 
     def run(self, run) -> None:
         """Call the kernel until every row has ended: a finished row's slot takes the next
         row; once every row has started, the working set shrinks to the running rows whenever
         they fill at most half of it."""
-        total = self.z_all.shape[0]
         while True:
             out = run(self.state())
             self.z, self.d, self.res, self.alpha, self.halv, self.its, status = out
-            done = ((status != RUNNING) & (self.rows >= 0)).nonzero()[:, 0]
+            done, rows = self.finish(status != RUNNING)
             if done.numel():
-                rows = self.rows[done]
                 self.z_all[rows], self.res_all[rows] = self.z[:, done].T, self.res[done]
                 self.its_all[rows], self.status_all[rows] = self.its[done], status[done]
-                self.rows[done] = -1
-            if self.admitted < total:
+            if self.admitted < self.hi:
                 self.refill(done)
                 continue
             self.fresh.zero_()
-            live = int((self.rows >= 0).sum())
+            live = self.live()
             if not live:
                 return
             if _size(live) <= self.rows.numel() // 2:
-                self._compact(_size(live))
+                self.compact(_size(live))
 
-    def _compact(self, s: int) -> None:
-        """The running rows into a working set of ``s`` slots (the empty ones a copy of the
-        first), none fresh."""
-        keep = (self.rows >= 0).nonzero()[:, 0]
-        pad = torch.cat([keep, keep[:1].expand(s - keep.numel())])
-        for name in self._SLOT_STATE:
-            value = getattr(self, name)
-            if value is not None:
-                setattr(self, name, value[..., pad].contiguous())
-        self.fresh = torch.zeros(s, dtype=torch.bool, device=keep.device)
-        self.rows = torch.cat([self.rows[keep], self.rows.new_full((s - keep.numel(),), -1)])
-
-    def finish(self, ctx: IGSPBatch, threshold: float, max_iters: int):
+    def answers(self, ctx: IGSPBatch, threshold: float, max_iters: int):
         """The answers ``(angles, t, res, iterations)``; the rows that met a singular Newton
         matrix go on eagerly (the least-squares step) for the steps they have left."""
         singular = (self.status_all == SINGULAR).nonzero()[:, 0]

@@ -145,6 +145,7 @@ class LevenbergMarquardt:
         self.compile = compile
         self._use_kernels = compile == "auto"
         self._kernels: dict = {}
+        self._fused: dict = {}  # the fused batch kernels' handles (lm_fused), by (wrench, slots)
         self._path = None
         self._objectives = {(): (self.objective, self.stopping)}
         self._active = self._objectives[()]

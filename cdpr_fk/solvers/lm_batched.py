@@ -86,8 +86,6 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
     when it is over get ``TIME_LIMIT``."""
     lm._active = lm.objective_for(())
     batch, n = lhat.shape[0], 6 + lhat.shape[1]
-    t_max = lm.stopping.time_limit_s
-    limit = None if t_max is None else time.perf_counter() + t_max
     inputs = (lhat, wrench, init_pose, init_tensions)
     out = _Answers(lhat, batch, n)
     threads = torch.get_num_threads()
@@ -95,6 +93,8 @@ def solve_batch_last(lm, lhat, wrench, init_pose, init_tensions, warm: bool) -> 
     chunk = CHUNK if lhat.is_cpu else GPU_CHUNK
     solve = _solve_range
     runs = _fused_kernels(lm, wrench is not None, threads, batch) if lhat.is_cpu else None
+    t_max = lm.stopping.time_limit_s  # (from here: a kernel's first load is not the solve's)
+    limit = None if t_max is None else time.perf_counter() + t_max
     if runs is not None:  # one driver; the kernel's loop over the slots on the threads
         solve, parts = functools.partial(_fused_range, runs), 1
     bounds = [batch * k // parts for k in range(parts + 1)]

@@ -27,7 +27,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import time
-import weakref
 
 import torch
 
@@ -38,6 +37,7 @@ from ..model.structure import robot_spec
 from . import kernels
 from .damping import DIAG_FLOOR, LAMBDA_MAX, FactorDamping, NielsenDamping
 from .stopping import StoppingRule
+from .working_set import WorkingSet
 
 __all__ = [
     "KernelRunner",
@@ -129,7 +129,6 @@ def _decide(stopping, loss, grad_inf, finite, step_stop, plateau, stall):
 
 
 # ---------------------------------------------------------------------------- the kernel
-_STATE = ("y", "jtj", "grad", "loss", "lam", "nu", "its", "fresh", "lhat")
 
 
 def fused_kernel_for(lm, wrench: bool, slots: int | None = None) -> kernels.KernelRef | None:
@@ -200,15 +199,15 @@ def _example(n: int, m: int, wrench: bool, kw: dict, s: int) -> list:
     return out + ([torch.zeros(6, s, **kw)] if wrench else [])
 
 
-_REFS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _enabled = True
 
 
 @contextlib.contextmanager
 def fused_kernels(enabled: bool):
     """A block in which batched solves use (``True``) or do not use (``False``: the batch-last
-    eager path, as without a kernel on disk) the fused kernel (process-wide; a benchmark's
-    comparison of the two in one process)."""
+    eager path, as without a kernel on disk) the fused kernels — the LM's and the IGSP's
+    (:class:`~.igsp_fused.FusedNewton`) — (process-wide; a benchmark's comparison of the two
+    in one process)."""
     global _enabled
     previous, _enabled = _enabled, bool(enabled)
     try:
@@ -231,7 +230,7 @@ def fused_kernel(lm, wrench: bool, threads: int = 1, slots: int | None = None):
     if not _enabled or lm.compile != "auto" or kernels.get_kernel_policy() == "off":
         return None
     slots = SLOTS if slots is None else int(slots)
-    refs = _REFS.setdefault(lm, {})
+    refs = lm._fused  # (on the solver: a handle's plan holds the solver)
     if (wrench, slots) not in refs:
         refs[wrench, slots] = fused_kernel_for(lm, wrench, slots)
     ref = refs[wrench, slots]
@@ -290,7 +289,8 @@ def solve_fused(lm, runs, inputs, lo: int, hi: int, warm: bool, out, limit, tail
             if not live:
                 return
             if small is not None and run is not small and live <= small.slots:
-                work, run = work.compact(small.slots), small
+                work.compact(small.slots)
+                run = small
                 continue
             if small is None and live <= tail[0]:
                 tail[1](lm, work.subset(work.rows >= 0), out, limit)
@@ -298,24 +298,25 @@ def solve_fused(lm, runs, inputs, lo: int, hi: int, warm: bool, out, limit, tail
         work.refill(idx)
 
 
-class _Slots:
+class _Slots(WorkingSet):
     """The working set of :func:`solve_fused`: the kernel's state by slot (batch-last), the
-    problem of each slot (``rows``, ``-1``: empty) and which were just filled (``fresh``)."""
+    problem of each slot and which were just filled (:class:`~.working_set.WorkingSet`)."""
+
+    SLOT_STATE = ("y", "jtj", "grad", "loss", "lam", "nu", "its", "lhat", "wrench", "pre")
 
     def __init__(self, lm, inputs, lo: int, hi: int, warm: bool, s: int) -> None:
-        self.lm, self.inputs, self.admitted, self.hi = lm, inputs, lo, hi
+        self.lm, self.inputs = lm, inputs
         lhat = inputs[0]
         m, n, kw = lhat.shape[1], 6 + lhat.shape[1], {"dtype": lhat.dtype, "device": lhat.device}
+        self._start_slots(s, lo, hi, lhat.device)
         self.y, self.grad = torch.zeros(n, s, **kw), torch.zeros(n, s, **kw)
         self.jtj, self.loss = torch.zeros(n * (n + 1) // 2, s, **kw), torch.zeros(s, **kw)
         self.lam0, self.nu0 = lm.damping.start(s, warm, lhat.dtype, lhat.device)
         self.lam, self.nu = self.lam0.clone(), self.nu0.clone()
         self.its = torch.zeros(s, dtype=torch.int64, device=lhat.device)
-        self.fresh = torch.zeros(s, dtype=torch.bool, device=lhat.device)
         self.lhat = lhat[lo : lo + 1].T.expand(m, s).contiguous()  # empty slots: a real problem
         wrench = inputs[1]
         self.wrench = None if wrench is None else wrench[lo : lo + 1].T.expand(6, s).contiguous()
-        self.rows = torch.full((s,), -1, dtype=torch.int64, device=lhat.device)
         self.pre = torch.zeros(s, dtype=torch.int64, device=lhat.device)
         self.y[:] = lm._start(*(None if x is None else x[lo : lo + 1] for x in inputs)).T
         self.refill(torch.arange(s, device=lhat.device))
@@ -332,50 +333,29 @@ class _Slots:
     def retire(self, done, status, out) -> tuple[torch.Tensor, int]:
         """Write the problems of the ``done`` slots to ``out``; ``(those slots, problems still
         running)``."""
-        idx = (done & (self.rows >= 0)).nonzero()[:, 0]
+        idx, rows = self.finish(done)
         if idx.numel():
-            rows = self.rows[idx]
             out.y[rows] = self.y[:, idx].T
             out.loss[rows], out.iters[rows] = self.loss[idx], self.its[idx]
             out.status[rows] = status[idx]
-            self.rows[idx] = -1
-        live = int((self.rows >= 0).sum())
-        return idx, live
+        return idx, self.live()
 
     def refill(self, idx: torch.Tensor) -> None:
         """The next problems into the slots ``idx`` (as many as are left); none is fresh else."""
-        self.fresh.zero_()
-        k = min(idx.numel(), self.hi - self.admitted)
-        if not k:
+        admitted = self.admit(idx)
+        if admitted is None:
             return
-        lm, block = self.lm, slice(self.admitted, self.admitted + k)
+        (block, slots), lm = admitted, self.lm
         part = [None if x is None else x[block] for x in self.inputs]
-        slots, self.admitted = idx[:k], block.stop
+        k = slots.numel()
         self.y[:, slots] = lm._start(*part).T
         self.lhat[:, slots] = part[0].T
         if self.wrench is not None:
             self.wrench[:, slots] = part[1].T
         self.lam[slots], self.nu[slots], self.its[slots] = self.lam0[:k], self.nu0[:k], 0
-        self.fresh[slots] = True
-        self.rows[slots] = torch.arange(block.start, block.stop, device=idx.device)
         if lm._rigid:
             zero = torch.zeros(k, dtype=torch.int64, device=idx.device)
             self.pre[slots] = lm._unreachable(part[0], zero)
-
-    def compact(self, s: int) -> _Slots:
-        """The running problems in a working set of ``s`` slots (at least as many), none fresh;
-        the empty slots hold a copy of the first."""
-        keep = (self.rows >= 0).nonzero()[:, 0]
-        pad = torch.cat([keep, keep[:1].expand(s - keep.numel())])
-        small = object.__new__(_Slots)
-        small.__dict__.update(self.__dict__)
-        for k in ("y", "jtj", "grad", "loss", "lam", "nu", "its", "lhat", "wrench", "pre"):
-            value = getattr(self, k)
-            setattr(small, k, None if value is None else value[..., pad].contiguous())
-        small.lam0, small.nu0 = self.lam0[:s], self.nu0[:s]
-        small.fresh = torch.zeros(s, dtype=torch.bool, device=keep.device)
-        small.rows = torch.cat([self.rows[keep], self.rows.new_full((s - keep.numel(),), -1)])
-        return small
 
     def subset(self, keep: torch.Tensor) -> dict:
         """The slots ``keep`` as a working set of :mod:`~cdpr_fk.solvers.lm_batched`."""

@@ -346,7 +346,8 @@ def random_feasible_problems(
     return Problems(truth, init_pose, least_squares_tensions(cpu, init_pose, w))
 
 
-def _rate(b: int, seconds: float) -> dict:
+def rate_fields(b: int, seconds: float) -> dict:
+    """A rate row's fields: ``case``, ``batch``, ``median_us`` (per call) and ``solves_per_s``."""
     return dict(case=f"B={b}", batch=b, median_us=seconds * 1e6, solves_per_s=b / seconds)
 
 
@@ -367,7 +368,9 @@ def batched_throughput(robots, make_variant, problems: Problems, batch_sizes, re
             if dev.type == "cpu" and choice is not None and choice.batch == b:
                 free = "" if choice.free_cores is None else f", free cores {choice.free_cores}"
                 note += f"; solver threads {choice.threads} (policy {choice.policy}{free})"
-            rows.append(_row(robot, result, sub.truth, True, note=note, **_rate(b, sec), **fields))
+            rows.append(
+                _row(robot, result, sub.truth, True, note=note, **rate_fields(b, sec), **fields)
+            )
     return rows
 
 
@@ -396,7 +399,16 @@ def alternating_throughput(robot, variants: dict, problems: Problems, batch_size
             note += f"; {first / sec:.2f}x the rate of {names[0]}" if k != names[0] else ""
             note += f"; solver threads {'/'.join(map(str, sorted(threads[k])))} over the rounds"
             rows.append(
-                _row(robot, res, sub.truth, True, note=note, part=part, solver=k, **_rate(b, sec))
+                _row(
+                    robot,
+                    res,
+                    sub.truth,
+                    True,
+                    note=note,
+                    part=part,
+                    solver=k,
+                    **rate_fields(b, sec),
+                )
             )
     return rows
 
@@ -447,7 +459,9 @@ def chunked_throughput(robot, variant, sizes, gen, problem_options, **fields) ->
         if rss.peak_mib is not None:
             note += f"; resident memory {rss.start_mib:.0f} MiB before, at most"
             note += f" {rss.peak_mib:.0f} MiB during the solve"
-        rows.append(_row(robot, result, probs.truth, True, note=note, **_rate(b, sec), **fields))
+        rows.append(
+            _row(robot, result, probs.truth, True, note=note, **rate_fields(b, sec), **fields)
+        )
     return rows
 
 
@@ -466,7 +480,7 @@ def scipy_throughput(robot, problems: Problems, batch_sizes, tol, mu=50.0, metho
         _scipy_loop(model, args[:1], method, tol)  # untimed first call (imports)
         sec, answers = timed(functools.partial(_scipy_loop, model, args, method, tol))
         note = "a Python loop of least_squares calls"
-        fields = dict(part="batched", solver=f"scipy-{method}", note=note, **_rate(b, sec))
+        fields = dict(part="batched", solver=f"scipy-{method}", note=note, **rate_fields(b, sec))
         rows.append(_row(robot, _stack(answers), sub.truth, True, **fields))
     return rows
 

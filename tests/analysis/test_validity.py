@@ -300,9 +300,9 @@ def test_large_batches_stiffness_by_the_batch_last_form_is_the_reference(
     lengths = robot.unstrained_lengths(poses, t.clamp_min(1.0))
     wrench = None if gravity else torch.tensor([3.0, -2.0, -90.0, 1.0, 0.5, -0.2], dtype=D)
     calls = []
-    batch_last = stiffness.evaluate_batch_last
+    batch_last = stiffness.evaluate_flat
     monkeypatch.setattr(
-        stiffness, "evaluate_batch_last", lambda *a, **k: calls.append(1) or batch_last(*a, **k)
+        stiffness, "evaluate_flat", lambda *a, **k: calls.append(1) or batch_last(*a, **k)
     )
     fast = stiffness.stiffness_matrix(robot, poses, t, lengths, wrench)
     assert calls == [1]  # the batch-last form was used

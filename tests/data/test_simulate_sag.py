@@ -7,7 +7,7 @@ import torch
 
 from cdpr_fk import FKObjective, LevenbergMarquardt, PathTracker
 from cdpr_fk.analysis.tables import cable_table, waypoint_table
-from cdpr_fk.data import load_recording, perturbed_robot, simulate_recording
+from cdpr_fk.data import load_recording, perturbed_robot, simulate, simulate_recording
 from cdpr_fk.model import CableRobot, SaggingCable
 from cdpr_fk.model.sag_igsp import sag_inverse_kinematics
 
@@ -92,3 +92,11 @@ def test_the_report_of_a_recording_reads_the_catenaries(robot, tmp_path):
     assert float(cables["load_cell_residual_n"].abs().max()) <= 1e-6
     assert float(cables["length_error_m"].abs().max()) <= 1e-9  # the chord miss
     assert bool((path.result.exit_tensions > sim.tensions).all())
+
+
+def test_sagging_equilibria_check_their_positions_as_the_igsp(robot):
+    # (N, 6) poses for (N, 3) positions: the IGSP's error, not 2N wrong positions
+    with pytest.raises(ValueError, match=r"positions must have shape \(N, 3\) \[m\], got \(2, 6\)"):
+        simulate._static_equilibria(robot, torch.zeros(2, 6, dtype=torch.float64), 0.0)
+    with pytest.raises(ValueError, match=r"yaw must be a float or have shape \(2,\), got \(3,\)"):
+        simulate._static_equilibria(robot, torch.zeros(2, 3, dtype=torch.float64), [0.0] * 3)

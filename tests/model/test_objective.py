@@ -178,9 +178,9 @@ def test_a_large_batch_equilibrium_block_is_the_general_forms(craft4, monkeypatc
     wrench = None if gravity else torch.tensor([1.0, -2.0, -80.0, 0.3, -0.1, 0.2], dtype=D)
     obj = FKObjective(robot)
     calls = []
-    fast_form = evaluation.evaluate_rows
+    fast_form = evaluation.evaluate_flat
     monkeypatch.setattr(
-        "cdpr_fk.model.objective.evaluate_rows",
+        "cdpr_fk.model.objective.evaluate_flat",
         lambda *a, **k: calls.append(1) or fast_form(*a, **k),
     )
     fast = obj.equilibrium(pose, t, wrench)

@@ -143,9 +143,10 @@ class UFKNNModule(nn.Module):
             raise ValueError(
                 f"net has {net.num_cables} cables but the robot has {robot.num_cables}"
             )
-        if getattr(net, "num_forces", net.num_cables) != objective.num_forces:
+        forces = getattr(net, "num_forces", net.num_cables)
+        if forces != objective.num_forces:
             raise ValueError(
-                f"net outputs {net.num_forces} force unknowns but the objective has"
+                f"net outputs {forces} force unknowns but the objective has"
                 f" {objective.num_forces} (a sagging robot's are the 2m forces (H, V))"
             )
         self.objective = objective
