@@ -12,6 +12,8 @@ import math
 
 import torch
 
+from ..model.linalg import reduce_rows
+
 __all__ = ["DampingStrategy", "NielsenDamping", "FactorDamping"]
 
 # Bounds of lambda (dimensionless: it multiplies diag(J^T J)). Above LAMBDA_MAX a step is
@@ -63,6 +65,13 @@ class DampingStrategy:
         """:meth:`scaling` from the diagonal of ``J^T J`` (its entries along ``dim``: ``-1``
         for ``(..., n)``, ``0`` for the batch-last ``(n, B)``)."""
         return torch.maximum(diag, DIAG_FLOOR * diag.amax(dim, keepdim=True))
+
+    @staticmethod
+    def diagonal_scaling_rows(diag: list) -> list:
+        """:meth:`diagonal_scaling` of the diagonal given as ``n`` rows ``(B,)`` (the fused
+        batch kernel's layout: no tensor of more than one row)."""
+        floor = DIAG_FLOOR * reduce_rows(torch.maximum, diag)
+        return [torch.maximum(d, floor) for d in diag]
 
     def update(self, lam, state, accepted, gain):
         """New ``(lambda, state)`` after a trial step; ``gain`` is the gain ratio (MNT eq. 2.18)."""

@@ -35,7 +35,7 @@ from ..model.evaluation import evaluate_rows
 from ..model.linalg import gram_rows, packed_index, reduce_rows, spd_solve_rows, sum_rows
 from ..model.structure import robot_spec
 from . import kernels
-from .damping import DIAG_FLOOR, LAMBDA_MAX, FactorDamping, NielsenDamping
+from .damping import LAMBDA_MAX, FactorDamping, NielsenDamping
 from .stopping import StoppingRule
 from .working_set import WorkingSet
 
@@ -82,8 +82,7 @@ def fused_step(lm, y, jtj, grad, loss, lam, nu, its, fresh, lhat, wrench=None):
     n = y.shape[0]
     a, g, yr = jtj.unbind(0), grad.unbind(0), y.unbind(0)
     diag = [a[packed_index(i, i)] for i in range(n)]
-    floor = reduce_rows(torch.maximum, diag) * DIAG_FLOOR  # Marquardt's scaling (MNT 2004 eq. 3.14)
-    lam_d = [lam * torch.maximum(d, floor) for d in diag]
+    lam_d = [lam * d for d in lm.damping.diagonal_scaling_rows(diag)]  # MNT 2004 eq. 3.14
     step, factored = spd_solve_rows(a, g, lam_d)
     step = [torch.where(fresh, 0.0, h) for h in step]  # the start: no step
     y_new = [v - h for v, h in zip(yr, step, strict=True)]
@@ -110,22 +109,14 @@ def fused_step(lm, y, jtj, grad, loss, lam, nu, its, fresh, lhat, wrench=None):
     )
     grad_inf = reduce_rows(torch.maximum, [v.abs() for v in grad_out])
     stall = lam_u >= LAMBDA_MAX
-    status = _decide(stopping, loss_out, grad_inf, None, accepted & small, plateau, stall)
+    status = stopping.decide(loss_out, grad_inf, None, accepted & small, plateau, stall)
     status = stopping.cap(status, its_out)
     finite = reduce_rows(torch.logical_and, [torch.isfinite(v) for v in [loss_new, *jtj_new]])
-    start = _decide(stopping, loss_new, grad_inf, finite, None, None, None)
+    start = stopping.decide(loss_new, grad_inf, finite, None, None, None)
     status = torch.where(fresh, start, status)
     lam_out, nu_out = torch.where(fresh, lam, lam_u), torch.where(fresh, nu, nu_u)
     stack = torch.stack
     return stack(y_out), stack(jtj_out), stack(grad_out), loss_out, lam_out, nu_out, its_out, status
-
-
-def _decide(stopping, loss, grad_inf, finite, step_stop, plateau, stall):
-    """The status codes of ``stopping`` (a :class:`StoppingRule`) element-wise: its
-    :meth:`~StoppingRule._decide`, of which its decision table is made (no table lookup)."""
-    unfit = loss > stopping.unreachable_loss
-    grad_small, resid = grad_inf <= stopping.gradient_tol, loss <= stopping.residual_tol
-    return stopping._decide(unfit, grad_small, resid, finite, step_stop, plateau, stall)
 
 
 # ---------------------------------------------------------------------------- the kernel

@@ -112,6 +112,15 @@ class StoppingRule:
         over = (status == 0) & (iteration >= self.max_iters)
         return torch.where(over, int(Status.MAX_ITERATIONS), status)
 
+    def decide(self, loss, grad_inf, finite, step_stop, plateau, stall):
+        """The status codes of :meth:`initial` (``step_stop = plateau = stall = None``) or
+        :meth:`check` (``finite = None``) computed element-wise, without the decision table's
+        lookup (the same codes: the table is made of this rule): the fused batch kernel's
+        form (:mod:`~cdpr_fk.solvers.lm_fused`, one loop over its batch, no gather)."""
+        unfit, grad_small = loss > self.unreachable_loss, grad_inf <= self.gradient_tol
+        resid = loss <= self.residual_tol
+        return self._decide(unfit, grad_small, resid, finite, step_stop, plateau, stall)
+
     def _classify(self, loss, grad_inf, finite, step_stop, plateau, stall):
         # The decision depends on booleans only: it is looked up in the table of all their
         # combinations, built once from _decide (the precedence above), in a few kernels.

@@ -222,3 +222,23 @@ def test_a_kernel_call_runs_on_its_threads_and_restores_the_callers():
     out = run([torch.zeros(2), torch.zeros(3)])
     assert seen == [(other, 3)] and len(out) == 3 and run.slots == 8
     assert torch.get_num_threads() == before
+
+
+def test_the_element_wise_decision_is_the_stopping_rules_table(gen):
+    # the fused step's StoppingRule.decide against initial / check (the table lookup)
+    rule = StoppingRule()
+    n = 4000
+    scale = torch.tensor([rule.residual_tol, rule.unreachable_loss, 1.0], dtype=torch.float64)
+    loss = scale[torch.randint(0, 3, (n,), generator=gen)] * 2.0 ** torch.randint(
+        -2, 3, (n,), generator=gen
+    )
+    grad = rule.gradient_tol * 2.0 ** torch.randint(-2, 3, (n,), generator=gen).double()
+    flag = [torch.rand(n, generator=gen) < 0.3 for _ in range(4)]
+    assert (
+        rule.decide(loss, grad, flag[0], None, None, None).tolist()
+        == rule.initial(loss, grad, flag[0]).tolist()
+    )
+    got = rule.decide(loss, grad, None, *flag[1:])
+    want = rule.check(loss, grad, *flag[1:])
+    assert got.tolist() == want.tolist()
+    assert len(set(want.tolist())) >= 5  # the precedence exercised, not one status
